@@ -1,0 +1,1 @@
+"""bench layer of mavformation (see DESIGN.md §2)."""

@@ -1,0 +1,1 @@
+"""bridge layer of mavformation (see DESIGN.md §2)."""

@@ -1,0 +1,1 @@
+"""commands layer of mavformation (see DESIGN.md §2)."""

@@ -1,0 +1,1 @@
+"""formation layer of mavformation (see DESIGN.md §2)."""

@@ -1,0 +1,1 @@
+"""planning layer of mavformation (see DESIGN.md §2)."""

@@ -1,0 +1,1 @@
+"""runtime layer of mavformation (see DESIGN.md §2)."""

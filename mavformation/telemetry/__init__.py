@@ -1,0 +1,1 @@
+"""telemetry layer of mavformation (see DESIGN.md §2)."""
