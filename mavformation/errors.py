@@ -7,7 +7,7 @@
     ├── StabilityError      a control configuration whose discrete closed loop is unstable (with the numbers)
     ├── LinkError           a MAVLink peer misbehaves or cannot be reached
     │   └── CommandError    a command was refused or never acknowledged
-    └── FlightAborted       a flight stopped early; every vehicle was left holding or landing
+    └── FlightAbortedError  a flight stopped early; every vehicle was left holding or landing
 
 Expected outcomes (a planner that found no path, a stale link) are values, not exceptions.
 """
@@ -52,5 +52,5 @@ class CommandError(LinkError):
     """A MAVLink command was refused or timed out."""
 
 
-class FlightAborted(MavformationError):
+class FlightAbortedError(MavformationError):
     """A flight ended early; the message says why and what state the vehicles were left in."""

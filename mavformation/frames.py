@@ -28,7 +28,7 @@ def ned_to_enu(ned_m: FloatArray) -> tuple[FloatArray, FloatArray]:
 
 
 def planar_to_ned(vec_xy: FloatArray, vertical_up: float | FloatArray = 0.0) -> FloatArray:
-    """Velocities/accelerations: same axis swap as positions (x east -> east, y north -> north, up -> -down)."""
+    """Velocities/accelerations: the same axis swap as positions (up becomes -down)."""
     return enu_to_ned(vec_xy, vertical_up)
 
 
