@@ -1,0 +1,221 @@
+"""Validated settings of the pure core, with the defaults of ALGORITHMS.md §6.1.
+
+`mission.py` builds these from a TOML file (which names the file and key of every bad value); the
+planner, the formation engine and the runtime take them as arguments. Each dataclass checks its own
+invariants in `__post_init__` and raises ValueError naming the field, which mission.py re-raises as a
+MissionError with the key path.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+PlannerName = Literal["bi-apf-rrt", "bi-rrt", "apf"]
+ConnectMode = Literal["greedy", "single", "threshold"]
+SmoothingMode = Literal["approx", "interp", "none"]
+ShapeMode = Literal["corridor", "paper"]
+LaplacianKind = Literal["stress", "directed_barycentric"]
+FollowerLaw = Literal["consensus", "feedforward", "target"]
+
+PLANNER_NAMES: tuple[PlannerName, ...] = ("bi-apf-rrt", "bi-rrt", "apf")
+FOLLOWER_LAWS: tuple[FollowerLaw, ...] = ("consensus", "feedforward", "target")
+SHAPE_MODES: tuple[ShapeMode, ...] = ("corridor", "paper")
+
+
+def _positive(owner: str, **values: float) -> None:
+    for name, value in values.items():
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"{owner}.{name}: must be a finite number > 0 (got {value!r})")
+
+
+def _in_unit(owner: str, **values: float) -> None:
+    for name, value in values.items():
+        if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+            raise ValueError(f"{owner}.{name}: must lie in [0, 1] (got {value!r})")
+
+
+@dataclass(frozen=True, slots=True)
+class PlannerConfig:
+    """Centroid planner settings (§1, §2). Lengths in metres; `bi-rrt` ignores goal_bias and the APF terms."""
+
+    algorithm: PlannerName = "bi-apf-rrt"
+    step_m: float = 2.0
+    goal_bias: float = 0.10
+    k_att: float = 1.0
+    attraction_cap_m: float = 10.0  # d*: quadratic -> conic attraction
+    k_rep: float = 100.0  # m^3
+    influence_m: float = 5.0  # rho0
+    perturb_threshold_m: float = 3.0  # epsilon: perturb when clearance < this
+    perturb_gain: float = 1.0  # kappa_r
+    perturb_floor: float = 1.0  # F_floor
+    weight_random: float = 1.0  # w_r
+    weight_force: float = 1.0  # w_f
+    max_iterations: int = 5000
+    time_limit_s: float = 10.0
+    seed: int = 0
+    connect_mode: ConnectMode = "greedy"
+    connect_distance_m: float | None = None  # threshold mode; None = step_m
+    apf_step_m: float = 0.2  # baseline A gradient step eta
+    apf_window: int = 100
+    apf_stall_m: float = 0.5
+    apf_max_steps: int = 5000
+    apf_goal_tolerance_m: float = 0.5
+    prune: bool = True
+    smoothing: SmoothingMode = "approx"
+    control_spacing_m: float = 2.0  # Δ_cp
+    tape_spacing_m: float = 0.10  # Δs_tape
+
+    def __post_init__(self) -> None:
+        own = "planner"
+        if self.algorithm not in PLANNER_NAMES:
+            raise ValueError(f"{own}.algorithm: must be one of {PLANNER_NAMES} (got {self.algorithm!r})")
+        _positive(own, step_m=self.step_m, k_att=self.k_att, attraction_cap_m=self.attraction_cap_m,
+                  influence_m=self.influence_m, time_limit_s=self.time_limit_s, apf_step_m=self.apf_step_m,
+                  apf_stall_m=self.apf_stall_m, apf_goal_tolerance_m=self.apf_goal_tolerance_m,
+                  control_spacing_m=self.control_spacing_m, tape_spacing_m=self.tape_spacing_m)
+        _in_unit(own, goal_bias=self.goal_bias)
+        for name in ("k_rep", "perturb_threshold_m", "perturb_gain", "perturb_floor",
+                     "weight_random", "weight_force"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{own}.{name}: must be a finite number >= 0 (got {value!r})")
+        if self.perturb_threshold_m >= self.influence_m:
+            raise ValueError(f"{own}.perturb_threshold_m: must be < influence_m ({self.influence_m})"
+                             f" (got {self.perturb_threshold_m!r})")
+        for name in ("max_iterations", "apf_window", "apf_max_steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{own}.{name}: must be >= 1 (got {getattr(self, name)!r})")
+        if self.connect_distance_m is not None:
+            _positive(own, connect_distance_m=self.connect_distance_m)
+
+
+@dataclass(frozen=True, slots=True)
+class FormationConfig:
+    """Nominal formation design (§4.3) and deformation limits (§5). Indices are 0-based here.
+
+    positions_m: (N, 2) nominal positions in the body frame (x forward, y left).
+    """
+
+    positions_m: FloatArray
+    leaders: tuple[int, ...]
+    edges: tuple[tuple[int, int], ...]
+    vehicle_radius_m: float = 0.30  # r_a
+    tracking_margin_m: float = 0.30  # m_track
+    clearance_margin_m: float = 0.20  # m_s
+    separation_m: float = 1.5  # d_sep
+    s_perp_min: float = 0.375
+    s_par_min: float = 0.75
+    shape_mode: ShapeMode = "corridor"
+    laplacian: LaplacianKind = "stress"
+    kd_max_m: float = 8.0  # paper mode
+    sc_min: float = 0.375  # paper mode
+
+    def __post_init__(self) -> None:
+        own = "formation"
+        pos = np.array(self.positions_m, dtype=np.float64, copy=True)
+        if pos.ndim != 2 or pos.shape[1] != 2 or pos.shape[0] < 3:
+            raise ValueError(f"{own}.positions: expected N >= 3 rows of [x, y] (got shape {pos.shape})")
+        if not np.all(np.isfinite(pos)):
+            raise ValueError(f"{own}.positions: non-finite coordinate")
+        pos.setflags(write=False)
+        object.__setattr__(self, "positions_m", pos)
+        n = pos.shape[0]
+        if len(self.leaders) == 0:
+            raise ValueError(f"{own}.leaders: at least one leader is required (got [])")
+        for i in (*self.leaders, *(v for e in self.edges for v in e)):
+            if not 0 <= i < n:
+                raise ValueError(f"{own}: vehicle index {i + 1} out of range 1..{n}")
+        if len(set(self.leaders)) != len(self.leaders):
+            raise ValueError(f"{own}.leaders: duplicate leader (got {[i + 1 for i in self.leaders]})")
+        _positive(own, vehicle_radius_m=self.vehicle_radius_m, separation_m=self.separation_m,
+                  kd_max_m=self.kd_max_m)
+        _in_unit(own, s_perp_min=self.s_perp_min, s_par_min=self.s_par_min, sc_min=self.sc_min)
+
+    @property
+    def count(self) -> int:
+        return int(self.positions_m.shape[0])
+
+    @property
+    def followers(self) -> tuple[int, ...]:
+        return tuple(i for i in range(self.count) if i not in self.leaders)
+
+    @property
+    def safety_radius_m(self) -> float:
+        """r_safe = r_a + m_track + m_s (0.80 m by default)."""
+        return self.vehicle_radius_m + self.tracking_margin_m + self.clearance_margin_m
+
+
+@dataclass(frozen=True, slots=True)
+class MotionConfig:
+    """Speed-profile limits along the tape (§2.4)."""
+
+    cruise_speed_m_s: float = 1.5  # v_ref
+    max_accel_m_s2: float = 1.0
+    max_lateral_accel_m_s2: float = 1.0
+    max_rotation_rate_rad_s: float = 0.5
+    max_scale_rate_1_s: float = 0.2
+
+    def __post_init__(self) -> None:
+        _positive("motion", cruise_speed_m_s=self.cruise_speed_m_s, max_accel_m_s2=self.max_accel_m_s2,
+                  max_lateral_accel_m_s2=self.max_lateral_accel_m_s2,
+                  max_rotation_rate_rad_s=self.max_rotation_rate_rad_s,
+                  max_scale_rate_1_s=self.max_scale_rate_1_s)
+
+
+@dataclass(frozen=True, slots=True)
+class ControlConfig:
+    """Formation control loop (§3, §4.1.3). Gains in s^-2 (k_p) and s^-1 (k_v)."""
+
+    follower_law: FollowerLaw = "target"
+    rate_hz: float = 20.0  # control loop and setpoint stream rate
+    integration_dt_s: float = 0.01  # inner step of the formation laws (<= 0.02 s, §4.1.5)
+    leader_kp: float = 1.0
+    leader_kv: float = 2.0
+    follower_kp: float = 1.0
+    follower_kv: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.follower_law not in FOLLOWER_LAWS:
+            raise ValueError(f"control.follower_law: must be one of {FOLLOWER_LAWS} (got {self.follower_law!r})")
+        _positive("control", rate_hz=self.rate_hz, integration_dt_s=self.integration_dt_s,
+                  leader_kp=self.leader_kp, leader_kv=self.leader_kv, follower_kp=self.follower_kp,
+                  follower_kv=self.follower_kv)
+
+
+@dataclass(frozen=True, slots=True)
+class VehiclesConfig:
+    """Where and how high the fleet flies. sysids[i] is the MAVLink system id of formation vehicle i."""
+
+    altitude_m: float = 10.0  # flight altitude above home
+    home_lat_deg: float = 47.397742  # PX4 SITL's default home
+    home_lon_deg: float = 8.545594
+    home_alt_m: float = 488.0
+    sysids: tuple[int, ...] = field(default_factory=tuple)  # empty = 1..N
+
+    def __post_init__(self) -> None:
+        _positive("vehicles", altitude_m=self.altitude_m)
+        if not (-90.0 <= self.home_lat_deg <= 90.0):
+            raise ValueError(f"vehicles.home_lat_deg: must lie in [-90, 90] (got {self.home_lat_deg!r})")
+        if not (-180.0 <= self.home_lon_deg <= 180.0):
+            raise ValueError(f"vehicles.home_lon_deg: must lie in [-180, 180] (got {self.home_lon_deg!r})")
+        if not math.isfinite(self.home_alt_m):
+            raise ValueError(f"vehicles.home_alt_m: must be finite (got {self.home_alt_m!r})")
+        for sysid in self.sysids:
+            if not 1 <= sysid <= 254:
+                raise ValueError(f"vehicles.sysids: {sysid} is not a valid MAVLink system id (1..254)")
+        if len(set(self.sysids)) != len(self.sysids):
+            raise ValueError(f"vehicles.sysids: duplicate system id (got {list(self.sysids)})")
+
+    def sysid_of(self, index: int) -> int:
+        return self.sysids[index] if self.sysids else index + 1
+
+    @property
+    def home(self) -> tuple[float, float, float]:
+        return (self.home_lat_deg, self.home_lon_deg, self.home_alt_m)
