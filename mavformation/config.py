@@ -183,7 +183,9 @@ class ControlConfig:
 
     def __post_init__(self) -> None:
         if self.follower_law not in FOLLOWER_LAWS:
-            raise ValueError(f"control.follower_law: must be one of {FOLLOWER_LAWS} (got {self.follower_law!r})")
+            raise ValueError(
+                f"control.follower_law: must be one of {FOLLOWER_LAWS} (got {self.follower_law!r})"
+            )
         _positive("control", rate_hz=self.rate_hz, integration_dt_s=self.integration_dt_s,
                   leader_kp=self.leader_kp, leader_kv=self.leader_kv, follower_kp=self.follower_kp,
                   follower_kv=self.follower_kv)
