@@ -221,3 +221,22 @@ class VehiclesConfig:
     @property
     def home(self) -> tuple[float, float, float]:
         return (self.home_lat_deg, self.home_lon_deg, self.home_alt_m)
+
+
+def nominal_reference_point(formation: FormationConfig) -> FloatArray:
+    """r_c: the centre of the nominal bounding box, so the footprint is centred on the path (§5.3.1)."""
+    pos = formation.positions_m
+    return np.asarray((pos.min(axis=0) + pos.max(axis=0)) / 2.0, dtype=np.float64)
+
+
+def planner_inflation_m(formation: FormationConfig) -> float:
+    """ρ_infl of §0: obstacle inflation for the centroid planner.
+
+    Corridor mode: s⊥,min · h_lat + r_safe, where h_lat is the largest lateral offset from r_c (1.55 m
+    for the §4.3 design), so a laterally squeezed formation always fits normal to the path. Paper mode
+    (uniform scaling): r_safe.
+    """
+    if formation.shape_mode == "paper":
+        return formation.safety_radius_m
+    h_lat = float(np.max(np.abs(formation.positions_m[:, 1] - nominal_reference_point(formation)[1])))
+    return formation.s_perp_min * h_lat + formation.safety_radius_m
