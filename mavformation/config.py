@@ -180,8 +180,15 @@ class ControlConfig:
     leader_kv: float = 2.0
     follower_kp: float = 1.0
     follower_kv: float = 2.0
+    # Age of the neighbours' telemetry in control ticks: the stability check and the target law's
+    # prediction assume it (one tick over a 20 Hz link).
+    measurement_delay_ticks: int = 1
 
     def __post_init__(self) -> None:
+        if self.measurement_delay_ticks < 0:
+            raise ValueError(
+                f"control.measurement_delay_ticks: must be >= 0 (got {self.measurement_delay_ticks!r})"
+            )
         if self.follower_law not in FOLLOWER_LAWS:
             raise ValueError(
                 f"control.follower_law: must be one of {FOLLOWER_LAWS} (got {self.follower_law!r})"
