@@ -1,0 +1,294 @@
+"""Sans-I/O MAVLink 2 codec: bytes in -> messages out, messages -> bytes, plus the `.tlog` framing.
+
+One `Codec` per peer (skybrush's channel habit): it owns a pymavlink `MAVLink(None, ...)` object used
+only for parsing and for its header fields (`seq`, source ids). Nothing here touches a socket or a
+clock, so the same code serves the live links, the tests and the tlog reader.
+
+The `.tlog` format is what MAVProxy and pymavlink write: each record is an 8-byte big-endian
+timestamp in microseconds since the Unix epoch followed by one raw MAVLink frame.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import struct
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+logger = logging.getLogger(__name__)
+
+Message = Any  # a pymavlink MAVLink_message (the dialect module is untyped for mypy)
+
+GCS_SYSID = 245  # MAVSDK's ground-station identity (MAVLINK.md §6); 255 is the other common choice
+GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
+AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
+
+_MARKER_V1 = 0xFE
+_MARKER_V2 = 0xFD
+_TLOG_STAMP = struct.Struct(">Q")
+_SIGNATURE_LEN = 13
+
+
+@dataclass(slots=True)
+class CodecStats:
+    """Receive-side error counters of one codec (bad input is counted, never raised)."""
+
+    frames_in: int = 0
+    frames_out: int = 0
+    bad_crc: int = 0
+    garbage_bytes: int = 0
+    truncated: int = 0
+    other_errors: int = 0
+    unknown_ids: int = 0
+
+
+@dataclass(slots=True)
+class Codec:
+    """The MAVLink 2 state of one peer: a parser and the outgoing sequence number.
+
+    Attributes:
+        src_system / src_component:  the ids our frames carry (GCS 245/190 by default).
+        stats:                       counters of received/sent frames and of rejected input.
+    """
+
+    src_system: int = GCS_SYSID
+    src_component: int = GCS_COMPID
+    stats: CodecStats = field(default_factory=CodecStats)
+    mav: Any = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        for name in ("src_system", "src_component"):
+            value = getattr(self, name)
+            if not 0 <= value <= 255:
+                raise ValueError(f"Codec.{name}: must be 0..255, got {value}")
+        self.mav = mavlink.MAVLink(None, srcSystem=self.src_system, srcComponent=self.src_component)
+        # robust parsing turns bad CRC and garbage into MAVLink_bad_data values instead of exceptions
+        self.mav.robust_parsing = True
+
+    # ---------------------------------------------------------------- receive
+    def parse(self, data: bytes) -> list[Message]:
+        """Feed a byte-stream chunk (TCP, file); partial frames are kept for the next call."""
+        out: list[Message] = []
+        messages = self.mav.parse_buffer(data) or []
+        for msg in messages:
+            if isinstance(msg, mavlink.MAVLink_bad_data):
+                self._count_bad(msg)
+                continue
+            if isinstance(msg, mavlink.MAVLink_unknown):
+                self.stats.unknown_ids += 1
+            self.stats.frames_in += 1
+            out.append(msg)
+        return out
+
+    def parse_datagram(self, data: bytes) -> list[Message]:
+        """Parse one UDP datagram; a frame cut off at its end is dropped, not glued to the next one."""
+        out = self.parse(data)
+        if self.mav.buf_len() > 0:
+            self.stats.truncated += 1
+            self.mav.buf = bytearray()
+            self.mav.buf_index = 0
+            self.mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        return out
+
+    def _count_bad(self, msg: Message) -> None:
+        reason = str(getattr(msg, "reason", ""))
+        if "CRC" in reason:
+            self.stats.bad_crc += 1
+        elif "prefix" in reason:
+            self.stats.garbage_bytes += len(msg.get_msgbuf())
+        else:
+            self.stats.other_errors += 1
+        logger.debug("codec %d/%d dropped bad input: %s", self.src_system, self.src_component, reason)
+
+    # ---------------------------------------------------------------- send
+    def encode(self, msg: Message) -> bytes:
+        """Pack `msg` as MAVLink 2 with our ids and the current seq, then bump seq (pack() does not)."""
+        frame: bytes = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.stats.frames_out += 1
+        return frame
+
+    def heartbeat_gcs(self) -> bytes:
+        return self.encode(
+            self.mav.heartbeat_encode(
+                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+            )
+        )
+
+    def command_long(
+        self,
+        target_system: int,
+        command: int,
+        params: Sequence[float],
+        *,
+        target_component: int = AUTOPILOT_COMPID,
+        confirmation: int = 0,
+    ) -> bytes:
+        """COMMAND_LONG with exactly 7 params (NaN allowed: PX4 reads NaN as "use the default")."""
+        p = _seven(params)
+        return self.encode(
+            self.mav.command_long_encode(target_system, target_component, command, confirmation, *p)
+        )
+
+    def command_int(
+        self,
+        target_system: int,
+        command: int,
+        params: Sequence[float],
+        *,
+        frame: int = mavlink.MAV_FRAME_GLOBAL_INT,
+        target_component: int = AUTOPILOT_COMPID,
+    ) -> bytes:
+        """COMMAND_INT: params 1-4 float, 5-6 int32 (lat/lon 1e7), 7 float."""
+        p = _seven(params)
+        x, y = (0 if math.isnan(v) else int(v) for v in (p[4], p[5]))
+        return self.encode(
+            self.mav.command_int_encode(
+                target_system, target_component, frame, command, 0, 0, p[0], p[1], p[2], p[3], x, y, p[6]
+            )
+        )
+
+    def set_position_target_local_ned(
+        self,
+        target_system: int,
+        *,
+        time_boot_ms: int,
+        type_mask: int,
+        position_ned_m: Sequence[float] | None,
+        velocity_ned_m_s: Sequence[float] | None = None,
+        acceleration_ned_m_s2: Sequence[float] | None = None,
+        yaw_rad: float | None = None,
+        target_component: int = AUTOPILOT_COMPID,
+    ) -> bytes:
+        """SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED; ignored fields are sent as 0."""
+        x, y, z = _triple(position_ned_m)
+        vx, vy, vz = _triple(velocity_ned_m_s)
+        ax, ay, az = _triple(acceleration_ned_m_s2)
+        return self.encode(
+            self.mav.set_position_target_local_ned_encode(
+                time_boot_ms & 0xFFFFFFFF, target_system, target_component, mavlink.MAV_FRAME_LOCAL_NED,
+                type_mask, x, y, z, vx, vy, vz, ax, ay, az, 0.0 if yaw_rad is None else yaw_rad, 0.0,
+            )
+        )
+
+    def param_request_read(self, target_system: int, name: str) -> bytes:
+        return self.encode(
+            self.mav.param_request_read_encode(target_system, AUTOPILOT_COMPID, _param_id(name), -1)
+        )
+
+    def param_set(self, target_system: int, name: str, wire_value: float, param_type: int) -> bytes:
+        return self.encode(
+            self.mav.param_set_encode(
+                target_system, AUTOPILOT_COMPID, _param_id(name), wire_value, param_type
+            )
+        )
+
+
+def _seven(params: Sequence[float]) -> list[float]:
+    if len(params) != 7:
+        raise ValueError(f"MAVLink command params: expected 7 values, got {len(params)}")
+    return [float(v) for v in params]
+
+
+def _triple(value: Sequence[float] | None) -> tuple[float, float, float]:
+    if value is None:
+        return (0.0, 0.0, 0.0)
+    a, b, c = (float(v) for v in value)
+    return (a, b, c)
+
+
+def _param_id(name: str) -> bytes:
+    raw = name.encode("ascii")
+    if not 0 < len(raw) <= 16:
+        raise ValueError(f"MAVLink param name must be 1..16 ASCII characters, got {name!r}")
+    return raw
+
+
+def param_name(msg: Message) -> str:
+    """The param_id of a PARAM_VALUE as str (pymavlink may give bytes or str, NUL-padded)."""
+    raw = msg.param_id
+    text = raw.decode("ascii", errors="replace") if isinstance(raw, bytes | bytearray) else str(raw)
+    return text.rstrip("\x00")
+
+
+def message_name(msg_id: int) -> str:
+    """'LOCAL_POSITION_NED' for 32; 'MSG_<id>' for ids the dialect does not know."""
+    cls = mavlink.mavlink_map.get(msg_id)
+    return str(cls.msgname) if cls is not None else f"MSG_{msg_id}"
+
+
+def command_name(command: int) -> str:
+    """'MAV_CMD_NAV_TAKEOFF' for 22; 'MAV_CMD_<n>' for unknown numbers."""
+    entry = mavlink.enums["MAV_CMD"].get(command)
+    return str(entry.name) if entry is not None else f"MAV_CMD_{command}"
+
+
+def result_name(result: int) -> str:
+    """'TEMPORARILY_REJECTED' for 1 (MAV_RESULT_ prefix dropped)."""
+    entry = mavlink.enums["MAV_RESULT"].get(result)
+    return str(entry.name).removeprefix("MAV_RESULT_") if entry is not None else f"RESULT_{result}"
+
+
+# -------------------------------------------------------------------- tlog framing
+
+
+@dataclass(frozen=True, slots=True)
+class TlogRecord:
+    """One `.tlog` record: µs since the Unix epoch, the raw frame, and its decoded message (None if bad)."""
+
+    timestamp_us: int
+    frame: bytes
+    message: Message | None
+
+
+def tlog_record(timestamp_us: int, frame: bytes) -> bytes:
+    """The bytes of one `.tlog` record (8-byte big-endian µs timestamp + the raw frame)."""
+    if timestamp_us < 0:
+        raise ValueError(f"tlog timestamp must be >= 0 µs, got {timestamp_us}")
+    return _TLOG_STAMP.pack(timestamp_us) + frame
+
+
+def frame_length(data: bytes, offset: int = 0) -> int:
+    """Length of the MAVLink frame starting at `offset` from its header; raises ValueError on a bad marker."""
+    if offset + 3 > len(data):
+        raise ValueError(f"MAVLink frame header cut off at byte {offset}")
+    marker = data[offset]
+    if marker == _MARKER_V2:
+        signed = data[offset + 2] & mavlink.MAVLINK_IFLAG_SIGNED
+        return 12 + data[offset + 1] + (_SIGNATURE_LEN if signed else 0)
+    if marker == _MARKER_V1:
+        return 8 + data[offset + 1]
+    raise ValueError(f"no MAVLink start marker at byte {offset} (found 0x{marker:02X})")
+
+
+def split_tlog(data: bytes) -> Iterator[TlogRecord]:
+    """Split a `.tlog` byte stream into records, decoding each frame.
+
+    A record cut off at the very end (a log still being written) is skipped with a warning; a frame
+    without a MAVLink marker raises ValueError naming the byte offset.
+    """
+    codec = Codec()
+    offset = 0
+    while offset < len(data):
+        if offset + _TLOG_STAMP.size + 3 > len(data):
+            logger.warning("tlog: %d trailing bytes at offset %d ignored", len(data) - offset, offset)
+            return
+        (stamp,) = _TLOG_STAMP.unpack_from(data, offset)
+        start = offset + _TLOG_STAMP.size
+        length = frame_length(data, start)
+        if start + length > len(data):
+            logger.warning("tlog: last record at offset %d is truncated", offset)
+            return
+        frame = bytes(data[start : start + length])
+        messages = codec.parse_datagram(frame)
+        yield TlogRecord(stamp, frame, messages[0] if messages else None)
+        offset = start + length
+
+
+def decode_frames(data: bytes) -> list[Message]:
+    """Decode a byte string of back-to-back raw MAVLink frames (bad ones are dropped)."""
+    return Codec().parse(data)
