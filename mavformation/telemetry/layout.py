@@ -1,0 +1,136 @@
+"""The shape of a mavformation Rerun recording: entity paths, colours, timelines and the blueprint.
+
+The live sink and the tlog replay write the same paths, so a replayed recording can be compared with
+the live one entity by entity. Map entities are in the core frame (x east, y north); `/world` carries
+the y-flip that makes Rerun's y-down 2-D view north-up (RERUN.md §6.2).
+
+    /                                  AnnotationContext: class id = sysid -> "uavN" + colour
+    /world                             Transform3D(scale=[1, -1, 1]) (static)
+    /world/bounds, /world/start_goal   static
+    /world/obstacles/{circles,polygons,labels}, /world/obstacles_inflated/{circles,polygons}
+    /world/plan/{tree_start,tree_goal,raw,pruned,smoothed,tape,footprint}
+    /world/uav/{sysid}/{pos,trail,vel,setpoint}
+    /world/formation/{edges,targets}
+    /metrics/{dpf,scale,rotation_deg,clearance,separation}   Scalars (+ static SeriesLines)
+    /metrics/link/{age,loss}               one series per vehicle, in formation order
+    /profile/{scale,rotation_deg}      offline shape profile on the `station` timeline
+    /events                            TextLog
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import rerun as rr
+import rerun.blueprint as rrb
+
+APP_ID = "mavformation"
+TIME = "time"  # duration timeline: vehicle (sim) clock, seconds
+TICK = "tick"  # sequence timeline: control tick number (live only)
+STATION = "station"  # sequence timeline: tape station index (offline profile)
+STATION_M = 0.01  # one station step in metres of arc length
+
+WORLD = "world"
+OBSTACLES = "world/obstacles"
+OBSTACLES_INFLATED = "world/obstacles_inflated"
+PLAN = "world/plan"
+FORMATION = "world/formation"
+EVENTS = "events"
+LINK_AGE = "metrics/link/age"  # Scalars, one value per vehicle in formation order (NaN = unknown)
+LINK_LOSS = "metrics/link/loss"
+
+# Vector-valued time series: entity -> series names (one Scalars entity each; cheaper than one per name)
+SERIES: dict[str, tuple[str, ...]] = {
+    "metrics/dpf": ("dpf_actual", "dpf_cmd"),
+    "metrics/scale": ("s_perp", "s_par", "sc"),
+    "metrics/rotation_deg": ("theta_deg",),
+    "metrics/clearance": ("clearance_centroid_m", "clearance_closest_m"),
+    "metrics/separation": ("min_separation_m",),
+}
+SERIES_COLORS: dict[str, tuple[tuple[int, int, int], ...]] = {
+    "metrics/dpf": ((230, 80, 80), (240, 190, 60)),
+    "metrics/scale": ((80, 160, 255), (120, 220, 120), (230, 230, 230)),
+    "metrics/rotation_deg": ((200, 140, 255),),
+    "metrics/clearance": ((80, 220, 200), (240, 130, 60)),
+    "metrics/separation": ((255, 110, 180),),
+}
+
+# Tableau-like palette; sysid k gets PALETTE[(k - 1) % len]
+PALETTE: tuple[tuple[int, int, int], ...] = (
+    (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+    (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
+)
+OBSTACLE_CLASS = 1000
+INFLATED_CLASS = 1001
+PLAN_CLASS = 1002
+TREE_START_CLASS = 1003
+TREE_GOAL_CLASS = 1004
+FOOTPRINT_CLASS = 1005
+BOUNDS_CLASS = 1006
+
+
+def vehicle_color(sysid: int) -> tuple[int, int, int]:
+    return PALETTE[(sysid - 1) % len(PALETTE)]
+
+
+def vehicle_path(sysid: int, part: str) -> str:
+    return f"world/uav/{sysid}/{part}"
+
+
+
+
+def annotation_context(sysids: Sequence[int], leaders: Sequence[int]) -> rr.AnnotationContext:
+    infos = [rr.AnnotationInfo(id=s, label=f"uav{s}" + (" L" if s in leaders else ""),
+                               color=vehicle_color(s)) for s in sysids]
+    infos += [
+        rr.AnnotationInfo(id=OBSTACLE_CLASS, label="obstacle", color=(200, 70, 70)),
+        rr.AnnotationInfo(id=INFLATED_CLASS, label="inflated", color=(200, 70, 70, 70)),
+        rr.AnnotationInfo(id=PLAN_CLASS, label="plan", color=(80, 200, 255)),
+        rr.AnnotationInfo(id=TREE_START_CLASS, label="tree (start)", color=(90, 150, 90, 110)),
+        rr.AnnotationInfo(id=TREE_GOAL_CLASS, label="tree (goal)", color=(150, 110, 170, 110)),
+        rr.AnnotationInfo(id=FOOTPRINT_CLASS, label="footprint", color=(250, 220, 90, 60)),
+        rr.AnnotationInfo(id=BOUNDS_CLASS, label="bounds", color=(160, 160, 160)),
+    ]
+    return rr.AnnotationContext(infos)
+
+
+def make_blueprint(sysids: Sequence[int] = (), *, trail_s: float = 10.0,
+                   bounds: tuple[float, float, float, float] | None = None) -> rrb.Blueprint:
+    """North-up map beside stacked time series (the paper's Fig. 7/9/13/14/16).
+
+    Trails come from the position history through a per-entity visible time range on
+    `/world/uav/{sysid}/trail`, not from re-logged strips (RERUN.md §3).
+    """
+    trail_range = rrb.VisibleTimeRanges(rrb.VisibleTimeRange(
+        TIME, start=rrb.TimeRangeBoundary.cursor_relative(seconds=-trail_s),
+        end=rrb.TimeRangeBoundary.cursor_relative()))
+    overrides = {f"/{vehicle_path(s, 'trail')}": trail_range for s in sysids}
+    visual_bounds = None
+    if bounds is not None:
+        xmin, xmax, ymin, ymax = bounds
+        pad = 0.03 * max(xmax - xmin, ymax - ymin)
+        # the view frame is after the y-flip: screen y = -north
+        visual_bounds = rrb.VisualBounds2D(x_range=[xmin - pad, xmax + pad],
+                                           y_range=[-ymax - pad, -ymin + pad])
+    map_view = rrb.Spatial2DView(name="Map (north up)", origin="/", contents=["+ /world/**"],
+                                 visual_bounds=visual_bounds, background=[24, 26, 32],
+                                 overrides=overrides)  # type: ignore[arg-type]
+    series = rrb.Vertical(
+        rrb.TimeSeriesView(name="δpf [m]", origin="/metrics/dpf"),
+        rrb.TimeSeriesView(name="scale s⊥ s∥ sc", origin="/metrics/scale",
+                           axis_y=rrb.ScalarAxis(range=(0.0, 1.1))),
+        rrb.TimeSeriesView(name="rotation θ [deg]", origin="/metrics/rotation_deg"),
+        rrb.TimeSeriesView(name="nearest obstacle / separation [m]", origin="/metrics",
+                           contents=["+ /metrics/clearance/**", "+ /metrics/separation/**"]),
+        rrb.TimeSeriesView(name="link age [s] / loss", origin="/metrics/link"),
+    )
+    profile = rrb.Vertical(
+        rrb.TimeSeriesView(name="planned scale vs station", origin="/profile/scale"),
+        rrb.TimeSeriesView(name="planned rotation vs station", origin="/profile/rotation_deg"),
+        rrb.TextLogView(name="events", origin=f"/{EVENTS}"),
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(map_view, rrb.Tabs(series, profile, active_tab=0), column_shares=[3, 2]),
+        rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline=TIME),
+        auto_views=False)

@@ -1,0 +1,221 @@
+"""The live Rerun sink: one explicit `rr.RecordingStream`, batched so a 20 Hz control loop barely notices.
+
+`on_tick` only appends numbers to small per-entity buffers; each buffer goes out as one `send_columns`
+call about every `flush_every_ticks` ticks. A `send_columns` costs about three single `log` calls
+whatever its row count, so this is several times cheaper than per-frame logging; the flushes are
+staggered (a few entities per tick, round robin) so no tick pays for all of them. Memory stays bounded
+on long flights and the viewer lags by at most `flush_every_ticks` ticks. Positions are
+stamped with each vehicle's own message time (`VehicleState.time_s`), so a tlog replay of the same
+flight reproduces `/world/uav/{sysid}/pos` value for value. No wall-clock `log_time` is recorded.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import rerun as rr
+from numpy.typing import ArrayLike
+
+from mavformation.state import Setpoint, VehicleState
+from mavformation.tape import PathTape
+from mavformation.telemetry import layout, scene
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(slots=True)
+class ColumnBuffer:
+    """Rows of one entity waiting for `send_columns`: times, and per field a flat value list plus the
+    number of instances in each row."""
+
+    kind: str  # "points", "arrows", "strips", "scalars", "text"
+    times_s: list[float] = field(default_factory=list)
+    lengths: list[int] = field(default_factory=list)
+    fields: dict[str, list[Any]] = field(default_factory=dict)
+
+    def add(self, time_s: float, count: int, **values: Sequence[Any]) -> None:
+        self.times_s.append(time_s)
+        self.lengths.append(count)
+        for name, items in values.items():
+            self.fields.setdefault(name, []).extend(items)
+
+    def send(self, rec: rr.RecordingStream, path: str) -> None:
+        if not self.times_s:
+            return
+        index = [rr.TimeColumn(layout.TIME, duration=np.asarray(self.times_s, dtype=np.float64))]
+        f = self.fields
+        columns: Any
+        if self.kind == "points":
+            columns = rr.Points2D.columns(positions=np.asarray(f["positions"]).reshape(-1, 2),
+                                          **({"class_ids": f["class_ids"]} if "class_ids" in f else {}))
+        elif self.kind == "arrows":
+            columns = rr.Arrows2D.columns(origins=np.asarray(f["origins"]).reshape(-1, 2),
+                                          vectors=np.asarray(f["vectors"]).reshape(-1, 2))
+        elif self.kind == "strips":
+            columns = rr.LineStrips2D.columns(strips=np.asarray(f["strips"]).reshape(-1, 2, 2))
+        elif self.kind == "scalars":
+            columns = rr.Scalars.columns(scalars=np.asarray(f["scalars"], dtype=np.float64))
+        else:
+            columns = rr.TextLog.columns(text=f["text"], level=f["level"])
+        rec.send_columns(path, indexes=index, columns=columns.partition(self.lengths))
+        self.times_s.clear()
+        self.lengths.clear()
+        self.fields.clear()
+
+
+def _ned_to_xy(ned: np.ndarray) -> list[float]:
+    return [float(ned[1]), float(ned[0])]
+
+
+class RerunSink:
+    """A `TelemetrySink` writing to `rec` (which it owns and disconnects on `close`)."""
+
+    def __init__(self, rec: rr.RecordingStream, *, flush_every_ticks: int = 20,
+                 trail_s: float = 10.0) -> None:
+        if flush_every_ticks < 1:
+            raise ValueError(f"flush_every_ticks: must be >= 1 (got {flush_every_ticks})")
+        self.rec = rec
+        self.flush_every_ticks = flush_every_ticks
+        self.trail_s = trail_s
+        self._buffers: dict[str, ColumnBuffer] = {}
+        self._flush_order: list[str] = []
+        self._flush_cursor = 0
+        self._sysids: list[int] = []
+        self._leaders: list[int] = []
+        self._edges: list[tuple[int, int]] = []
+        self._bounds: tuple[float, float, float, float] | None = None
+        self._last_pos_time: dict[int, float] = {}
+        self._last_mode: dict[int, tuple[str, bool, bool]] = {}
+        self._closed = False
+        rec.set_log_time_enabled(False)
+        scene.log_series_styles(rec)
+
+    # ------------------------------------------------------------------ static parts
+    def on_world(self, world: Any, start_xy_m: ArrayLike, goal_xy_m: ArrayLike, *,
+                 inflation_m: float = 0.0) -> None:
+        scene.log_world(self.rec, world, start_xy_m, goal_xy_m, inflation_m)
+        self._bounds = scene.bounds_tuple(world)
+        self._send_blueprint()
+
+    def on_formation(self, sysids: Sequence[int], leader_sysids: Sequence[int],
+                     edges: Sequence[tuple[int, int]]) -> None:
+        self._sysids = list(sysids)
+        self._leaders = list(leader_sysids)
+        self._edges = [(int(a), int(b)) for a, b in edges]
+        scene.log_vehicle_styles(self.rec, self._sysids, self._leaders)
+        self._send_blueprint()
+
+    def on_plan(self, plan: Any, tape: PathTape | None, *, pruned_xy_m: ArrayLike | None = None,
+                footprint_xy_m: Sequence[ArrayLike] | None = None) -> None:
+        scene.log_plan(self.rec, plan, tape, pruned_xy_m=pruned_xy_m, footprint_xy_m=footprint_xy_m)
+
+    def on_maneuver(self, maneuver: Any) -> None:
+        scene.log_maneuver(self.rec, maneuver)
+
+    def _send_blueprint(self) -> None:
+        blueprint = layout.make_blueprint(self._sysids, trail_s=self.trail_s, bounds=self._bounds)
+        self.rec.send_blueprint(blueprint, make_active=False, make_default=True)
+
+    # ------------------------------------------------------------------ per tick
+    def _buffer(self, path: str, kind: str) -> ColumnBuffer:
+        buf = self._buffers.get(path)
+        if buf is None:
+            buf = self._buffers[path] = ColumnBuffer(kind)
+            self._flush_order.append(path)
+        return buf
+
+    def on_tick(self, vehicle_time_s: float, snapshot: Mapping[int, VehicleState],
+                setpoints: Mapping[int, Setpoint], signals: Mapping[str, float], *,
+                targets_xy_m: Mapping[int, ArrayLike] | None = None) -> None:
+        if not self._sysids and snapshot:
+            self.on_formation(sorted(snapshot), (), ())
+        t = float(vehicle_time_s)
+        positions: dict[int, list[float]] = {}
+        for sysid, state in snapshot.items():
+            xy = _ned_to_xy(state.position_ned_m)
+            positions[sysid] = xy
+            self._vehicle_changes(t, sysid, state)
+            if self._last_pos_time.get(sysid) != state.time_s:  # a stale vehicle is not re-logged
+                self._last_pos_time[sysid] = state.time_s
+                for part in ("pos", "trail"):
+                    self._buffer(layout.vehicle_path(sysid, part), "points").add(
+                        state.time_s, 1, positions=xy)
+                self._buffer(layout.vehicle_path(sysid, "vel"), "arrows").add(
+                    state.time_s, 1, origins=xy, vectors=_ned_to_xy(state.velocity_ned_m_s))
+        for sysid, sp in setpoints.items():
+            if sp.position_ned_m is not None:
+                self._buffer(layout.vehicle_path(sysid, "setpoint"), "points").add(
+                    t, 1, positions=_ned_to_xy(sp.position_ned_m))
+        if self._sysids:
+            ages = [snapshot[s].age_s if s in snapshot else np.nan for s in self._sysids]
+            self._buffer(layout.LINK_AGE, "scalars").add(t, len(ages), scalars=ages)
+        edges = [positions[a] + positions[b] for a, b in self._edges if a in positions and b in positions]
+        if edges:
+            self._buffer(f"{layout.FORMATION}/edges", "strips").add(
+                t, len(edges), strips=[v for e in edges for v in e])
+        if targets_xy_m:
+            ids = sorted(targets_xy_m)
+            flat = [float(v) for s in ids for v in np.asarray(targets_xy_m[s], dtype=np.float64).reshape(2)]
+            self._buffer(f"{layout.FORMATION}/targets", "points").add(
+                t, len(ids), positions=flat, class_ids=ids)
+        self._add_signals(t, signals)
+        self._flush_some()
+
+    def _flush_some(self) -> None:
+        count = len(self._flush_order)
+        for _ in range(-(-count // self.flush_every_ticks)):
+            path = self._flush_order[self._flush_cursor % count]
+            self._buffers[path].send(self.rec, path)
+            self._flush_cursor += 1
+
+    def _add_signals(self, t: float, signals: Mapping[str, float]) -> None:
+        values = dict(signals)
+        if "theta_rad" in values:
+            values["theta_deg"] = float(np.degrees(values.pop("theta_rad")))
+        for path, names in layout.SERIES.items():
+            if any(n in values for n in names):
+                row = [float(values.pop(n, np.nan)) for n in names]
+                self._buffer(path, "scalars").add(t, len(row), scalars=row)
+        losses = {int(n.split("/", 1)[1]): float(values.pop(n))
+                  for n in list(values) if n.startswith("link_loss/")}
+        if losses and self._sysids:
+            row = [losses.get(s, np.nan) for s in self._sysids]
+            self._buffer(layout.LINK_LOSS, "scalars").add(t, len(row), scalars=row)
+        for name, value in values.items():
+            self._buffer(f"metrics/other/{name}", "scalars").add(t, 1, scalars=[float(value)])
+
+    def _vehicle_changes(self, t: float, sysid: int, state: VehicleState) -> None:
+        now = (state.mode.value, state.armed, state.link_ok)
+        before = self._last_mode.get(sysid)
+        if before == now:
+            return
+        self._last_mode[sysid] = now
+        if before is None or before[0] != now[0]:
+            self.on_event(t, sysid, f"mode {state.mode.value}")
+        if before is None or before[1] != now[1]:
+            self.on_event(t, sysid, "armed" if state.armed else "disarmed")
+        if before is not None and before[2] != now[2]:
+            self.on_event(t, sysid, "link restored" if state.link_ok else "link lost",
+                          level="INFO" if state.link_ok else "WARN")
+
+    def on_event(self, time_s: float, sysid: int | None, text: str, *, level: str = "INFO") -> None:
+        who = "fleet" if sysid is None else f"uav{sysid}"
+        self._buffer(layout.EVENTS, "text").add(float(time_s), 1, text=[f"{who}: {text}"], level=[level])
+
+    # ------------------------------------------------------------------ lifecycle
+    def flush(self) -> None:
+        """Send every buffered row now (on_tick sends each buffer about every `flush_every_ticks`)."""
+        for path, buf in self._buffers.items():
+            buf.send(self.rec, path)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self.flush()
+        self.rec.flush()
+        self.rec.disconnect()

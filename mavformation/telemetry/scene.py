@@ -1,0 +1,176 @@
+"""Static parts of a recording: the world, the plan and the offline shape profile.
+
+Shared by the live sink and the tlog replay. Inputs are duck-typed on the core types' attribute names
+(`World.bounds`/`.obstacles`, `Circle.center_xy_m`/`.radius_m`, `Polygon.vertices_xy_m`,
+`PlanResult.path_xy_m`/`.trees`, `TreeTrace.edges_xy_m()`), so telemetry never constrains how the
+core builds them. Everything is in the core frame (x east, y north).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import rerun as rr
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import ConvexHull
+
+from mavformation.tape import PathTape
+from mavformation.telemetry import layout
+
+FloatArray = NDArray[np.float64]
+_CIRCLE_SAMPLES = 24
+
+
+def _xy(value: ArrayLike) -> FloatArray:
+    return np.asarray(value, dtype=np.float64).reshape(-1, 2)
+
+
+def closed(vertices: ArrayLike) -> FloatArray:
+    """A polygon outline as a closed strip (first vertex repeated)."""
+    v = _xy(vertices)
+    return np.vstack([v, v[:1]])
+
+
+def bounds_tuple(world: Any) -> tuple[float, float, float, float]:
+    b = world.bounds
+    return float(b.xmin), float(b.xmax), float(b.ymin), float(b.ymax)
+
+
+def inflated_outline(vertices: ArrayLike, radius_m: float) -> FloatArray:
+    """Outline of a polygon grown by `radius_m`, for display only.
+
+    The convex hull of the vertex disks is exact for convex polygons (rectangles, the scenario walls)
+    and a slight over-approximation for concave ones, which is acceptable for a faint overlay.
+    """
+    v = _xy(vertices)
+    angles = np.linspace(0.0, 2.0 * np.pi, _CIRCLE_SAMPLES, endpoint=False)
+    ring = radius_m * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    cloud = (v[:, None, :] + ring[None, :, :]).reshape(-1, 2)
+    hull = ConvexHull(cloud)
+    return closed(cloud[hull.vertices])
+
+
+def split_obstacles(world: Any) -> tuple[list[tuple[FloatArray, float]], list[FloatArray]]:
+    """(circles as (centre, radius), polygons as (M, 2) vertex arrays)."""
+    circles: list[tuple[FloatArray, float]] = []
+    polygons: list[FloatArray] = []
+    for obstacle in world.obstacles:
+        if hasattr(obstacle, "radius_m"):
+            circles.append((np.asarray(obstacle.center_xy_m, dtype=np.float64), float(obstacle.radius_m)))
+        else:
+            polygons.append(_xy(obstacle.vertices_xy_m))
+    return circles, polygons
+
+
+def log_world(rec: rr.RecordingStream, world: Any, start_xy_m: ArrayLike, goal_xy_m: ArrayLike,
+              inflation_m: float = 0.0) -> None:
+    """Bounds, obstacles (and their inflated outlines), start and goal — all static."""
+    rec.log(layout.WORLD, rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
+    xmin, xmax, ymin, ymax = bounds_tuple(world)
+    box = np.array([[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax]])
+    rec.log("world/bounds", rr.LineStrips2D([closed(box)], radii=0.15, class_ids=layout.BOUNDS_CLASS,
+                                            show_labels=False), static=True)
+    circles, polygons = split_obstacles(world)
+    # Ellipses2D labels ignore the parent flip (RERUN.md §7.5): no labels on them
+    if circles:
+        centers = np.array([c for c, _ in circles])
+        radii = np.array([r for _, r in circles])
+        rec.log(f"{layout.OBSTACLES}/circles",
+                rr.Ellipses2D(centers=centers, half_sizes=np.c_[radii, radii], line_radii=0.2,
+                              class_ids=layout.OBSTACLE_CLASS, show_labels=False), static=True)
+        if inflation_m > 0.0:
+            grown = radii + inflation_m
+            rec.log(f"{layout.OBSTACLES_INFLATED}/circles",
+                    rr.Ellipses2D(centers=centers, half_sizes=np.c_[grown, grown], line_radii=0.08,
+                                  class_ids=layout.INFLATED_CLASS, show_labels=False), static=True)
+    if polygons:
+        rec.log(f"{layout.OBSTACLES}/polygons",
+                rr.LineStrips2D([closed(p) for p in polygons], radii=0.2, class_ids=layout.OBSTACLE_CLASS,
+                                show_labels=False), static=True)
+        if inflation_m > 0.0:
+            rec.log(f"{layout.OBSTACLES_INFLATED}/polygons",
+                    rr.LineStrips2D([inflated_outline(p, inflation_m) for p in polygons], radii=0.08,
+                                    class_ids=layout.INFLATED_CLASS, show_labels=False), static=True)
+    rec.log("world/start_goal", rr.Points2D(np.vstack([_xy(start_xy_m), _xy(goal_xy_m)]), radii=0.8,
+                                            labels=["start", "goal"], colors=[(90, 220, 90), (250, 210, 60)],
+                                            show_labels=True), static=True)
+
+
+def log_plan(rec: rr.RecordingStream, plan: Any, tape: PathTape | None, *,
+             pruned_xy_m: ArrayLike | None = None,
+             footprint_xy_m: Sequence[ArrayLike] | None = None) -> None:
+    """Both RRT trees (if traced), raw / pruned / smoothed paths and the footprint envelope.
+
+    Logged temporal-less but not static, so a re-plan replaces them (a Clear first removes a tree
+    the new plan does not have).
+    """
+    rec.log(layout.PLAN, rr.Clear(recursive=True), static=True)
+    trees = tuple(getattr(plan, "trees", ()) or ())
+    for name, cls, tree in zip(("tree_start", "tree_goal"),
+                               (layout.TREE_START_CLASS, layout.TREE_GOAL_CLASS), trees, strict=False):
+        edges = np.asarray(tree.edges_xy_m(), dtype=np.float64)
+        if edges.size:
+            rec.log(f"{layout.PLAN}/{name}", rr.LineStrips2D(list(edges), radii=0.05, class_ids=cls,
+                                                             show_labels=False), static=True)
+    raw = _xy(getattr(plan, "path_xy_m", np.empty((0, 2))))
+    if raw.shape[0] >= 2:
+        rec.log(f"{layout.PLAN}/raw", rr.LineStrips2D([raw], radii=0.1, colors=[(255, 140, 60)],
+                                                      show_labels=False), static=True)
+    if pruned_xy_m is not None and _xy(pruned_xy_m).shape[0] >= 2:
+        rec.log(f"{layout.PLAN}/pruned", rr.LineStrips2D([_xy(pruned_xy_m)], radii=0.1,
+                                                         colors=[(200, 200, 255)], show_labels=False),
+                static=True)
+    if tape is not None:
+        rec.log(f"{layout.PLAN}/tape", rr.LineStrips2D([tape.xy_m], radii=0.15, class_ids=layout.PLAN_CLASS,
+                                                       show_labels=False), static=True)
+    if footprint_xy_m:
+        rec.log(f"{layout.PLAN}/footprint",
+                rr.LineStrips2D([closed(p) for p in footprint_xy_m], radii=0.04,
+                                class_ids=layout.FOOTPRINT_CLASS, show_labels=False), static=True)
+
+
+def log_maneuver(rec: rr.RecordingStream, maneuver: Any) -> None:
+    """The offline shape profile s⊥(σ), s∥(σ), θ(σ) on the `station` timeline (σ in cm)."""
+    sigma = np.asarray(maneuver.sigma_m, dtype=np.float64)
+    stations = rr.TimeColumn(layout.STATION, sequence=np.round(sigma / layout.STATION_M).astype(np.int64))
+    names = [n for n in ("s_perp", "s_par") if getattr(maneuver, n, None) is not None]
+    if names:
+        values = np.stack([np.asarray(getattr(maneuver, n), dtype=np.float64) for n in names], axis=1)
+        rec.log("profile/scale", rr.SeriesLines(names=names), static=True)
+        columns = rr.Scalars.columns(scalars=values.ravel()).partition([len(names)] * len(sigma))
+        rec.send_columns("profile/scale", indexes=[stations], columns=columns)
+    theta = getattr(maneuver, "theta_rad", None)
+    if theta is not None:
+        rec.log("profile/rotation_deg", rr.SeriesLines(names=["theta_deg"]), static=True)
+        rec.send_columns("profile/rotation_deg", indexes=[stations],
+                         columns=rr.Scalars.columns(scalars=np.degrees(np.asarray(theta, dtype=np.float64))))
+
+
+def log_series_styles(rec: rr.RecordingStream) -> None:
+    for path, names in layout.SERIES.items():
+        rec.log(path, rr.SeriesLines(names=list(names), colors=list(layout.SERIES_COLORS[path]),
+                                     widths=[2.0] * len(names)), static=True)
+
+
+def log_vehicle_styles(rec: rr.RecordingStream, sysids: Sequence[int], leaders: Sequence[int]) -> None:
+    """Annotation context, static point styles and link-series names for the known vehicles."""
+    rec.log("/", layout.annotation_context(sysids, leaders), static=True)
+    for s in sysids:
+        lead = s in leaders
+        rec.log(layout.vehicle_path(s, "pos"), rr.Points2D.from_fields(
+            radii=0.55 if lead else 0.4, class_ids=s, show_labels=True, draw_order=30.0), static=True)
+        rec.log(layout.vehicle_path(s, "trail"), rr.Points2D.from_fields(
+            radii=0.08, class_ids=s, show_labels=False, draw_order=20.0), static=True)
+        rec.log(layout.vehicle_path(s, "setpoint"), rr.Points2D.from_fields(
+            radii=0.2, class_ids=s, show_labels=False, draw_order=25.0), static=True)
+        rec.log(layout.vehicle_path(s, "vel"), rr.Arrows2D.from_fields(
+            radii=0.06, class_ids=s, show_labels=False), static=True)
+    colors = [layout.vehicle_color(s) for s in sysids]
+    for path, what in ((layout.LINK_AGE, "age"), (layout.LINK_LOSS, "loss")):
+        rec.log(path, rr.SeriesLines(names=[f"{what} uav{s}" for s in sysids], colors=colors), static=True)
+    rec.log(f"{layout.FORMATION}/edges", rr.LineStrips2D.from_fields(
+        radii=0.05, colors=[(200, 200, 200, 150)], show_labels=False), static=True)
+    rec.log(f"{layout.FORMATION}/targets", rr.Points2D.from_fields(
+        radii=0.25, show_labels=False, draw_order=26.0), static=True)
