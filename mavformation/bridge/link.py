@@ -1,0 +1,529 @@
+"""One vehicle's MAVLink link: discovery, state tracking, heartbeat watchdog, commands with ACK futures.
+
+A `VehicleLink` owns a transport (`transport.py`), a codec (`codec.py`) and a flavour (`flavour.py`).
+It sends a GCS HEARTBEAT at 1 Hz, adopts the first HEARTBEAT from compid 1 as its vehicle, and folds
+that vehicle's telemetry into the latest-value fields behind `state()`. Awaitable operations (commands,
+mode changes, params) wait on message predicates registered in `_waiters`; the synchronous
+`send_setpoint` never awaits, so it is safe inside a control step.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from mavformation.bridge.clock import VehicleClock
+from mavformation.bridge.codec import AUTOPILOT_COMPID, GCS_COMPID, GCS_SYSID, Codec, Message, param_name
+from mavformation.bridge.endpoints import Endpoint
+from mavformation.bridge.errors import CommandFailedError
+from mavformation.bridge.flavour import Flavour, select_flavour
+from mavformation.bridge.telemetry import VehicleTelemetry
+from mavformation.bridge.transport import Address, TcpTransport, UdpTransport, open_transport
+from mavformation.errors import LinkError
+from mavformation.state import FlightMode, Setpoint, VehicleState
+
+logger = logging.getLogger(__name__)
+
+Direction = Literal["in", "out"]
+Tap = Callable[[int, Direction, bytes], None]
+"""Raw-frame observer: (wall-clock µs since the epoch, "in" | "out", one MAVLink frame)."""
+
+MAV_TYPE_GCS = 6
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_IN_PROGRESS = 5
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+_FORCE_MAGIC = 21196.0  # COMPONENT_ARM_DISARM param2 that forces arm/disarm
+
+
+@dataclass(frozen=True, slots=True)
+class LinkOptions:
+    """Timing and identity of a vehicle link (all times on the ground's monotonic clock)."""
+
+    gcs_sysid: int = GCS_SYSID
+    gcs_compid: int = GCS_COMPID
+    heartbeat_period_s: float = 1.0
+    stale_timeout_s: float = 3.0  # MAVSDK's disconnect threshold
+    command_timeout_s: float = 0.5  # per send; MAVSDK resends every 0.5 s
+    command_attempts: int = 4
+    in_progress_timeout_s: float = 5.0
+    confirm_timeout_s: float = 3.0  # HEARTBEAT confirmation of a mode change / arming
+    statustext_keep: int = 100
+
+    def __post_init__(self) -> None:
+        for name in ("heartbeat_period_s", "stale_timeout_s", "command_timeout_s", "confirm_timeout_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"LinkOptions.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.command_attempts < 1:
+            raise ValueError(f"LinkOptions.command_attempts must be >= 1, got {self.command_attempts}")
+
+
+@dataclass(frozen=True, slots=True)
+class ParamValue:
+    name: str
+    value: float
+    param_type: int
+
+
+@dataclass(slots=True)
+class _Waiter:
+    predicate: Callable[[Message], bool]
+    future: asyncio.Future[Message]
+
+
+@dataclass(slots=True)
+class _Heartbeat:
+    ground_s: float = -math.inf
+    autopilot: int | None = None
+    base_mode: int = 0
+    custom_mode: int = 0
+    system_status: int = 0
+    mode: FlightMode = FlightMode.UNKNOWN
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.base_mode & 128)
+
+
+class VehicleLink:
+    """MAVLink link to one vehicle (compid 1) over one endpoint."""
+
+    def __init__(
+        self,
+        endpoint: Endpoint | str,
+        *,
+        flavour: str | Flavour = "auto",
+        options: LinkOptions | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        wall_clock_us: Callable[[], int] = lambda: time.time_ns() // 1000,
+    ) -> None:
+        self.endpoint = endpoint if isinstance(endpoint, Endpoint) else Endpoint.parse(endpoint)
+        self.options = options or LinkOptions()
+        self._requested_flavour = flavour
+        self._clock = clock
+        self._wall_clock_us = wall_clock_us
+        self.codec = Codec(self.options.gcs_sysid, self.options.gcs_compid)
+        self.flavour: Flavour | None = None if flavour == "auto" else select_flavour(flavour, None)
+        self.sysid: int | None = None
+        self.telemetry = VehicleTelemetry()
+        self.vehicle_clock = VehicleClock()
+        self.statustexts: deque[tuple[int, str]] = deque(maxlen=self.options.statustext_keep)
+        self._heartbeat = _Heartbeat()
+        self._taps: list[Tap] = []
+        self._waiters: list[_Waiter] = []
+        self._command_locks: dict[int, asyncio.Lock] = {}
+        self._transport: UdpTransport | TcpTransport | None = None
+        self._tasks: list[asyncio.Task[None]] = []
+        self._opened_s = clock()
+        self._was_ok = False
+        self._other_sysids: set[int] = set()
+
+    # ------------------------------------------------------------------ lifecycle
+    async def open(self) -> None:
+        """Open the transport and start the GCS heartbeat (1 Hz) / watchdog task."""
+        if self._transport is not None:
+            raise LinkError(f"{self.endpoint.url}: link already open")
+        self._transport = await open_transport(self.endpoint, self._on_bytes)
+        self._opened_s = self._clock()
+        self._tasks.append(asyncio.create_task(self._heartbeat_loop(), name=f"gcs-heartbeat {self.name}"))
+
+    async def close(self) -> None:
+        for task in self._tasks:
+            task.cancel()
+        for task in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        self._tasks.clear()
+        for waiter in self._waiters:
+            if not waiter.future.done():
+                waiter.future.set_exception(LinkError(f"{self.name}: link closed"))
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
+
+    @property
+    def name(self) -> str:
+        who = f"sysid {self.sysid}" if self.sysid is not None else "undiscovered vehicle"
+        return f"{who} @ {self.endpoint.url}"
+
+    @property
+    def local_address(self) -> Address | None:
+        """The bound (host, port) of a UDP link (useful with port 0 in tests)."""
+        return self._transport.local if isinstance(self._transport, UdpTransport) else None
+
+    def add_tap(self, tap: Tap) -> None:
+        """Observe every raw frame in both directions (e.g. a tlog writer)."""
+        self._taps.append(tap)
+
+    # ------------------------------------------------------------------ receive path
+    def _on_bytes(self, data: bytes, source: Address | None, datagram: bool) -> None:
+        messages = self.codec.parse_datagram(data) if datagram else self.codec.parse(data)
+        now = self._clock()
+        for msg in messages:
+            if self._taps:
+                self._tap("in", bytes(msg.get_msgbuf()))
+            if not self._accept(msg):
+                continue
+            if source is not None and self._transport is not None:
+                self._transport.adopt_remote(source)
+            self._dispatch(msg, now)
+
+    def _accept(self, msg: Message) -> bool:
+        """True if `msg` comes from our vehicle's autopilot; discovers the vehicle on its first HEARTBEAT."""
+        src_system, src_component = msg.get_srcSystem(), msg.get_srcComponent()
+        if src_component != AUTOPILOT_COMPID:
+            return False
+        if self.sysid is None:
+            if msg.get_type() != "HEARTBEAT" or msg.type == MAV_TYPE_GCS or src_system == 0:
+                return False
+            self.sysid = src_system
+            if self.flavour is None:
+                self.flavour = select_flavour(self._requested_flavour, msg.autopilot)
+            logger.info("%s: discovered (autopilot %d, flavour %s)", self.name, msg.autopilot,
+                        self.flavour.name)
+        if src_system != self.sysid:
+            if src_system not in self._other_sysids:
+                self._other_sysids.add(src_system)
+                logger.warning("%s: ignoring traffic from another system %d", self.name, src_system)
+            return False
+        return True
+
+    def _dispatch(self, msg: Message, now: float) -> None:
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            if msg.type == MAV_TYPE_GCS:
+                return
+            assert self.flavour is not None  # set on discovery
+            hb = self._heartbeat
+            hb.ground_s, hb.autopilot, hb.system_status = now, msg.autopilot, msg.system_status
+            hb.base_mode, hb.custom_mode = msg.base_mode, msg.custom_mode
+            hb.mode = self.flavour.decode_mode(msg.base_mode, msg.custom_mode)
+        elif kind == "STATUSTEXT":
+            self.statustexts.append((int(msg.severity), str(msg.text).rstrip("\x00")))
+            logger.info("%s: STATUSTEXT %s", self.name, str(msg.text).rstrip("\x00"))
+        else:
+            stamp_ms = self.telemetry.update(msg, now)
+            if stamp_ms is not None:
+                self.vehicle_clock.observe(stamp_ms / 1000.0, now)
+        for waiter in list(self._waiters):
+            if not waiter.future.done() and waiter.predicate(msg):
+                waiter.future.set_result(msg)
+
+    def _tap(self, direction: Direction, frame: bytes) -> None:
+        stamp = self._wall_clock_us()
+        for tap in list(self._taps):
+            try:
+                tap(stamp, direction, frame)
+            except Exception:  # a broken sink must not take the link down; drop it once, loudly
+                logger.exception("%s: frame tap %r failed and was removed", self.name, tap)
+                self._taps.remove(tap)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def discovered(self) -> bool:
+        return self.sysid is not None
+
+    @property
+    def link_ok(self) -> bool:
+        """A HEARTBEAT from the vehicle arrived within `stale_timeout_s`."""
+        return self._clock() - self._heartbeat.ground_s < self.options.stale_timeout_s
+
+    @property
+    def armed(self) -> bool:
+        return self._heartbeat.armed
+
+    @property
+    def mode(self) -> FlightMode:
+        return self._heartbeat.mode
+
+    @property
+    def custom_mode(self) -> int:
+        return self._heartbeat.custom_mode
+
+    @property
+    def healthy(self) -> bool:
+        """Discovered, heartbeat fresh, and LOCAL_POSITION_NED arriving."""
+        age = self._clock() - self.telemetry.local_ground_s
+        return self.discovered and self.link_ok and age < self.options.stale_timeout_s
+
+    def vehicle_time_s(self) -> float | None:
+        """This vehicle's clock now (extrapolated from time_boot_ms), None before any stamped message."""
+        if not self.vehicle_clock.has_samples:
+            return None
+        return self.vehicle_clock.estimate(self._clock())
+
+    def state(self) -> VehicleState | None:
+        """The latest telemetry as a value; None until discovered. NaN position until the first LPN."""
+        if self.sysid is None:
+            return None
+        tel = self.telemetry
+        return VehicleState(
+            sysid=self.sysid,
+            time_s=tel.local_time_ms / 1000.0 if tel.local_time_ms is not None else math.nan,
+            position_ned_m=tel.position_ned_m,
+            velocity_ned_m_s=tel.velocity_ned_m_s,
+            armed=self._heartbeat.armed,
+            mode=self._heartbeat.mode,
+            landed_state=tel.landed_state,
+            link_ok=self.link_ok,
+            age_s=self._clock() - tel.local_ground_s,
+        )
+
+    # ------------------------------------------------------------------ send path
+    def _send(self, frame: bytes) -> bool:
+        if self._transport is None:
+            raise LinkError(f"{self.name}: link is not open")
+        if self._taps:
+            self._tap("out", frame)
+        return self._transport.send(frame)
+
+    async def _heartbeat_loop(self) -> None:
+        period = self.options.heartbeat_period_s
+        while True:
+            # udpin has no peer until the vehicle spoke; send() then just returns False
+            self._send(self.codec.heartbeat_gcs())
+            ok = self.link_ok
+            if ok != self._was_ok and self.discovered:
+                log = logger.info if ok else logger.warning
+                news = "up" if ok else f"STALE (no HEARTBEAT for {self.options.stale_timeout_s} s)"
+                log("%s: link %s", self.name, news)
+            self._was_ok = ok
+            await asyncio.sleep(period)
+
+    def _require_vehicle(self) -> tuple[int, Flavour]:
+        if self.sysid is None or self.flavour is None:
+            raise LinkError(f"{self.name}: no vehicle discovered yet")
+        return self.sysid, self.flavour
+
+    def send_setpoint(self, setpoint: Setpoint) -> bool:
+        """Send one SET_POSITION_TARGET_LOCAL_NED now (sync, never awaits); False if there is no peer yet."""
+        sysid, flavour = self._require_vehicle()
+        if setpoint.sysid != sysid:
+            raise ValueError(f"{self.name}: setpoint addressed to sysid {setpoint.sysid}")
+        mask = flavour.setpoint_type_mask(
+            setpoint.position_ned_m is not None,
+            setpoint.velocity_ned_m_s is not None,
+            setpoint.acceleration_ned_m_s2 is not None,
+            setpoint.yaw_rad is not None,
+        )
+        frame = self.codec.set_position_target_local_ned(
+            sysid,
+            time_boot_ms=int((self._clock() - self._opened_s) * 1000),
+            type_mask=mask,
+            position_ned_m=_as_seq(setpoint.position_ned_m),
+            velocity_ned_m_s=_as_seq(setpoint.velocity_ned_m_s),
+            acceleration_ned_m_s2=_as_seq(setpoint.acceleration_ned_m_s2),
+            yaw_rad=setpoint.yaw_rad,
+        )
+        return self._send(frame)
+
+    # ------------------------------------------------------------------ waiting
+    def _register(self, predicate: Callable[[Message], bool]) -> _Waiter:
+        waiter = _Waiter(predicate, asyncio.get_running_loop().create_future())
+        self._waiters.append(waiter)
+        return waiter
+
+    def _unregister(self, waiter: _Waiter) -> None:
+        with contextlib.suppress(ValueError):
+            self._waiters.remove(waiter)
+        if not waiter.future.done():
+            waiter.future.cancel()
+
+    async def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        """Wait until `predicate()` (checked after every message from the vehicle) holds; False on timeout."""
+        if predicate():
+            return True
+        waiter = self._register(lambda _msg: predicate())
+        try:
+            await asyncio.wait_for(asyncio.shield(waiter.future), timeout_s)
+            return True
+        except TimeoutError:
+            return False
+        finally:
+            self._unregister(waiter)
+
+    async def wait_discovered(self, timeout_s: float) -> int:
+        """The vehicle's sysid once its first HEARTBEAT arrived; LinkError naming the endpoint on timeout."""
+        if not await self.wait_for(lambda: self.sysid is not None, timeout_s):
+            raise LinkError(
+                f"{self.endpoint.url}: no HEARTBEAT from an autopilot (compid 1) within {timeout_s} s"
+            )
+        assert self.sysid is not None
+        return self.sysid
+
+    # ------------------------------------------------------------------ commands
+    async def command_long(
+        self, command: int, params: Sequence[float], *, attempts: int | None = None
+    ) -> Message:
+        """Send COMMAND_LONG until a COMMAND_ACK arrives; the ACK if ACCEPTED, else CommandFailedError.
+
+        Resent every `command_timeout_s` (confirmation counting up) up to `command_attempts` times; an
+        IN_PROGRESS ACK stops the resends and waits up to `in_progress_timeout_s` for the final one.
+        """
+        sysid, _ = self._require_vehicle()
+        return await self._command(
+            command, lambda n: self.codec.command_long(sysid, command, params, confirmation=n), attempts
+        )
+
+    async def command_int(self, command: int, params: Sequence[float], *, frame: int = 6) -> Message:
+        """COMMAND_INT (default frame GLOBAL_RELATIVE_ALT_INT); params 5/6 are lat/lon in 1e7 degrees."""
+        sysid, _ = self._require_vehicle()
+        return await self._command(
+            command, lambda _n: self.codec.command_int(sysid, command, params, frame=frame), None
+        )
+
+    async def _command(self, command: int, build: Callable[[int], bytes], attempts: int | None) -> Message:
+        sysid, _ = self._require_vehicle()
+        opts = self.options
+        tries = attempts or opts.command_attempts
+        in_progress = False
+
+        def is_final_ack(msg: Message) -> bool:
+            nonlocal in_progress
+            if msg.get_type() != "COMMAND_ACK" or msg.command != command:
+                return False
+            if getattr(msg, "target_system", 0) not in (0, opts.gcs_sysid):
+                return False  # another ground station's ACK
+            if msg.result == MAV_RESULT_IN_PROGRESS:
+                in_progress = True
+                return False
+            return True
+
+        lock = self._command_locks.setdefault(command, asyncio.Lock())
+        async with lock:  # one outstanding command per id, so ACKs are unambiguous
+            waiter = self._register(is_final_ack)
+            try:
+                for attempt in range(tries):
+                    self._send(build(attempt))
+                    done, _ = await asyncio.wait({waiter.future}, timeout=opts.command_timeout_s)
+                    if done or in_progress:
+                        break
+                if in_progress and not waiter.future.done():
+                    await asyncio.wait({waiter.future}, timeout=opts.in_progress_timeout_s)
+                if not waiter.future.done():
+                    waited = tries * opts.command_timeout_s
+                    detail = (
+                        "stuck IN_PROGRESS" if in_progress
+                        else f"no COMMAND_ACK after {tries} sends in {waited:.1f} s"
+                    )
+                    raise CommandFailedError(command, sysid, None, detail)
+                ack = waiter.future.result()
+            finally:
+                self._unregister(waiter)
+        if ack.result != MAV_RESULT_ACCEPTED:
+            raise CommandFailedError(command, sysid, int(ack.result))
+        return ack
+
+    async def _confirm(self, what: str, command: int, predicate: Callable[[], bool]) -> None:
+        sysid, _ = self._require_vehicle()
+        if not await self.wait_for(predicate, self.options.confirm_timeout_s):
+            raise CommandFailedError(
+                command, sysid, MAV_RESULT_ACCEPTED,
+                f"acknowledged, but HEARTBEAT shows {self.mode.name} "
+                f"{'armed' if self.armed else 'disarmed'} "
+                f"instead of {what} after {self.options.confirm_timeout_s} s",
+            )
+
+    async def set_mode(self, mode: FlightMode) -> None:
+        """DO_SET_MODE with the flavour's numbers, confirmed by a HEARTBEAT reporting `mode`."""
+        _, flavour = self._require_vehicle()
+        if self.mode is mode:
+            return
+        await self.command_long(MAV_CMD_DO_SET_MODE, [*flavour.set_mode_params(mode, self.armed), 0, 0, 0, 0])
+        await self._confirm(mode.name, MAV_CMD_DO_SET_MODE, lambda: self.mode is mode)
+
+    async def arm(self, *, force: bool = False) -> None:
+        if self.armed:
+            return
+        magic = _FORCE_MAGIC if force else 0.0
+        await self.command_long(MAV_CMD_COMPONENT_ARM_DISARM, [1, magic, 0, 0, 0, 0, 0])
+        await self._confirm("armed", MAV_CMD_COMPONENT_ARM_DISARM, lambda: self.armed)
+
+    async def disarm(self, *, force: bool = False) -> None:
+        if not self.armed:
+            return
+        magic = _FORCE_MAGIC if force else 0.0
+        await self.command_long(MAV_CMD_COMPONENT_ARM_DISARM, [0, magic, 0, 0, 0, 0, 0])
+        await self._confirm("disarmed", MAV_CMD_COMPONENT_ARM_DISARM, lambda: not self.armed)
+
+    async def takeoff(self, altitude_m: float) -> None:
+        """Arm and take off to `altitude_m` above home the flavour's way (does not wait for the climb)."""
+        _, flavour = self._require_vehicle()
+        plan = flavour.takeoff_plan(altitude_m)
+        for spec in plan.params:
+            await self.set_param(spec.name, spec.value, spec.param_type)
+        if plan.mode_before_arm is not None:
+            await self.set_mode(plan.mode_before_arm)
+        await self.arm()
+        await self.command_long(MAV_CMD_NAV_TAKEOFF, plan.command_params)
+
+    async def land(self) -> None:
+        """MAV_CMD_NAV_LAND here (NaN = current position), confirmed by HEARTBEAT LAND (or disarmed)."""
+        nan = math.nan
+        await self.command_long(MAV_CMD_NAV_LAND, [0, 0, 0, nan, nan, nan, nan])
+        await self._confirm("LAND", MAV_CMD_NAV_LAND, lambda: self.mode is FlightMode.LAND or not self.armed)
+
+    async def hold(self) -> None:
+        await self.set_mode(FlightMode.HOLD)
+
+    async def set_message_interval(self, message_id: int, rate_hz: float) -> None:
+        """SET_MESSAGE_INTERVAL for this link (rate <= 0 disables the stream)."""
+        interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
+        await self.command_long(MAV_CMD_SET_MESSAGE_INTERVAL, [message_id, interval_us, 0, 0, 0, 0, 0])
+
+    async def request_message(self, message_id: int) -> None:
+        await self.command_long(MAV_CMD_REQUEST_MESSAGE, [message_id, 0, 0, 0, 0, 0, 0])
+
+    # ------------------------------------------------------------------ params
+    async def _param_exchange(self, name: str, build: Callable[[], bytes], accept: Callable[[Message], bool],
+                              what: str) -> Message:
+        sysid, _ = self._require_vehicle()
+        waiter = self._register(
+            lambda m: m.get_type() == "PARAM_VALUE" and param_name(m) == name and accept(m)
+        )
+        try:
+            for _attempt in range(self.options.command_attempts):
+                self._send(build())
+                done, _ = await asyncio.wait({waiter.future}, timeout=self.options.command_timeout_s)
+                if done:
+                    return waiter.future.result()
+        finally:
+            self._unregister(waiter)
+        raise CommandFailedError(None, sysid, None, f"{what} {name}: no PARAM_VALUE after "
+                                 f"{self.options.command_attempts} tries")
+
+    async def get_param(self, name: str) -> ParamValue:
+        sysid, flavour = self._require_vehicle()
+        msg = await self._param_exchange(name, lambda: self.codec.param_request_read(sysid, name),
+                                         lambda _m: True, "PARAM_REQUEST_READ")
+        return ParamValue(name, flavour.decode_param(msg.param_value, msg.param_type), int(msg.param_type))
+
+    async def set_param(self, name: str, value: float, param_type: int | None = None) -> ParamValue:
+        """PARAM_SET, confirmed by the echoed PARAM_VALUE; the type is read first if not given."""
+        sysid, flavour = self._require_vehicle()
+        kind = param_type if param_type is not None else (await self.get_param(name)).param_type
+        wire = flavour.encode_param(value, kind)
+        want = np.float32(wire).tobytes()
+        msg = await self._param_exchange(
+            name, lambda: self.codec.param_set(sysid, name, wire, kind),
+            lambda m: np.float32(m.param_value).tobytes() == want, "PARAM_SET",
+        )
+        return ParamValue(name, flavour.decode_param(msg.param_value, msg.param_type), int(msg.param_type))
+
+
+def _as_seq(value: np.ndarray | None) -> Sequence[float] | None:
+    return None if value is None else [float(v) for v in value]
+

@@ -1,0 +1,93 @@
+"""Latest-value store of one vehicle's telemetry messages (everything but HEARTBEAT and STATUSTEXT).
+
+LOCAL_POSITION_NED gives position/velocity and, with its time_boot_ms, the vehicle clock sample the
+state carries; EXTENDED_SYS_STATE the landed state; GLOBAL_POSITION_INT and HOME_POSITION are kept for
+geodetic work (frames.py converts).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mavformation.bridge.codec import Message
+from mavformation.state import FloatArray, LandedState, vec3
+
+_NAN3 = vec3([math.nan] * 3, "nan3")
+
+
+@dataclass(frozen=True, slots=True)
+class GlobalPosition:
+    """GLOBAL_POSITION_INT in SI units: degrees, metres AMSL / above home, NED m/s."""
+
+    time_boot_ms: int
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+    relative_alt_m: float
+    velocity_ned_m_s: FloatArray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "velocity_ned_m_s", vec3(self.velocity_ned_m_s, "velocity_ned_m_s"))
+
+
+@dataclass(frozen=True, slots=True)
+class HomePosition:
+    """HOME_POSITION: geodetic home (deg, deg, m AMSL) and its LOCAL_NED position."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+    position_ned_m: FloatArray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position_ned_m", vec3(self.position_ned_m, "position_ned_m"))
+
+
+@dataclass(slots=True)
+class VehicleTelemetry:
+    """Mutable latest values; `update` returns the message's time_boot_ms if it is a clock sample."""
+
+    position_ned_m: FloatArray = field(default_factory=lambda: _NAN3)
+    velocity_ned_m_s: FloatArray = field(default_factory=lambda: _NAN3)
+    local_time_ms: int | None = None
+    local_ground_s: float = -math.inf  # ground time the latest LOCAL_POSITION_NED arrived
+    local_count: int = 0
+    landed_state: LandedState = LandedState.UNKNOWN
+    global_position: GlobalPosition | None = None
+    home: HomePosition | None = None
+
+    def update(self, msg: Message, ground_s: float) -> int | None:
+        kind = msg.get_type()
+        if kind == "LOCAL_POSITION_NED":
+            self.position_ned_m = vec3((msg.x, msg.y, msg.z), "LOCAL_POSITION_NED")
+            self.velocity_ned_m_s = vec3((msg.vx, msg.vy, msg.vz), "LOCAL_POSITION_NED")
+            self.local_time_ms = int(msg.time_boot_ms)
+            self.local_ground_s = ground_s
+            self.local_count += 1
+            return self.local_time_ms
+        if kind == "EXTENDED_SYS_STATE":
+            try:
+                self.landed_state = LandedState(int(msg.landed_state))
+            except ValueError:
+                self.landed_state = LandedState.UNKNOWN
+            return None
+        if kind == "GLOBAL_POSITION_INT":
+            self.global_position = GlobalPosition(
+                time_boot_ms=int(msg.time_boot_ms),
+                lat_deg=msg.lat / 1e7,
+                lon_deg=msg.lon / 1e7,
+                alt_amsl_m=msg.alt / 1000.0,
+                relative_alt_m=msg.relative_alt / 1000.0,
+                velocity_ned_m_s=np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64) / 100.0,
+            )
+            return int(msg.time_boot_ms)
+        if kind == "HOME_POSITION":
+            self.home = HomePosition(msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0,
+                                     vec3((msg.x, msg.y, msg.z), "HOME_POSITION"))
+            return None
+        if kind == "SYSTEM_TIME":
+            return int(msg.time_boot_ms)
+        return None
