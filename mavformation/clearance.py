@@ -1,0 +1,266 @@
+"""Fast clearance kernels for the planner's hot loop: a conservative distance grid and scalar exact tests.
+
+numpy pays ~1 µs of overhead per call on 2-vectors, and the RRT asks hundreds of scalar questions per
+plan. So the hot path here is plain Python float math:
+
+* `DistanceGrid` stores, at the nodes of a regular grid, the exact distance to the raw obstacle union,
+  capped at `cap_m` (a node farther than cap from every obstacle stores cap). Because the distance is
+  1-Lipschitz, for any point p and any node n:  d(n) - |p - n| <= d(p) <= d(n) + |p - n|  (the upper
+  bound only where d(n) < cap). Both bounds are exact inequalities, so the grid never makes a wrong
+  decision; it only says "cannot tell" in a thin band around the inflated boundary.
+* `ScalarObstacles` holds the obstacles as float tuples and answers the exact questions the grid cannot
+  (point distance, segment-vs-inflated-obstacle), culled by bounding boxes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mavformation.geometry import BBox, Circle, Obstacle, Polygon
+
+FloatArray = NDArray[np.float64]
+Edge = tuple[float, float, float, float]
+
+
+# The scalar kernels take unpacked floats on purpose: tuple packing costs more than the math.
+def _point_segment_distance(px: float, py: float, ax: float, ay: float, bx: float, by: float  # noqa: PLR0917
+                            ) -> float:
+    dx, dy = bx - ax, by - ay
+    wx, wy = px - ax, py - ay
+    denom = dx * dx + dy * dy
+    t = 0.0 if denom <= 0.0 else (wx * dx + wy * dy) / denom
+    if t <= 0.0:
+        return math.hypot(wx, wy)
+    if t >= 1.0:
+        return math.hypot(px - bx, py - by)
+    return math.hypot(wx - t * dx, wy - t * dy)
+
+
+def _orient(ox: float, oy: float, ax: float, ay: float, bx: float, by: float) -> float:  # noqa: PLR0917
+    return (ax - ox) * (by - oy) - (ay - oy) * (bx - ox)
+
+
+def _segments_within(ax: float, ay: float, bx: float, by: float, e: Edge, rho: float  # noqa: PLR0917
+                     ) -> bool:
+    """True if segment [a, b] comes closer than rho to edge e (or crosses it)."""
+    cx, cy, dx, dy = e
+    o1 = _orient(ax, ay, bx, by, cx, cy)
+    o2 = _orient(ax, ay, bx, by, dx, dy)
+    o3 = _orient(cx, cy, dx, dy, ax, ay)
+    o4 = _orient(cx, cy, dx, dy, bx, by)
+    if ((o1 > 0.0 and o2 < 0.0) or (o1 < 0.0 and o2 > 0.0)) and (
+            (o3 > 0.0 and o4 < 0.0) or (o3 < 0.0 and o4 > 0.0)):
+        return True
+    return (_point_segment_distance(ax, ay, cx, cy, dx, dy) < rho
+            or _point_segment_distance(bx, by, cx, cy, dx, dy) < rho
+            or _point_segment_distance(cx, cy, ax, ay, bx, by) < rho
+            or _point_segment_distance(dx, dy, ax, ay, bx, by) < rho)
+
+
+def _ring_contains(px: float, py: float, edges: Sequence[Edge]) -> bool:
+    inside = False
+    for ax, ay, bx, by in edges:
+        if (ay > py) != (by > py) and px < ax + (py - ay) * (bx - ax) / (by - ay):
+            inside = not inside
+    return inside
+
+
+class ScalarObstacles:
+    """The obstacles as plain float tuples, for exact scalar queries without numpy overhead.
+
+    A coarse bucket index (cells of `bucket_m` over `extent`) lists, per cell, every obstacle within
+    `reach_m` of the cell, so a query of radius <= reach_m only visits a handful of obstacles.
+    """
+
+    __slots__ = ("bboxes", "bucket_m", "buckets", "circles", "edges", "kinds", "nbx", "nby", "origin",
+                 "reach_m")
+
+    def __init__(self, obstacles: Sequence[Obstacle], extent: BBox, reach_m: float,
+                 bucket_m: float = 4.0) -> None:
+        self.bboxes: list[BBox] = [o.bbox for o in obstacles]
+        self.reach_m = float(reach_m)
+        self.bucket_m = float(bucket_m)
+        self.origin = (float(extent[0]), float(extent[1]))
+        self.nbx = max(1, math.ceil((extent[2] - extent[0]) / bucket_m))
+        self.nby = max(1, math.ceil((extent[3] - extent[1]) / bucket_m))
+        self.buckets: list[list[int]] = [[] for _ in range(self.nbx * self.nby)]
+        for k, (x0, y0, x1, y1) in enumerate(self.bboxes):
+            i0, j0 = self._cell(x0 - reach_m, y0 - reach_m)
+            i1, j1 = self._cell(x1 + reach_m, y1 + reach_m)
+            for j in range(j0, j1 + 1):
+                for i in range(i0, i1 + 1):
+                    self.buckets[j * self.nbx + i].append(k)
+        self.kinds: list[bool] = [isinstance(o, Circle) for o in obstacles]  # True = circle
+        self.circles: list[tuple[float, float, float]] = []
+        self.edges: list[list[Edge]] = []
+        for o in obstacles:
+            if isinstance(o, Circle):
+                self.circles.append((float(o.center_xy_m[0]), float(o.center_xy_m[1]), o.radius_m))
+                self.edges.append([])
+            else:
+                assert isinstance(o, Polygon)
+                a, b = o.edges
+                self.circles.append((0.0, 0.0, 0.0))
+                self.edges.append([(float(p[0]), float(p[1]), float(q[0]), float(q[1]))
+                                   for p, q in zip(a, b, strict=True)])
+
+    def _cell(self, x: float, y: float) -> tuple[int, int]:
+        i = int((x - self.origin[0]) / self.bucket_m)
+        j = int((y - self.origin[1]) / self.bucket_m)
+        return (0 if i < 0 else min(i, self.nbx - 1)), (0 if j < 0 else min(j, self.nby - 1))
+
+    def candidates(self, x: float, y: float, radius_m: float) -> Sequence[int]:
+        """Indices of every obstacle that may lie within radius_m of (x, y) (a superset)."""
+        if radius_m > self.reach_m or not (self.origin[0] <= x and self.origin[1] <= y):
+            return range(len(self.bboxes))
+        i = int((x - self.origin[0]) / self.bucket_m)
+        j = int((y - self.origin[1]) / self.bucket_m)
+        if i >= self.nbx or j >= self.nby:
+            return range(len(self.bboxes))
+        return self.buckets[j * self.nbx + i]
+
+    def distance_to(self, index: int, x: float, y: float) -> tuple[float, float, float]:
+        """Exact distance from (x, y) to obstacle `index` (0 inside) and the nearest boundary point."""
+        if self.kinds[index]:
+            cx, cy, r = self.circles[index]
+            vx, vy = x - cx, y - cy
+            n = math.hypot(vx, vy)
+            if n == 0.0:
+                return 0.0, cx + r, cy
+            return max(0.0, n - r), cx + r * vx / n, cy + r * vy / n
+        best, bx_, by_ = math.inf, x, y
+        for ax, ay, ex, ey in self.edges[index]:
+            dx, dy = ex - ax, ey - ay
+            denom = dx * dx + dy * dy
+            t = min(1.0, max(0.0, ((x - ax) * dx + (y - ay) * dy) / denom))
+            qx, qy = ax + t * dx, ay + t * dy
+            d = math.hypot(x - qx, y - qy)
+            if d < best:
+                best, bx_, by_ = d, qx, qy
+        if _ring_contains(x, y, self.edges[index]):
+            best = 0.0
+        return best, bx_, by_
+
+    def distance(self, x: float, y: float, upper: float = math.inf) -> float:
+        """Exact distance to the obstacle union (0 inside), given any upper bound on it (for culling).
+
+        Returns min(distance, upper) when nothing is closer than `upper`.
+        """
+        best = upper
+        bboxes = self.bboxes
+        for i in self.candidates(x, y, upper):
+            x0, y0, x1, y1 = bboxes[i]
+            gx = x0 - x if x < x0 else (x - x1 if x > x1 else 0.0)
+            gy = y0 - y if y < y0 else (y - y1 if y > y1 else 0.0)
+            if gx >= best or gy >= best or gx * gx + gy * gy >= best * best:
+                continue
+            d = self.distance_to(i, x, y)[0]
+            if d < best:
+                best = d
+                if best == 0.0:
+                    break
+        return best
+
+    def near(self, x: float, y: float, max_m: float) -> list[tuple[int, float, float, float]]:
+        """(index, distance, nearest x, nearest y) of every obstacle closer than max_m to (x, y)."""
+        out = []
+        bboxes = self.bboxes
+        for i in self.candidates(x, y, max_m):
+            x0, y0, x1, y1 = bboxes[i]
+            gx = x0 - x if x < x0 else (x - x1 if x > x1 else 0.0)
+            gy = y0 - y if y < y0 else (y - y1 if y > y1 else 0.0)
+            if gx * gx + gy * gy >= max_m * max_m:
+                continue
+            d, qx, qy = self.distance_to(i, x, y)
+            if d < max_m:
+                out.append((i, d, qx, qy))
+        return out
+
+    def segment_clear(self, ax: float, ay: float, bx: float, by: float, rho: float) -> bool:
+        """Exact: every point of segment [a, b] is at distance >= rho from every obstacle."""
+        sx0, sx1 = (ax, bx) if ax <= bx else (bx, ax)
+        sy0, sy1 = (ay, by) if ay <= by else (by, ay)
+        # the bucket of a covers every obstacle within reach of a; beyond that, scan them all
+        bboxes = self.bboxes
+        near = self.candidates(ax, ay, math.hypot(bx - ax, by - ay) + rho)
+        for i in near:
+            x0, y0, x1, y1 = bboxes[i]
+            if x0 - rho >= sx1 or x1 + rho <= sx0 or y0 - rho >= sy1 or y1 + rho <= sy0:
+                continue
+            if self.kinds[i]:
+                cx, cy, r = self.circles[i]
+                if _point_segment_distance(cx, cy, ax, ay, bx, by) < r + rho:
+                    return False
+                continue
+            edges = self.edges[i]
+            for e in edges:
+                if _segments_within(ax, ay, bx, by, e, rho):
+                    return False
+            # no edge is near: the segment is wholly outside or wholly inside
+            if _ring_contains(ax, ay, edges):
+                return False
+        return True
+
+
+class DistanceGrid:
+    """Exact distance to the raw obstacle union at the nodes of a regular grid, capped at cap_m.
+
+    Nodes: x0 + i h (i < nx), y0 + j h (j < ny), row-major by j. `values` is a flat Python list
+    (fast scalar indexing); `array` the same data as a read-only (ny, nx) numpy array.
+    """
+
+    __slots__ = ("array", "cap_m", "h", "inv_h", "nx", "ny", "values", "x0", "y0")
+
+    def __init__(self, obstacles: Sequence[Obstacle], bbox: BBox, resolution_m: float, cap_m: float) -> None:
+        xmin, ymin, xmax, ymax = bbox
+        self.h = float(resolution_m)
+        self.inv_h = 1.0 / self.h
+        self.x0, self.y0 = float(xmin), float(ymin)
+        self.nx = math.ceil((xmax - xmin) * self.inv_h - 1e-9) + 1
+        self.ny = math.ceil((ymax - ymin) * self.inv_h - 1e-9) + 1
+        self.cap_m = float(cap_m)
+        grid = np.full((self.ny, self.nx), self.cap_m)
+        for o in obstacles:
+            # only nodes within cap of the obstacle's bbox can be closer than cap to it
+            bx0, by0, bx1, by1 = o.bbox
+            i0 = max(0, math.floor((bx0 - cap_m - self.x0) * self.inv_h))
+            i1 = min(self.nx - 1, math.ceil((bx1 + cap_m - self.x0) * self.inv_h))
+            j0 = max(0, math.floor((by0 - cap_m - self.y0) * self.inv_h))
+            j1 = min(self.ny - 1, math.ceil((by1 + cap_m - self.y0) * self.inv_h))
+            if i0 > i1 or j0 > j1:
+                continue
+            xs = self.x0 + self.h * np.arange(i0, i1 + 1)
+            ys = self.y0 + self.h * np.arange(j0, j1 + 1)
+            gx, gy = np.meshgrid(xs, ys)
+            pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
+            d = np.maximum(o.signed_distance(pts), 0.0).reshape(gx.shape)
+            window = grid[j0:j1 + 1, i0:i1 + 1]
+            np.minimum(window, d, out=window)
+        grid.setflags(write=False)
+        self.array: FloatArray = grid
+        self.values: list[float] = grid.ravel().tolist()
+
+    def node_xy(self, x: float, y: float) -> tuple[float, float, float]:
+        """(d(n), nx, ny) for the grid node n nearest to (x, y), clamped to the grid."""
+        i = int((x - self.x0) * self.inv_h + 0.5)
+        j = int((y - self.y0) * self.inv_h + 0.5)
+        i = 0 if i < 0 else (self.nx - 1 if i >= self.nx else i)
+        j = 0 if j < 0 else (self.ny - 1 if j >= self.ny else j)
+        return self.values[j * self.nx + i], self.x0 + i * self.h, self.y0 + j * self.h
+
+    def lower_bound_xy(self, x: float, y: float) -> float:
+        """A lower bound (never above the truth) on the distance from (x, y) to the obstacle union."""
+        d, nx_, ny_ = self.node_xy(x, y)
+        return d - math.hypot(x - nx_, y - ny_)
+
+    def lower_bounds(self, points: FloatArray) -> FloatArray:
+        """Vectorized lower_bound_xy over (N, 2) points."""
+        i = np.clip(np.floor((points[:, 0] - self.x0) * self.inv_h + 0.5).astype(np.int64), 0, self.nx - 1)
+        j = np.clip(np.floor((points[:, 1] - self.y0) * self.inv_h + 0.5).astype(np.int64), 0, self.ny - 1)
+        dn = self.array[j, i]
+        return np.asarray(dn - np.hypot(points[:, 0] - (self.x0 + i * self.h),
+                                        points[:, 1] - (self.y0 + j * self.h)))

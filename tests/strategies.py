@@ -1,0 +1,58 @@
+"""Shared Hypothesis strategies (append new ones; keep each one small and documented)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import strategies as st
+
+from mavformation.geometry import Circle, Obstacle, Polygon, rectangle
+from mavformation.world import Bounds, World
+
+# ---- geometry and world (H1) ---------------------------------------------------------------------
+
+coordinate = st.floats(min_value=-20.0, max_value=20.0, allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def points(draw: st.DrawFn, lo: float = -20.0, hi: float = 20.0) -> np.ndarray:
+    """A single (2,) point with coordinates in [lo, hi]."""
+    xy = st.floats(min_value=lo, max_value=hi, allow_nan=False, allow_infinity=False)
+    return np.array([draw(xy), draw(xy)])
+
+
+@st.composite
+def circles(draw: st.DrawFn) -> Circle:
+    return Circle(draw(points(-10.0, 10.0)), draw(st.floats(min_value=0.2, max_value=6.0)))
+
+
+@st.composite
+def star_polygons(draw: st.DrawFn) -> Polygon:
+    """A star-shaped (often concave) simple polygon around a centre, radii in [0.3, 1] * R."""
+    n = draw(st.integers(min_value=4, max_value=9))
+    center = draw(points(-8.0, 8.0))
+    big_r = draw(st.floats(min_value=1.0, max_value=7.0))
+    # one vertex per sector of 2π/n: consecutive angles differ by < π, so the ring is star-shaped
+    jitter = draw(st.lists(st.floats(min_value=0.25, max_value=0.75), min_size=n, max_size=n))
+    radii = draw(st.lists(st.floats(min_value=0.3, max_value=1.0), min_size=n, max_size=n))
+    ang = (np.arange(n) + np.array(jitter)) * (2.0 * math.pi / n)
+    rad = big_r * np.array(radii)
+    return Polygon(center + rad[:, None] * np.stack([np.cos(ang), np.sin(ang)], axis=1))
+
+
+@st.composite
+def rectangles(draw: st.DrawFn) -> Polygon:
+    side = st.floats(min_value=0.3, max_value=10.0)
+    return rectangle(draw(points(-8.0, 8.0)), (draw(side), draw(side)),
+                     draw(st.floats(min_value=-math.pi, max_value=math.pi)))
+
+
+obstacles: st.SearchStrategy[Obstacle] = st.one_of(circles(), star_polygons(), rectangles())
+
+
+@st.composite
+def worlds(draw: st.DrawFn, max_obstacles: int = 4) -> World:
+    """A 50 x 50 m world centred on the origin with 0..max_obstacles obstacles (overlaps allowed)."""
+    obs = draw(st.lists(obstacles, min_size=0, max_size=max_obstacles))
+    return World(Bounds(-25.0, 25.0, -25.0, 25.0), tuple(obs))
