@@ -1,0 +1,341 @@
+"""N vehicle links as one fleet: discovery mapped to formation indices, health, batched commands, clock.
+
+Formation index i (0..N-1) is the position of a sysid in the mission's `expected_sysids`; links are
+matched to indices by the sysid their vehicle announces, so the endpoint order does not matter.
+Batched operations run on all (or some) vehicles concurrently and, if any fails, raise one
+`FleetCommandError` listing every failure after every vehicle was tried.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import statistics
+import time
+from collections.abc import Awaitable, Callable, Iterable, Mapping, Sequence
+
+from mavformation.bridge.codec import message_name
+from mavformation.bridge.endpoints import Endpoint, expand_endpoints
+from mavformation.bridge.flavour import Flavour
+from mavformation.bridge.link import LinkOptions, Tap, VehicleLink
+from mavformation.errors import CommandError, LinkError
+from mavformation.state import FlightMode, LandedState, Setpoint, VehicleState
+
+logger = logging.getLogger(__name__)
+
+
+class FleetCommandError(CommandError):
+    """A batched operation failed on some vehicles.
+
+    Attributes:
+        operation:  what was attempted, e.g. "set_mode(OFFBOARD)".
+        failures:   formation index -> the exception of that vehicle.
+        succeeded:  formation indices on which it worked.
+    """
+
+    def __init__(self, operation: str, failures: Mapping[int, Exception], succeeded: Sequence[int],
+                 sysids: Sequence[int]) -> None:
+        self.operation = operation
+        self.failures = dict(failures)
+        self.succeeded = tuple(succeeded)
+        total = len(self.failures) + len(self.succeeded)
+        parts = "; ".join(f"#{i} sysid {sysids[i]}: {exc}" for i, exc in sorted(self.failures.items()))
+        super().__init__(f"{operation} failed on {len(self.failures)} of {total} vehicles: {parts}")
+
+
+class Fleet:
+    """Links to the vehicles of one formation. Build with `await Fleet.open(...)`."""
+
+    def __init__(
+        self, links_by_index: Sequence[VehicleLink], clock: Callable[[], float] = time.monotonic
+    ) -> None:
+        sysids = [link.sysid for link in links_by_index]
+        if any(s is None for s in sysids):
+            raise LinkError("Fleet: every link must have discovered its vehicle")
+        self._links = list(links_by_index)
+        self.sysids: tuple[int, ...] = tuple(s for s in sysids if s is not None)
+        self._index = {s: i for i, s in enumerate(self.sysids)}
+        self._clock = clock
+        self._clock_ref: int | None = None
+        self._clock_offset_s = 0.0
+        self._clock_last_s = -math.inf
+
+    # ------------------------------------------------------------------ lifecycle
+    @classmethod
+    async def open(
+        cls,
+        endpoints: str | Sequence[str],
+        expected_sysids: Sequence[int],
+        *,
+        flavour: str | Flavour = "auto",
+        options: LinkOptions | None = None,
+        discovery_timeout_s: float = 10.0,
+        message_rates_hz: Mapping[int, float] | None = None,
+        tap: Tap | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> Fleet:
+        """Open one link per endpoint, discover the vehicles and map them to formation indices.
+
+        `endpoints` is a template (`udpin://0.0.0.0:{14540+i}`), a comma-separated string or a list,
+        with one endpoint per expected sysid. `message_rates_hz` (message id -> Hz) is requested on every
+        link with SET_MESSAGE_INTERVAL after discovery; a refusal is logged, not fatal. Raises LinkError
+        naming the endpoints that stayed silent and the sysids that are missing or unexpected.
+        """
+        expected = list(expected_sysids)
+        if not expected:
+            raise ValueError("Fleet.open: expected_sysids is empty")
+        bad = [s for s in expected if not 1 <= s <= 255]
+        if bad or len(set(expected)) != len(expected):
+            raise ValueError(f"Fleet.open: expected_sysids must be distinct ids in 1..255, got {expected}")
+        parsed: list[Endpoint] = expand_endpoints(endpoints, len(expected))
+        links = [VehicleLink(ep, flavour=flavour, options=options, clock=clock) for ep in parsed]
+        try:
+            for link in links:
+                await link.open()
+                if tap is not None:
+                    link.add_tap(tap)
+            found = await asyncio.gather(*(link.wait_discovered(discovery_timeout_s) for link in links),
+                                         return_exceptions=True)
+            ordered = _match(expected, links, found)
+        except BaseException:
+            for link in links:
+                await link.close()
+            raise
+        fleet = cls(ordered, clock)
+        if message_rates_hz:
+            await fleet._request_rates(message_rates_hz)
+        return fleet
+
+    async def close(self) -> None:
+        for link in self._links:
+            await link.close()
+
+    async def __aenter__(self) -> Fleet:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+    async def _request_rates(self, rates_hz: Mapping[int, float]) -> None:
+        for message_id, rate_hz in rates_hz.items():
+            def request(link: VehicleLink, m: int = message_id, r: float = rate_hz) -> Awaitable[None]:
+                return link.set_message_interval(m, r)
+
+            try:
+                await self._each(f"set_message_interval({message_name(message_id)}, {rate_hz} Hz)", request)
+            except FleetCommandError as exc:
+                logger.warning("%s", exc)
+
+    # ------------------------------------------------------------------ lookup and state
+    def __len__(self) -> int:
+        return len(self._links)
+
+    def link(self, index: int) -> VehicleLink:
+        return self._links[index]
+
+    def index_of(self, sysid: int) -> int:
+        try:
+            return self._index[sysid]
+        except KeyError:
+            raise ValueError(f"sysid {sysid} is not in this fleet {self.sysids}") from None
+
+    def add_tap(self, tap: Tap) -> None:
+        for link in self._links:
+            link.add_tap(tap)
+
+    def snapshot(self) -> dict[int, VehicleState]:
+        """Latest state of every vehicle, keyed by formation index (no await, no I/O)."""
+        out: dict[int, VehicleState] = {}
+        for i, link in enumerate(self._links):
+            state = link.state()
+            assert state is not None  # every fleet link is discovered
+            out[i] = state
+        return out
+
+    def unhealthy(self) -> list[int]:
+        """Formation indices whose heartbeat is stale or whose LOCAL_POSITION_NED stopped."""
+        return [i for i, link in enumerate(self._links) if not link.healthy]
+
+    async def wait_healthy(self, timeout_s: float) -> None:
+        """Wait until every vehicle is healthy; LinkError naming the others (and why) on timeout."""
+        ok = await asyncio.gather(*(_wait_healthy(link, timeout_s) for link in self._links))
+        if all(ok):
+            return
+        reasons = []
+        for i, link in enumerate(self._links):
+            if not link.healthy:
+                why = "HEARTBEAT stale" if not link.link_ok else "no LOCAL_POSITION_NED"
+                reasons.append(f"#{i} sysid {link.sysid} @ {link.endpoint.url}: {why}")
+        raise LinkError(f"fleet not healthy after {timeout_s} s: " + "; ".join(reasons))
+
+    # ------------------------------------------------------------------ the vehicles' clock
+    def vehicle_time_s(self) -> float:
+        """The vehicles' clock now, in seconds: a reference vehicle's time_boot, extrapolated at its rate.
+
+        The reference is the first healthy vehicle in formation order; if it goes stale the next one
+        continues the same timeline (offset so the value never jumps back). A sim at speed-up K makes
+        this advance K seconds per wall second. ValueError before any vehicle sent a stamped message.
+        """
+        candidates = [i for i, link in enumerate(self._links) if link.vehicle_clock.has_samples]
+        if not candidates:
+            raise ValueError("Fleet.vehicle_time_s: no vehicle has sent time_boot_ms yet")
+        healthy = [i for i in candidates if self._links[i].link_ok] or candidates
+        ref = self._clock_ref if self._clock_ref in healthy else healthy[0]
+        estimate = self._links[ref].vehicle_clock.estimate(self._clock())
+        if ref != self._clock_ref:
+            if self._clock_ref is not None:
+                self._clock_offset_s = self._clock_last_s - estimate
+                logger.info("fleet clock now follows sysid %d", self.sysids[ref])
+            self._clock_ref = ref
+        value = max(estimate + self._clock_offset_s, self._clock_last_s)
+        self._clock_last_s = value
+        return value
+
+    def vehicle_clock_rate(self) -> float:
+        """Median vehicle seconds per ground second over the fleet (the sim's speed-up factor)."""
+        rates = [link.vehicle_clock.rate() for link in self._links if link.vehicle_clock.has_samples]
+        return statistics.median(rates) if rates else 1.0
+
+    async def sleep_vehicle_s(self, duration_s: float) -> None:
+        """Sleep `duration_s` seconds of vehicle time (polling the clock, so rate changes are followed)."""
+        start = self.vehicle_time_s()
+        while (left := duration_s - (self.vehicle_time_s() - start)) > 0:
+            await asyncio.sleep(min(left / max(self.vehicle_clock_rate(), 1e-3), 0.05))
+
+    # ------------------------------------------------------------------ setpoints
+    def send_setpoints(self, setpoints: Iterable[Setpoint]) -> int:
+        """Send each setpoint to its vehicle by sysid (sync sendto); returns how many went out."""
+        sent = 0
+        for sp in setpoints:
+            sent += self._links[self.index_of(sp.sysid)].send_setpoint(sp)
+        return sent
+
+    async def enter_offboard(
+        self,
+        setpoints: Callable[[], Sequence[Setpoint]],
+        *,
+        prime_s: float = 1.0,
+        rate_hz: float = 20.0,
+        indices: Sequence[int] | None = None,
+    ) -> None:
+        """The stream-first rule: stream `setpoints()` at `rate_hz` (vehicle time) for `prime_s`, then
+        request OFFBOARD (PX4) / GUIDED (ArduPilot) while still streaming.
+
+        Streaming stops when this returns: the caller's control loop must take over at once (PX4 falls
+        out of OFFBOARD after COM_OF_LOSS_T = 1 s without setpoints).
+        """
+        if rate_hz <= 2.0:
+            raise ValueError(f"enter_offboard: rate_hz must be > 2 Hz (PX4 minimum), got {rate_hz}")
+        stop = asyncio.Event()
+
+        async def stream() -> None:
+            while not stop.is_set():
+                self.send_setpoints(setpoints())
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(stop.wait(), 1.0 / rate_hz / max(self.vehicle_clock_rate(), 1e-3))
+
+        task = asyncio.create_task(stream(), name="offboard priming stream")
+        try:
+            await self.sleep_vehicle_s(prime_s)
+            await self.set_mode(FlightMode.OFFBOARD, indices)
+        finally:
+            stop.set()
+            await task
+
+    # ------------------------------------------------------------------ batched commands
+    async def _each(self, operation: str, action: Callable[[VehicleLink], Awaitable[object]],
+                    indices: Sequence[int] | None = None) -> None:
+        chosen = list(range(len(self._links))) if indices is None else list(indices)
+        results = await asyncio.gather(*(action(self._links[i]) for i in chosen), return_exceptions=True)
+        failures: dict[int, Exception] = {}
+        for i, result in zip(chosen, results, strict=True):
+            if isinstance(result, BaseException):
+                if not isinstance(result, Exception):
+                    raise result  # cancellation / KeyboardInterrupt go through untouched
+                failures[i] = result
+        if failures:
+            succeeded = [i for i in chosen if i not in failures]
+            raise FleetCommandError(operation, failures, succeeded, self.sysids)
+
+    async def set_mode(self, mode: FlightMode, indices: Sequence[int] | None = None) -> None:
+        await self._each(f"set_mode({mode.name})", lambda link: link.set_mode(mode), indices)
+
+    async def arm(self, indices: Sequence[int] | None = None) -> None:
+        await self._each("arm", lambda link: link.arm(), indices)
+
+    async def disarm(self, indices: Sequence[int] | None = None, *, force: bool = False) -> None:
+        await self._each("disarm", lambda link: link.disarm(force=force), indices)
+
+    async def hold(self, indices: Sequence[int] | None = None) -> None:
+        await self._each("hold", lambda link: link.hold(), indices)
+
+    async def takeoff(self, altitude_m: float, *, timeout_s: float = 60.0, tolerance_m: float = 0.3,
+                      indices: Sequence[int] | None = None) -> None:
+        """Take every vehicle off to `altitude_m` above its start point and wait until it is there.
+
+        `timeout_s` is in vehicle seconds (converted with the observed clock rate).
+        """
+
+        async def one(link: VehicleLink) -> None:
+            start_down = float(link.telemetry.position_ned_m[2])
+            if math.isnan(start_down):
+                raise LinkError(f"{link.name}: no LOCAL_POSITION_NED yet, cannot take off")
+            await link.takeoff(altitude_m)
+
+            def reached() -> bool:
+                return start_down - float(link.telemetry.position_ned_m[2]) >= altitude_m - tolerance_m
+
+            wall_s = timeout_s / max(self.vehicle_clock_rate(), 1e-3)
+            if not await link.wait_for(reached, wall_s):
+                height = start_down - float(link.telemetry.position_ned_m[2])
+                raise LinkError(f"{link.name}: at {height:.2f} m of {altitude_m} m after {timeout_s} s")
+
+        await self._each(f"takeoff({altitude_m} m)", one, indices)
+
+    async def land(self, *, wait: bool = False, timeout_s: float = 60.0,
+                   indices: Sequence[int] | None = None) -> None:
+        """Land every vehicle where it is; with `wait`, until each reports ON_GROUND or disarms."""
+
+        async def one(link: VehicleLink) -> None:
+            await link.land()
+            if not wait:
+                return
+
+            def down() -> bool:
+                return link.telemetry.landed_state is LandedState.ON_GROUND or not link.armed
+
+            if not await link.wait_for(down, timeout_s / max(self.vehicle_clock_rate(), 1e-3)):
+                raise LinkError(f"{link.name}: still {link.telemetry.landed_state.name} after {timeout_s} s")
+
+        await self._each("land", one, indices)
+
+
+async def _wait_healthy(link: VehicleLink, timeout_s: float) -> bool:
+    return await link.wait_for(lambda: link.healthy, timeout_s)
+
+
+def _match(expected: Sequence[int], links: Sequence[VehicleLink],
+           found: Sequence[int | BaseException]) -> list[VehicleLink]:
+    """Order the links by formation index; LinkError listing every mismatch."""
+    problems: list[str] = []
+    by_sysid: dict[int, VehicleLink] = {}
+    for link, result in zip(links, found, strict=True):
+        if isinstance(result, BaseException):
+            if not isinstance(result, Exception):
+                raise result
+            problems.append(str(result))
+            continue
+        if result in by_sysid:
+            first = by_sysid[result].endpoint.url
+            problems.append(f"sysid {result} seen on both {first} and {link.endpoint.url}")
+        elif result not in expected:
+            problems.append(f"{link.endpoint.url}: unexpected sysid {result} (expected {list(expected)})")
+        by_sysid.setdefault(result, link)
+    missing = [s for s in expected if s not in by_sysid]
+    if missing and not problems:
+        problems.append(f"sysids {missing} not found")
+    if problems:
+        raise LinkError("fleet discovery failed: " + "; ".join(problems))
+    return [by_sysid[s] for s in expected]

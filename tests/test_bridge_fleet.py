@@ -1,0 +1,140 @@
+"""Fleet tests on loopback sockets with scripted peers, and the vehicle-clock estimator (pure)."""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Any
+
+import numpy as np
+import pytest
+from bridge_peer import FAST, Peer, run
+
+from mavformation.bridge.clock import VehicleClock
+from mavformation.bridge.errors import CommandFailedError
+from mavformation.bridge.fleet import Fleet, FleetCommandError
+from mavformation.errors import LinkError
+from mavformation.state import FlightMode, Setpoint
+
+
+def _honest(p: Peer, msg: Any) -> None:
+    if msg.command == 176:
+        p.custom_mode = (int(msg.param2) << 16) | (int(msg.param3) << 24)
+    p.ack(msg.command, 0)
+
+
+async def _peers(sysids: list[int]) -> tuple[list[Peer], list[asyncio.Task[None]]]:
+    peers = [await Peer.start(sysid=s) for s in sysids]
+    for p in peers:
+        p.handlers["COMMAND_LONG"] = _honest
+    return peers, [asyncio.create_task(p.beat_forever()) for p in peers]
+
+
+async def _stop(fleet: Fleet | None, peers: list[Peer], beats: list[asyncio.Task[None]]) -> None:
+    for b in beats:
+        b.cancel()
+    if fleet is not None:
+        await fleet.close()
+    for p in peers:
+        assert p.transport is not None
+        p.transport.close()
+
+
+def test_discovery_maps_sysids_to_formation_indices_regardless_of_endpoint_order() -> None:
+    async def main() -> None:
+        peers, beats = await _peers([3, 1, 2])
+        for k, p in enumerate(peers):
+            p.position_ned_m = (float(k), 0.0, -1.0)
+        urls = [f"udpout://127.0.0.1:{p.port}" for p in peers]
+        fleet = await Fleet.open(urls, [1, 2, 3], options=FAST, discovery_timeout_s=5.0,
+                                 message_rates_hz={32: 50.0})
+        await fleet.wait_healthy(5.0)
+        assert fleet.sysids == (1, 2, 3) and fleet.index_of(3) == 2
+        snap = fleet.snapshot()
+        assert [snap[i].sysid for i in range(3)] == [1, 2, 3]
+        assert snap[2].position_ned_m[0] == 0.0  # sysid 3 is the first peer
+        assert snap[0].position_ned_m[0] == 1.0
+        for p in peers:  # the rate request reached every vehicle
+            (req,) = [m for m in p.of_type("COMMAND_LONG") if m.command == 511]
+            assert (req.param1, req.param2) == (32, 20000)
+        sent = fleet.send_setpoints([Setpoint(s, [s, 0, -5]) for s in (1, 2, 3)])
+        assert sent == 3
+        await asyncio.sleep(0.2)
+        for p in peers:
+            (sp,) = p.of_type("SET_POSITION_TARGET_LOCAL_NED")
+            assert sp.target_system == p.codec.src_system and sp.x == p.codec.src_system
+        with pytest.raises(ValueError, match="sysid 9 is not in this fleet"):
+            fleet.send_setpoints([Setpoint(9, [0, 0, 0])])
+        await _stop(fleet, peers, beats)
+
+    run(main())
+
+
+def test_missing_and_unexpected_vehicles_are_named() -> None:
+    async def main() -> None:
+        peers, beats = await _peers([1, 5])
+        urls = [f"udpout://127.0.0.1:{p.port}" for p in peers] + ["udpin://127.0.0.1:0"]
+        with pytest.raises(LinkError) as info:
+            await Fleet.open(urls, [1, 2, 3], options=FAST, discovery_timeout_s=0.5)
+        text = str(info.value)
+        assert "unexpected sysid 5" in text and "udpin://127.0.0.1:0: no HEARTBEAT" in text
+        await _stop(None, peers, beats)
+
+    run(main())
+
+
+def test_batched_mode_change_reports_every_failing_vehicle() -> None:
+    async def main() -> None:
+        peers, beats = await _peers([1, 2, 3])
+        peers[1].handlers["COMMAND_LONG"] = lambda p, m: p.ack(m.command, 1)
+        fleet = await Fleet.open([f"udpout://127.0.0.1:{p.port}" for p in peers], [1, 2, 3], options=FAST)
+        with pytest.raises(FleetCommandError) as info:
+            await fleet.set_mode(FlightMode.LAND)
+        err = info.value
+        assert set(err.failures) == {1} and err.succeeded == (0, 2)
+        assert isinstance(err.failures[1], CommandFailedError)
+        assert "set_mode(LAND) failed on 1 of 3 vehicles: #1 sysid 2: MAV_CMD_DO_SET_MODE on sysid 2: " \
+               "TEMPORARILY_REJECTED" in str(err)
+        snap = fleet.snapshot()
+        assert await fleet.link(0).wait_for(lambda: fleet.link(2).mode is FlightMode.LAND, 1.0)
+        assert snap[1].mode is FlightMode.HOLD
+        await fleet.set_mode(FlightMode.LAND, indices=[0, 2])  # already there: no error
+        await _stop(fleet, peers, beats)
+
+    run(main())
+
+
+def test_fleet_clock_follows_a_sped_up_vehicle_and_survives_a_stale_reference() -> None:
+    async def main() -> None:
+        peers, beats = await _peers([1, 2])
+        for p in peers:
+            p.clock_rate = 10.0
+        fleet = await Fleet.open([f"udpout://127.0.0.1:{p.port}" for p in peers], [1, 2], options=FAST)
+        await fleet.wait_healthy(5.0)
+        await asyncio.sleep(0.6)
+        assert fleet.vehicle_clock_rate() == pytest.approx(10.0, rel=0.25)
+        before = fleet.vehicle_time_s()
+        await fleet.sleep_vehicle_s(2.0)  # 2 vehicle seconds ≈ 0.2 wall seconds
+        after = fleet.vehicle_time_s()
+        assert after - before >= 2.0
+        peers[0].beating = False  # the reference vehicle goes silent
+        await asyncio.sleep(0.8)
+        values = [fleet.vehicle_time_s() for _ in range(3)]
+        assert values == sorted(values) and values[0] >= after
+        await _stop(fleet, peers, beats)
+
+    run(main())
+
+
+def test_vehicle_clock_fit_is_robust_to_arrival_jitter() -> None:
+    rng = np.random.default_rng(7)
+    clock = VehicleClock(window_s=2.0)
+    with pytest.raises(ValueError, match="no time_boot_ms"):
+        clock.estimate(0.0)
+    ground = 100.0
+    for k in range(200):
+        vehicle = 20.0 * k * 0.01  # a sim at speed-up 20, sampled every 10 ms of ground time
+        clock.observe(vehicle, ground + k * 0.01 + rng.uniform(0.0, 0.004))
+    assert clock.rate() == pytest.approx(20.0, rel=0.02)
+    assert clock.estimate(ground + 2.0) == pytest.approx(40.0, abs=0.15)
+    clock.observe(0.5, ground + 2.0)  # the vehicle rebooted: start over
+    assert clock.rate() == 1.0 and clock.estimate(ground + 2.0) == 0.5
