@@ -1,1 +1,84 @@
-"""bridge layer of mavformation (see DESIGN.md §2)."""
+"""The bridge: the only ground-side code that speaks MAVLink (DESIGN.md §2). Setpoints out, states in.
+
+API guide (for the flight runtime)
+==================================
+
+Open, discover, wait::
+
+    from mavformation.bridge import Fleet, LinkOptions
+    fleet = await Fleet.open("udpin://0.0.0.0:{14540+i}", expected_sysids=[1, 2, 3],
+                             flavour="auto",                # or "px4" / "ardupilot"
+                             message_rates_hz={32: 50.0},   # LOCAL_POSITION_NED at 50 Hz (optional)
+                             tap=tlog_writer)               # callable(timestamp_us, "in"|"out", frame)
+    await fleet.wait_healthy(timeout_s=10)                  # LinkError names who is not and why
+    try: ... finally: await fleet.close()                   # or `async with fleet:`
+
+Formation index i is the position of a sysid in `expected_sysids` (endpoint order does not matter).
+`fleet.sysids[i]`, `fleet.index_of(sysid)`, `fleet.link(i)` -> `VehicleLink`.
+
+Every-tick calls (synchronous, never await, safe inside the control step):
+
+- `fleet.snapshot() -> dict[index, VehicleState]` (LOCAL_NED; `time_s` = vehicle time_boot of the
+  latest LOCAL_POSITION_NED; `link_ok` False once HEARTBEAT is older than `LinkOptions.stale_timeout_s`
+  (3 s); `age_s` = ground seconds since that position arrived).
+- `fleet.send_setpoints([Setpoint(sysid, position_ned_m, velocity_ned_m_s, acceleration_ned_m_s2,
+  yaw_rad)])` -> one SET_POSITION_TARGET_LOCAL_NED per vehicle, target ids set, type_mask from the
+  groups given (pos+vel+acc, no yaw = 0x0C00). Convert from the planar core frame with
+  `mavformation.frames.enu_to_ned`.
+- `fleet.vehicle_time_s()` -> the vehicles' clock (seconds, monotonic, follows a sim at speed-up K);
+  `fleet.vehicle_clock_rate()` -> K; `await fleet.sleep_vehicle_s(dt)` sleeps vehicle seconds.
+- `fleet.unhealthy() -> [index]`.
+
+Flight phases (awaitable; each runs on all vehicles concurrently, or on `indices=[...]`, and raises
+one `FleetCommandError` with `.failures {index: exception}` and `.succeeded` after all were tried):
+
+- `await fleet.takeoff(altitude_m, timeout_s=60)`: PX4 = PARAM_SET MIS_TAKEOFF_ALT, arm, NAV_TAKEOFF
+  (NaN params), ends in HOLD; ArduPilot = GUIDED, arm, NAV_TAKEOFF p7 relative. Waits for the altitude.
+- `await fleet.enter_offboard(lambda: hold_setpoints, prime_s=1.0, rate_hz=20)`: streams first (vehicle
+  time), then OFFBOARD / GUIDED confirmed by HEARTBEAT. Your loop must stream right after it returns.
+- `await fleet.set_mode(FlightMode.X)`, `fleet.hold()`, `fleet.land(wait=False)`, `fleet.arm()`,
+  `fleet.disarm()`. Mode changes are confirmed by HEARTBEAT (DO_SET_MODE ACCEPTED is not enough).
+
+Single-vehicle level (`VehicleLink`): `command_long(cmd, 7 params)` with retries every 0.5 s (4 sends)
+and IN_PROGRESS handling; `set_mode`, `arm`, `takeoff`, `land`, `hold`, `get_param`, `set_param`,
+`set_message_interval`, `request_message`, `send_setpoint`, `state()`, `healthy`, `link_ok`, `mode`,
+`armed`, `telemetry.global_position` / `telemetry.home`, `statustexts`, `codec.stats`.
+
+Errors: `CommandFailedError(CommandError)` names the command, the sysid and the MAV_RESULT (None =
+no ACK); `.temporarily_rejected` is PX4's "not now". Discovery and health problems are `LinkError`.
+
+Codec / tlog (sans-I/O, for telemetry and tests): `Codec().parse(bytes)`, `decode_frames(bytes)`,
+`tlog_record(timestamp_us, frame)`, `split_tlog(bytes) -> TlogRecord(timestamp_us, frame, message)`.
+"""
+
+import os
+
+os.environ.setdefault("MAVLINK20", "1")  # before any pymavlink import: mavutil users get MAVLink 2 too
+
+from mavformation.bridge.codec import Codec, CodecStats, TlogRecord, decode_frames, split_tlog, tlog_record
+from mavformation.bridge.endpoints import Endpoint, expand_endpoints
+from mavformation.bridge.errors import CommandFailedError
+from mavformation.bridge.flavour import Flavour, select_flavour
+from mavformation.bridge.fleet import Fleet, FleetCommandError
+from mavformation.bridge.link import Direction, LinkOptions, ParamValue, Tap, VehicleLink
+
+__all__ = [
+    "Codec",
+    "CodecStats",
+    "CommandFailedError",
+    "Direction",
+    "Endpoint",
+    "Flavour",
+    "Fleet",
+    "FleetCommandError",
+    "LinkOptions",
+    "ParamValue",
+    "Tap",
+    "TlogRecord",
+    "VehicleLink",
+    "decode_frames",
+    "expand_endpoints",
+    "select_flavour",
+    "split_tlog",
+    "tlog_record",
+]
