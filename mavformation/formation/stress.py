@@ -1,0 +1,237 @@
+"""Formation weights: Zhao's equilibrium stress matrix Ω, or the paper's directed signed Laplacian with D.
+
+`build_graph(shape, kind)` returns a `FormationGraph`, the one object the control laws and the metrics
+need: the weight matrix L (Ω for `kind="stress"`, L^s for `"directed_barycentric"`), the stabilising
+diagonal D (identity for a PSD stress), and G = -L_ff⁻¹ L_fl, which maps leader positions to follower
+targets (ALGORITHMS.md §4.1.1, §4.1.2, §4.2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import null_space
+from scipy.optimize import minimize
+
+from mavformation.config import LaplacianKind
+from mavformation.errors import FormationError
+from mavformation.formation.shape import DIMENSION, FormationShape
+
+FloatArray = NDArray[np.float64]
+
+# Relative eigenvalue tolerance for PSD and rank decisions (Ω is normalised to λ_min(Ω_ff) = 1).
+_EIG_TOL = 1e-8
+# Accept an SDP-free selection whose trace-normalised λ_min exceeds this (§4.1.2 step 2).
+_MIN_SELECTED_LAMBDA = 1e-6
+
+
+def _frozen(array: FloatArray) -> FloatArray:
+    out = np.array(array, dtype=np.float64, copy=True)
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class FormationGraph:
+    """Weights of a validated formation.
+
+    laplacian: (N, N) L, with L [r 1] = 0. For `stress` it is the symmetric PSD Ω, normalised so that
+        λ_min(Ω_ff) = 1; for `directed_barycentric` leader rows are zero and follower rows sum to 0.
+    damping: (N_f,) diagonal of D (follower order of `shape.followers`); all ones for `stress`.
+    gain: (N_f, N_l) G = -L_ff⁻¹ L_fl; rows sum to 1, p_f* = G p_l.
+    """
+
+    shape: FormationShape
+    kind: LaplacianKind
+    laplacian: FloatArray
+    damping: FloatArray
+    gain: FloatArray
+
+    def __post_init__(self) -> None:
+        for name in ("laplacian", "damping", "gain"):
+            object.__setattr__(self, name, _frozen(getattr(self, name)))
+
+    @property
+    def l_ff(self) -> FloatArray:
+        f = list(self.shape.followers)
+        return np.asarray(self.laplacian[np.ix_(f, f)], dtype=np.float64)
+
+    @property
+    def l_fl(self) -> FloatArray:
+        return np.asarray(self.laplacian[np.ix_(list(self.shape.followers), list(self.shape.leaders))],
+                          dtype=np.float64)
+
+    @property
+    def consensus_matrix(self) -> FloatArray:
+        """M = D L_ff, the follower block of eq. (10)'s dynamics."""
+        return np.asarray(self.damping[:, None] * self.l_ff, dtype=np.float64)
+
+    def follower_targets(self, leader_values: FloatArray) -> FloatArray:
+        """G applied to (N_l, 2) leader positions (or velocities, accelerations) -> (N_f, 2)."""
+        return np.asarray(self.gain @ np.asarray(leader_values, dtype=np.float64), dtype=np.float64)
+
+    def complete(self, leader_values: FloatArray) -> FloatArray:
+        """(N, 2) array with leaders' values and followers' G-images, in vehicle order."""
+        out = np.zeros((self.shape.count, DIMENSION))
+        out[list(self.shape.leaders)] = leader_values
+        out[list(self.shape.followers)] = self.follower_targets(leader_values)
+        return out
+
+
+def equilibrium_matrix(positions_m: FloatArray, edges: tuple[tuple[int, int], ...]) -> FloatArray:
+    """E (N·d × m): E ω = 0 ⇔ Σ_j ω_ij (r_j - r_i) = 0 at every vertex (§4.1.2 step 1)."""
+    n = positions_m.shape[0]
+    E = np.zeros((n * DIMENSION, len(edges)))
+    for k, (i, j) in enumerate(edges):
+        delta = positions_m[j] - positions_m[i]
+        E[i * DIMENSION:(i + 1) * DIMENSION, k] -= delta
+        E[j * DIMENSION:(j + 1) * DIMENSION, k] += delta
+    return E
+
+
+def stress_matrix_of(weights: FloatArray, incidence: FloatArray) -> FloatArray:
+    """Ω = Hᵀ diag(ω) H."""
+    return np.asarray(incidence.T @ (weights[:, None] * incidence), dtype=np.float64)
+
+
+def _select_weights(basis: FloatArray, incidence: FloatArray, positions_m: FloatArray) -> FloatArray:
+    """Pick ω in the stress space maximising λ_min of Ω on the complement of span{1, r} (§4.1.2 step 2).
+
+    For q = 1 only the sign is chosen. For q ≥ 2 the concave problem max λ_min(Σ x_k M_k) subject to
+    tr(Σ x_k M_k) = 1 is solved with SLSQP from deterministic starts (the basis directions and the
+    minimum-norm feasible point); concavity makes any local optimum global.
+    """
+    n = positions_m.shape[0]
+    Q = null_space(np.hstack([positions_m, np.ones((n, 1))]).T)
+    mats = [Q.T @ stress_matrix_of(basis[:, k], incidence) @ Q for k in range(basis.shape[1])]
+    traces = np.array([np.trace(m) for m in mats])
+    if basis.shape[1] == 1:
+        return np.asarray(basis[:, 0] * (1.0 if traces[0] >= 0.0 else -1.0), dtype=np.float64)
+
+    def neg_lambda_min(x: FloatArray) -> float:
+        return -float(np.linalg.eigvalsh(np.tensordot(x, np.asarray(mats), axes=1))[0])
+
+    starts = [traces / float(traces @ traces)]
+    starts += [np.eye(len(mats))[k] / traces[k] for k in range(len(mats)) if abs(traces[k]) > 1e-9]
+    best_x, best_val = starts[0], neg_lambda_min(starts[0])
+    constraint = {"type": "eq", "fun": lambda x: float(traces @ x) - 1.0}
+    for x0 in starts:
+        res = minimize(neg_lambda_min, x0, method="SLSQP", constraints=[constraint],
+                       options={"maxiter": 300, "ftol": 1e-12})
+        if abs(float(traces @ res.x) - 1.0) < 1e-6 and float(res.fun) < best_val:
+            best_x, best_val = res.x, float(res.fun)
+    if -best_val <= _MIN_SELECTED_LAMBDA:
+        raise FormationError(
+            f"formation: the {basis.shape[1]}-dimensional stress space contains no positive semidefinite "
+            f"stress of rank N-d-1 (best trace-normalised λ_min = {-best_val:.3g}); change the graph"
+        )
+    return np.asarray(basis @ best_x, dtype=np.float64)
+
+
+def _stress_graph(shape: FormationShape) -> FormationGraph:
+    n = shape.count
+    E = equilibrium_matrix(shape.positions_m, shape.edges)
+    basis = null_space(E)
+    if basis.shape[1] == 0:
+        raise FormationError(
+            f"formation.edges: no equilibrium stress exists for these {len(shape.edges)} edges "
+            f"(equilibrium matrix has full column rank {np.linalg.matrix_rank(E)}); add edges"
+        )
+    incidence = shape.incidence
+    omega = stress_matrix_of(_select_weights(basis, incidence, shape.positions_m), incidence)
+    eig = np.linalg.eigvalsh(omega)
+    top = max(float(np.max(np.abs(eig))), 1e-300)
+    rank = int(np.sum(eig > _EIG_TOL * top))
+    needed = n - DIMENSION - 1
+    if eig[0] < -_EIG_TOL * top or rank != needed:
+        raise FormationError(
+            f"formation.edges: the equilibrium stress is not positive semidefinite with rank N-d-1 "
+            f"= {needed} "
+            f"(eigenvalues {np.round(eig / top, 6).tolist()} relative, rank {rank}); the graph is not "
+            f"universally rigid for this shape"
+        )
+    f = list(shape.followers)
+    eig_ff = np.linalg.eigvalsh(omega[np.ix_(f, f)])
+    if eig_ff[0] <= _EIG_TOL * top:
+        raise FormationError(
+            f"formation: Ω_ff is not positive definite (λ_min = {eig_ff[0] / top:.3g} relative); "
+            f"the leaders do not localise the followers"
+        )
+    omega = omega / eig_ff[0]
+    omega = (omega + omega.T) / 2.0
+    l_ff = omega[np.ix_(f, f)]
+    l_fl = omega[np.ix_(f, list(shape.leaders))]
+    return FormationGraph(shape=shape, kind="stress", laplacian=omega, damping=np.ones(len(f)),
+                          gain=-np.linalg.solve(l_ff, l_fl))
+
+
+def barycentric_laplacian(shape: FormationShape) -> FloatArray:
+    """Directed signed Laplacian: each follower is the minimum-norm affine combination of its neighbours.
+
+    Row i (follower): L_ii = 1, L_ij = -a_ij with Σ a_ij = 1 and Σ a_ij r_j = r_i; leader rows are zero
+    (eq. 1), so L [r 1] = 0.
+    """
+    pos = shape.positions_m
+    L = np.zeros((shape.count, shape.count))
+    for i in shape.followers:
+        nb = list(shape.neighbours(i))
+        lifted = np.vstack([pos[nb].T, np.ones(len(nb))])
+        if np.linalg.matrix_rank(lifted) < DIMENSION + 1:
+            raise FormationError(
+                f"formation.edges: the neighbours {[j + 1 for j in nb]} of follower {i + 1} are collinear; "
+                f"a barycentric weight needs {DIMENSION + 1} neighbours spanning the plane"
+            )
+        a = np.linalg.lstsq(lifted, np.append(pos[i], 1.0), rcond=None)[0]
+        L[i, i] = 1.0
+        L[i, nb] = -a
+    return L
+
+
+def stabilising_diagonal(l_ff: FloatArray, max_halvings: int = 60) -> FloatArray:
+    """Diagonal d with D L_ff positive stable (Fisher–Fuller / Ballantine, §4.2); ones if L_ff is."""
+    n = l_ff.shape[0]
+    if float(np.min(np.linalg.eigvals(l_ff).real)) > 1e-9:
+        return np.ones(n)
+    minors = [float(np.linalg.det(l_ff[:k, :k])) for k in range(1, n + 1)]
+    if min(abs(m) for m in minors) < 1e-12:
+        raise FormationError(
+            f"formation: a leading principal minor of L_ff is zero ({np.round(minors, 9).tolist()}); "
+            f"reorder the followers to build the stabilising diagonal D"
+        )
+    d = np.zeros(n)
+    d[0] = np.sign(minors[0])
+    for k in range(1, n):
+        sign = np.sign(minors[k] / minors[k - 1])
+        eps = 0.5
+        for _ in range(max_halvings):
+            d[k] = sign * eps
+            block = d[: k + 1, None] * l_ff[: k + 1, : k + 1]
+            if float(np.min(np.linalg.eigvals(block).real)) > 1e-9:
+                break
+            eps *= 0.5
+        else:
+            raise FormationError(f"formation: no stabilising diagonal entry found for follower index {k}")
+    return d
+
+
+def _directed_graph(shape: FormationShape) -> FormationGraph:
+    L = barycentric_laplacian(shape)
+    f, leaders = list(shape.followers), list(shape.leaders)
+    l_ff = L[np.ix_(f, f)]
+    if abs(float(np.linalg.det(l_ff))) < 1e-12:
+        raise FormationError("formation: the barycentric L_ff is singular; the leaders do not localise "
+                             "the followers over this directed graph")
+    gain = np.asarray(-np.linalg.solve(l_ff, L[np.ix_(f, leaders)]), dtype=np.float64)
+    return FormationGraph(shape=shape, kind="directed_barycentric", laplacian=L,
+                          damping=stabilising_diagonal(l_ff), gain=gain)
+
+
+def build_graph(shape: FormationShape, kind: LaplacianKind = "stress") -> FormationGraph:
+    """Weights for `shape`: the normalised PSD stress matrix (default) or the directed barycentric variant."""
+    if kind == "stress":
+        return _stress_graph(shape)
+    if kind == "directed_barycentric":
+        return _directed_graph(shape)
+    raise FormationError(f"formation.laplacian: unknown kind {kind!r} (stress | directed_barycentric)")
