@@ -1,0 +1,73 @@
+"""`mavformation replay FLIGHT.tlog [--mission MISSION] [--rerun ...]`: a tlog back into Rerun.
+
+Without a mission the recording has the vehicle tracks, setpoints, events, link age/loss and minimum
+separation; with one it adds the world, the formation edges, δpf, the flown scale/rotation and the
+obstacle clearances. The default target is `FLIGHT.replay.rrd` next to the tlog.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+from typing import Any
+
+from mavformation.errors import MavformationError
+from mavformation.telemetry.replay import FormationContext, load_tlog, replay
+from mavformation.telemetry.targets import RerunTarget, add_rerun_argument, open_rerun, parse_target
+
+log = logging.getLogger(__name__)
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser("replay", help="rebuild a Rerun recording from a .tlog",
+                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("tlog", type=Path,
+                        help="the .tlog (mavformation, MAVProxy, QGroundControl, pymavlink)")
+    parser.add_argument("--mission", type=Path, default=None, help="mission TOML: adds world and formation")
+    parser.add_argument("--rate", type=float, default=20.0, help="sample rate of the recomputed signals [Hz]")
+    add_rerun_argument(parser, "default: save FLIGHT.replay.rrd")
+    parser.set_defaults(handler=run)
+
+
+def context_from_mission(path: Path) -> FormationContext:
+    """The world, start/goal and formation of a mission file, in the shape replay needs."""
+    from mavformation.config import nominal_reference_point, planner_inflation_m  # noqa: PLC0415
+    from mavformation.formation.shape import build_shape  # noqa: PLC0415
+    from mavformation.formation.stress import build_graph  # noqa: PLC0415
+    from mavformation.mission import load_mission  # type: ignore[import-not-found,unused-ignore]  # noqa: PLC0415
+
+    mission = load_mission(path)
+    formation, vehicles = mission.formation, mission.vehicles
+    sysids = tuple(vehicles.sysid_of(i) for i in range(formation.count))
+    graph = build_graph(build_shape(formation), formation.laplacian)
+    return FormationContext(
+        world=mission.world, start_xy_m=mission.start_xy_m, goal_xy_m=mission.goal_xy_m,
+        inflation_m=planner_inflation_m(formation), sysids=sysids,
+        leader_sysids=tuple(sysids[i] for i in formation.leaders),
+        edges=tuple((sysids[a], sysids[b]) for a, b in formation.edges), graph=graph,
+        offsets_m=formation.positions_m - nominal_reference_point(formation),
+        vehicle_radius_m=formation.vehicle_radius_m)
+
+
+def run(args: argparse.Namespace) -> int:
+    tlog: Path = args.tlog
+    if not tlog.is_file():
+        raise MavformationError(f"replay: no such tlog: {tlog}")
+    target = parse_target(args.rerun, RerunTarget("save", str(tlog.with_suffix(".replay.rrd"))))
+    context = context_from_mission(args.mission) if args.mission is not None else None
+    contents = load_tlog(tlog)
+    if not contents.positions:
+        log.warning("%s: no LOCAL_POSITION_NED in %d records; the recording has events only",
+                    tlog, contents.records)
+    rec = open_rerun(target, recording_id=f"replay-{tlog.stem}")
+    if rec is None:
+        return 0
+    try:
+        counts = replay(contents, rec, context, rate_hz=args.rate)
+    finally:
+        rec.disconnect()
+    print(f"replayed {contents.records} records of {len(contents.sysids)} vehicles from {tlog}: "
+          + ", ".join(f"{k} {v}" for k, v in counts.items())
+          + (f" -> {target.arg}" if target.mode == "save" else f" -> {target.mode}"))
+    return 0

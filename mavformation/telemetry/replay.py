@@ -1,0 +1,279 @@
+"""Rebuild a Rerun recording from a `.tlog` alone (plus, optionally, the mission's world and formation).
+
+Works for tlogs from any tool (mavformation, MAVProxy, QGroundControl, pymavlink) and any number of
+vehicles: a vehicle is any sysid that sends LOCAL_POSITION_NED or a non-GCS HEARTBEAT. It reads
+vehicle tracks (LOCAL_POSITION_NED), setpoints (SET_POSITION_TARGET_LOCAL_NED, by target system),
+modes and arming (HEARTBEAT changes), STATUSTEXT and COMMAND_ACK, and link loss from MAVLink sequence
+gaps; then writes the same entities as the live sink with `send_columns` (RERUN.md §3, §6.3).
+
+Timelines: `time` is the vehicle clock (time_boot_ms; messages without one are mapped through the
+sender's receive-time -> boot-time relation, which follows a sped-up sim), `tlog_time` the receive
+wall clock shared by all vehicles.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rerun as rr
+from numpy.typing import NDArray
+
+from mavformation.telemetry import layout, scene, signals
+from mavformation.telemetry.tlog import read_tlog
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+MAV_TYPE_GCS = 6
+_ARMED_FLAG = 128
+_POSITION_IGNORED = 0b111  # POSITION_TARGET_TYPEMASK_{X,Y,Z}_IGNORE
+_SEVERITY_LEVEL = ("CRITICAL", "CRITICAL", "CRITICAL", "ERROR", "WARN", "INFO", "INFO", "DEBUG")
+LOSS_WINDOW_S = 2.0
+
+
+@dataclass(slots=True)
+class _Rows:
+    """Growing columns of one message kind of one vehicle (tlog seconds + values)."""
+
+    tlog_s: list[float] = field(default_factory=list)
+    values: list[tuple[float, ...]] = field(default_factory=list)
+
+    def array(self) -> FloatArray:
+        return np.asarray(self.values, dtype=np.float64).reshape(len(self.values), -1)
+
+
+@dataclass(slots=True)
+class TlogContents:
+    """What a tlog says about each vehicle. Arrays are built by `load_tlog`.
+
+    positions[sysid]: tlog_s (K,), columns [time_boot_s, x, y, z, vx, vy, vz] (LOCAL_NED).
+    setpoints[sysid]: tlog_s (K,), columns [x, y, z] of position setpoints sent to that vehicle.
+    events: (tlog_s, sysid, text, level), in file order.
+    seq_received / seq_lost[sysid]: tlog_s of every message and the number lost just before it.
+    """
+
+    positions: dict[int, _Rows] = field(default_factory=dict)
+    setpoints: dict[int, _Rows] = field(default_factory=dict)
+    events: list[tuple[float, int, str, str]] = field(default_factory=list)
+    seq_lost: dict[int, _Rows] = field(default_factory=dict)
+    records: int = 0
+
+    @property
+    def sysids(self) -> list[int]:
+        return sorted(set(self.positions) | {s for _, s, _, _ in self.events})
+
+
+def _mode_name(autopilot: int, base_mode: int, custom_mode: int) -> str:
+    from mavformation.bridge.flavour import select_flavour  # noqa: PLC0415 - bridge loaded on use
+
+    return str(select_flavour("auto", autopilot).decode_mode(base_mode, custom_mode).value)
+
+
+def load_tlog(path: str | Path) -> TlogContents:
+    """Read every record of `path` into per-vehicle columns."""
+    from mavformation.bridge.codec import command_name, result_name  # noqa: PLC0415
+
+    out = TlogContents()
+    last_seq: dict[tuple[int, int], int] = {}
+    last_heartbeat: dict[int, tuple[str, bool]] = {}
+    for stamp_us, msg in read_tlog(path):
+        out.records += 1
+        t = stamp_us * 1e-6
+        kind = msg.get_type()
+        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        key = (sysid, compid)
+        if key in last_seq:
+            gap = (msg.get_seq() - last_seq[key] - 1) % 256
+            rows = out.seq_lost.setdefault(sysid, _Rows())
+            rows.tlog_s.append(t)
+            rows.values.append((float(gap),))
+        last_seq[key] = msg.get_seq()
+        if kind == "LOCAL_POSITION_NED":
+            rows = out.positions.setdefault(sysid, _Rows())
+            rows.tlog_s.append(t)
+            rows.values.append((msg.time_boot_ms * 1e-3, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz))
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED" and not msg.type_mask & _POSITION_IGNORED:
+            rows = out.setpoints.setdefault(msg.target_system, _Rows())
+            rows.tlog_s.append(t)
+            rows.values.append((msg.x, msg.y, msg.z))
+        elif kind == "HEARTBEAT" and msg.type != MAV_TYPE_GCS:
+            state = (_mode_name(msg.autopilot, msg.base_mode, msg.custom_mode),
+                     bool(msg.base_mode & _ARMED_FLAG))
+            before = last_heartbeat.get(sysid)
+            if before != state:
+                last_heartbeat[sysid] = state
+                if before is None or before[0] != state[0]:
+                    out.events.append((t, sysid, f"mode {state[0]}", "INFO"))
+                if before is None or before[1] != state[1]:
+                    out.events.append((t, sysid, "armed" if state[1] else "disarmed", "INFO"))
+        elif kind == "STATUSTEXT":
+            level = _SEVERITY_LEVEL[min(int(msg.severity), 7)]
+            out.events.append((t, sysid, str(msg.text).rstrip("\x00"), level))
+        elif kind == "COMMAND_ACK":
+            text = f"ack {command_name(msg.command)} {result_name(msg.result)}"
+            out.events.append((t, sysid, text, "INFO"))
+    return out
+
+
+class _Clock:
+    """Receive time -> vehicle time for one sysid, from its LOCAL_POSITION_NED pairs."""
+
+    def __init__(self, tlog_s: FloatArray, boot_s: FloatArray | None, fallback_origin_s: float) -> None:
+        self.tlog_s, self.boot_s, self.origin = tlog_s, boot_s, fallback_origin_s
+
+    def __call__(self, t: FloatArray) -> FloatArray:
+        t = np.asarray(t, dtype=np.float64)
+        if self.boot_s is None or self.boot_s.size == 0:
+            return np.asarray(t - self.origin, dtype=np.float64)
+        inside = np.interp(t, self.tlog_s, self.boot_s)
+        # outside the track: keep the offset of the nearest end
+        before = self.boot_s[0] + (t - self.tlog_s[0])
+        after = self.boot_s[-1] + (t - self.tlog_s[-1])
+        return np.asarray(np.where(t < self.tlog_s[0], before, np.where(t > self.tlog_s[-1], after, inside)))
+
+
+@dataclass(frozen=True, slots=True)
+class FormationContext:
+    """What the mission adds: the world, start/goal, and the formation (in formation order)."""
+
+    world: Any = None
+    start_xy_m: FloatArray | None = None
+    goal_xy_m: FloatArray | None = None
+    inflation_m: float = 0.0
+    sysids: tuple[int, ...] = ()
+    leader_sysids: tuple[int, ...] = ()
+    edges: tuple[tuple[int, int], ...] = ()  # sysid pairs
+    graph: Any = None  # FormationGraph (gain, shape.leaders/followers)
+    offsets_m: FloatArray | None = None  # (N, 2) body offsets b_i, for the affine shape fit
+    vehicle_radius_m: float = 0.0
+
+
+def _times(vehicle_s: FloatArray, tlog_s: FloatArray) -> list[rr.TimeColumn]:
+    return [rr.TimeColumn(layout.TIME, duration=np.asarray(vehicle_s, dtype=np.float64)),
+            rr.TimeColumn("tlog_time", timestamp=np.asarray(np.round(tlog_s * 1e6), dtype="datetime64[us]"))]
+
+
+def _send_scalars(rec: rr.RecordingStream, path: str, index: list[rr.TimeColumn], rows: FloatArray) -> None:
+    rows = np.asarray(rows, dtype=np.float64).reshape(rows.shape[0], -1)
+    columns = rr.Scalars.columns(scalars=rows.ravel()).partition([rows.shape[1]] * rows.shape[0])
+    rec.send_columns(path, indexes=index, columns=columns)
+
+
+def _zero_order_hold(t_query: FloatArray, t_rows: FloatArray, rows: FloatArray) -> FloatArray:
+    k = np.searchsorted(t_rows, t_query, side="right") - 1
+    out = rows[np.clip(k, 0, len(t_rows) - 1)].astype(np.float64)
+    out[k < 0] = np.nan
+    return out
+
+
+def replay(contents: TlogContents, rec: rr.RecordingStream, context: FormationContext | None = None, *,
+           rate_hz: float = 20.0) -> dict[str, int]:
+    """Write `contents` to `rec` (columnar). Returns counts of what was written, per kind."""
+    ctx = context or FormationContext()
+    rec.set_log_time_enabled(False)
+    vehicles = list(ctx.sysids) or sorted(contents.positions)
+    t_first = min((r.tlog_s[0] for r in contents.positions.values()), default=0.0)
+    clocks = {s: _Clock(np.asarray(r.tlog_s), r.array()[:, 0], t_first)
+              for s, r in contents.positions.items()}
+    scene.log_series_styles(rec)
+    scene.log_vehicle_styles(rec, vehicles, ctx.leader_sysids)
+    if ctx.world is not None:
+        scene.log_world(rec, ctx.world, ctx.start_xy_m if ctx.start_xy_m is not None else np.zeros(2),
+                        ctx.goal_xy_m if ctx.goal_xy_m is not None else np.zeros(2), ctx.inflation_m)
+    bounds = scene.bounds_tuple(ctx.world) if ctx.world is not None else None
+    rec.send_blueprint(layout.make_blueprint(vehicles, bounds=bounds), make_active=False, make_default=True)
+    counts = {"positions": 0, "setpoints": 0, "events": 0}
+    for sysid, rows in contents.positions.items():
+        data, tlog_s = rows.array(), np.asarray(rows.tlog_s)
+        index = _times(data[:, 0], tlog_s)
+        xy, vel = data[:, [2, 1]], data[:, [5, 4]]  # NED -> core frame (east, north)
+        for part in ("pos", "trail"):
+            rec.send_columns(layout.vehicle_path(sysid, part), indexes=index,
+                             columns=rr.Points2D.columns(positions=xy))
+        rec.send_columns(layout.vehicle_path(sysid, "vel"), indexes=index,
+                         columns=rr.Arrows2D.columns(origins=xy, vectors=vel))
+        counts["positions"] += len(tlog_s)
+    for sysid, rows in contents.setpoints.items():
+        tlog_s = np.asarray(rows.tlog_s)
+        clock = clocks.get(sysid, _Clock(tlog_s, None, t_first))
+        rec.send_columns(layout.vehicle_path(sysid, "setpoint"), indexes=_times(clock(tlog_s), tlog_s),
+                         columns=rr.Points2D.columns(positions=rows.array()[:, [1, 0]]))
+        counts["setpoints"] += len(tlog_s)
+    if contents.events:
+        t_ev = np.array([e[0] for e in contents.events])
+        no_track = _Clock(t_ev, None, t_first)
+        vt = np.array([clocks.get(e[1], no_track)(np.array([e[0]]))[0] for e in contents.events])
+        rec.send_columns(layout.EVENTS, indexes=_times(vt, t_ev), columns=rr.TextLog.columns(
+            text=[f"uav{s}: {text}" for _, s, text, _ in contents.events],
+            level=[lvl for _, _, _, lvl in contents.events]))
+        counts["events"] = len(contents.events)
+    counts["grid"] = _replay_signals(contents, rec, ctx, vehicles=vehicles, clocks=clocks, rate_hz=rate_hz)
+    rec.flush()
+    return counts
+
+
+def _replay_signals(contents: TlogContents, rec: rr.RecordingStream, ctx: FormationContext, *,
+                    vehicles: Sequence[int], clocks: dict[int, _Clock], rate_hz: float) -> int:
+    """Signals on a common receive-time grid where every formation vehicle has a position."""
+    tracked = [s for s in vehicles if s in contents.positions]
+    if not tracked:
+        return 0
+    starts = [contents.positions[s].tlog_s[0] for s in tracked]
+    ends = [contents.positions[s].tlog_s[-1] for s in tracked]
+    if max(starts) >= min(ends):
+        return 0
+    grid = np.arange(max(starts), min(ends), 1.0 / rate_hz)
+    index = _times(clocks[tracked[0]](grid), grid)
+    track = {s: (np.asarray(contents.positions[s].tlog_s), contents.positions[s].array()) for s in tracked}
+    pos = np.stack([np.stack([np.interp(grid, track[s][0], track[s][1][:, c]) for c in (2, 1)], axis=1)
+                    for s in tracked], axis=1)  # (T, N, 2) east, north
+    full = len(tracked) == len(vehicles)
+    leader_sp = None
+    leaders = ctx.graph.shape.leaders if ctx.graph is not None else ()
+    commanded = bool(leaders) and all(vehicles[i] in contents.setpoints for i in leaders)
+    if full and commanded:
+        leader_sp = np.stack([_zero_order_hold(grid, np.asarray(contents.setpoints[vehicles[i]].tlog_s),
+                                               contents.setpoints[vehicles[i]].array()[:, [1, 0]])
+                              for i in ctx.graph.shape.leaders], axis=1)
+    values = signals.compute_signals(pos, world=ctx.world, graph=ctx.graph if full else None,
+                                     vehicle_radius_m=ctx.vehicle_radius_m, leader_setpoints_m=leader_sp)
+    if full and ctx.offsets_m is not None:
+        values.update(signals.affine_shape(pos, ctx.offsets_m))
+        values["theta_deg"] = np.degrees(values.pop("theta_rad"))
+    for path, names in layout.SERIES.items():
+        if any(n in values for n in names):
+            cols = np.stack([values.get(n, np.full(grid.size, np.nan)) for n in names], axis=1)
+            _send_scalars(rec, path, index, cols)
+    age = np.stack([grid - _zero_order_hold(grid, track[s][0], track[s][0]) if s in track
+                    else np.full(grid.size, np.nan) for s in vehicles], axis=1)
+    _send_scalars(rec, layout.LINK_AGE, index, age)
+    loss = np.stack([_loss(contents, s, grid) for s in vehicles], axis=1)
+    _send_scalars(rec, layout.LINK_LOSS, index, loss)
+    edges = [(a, b) for a, b in ctx.edges if a in tracked and b in tracked]
+    if edges:
+        col = {s: k for k, s in enumerate(tracked)}
+        strips = np.stack([np.stack([pos[:, col[a]], pos[:, col[b]]], axis=1) for a, b in edges], axis=1)
+        rec.send_columns(f"{layout.FORMATION}/edges", indexes=index,
+                         columns=rr.LineStrips2D.columns(strips=list(strips.reshape(-1, 2, 2)))
+                         .partition([len(edges)] * grid.size))
+    return int(grid.size)
+
+
+def _loss(contents: TlogContents, sysid: int, grid: FloatArray) -> FloatArray:
+    """Fraction of messages lost in the LOSS_WINDOW_S before each grid time (sequence-gap estimate)."""
+    rows = contents.seq_lost.get(sysid)
+    if rows is None or not rows.tlog_s:
+        return np.full(grid.size, np.nan)
+    t = np.asarray(rows.tlog_s)
+    lost = np.concatenate([[0.0], np.cumsum(rows.array()[:, 0])])
+    got = np.arange(t.size + 1, dtype=np.float64)
+    hi = np.searchsorted(t, grid, side="right")
+    lo = np.searchsorted(t, grid - LOSS_WINDOW_S, side="right")
+    d_lost, d_got = lost[hi] - lost[lo], got[hi] - got[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.asarray(np.where(d_lost + d_got > 0, d_lost / (d_lost + d_got), np.nan))

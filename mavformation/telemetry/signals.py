@@ -1,0 +1,90 @@
+"""The paper's scalar signals recomputed from vehicle positions (tlog replay, reports, or a runtime
+that wants them from one place).
+
+Inputs are core-frame positions (x east, y north) in formation order, one row per vehicle, for T
+samples: arrays (T, N, 2). δpf follows ALGORITHMS.md §4.1.4 with G = -Ω_ff⁻¹ Ω_fl from the formation
+graph (`FormationGraph.gain`): the stacked norm of p_f - G p_l, with actual leader positions
+(`dpf_actual`) or the leaders' commanded positions (`dpf_cmd`). The centroid is the mean of all
+vehicles; the closest-vehicle clearance subtracts the vehicle radius (distance from the disk).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def min_separation_m(positions_m: FloatArray) -> FloatArray:
+    """(T, N, 2) -> (T,) smallest centre-to-centre distance between any two vehicles."""
+    p = np.asarray(positions_m, dtype=np.float64)
+    n = p.shape[1]
+    if n < 2:
+        return np.full(p.shape[0], np.nan)
+    i, j = np.triu_indices(n, k=1)
+    return np.asarray(np.linalg.norm(p[:, i] - p[:, j], axis=-1).min(axis=1), dtype=np.float64)
+
+
+def formation_error_m(positions_m: FloatArray, leaders: Sequence[int], followers: Sequence[int],
+                      gain: FloatArray, leader_positions_m: FloatArray | None = None) -> FloatArray:
+    """δpf (T,) = ‖p_f − G p_l‖ stacked over followers; `leader_positions_m` (T, N_l, 2) replaces the
+    actual leader positions (for the commanded variant)."""
+    p = np.asarray(positions_m, dtype=np.float64)
+    p_l = p[:, list(leaders)] if leader_positions_m is None else np.asarray(leader_positions_m)
+    predicted = np.einsum("fl,tld->tfd", np.asarray(gain, dtype=np.float64), p_l)
+    err = p[:, list(followers)] - predicted
+    return np.asarray(np.sqrt(np.sum(err**2, axis=(1, 2))), dtype=np.float64)
+
+
+def clearances_m(world: Any, positions_m: FloatArray,
+                 vehicle_radius_m: float) -> tuple[FloatArray, FloatArray]:
+    """(centroid clearance (T,), closest-vehicle clearance (T,)) against `world.distance`."""
+    p = np.asarray(positions_m, dtype=np.float64)
+    t, n = p.shape[0], p.shape[1]
+    centroid = np.asarray(world.distance(p.mean(axis=1)), dtype=np.float64)
+    each = np.asarray(world.distance(p.reshape(-1, 2)), dtype=np.float64).reshape(t, n)
+    return centroid, each.min(axis=1) - vehicle_radius_m
+
+
+def affine_shape(positions_m: FloatArray, offsets_m: FloatArray) -> dict[str, FloatArray]:
+    """Fit p_i = c + A b_i by least squares at each sample and split A = R(θ) P (polar decomposition):
+    θ, s∥ = P[0, 0], s⊥ = P[1, 1] (body x forward, y left) and sc = sqrt(|det A|), i.e. the rotation
+    and scales the formation actually flew. `offsets_m` (N, 2) are the nominal body offsets b_i."""
+    p = np.asarray(positions_m, dtype=np.float64)
+    b = np.asarray(offsets_m, dtype=np.float64)
+    design = np.c_[np.ones(b.shape[0]), b]  # (N, 3): [1, bx, by]
+    pinv = np.linalg.pinv(design)  # (3, N)
+    coef = np.einsum("kn,tnd->tkd", pinv, p)  # (T, 3, 2): c, then rows of A^T
+    a = np.transpose(coef[:, 1:, :], (0, 2, 1))  # (T, 2, 2): columns = images of body axes
+    u, sv, vt = np.linalg.svd(a)
+    rot = u @ vt
+    flip = np.linalg.det(rot) < 0  # a mirrored fit: keep R proper, absorb the flip into P
+    u[flip, :, -1] *= -1.0
+    sv[flip, -1] *= -1.0
+    rot = u @ vt
+    sym = np.einsum("tji,tj,tjk->tik", vt, sv, vt)  # P = V Σ V^T
+    theta = np.unwrap(np.arctan2(rot[:, 1, 0], rot[:, 0, 0]))
+    return {"theta_rad": theta, "s_par": sym[:, 0, 0], "s_perp": sym[:, 1, 1],
+            "sc": np.sqrt(np.abs(np.linalg.det(a)))}
+
+
+def compute_signals(positions_m: FloatArray, *, world: Any = None, graph: Any = None,
+                    vehicle_radius_m: float = 0.0,
+                    leader_setpoints_m: FloatArray | None = None) -> dict[str, FloatArray]:
+    """All signals available from positions: min separation always; clearances with a world; δpf
+    (actual, and commanded if leader setpoints are given) with a formation graph (`graph.gain`,
+    `graph.shape.leaders`, `graph.shape.followers`)."""
+    p = np.asarray(positions_m, dtype=np.float64)
+    out: dict[str, FloatArray] = {"min_separation_m": min_separation_m(p)}
+    if world is not None and len(world.obstacles) > 0:
+        out["clearance_centroid_m"], out["clearance_closest_m"] = clearances_m(world, p, vehicle_radius_m)
+    if graph is not None:
+        leaders, followers = graph.shape.leaders, graph.shape.followers
+        out["dpf_actual"] = formation_error_m(p, leaders, followers, graph.gain)
+        if leader_setpoints_m is not None:
+            out["dpf_cmd"] = formation_error_m(p, leaders, followers, graph.gain, leader_setpoints_m)
+    return out

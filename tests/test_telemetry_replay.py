@@ -1,0 +1,185 @@
+"""tlog -> Rerun replay: a real third-party tlog (written by pymavlink's own logfile mechanism over a
+loopback TCP link) replays without error, and the recording holds exactly the tlog's values."""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pytest
+import rerun as rr
+from rerun.chunk import RrdReader
+
+os.environ.setdefault("MAVLINK20", "1")
+os.environ.setdefault("RERUN_ANALYTICS", "0")
+from pymavlink import mavutil
+
+from mavformation.cli import main
+from mavformation.config import FormationConfig, nominal_reference_point
+from mavformation.formation.shape import build_shape
+from mavformation.formation.stress import build_graph
+from mavformation.telemetry.replay import FormationContext, load_tlog, replay
+
+PX4_OFFBOARD = 6 << 16  # PX4 custom_mode: main mode in bits 16..23
+PX4_POSCTL = 3 << 16
+NOMINAL = np.array([[4, 0], [2, 2], [2, -2], [0, 2], [0, -2], [-2, 2], [-2, -2]], dtype=float)
+EDGES = ((0, 1), (0, 2), (0, 3), (0, 4), (1, 3), (2, 4), (2, 5), (3, 4), (3, 5), (1, 6), (4, 6), (5, 6))
+
+
+def _free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _affine_positions(k: int) -> np.ndarray:
+    """(7, 2) core-frame positions at step k: the nominal shape squeezed laterally and rotated."""
+    theta, s_perp = 0.02 * k, 1.0 - 0.01 * k
+    rot = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+    body = (NOMINAL - np.array([1.0, 0.0])) * np.array([1.0, s_perp])
+    return np.array([10.0 + 0.5 * k, 50.0]) + body @ rot.T
+
+
+def write_third_party_tlog(path: Path, steps: int = 40, sysids: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7)
+                           ) -> dict[int, list[tuple[int, float, float, float]]]:
+    """Vehicles talk over TCP to a pymavlink GCS that logs with `setup_logfile` (MAVProxy's format).
+
+    Returns what was sent: sysid -> [(time_boot_ms, north, east, down)].
+    """
+    port = _free_tcp_port()
+    gcs = mavutil.mavlink_connection(f"tcpin:127.0.0.1:{port}", dialect="common")
+    gcs.setup_logfile(str(path))
+    peer = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=1, source_component=1,
+                                      dialect="common")
+    sent: dict[int, list[tuple[int, float, float, float]]] = {s: [] for s in sysids}
+    expected = got = 0
+    for k in range(steps):
+        xy = _affine_positions(k)
+        for i, s in enumerate(sysids):
+            peer.mav.srcSystem = s
+            if k % 10 == 0:
+                mode = PX4_POSCTL if k == 0 else PX4_OFFBOARD
+                peer.mav.heartbeat_send(2, 12, 1 | (128 if k else 0), mode, 4)  # quadrotor, PX4
+                expected += 1
+            north, east, down = float(xy[i, 1]), float(xy[i, 0]), -10.0
+            peer.mav.local_position_ned_send(50 * k, north, east, down, 0.5, 0.0, 0.0)
+            sent[s].append((50 * k, north, east, down))
+            expected += 1
+        peer.mav.srcSystem = 245  # a GCS commanding vehicle 1
+        peer.mav.set_position_target_local_ned_send(50 * k, 1, 1, 1, 0b110111111000,
+                                                    float(xy[0, 1]), float(xy[0, 0]), -10.0,
+                                                    0, 0, 0, 0, 0, 0, 0, 0)
+        expected += 1
+        if k == 20:
+            peer.mav.srcSystem = 3
+            peer.mav.statustext_send(4, b"low battery")
+            peer.mav.command_ack_send(400, 0)
+            expected += 2
+        # receive this step before sending the next, so receive times are spread like a live link's
+        deadline = time.monotonic() + 10.0
+        while got < expected and time.monotonic() < deadline:
+            if gcs.recv_match(blocking=True, timeout=0.5) is not None:
+                got += 1
+        time.sleep(0.003)
+    gcs.logfile.close()
+    peer.close()
+    gcs.close()
+    assert got == expected, f"loopback delivered {got} of {expected} messages"
+    return sent
+
+
+@pytest.fixture(scope="module")
+def third_party(tmp_path_factory: pytest.TempPathFactory
+                ) -> tuple[Path, dict[int, list[tuple[int, float, float, float]]]]:
+    path = tmp_path_factory.mktemp("tlog") / "mavutil.tlog"
+    return path, write_third_party_tlog(path)
+
+
+def read_rows(path: Path, entity: str, column: str, index: str = "time") -> tuple[np.ndarray, list]:  # type: ignore[type-arg]
+    """Every temporal row of `entity` (chunk by chunk, so rows sharing a time are all kept; the
+    dataframe reader keeps only the last one per index value), sorted stably by `index`."""
+    times: list[float] = []
+    values: list = []  # type: ignore[type-arg]
+    for chunk in RrdReader(str(path)).stream().to_chunks():
+        if chunk.entity_path != entity or chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        if column not in batch.schema.names:
+            continue
+        times += list(batch.column(batch.schema.names.index(index)).cast(pa.int64()).to_numpy() / 1e9)
+        values += batch.column(batch.schema.names.index(column)).to_pylist()
+    order = np.argsort(np.array(times), kind="stable")
+    return np.array(times)[order], [values[k] for k in order]
+
+
+def entity_paths(path: Path) -> set[str]:
+    return set(RrdReader(str(path)).stream().collect().schema().entity_paths())
+
+
+def test_replay_cli_reproduces_positions_setpoints_and_events(third_party, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    tlog, sent = third_party
+    out = tmp_path / "replay.rrd"
+    assert main(["replay", str(tlog), "--rerun", "save", str(out)]) == 0
+    paths = entity_paths(out)
+    for s in sent:
+        assert {f"/world/uav/{s}/pos", f"/world/uav/{s}/trail", f"/world/uav/{s}/vel"} <= paths
+    assert {"/events", "/metrics/separation", "/metrics/link/age", "/world/uav/1/setpoint"} <= paths
+    for s, rows in sent.items():
+        t, cells = read_rows(out, f"/world/uav/{s}/pos", "Points2D:positions")
+        expected = np.array(rows)
+        np.testing.assert_allclose(t, expected[:, 0] / 1000.0, atol=1e-9)  # vehicle clock timeline
+        xy = np.array([c[0] for c in cells])
+        np.testing.assert_allclose(xy, expected[:, [2, 1]], rtol=1e-6, atol=1e-4)  # east, north
+    _, sp = read_rows(out, "/world/uav/1/setpoint", "Points2D:positions")
+    np.testing.assert_allclose(np.array([c[0] for c in sp]), [[r[2], r[1]] for r in sent[1]], atol=1e-4)
+    _, texts = read_rows(out, "/events", "TextLog:text")
+    flat = [x for c in texts for x in c]
+    assert "uav3: low battery" in flat
+    assert any(x.startswith("uav3: ack ") and "ACCEPTED" in x for x in flat)
+    assert "uav1: mode offboard" in flat and "uav1: armed" in flat and "uav2: mode position" in flat
+
+
+def test_replay_with_formation_recomputes_dpf_and_shape(third_party, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    tlog, sent = third_party
+    config = FormationConfig(positions_m=NOMINAL, leaders=(0, 1, 2), edges=EDGES)
+    graph = build_graph(build_shape(config))
+    sysids = tuple(sent)
+    context = FormationContext(sysids=sysids, leader_sysids=sysids[:3],
+                               edges=tuple((sysids[a], sysids[b]) for a, b in EDGES), graph=graph,
+                               offsets_m=NOMINAL - nominal_reference_point(config))
+    out = tmp_path / "formation.rrd"
+    rec = rr.RecordingStream("mavformation", recording_id="test-formation")
+    rec.save(str(out))
+    counts = replay(load_tlog(tlog), rec, context, rate_hz=200.0)
+    rec.disconnect()
+    assert counts["grid"] > 5
+    _, dpf = read_rows(out, "/metrics/dpf", "Scalars:scalars")
+    # the flown positions are exact affine images, but sampled at slightly different receive times
+    # and interpolated: δpf stays near zero while the formation moves 0.5 m per step
+    assert max(abs(row[0]) for row in dpf) < 0.3
+    _, scale = read_rows(out, "/metrics/scale", "Scalars:scalars")
+    s_perp = np.array([row[0] for row in scale])
+    assert np.all((s_perp > 0.55) & (s_perp < 1.02))
+    assert np.all(np.diff(s_perp) < 0.02)  # squeezing: non-increasing up to interpolation noise
+    _, edges = read_rows(out, "/world/formation/edges", "LineStrips2D:strips")
+    assert all(len(row) == len(EDGES) for row in edges)
+
+
+def test_load_tlog_counts_sequence_gaps_as_loss(tmp_path: Path) -> None:
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from mavformation.telemetry.tlog import TlogWriter
+
+    mav = mavlink2.MAVLink(None, srcSystem=4, srcComponent=1)
+    with TlogWriter(tmp_path / "gaps.tlog") as writer:
+        for k in range(20):
+            frame = mav.local_position_ned_encode(50 * k, 1.0, 2.0, -3.0, 0, 0, 0).pack(mav)
+            mav.seq = (mav.seq + 1 + (1 if k % 2 else 0)) % 256  # every other step skips one seq
+            writer.write(frame, timestamp_us=1_700_000_000_000_000 + 50_000 * k)
+    contents = load_tlog(tmp_path / "gaps.tlog")
+    lost = contents.seq_lost[4].array()[:, 0]
+    assert lost.sum() == 9  # 19 gaps after the first message, every other one skips a seq
