@@ -102,7 +102,7 @@ class GriddedRepulsion:
 
     __slots__ = ("_cl", "_fx", "_fy", "_h", "_nx", "_ny", "_x0", "_y0")
 
-    def __init__(self, space: FreeSpace, gains: ApfGains, spacing_m: float = 0.25) -> None:
+    def __init__(self, space: FreeSpace, gains: ApfGains, spacing_m: float = 0.5) -> None:
         b = space.bounds
         h = float(spacing_m)
         x0, y0 = b.xmin - h, b.ymin - h
