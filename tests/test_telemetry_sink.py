@@ -1,0 +1,190 @@
+"""The live Rerun sink: what a flight logs is in the .rrd, value for value, and a replay of the same
+flight's tlog reproduces the live vehicle tracks."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun as rr
+from rerun.chunk import RrdReader
+from test_telemetry_replay import entity_paths, read_rows
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink2
+
+from mavformation.geometry import Circle, Polygon
+from mavformation.planning.problem import PlanResult, PlanStatus, TreeTrace
+from mavformation.state import FlightMode, LandedState, Setpoint, VehicleState
+from mavformation.tape import PathTape
+from mavformation.telemetry.replay import load_tlog, replay
+from mavformation.telemetry.rerun_sink import RerunSink
+from mavformation.telemetry.sink import FanoutSink, TelemetrySink
+from mavformation.telemetry.targets import RerunTarget, open_rerun
+from mavformation.telemetry.tlog import TlogWriter
+from mavformation.world import Bounds, World
+
+SYSIDS = (1, 2, 3, 4)
+T0_US = 1_765_000_000_000_000
+
+
+def _world() -> World:
+    return World(Bounds(0.0, 100.0, 0.0, 100.0),
+                 (Circle(np.array([50.0, 50.0]), 5.0),
+                  Polygon(np.array([[20.0, 20.0], [30.0, 20.0], [30.0, 30.0], [20.0, 30.0]]))))
+
+
+def _state(sysid: int, k: int, *, stale: bool = False,
+           mode: FlightMode = FlightMode.OFFBOARD) -> VehicleState:
+    j = k - 1 if stale else k
+    return VehicleState(sysid=sysid, time_s=0.05 * j,
+                        position_ned_m=[50.0 + 0.1 * j, 10.0 * sysid + 0.2 * j, -10],
+                        velocity_ned_m_s=[2.0, 4.0, 0.0], armed=k >= 2, mode=mode,
+                        landed_state=LandedState.IN_AIR, link_ok=True, age_s=0.01 * sysid)
+
+
+def _fly(sink: TelemetrySink, ticks: int = 60) -> list[dict[int, VehicleState]]:
+    """A scripted flight: vehicle 4 misses an update on every 5th tick; vehicle 2 switches mode at 30."""
+    plan = PlanResult(status=PlanStatus.EXACT,
+                      path_xy_m=np.array([[8.0, 50.0], [40.0, 70.0], [94.0, 50.0]]),
+                      iterations=3, nodes=4, collision_checks=9, connect_steps=1, elapsed_s=0.01,
+                      planner="bi-apf-rrt",
+                      trees=(TreeTrace(np.array([[8.0, 50.0], [10.0, 52.0]]), np.array([-1, 0])),
+                             TreeTrace(np.array([[94.0, 50.0], [90.0, 50.0]]), np.array([-1, 0]))))
+    s = np.linspace(0.0, 10.0, 11)
+    tape = PathTape(s_m=s, xy_m=np.c_[s, np.full(11, 50.0)], heading_rad=np.zeros(11),
+                    curvature_1_m=np.zeros(11), clearance_m=np.full(11, 5.0), certificate="hull")
+    sink.on_world(_world(), (8.0, 50.0), (94.0, 50.0), inflation_m=1.55)
+    sink.on_formation(SYSIDS, (1, 2, 3), ((1, 2), (2, 3), (3, 1), (1, 4)))
+    sink.on_plan(plan, tape, pruned_xy_m=[[8.0, 50.0], [94.0, 50.0]],
+                 footprint_xy_m=[[[0, 45], [10, 45], [10, 55], [0, 55]]])
+    flown = []
+    for k in range(ticks):
+        snapshot = {sid: _state(sid, k, stale=(sid == 4 and k % 5 == 4),
+                                mode=FlightMode.HOLD if sid == 2 and k >= 30 else FlightMode.OFFBOARD)
+                    for sid in SYSIDS}
+        setpoints = {sid: Setpoint(sid, st.position_ned_m + np.array([1.0, 0.0, 0.0]))
+                     for sid, st in snapshot.items()}
+        signals = {"dpf_actual": 0.01 * k, "dpf_cmd": 0.02 * k, "s_perp": 1.0 - 0.005 * k,
+                   "theta_rad": 0.01 * k, "min_separation_m": 1.5, "link_loss/3": 0.25, "sigma_m": 0.1 * k}
+        sink.on_tick(0.05 * k, snapshot, setpoints, signals,
+                     targets_xy_m={sid: (k, sid) for sid in SYSIDS})
+        flown.append(snapshot)
+    sink.on_event(1.0, None, "replan requested", level="WARN")
+    sink.close()
+    return flown
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict[int, VehicleState]]]:
+    path = tmp_path_factory.mktemp("live") / "flight.rrd"
+    rec = open_rerun(RerunTarget("save", str(path)), recording_id="test-live")
+    assert rec is not None
+    return path, _fly(RerunSink(rec, flush_every_ticks=7))
+
+
+def test_live_recording_has_the_scene_and_no_wall_clock(live) -> None:  # type: ignore[no-untyped-def]
+    path, _ = live
+    paths = entity_paths(path)
+    expected = {"/world", "/world/bounds", "/world/obstacles/circles", "/world/obstacles/polygons",
+                "/world/obstacles_inflated/circles", "/world/obstacles_inflated/polygons",
+                "/world/start_goal", "/world/plan/tree_start", "/world/plan/tree_goal", "/world/plan/raw",
+                "/world/plan/pruned", "/world/plan/tape", "/world/plan/footprint",
+                "/world/formation/edges", "/world/formation/targets",
+                "/metrics/dpf", "/metrics/scale", "/metrics/rotation_deg", "/metrics/separation",
+                "/metrics/link/age", "/metrics/link/loss", "/metrics/other/sigma_m", "/events"}
+    expected |= {f"/world/uav/{s}/{p}" for s in SYSIDS for p in ("pos", "trail", "vel", "setpoint")}
+    assert expected <= paths
+    store = RrdReader(str(path)).stream().collect()
+    assert {c.name for c in store.schema().index_columns()} == {"time"}  # no log_time, no log_tick
+    assert RrdReader(str(path)).blueprints()  # a default blueprint is embedded
+
+
+def test_live_positions_setpoints_and_signals_equal_what_was_logged(live) -> None:  # type: ignore[no-untyped-def]
+    path, flown = live
+    for sid in SYSIDS:
+        t, cells = read_rows(path, f"/world/uav/{sid}/pos", "Points2D:positions")
+        sent = {round(snap[sid].time_s, 9): snap[sid].position_ned_m for snap in flown}  # stale: same time
+        assert len(t) == len(sent)  # a stale vehicle is not logged twice
+        np.testing.assert_allclose(t, sorted(sent), atol=1e-9)
+        ned = np.array([sent[k] for k in sorted(sent)])
+        np.testing.assert_allclose(np.array([c[0] for c in cells]), ned[:, [1, 0]], rtol=1e-6, atol=1e-4)
+        _, sp = read_rows(path, f"/world/uav/{sid}/setpoint", "Points2D:positions")
+        ned10 = flown[10][sid].position_ned_m
+        np.testing.assert_allclose(sp[10][0], [ned10[1], ned10[0] + 1.0], atol=1e-4)
+    t, dpf = read_rows(path, "/metrics/dpf", "Scalars:scalars")
+    np.testing.assert_allclose(np.array(dpf), np.c_[0.01 * np.arange(60), 0.02 * np.arange(60)], atol=1e-12)
+    _, scale = read_rows(path, "/metrics/scale", "Scalars:scalars")
+    assert scale[10][0] == pytest.approx(0.95) and np.isnan(scale[10][1])  # s_par not given
+    _, rot = read_rows(path, "/metrics/rotation_deg", "Scalars:scalars")
+    assert rot[20][0] == pytest.approx(np.degrees(0.2))
+    _, loss = read_rows(path, "/metrics/link/loss", "Scalars:scalars")
+    assert loss[0][2] == 0.25 and np.isnan(loss[0][0])
+    _, edges = read_rows(path, "/world/formation/edges", "LineStrips2D:strips")
+    assert len(edges[0]) == 4
+    _, text = read_rows(path, "/events", "TextLog:text")
+    flat = [x for row in text for x in row]
+    assert "uav2: mode hold" in flat and "uav1: armed" in flat and "fleet: replan requested" in flat
+
+
+def test_replay_of_the_flight_tlog_matches_the_live_tracks(live, tmp_path: Path) -> None:  # type: ignore
+    path, flown = live
+    tlog = tmp_path / "flight.tlog"
+    mavs = {s: mavlink2.MAVLink(None, srcSystem=s, srcComponent=1) for s in SYSIDS}
+    with TlogWriter(tlog) as writer:
+        for k, snapshot in enumerate(flown):
+            for sid, st in snapshot.items():
+                if sid == 4 and k % 5 == 4:
+                    continue  # the stale tick: nothing new arrived
+                mav = mavs[sid]
+                n, e, d = st.position_ned_m
+                vn, ve, vd = st.velocity_ned_m_s
+                frame = mav.local_position_ned_encode(round(st.time_s * 1000), n, e, d, vn, ve, vd).pack(mav)
+                mav.seq = (mav.seq + 1) % 256
+                writer.write(bytes(frame), timestamp_us=T0_US + 50_000 * k)
+    out = tmp_path / "replay.rrd"
+    rec = rr.RecordingStream("mavformation", recording_id="test-replay")
+    rec.save(str(out))
+    replay(load_tlog(tlog), rec)
+    rec.disconnect()
+    for sid in SYSIDS:
+        for part in ("pos", "vel"):
+            column = "Points2D:positions" if part == "pos" else "Arrows2D:vectors"
+            t_live, live_rows = read_rows(path, f"/world/uav/{sid}/{part}", column)
+            t_replay, replay_rows = read_rows(out, f"/world/uav/{sid}/{part}", column)
+            np.testing.assert_allclose(t_replay, t_live, atol=1e-6)  # time_boot_ms is whole ms
+            np.testing.assert_allclose(np.array(replay_rows), np.array(live_rows), atol=1e-4)
+
+
+def test_fanout_forwards_to_every_sink_and_closes_all(tmp_path: Path) -> None:
+    paths = [tmp_path / "a.rrd", tmp_path / "b.rrd"]
+    sinks = []
+    for k, p in enumerate(paths):
+        rec = open_rerun(RerunTarget("save", str(p)), recording_id=f"fan-{k}")
+        assert rec is not None
+        sinks.append(RerunSink(rec))
+    fan = FanoutSink(sinks)
+    assert isinstance(fan, TelemetrySink) and isinstance(sinks[0], TelemetrySink)
+    _fly(fan, ticks=5)
+    for p in paths:
+        t, _ = read_rows(p, "/world/uav/1/pos", "Points2D:positions")
+        assert len(t) == 5
+
+
+def test_serve_binds_loopback_only(tmp_path: Path) -> None:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    rec = open_rerun(RerunTarget("serve", str(port)), recording_id="serve")
+    assert rec is not None
+    try:
+        listening = [line.split() for line in Path("/proc/net/tcp").read_text().splitlines()[1:]]
+        local = {row[1] for row in listening if row[3] == "0A"}  # state LISTEN
+        assert f"0100007F:{port:04X}" in local  # 127.0.0.1
+        assert f"00000000:{port:04X}" not in local
+    finally:
+        rec.disconnect()

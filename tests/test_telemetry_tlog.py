@@ -1,0 +1,113 @@
+"""`.tlog` writing and reading: our files read back by pymavlink's own log reader, pymavlink-style
+files (and damaged ones) read by ours."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink2
+
+from mavformation.telemetry.tlog import TlogWriter, frame_length, iter_frames, read_tlog
+
+T0_US = 1_765_000_000_000_000  # December 2025, in µs
+
+
+def _frames(n: int, sysid: int = 1) -> list[bytes]:
+    mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    out = []
+    for k in range(n):
+        msg = mav.local_position_ned_encode(50 * k, 0.5 * k, -0.25 * k, -10.0, 1.0, 0.0, 0.0)
+        out.append(bytes(msg.pack(mav)))
+        mav.seq = (mav.seq + 1) % 256
+    return out
+
+
+def test_pymavlink_reads_our_tlog_with_our_timestamps(tmp_path: Path) -> None:
+    path = tmp_path / "ours.tlog"
+    frames = _frames(30)
+    with TlogWriter(path) as writer:
+        for k, frame in enumerate(frames):
+            writer.write(frame, timestamp_us=T0_US + 50_000 * k)
+    log = mavutil.mavlink_connection(str(path), dialect="common")
+    got = []
+    while (msg := log.recv_match()) is not None:
+        got.append(msg)
+    assert len(got) == len(frames)
+    for k, msg in enumerate(got):
+        assert msg.get_type() == "LOCAL_POSITION_NED"
+        assert msg.time_boot_ms == 50 * k and msg.x == pytest.approx(0.5 * k)
+        assert round(msg._timestamp * 1e6) == T0_US + 50_000 * k
+    assert [f for _, f in iter_frames(path)] == frames
+
+
+def test_writer_rejects_partial_frames_and_flushes_on_its_interval(tmp_path: Path) -> None:
+    path = tmp_path / "w.tlog"
+    now = [0.0]
+    writer = TlogWriter(path, flush_interval_s=1.0, monotonic=lambda: now[0])
+    frame = _frames(1)[0]
+    with pytest.raises(ValueError, match="not one complete MAVLink frame"):
+        writer.write(frame[:-1], timestamp_us=T0_US)
+    writer.write(frame, timestamp_us=T0_US)
+    assert path.stat().st_size == 0  # buffered
+    now[0] = 1.5
+    writer.write(frame, timestamp_us=T0_US + 1)
+    assert path.stat().st_size == 2 * (8 + len(frame))
+    writer.close()
+    stamps = [t for t, _ in iter_frames(path)]
+    assert stamps == [T0_US, T0_US]  # the two low bits carry the link number (MAVProxy), 0 here
+
+
+def test_reader_skips_garbage_and_a_truncated_tail(tmp_path: Path) -> None:
+    path = tmp_path / "damaged.tlog"
+    frames = _frames(6, sysid=3)
+    with TlogWriter(path) as writer:
+        for k, frame in enumerate(frames):
+            writer.write(frame, timestamp_us=T0_US + 1000 * k)
+    data = bytearray(path.read_bytes())
+    record = 8 + len(frames[0])
+    data[2 * record:2 * record] = b"\x00\x13garbage"  # junk between records 2 and 3
+    data += data[:record][:-4]  # a record cut off while being written
+    path.write_bytes(bytes(data))
+    messages = list(read_tlog(path))
+    assert len(messages) == len(frames)
+    assert [m.time_boot_ms for _, m in messages] == [50 * k for k in range(6)]
+    assert {m.get_srcSystem() for _, m in messages} == {3}
+
+
+def test_frame_length_of_signed_v2_and_v1_headers() -> None:
+    assert frame_length(bytes([0xFD, 20, 0x01])) == 20 + 12 + 13
+    assert frame_length(bytes([0xFD, 20, 0x00])) == 32
+    assert frame_length(bytes([0xFE, 28])) == 36
+    assert frame_length(bytes([0x55, 1, 2])) is None
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.tuples(st.integers(1, 254), st.integers(0, 2**32 - 1),
+                          st.text(st.characters(min_codepoint=33, max_codepoint=126), max_size=50)),
+                min_size=1, max_size=20))
+def test_statustext_round_trip(tmp_path_factory: pytest.TempPathFactory,
+                               records: list[tuple[int, int, str]]) -> None:
+    path = tmp_path_factory.mktemp("rt") / "rt.tlog"
+    with TlogWriter(path) as writer:
+        for k, (sysid, boot_ms, text) in enumerate(records):
+            mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+            payload = text.encode("ascii")
+            frames = [mav.statustext_encode(6, payload).pack(mav),
+                      mav.system_time_encode(0, boot_ms).pack(mav)]
+            for frame in frames:
+                writer.write(bytes(frame), timestamp_us=T0_US + 4 * k)
+    got = list(read_tlog(path))
+    assert len(got) == 2 * len(records)
+    for k, (sysid, boot_ms, text) in enumerate(records):
+        (t1, status), (t2, clock) = got[2 * k], got[2 * k + 1]
+        assert t1 == t2 == T0_US + 4 * k
+        assert status.get_srcSystem() == clock.get_srcSystem() == sysid
+        assert clock.time_boot_ms == boot_ms
+        assert status.text == text
