@@ -56,3 +56,19 @@ def worlds(draw: st.DrawFn, max_obstacles: int = 4) -> World:
     """A 50 x 50 m world centred on the origin with 0..max_obstacles obstacles (overlaps allowed)."""
     obs = draw(st.lists(obstacles, min_size=0, max_size=max_obstacles))
     return World(Bounds(-25.0, 25.0, -25.0, 25.0), tuple(obs))
+
+
+# ---- formation (H3) ------------------------------------------------------------------------------
+
+
+@st.composite
+def affine_maps(draw: st.DrawFn, invertible: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """(A (2, 2), b (2,)): a planar affine map; with `invertible` |det A| >= 0.05 and cond(A) < 100."""
+    entry = st.floats(min_value=-3.0, max_value=3.0, allow_nan=False, allow_infinity=False)
+    A = np.array([[draw(entry), draw(entry)], [draw(entry), draw(entry)]])
+    b = np.array([draw(coordinate), draw(coordinate)])
+    if invertible:
+        from hypothesis import assume
+
+        assume(abs(np.linalg.det(A)) >= 0.05 and np.linalg.cond(A) < 100.0)
+    return A, b

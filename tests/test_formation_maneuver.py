@@ -1,0 +1,129 @@
+"""The offline maneuver on hand-made tapes: corridor certificate, re-plan requests, paper mode, speeds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mavformation.config import MotionConfig
+from mavformation.formation.maneuver import ReplanRequest, build_maneuver
+from mavformation.formation.metrics import min_separation_m
+from mavformation.formation.shape import build_shape
+from mavformation.formation.stress import build_graph
+from mavformation.formation.trajectory import Maneuver, maneuver_summary, references_to_json
+from mavformation.world import Bounds, World
+from tests.formation_cases import arc_tape, design_config, gap_world, straight_tape
+
+CONFIG = design_config()
+SHAPE = build_shape(CONFIG)
+GRAPH = build_graph(SHAPE)
+MOTION = MotionConfig()
+GAP_WIDTH_M = 4.5  # needs s⊥ = (2.25 - 0.8) / 2 = 0.725
+
+
+@pytest.fixture(scope="module")
+def corridor() -> tuple[World, Maneuver]:
+    world = gap_world(GAP_WIDTH_M)
+    maneuver = build_maneuver(world, straight_tape((5.0, 0.0), 50.0), SHAPE, CONFIG, MOTION)
+    assert isinstance(maneuver, Maneuver)
+    return world, maneuver
+
+
+def test_corridor_footprint_is_certified_at_every_station(corridor: tuple[World, Maneuver]) -> None:
+    world, maneuver = corridor
+    r_safe = CONFIG.safety_radius_m
+    inner = world.bounds.shrink(r_safe)
+    for targets in maneuver.station_targets_m[::3]:
+        assert world.polygon_distance(targets) >= r_safe - 1e-9
+        assert bool(np.all(inner.contains(targets)))
+        assert min_separation_m(targets) >= CONFIG.separation_m - 1e-9
+    assert float(np.min(maneuver.footprint_clearance_m)) >= r_safe - 1e-9
+
+
+def test_corridor_squeezes_laterally_only_in_the_passage(corridor: tuple[World, Maneuver]) -> None:
+    _, maneuver = corridor
+    x = maneuver.center_m[:, 0]
+    inside = (x > 26.0) & (x < 34.0)
+    assert float(np.max(maneuver.s_perp[inside])) == pytest.approx(0.725, abs=0.01)
+    assert float(np.min(maneuver.s_perp)) >= CONFIG.s_perp_min
+    np.testing.assert_allclose(maneuver.s_perp[(x < 10.0) | (x > 50.0)], 1.0, atol=1e-12)
+    np.testing.assert_allclose(maneuver.s_par, 1.0, atol=1e-12)
+    # slope limit k_s = ṡ_max / v_ref holds along σ
+    slope = np.abs(np.diff(maneuver.s_perp)) / np.diff(maneuver.sigma_m)
+    assert float(np.max(slope)) <= MOTION.max_scale_rate_1_s / MOTION.cruise_speed_m_s + 1e-6
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(min_value=0.0, max_value=1.0))
+def test_maneuver_targets_are_affine_images_of_the_nominal_shape(fraction: float) -> None:
+    maneuver = _CORRIDOR_FOR_PROPERTIES
+    ref = maneuver.reference_at_time(fraction * maneuver.duration_s)
+    lifted = np.hstack([SHAPE.positions_m, np.ones((7, 1))])
+    fit, *_ = np.linalg.lstsq(lifted, ref.position_m, rcond=None)
+    np.testing.assert_allclose(lifted @ fit, ref.position_m, atol=1e-9)
+    np.testing.assert_allclose(GRAPH.follower_targets(ref.position_m[:3]), ref.position_m[3:], atol=1e-9)
+    np.testing.assert_allclose(GRAPH.follower_targets(ref.velocity_m_s[:3]), ref.velocity_m_s[3:], atol=1e-9)
+
+
+_CORRIDOR_FOR_PROPERTIES = build_maneuver(gap_world(GAP_WIDTH_M), straight_tape((5.0, 0.0), 50.0), SHAPE,
+                                          CONFIG, MOTION)
+assert isinstance(_CORRIDOR_FOR_PROPERTIES, Maneuver)
+
+
+def test_too_narrow_passage_asks_for_a_replan_with_obstacles_at_the_bad_stations() -> None:
+    result = build_maneuver(gap_world(2.6), straight_tape((5.0, 0.0), 50.0), SHAPE, CONFIG, MOTION)
+    assert isinstance(result, ReplanRequest)
+    assert result.reason == "formation_infeasible" and result.extra_obstacles
+    for circle, station in zip(result.extra_obstacles, result.stations_m, strict=True):
+        assert circle.radius_m == 3.0
+        assert 20.0 <= float(circle.center_xy_m[0]) <= 40.0
+        assert station == pytest.approx(circle.center_xy_m[0] - 5.0)
+
+
+def test_speed_profile_respects_every_rate_limit_on_an_arc() -> None:
+    world = World(Bounds(-40.0, 40.0, -40.0, 40.0), ())
+    tape = arc_tape((0.0, 0.0), 3.0, 0.0, np.pi)  # tight: v = min(sqrt(a_lat R), ω R) = 1.5 → 1.5 m/s cap
+    maneuver = build_maneuver(world, tape, SHAPE, CONFIG, MOTION)
+    assert isinstance(maneuver, Maneuver)
+    v = maneuver.speed_m_s
+    assert v[0] == 0.0 and v[-1] == 0.0 and float(np.max(v)) <= MOTION.cruise_speed_m_s
+    assert float(np.max(v**2 / 3.0)) <= MOTION.max_lateral_accel_m_s2 + 1e-9
+    assert float(np.max(v / 3.0)) <= MOTION.max_rotation_rate_rad_s + 1e-9
+    accel = np.diff(v**2) / (2.0 * np.diff(maneuver.sigma_m))
+    assert float(np.max(np.abs(accel))) <= MOTION.max_accel_m_s2 + 1e-9
+    assert maneuver.duration_s > maneuver.length_m / MOTION.cruise_speed_m_s
+
+
+def test_paper_mode_scales_uniformly_with_the_obstacle_distance() -> None:
+    config = design_config(shape_mode="paper")
+    maneuver = build_maneuver(gap_world(9.0), straight_tape((5.0, 0.0), 50.0), SHAPE, config, MOTION)
+    assert isinstance(maneuver, Maneuver)
+    np.testing.assert_array_equal(maneuver.s_par, maneuver.s_perp)
+    assert float(np.min(maneuver.s_perp)) == pytest.approx(4.5 / config.kd_max_m, abs=0.02)
+    assert float(np.min(maneuver.s_perp)) >= config.sc_min
+    np.testing.assert_allclose(maneuver.s_perp[[0, -1]], 1.0, atol=1e-12)
+    # about the leader centroid: at σ = 0 the leader centroid sits on the tape start
+    np.testing.assert_allclose(maneuver.station_targets_m[0, :3].mean(axis=0), [5.0, 0.0], atol=1e-9)
+
+
+def test_progress_law_pauses_when_the_leaders_lag(corridor: tuple[World, Maneuver]) -> None:
+    _, maneuver = corridor
+    start = maneuver.progress(5.0)
+    assert maneuver.advance(start, 0.1, 0.05).time_s == pytest.approx(5.05)
+    assert maneuver.advance(start, 0.65, 0.05).time_s == pytest.approx(5.025)
+    paused = maneuver.advance(start, 2.0, 0.05)
+    assert paused.time_s == 5.0 and paused.sigma_dot_m_s == 0.0
+
+
+def test_summary_and_json_references(corridor: tuple[World, Maneuver]) -> None:
+    _, maneuver = corridor
+    summary = maneuver_summary(maneuver)
+    assert summary["s_perp_min"] == pytest.approx(0.725, abs=0.01)
+    assert summary["s_perp_max"] == pytest.approx(1.0)
+    assert summary["min_footprint_clearance_m"] >= CONFIG.safety_radius_m - 1e-9
+    assert summary["min_separation_m"] >= CONFIG.separation_m
+    doc = references_to_json(maneuver, 1.0)
+    assert len(doc["vehicles"]) == 7  # type: ignore[arg-type]
+    assert len(doc["time_s"]) == len(doc["vehicles"][0]["position_m"])  # type: ignore[arg-type, index]
