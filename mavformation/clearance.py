@@ -225,24 +225,63 @@ class DistanceGrid:
         self.cap_m = float(cap_m)
         grid = np.full((self.ny, self.nx), self.cap_m)
         for o in obstacles:
-            # only nodes within cap of the obstacle's bbox can be closer than cap to it
-            bx0, by0, bx1, by1 = o.bbox
-            i0 = max(0, math.floor((bx0 - cap_m - self.x0) * self.inv_h))
-            i1 = min(self.nx - 1, math.ceil((bx1 + cap_m - self.x0) * self.inv_h))
-            j0 = max(0, math.floor((by0 - cap_m - self.y0) * self.inv_h))
-            j1 = min(self.ny - 1, math.ceil((by1 + cap_m - self.y0) * self.inv_h))
-            if i0 > i1 or j0 > j1:
+            # only nodes within cap of a shape can be closer than cap to it: work in that window
+            window = self._window(o.bbox, cap_m)
+            if window is None:
                 continue
-            xs = self.x0 + self.h * np.arange(i0, i1 + 1)
-            ys = self.y0 + self.h * np.arange(j0, j1 + 1)
-            gx, gy = np.meshgrid(xs, ys)
-            pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
-            d = np.maximum(o.signed_distance(pts), 0.0).reshape(gx.shape)
-            window = grid[j0:j1 + 1, i0:i1 + 1]
-            np.minimum(window, d, out=window)
+            (j0, j1, i0, i1) = window
+            xs: FloatArray = self.x0 + self.h * np.arange(i0, i1 + 1, dtype=np.float64)
+            ys: FloatArray = self.y0 + self.h * np.arange(j0, j1 + 1, dtype=np.float64)
+            target = grid[j0:j1 + 1, i0:i1 + 1]
+            if isinstance(o, Circle):
+                d = np.hypot(xs[None, :] - o.center_xy_m[0], ys[:, None] - o.center_xy_m[1]) - o.radius_m
+                np.minimum(target, np.maximum(d, 0.0), out=target)
+            else:
+                assert isinstance(o, Polygon)
+                self._add_polygon(o, target, (j0, i0), xs, ys)
         grid.setflags(write=False)
         self.array: FloatArray = grid
         self.values: list[float] = grid.ravel().tolist()
+
+    def _window(self, bbox: BBox, margin: float) -> tuple[int, int, int, int] | None:
+        """Node index ranges (j0, j1, i0, i1) covering bbox grown by margin, or None if off the grid."""
+        i0 = max(0, math.floor((bbox[0] - margin - self.x0) * self.inv_h))
+        i1 = min(self.nx - 1, math.ceil((bbox[2] + margin - self.x0) * self.inv_h))
+        j0 = max(0, math.floor((bbox[1] - margin - self.y0) * self.inv_h))
+        j1 = min(self.ny - 1, math.ceil((bbox[3] + margin - self.y0) * self.inv_h))
+        return None if i0 > i1 or j0 > j1 else (j0, j1, i0, i1)
+
+    def _add_polygon(self, poly: Polygon, target: FloatArray, offset: tuple[int, int], xs: FloatArray,
+                     ys: FloatArray) -> None:
+        """min(target, distance to poly) in place, for the nodes xs x ys of the window at offset.
+
+        Each edge only touches the nodes within cap of it (long walls cost their length, not the whole
+        bounding box); inside nodes are found per row by crossing counts and set to 0.
+        """
+        a, b = poly.edges
+        dist = np.full(target.shape, self.cap_m)
+        for pa, pb in zip(a, b, strict=True):
+            edge_box = (min(pa[0], pb[0]), min(pa[1], pb[1]), max(pa[0], pb[0]), max(pa[1], pb[1]))
+            w = self._window(edge_box, self.cap_m)
+            if w is None:
+                continue
+            j0, j1 = w[0] - offset[0], w[1] - offset[0]
+            i0, i1 = w[2] - offset[1], w[3] - offset[1]
+            px, py = xs[None, i0:i1 + 1], ys[j0:j1 + 1, None]
+            ex, ey = pb[0] - pa[0], pb[1] - pa[1]
+            t = np.clip(((px - pa[0]) * ex + (py - pa[1]) * ey) / (ex * ex + ey * ey), 0.0, 1.0)
+            d = np.hypot(px - (pa[0] + t * ex), py - (pa[1] + t * ey))
+            sub = dist[j0:j1 + 1, i0:i1 + 1]
+            np.minimum(sub, d, out=sub)
+        # crossing number per row: x of every edge crossing the row's y (inf if it does not cross)
+        ay, by = a[None, :, 1], b[None, :, 1]
+        y = ys[:, None]
+        straddle = (ay > y) != (by > y)
+        x_cross = np.where(straddle, a[None, :, 0] + (y - ay) * (b[None, :, 0] - a[None, :, 0])
+                           / np.where(straddle, by - ay, 1.0), -np.inf)
+        inside = (np.count_nonzero(x_cross[:, None, :] > xs[None, :, None], axis=2) % 2) == 1
+        dist[inside] = 0.0
+        np.minimum(target, dist, out=target)
 
     def node_xy(self, x: float, y: float) -> tuple[float, float, float]:
         """(d(n), nx, ny) for the grid node n nearest to (x, y), clamped to the grid."""

@@ -200,3 +200,13 @@ def test_corridor_ring_world_is_handled() -> None:
     assert fs.segment_free_xy(4.0, 4.0, 6.0, 6.0)
     assert not fs.segment_free_xy(4.0, 4.0, 6.0, 9.0)
     assert float(w.ray_distance([[5.0, 5.0]], [[1.0, 0.0]], 20.0)[0]) == pytest.approx(2.0)
+
+
+@settings(max_examples=20, deadline=None)
+@given(world=worlds(max_obstacles=5))
+def test_grid_nodes_store_the_exact_capped_distance(world: World) -> None:
+    g = world.free_space(RHO, resolution_m=0.5).grid
+    gx, gy = np.meshgrid(g.x0 + g.h * np.arange(g.nx), g.y0 + g.h * np.arange(g.ny))
+    pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    exact = np.minimum(world.distance(pts), g.cap_m).reshape(g.ny, g.nx)
+    np.testing.assert_allclose(g.array, exact, atol=1e-9)

@@ -1,0 +1,344 @@
+"""mission.py and the shipped missions: strict parsing (every error case) and the §6 scenario geometry."""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import math
+import tomllib
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from mavformation.config import planner_inflation_m
+from mavformation.errors import MissionError
+from mavformation.geometry import Circle, Polygon, obstacle_distance
+from mavformation.mission import Mission, load_mission, parse_mission
+from mavformation.scenarios import RandomMapSpec, feasible, generate_random_map
+from mavformation.world import Bounds, World
+
+MISSIONS = Path(__file__).resolve().parents[1] / "missions"
+SHIPPED = sorted(MISSIONS.glob("*.toml"))
+
+
+def raw(name: str = "u_trap") -> dict[str, Any]:
+    with (MISSIONS / f"{name}.toml").open("rb") as f:
+        return tomllib.load(f)
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
+def test_every_shipped_mission_loads_with_the_paper_formation(path: Path) -> None:
+    m = load_mission(path)
+    assert isinstance(m, Mission) and m.source == str(path)
+    f = m.formation
+    nominal = [[4, 0], [2, 2], [2, -2], [0, 2], [0, -2], [-2, 2], [-2, -2]]
+    np.testing.assert_array_equal(f.positions_m, nominal)
+    assert f.leaders == (0, 1, 2) and len(f.edges) == 12
+    assert (3, 4) in f.edges and (1, 6) in f.edges  # 4-5 and 2-7, converted to 0-based
+    assert m.planner_inflation_m == pytest.approx(1.55)
+    assert f.safety_radius_m == pytest.approx(0.80)
+    assert m.vehicles.altitude_m == 10.0 and m.vehicles.home == (47.397742, 8.545594, 488.0)
+    assert m.motion.cruise_speed_m_s == 1.5 and m.control.rate_hz == 20.0
+    assert m.free_space().point_free_xy(*m.start_xy_m) and m.free_space().point_free_xy(*m.goal_xy_m)
+
+
+def test_u_trap_geometry_matches_section_6_2() -> None:
+    m = load_mission(MISSIONS / "u_trap.toml")
+    assert m.planner.step_m == 2.0 and m.planner.max_iterations == 5000
+    np.testing.assert_array_equal(m.start_xy_m, [8, 50])
+    np.testing.assert_array_equal(m.goal_xy_m, [94, 50])
+    w = m.world
+    assert (w.bounds.xmin, w.bounds.xmax, w.bounds.ymin, w.bounds.ymax) == (0, 100, 0, 100)
+    assert len(w.obstacles) == 12
+    grid = np.linspace(0.05, 0.95, 10)
+    for xb, yc in ((38, 50), (58, 32), (58, 68), (78, 50)):
+        # sample the trap's box [x_b-8, x_b+2] x [y_c-7, y_c+7] off the internal lines
+        xs = xb - 8 + 10 * grid
+        ys = yc - 7 + 14 * grid
+        pts = np.array([(x, y) for x in xs for y in ys])
+        interior = (pts[:, 0] < xb) & (np.abs(pts[:, 1] - yc) < 5)
+        solid = w.distance(pts) == 0.0
+        np.testing.assert_array_equal(solid, ~interior)
+        # the interior is 10 m wide and 8 m deep, open toward -x
+        c = np.array([[xb - 4.0, yc]])
+        up, down, back, out = (float(w.ray_distance(c, [d], 50.0)[0])
+                               for d in ([0, 1], [0, -1], [1, 0], [-1, 0]))
+        assert (up, down, back) == pytest.approx((5.0, 5.0, 4.0))
+        assert out > 4.0
+    # the gap between traps 2 and 3 around the start-goal line is y in [39, 61]
+    assert float(w.ray_distance([[54.0, 50.0]], [[0.0, 1.0]], 50.0)[0]) == pytest.approx(11.0)
+
+
+def test_stair_corridor_matches_section_6_3() -> None:
+    m = load_mission(MISSIONS / "stair_corridor.toml")
+    assert m.planner.step_m == 1.0 and m.planner.max_iterations == 20000
+    w = m.world
+    assert all(isinstance(o, Polygon) for o in w.obstacles) and len(w.obstacles) == 2
+    # exact: the two pieces tile W minus the rooms
+    free_area = 100.0 * 100.0 - sum(o.area_m2 for o in w.obstacles if isinstance(o, Polygon))
+    assert free_area == pytest.approx(1501.0, abs=1e-9)
+    # independent Monte Carlo estimate of the free area, and free = inside some room
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(0.0, 100.0, (40_000, 2))
+    corners = np.array([[5, 5], [19, 17.5], [31.5, 31.5], [45.5, 44], [58, 58], [72, 70.5]])
+    in_room = np.zeros(len(pts), dtype=bool)
+    for c in corners:
+        in_room |= np.all((pts > c) & (pts < c + 16), axis=1)
+    free = w.distance(pts) > 0.0
+    np.testing.assert_array_equal(free, in_room)
+    assert free.mean() * 1e4 == pytest.approx(1501.0, rel=0.06)
+    # the five junctions: 4.03 m between two reflex corners; the pinch midpoint is 2.016 m from the walls
+    for a, b in itertools.pairwise(corners):
+        c1, c2 = np.array([b[0], a[1] + 16]), np.array([a[0] + 16, b[1]])
+        width = float(np.hypot(*(c1 - c2)))
+        assert width == pytest.approx(4.031, abs=1e-3)
+        assert float(w.distance(((c1 + c2) / 2)[None])[0]) == pytest.approx(width / 2, abs=1e-9)
+    fs = m.free_space()
+    assert fs.point_free_xy(13.0, 13.0) and fs.point_free_xy(80.0, 78.5)
+    assert fs.segment_free_xy(13.0, 13.0, 27.0, 25.5)  # centre to centre: through the junction, 1.97 m
+    assert not fs.segment_free_xy(13.0, 13.0, 27.0, 20.0)  # cuts the wall below room 1
+
+
+@pytest.fixture(scope="module")
+def random_maps() -> list[Any]:
+    spec = RandomMapSpec()
+    b = Bounds(-10.0, 110.0, -10.0, 110.0)
+    return [generate_random_map(spec, k, bounds=b, start_xy_m=np.zeros(2), goal_xy_m=np.full(2, 100.0),
+                                rho_m=1.55) for k in range(20)]
+
+
+def test_random_maps_follow_section_6_4(random_maps: list[Any]) -> None:
+    start, goal = np.zeros(2), np.full(2, 100.0)
+    world_bounds = Bounds(-10.0, 110.0, -10.0, 110.0)
+    kinds: set[str] = set()
+    for k, rm in enumerate(random_maps):
+        obs = rm.obstacles
+        assert len(obs) == 18
+        assert rm.seed == 1000 + k + 100 * rm.attempt
+        for i, o in enumerate(obs):
+            x0, y0, x1, y1 = o.bbox
+            assert min(x0, y0) >= 0.0 and max(x1, y1) <= 100.0
+            assert np.all(o.signed_distance(np.array([start, goal])) >= 12.0)
+            for other in obs[:i]:
+                assert obstacle_distance(o, other) >= 4.0
+            kinds.add("circle" if isinstance(o, Circle) else f"polygon{len(o.vertices_xy_m)}")
+            if isinstance(o, Circle):
+                assert 3.0 <= o.radius_m <= 8.0
+        world = World(world_bounds, obs)
+        assert feasible(world, start, goal, rho_m=1.55, grid_m=0.5)
+    assert {"circle", "polygon4"} <= kinds and any(k in kinds for k in ("polygon5", "polygon6", "polygon7"))
+
+
+def test_random_maps_are_deterministic_and_selected_by_map_index(random_maps: list[Any]) -> None:
+    m = load_mission(MISSIONS / "random_dense.toml")
+    assert m.map_index == 0
+    m3 = load_mission(MISSIONS / "random_dense.toml", map_index=3)
+    assert m3.map_index == 3
+    for mission, k in ((m, 0), (m3, 3)):
+        for a, b in zip(mission.world.obstacles, random_maps[k].obstacles, strict=True):
+            assert type(a) is type(b)
+            if isinstance(a, Circle) and isinstance(b, Circle):
+                assert a.radius_m == b.radius_m
+                np.testing.assert_array_equal(a.center_xy_m, b.center_xy_m)
+            elif isinstance(a, Polygon) and isinstance(b, Polygon):
+                np.testing.assert_array_equal(a.vertices_xy_m, b.vertices_xy_m)
+    assert m.world.bounds == Bounds(-10.0, 110.0, -10.0, 110.0)
+
+
+def test_random_map_feasibility_by_independent_bfs(random_maps: list[Any]) -> None:
+    rho, h = 1.55, 0.5
+    for rm in random_maps[:2]:
+        world = World(Bounds(-10.0, 110.0, -10.0, 110.0), rm.obstacles)
+        n = 241
+        axis = -10.0 + h * np.arange(n)
+        gx, gy = np.meshgrid(axis, axis)
+        pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
+        inside = world.bounds.shrink(rho).contains(pts)
+        free = (inside & (world.distance(pts) >= rho)).reshape(n, n)
+        start, goal = (20, 20), (220, 220)  # (0, 0) and (100, 100) as (row, col)
+        seen = {start}
+        todo = deque([start])
+        while todo:
+            r, c = todo.popleft()
+            for nb in ((r + 1, c), (r - 1, c), (r, c + 1), (r, c - 1)):
+                if 0 <= nb[0] < n and 0 <= nb[1] < n and free[nb] and nb not in seen:
+                    seen.add(nb)
+                    todo.append(nb)
+        assert goal in seen
+
+
+# ---- every way a mission can be wrong --------------------------------------------------------------
+
+def bad(data: dict[str, Any], key_path: str, map_index: int | None = None) -> MissionError:
+    with pytest.raises(MissionError) as info:
+        parse_mission(data, "test.toml", map_index)
+    assert info.value.key_path == key_path, str(info.value)
+    assert info.value.source == "test.toml" and str(info.value).startswith(f"test.toml: {key_path}")
+    return info.value
+
+
+def edit(path: str, value: Any, name: str = "u_trap") -> dict[str, Any]:
+    data = copy.deepcopy(raw(name))
+    node: Any = data
+    keys = path.split(".")
+    for k in keys[:-1]:
+        node = node[int(k)] if k.isdigit() else node.setdefault(k, {})
+    if value is DELETE:
+        del node[keys[-1]]
+    else:
+        node[int(keys[-1]) if keys[-1].isdigit() else keys[-1]] = value
+    return data
+
+
+DELETE = object()
+
+
+@pytest.mark.parametrize(("path", "value", "key_path"), [
+    ("colour", "red", "colour"),
+    ("planner.stepsize", 2.0, "planner.stepsize"),
+    ("world.obstacles.0.radius_m", 2.0, "world.obstacles[0].radius_m"),
+    ("world.walls", [], "world.walls"),
+    ("formation.positions_m", [[0, 0]], "formation.positions_m"),
+    ("vehicles.home", [0, 0], "vehicles.home"),
+])
+def test_unknown_keys_at_every_level(path: str, value: Any, key_path: str) -> None:
+    err = bad(edit(path, value), key_path)
+    assert "unknown key" in err.problem
+
+
+@pytest.mark.parametrize(("path", "value", "key_path"), [
+    ("planner.step_m", "2.0", "planner.step_m"),
+    ("planner.step_m", True, "planner.step_m"),
+    ("planner.max_iterations", 2.5, "planner.max_iterations"),
+    ("planner.max_iterations", True, "planner.max_iterations"),
+    ("planner.prune", 1, "planner.prune"),
+    ("planner.algorithm", 3, "planner.algorithm"),
+    ("planner.algorithm", "a-star", "planner.algorithm"),
+    ("name", 7, "name"),
+    ("start", [1.0], "start"),
+    ("start", "origin", "start"),
+    ("goal", [90.0, "50"], "goal[1]"),
+    ("world.bounds", [0, 100, 0], "world.bounds"),
+    ("world.obstacles.0.kind", "blob", "world.obstacles[0].kind"),
+    ("world.obstacles.0", "box", "world.obstacles[0]"),
+    ("formation.leaders", [1.0, 2, 3], "formation.leaders[0]"),
+    ("formation.edges", [[1, 2, 3]], "formation.edges[0]"),
+    ("formation.edges", [[1, 1]], "formation.edges[0]"),
+    ("formation", "seven", "formation"),
+    ("vehicles.sysids", [1, 2], "vehicles.sysids"),
+    ("vehicles.sysids", ["1"], "vehicles.sysids[0]"),
+])
+def test_wrong_types(path: str, value: Any, key_path: str) -> None:
+    bad(edit(path, value), key_path)
+
+
+def test_ints_are_accepted_for_floats() -> None:
+    m = parse_mission(edit("planner.step_m", 2), "test.toml")
+    assert m.planner.step_m == 2.0 and isinstance(m.planner.step_m, float)
+
+
+@pytest.mark.parametrize(("path", "value", "key_path"), [
+    ("planner.step_m", math.inf, "planner.step_m"),
+    ("motion.cruise_speed_m_s", math.nan, "motion.cruise_speed_m_s"),
+    ("start", [math.nan, 50.0], "start[0]"),
+    ("world.obstacles.0.center", [math.inf, 0.0], "world.obstacles[0].center[0]"),
+])
+def test_non_finite_numbers(path: str, value: Any, key_path: str) -> None:
+    err = bad(edit(path, value), key_path)
+    assert "finite" in err.problem
+
+
+def test_out_of_range_settings_name_their_key() -> None:
+    assert "[0, 1]" in bad(edit("planner.goal_bias", 1.5), "planner.goal_bias").problem
+    bad(edit("control.rate_hz", 0.0), "control.rate_hz")
+    bad(edit("vehicles.home_lat_deg", 91.0), "vehicles.home_lat_deg")
+    bad(edit("formation.leaders", [1, 9, 3]), "formation")  # agent 9 of 7
+
+
+def test_bad_shapes() -> None:
+    bowtie = {"kind": "polygon", "vertices": [[60, 10], [70, 20], [70, 10], [60, 15]]}
+    data = raw()
+    data["world"]["obstacles"].append(bowtie)
+    err = bad(data, "world.obstacles[12]")
+    assert "self-intersecting" in err.problem
+    bad(edit("world.obstacles.0", {"kind": "circle", "center": [60, 10], "radius_m": -1.0}),
+        "world.obstacles[0]")
+    bad(edit("world.obstacles.0.size_m", [0.0, 2.0]), "world.obstacles[0]")
+    bad(edit("world.bounds", [100, 0, 0, 100]), "world.bounds")
+
+
+def test_start_and_goal_must_be_free() -> None:
+    err = bad(edit("start", [38.5, 50.0]), "start")  # on trap 1's inflated back wall
+    assert "inside obstacle" in err.problem
+    err = bad(edit("start", [37.0, 50.0]), "start")  # 1 m from the wall: inside the 1.55 m inflation
+    assert "inside obstacle" in err.problem
+    err = bad(edit("goal", [99.0, 50.0]), "goal")  # outside [1.55, 98.45]^2
+    assert "outside the workspace" in err.problem
+    bad(edit("goal", [150.0, 50.0]), "goal")
+
+
+def test_no_leaders() -> None:
+    err = bad(edit("formation.leaders", []), "formation.leaders")
+    assert "leader" in err.problem
+
+
+def test_schema_version() -> None:
+    bad(edit("schema_version", 2), "schema_version")
+    bad(edit("schema_version", "1"), "schema_version")
+    bad(edit("schema_version", True), "schema_version")
+    err = bad(edit("schema_version", DELETE), "schema_version")
+    assert err.problem == "missing required key"
+
+
+@pytest.mark.parametrize(("path", "key_path"), [
+    ("name", "name"),
+    ("start", "start"),
+    ("goal", "goal"),
+    ("world", "world"),
+    ("world.bounds", "world.bounds"),
+    ("formation", "formation"),
+    ("formation.positions", "formation.positions"),
+    ("formation.edges", "formation.edges"),
+    ("world.obstacles.0.kind", "world.obstacles[0].kind"),
+    ("world.obstacles.0.center", "world.obstacles[0].center"),
+    ("world.obstacles.0.size_m", "world.obstacles[0].size_m"),
+])
+def test_missing_required_keys(path: str, key_path: str) -> None:
+    err = bad(edit(path, DELETE), key_path)
+    assert "missing required" in err.problem
+
+
+def test_optional_tables_take_the_defaults() -> None:
+    data = raw()
+    for table in ("planner", "motion", "control", "vehicles"):
+        del data[table]
+    data["world"]["obstacles"][0].pop("angle_deg")
+    del data["description"]
+    m = parse_mission(data, "test.toml")
+    assert m.planner.step_m == 2.0 and m.vehicles.sysids == () and m.description == ""
+
+
+def test_random_block_errors() -> None:
+    bad(edit("world.random.seeds", 3, "random_dense"), "world.random.seeds")
+    bad(edit("world.random.count", 0, "random_dense"), "world.random.count")
+    bad(edit("world.random.region", [0, 100, 0], "random_dense"), "world.random.region")
+    bad(raw("random_dense"), "world.random.maps", map_index=20)
+    bad(raw("u_trap"), "world.random", map_index=0)  # no random block to select from
+
+
+def test_load_mission_file_errors(tmp_path: Path) -> None:
+    with pytest.raises(MissionError, match="cannot read"):
+        load_mission(tmp_path / "absent.toml")
+    broken = tmp_path / "broken.toml"
+    broken.write_text("schema_version = 1\nname = \n", encoding="utf-8")
+    with pytest.raises(MissionError, match="not valid TOML") as info:
+        load_mission(broken)
+    assert info.value.source == str(broken)
+
+
+def test_inflation_follows_the_formation_mode() -> None:
+    m = parse_mission(edit("formation.shape_mode", "paper"), "test.toml")
+    assert m.planner_inflation_m == pytest.approx(0.80) == planner_inflation_m(m.formation)
