@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from mavformation import __version__
 from mavformation.errors import MavformationError
 
-COMMAND_MODULES: tuple[str, ...] = ("bench", "replay")
+COMMAND_MODULES: tuple[str, ...] = ("bench", "replay", "plan")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,91 @@
+"""`mavformation plan MISSION`: plan the centroid path of a mission, print a one-screen summary, write
+the tape as JSON."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mavformation.config import PLANNER_NAMES
+from mavformation.mission import load_mission
+from mavformation.planning.optimal import optimal_path
+from mavformation.planning.pipeline import PlannedTape, plan_tape
+from mavformation.planning.smoothing import polyline_length
+from mavformation.tape import PathTape
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser("plan", help="plan a mission's centroid path and write its tape",
+                                   description=__doc__)
+    parser.add_argument("mission", help="mission file (TOML)")
+    parser.add_argument("--planner", choices=PLANNER_NAMES, help="override the mission's planner.algorithm")
+    parser.add_argument("--seed", type=int, help="planner seed (default: the mission's planner.seed)")
+    parser.add_argument("--map", type=int, dest="map_index", help="map index of a random-map mission")
+    parser.add_argument("--raw", action="store_true",
+                        help="paper-faithful baseline B: resample the raw path, no pruning or smoothing")
+    parser.add_argument("--out", type=Path, help="write the tape as JSON to this file")
+    parser.set_defaults(handler=run)
+
+
+def tape_record(tape: PathTape) -> dict[str, Any]:
+    """The tape as a JSON-ready dict (arrays as lists; units in the key names)."""
+    return {"certificate": tape.certificate, "length_m": tape.length_m, "s_m": tape.s_m.tolist(),
+            "xy_m": tape.xy_m.tolist(), "heading_rad": tape.heading_rad.tolist(),
+            "curvature_1_m": tape.curvature_1_m.tolist(), "clearance_m": tape.clearance_m.tolist()}
+
+
+def run(args: argparse.Namespace) -> int:
+    mission = load_mission(args.mission, map_index=args.map_index)
+    config = mission.planner
+    if args.planner is not None:
+        config = dataclasses.replace(config, algorithm=args.planner)
+    seed = config.seed if args.seed is None else args.seed
+    t0 = time.perf_counter()
+    space = mission.free_space()
+    setup_s = time.perf_counter() - t0
+    out = plan_tape(space, mission.start_xy_m, mission.goal_xy_m, config, np.random.default_rng(seed),
+                    time.perf_counter, raw=args.raw)
+    optimum = optimal_path(space, mission.start_xy_m, mission.goal_xy_m)
+    where = mission.name + ("" if mission.map_index is None else f" (map {mission.map_index})")
+    title = (f"mission      {where}\n"
+             f"planner      {config.algorithm}  seed {seed}  status {out.result.status.value.upper()}")
+    print(_summary(out, title=title, setup_s=setup_s, optimal_m=optimum.length_m, rho_m=space.rho_m))
+    if args.out is not None and out.tape is not None:
+        record = {"mission": mission.name, "map": mission.map_index, "planner": config.algorithm,
+                  "seed": seed, "status": out.result.status.value, "inflation_m": space.rho_m,
+                  "tape": tape_record(out.tape)}
+        args.out.write_text(json.dumps(record), encoding="utf-8")
+        print(f"tape written to {args.out}")
+    return 0 if out.result.succeeded else 1
+
+
+def _summary(out: PlannedTape, *, title: str, setup_s: float, optimal_m: float, rho_m: float) -> str:
+    r = out.result
+    lines = [title,
+             f"time         free space {1e3 * setup_s:.1f} ms  APF field {1e3 * r.setup_s:.1f} ms"
+             f"  plan {1e3 * r.elapsed_s:.2f} ms  post {1e3 * out.postproc_s:.2f} ms",
+             f"search       {r.iterations} iterations  {r.nodes} nodes  {r.collision_checks} checks"
+             f"  {r.connect_steps} connect steps"]
+    if r.stall_xy_m is not None:
+        x, y = r.stall_xy_m
+        lines.append(f"stalled at   ({x:.2f}, {y:.2f}) after {r.iterations} steps")
+    pruned = polyline_length(out.pruned_xy_m) if out.pruned_xy_m.shape[0] > 1 else math.nan
+    tape_m = out.tape.length_m if out.tape is not None else math.nan
+    ratio = f"{tape_m / optimal_m:.4f}" if r.succeeded and math.isfinite(optimal_m) else "n/a"
+    lines.append(f"length       raw {r.length_m:.2f} m  pruned {pruned:.2f} m  tape {tape_m:.2f} m"
+                 f"  optimal {optimal_m:.2f} m  ratio {ratio}")
+    if out.tape is not None:
+        t = out.tape
+        kappa = float(np.max(np.abs(t.curvature_1_m)))
+        lines.append(f"tape         {t.s_m.shape[0]} samples  certificate {t.certificate}"
+                     f"  repair rounds {out.repair_rounds}  max |curvature| {kappa:.3f} 1/m")
+        lines.append(f"clearance    min {t.clearance_m.min():.3f} m to raw obstacles"
+                     f" (inflation {rho_m:.2f} m, margin {t.clearance_m.min() - rho_m:+.3f} m)")
+    return "\n".join(lines)

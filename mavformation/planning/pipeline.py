@@ -1,0 +1,51 @@
+"""Plan and post-process in one call: the planner result, the path tape and the timings of both stages.
+
+The §1.2.6 split is kept: `result.elapsed_s` is the planner alone, `postproc_s` is pruning, smoothing
+and resampling. Pure APF's truncated trajectory becomes a resampled-only tape (§1.4), so a stalled
+formation can still be flown up to the trap; `raw=True` is the paper-faithful baseline-B variant (§2.5).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mavformation.config import PlannerConfig
+from mavformation.planning import RepulsionField, plan
+from mavformation.planning.problem import PlanResult, PlanStatus
+from mavformation.planning.smoothing import postprocess, raw_tape
+from mavformation.tape import PathTape
+from mavformation.world import FreeSpace
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class PlannedTape:
+    """result: the planner's value; tape: None when there is nothing to fly; pruned_xy_m: the pruned
+    polyline ((0, 2) when not pruned); postproc_s: post-processing time; repair_rounds of the hull."""
+
+    result: PlanResult
+    tape: PathTape | None
+    pruned_xy_m: FloatArray
+    postproc_s: float
+    repair_rounds: int
+
+
+def plan_tape(  # noqa: PLR0917 - mirrors plan(space, start, goal, config, rng, clock)
+        free_space: FreeSpace, start: ArrayLike, goal: ArrayLike, config: PlannerConfig,
+        rng: np.random.Generator, clock: Callable[[], float], *, field: RepulsionField | None = None,
+        raw: bool = False, trace: bool = False) -> PlannedTape:
+    result = plan(free_space, start, goal, config, rng, clock, trace=trace, field=field)
+    empty = np.zeros((0, 2))
+    t0 = clock()
+    if result.status is PlanStatus.EXACT and not raw and config.algorithm != "apf":
+        smoothed = postprocess(result.path_xy_m, free_space, config)
+        return PlannedTape(result, smoothed.tape, smoothed.pruned_xy_m, clock() - t0, smoothed.repair_rounds)
+    if result.path_xy_m.shape[0] >= 2 and (result.status is PlanStatus.EXACT or config.algorithm == "apf"):
+        tape = raw_tape(result.path_xy_m, free_space, config)
+        return PlannedTape(result, tape, empty, clock() - t0, 0)
+    return PlannedTape(result, None, empty, 0.0, 0)

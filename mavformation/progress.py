@@ -1,0 +1,58 @@
+"""A tiny stderr progress bar for long CLI and benchmark loops (no dependencies).
+
+On a terminal it redraws one line (at most ~10 times a second); otherwise it stays quiet and prints a
+single final line on `close()`, so logs and CI output are not flooded.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import TextIO
+
+_WIDTH = 30
+_REDRAW_S = 0.1
+
+
+class Progress:
+    """`Progress(total, label)`; call `advance()` per finished item and `close()` at the end."""
+
+    def __init__(self, total: int, label: str, stream: TextIO | None = None) -> None:
+        self.total = max(0, int(total))
+        self.label = label
+        self.done = 0
+        self._stream = sys.stderr if stream is None else stream
+        self._tty = bool(getattr(self._stream, "isatty", lambda: False)())
+        self._t0 = time.perf_counter()
+        self._last_draw = -1.0
+        self._closed = False
+
+    def advance(self, n: int = 1) -> None:
+        self.done = min(self.total, self.done + n) if self.total else self.done + n
+        now = time.perf_counter()
+        if self._tty and (now - self._last_draw >= _REDRAW_S or self.done == self.total):
+            self._last_draw = now
+            self._stream.write("\r" + self._line(now))
+            self._stream.flush()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        line = self._line(time.perf_counter())
+        self._stream.write(("\r" + line + "\n") if self._tty else (line + "\n"))
+        self._stream.flush()
+
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _line(self, now: float) -> str:
+        elapsed = now - self._t0
+        if self.total:
+            filled = round(_WIDTH * self.done / self.total)
+            bar = "#" * filled + "." * (_WIDTH - filled)
+            return f"{self.label} [{bar}] {self.done}/{self.total} {elapsed:6.1f} s"
+        return f"{self.label} {self.done} {elapsed:6.1f} s"
