@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import itertools
 import math
 import tomllib
@@ -13,7 +14,14 @@ from typing import Any
 import numpy as np
 import pytest
 
-from mavformation.config import planner_inflation_m
+from mavformation.config import (
+    ControlConfig,
+    FormationConfig,
+    MotionConfig,
+    PlannerConfig,
+    VehiclesConfig,
+    planner_inflation_m,
+)
 from mavformation.errors import MissionError
 from mavformation.geometry import Circle, Polygon, obstacle_distance
 from mavformation.mission import Mission, load_mission, parse_mission
@@ -342,3 +350,14 @@ def test_load_mission_file_errors(tmp_path: Path) -> None:
 def test_inflation_follows_the_formation_mode() -> None:
     m = parse_mission(edit("formation.shape_mode", "paper"), "test.toml")
     assert m.planner_inflation_m == pytest.approx(0.80) == planner_inflation_m(m.formation)
+
+
+def test_readme_documents_every_key() -> None:
+    text = (MISSIONS / "README.md").read_text(encoding="utf-8")
+    toml_name = {"positions_m": "positions"}
+    classes = (PlannerConfig, FormationConfig, MotionConfig, ControlConfig, VehiclesConfig, RandomMapSpec)
+    keys = [toml_name.get(f.name, f.name) for c in classes for f in dataclasses.fields(c)]
+    keys += ["schema_version", "name", "description", "start", "goal", "bounds", "kind", "center",
+             "radius_m", "size_m", "angle_deg", "vertices"]
+    missing = [k for k in keys if f"`{k}`" not in text]
+    assert not missing, f"missions/README.md does not document {missing}"
