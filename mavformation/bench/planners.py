@@ -1,0 +1,193 @@
+"""Planner benchmark: the paper's Table 1 protocol plus the U-trap and the stair corridor (§6.2–6.4).
+
+dense:          BI-RRT vs BI-APF-RRT on the 20 random maps; map k uses default_rng([k, planner_id]) with
+                BI-RRT = 0, BI-APF-RRT = 1 (§6.4).
+u_trap, stair_corridor: pure APF, BI-RRT and BI-APF-RRT with planner seeds 0..N-1 on the fixed map.
+
+Times (time.perf_counter, ms): setup = free-space construction + the gridded APF field, once per map;
+plan = the planner call alone (§1.2.6); post = shortcut + tightening + certified smoothing + tape;
+total = plan + post. Lengths: raw (tree path), pruned, tape; optimal = the visibility-graph reference of
+`planning/optimal.py` (a feasible path, <= ~0.1% above the true optimum). `--json` writes one record per
+run. An `ompl-rrtconnect` row would need the optional `ompl` package, which this protocol does not
+drive yet (see the note printed when it is importable).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib.util
+import json
+import math
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mavformation.config import PlannerConfig, PlannerName
+from mavformation.mission import Mission, load_mission
+from mavformation.planning import RepulsionField, repulsion_field
+from mavformation.planning.optimal import optimal_path
+from mavformation.planning.pipeline import plan_tape
+from mavformation.planning.smoothing import polyline_length
+from mavformation.progress import Progress
+from mavformation.world import FreeSpace
+
+FAMILIES = {"dense": "random_dense.toml", "u_trap": "u_trap.toml", "stair_corridor": "stair_corridor.toml"}
+PLANNER_IDS: dict[PlannerName, int] = {"bi-rrt": 0, "bi-apf-rrt": 1}
+PAPER_TABLE1 = {"bi-rrt": (680.0, 956, 174.0), "bi-apf-rrt": (460.0, 711, 150.0)}  # ms, iterations, m
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--family", choices=(*FAMILIES, "all"), default="all")
+    parser.add_argument("--seeds", type=int, default=20, help="maps (dense) or planner seeds per family")
+    parser.add_argument("--json", type=Path, help="write one JSON record per run to this file")
+    parser.add_argument("--missions", type=Path, default=Path(__file__).resolve().parents[2] / "missions",
+                        help="folder holding the scenario files")
+
+
+def _cases(family: str, folder: Path,
+           n: int) -> Iterator[tuple[int | None, Mission, list[tuple[PlannerName, int]]]]:
+    """(map index, mission, [(planner, seed)]) per map of a family."""
+    path = folder / FAMILIES[family]
+    if family == "dense":
+        for k in range(n):
+            yield k, load_mission(path, map_index=k), [(p, k) for p in PLANNER_IDS]
+    else:
+        planners: tuple[PlannerName, ...] = ("apf", "bi-rrt", "bi-apf-rrt")
+        runs = [(p, s) for p in planners for s in range(n)]
+        yield None, load_mission(path), runs
+
+
+def _rng(family: str, planner: PlannerName, seed: int) -> np.random.Generator:
+    if family == "dense":
+        return np.random.default_rng([seed, PLANNER_IDS[planner]])
+    return np.random.default_rng(seed)
+
+
+def run_family(family: str, folder: Path, n: int, progress: Progress) -> list[dict[str, Any]]:
+    records: list[dict[str, Any]] = []
+    for map_index, mission, runs in _cases(family, folder, n):
+        t0 = time.perf_counter()
+        space = mission.free_space()
+        field = repulsion_field(space, mission.planner)
+        setup_ms = 1e3 * (time.perf_counter() - t0)
+        optimal_m = optimal_path(space, mission.start_xy_m, mission.goal_xy_m).length_m
+        for planner, seed in runs:
+            config = dataclasses.replace(mission.planner, algorithm=planner)
+            case = _Case(family, map_index, mission, space, field, setup_ms, optimal_m)
+            records.append(_run(case, config, seed))
+            progress.advance()
+    return records
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class _Case:
+    family: str
+    map_index: int | None
+    mission: Mission
+    space: FreeSpace
+    field: RepulsionField
+    setup_ms: float
+    optimal_m: float
+
+
+def _run(case: _Case, config: PlannerConfig, seed: int) -> dict[str, Any]:
+    family, space, mission = case.family, case.space, case.mission
+    out = plan_tape(space, mission.start_xy_m, mission.goal_xy_m, config,
+                    _rng(family, config.algorithm, seed), time.perf_counter, field=case.field)
+    r = out.result
+    tape = out.tape
+    plan_ms = 1e3 * r.elapsed_s
+    post_ms = 1e3 * out.postproc_s
+    return {
+        "family": family, "map": case.map_index, "seed": seed, "planner": config.algorithm,
+        "success": r.succeeded, "status": r.status.value, "setup_ms": case.setup_ms,
+        "plan_ms": plan_ms, "post_ms": post_ms, "total_ms": plan_ms + post_ms,
+        "iterations": r.iterations, "nodes": r.nodes, "collision_checks": r.collision_checks,
+        "connect_steps": r.connect_steps, "length_raw_m": r.length_m,
+        "length_pruned_m": polyline_length(out.pruned_xy_m) if out.pruned_xy_m.shape[0] > 1 else None,
+        "length_tape_m": tape.length_m if tape is not None else None, "optimal_m": case.optimal_m,
+        "min_clearance_m": float(tape.clearance_m.min()) if tape is not None else None,
+        "inflation_m": space.rho_m, "certificate": tape.certificate if tape is not None else None,
+        "repair_rounds": out.repair_rounds,
+        "stall_xy_m": r.stall_xy_m.tolist() if r.stall_xy_m is not None else None,
+    }
+
+
+def _median(rows: list[dict[str, Any]], key: str) -> float:
+    vals = [float(r[key]) for r in rows if r[key] is not None]
+    return float(np.median(vals)) if vals else math.nan
+
+
+def _ratio(rows: list[dict[str, Any]]) -> tuple[float, float]:
+    vals = [r["length_tape_m"] / r["optimal_m"] for r in rows if r["success"]]
+    return (float(np.median(vals)), float(np.max(vals))) if vals else (math.nan, math.nan)
+
+
+def format_table(records: list[dict[str, Any]]) -> str:
+    head = (f"{'family':<15}{'planner':<12}{'succ':>6}{'setup':>8}{'plan':>8}{'post':>8}{'total':>8}"
+            f"{'iter':>7}{'nodes':>7}{'L_raw':>8}{'L_prun':>8}{'L_tape':>8}{'L_opt':>8}{'ratio':>7}{'max':>7}"
+            f"{'clr_min':>8}  certificates")
+    units = (f"{'':<27}{'':>6}{'ms':>8}{'ms':>8}{'ms':>8}{'ms':>8}{'':>7}{'':>7}{'m':>8}{'m':>8}{'m':>8}"
+             f"{'m':>8}{'med':>7}{'':>7}{'m':>8}")
+    lines = ["medians over successful runs (all runs for a planner that never succeeds);"
+             " ratio = L_tape / L_opt, median and max", head, units]
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in records:
+        groups.setdefault((r["family"], r["planner"]), []).append(r)
+    for (family, planner), rows in groups.items():
+        ok = [r for r in rows if r["success"]] or rows  # a planner that never succeeds: all its runs
+        med, worst = _ratio(rows)
+        certs: dict[str, int] = {}
+        for r in rows:
+            if r["certificate"] is not None:
+                certs[r["certificate"]] = certs.get(r["certificate"], 0) + 1
+        clr = min((r["min_clearance_m"] for r in rows if r["min_clearance_m"] is not None), default=math.nan)
+        lines.append(
+            f"{family:<15}{planner:<12}{sum(r['success'] for r in rows):>3}/{len(rows):<2}"
+            f"{_median(rows, 'setup_ms'):>8.1f}"
+            f"{_median(ok, 'plan_ms'):>8.2f}{_median(ok, 'post_ms'):>8.2f}{_median(ok, 'total_ms'):>8.2f}"
+            f"{_median(rows, 'iterations'):>7.0f}{_median(rows, 'nodes'):>7.0f}"
+            f"{_median(ok, 'length_raw_m'):>8.1f}{_median(ok, 'length_pruned_m'):>8.1f}"
+            f"{_median(ok, 'length_tape_m'):>8.1f}"
+            f"{_median(rows, 'optimal_m'):>8.1f}{med:>7.3f}{worst:>7.3f}{clr:>8.3f}  "
+            + " ".join(f"{k}:{v}" for k, v in sorted(certs.items())))
+        stalls = [r["stall_xy_m"] for r in rows if r["stall_xy_m"] is not None]
+        if stalls:
+            x, y = np.median(np.asarray(stalls), axis=0)
+            lines.append(f"{'':<27}{len(stalls)} runs stalled/blocked; median stall point ({x:.2f}, {y:.2f})"
+                         f" after {_median(rows, 'iterations'):.0f} steps")
+    lines.append("")
+    lines.append("BI-APF-RRT relative to BI-RRT (medians; negative = BI-APF-RRT smaller)")
+    for family in dict.fromkeys(r["family"] for r in records):
+        a = [r for r in records if r["family"] == family and r["planner"] == "bi-apf-rrt" and r["success"]]
+        b = [r for r in records if r["family"] == family and r["planner"] == "bi-rrt" and r["success"]]
+        if a and b:
+            parts = [f"{label} {100.0 * (_median(a, key) / _median(b, key) - 1.0):+.1f}%"
+                     for label, key in (("iterations", "iterations"), ("plan time", "plan_ms"),
+                                        ("L_raw", "length_raw_m"), ("L_tape", "length_tape_m"))]
+            lines.append(f"  {family:<15}" + "  ".join(parts))
+    lines.append("paper Table 1 (MATLAB, 20-run means): BI-RRT 0.68 s, 956 it, 174 m; BI-APF-RRT 0.46 s,"
+                 " 711 it, 150 m -> iterations -25.6%, time -32.3%, length -13.7%")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.seeds < 1:
+        raise SystemExit("--seeds must be >= 1")
+    families = list(FAMILIES) if args.family == "all" else [args.family]
+    total = sum(args.seeds * (len(PLANNER_IDS) if f == "dense" else 3) for f in families)
+    records: list[dict[str, Any]] = []
+    with Progress(total, "bench planners") as progress:
+        for family in families:
+            records.extend(run_family(family, args.missions, args.seeds, progress))
+    print(format_table(records))
+    if importlib.util.find_spec("ompl") is not None:
+        print("note: ompl is installed, but the ompl-rrtconnect row is not implemented in this protocol")
+    if args.json is not None:
+        args.json.write_text(json.dumps(records, indent=1), encoding="utf-8")
+        print(f"{len(records)} records written to {args.json}")
+    return 0 if all(r["success"] for r in records if r["planner"] != "apf") else 1
