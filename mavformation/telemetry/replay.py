@@ -177,9 +177,6 @@ def replay(contents: TlogContents, rec: rr.RecordingStream, context: FormationCo
     ctx = context or FormationContext()
     rec.set_log_time_enabled(False)
     vehicles = list(ctx.sysids) or sorted(contents.positions)
-    t_first = min((r.tlog_s[0] for r in contents.positions.values()), default=0.0)
-    clocks = {s: _Clock(np.asarray(r.tlog_s), r.array()[:, 0], t_first)
-              for s, r in contents.positions.items()}
     scene.log_series_styles(rec)
     scene.log_vehicle_styles(rec, vehicles, ctx.leader_sysids)
     if ctx.world is not None:
@@ -200,63 +197,107 @@ def replay(contents: TlogContents, rec: rr.RecordingStream, context: FormationCo
         counts["positions"] += len(tlog_s)
     for sysid, rows in contents.setpoints.items():
         tlog_s = np.asarray(rows.tlog_s)
-        clock = clocks.get(sysid, _Clock(tlog_s, None, t_first))
-        rec.send_columns(layout.vehicle_path(sysid, "setpoint"), indexes=_times(clock(tlog_s), tlog_s),
+        index = _times(_clock(contents, sysid)(tlog_s), tlog_s)
+        rec.send_columns(layout.vehicle_path(sysid, "setpoint"), indexes=index,
                          columns=rr.Points2D.columns(positions=rows.array()[:, [1, 0]]))
         counts["setpoints"] += len(tlog_s)
     if contents.events:
         t_ev = np.array([e[0] for e in contents.events])
-        no_track = _Clock(t_ev, None, t_first)
-        vt = np.array([clocks.get(e[1], no_track)(np.array([e[0]]))[0] for e in contents.events])
+        clocks = {s: _clock(contents, s) for s in {e[1] for e in contents.events}}
+        vt = np.array([clocks[s](np.array([t]))[0] for t, s, _, _ in contents.events])
         rec.send_columns(layout.EVENTS, indexes=_times(vt, t_ev), columns=rr.TextLog.columns(
             text=[f"uav{s}: {text}" for _, s, text, _ in contents.events],
             level=[lvl for _, _, _, lvl in contents.events]))
         counts["events"] = len(contents.events)
-    counts["grid"] = _replay_signals(contents, rec, ctx, vehicles=vehicles, clocks=clocks, rate_hz=rate_hz)
+    counts["grid"] = _replay_signals(contents, rec, ctx, vehicles=vehicles, rate_hz=rate_hz)
     rec.flush()
     return counts
 
 
-def _replay_signals(contents: TlogContents, rec: rr.RecordingStream, ctx: FormationContext, *,
-                    vehicles: Sequence[int], clocks: dict[int, _Clock], rate_hz: float) -> int:
-    """Signals on a common receive-time grid where every formation vehicle has a position."""
-    tracked = [s for s in vehicles if s in contents.positions]
+@dataclass(frozen=True, slots=True)
+class Samples:
+    """Vehicle tracks resampled on a common receive-time grid (linear in position, zero-order hold for
+    setpoints): tlog_s / time_s (T,), positions / setpoints (T, N, 2) core frame in `sysids` order
+    (NaN where a vehicle had no setpoint yet). `complete`: every formation vehicle is tracked."""
+
+    tlog_s: FloatArray
+    time_s: FloatArray
+    sysids: tuple[int, ...]
+    positions_xy_m: FloatArray
+    setpoints_xy_m: FloatArray
+    complete: bool
+
+
+def _clock(contents: TlogContents, sysid: int) -> _Clock:
+    t_first = min((r.tlog_s[0] for r in contents.positions.values()), default=0.0)
+    rows = contents.positions.get(sysid)
+    if rows is None:
+        return _Clock(np.zeros(0), None, t_first)
+    return _Clock(np.asarray(rows.tlog_s), rows.array()[:, 0], t_first)
+
+
+def sample_tracks(contents: TlogContents, vehicles: Sequence[int], rate_hz: float) -> Samples | None:
+    """Resample the tracked `vehicles` at `rate_hz` over the span where all of them have positions."""
+    tracked = tuple(s for s in vehicles if s in contents.positions)
     if not tracked:
-        return 0
+        return None
     starts = [contents.positions[s].tlog_s[0] for s in tracked]
     ends = [contents.positions[s].tlog_s[-1] for s in tracked]
     if max(starts) >= min(ends):
-        return 0
+        return None
     grid = np.arange(max(starts), min(ends), 1.0 / rate_hz)
-    index = _times(clocks[tracked[0]](grid), grid)
-    track = {s: (np.asarray(contents.positions[s].tlog_s), contents.positions[s].array()) for s in tracked}
-    pos = np.stack([np.stack([np.interp(grid, track[s][0], track[s][1][:, c]) for c in (2, 1)], axis=1)
-                    for s in tracked], axis=1)  # (T, N, 2) east, north
-    full = len(tracked) == len(vehicles)
+    pos, sps = [], []
+    for s in tracked:
+        t_rows, rows = np.asarray(contents.positions[s].tlog_s), contents.positions[s].array()
+        pos.append(np.stack([np.interp(grid, t_rows, rows[:, c]) for c in (2, 1)], axis=1))  # east, north
+        sp = contents.setpoints.get(s)
+        sps.append(_zero_order_hold(grid, np.asarray(sp.tlog_s), sp.array()[:, [1, 0]]) if sp is not None
+                   else np.full((grid.size, 2), np.nan))
+    return Samples(tlog_s=grid, time_s=_clock(contents, tracked[0])(grid), sysids=tracked,
+                   positions_xy_m=np.stack(pos, axis=1), setpoints_xy_m=np.stack(sps, axis=1),
+                   complete=len(tracked) == len(vehicles))
+
+
+def recompute_signals(samples: Samples, ctx: FormationContext) -> dict[str, FloatArray]:
+    """The live sink's signals from telemetry: separation always; clearances with a world; δpf and
+    the flown θ, s⊥, s∥, sc when the formation is known and every vehicle is tracked."""
+    full = samples.complete and ctx.graph is not None
     leader_sp = None
-    leaders = ctx.graph.shape.leaders if ctx.graph is not None else ()
-    commanded = bool(leaders) and all(vehicles[i] in contents.setpoints for i in leaders)
-    if full and commanded:
-        leader_sp = np.stack([_zero_order_hold(grid, np.asarray(contents.setpoints[vehicles[i]].tlog_s),
-                                               contents.setpoints[vehicles[i]].array()[:, [1, 0]])
-                              for i in ctx.graph.shape.leaders], axis=1)
-    values = signals.compute_signals(pos, world=ctx.world, graph=ctx.graph if full else None,
+    if full:
+        leader_sp = samples.setpoints_xy_m[:, list(ctx.graph.shape.leaders)]
+        if np.isnan(leader_sp).all():
+            leader_sp = None
+    values = signals.compute_signals(samples.positions_xy_m, world=ctx.world,
+                                     graph=ctx.graph if full else None,
                                      vehicle_radius_m=ctx.vehicle_radius_m, leader_setpoints_m=leader_sp)
-    if full and ctx.offsets_m is not None:
-        values.update(signals.affine_shape(pos, ctx.offsets_m))
+    if samples.complete and ctx.offsets_m is not None:
+        values.update(signals.affine_shape(samples.positions_xy_m, ctx.offsets_m))
+    return values
+
+
+def _replay_signals(contents: TlogContents, rec: rr.RecordingStream, ctx: FormationContext, *,
+                    vehicles: Sequence[int], rate_hz: float) -> int:
+    samples = sample_tracks(contents, vehicles, rate_hz)
+    if samples is None:
+        return 0
+    grid, pos = samples.tlog_s, samples.positions_xy_m
+    index = _times(samples.time_s, grid)
+    values = recompute_signals(samples, ctx)
+    if "theta_rad" in values:
         values["theta_deg"] = np.degrees(values.pop("theta_rad"))
     for path, names in layout.SERIES.items():
         if any(n in values for n in names):
             cols = np.stack([values.get(n, np.full(grid.size, np.nan)) for n in names], axis=1)
             _send_scalars(rec, path, index, cols)
-    age = np.stack([grid - _zero_order_hold(grid, track[s][0], track[s][0]) if s in track
+    received = {s: np.asarray(contents.positions[s].tlog_s) for s in samples.sysids}
+    age = np.stack([grid - _zero_order_hold(grid, received[s], received[s]) if s in received
                     else np.full(grid.size, np.nan) for s in vehicles], axis=1)
     _send_scalars(rec, layout.LINK_AGE, index, age)
     loss = np.stack([_loss(contents, s, grid) for s in vehicles], axis=1)
     _send_scalars(rec, layout.LINK_LOSS, index, loss)
-    edges = [(a, b) for a, b in ctx.edges if a in tracked and b in tracked]
+    edges = [(a, b) for a, b in ctx.edges if a in received and b in received]
     if edges:
-        col = {s: k for k, s in enumerate(tracked)}
+        col = {s: k for k, s in enumerate(samples.sysids)}
         strips = np.stack([np.stack([pos[:, col[a]], pos[:, col[b]]], axis=1) for a, b in edges], axis=1)
         rec.send_columns(f"{layout.FORMATION}/edges", indexes=index,
                          columns=rr.LineStrips2D.columns(strips=list(strips.reshape(-1, 2, 2)))

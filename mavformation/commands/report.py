@@ -1,0 +1,31 @@
+"""`mavformation report RUN_DIR [--mission MISSION]`: PNG figures and a markdown summary of a flight.
+
+Reads `timeseries.csv` + `scene.json` from the run directory (written by the flight runtime), or
+rebuilds the curves from `flight.tlog` (with `--mission` for the world, δpf and the formation shape).
+Needs matplotlib: `pip install 'mavformation[report]'`.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from mavformation.commands.replay import context_from_mission
+from mavformation.telemetry.report import write_report
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser("report", help="figures (PNG) and a markdown summary of a run directory",
+                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("run_dir", type=Path, help="the flight's run directory")
+    parser.add_argument("--mission", type=Path, default=None,
+                        help="mission TOML, used when the run directory has no timeseries.csv/scene.json")
+    parser.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    context = context_from_mission(args.mission) if args.mission is not None else None
+    for path in write_report(args.run_dir, context=context):
+        print(path)
+    return 0

@@ -1,0 +1,64 @@
+"""The run-directory files (scene.json, timeseries.csv) and `mavformation report` built from them or
+from a tlog alone."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_telemetry_replay import write_third_party_tlog
+from test_telemetry_sink import SYSIDS, _fly
+
+from mavformation.cli import main
+from mavformation.telemetry.rundir import RunDirectorySink, read_scene, read_timeseries
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def test_run_directory_sink_writes_what_the_flight_logged(tmp_path: Path) -> None:
+    flown = _fly(RunDirectorySink(tmp_path), ticks=30)
+    scene = read_scene(tmp_path / "scene.json")
+    assert scene["bounds"] == [0.0, 100.0, 0.0, 100.0]
+    assert scene["circles"] == [[50.0, 50.0, 5.0]] and len(scene["polygons"]) == 1
+    assert scene["sysids"] == list(SYSIDS) and scene["leaders"] == [1, 2, 3]
+    assert scene["tape_xy_m"][0] == [0.0, 50.0] and scene["raw_path_xy_m"][1] == [40.0, 70.0]
+    ts = read_timeseries(tmp_path / "timeseries.csv")
+    assert ts.sysids == SYSIDS
+    np.testing.assert_allclose(ts.t_s, 0.05 * np.arange(30))
+    for k, sid in enumerate(SYSIDS):
+        ned = np.array([snap[sid].position_ned_m for snap in flown])
+        np.testing.assert_array_equal(ts.positions_xy_m[:, k], ned[:, [1, 0]])
+        np.testing.assert_array_equal(ts.setpoints_xy_m[:, k], ned[:, [1, 0]] + np.array([0.0, 1.0]))
+    np.testing.assert_allclose(ts.signals["dpf_cmd"], 0.02 * np.arange(30))
+    assert np.all(np.isnan(ts.signals["s_par"]))
+
+
+def test_report_from_the_run_directory_files(tmp_path: Path) -> None:
+    _fly(RunDirectorySink(tmp_path), ticks=30)
+    (tmp_path / "summary.json").write_text(json.dumps({"success": True, "reason": "goal"}))
+    assert main(["report", str(tmp_path)]) == 0
+    for name in ("map.png", "signals.png"):
+        assert (tmp_path / name).read_bytes()[:8] == PNG_MAGIC
+    text = (tmp_path / "report.md").read_text()
+    assert "| max / mean δpf commanded [m] | 0.580 / 0.290 |" in text
+    assert "| success | True |" in text and "4 vehicles" in text
+
+
+def test_report_from_a_tlog_alone(tmp_path: Path, tmp_path_factory: pytest.TempPathFactory) -> None:
+    source = tmp_path_factory.mktemp("src") / "mavutil.tlog"
+    write_third_party_tlog(source, steps=20, sysids=(1, 2, 3))
+    shutil.copy(source, tmp_path / "flight.tlog")
+    assert main(["report", str(tmp_path)]) == 0
+    assert (tmp_path / "map.png").read_bytes()[:8] == PNG_MAGIC
+    text = (tmp_path / "report.md").read_text()
+    assert "Source: flight.tlog; 3 vehicles" in text
+    assert "| min separation [m] | —" not in text  # recomputed from the tracks
+
+
+def test_report_names_a_run_directory_without_data(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["report", str(tmp_path)]) == 2
+    assert "has neither timeseries.csv nor flight.tlog" in capsys.readouterr().err
