@@ -13,7 +13,7 @@ The result is a `Maneuver` (trajectory.py) or a `ReplanRequest` value: the calle
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,7 +31,7 @@ FloatArray = NDArray[np.float64]
 RAY_CAP_M = 20.0  # W_cap of §5.3.2
 REPLAN_RADIUS_M = 3.0  # O_extra = disk of 3 m at an infeasible station (§5.3.5)
 LOOKAHEAD_M = 1.0  # L_a of the paper mode (§5.2)
-_BISECTION_STEPS = 12
+_BISECTION_STEPS = 8
 _MAX_REPAIR_ROUNDS = 30
 
 
@@ -57,54 +57,68 @@ def _separation(offsets_m: FloatArray, s_par: FloatArray, s_perp: FloatArray) ->
 
 @dataclass(frozen=True, slots=True)
 class _Certifier:
-    """Checks one station's footprint: hull clearance >= r_safe, inside bounds, pairs >= d_sep."""
+    """Checks station k's footprint: hull clearance >= r_safe, inside the bounds, pairs >= d_sep.
+
+    Per station only the obstacles that can come within r_safe of the formation's reach disk are
+    tested exactly (`_local[k]`); the others are at least `_far[k]` from the hull.
+    """
 
     world: World
+    centers_m: FloatArray
     offsets_m: FloatArray
     safety_radius_m: float
     separation_m: float
+    _local: tuple[World, ...] = field(init=False, repr=False)
+    _far: FloatArray = field(init=False, repr=False)
 
-    def clearance(self, center: FloatArray, theta: float, s_par: float, s_perp: float) -> float:
-        """Distance of the targets' convex hull to the obstacles (0 if it leaves the shrunk bounds).
+    def __post_init__(self) -> None:
+        reach = float(np.max(np.hypot(self.offsets_m[:, 0], self.offsets_m[:, 1])))  # scales are <= 1
+        k = self.centers_m.shape[0]
+        per_obstacle = (np.stack([o.signed_distance(self.centers_m) for o in self.world.obstacles])
+                        if self.world.obstacles else np.full((0, k), np.inf))
+        near = per_obstacle < reach + self.safety_radius_m
+        local = tuple(World(self.world.bounds, tuple(o for o, hit in zip(self.world.obstacles, near[:, j],
+                                                                          strict=True) if hit))
+                      for j in range(k))
+        far = np.where(near, np.inf, per_obstacle).min(axis=0, initial=np.inf) - reach
+        object.__setattr__(self, "_local", local)
+        object.__setattr__(self, "_far", far)
 
-        The exact hull test is skipped when the disk around c holding every target is already clear:
-        then d(c) - reach is returned, a lower bound that is still >= the requirement.
-        """
-        targets = station_targets(center[None, :], np.array([theta]), np.array([s_par]),
+    def clearance(self, k: int, theta: float, s_par: float, s_perp: float) -> float:
+        """Distance of the targets' convex hull to the obstacles (0 if it leaves the shrunk bounds)."""
+        targets = station_targets(self.centers_m[k][None, :], np.array([theta]), np.array([s_par]),
                                   np.array([s_perp]), self.offsets_m)[0]
         inner = self.world.bounds.shrink(self.safety_radius_m)
         if not bool(np.all(inner.contains(targets))):
             return 0.0
-        reach = float(np.max(np.hypot(*(targets - center).T)))
-        coarse = float(self.world.distance(center[None, :])[0]) - reach
-        if coarse >= self.safety_radius_m:
-            return coarse
-        return float(self.world.polygon_distance(targets))
+        local = self._local[k]
+        exact = float(local.polygon_distance(targets)) if local.obstacles else np.inf
+        return float(min(exact, self._far[k]))
 
-    def passes(self, center: FloatArray, theta: float, s_par: float, s_perp: float,
+    def passes(self, k: int, theta: float, s_par: float, s_perp: float,
                clearance_m: float | None = None) -> bool:
         sep = _separation(self.offsets_m, np.array([s_par]), np.array([s_perp]))[0]
         if sep < self.separation_m - 1e-9:
             return False
         if clearance_m is None:
-            clearance_m = self.clearance(center, theta, s_par, s_perp)
+            clearance_m = self.clearance(k, theta, s_par, s_perp)
         return clearance_m >= self.safety_radius_m
 
-    def repair(self, center: FloatArray, theta: float, s_par: float, s_perp: float, *,
+    def repair(self, k: int, theta: float, s_par: float, s_perp: float, *,
                s_par_min: float, s_perp_min: float) -> tuple[float, float] | None:
         """Largest (s∥, s⊥) that passes: bisect s⊥ first, then s∥ at s⊥,min (§5.3.5); None if infeasible."""
-        if self.passes(center, theta, s_par, s_perp_min):
+        if self.passes(k, theta, s_par, s_perp_min):
             lo, hi = s_perp_min, s_perp
             for _ in range(_BISECTION_STEPS):
                 mid = 0.5 * (lo + hi)
-                lo, hi = (mid, hi) if self.passes(center, theta, s_par, mid) else (lo, mid)
+                lo, hi = (mid, hi) if self.passes(k, theta, s_par, mid) else (lo, mid)
             return s_par, lo
-        if not self.passes(center, theta, s_par_min, s_perp_min):
+        if not self.passes(k, theta, s_par_min, s_perp_min):
             return None
         lo, hi = s_par_min, s_par
         for _ in range(_BISECTION_STEPS):
             mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if self.passes(center, theta, mid, s_perp_min) else (lo, mid)
+            lo, hi = (mid, hi) if self.passes(k, theta, mid, s_perp_min) else (lo, mid)
         return lo, s_perp_min
 
 
@@ -147,7 +161,7 @@ def _replan_request(tape: PathTape, bad: list[int]) -> ReplanRequest:
 def _corridor_profiles(world: World, tape: PathTape, offsets_m: FloatArray, config: FormationConfig,
                        motion: MotionConfig) -> tuple[FloatArray, FloatArray, FloatArray] | ReplanRequest:
     """s∥, s⊥ and the certified footprint clearance per station, or the stations that cannot fit."""
-    certifier = _Certifier(world, offsets_m, config.safety_radius_m, config.separation_m)
+    certifier = _Certifier(world, tape.xy_m, offsets_m, config.safety_radius_m, config.separation_m)
     spacing = _spacing(tape)
     width_left, width_right = lateral_free_width(world, tape)
     cap_par = np.ones(tape.s_m.shape)
@@ -165,13 +179,13 @@ def _corridor_profiles(world: World, tape: PathTape, offsets_m: FloatArray, conf
         bad: list[int] = []
         failing = False
         for k in np.flatnonzero((s_par != checked_par) | (s_perp != checked_perp)):
-            center, theta = tape.xy_m[k], float(tape.heading_rad[k])
+            theta = float(tape.heading_rad[k])
             checked_par[k], checked_perp[k] = s_par[k], s_perp[k]
-            clearance[k] = certifier.clearance(center, theta, s_par[k], s_perp[k])
-            if certifier.passes(center, theta, s_par[k], s_perp[k], clearance[k]):
+            clearance[k] = certifier.clearance(int(k), theta, s_par[k], s_perp[k])
+            if certifier.passes(int(k), theta, s_par[k], s_perp[k], clearance[k]):
                 continue
             failing = True
-            fixed = certifier.repair(center, theta, s_par[k], s_perp[k], s_par_min=config.s_par_min,
+            fixed = certifier.repair(int(k), theta, s_par[k], s_perp[k], s_par_min=config.s_par_min,
                                      s_perp_min=config.s_perp_min)
             if fixed is None:
                 bad.append(int(k))
@@ -182,7 +196,7 @@ def _corridor_profiles(world: World, tape: PathTape, offsets_m: FloatArray, conf
         if not failing:
             return s_par, s_perp, clearance
     stuck = [int(k) for k in range(tape.s_m.size)
-             if not certifier.passes(tape.xy_m[k], float(tape.heading_rad[k]), s_par[k], s_perp[k])]
+             if not certifier.passes(k, float(tape.heading_rad[k]), s_par[k], s_perp[k])]
     return _replan_request(tape, stuck)
 
 
@@ -217,8 +231,8 @@ def build_maneuver(world: World, tape: PathTape, shape: FormationShape, config: 
         offsets = shape.positions_m - shape.leader_centroid_m
         theta, scale = _paper_profiles(world, tape, config, motion)
         s_par = s_perp = scale
-        certifier = _Certifier(world, offsets, config.safety_radius_m, config.separation_m)
-        clearance = np.array([certifier.clearance(tape.xy_m[k], float(theta[k]), s_par[k], s_perp[k])
+        certifier = _Certifier(world, tape.xy_m, offsets, config.safety_radius_m, config.separation_m)
+        clearance = np.array([certifier.clearance(k, float(theta[k]), s_par[k], s_perp[k])
                               for k in range(tape.s_m.size)])
     rotation_rate = np.abs(np.gradient(theta, tape.s_m))
     scale_rate = np.maximum(np.abs(np.gradient(s_par, tape.s_m)), np.abs(np.gradient(s_perp, tape.s_m)))
