@@ -34,7 +34,10 @@ def test_pymavlink_reads_our_tlog_with_our_timestamps(tmp_path: Path) -> None:
     frames = _frames(30)
     with TlogWriter(path) as writer:
         for k, frame in enumerate(frames):
-            writer.write(frame, timestamp_us=T0_US + 50_000 * k)
+            if k % 2:
+                writer.write(frame, timestamp_us=T0_US + 50_000 * k)
+            else:
+                writer.tap(T0_US + 50_000 * k, "in", frame)  # the bridge's frame-tap signature
     log = mavutil.mavlink_connection(str(path), dialect="common")
     got = []
     while (msg := log.recv_match()) is not None:

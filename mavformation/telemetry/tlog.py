@@ -89,6 +89,11 @@ class TlogWriter:
         if now - self._last_flush >= self._flush_interval_s:
             self.flush()
 
+    def tap(self, timestamp_us: int, direction: str, frame: bytes) -> None:
+        """A bridge frame tap (`VehicleLink.add_tap(writer.tap)`): logs both directions, as MAVProxy
+        does, so setpoints sent to the vehicles are in the tlog next to their telemetry."""
+        self.write(frame, timestamp_us)
+
     def flush(self) -> None:
         self._file.flush()
         self._last_flush = self._monotonic()
