@@ -1,0 +1,96 @@
+"""Control laws and their discrete stability check (ALGORITHMS.md §3, §4.1.3–§4.1.5)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mavformation.bench.ideal_fleet import fly_ideal
+from mavformation.config import ControlConfig, MotionConfig
+from mavformation.errors import StabilityError
+from mavformation.formation.control import FormationController, check_stability, closed_loop_spectral_radius
+from mavformation.formation.maneuver import build_maneuver
+from mavformation.formation.metrics import formation_error_m
+from mavformation.formation.shape import build_shape
+from mavformation.formation.stress import build_graph
+from mavformation.formation.trajectory import Maneuver
+from tests.formation_cases import design_config, gap_world, straight_tape
+
+CONFIG = design_config()
+GRAPH = build_graph(build_shape(CONFIG))
+WORLD = gap_world(4.5)
+MANEUVER = build_maneuver(WORLD, straight_tape((5.0, 0.0), 50.0), GRAPH.shape, CONFIG, MotionConfig())
+assert isinstance(MANEUVER, Maneuver)
+
+# §4.1.5: (dt, law, k_p, k_v) -> spectral radius of the semi-implicit Euler loop, no telemetry delay.
+TABLE = [
+    (0.100, "feedforward", 1.0, 2.0, 1.144), (0.100, "consensus", 1.0, 2.0, 7.52),
+    (0.100, "consensus", 0.25, 0.5, 1.093),
+    (0.050, "feedforward", 1.0, 2.0, 1.032), (0.050, "consensus", 1.0, 2.0, 3.16),
+    (0.050, "consensus", 0.25, 0.5, 0.987),
+    (0.020, "feedforward", 1.0, 2.0, 0.986), (0.020, "consensus", 1.0, 2.0, 0.990),
+    (0.020, "consensus", 0.25, 0.5, 0.995),
+    (0.010, "feedforward", 1.0, 2.0, 0.993), (0.010, "consensus", 1.0, 2.0, 0.995),
+    (0.010, "consensus", 0.25, 0.5, 0.998),
+]
+
+
+@pytest.mark.parametrize(("dt", "law", "kp", "kv", "expected"), TABLE)
+def test_spectral_radius_reproduces_the_table_of_section_4_1_5(dt: float, law: str, kp: float, kv: float,
+                                                               expected: float) -> None:
+    rho = closed_loop_spectral_radius(GRAPH, law, kp=kp, kv=kv, loop_dt_s=dt,  # type: ignore[arg-type]
+                                      integration_dt_s=dt, delay_ticks=0, discretisation="semi_implicit")
+    assert rho == pytest.approx(expected, abs=0.006 * max(1.0, expected))
+    assert (rho < 1.0) == (expected < 1.0)
+
+
+def test_default_configuration_is_stable_and_unstable_ones_are_rejected_with_numbers() -> None:
+    assert check_stability(GRAPH, ControlConfig()) < 1.0  # target law at 20 Hz, one tick of delay
+    for law in ("consensus", "feedforward"):
+        with pytest.raises(StabilityError, match=r"spectral radius 1\.\d+ >= 1 at 20 Hz") as caught:
+            FormationController(GRAPH, MANEUVER, ControlConfig(follower_law=law))  # type: ignore[arg-type]
+        assert "k_p=1" in str(caught.value) and "1 tick(s)" in str(caught.value)
+    # derated gains make both acceleration laws stable at 20 Hz with one tick of delay
+    for law in ("consensus", "feedforward"):
+        slow = ControlConfig(follower_law=law, follower_kp=0.25, follower_kv=1.0)  # type: ignore[arg-type]
+        assert FormationController(GRAPH, MANEUVER, slow).spectral_radius < 1.0
+    # and a longer delay breaks the derated consensus law again
+    with pytest.raises(StabilityError):
+        check_stability(GRAPH, ControlConfig(follower_law="consensus", follower_kp=0.25, follower_kv=1.0,
+                                             measurement_delay_ticks=2))
+
+
+def test_target_law_commands_the_followers_onto_the_leaders_affine_image() -> None:
+    controller = FormationController(GRAPH, MANEUVER, ControlConfig())
+    state = controller.initial_state()
+    rng = np.random.default_rng(5)
+    p = np.array(MANEUVER.targets_at(0.0)) + rng.normal(scale=0.2, size=(7, 2))
+    v = rng.normal(scale=0.1, size=(7, 2))
+    a = np.zeros((7, 2))
+    state, cmd = controller.step(state, 0.0, p, v, a)
+    age = 1.0 / 20.0
+    np.testing.assert_allclose(cmd.position_m[3:], GRAPH.follower_targets(p[:3] + v[:3] * age), atol=1e-12)
+    np.testing.assert_allclose(cmd.velocity_m_s[3:], GRAPH.follower_targets(v[:3]), atol=1e-12)
+    leader_targets = MANEUVER.targets_at(state.progress.sigma_m)[:3]
+    np.testing.assert_allclose(cmd.position_m[:3], leader_targets, atol=1e-12)
+    assert formation_error_m(GRAPH, np.array(cmd.position_m), p[:3] + v[:3] * age) < 1e-12
+    with pytest.raises(ValueError, match="positions_m"):
+        controller.step(state, 0.05, p[:6], v, a)
+
+
+def test_ideal_closed_loop_holds_the_formation_through_the_passage() -> None:
+    result = fly_ideal(FormationController(GRAPH, MANEUVER, ControlConfig()), WORLD,
+                       vehicle_radius_m=CONFIG.vehicle_radius_m)
+    assert result.success, result
+    assert result.max_dpf_m <= 0.5
+    assert result.min_separation_m >= CONFIG.separation_m
+    assert result.min_clearance_m >= CONFIG.safety_radius_m - CONFIG.tracking_margin_m
+
+
+def test_acceleration_laws_track_with_derated_gains_but_worse_than_target() -> None:
+    errors = {}
+    for law in ("feedforward", "target"):
+        control = ControlConfig(follower_law=law, follower_kp=0.25, follower_kv=1.0)  # type: ignore[arg-type]
+        errors[law] = fly_ideal(FormationController(GRAPH, MANEUVER, control), WORLD,
+                                vehicle_radius_m=CONFIG.vehicle_radius_m).max_dpf_m
+    assert errors["target"] < errors["feedforward"] < 5.0
