@@ -19,8 +19,8 @@ FAST = LinkOptions(command_timeout_s=0.15, confirm_timeout_s=0.6, stale_timeout_
 Reply = Callable[["Peer", Any], Awaitable[None] | None]
 
 
-def run(coro: Coroutine[Any, Any, None]) -> None:
-    asyncio.run(asyncio.wait_for(coro, 20))
+def run(coro: Coroutine[Any, Any, None], timeout_s: float = 20.0) -> None:
+    asyncio.run(asyncio.wait_for(coro, timeout_s))
 
 
 class Peer(asyncio.DatagramProtocol):
