@@ -76,8 +76,8 @@ class ScalarObstacles:
     `reach_m` of the cell, so a query of radius <= reach_m only visits a handful of obstacles.
     """
 
-    __slots__ = ("bboxes", "bucket_m", "buckets", "circles", "edges", "kinds", "nbx", "nby", "origin",
-                 "reach_m")
+    __slots__ = ("anchors", "bboxes", "bucket_m", "buckets", "circles", "edges", "kinds", "nbx", "nby",
+                 "origin", "reach_m")
 
     def __init__(self, obstacles: Sequence[Obstacle], extent: BBox, reach_m: float,
                  bucket_m: float = 4.0) -> None:
@@ -97,16 +97,19 @@ class ScalarObstacles:
         self.kinds: list[bool] = [isinstance(o, Circle) for o in obstacles]  # True = circle
         self.circles: list[tuple[float, float, float]] = []
         self.edges: list[list[Edge]] = []
+        self.anchors: list[tuple[float, float]] = []  # a point of each obstacle (centre / first vertex)
         for o in obstacles:
             if isinstance(o, Circle):
                 self.circles.append((float(o.center_xy_m[0]), float(o.center_xy_m[1]), o.radius_m))
                 self.edges.append([])
+                self.anchors.append((float(o.center_xy_m[0]), float(o.center_xy_m[1])))
             else:
                 assert isinstance(o, Polygon)
                 a, b = o.edges
                 self.circles.append((0.0, 0.0, 0.0))
                 self.edges.append([(float(p[0]), float(p[1]), float(q[0]), float(q[1]))
                                    for p, q in zip(a, b, strict=True)])
+                self.anchors.append((float(a[0, 0]), float(a[0, 1])))
 
     def _cell(self, x: float, y: float) -> tuple[int, int]:
         i = int((x - self.origin[0]) / self.bucket_m)
@@ -204,6 +207,23 @@ class ScalarObstacles:
             if _ring_contains(ax, ay, edges):
                 return False
         return True
+
+
+def convex_hull_xy(points: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
+    """Monotone-chain convex hull of a few points in plain floats: CCW, collinear points dropped."""
+    pts = sorted(set(points))
+    if len(pts) <= 2:
+        return pts
+
+    def chain(seq: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
+        out: list[tuple[float, float]] = []
+        for p in seq:
+            while len(out) >= 2 and _orient(*out[-2], *out[-1], *p) <= 0.0:
+                out.pop()
+            out.append(p)
+        return out
+
+    return chain(pts)[:-1] + chain(pts[::-1])[:-1]
 
 
 class DistanceGrid:

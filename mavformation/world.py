@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from mavformation.clearance import DistanceGrid, ScalarObstacles
+from mavformation.clearance import DistanceGrid, ScalarObstacles, convex_hull_xy
 from mavformation.errors import GeometryError
 from mavformation.geometry import (
     BBox,
@@ -113,6 +113,7 @@ class World:
 
     bounds: Bounds
     obstacles: tuple[Obstacle, ...] = ()
+    _bboxes: FloatArray = field(init=False, repr=False)  # (M, 4) xmin, ymin, xmax, ymax
 
     def __post_init__(self) -> None:
         obs = tuple(self.obstacles)
@@ -120,6 +121,9 @@ class World:
             if not isinstance(o, Circle | Polygon):
                 raise GeometryError(f"world obstacle {k}: not a Circle or Polygon ({type(o).__name__})")
         object.__setattr__(self, "obstacles", obs)
+        boxes = np.array([o.bbox for o in obs], dtype=np.float64).reshape(-1, 4)
+        boxes.setflags(write=False)
+        object.__setattr__(self, "_bboxes", boxes)
 
     def with_obstacles(self, extra: Sequence[Obstacle]) -> World:
         return World(self.bounds, (*self.obstacles, *extra))
@@ -191,12 +195,25 @@ class World:
         return np.asarray(np.where(blocked, 0.0, np.maximum(best, 0.0)))
 
     def polygon_distance(self, vertices: ArrayLike) -> float:
-        """Distance from the convex hull of `vertices` to the nearest raw obstacle (0 on any overlap)."""
+        """Distance from the convex hull of `vertices` to the nearest raw obstacle (0 on any overlap).
+
+        Obstacles are visited in order of their bounding-box gap to the hull and skipped once that gap
+        exceeds the best distance found, so only the few nearby ones are evaluated exactly.
+        """
         hull = convex_hull(vertices)
+        if not self.obstacles:
+            return math.inf
         ea, eb = hull, np.roll(hull, -1, axis=0)
         area_hull = hull.shape[0] >= 3
+        lo, hi = hull.min(axis=0), hull.max(axis=0)
+        boxes = self._bboxes
+        gap = np.hypot(np.maximum(0.0, np.maximum(boxes[:, 0] - hi[0], lo[0] - boxes[:, 2])),
+                       np.maximum(0.0, np.maximum(boxes[:, 1] - hi[1], lo[1] - boxes[:, 3])))
         best = math.inf
-        for obs in self.obstacles:
+        for k in np.argsort(gap, kind="stable").tolist():
+            if gap[k] >= best:
+                break
+            obs = self.obstacles[k]
             if isinstance(obs, Circle):
                 c = obs.center_xy_m[None, :]
                 if area_hull and bool(ring_contains(c, ea, eb)[0]):
@@ -301,12 +318,34 @@ class FreeSpace:
         return self.segment_free_xy(float(pa[0, 0]), float(pa[0, 1]), float(pb[0, 0]), float(pb[0, 1]))
 
     def hull_free(self, points: ArrayLike) -> bool:
-        """The convex hull of the points lies in the shrunk bounds and keeps >= rho from every obstacle."""
-        p = as_points(points)
+        """EXACT: the convex hull of the points lies in the shrunk bounds and keeps >= rho from every
+        obstacle. Plain-float path: every hull edge is traced like a segment, and an obstacle with no
+        edge near it can only violate the hull by lying inside it, which its anchor point reveals."""
         self.stats.checks += 1
-        if not bool(np.all(self.bounds.contains(p))):
+        b = self.bounds
+        pts = [(float(x), float(y)) for x, y in as_points(points).tolist()]
+        if not all(b.xmin <= x <= b.xmax and b.ymin <= y <= b.ymax for x, y in pts):
             return False
-        return self.world.polygon_distance(p) >= self.rho_m
+        hull = convex_hull_xy(pts)
+        if len(hull) == 1:
+            return self._trace_clear(*hull[0], *hull[0])
+        n = len(hull)
+        for k in range(n if n >= 3 else 1):  # a 2-point hull is one segment
+            if not self._trace_clear(*hull[k], *hull[(k + 1) % n]):
+                return False
+        if n < 3:
+            return True
+        xs, ys = [p[0] for p in hull], [p[1] for p in hull]
+        hx0, hx1, hy0, hy1 = min(xs), max(xs), min(ys), max(ys)
+        sc = self.scalar
+        for i, (x0, y0, x1, y1) in enumerate(sc.bboxes):
+            if x0 > hx1 or x1 < hx0 or y0 > hy1 or y1 < hy0:
+                continue
+            px, py = sc.anchors[i]
+            if all((hull[k - 1][0] - px) * (hull[k][1] - py) >= (hull[k - 1][1] - py) * (hull[k][0] - px)
+                   for k in range(n)):
+                return False  # the anchor is inside (or on) the CCW hull
+        return True
 
     def sample(self, rng: np.random.Generator, n: int) -> FloatArray:
         """n points uniform in the shrunk bounds (not filtered for obstacles)."""
@@ -358,12 +397,15 @@ class FreeSpace:
         blocked. Only the rest of a segment that grazes the inflated boundary (within ~h of it) goes
         to the exact segment-obstacle test.
         """
-        stats = self.stats
-        stats.checks += 1
+        self.stats.checks += 1
         b = self.bounds
         if not (b.xmin <= ax <= b.xmax and b.ymin <= ay <= b.ymax
                 and b.xmin <= bx <= b.xmax and b.ymin <= by <= b.ymax):
             return False  # the shrunk box is convex: both ends inside <=> the whole segment inside
+        return self._trace_clear(ax, ay, bx, by)
+
+    def _trace_clear(self, ax: float, ay: float, bx: float, by: float) -> bool:
+        """Exact obstacle test of a segment whose ends lie in the shrunk bounds (no counting)."""
         rho, tau = self.rho_m, self._tau
         g = self.grid
         values, x0, y0, h, inv_h, nx = g.values, g.x0, g.y0, g.h, g.inv_h, g.nx
@@ -396,5 +438,5 @@ class FreeSpace:
                 j = int((qy - y0) * inv_h + 0.5)
                 if values[j * nx + i] + math.hypot(qx - (x0 + i * h), qy - (y0 + j * h)) < rho:
                     return False
-            stats.exact_fallbacks += 1
+            self.stats.exact_fallbacks += 1
             return self.scalar.segment_clear(px, py, bx, by, rho)

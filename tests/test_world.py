@@ -210,3 +210,16 @@ def test_grid_nodes_store_the_exact_capped_distance(world: World) -> None:
     pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
     exact = np.minimum(world.distance(pts), g.cap_m).reshape(g.ny, g.nx)
     np.testing.assert_allclose(g.array, exact, atol=1e-9)
+
+
+@settings(max_examples=25, deadline=None)
+@given(world=worlds(max_obstacles=5), seed=st.integers(0, 2**32 - 1))
+def test_hull_free_agrees_with_the_exact_polygon_distance(world: World, seed: int) -> None:
+    fs = world.free_space(RHO)
+    rng = np.random.default_rng(seed)
+    for _ in range(40):
+        k = int(rng.integers(1, 8))
+        spread = float(rng.uniform(0.0, 12.0))
+        pts = fs.sample(rng, 1) + rng.uniform(-spread, spread, (k, 2))
+        exact = bool(np.all(fs.bounds.contains(pts))) and world.polygon_distance(pts) >= RHO
+        assert fs.hull_free(pts) == exact
