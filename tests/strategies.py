@@ -79,10 +79,10 @@ def affine_maps(draw: st.DrawFn, invertible: bool = True) -> tuple[np.ndarray, n
 
 @st.composite
 def planning_problems(draw: st.DrawFn) -> tuple[World, float, np.ndarray, np.ndarray]:
-    """(world, rho_m, start, goal): a `worlds()` world, an inflation in [0, 1.5] m and two far-apart
+    """(world, rho_m, start, goal): a `worlds()` world, an inflation in [0.1, 1.5] m and two far-apart
     corner-region points (not checked for freedom: callers `assume` what they need)."""
     world = draw(worlds(max_obstacles=5))
-    rho = draw(st.floats(min_value=0.0, max_value=1.5))
+    rho = draw(st.floats(min_value=0.1, max_value=1.5))
     corner = st.floats(min_value=14.0, max_value=22.0)
     start = np.array([-draw(corner), -draw(corner)])
     goal = np.array([draw(corner), draw(corner)])

@@ -28,7 +28,6 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import BSpline, splprep
 
 from mavformation.config import PlannerConfig
-from mavformation.geometry import Circle
 from mavformation.tape import Certificate, PathTape
 from mavformation.world import FreeSpace
 
@@ -127,16 +126,14 @@ def tighten(path: ArrayLike, space: FreeSpace) -> FloatArray:
 
 # ---- the hull certificate ----------------------------------------------------------------------------
 
-def window_free(c: FloatArray, space: FreeSpace, reps: _ObstacleReps) -> bool:
-    """Exact: the convex hull of the 3 or 4 control points c lies in the free space.
+def window_free(c: FloatArray, space: FreeSpace) -> bool:
+    """Exact: the convex hull of the control points c (k, 2) lies in the free space.
 
-    1. All points in the (convex) shrunk bounds.
-    2. Fast sufficient tests: the disc around their centroid is clear by the grid's lower bound; or the
-       capsule of radius r around c0–c_last (r = farthest point from that
-       segment) is clear — it is convex and holds every point, hence the hull.
-    3. Otherwise exact: the hull is clear iff every pairwise segment is clear (the hull's edges are among
-       them) and no obstacle lies wholly inside the hull (one point of each nearby obstacle is tested).
-       Obstacles are connected, so one that meets the hull either crosses its boundary or lies inside.
+    Two cheap sufficient tests first, then the world's exact hull test:
+    1. the disc around the points' centroid that holds them all is clear by the grid's lower bound;
+    2. the capsule of radius r around segment c0–c_last (r = farthest point from it) is clear — it is
+       convex and holds every point, hence the hull (plus all points inside the convex shrunk bounds).
+    Both need rho > 0 to be meaningful, which every planner free space has.
     """
     b = space.bounds
     xs, ys = c[:, 0].tolist(), c[:, 1].tolist()
@@ -144,8 +141,7 @@ def window_free(c: FloatArray, space: FreeSpace, reps: _ObstacleReps) -> bool:
         return False
     mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
     if space.clearance_lb_xy(mx, my) >= max(math.hypot(x - mx, y - my) for x, y in zip(xs, ys, strict=True)):
-        return True  # the disc around the centroid holding all points is clear (grid lower bound)
-    clear, rho = space.scalar.segment_clear, space.rho_m
+        return True
     ax, ay, ex, ey = xs[0], ys[0], xs[-1], ys[-1]
     dx, dy = ex - ax, ey - ay
     den = dx * dx + dy * dy
@@ -153,55 +149,9 @@ def window_free(c: FloatArray, space: FreeSpace, reps: _ObstacleReps) -> bool:
     for x, y in zip(xs, ys, strict=True):
         t = min(1.0, max(0.0, ((x - ax) * dx + (y - ay) * dy) / den)) if den > 0.0 else 0.0
         r = max(r, math.hypot(x - ax - t * dx, y - ay - t * dy))
-    if clear(ax, ay, ex, ey, rho + r):
+    if space.scalar.segment_clear(ax, ay, ex, ey, space.rho_m + r):
         return True
-    n = len(xs)
-    for i in range(n):
-        for j in range(i + 1, n):
-            if not clear(xs[i], ys[i], xs[j], ys[j], rho):
-                return False
-    x0, x1, y0, y1 = min(xs), max(xs), min(ys), max(ys)
-    for (bx0, by0, bx1, by1), (px, py) in zip(reps.bboxes, reps.points, strict=True):
-        if bx1 < x0 or bx0 > x1 or by1 < y0 or by0 > y1:
-            continue
-        if _in_hull(px, py, xs, ys):
-            return False
-    return True
-
-
-def _in_triangle(p: tuple[float, float], a: tuple[float, float], b: tuple[float, float],
-                 c: tuple[float, float]) -> bool:
-    (px, py), (ax, ay), (bx, by), (cx, cy) = p, a, b, c
-    d1 = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
-    d2 = (cx - bx) * (py - by) - (cy - by) * (px - bx)
-    d3 = (ax - cx) * (py - cy) - (ay - cy) * (px - cx)
-    return not ((d1 < 0 or d2 < 0 or d3 < 0) and (d1 > 0 or d2 > 0 or d3 > 0))
-
-
-def _in_hull(px: float, py: float, xs: list[float], ys: list[float]) -> bool:
-    """Point in the convex hull of 3 or 4 points = in one of the triangles of 3 of them."""
-    n = len(xs)
-    for i in range(n):
-        for j in range(i + 1, n):
-            for k in range(j + 1, n):
-                if _in_triangle((px, py), (xs[i], ys[i]), (xs[j], ys[j]), (xs[k], ys[k])):
-                    return True
-    return False
-
-
-@dataclass(frozen=True, slots=True)
-class _ObstacleReps:
-    """Per raw obstacle: its bbox and one point of it (circle centre, first polygon vertex)."""
-
-    bboxes: tuple[tuple[float, float, float, float], ...]
-    points: tuple[tuple[float, float], ...]
-
-    @classmethod
-    def of(cls, space: FreeSpace) -> _ObstacleReps:
-        obstacles = space.world.obstacles
-        pts = [tuple(map(float, o.center_xy_m)) if isinstance(o, Circle) else
-               tuple(map(float, o.vertices_xy_m[0])) for o in obstacles]
-        return cls(tuple(o.bbox for o in obstacles), tuple((p[0], p[1]) for p in pts))
+    return space.hull_free(c)
 
 
 def _knots(n_c: int) -> FloatArray:
@@ -218,13 +168,12 @@ def certified_bspline(polyline: FloatArray, space: FreeSpace,
                       control_spacing_m: float) -> tuple[BSpline, int, bool]:
     """§2.2 approx mode: (clamped cubic B-spline, repair rounds used, hull certificate holds)."""
     c = _at_least_four(_densify(polyline, control_spacing_m))
-    reps = _ObstacleReps.of(space)
     known: dict[bytes, bool] = {}  # repair leaves most windows untouched: test each distinct one once
 
     def ok(window: FloatArray) -> bool:
         key = window.tobytes()
         if key not in known:
-            known[key] = window_free(window, space, reps)
+            known[key] = window_free(window, space)
         return known[key]
 
     for rounds in range(_REPAIR_ROUNDS + 1):
@@ -274,12 +223,15 @@ def raw_distance(space: FreeSpace, points: FloatArray) -> FloatArray:
     """Exact distance of each point to the raw obstacles, culled per obstacle by bounding box.
 
     Each obstacle is evaluated only at the points whose best distance so far could still be beaten by it
-    (bbox gap < best): the same numbers as `World.distance`, a fraction of the work on long tapes.
+    (bbox gap < best): the same numbers as `World.distance`, a fraction of the work on long tapes. An
+    obstacle-free world reports the workspace diagonal (tapes store finite clearances).
     """
     p = points
+    w, h = space.world.bounds.size_m
+    cap = math.hypot(w, h)
     boxes = np.array([o.bbox for o in space.world.obstacles], dtype=np.float64).reshape(-1, 4)
     if boxes.shape[0] == 0:
-        return np.full(p.shape[0], np.inf)
+        return np.full(p.shape[0], cap)
     gx = np.maximum(np.maximum(boxes[:, None, 0] - p[None, :, 0], p[None, :, 0] - boxes[:, None, 2]), 0.0)
     gy = np.maximum(np.maximum(boxes[:, None, 1] - p[None, :, 1], p[None, :, 1] - boxes[:, None, 3]), 0.0)
     gap = np.hypot(gx, gy)  # (M, P) lower bounds on the distance to each obstacle
@@ -347,7 +299,6 @@ def filleted_polyline(polyline: FloatArray, space: FreeSpace) -> FloatArray:
     so `window_free` on that triangle certifies it exactly. Returned densely sampled (arcs every ~5°).
     """
     p = polyline
-    reps = _ObstacleReps.of(space)
     out = [p[0]]
     start = p[0]
     for k in range(1, p.shape[0] - 1):
@@ -363,7 +314,7 @@ def filleted_polyline(polyline: FloatArray, space: FreeSpace) -> FloatArray:
                 if tan_len > 0.5 * min(l1, l2):
                     continue
                 t1, t2 = v + tan_len * u1, v + tan_len * u2
-                if window_free(np.stack([t1, v, t2]), space, reps):
+                if window_free(np.stack([t1, v, t2]), space):
                     arc = _arc(t1, t2, v, r, half)
                     break
         if arc is None:
