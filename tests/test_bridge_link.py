@@ -335,3 +335,25 @@ def test_no_heartbeat_is_a_link_error_naming_the_endpoint() -> None:
         await link.close()
 
     run(main())
+
+
+def test_staleness_and_gcs_heartbeat_follow_the_vehicle_clock() -> None:
+    async def main() -> None:
+        # default options: stale after 3 vehicle seconds; the peer's clock runs 20x real time
+        peer = await Peer.start()
+        peer.clock_rate = 20.0
+        link = VehicleLink(f"udpout://127.0.0.1:{peer.port}")
+        await link.open()
+        beat = asyncio.create_task(peer.beat_forever(period_s=0.02))
+        await link.wait_discovered(5.0)
+        assert await link.wait_for(lambda: link.vehicle_clock.rate() > 15.0, 3.0)
+        before = len(peer.of_type("HEARTBEAT"))
+        await asyncio.sleep(1.0)
+        assert len(peer.of_type("HEARTBEAT")) - before >= 4  # ~1 Hz of vehicle time, not of wall time
+        peer.beating = False
+        # 3 vehicle seconds = 0.15 wall s at 20x (floored at 0.3 s); a wall-clock 3 s timeout would fail
+        assert await link.wait_for(lambda: False, 1.0) is False
+        assert not link.link_ok
+        await _teardown(peer, link, beat)
+
+    run(main())

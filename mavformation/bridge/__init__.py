@@ -20,7 +20,7 @@ Every-tick calls (synchronous, never await, safe inside the control step):
 
 - `fleet.snapshot() -> dict[index, VehicleState]` (LOCAL_NED; `time_s` = vehicle time_boot of the
   latest LOCAL_POSITION_NED; `link_ok` False once HEARTBEAT is older than `LinkOptions.stale_timeout_s`
-  (3 s); `age_s` = ground seconds since that position arrived).
+  (3 vehicle seconds, floored at 0.3 wall s); `age_s` = ground seconds since that position arrived).
 - `fleet.send_setpoints([Setpoint(sysid, position_ned_m, velocity_ned_m_s, acceleration_ned_m_s2,
   yaw_rad)])` -> one SET_POSITION_TARGET_LOCAL_NED per vehicle, target ids set, type_mask from the
   groups given (pos+vel+acc, no yaw = 0x0C00). Convert from the planar core frame with

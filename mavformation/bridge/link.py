@@ -56,7 +56,8 @@ class LinkOptions:
     gcs_sysid: int = GCS_SYSID
     gcs_compid: int = GCS_COMPID
     heartbeat_period_s: float = 1.0
-    stale_timeout_s: float = 3.0  # MAVSDK's disconnect threshold
+    stale_timeout_s: float = 3.0  # vehicle seconds without HEARTBEAT (MAVSDK's disconnect threshold)
+    stale_floor_wall_s: float = 0.3  # ... but never less than this on the ground clock (scheduling jitter)
     command_timeout_s: float = 0.5  # per send; MAVSDK resends every 0.5 s
     command_attempts: int = 4
     in_progress_timeout_s: float = 5.0
@@ -238,8 +239,16 @@ class VehicleLink:
 
     @property
     def link_ok(self) -> bool:
-        """A HEARTBEAT from the vehicle arrived within `stale_timeout_s`."""
-        return self._clock() - self._heartbeat.ground_s < self.options.stale_timeout_s
+        """A HEARTBEAT from the vehicle arrived within `stale_timeout_s` of vehicle time.
+
+        Measured on the vehicle's clock (ground age × observed clock rate) so that a sim at speed-up K,
+        which also beats K times faster, is judged like a real vehicle; floored at `stale_floor_wall_s`.
+        """
+        return self._clock() - self._heartbeat.ground_s < self._stale_wall_s()
+
+    def _stale_wall_s(self) -> float:
+        opts = self.options
+        return max(opts.stale_timeout_s / max(self.vehicle_clock.rate(), 1e-3), opts.stale_floor_wall_s)
 
     @property
     def armed(self) -> bool:
@@ -257,7 +266,7 @@ class VehicleLink:
     def healthy(self) -> bool:
         """Discovered, heartbeat fresh, and LOCAL_POSITION_NED arriving."""
         age = self._clock() - self.telemetry.local_ground_s
-        return self.discovered and self.link_ok and age < self.options.stale_timeout_s
+        return self.discovered and self.link_ok and age < self._stale_wall_s()
 
     def vehicle_time_s(self) -> float | None:
         """This vehicle's clock now (extrapolated from time_boot_ms), None before any stamped message."""
@@ -291,17 +300,18 @@ class VehicleLink:
         return self._transport.send(frame)
 
     async def _heartbeat_loop(self) -> None:
-        period = self.options.heartbeat_period_s
         while True:
             # udpin has no peer until the vehicle spoke; send() then just returns False
             self._send(self.codec.heartbeat_gcs())
             ok = self.link_ok
             if ok != self._was_ok and self.discovered:
                 log = logger.info if ok else logger.warning
-                news = "up" if ok else f"STALE (no HEARTBEAT for {self.options.stale_timeout_s} s)"
+                news = "up" if ok else f"STALE (no HEARTBEAT for {self.options.stale_timeout_s} vehicle s)"
                 log("%s: link %s", self.name, news)
             self._was_ok = ok
-            await asyncio.sleep(period)
+            # the period is on the vehicle's clock: a sim at speed-up K hears us K times per wall second
+            rate = max(self.vehicle_clock.rate(), 1.0)
+            await asyncio.sleep(max(self.options.heartbeat_period_s / rate, 0.02))
 
     def _require_vehicle(self) -> tuple[int, Flavour]:
         if self.sysid is None or self.flavour is None:
