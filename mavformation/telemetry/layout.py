@@ -94,6 +94,8 @@ def annotation_context(sysids: Sequence[int], leaders: Sequence[int]) -> rr.Anno
     return rr.AnnotationContext(infos)
 
 
+# Names shown by the viewer stay ASCII: its bundled font lacks some math glyphs (⊥, ∥) and the native
+# viewer aborts on a missing glyph (observed with rerun 0.41 headless).
 def make_blueprint(sysids: Sequence[int] = (), *, trail_s: float = 10.0,
                    bounds: tuple[float, float, float, float] | None = None) -> rrb.Blueprint:
     """North-up map beside stacked time series (the paper's Fig. 7/9/13/14/16).
@@ -116,10 +118,10 @@ def make_blueprint(sysids: Sequence[int] = (), *, trail_s: float = 10.0,
                                  visual_bounds=visual_bounds, background=[24, 26, 32],
                                  overrides=overrides)  # type: ignore[arg-type]
     series = rrb.Vertical(
-        rrb.TimeSeriesView(name="δpf [m]", origin="/metrics/dpf"),
-        rrb.TimeSeriesView(name="scale s⊥ s∥ sc", origin="/metrics/scale",
+        rrb.TimeSeriesView(name="dpf [m] (actual, commanded)", origin="/metrics/dpf"),
+        rrb.TimeSeriesView(name="scale (s_perp, s_par, sc)", origin="/metrics/scale",
                            axis_y=rrb.ScalarAxis(range=(0.0, 1.1))),
-        rrb.TimeSeriesView(name="rotation θ [deg]", origin="/metrics/rotation_deg"),
+        rrb.TimeSeriesView(name="rotation theta [deg]", origin="/metrics/rotation_deg"),
         rrb.TimeSeriesView(name="nearest obstacle / separation [m]", origin="/metrics",
                            contents=["+ /metrics/clearance/**", "+ /metrics/separation/**"]),
         rrb.TimeSeriesView(name="link age [s] / loss", origin="/metrics/link"),

@@ -91,7 +91,7 @@ def plot_map(plt: Any, scene: dict[str, Any], ts: Timeseries, path: Path) -> Non
         ax.plot(raw[:, 0], raw[:, 1], "--", color="0.55", lw=1, label="raw path")
     if "tape_xy_m" in scene:
         tape = np.asarray(scene["tape_xy_m"])
-        ax.plot(tape[:, 0], tape[:, 1], color=(0.2, 0.6, 0.9), lw=2, label="tape")
+        ax.plot(tape[:, 0], tape[:, 1], color="0.15", lw=2.5, alpha=0.5, label="tape", zorder=1)
     leaders = set(scene.get("leaders", []))
     for k, sysid in enumerate(ts.sysids):
         xy = ts.positions_xy_m[:, k]

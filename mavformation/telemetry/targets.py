@@ -79,6 +79,9 @@ def open_rerun(target: RerunTarget, *, recording_id: str, also_save: str | Path 
     rec.set_log_time_enabled(False)
     blueprint = layout.make_blueprint()
     sinks: list[rr.FileSink | rr.GrpcSink | rr.GrpcServerSink] = []
+    files = [Path(p) for p in (target.arg if target.mode == "save" else None, also_save) if p is not None]
+    for path in files:
+        path.parent.mkdir(parents=True, exist_ok=True)
     if target.mode == "save":
         sinks.append(rr.FileSink(str(target.arg)))
     elif target.mode == "spawn":
