@@ -1,0 +1,151 @@
+"""Formation benchmark: every shipped mission × shape mode × follower law, flown by ideal double integrators.
+
+For each mission (random_dense: map 0) and shape mode (corridor, paper) the tape is planned with the
+mission's planner and seed (re-planning around infeasible stations, `scenario.plan_maneuver`), the
+maneuver is built, and each follower law flies it in `ideal_fleet` at the mission's loop rate with
+`--delay` ticks of telemetry delay and `--loss` message loss. A law whose configured gains fail the
+discrete stability check is flown with derated gains (k_p/4, k_v/2 until stable), and the gains used
+are printed. δpf statistics are over t > 10 s. Also printed per maneuver: the certified footprint
+clearance, the commanded separation, and how many separate s⊥ dips the profile has.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mavformation.bench.ideal_fleet import fly_ideal
+from mavformation.config import FOLLOWER_LAWS, SHAPE_MODES, ControlConfig
+from mavformation.errors import StabilityError
+from mavformation.formation.control import FormationController
+from mavformation.formation.stress import FormationGraph
+from mavformation.formation.trajectory import Maneuver, maneuver_summary
+from mavformation.mission import load_mission
+from mavformation.progress import Progress
+from mavformation.scenario import plan_maneuver
+
+MISSIONS = {"u_trap": ("u_trap.toml", None), "stair_corridor": ("stair_corridor.toml", None),
+            "random_dense": ("random_dense.toml", 0)}
+_DIP_BELOW = 0.95  # an s⊥ "dip" is a maximal stretch of the profile below this
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--missions", type=Path, default=Path(__file__).resolve().parents[2] / "missions",
+                        help="folder holding the scenario files")
+    parser.add_argument("--mission", choices=(*MISSIONS, "all"), default="all")
+    parser.add_argument("--delay", type=int, default=1, help="telemetry delay in control ticks")
+    parser.add_argument("--loss", type=float, default=0.0, help="probability of losing each message")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the loss process")
+    parser.add_argument("--json", type=Path, help="write one JSON record per run to this file")
+
+
+def count_dips(s_perp: np.ndarray) -> int:
+    below = s_perp < _DIP_BELOW
+    return int(np.sum(below[1:] & ~below[:-1]) + int(below[0]))
+
+
+def _controller(graph: FormationGraph, maneuver: Maneuver, control: ControlConfig) -> FormationController:
+    """The controller with the configured gains, derated until the stability check passes."""
+    for _ in range(8):
+        try:
+            return FormationController(graph, maneuver, control)
+        except StabilityError:
+            control = dataclasses.replace(control, follower_kp=control.follower_kp / 4.0,
+                                          follower_kv=control.follower_kv / 2.0)
+    return FormationController(graph, maneuver, control)
+
+
+def _fmt(value: float, digits: int = 3) -> str:
+    return "—" if not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def run(args: argparse.Namespace) -> int:
+    names = list(MISSIONS) if args.mission == "all" else [args.mission]
+    records: list[dict[str, Any]] = []
+    lines: list[str] = []
+    progress = Progress(len(names) * len(SHAPE_MODES) * len(FOLLOWER_LAWS), "formation runs")
+    for name in names:
+        filename, map_index = MISSIONS[name]
+        mission = load_mission(args.missions / filename, map_index=map_index)
+        default_law = mission.control.follower_law
+        for mode in SHAPE_MODES:
+            t0 = time.perf_counter()
+            planned = plan_maneuver(mission, time.perf_counter, shape_mode=mode)
+            build_s = time.perf_counter() - t0
+            maneuver = planned.maneuver
+            if maneuver is None:
+                lines.append(f"{name:15s} {mode:8s} no maneuver: {planned.reason} "
+                             f"after {planned.replans} re-plans")
+                for law in FOLLOWER_LAWS:
+                    records.append({"mission": name, "shape_mode": mode, "follower_law": law,
+                                    "is_default_law": law == default_law, "success": False,
+                                    "reason": planned.reason})
+                progress.advance(len(FOLLOWER_LAWS))
+                continue
+            summary = maneuver_summary(maneuver)
+            dips = count_dips(np.asarray(maneuver.s_perp))
+            lines.append(
+                f"{name:15s} {mode:8s} tape {maneuver.length_m:6.1f} m  {summary['duration_s']:5.1f} s  "
+                f"re-plans {planned.replans}  s⊥ [{summary['s_perp_min']:.3f}, {summary['s_perp_max']:.3f}] "
+                f"dips {dips}  s∥ min {summary['s_par_min']:.3f}  footprint clearance "
+                f"{summary['min_footprint_clearance_m']:.3f} m "
+                f"(r_safe {mission.formation.safety_radius_m:.2f})  separation "
+                f"{summary['min_separation_m']:.3f} m (d_sep {mission.formation.separation_m:.2f})"
+                f"  built in {build_s:.1f} s")
+            for law in FOLLOWER_LAWS:
+                control = dataclasses.replace(mission.control, follower_law=law,
+                                              measurement_delay_ticks=args.delay)
+                controller = _controller(planned.graph, maneuver, control)
+                rng = np.random.default_rng(args.seed)
+                flight = fly_ideal(controller, mission.world,
+                                   vehicle_radius_m=mission.formation.vehicle_radius_m,
+                                   delay_ticks=args.delay, loss=args.loss, rng=rng)
+                used = controller.control
+                records.append({
+                    "mission": name, "map_index": map_index, "shape_mode": mode, "follower_law": law,
+                    "is_default_law": law == default_law, "success": flight.success, "reason": flight.reason,
+                    "max_dpf_m": flight.max_dpf_m, "mean_dpf_m": flight.mean_dpf_m,
+                    "max_dpf_cmd_m": flight.max_dpf_cmd_m, "min_clearance_m": flight.min_clearance_m,
+                    "min_separation_m": flight.min_separation_m, "duration_s": flight.duration_s,
+                    "max_leader_error_m": flight.max_leader_error_m, "goal_error_m": flight.goal_error_m,
+                    "follower_kp": used.follower_kp, "follower_kv": used.follower_kv,
+                    "spectral_radius": controller.spectral_radius, "rate_hz": used.rate_hz,
+                    "delay_ticks": args.delay, "loss": args.loss, "replans": planned.replans,
+                    "s_perp_dips": dips, **{f"maneuver_{k}": v for k, v in summary.items()},
+                })
+                progress.advance()
+    progress.close()
+    print("\n".join(lines))
+    print(f"\nideal double integrators, telemetry delay {args.delay} tick(s), loss {args.loss:.0%}; "
+          f"δpf over t > 10 s; * = default law")
+    header = (f"{'mission':15s} {'shape':8s} {'law':12s} {'gains kp/kv':>11s} {'ρ':>6s} {'ok':>3s} "
+              f"{'peak δpf':>9s} {'mean δpf':>9s} {'peak cmd':>9s} {'clear m':>8s} {'sep m':>6s} {'T s':>6s}")
+    print(header)
+    print("-" * len(header))
+    for r in records:
+        if "max_dpf_m" not in r:
+            continue
+        star = "*" if r["is_default_law"] else " "
+        print(f"{r['mission']:15s} {r['shape_mode']:8s} {r['follower_law'] + star:12s} "
+              f"{r['follower_kp']:5.3g}/{r['follower_kv']:<5.3g} {r['spectral_radius']:6.4f} "
+              f"{'yes' if r['success'] else 'NO':>3s} {_fmt(r['max_dpf_m']):>9s} {_fmt(r['mean_dpf_m']):>9s} "
+              f"{_fmt(r['max_dpf_cmd_m']):>9s} {_fmt(r['min_clearance_m']):>8s} "
+              f"{_fmt(r['min_separation_m'], 2):>6s} {r['duration_s']:6.1f}")
+    if args.json is not None:
+        clean = [_finite_or_none(r) for r in records]
+        args.json.write_text(json.dumps(clean, indent=1, allow_nan=False), encoding="utf-8")
+        print(f"\n{len(records)} records written to {args.json}")
+    default_runs = [r for r in records if r["is_default_law"] and r["shape_mode"] == "corridor"]
+    return 0 if all(r["success"] for r in default_runs) else 1
+
+
+def _finite_or_none(record: dict[str, Any]) -> dict[str, Any]:
+    """JSON has no NaN/inf: non-finite numbers become null."""
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in record.items()}

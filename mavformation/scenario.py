@@ -1,0 +1,62 @@
+"""From a mission to a flyable maneuver: plan the tape, build the formation maneuver, re-plan if needed.
+
+This is the one place that composes `planning` and `formation` (which never import each other): when
+the corridor certificate cannot fit the formation at some stations, the maneuver builder returns a
+`ReplanRequest`; its extra obstacles (3 m disks at the bad stations) are added to the planner's world and
+the tape is planned again, at most `max_replans` times (ALGORITHMS.md §5.3.5). The certificate itself is
+always checked against the mission's real obstacles.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from mavformation.config import FormationConfig, ShapeMode, planner_inflation_m
+from mavformation.formation.maneuver import ReplanRequest, build_maneuver
+from mavformation.formation.shape import build_shape
+from mavformation.formation.stress import FormationGraph, build_graph
+from mavformation.formation.trajectory import Maneuver
+from mavformation.geometry import Circle
+from mavformation.mission import Mission
+from mavformation.planning.pipeline import PlannedTape, plan_tape
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class MissionManeuver:
+    """planned: the last planner run; maneuver: None unless reason == "ok"; replans: re-plans used."""
+
+    formation: FormationConfig
+    graph: FormationGraph
+    planned: PlannedTape
+    maneuver: Maneuver | None
+    replans: int
+    extra_obstacles: tuple[Circle, ...]
+    reason: str  # "ok" | "planner_fail" | "formation_infeasible"
+
+
+def plan_maneuver(mission: Mission, clock: Callable[[], float], *, shape_mode: ShapeMode | None = None,
+                  seed: int | None = None, max_replans: int = 3) -> MissionManeuver:
+    """Plan `mission` (its planner seed unless `seed`) and build its maneuver in `shape_mode`."""
+    formation = mission.formation if shape_mode is None else dataclasses.replace(mission.formation,
+                                                                                 shape_mode=shape_mode)
+    graph = build_graph(build_shape(formation), formation.laplacian)
+    rho_m = planner_inflation_m(formation)
+    extra: tuple[Circle, ...] = ()
+    replans = 0
+    while True:
+        space = mission.world.with_obstacles(extra).free_space(rho_m)
+        rng = np.random.default_rng(mission.planner.seed if seed is None else seed)
+        planned = plan_tape(space, mission.start_xy_m, mission.goal_xy_m, mission.planner, rng, clock)
+        if planned.tape is None or not planned.result.succeeded:
+            return MissionManeuver(formation, graph, planned, None, replans, extra, "planner_fail")
+        result = build_maneuver(mission.world, planned.tape, graph.shape, formation, mission.motion)
+        if not isinstance(result, ReplanRequest):
+            return MissionManeuver(formation, graph, planned, result, replans, extra, "ok")
+        if replans >= max_replans:
+            return MissionManeuver(formation, graph, planned, None, replans, extra, result.reason)
+        extra = (*extra, *result.extra_obstacles)
+        replans += 1
