@@ -183,3 +183,18 @@ def test_load_tlog_counts_sequence_gaps_as_loss(tmp_path: Path) -> None:
     contents = load_tlog(tmp_path / "gaps.tlog")
     lost = contents.seq_lost[4].array()[:, 0]
     assert lost.sum() == 9  # 19 gaps after the first message, every other one skips a seq
+
+
+def test_replay_with_a_mission_adds_world_formation_and_signals(third_party, tmp_path: Path) -> None:  # type: ignore
+    tlog, _ = third_party
+    mission = Path(__file__).resolve().parents[1] / "missions" / "u_trap.toml"
+    out = tmp_path / "mission.rrd"
+    argv = ["replay", str(tlog), "--mission", str(mission), "--rate", "200", "--rerun", "save", str(out)]
+    assert main(argv) == 0
+    paths = entity_paths(out)
+    assert {"/world/obstacles/polygons", "/world/obstacles_inflated/polygons", "/world/start_goal",
+            "/world/bounds", "/world/formation/edges"} <= paths
+    _, dpf = read_rows(out, "/metrics/dpf", "Scalars:scalars")
+    assert len(dpf) > 5 and max(row[0] for row in dpf) < 0.3  # the flown shapes are affine images
+    _, clearance = read_rows(out, "/metrics/clearance", "Scalars:scalars")
+    assert all(np.isfinite(row[0]) and row[0] >= 0.0 for row in clearance)

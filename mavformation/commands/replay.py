@@ -35,7 +35,7 @@ def context_from_mission(path: Path) -> FormationContext:
     from mavformation.config import nominal_reference_point, planner_inflation_m  # noqa: PLC0415
     from mavformation.formation.shape import build_shape  # noqa: PLC0415
     from mavformation.formation.stress import build_graph  # noqa: PLC0415
-    from mavformation.mission import load_mission  # type: ignore[import-not-found,unused-ignore]  # noqa: PLC0415
+    from mavformation.mission import load_mission  # noqa: PLC0415
 
     mission = load_mission(path)
     formation, vehicles = mission.formation, mission.vehicles
