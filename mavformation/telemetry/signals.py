@@ -4,8 +4,9 @@ that wants them from one place).
 Inputs are core-frame positions (x east, y north) in formation order, one row per vehicle, for T
 samples: arrays (T, N, 2). δpf follows ALGORITHMS.md §4.1.4 with G = -Ω_ff⁻¹ Ω_fl from the formation
 graph (`FormationGraph.gain`): the stacked norm of p_f - G p_l, with actual leader positions
-(`dpf_actual`) or the leaders' commanded positions (`dpf_cmd`). The centroid is the mean of all
-vehicles; the closest-vehicle clearance subtracts the vehicle radius (distance from the disk).
+(`dpf_actual`) or the leaders' commanded positions (`dpf_cmd`). The centroid is the leaders' centroid
+when the formation is known (as the flight runtime computes it), else the mean of all vehicles; the
+closest-vehicle clearance subtracts the vehicle radius (distance from the disk).
 """
 
 from __future__ import annotations
@@ -40,12 +41,14 @@ def formation_error_m(positions_m: FloatArray, leaders: Sequence[int], followers
     return np.asarray(np.sqrt(np.sum(err**2, axis=(1, 2))), dtype=np.float64)
 
 
-def clearances_m(world: Any, positions_m: FloatArray,
-                 vehicle_radius_m: float) -> tuple[FloatArray, FloatArray]:
-    """(centroid clearance (T,), closest-vehicle clearance (T,)) against `world.distance`."""
+def clearances_m(world: Any, positions_m: FloatArray, vehicle_radius_m: float,
+                 centroid_of: Sequence[int] | None = None) -> tuple[FloatArray, FloatArray]:
+    """(centroid clearance (T,), closest-vehicle clearance (T,)) against `world.distance`; the
+    centroid is over the vehicles `centroid_of` (all by default)."""
     p = np.asarray(positions_m, dtype=np.float64)
     t, n = p.shape[0], p.shape[1]
-    centroid = np.asarray(world.distance(p.mean(axis=1)), dtype=np.float64)
+    rows = list(centroid_of) if centroid_of is not None else list(range(n))
+    centroid = np.asarray(world.distance(p[:, rows].mean(axis=1)), dtype=np.float64)
     each = np.asarray(world.distance(p.reshape(-1, 2)), dtype=np.float64).reshape(t, n)
     return centroid, each.min(axis=1) - vehicle_radius_m
 
@@ -81,7 +84,9 @@ def compute_signals(positions_m: FloatArray, *, world: Any = None, graph: Any = 
     p = np.asarray(positions_m, dtype=np.float64)
     out: dict[str, FloatArray] = {"min_separation_m": min_separation_m(p)}
     if world is not None and len(world.obstacles) > 0:
-        out["clearance_centroid_m"], out["clearance_closest_m"] = clearances_m(world, p, vehicle_radius_m)
+        leaders = graph.shape.leaders if graph is not None else None
+        out["clearance_centroid_m"], out["clearance_closest_m"] = clearances_m(world, p, vehicle_radius_m,
+                                                                               leaders)
     if graph is not None:
         leaders, followers = graph.shape.leaders, graph.shape.followers
         out["dpf_actual"] = formation_error_m(p, leaders, followers, graph.gain)
