@@ -10,6 +10,7 @@ always checked against the mission's real obstacles.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -19,10 +20,11 @@ from mavformation.config import FormationConfig, ShapeMode, planner_inflation_m
 from mavformation.formation.maneuver import ReplanRequest, build_maneuver
 from mavformation.formation.shape import build_shape
 from mavformation.formation.stress import FormationGraph, build_graph
-from mavformation.formation.trajectory import Maneuver
+from mavformation.formation.trajectory import Maneuver, maneuver_summary
 from mavformation.geometry import Circle
 from mavformation.mission import Mission
 from mavformation.planning.pipeline import PlannedTape, plan_tape
+from mavformation.tape import PathTape
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -60,3 +62,26 @@ def plan_maneuver(mission: Mission, clock: Callable[[], float], *, shape_mode: S
             return MissionManeuver(formation, graph, planned, None, replans, extra, result.reason)
         extra = (*extra, *result.extra_obstacles)
         replans += 1
+
+
+def tape_maneuver(mission: Mission, tape: PathTape) -> Maneuver | ReplanRequest:
+    """The mission's maneuver along an already planned tape (no re-planning)."""
+    formation = mission.formation
+    return build_maneuver(mission.world, tape, build_shape(formation), formation, mission.motion)
+
+
+def maneuver_lines(result: Maneuver | ReplanRequest) -> list[str]:
+    """Summary lines for `mavformation plan` (same column layout as its planner summary)."""
+    if isinstance(result, ReplanRequest):
+        where = ", ".join(f"{s:.1f}" for s in result.stations_m)
+        return [f"maneuver     {result.reason}: no certified footprint at σ = {where} m "
+                f"(re-plan around {len(result.extra_obstacles)} extra 3 m disks)"]
+    s = maneuver_summary(result)
+    return [
+        f"maneuver     {result.shape_mode}  duration {s['duration_s']:.1f} s over {s['length_m']:.1f} m",
+        f"shape        s⊥ [{s['s_perp_min']:.3f}, {s['s_perp_max']:.3f}]  s∥ [{s['s_par_min']:.3f}, "
+        f"{s['s_par_max']:.3f}]  θ [{math.degrees(s['theta_min_rad']):.1f}, "
+        f"{math.degrees(s['theta_max_rad']):.1f}] deg",
+        f"footprint    min clearance {s['min_footprint_clearance_m']:.3f} m (r_safe "
+        f"{result.safety_radius_m:.2f})  min separation {s['min_separation_m']:.3f} m",
+    ]

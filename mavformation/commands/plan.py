@@ -14,10 +14,12 @@ from typing import Any
 import numpy as np
 
 from mavformation.config import PLANNER_NAMES
+from mavformation.formation.trajectory import Maneuver, maneuver_summary, references_to_json
 from mavformation.mission import load_mission
 from mavformation.planning.optimal import optimal_path
 from mavformation.planning.pipeline import PlannedTape, plan_tape
 from mavformation.planning.smoothing import polyline_length
+from mavformation.scenario import maneuver_lines, tape_maneuver
 from mavformation.tape import PathTape
 
 
@@ -57,10 +59,16 @@ def run(args: argparse.Namespace) -> int:
     title = (f"mission      {where}\n"
              f"planner      {config.algorithm}  seed {seed}  status {out.result.status.value.upper()}")
     print(_summary(out, title=title, setup_s=setup_s, optimal_m=optimum.length_m, rho_m=space.rho_m))
+    maneuver = tape_maneuver(mission, out.tape) if out.tape is not None else None
+    if maneuver is not None:
+        print("\n".join(maneuver_lines(maneuver)))
     if args.out is not None and out.tape is not None:
         record = {"mission": mission.name, "map": mission.map_index, "planner": config.algorithm,
                   "seed": seed, "status": out.result.status.value, "inflation_m": space.rho_m,
                   "tape": tape_record(out.tape)}
+        if isinstance(maneuver, Maneuver):
+            record["maneuver"] = maneuver_summary(maneuver)
+            record["references"] = references_to_json(maneuver)
         args.out.write_text(json.dumps(record), encoding="utf-8")
         print(f"tape written to {args.out}")
     return 0 if out.result.succeeded else 1
