@@ -106,6 +106,8 @@ def _run(case: _Case, config: PlannerConfig, seed: int) -> dict[str, Any]:
         "family": family, "map": case.map_index, "seed": seed, "planner": config.algorithm,
         "success": r.succeeded, "status": r.status.value, "setup_ms": case.setup_ms,
         "plan_ms": plan_ms, "post_ms": post_ms, "total_ms": plan_ms + post_ms,
+        "prune_ms": 1e3 * out.prune_s, "smooth_ms": 1e3 * out.smooth_s, "tape_ms": 1e3 * out.tape_s,
+        "plan_prune_smooth_ms": plan_ms + 1e3 * (out.prune_s + out.smooth_s),
         "iterations": r.iterations, "nodes": r.nodes, "collision_checks": r.collision_checks,
         "connect_steps": r.connect_steps, "length_raw_m": r.length_m,
         "length_pruned_m": polyline_length(out.pruned_xy_m) if out.pruned_xy_m.shape[0] > 1 else None,
@@ -127,14 +129,25 @@ def _ratio(rows: list[dict[str, Any]]) -> tuple[float, float]:
     return (float(np.median(vals)), float(np.max(vals))) if vals else (math.nan, math.nan)
 
 
+# (header, unit, record key, format, over successful runs only)
+_COLUMNS = (("setup", "ms", "setup_ms", "8.1f", False), ("plan", "ms", "plan_ms", "7.2f", True),
+            ("prune", "ms", "prune_ms", "7.2f", True), ("smooth", "ms", "smooth_ms", "7.2f", True),
+            ("tape", "ms", "tape_ms", "7.2f", True), ("p+p+s", "ms", "plan_prune_smooth_ms", "7.2f", True),
+            ("total", "ms", "total_ms", "7.2f", True), ("iter", "", "iterations", "6.0f", False),
+            ("nodes", "", "nodes", "6.0f", False), ("L_raw", "m", "length_raw_m", "7.1f", True),
+            ("L_prun", "m", "length_pruned_m", "7.1f", True), ("L_tape", "m", "length_tape_m", "7.1f", True),
+            ("L_opt", "m", "optimal_m", "7.1f", False))
+
+
 def format_table(records: list[dict[str, Any]]) -> str:
-    head = (f"{'family':<15}{'planner':<12}{'succ':>6}{'setup':>8}{'plan':>8}{'post':>8}{'total':>8}"
-            f"{'iter':>7}{'nodes':>7}{'L_raw':>8}{'L_prun':>8}{'L_tape':>8}{'L_opt':>8}{'ratio':>7}{'max':>7}"
-            f"{'clr_min':>8}  certificates")
-    units = (f"{'':<27}{'':>6}{'ms':>8}{'ms':>8}{'ms':>8}{'ms':>8}{'':>7}{'':>7}{'m':>8}{'m':>8}{'m':>8}"
-             f"{'m':>8}{'med':>7}{'':>7}{'m':>8}")
-    lines = ["medians over successful runs (all runs for a planner that never succeeds);"
-             " ratio = L_tape / L_opt, median and max", head, units]
+    width = [int(fmt.split(".")[0]) for *_, fmt, _ in _COLUMNS]
+    heads = "".join(f"{c[0]:>{w}}" for c, w in zip(_COLUMNS, width, strict=True))
+    head = f"{'family':<15}{'planner':<12}{'succ':>6}{heads}{'ratio':>7}{'max':>7}{'clr_min':>8}  certs"
+    units = "".join(f"{c[1]:>{w}}" for c, w in zip(_COLUMNS, width, strict=True))
+    units = f"{'':<33}{units}{'med':>7}{'':>7}{'m':>8}"
+    lines = ["medians over successful runs (all runs for a planner that never succeeds); p+p+s = plan +"
+             " prune + smooth; total = plan + all post-processing; ratio = L_tape / L_opt (median, max)",
+             head, units]
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in records:
         groups.setdefault((r["family"], r["planner"]), []).append(r)
@@ -146,15 +159,11 @@ def format_table(records: list[dict[str, Any]]) -> str:
             if r["certificate"] is not None:
                 certs[r["certificate"]] = certs.get(r["certificate"], 0) + 1
         clr = min((r["min_clearance_m"] for r in rows if r["min_clearance_m"] is not None), default=math.nan)
-        lines.append(
-            f"{family:<15}{planner:<12}{sum(r['success'] for r in rows):>3}/{len(rows):<2}"
-            f"{_median(rows, 'setup_ms'):>8.1f}"
-            f"{_median(ok, 'plan_ms'):>8.2f}{_median(ok, 'post_ms'):>8.2f}{_median(ok, 'total_ms'):>8.2f}"
-            f"{_median(rows, 'iterations'):>7.0f}{_median(rows, 'nodes'):>7.0f}"
-            f"{_median(ok, 'length_raw_m'):>8.1f}{_median(ok, 'length_pruned_m'):>8.1f}"
-            f"{_median(ok, 'length_tape_m'):>8.1f}"
-            f"{_median(rows, 'optimal_m'):>8.1f}{med:>7.3f}{worst:>7.3f}{clr:>8.3f}  "
-            + " ".join(f"{k}:{v}" for k, v in sorted(certs.items())))
+        cells = "".join(f"{_median(ok if only_ok else rows, key):{fmt}}"
+                        for *_, key, fmt, only_ok in _COLUMNS)
+        kinds = " ".join(f"{k}:{v}" for k, v in sorted(certs.items()))
+        lines.append(f"{family:<15}{planner:<12}{sum(r['success'] for r in rows):>3}/{len(rows):<2}{cells}"
+                     f"{med:>7.3f}{worst:>7.3f}{clr:>8.3f}  {kinds}")
         stalls = [r["stall_xy_m"] for r in rows if r["stall_xy_m"] is not None]
         if stalls:
             x, y = np.median(np.asarray(stalls), axis=0)

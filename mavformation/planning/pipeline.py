@@ -26,13 +26,17 @@ FloatArray = NDArray[np.float64]
 @dataclass(frozen=True, slots=True)
 class PlannedTape:
     """result: the planner's value; tape: None when there is nothing to fly; pruned_xy_m: the pruned
-    polyline ((0, 2) when not pruned); postproc_s: post-processing time; repair_rounds of the hull."""
+    polyline ((0, 2) when not pruned); postproc_s: all post-processing, split into prune_s (shortcut +
+    tightening), smooth_s (spline + certificate) and tape_s (resampling + clearance); repair_rounds."""
 
     result: PlanResult
     tape: PathTape | None
     pruned_xy_m: FloatArray
     postproc_s: float
     repair_rounds: int
+    prune_s: float = 0.0
+    smooth_s: float = 0.0
+    tape_s: float = 0.0
 
 
 def plan_tape(  # noqa: PLR0917 - mirrors plan(space, start, goal, config, rng, clock)
@@ -43,9 +47,11 @@ def plan_tape(  # noqa: PLR0917 - mirrors plan(space, start, goal, config, rng, 
     empty = np.zeros((0, 2))
     t0 = clock()
     if result.status is PlanStatus.EXACT and not raw and config.algorithm != "apf":
-        smoothed = postprocess(result.path_xy_m, free_space, config)
-        return PlannedTape(result, smoothed.tape, smoothed.pruned_xy_m, clock() - t0, smoothed.repair_rounds)
+        sm = postprocess(result.path_xy_m, free_space, config, clock)
+        return PlannedTape(result, sm.tape, sm.pruned_xy_m, clock() - t0, sm.repair_rounds,
+                           prune_s=sm.prune_s, smooth_s=sm.smooth_s, tape_s=sm.tape_s)
     if result.path_xy_m.shape[0] >= 2 and (result.status is PlanStatus.EXACT or config.algorithm == "apf"):
         tape = raw_tape(result.path_xy_m, free_space, config)
-        return PlannedTape(result, tape, empty, clock() - t0, 0)
+        elapsed = clock() - t0
+        return PlannedTape(result, tape, empty, elapsed, 0, tape_s=elapsed)
     return PlannedTape(result, None, empty, 0.0, 0)

@@ -21,6 +21,7 @@ Pipeline (`postprocess`):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,11 +47,16 @@ class Smoothed:
     pruned_xy_m: (P, 2) the polyline after shortcut (+ tightening), the control polygon's source.
     tape:        the certified, uniformly resampled tape.
     repair_rounds: hull-repair rounds used (0 = the first spline was certified).
+    prune_s, smooth_s, tape_s: stage times (shortcut + tightening; spline + certificate; resampling with
+                   clearance), 0 when no clock was given.
     """
 
     pruned_xy_m: FloatArray
     tape: PathTape
     repair_rounds: int
+    prune_s: float = 0.0
+    smooth_s: float = 0.0
+    tape_s: float = 0.0
 
     @property
     def pruned_length_m(self) -> float:
@@ -235,16 +241,22 @@ def raw_distance(space: FreeSpace, points: FloatArray) -> FloatArray:
     gx = np.maximum(np.maximum(boxes[:, None, 0] - p[None, :, 0], p[None, :, 0] - boxes[:, None, 2]), 0.0)
     gy = np.maximum(np.maximum(boxes[:, None, 1] - p[None, :, 1], p[None, :, 1] - boxes[:, None, 3]), 0.0)
     gap = np.hypot(gx, gy)  # (M, P) lower bounds on the distance to each obstacle
-    best = np.full(p.shape[0], np.inf)
-    # first the obstacle with the nearest bbox per point (a tight upper bound), then only the obstacles
-    # whose bbox is closer than the best distance found so far
-    first = np.argmin(gap, axis=0)
+    # start from the grid's exact upper bound d(node) + |p - node| (finite within the grid's cap), else
+    # from the obstacle with the nearest bbox; then evaluate an obstacle only where its bbox is closer
+    g = space.grid
+    i = np.clip(np.floor((p[:, 0] - g.x0) * g.inv_h + 0.5).astype(np.int64), 0, g.nx - 1)
+    j = np.clip(np.floor((p[:, 1] - g.y0) * g.inv_h + 0.5).astype(np.int64), 0, g.ny - 1)
+    dn = g.array[j, i]
+    e = np.hypot(p[:, 0] - (g.x0 + i * g.h), p[:, 1] - (g.y0 + j * g.h))
+    best = np.where(dn < g.cap_m, dn + e, np.inf)
+    first = np.where(np.isinf(best), np.argmin(gap, axis=0), -1)
     for k, o in enumerate(space.world.obstacles):
         rows = np.nonzero(first == k)[0]
         if rows.size:
             best[rows] = np.maximum(o.signed_distance(p[rows]), 0.0)
+    # the nearest obstacle's bbox gap is <= its distance <= the bound, so it is always evaluated here
     for k, o in enumerate(space.world.obstacles):
-        rows = np.nonzero((gap[k] < best) & (first != k))[0]
+        rows = np.nonzero((gap[k] <= best) & (first != k))[0]
         if rows.size:
             best[rows] = np.minimum(best[rows], np.maximum(o.signed_distance(p[rows]), 0.0))
     return np.asarray(best)
@@ -338,25 +350,45 @@ def _arc(t1: FloatArray, t2: FloatArray, v: FloatArray, r: float, half: float) -
     return list(center + r * np.stack([np.cos(ang), np.sin(ang)], axis=1))
 
 
-def postprocess(path: ArrayLike, space: FreeSpace, config: PlannerConfig) -> Smoothed:
-    """§2.1–2.3 for a planned (valid) path: prune, smooth with a certificate, resample into a tape."""
-    p = np.asarray(path, dtype=np.float64).reshape(-1, 2)
-    pruned = tighten(shortcut(p, space), space) if config.prune else p
-    spacing = config.tape_spacing_m
+def _smooth(pruned: FloatArray, space: FreeSpace,
+            config: PlannerConfig) -> tuple[Certificate, BSpline | None, FloatArray, int]:
+    """(certificate, curve or None, polyline used when no curve, repair rounds) per §2.2."""
     if config.smoothing == "none":
-        return Smoothed(pruned, polyline_tape(pruned, space, spacing, "polyline"), 0)
+        return "polyline", None, pruned, 0
     if config.smoothing == "approx":
         curve, rounds, certified = certified_bspline(pruned, space, config.control_spacing_m)
         if certified:
-            return Smoothed(pruned, curve_tape(curve, space, spacing, "hull"), rounds)
+            return "hull", curve, pruned, rounds
         if _sampled_free(curve, space, polyline_length(pruned)):
-            return Smoothed(pruned, curve_tape(curve, space, spacing, "sampled"), _REPAIR_ROUNDS)
+            return "sampled", curve, pruned, rounds
     else:
         fitted = interp_spline(pruned, space)
         if fitted is not None:
-            return Smoothed(pruned, curve_tape(fitted, space, spacing, "sampled"), 0)
-    return Smoothed(pruned, polyline_tape(filleted_polyline(pruned, space), space, spacing, "polyline"),
-                    _REPAIR_ROUNDS)
+            return "sampled", fitted, pruned, 0
+    return "polyline", None, filleted_polyline(pruned, space), _REPAIR_ROUNDS
+
+
+def postprocess(path: ArrayLike, space: FreeSpace, config: PlannerConfig,
+                clock: Callable[[], float] | None = None) -> Smoothed:
+    """§2.1–2.3 for a planned (valid) path: prune, smooth with a certificate, resample into a tape.
+
+    With a `clock`, the three stage times are recorded in the result (else they are 0).
+    """
+    tick = clock if clock is not None else _no_clock
+    t0 = tick()
+    p = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+    pruned = tighten(shortcut(p, space), space) if config.prune else p
+    t1 = tick()
+    certificate, curve, polyline, rounds = _smooth(pruned, space, config)
+    t2 = tick()
+    spacing = config.tape_spacing_m
+    tape = (curve_tape(curve, space, spacing, certificate) if curve is not None
+            else polyline_tape(polyline, space, spacing, certificate))
+    return Smoothed(pruned, tape, rounds, prune_s=t1 - t0, smooth_s=t2 - t1, tape_s=tick() - t2)
+
+
+def _no_clock() -> float:
+    return 0.0
 
 
 def raw_tape(path: ArrayLike, space: FreeSpace, config: PlannerConfig) -> PathTape:
