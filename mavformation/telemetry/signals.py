@@ -2,9 +2,9 @@
 that wants them from one place).
 
 Inputs are core-frame positions (x east, y north) in formation order, one row per vehicle, for T
-samples: arrays (T, N, 2). δpf follows ALGORITHMS.md §4.1.4 with G = -Ω_ff⁻¹ Ω_fl from the formation
-graph (`FormationGraph.gain`): the stacked norm of p_f - G p_l, with actual leader positions
-(`dpf_actual`) or the leaders' commanded positions (`dpf_cmd`). The centroid is the leaders' centroid
+samples: arrays (T, N, 2). δpf and separation are `formation.metrics` applied per sample (so replay,
+reports and the live runtime agree): δpf with actual leader positions (`dpf_actual`) or the
+leaders' commanded positions (`dpf_cmd`). The centroid is the leaders' centroid
 when the formation is known (as the flight runtime computes it), else the mean of all vehicles; the
 closest-vehicle clearance subtracts the vehicle radius (distance from the disk).
 """
@@ -17,28 +17,28 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mavformation.formation import metrics
+
 FloatArray = NDArray[np.float64]
 
 
 def min_separation_m(positions_m: FloatArray) -> FloatArray:
     """(T, N, 2) -> (T,) smallest centre-to-centre distance between any two vehicles."""
     p = np.asarray(positions_m, dtype=np.float64)
-    n = p.shape[1]
-    if n < 2:
+    if p.shape[1] < 2:
         return np.full(p.shape[0], np.nan)
-    i, j = np.triu_indices(n, k=1)
-    return np.asarray(np.linalg.norm(p[:, i] - p[:, j], axis=-1).min(axis=1), dtype=np.float64)
+    return np.array([metrics.min_separation_m(sample) for sample in p])
 
 
-def formation_error_m(positions_m: FloatArray, leaders: Sequence[int], followers: Sequence[int],
-                      gain: FloatArray, leader_positions_m: FloatArray | None = None) -> FloatArray:
-    """δpf (T,) = ‖p_f − G p_l‖ stacked over followers; `leader_positions_m` (T, N_l, 2) replaces the
-    actual leader positions (for the commanded variant)."""
+def formation_error_m(positions_m: FloatArray, graph: Any,
+                      leader_positions_m: FloatArray | None = None) -> FloatArray:
+    """δpf (T,) per sample (`formation.metrics.formation_error_m`); `leader_positions_m` (T, N_l, 2)
+    replaces the actual leader positions (the commanded variant)."""
     p = np.asarray(positions_m, dtype=np.float64)
-    p_l = p[:, list(leaders)] if leader_positions_m is None else np.asarray(leader_positions_m)
-    predicted = np.einsum("fl,tld->tfd", np.asarray(gain, dtype=np.float64), p_l)
-    err = p[:, list(followers)] - predicted
-    return np.asarray(np.sqrt(np.sum(err**2, axis=(1, 2))), dtype=np.float64)
+    if leader_positions_m is None:
+        return np.array([metrics.formation_error_m(graph, sample) for sample in p])
+    return np.array([metrics.formation_error_m(graph, sample, lead)
+                     for sample, lead in zip(p, np.asarray(leader_positions_m), strict=True)])
 
 
 def clearances_m(world: Any, positions_m: FloatArray, vehicle_radius_m: float,
@@ -88,8 +88,7 @@ def compute_signals(positions_m: FloatArray, *, world: Any = None, graph: Any = 
         out["clearance_centroid_m"], out["clearance_closest_m"] = clearances_m(world, p, vehicle_radius_m,
                                                                                leaders)
     if graph is not None:
-        leaders, followers = graph.shape.leaders, graph.shape.followers
-        out["dpf_actual"] = formation_error_m(p, leaders, followers, graph.gain)
+        out["dpf_actual"] = formation_error_m(p, graph)
         if leader_setpoints_m is not None:
-            out["dpf_cmd"] = formation_error_m(p, leaders, followers, graph.gain, leader_setpoints_m)
+            out["dpf_cmd"] = formation_error_m(p, graph, leader_setpoints_m)
     return out
