@@ -73,11 +73,12 @@ class ScalarObstacles:
     """The obstacles as plain float tuples, for exact scalar queries without numpy overhead.
 
     A coarse bucket index (cells of `bucket_m` over `extent`) lists, per cell, every obstacle within
-    `reach_m` of the cell, so a query of radius <= reach_m only visits a handful of obstacles.
+    `reach_m` of the cell (`buckets`) and, per such polygon, only its edges within reach of the cell
+    (`local`), so a query of radius <= reach_m visits a handful of edges even next to a huge polygon.
     """
 
-    __slots__ = ("anchors", "bboxes", "bucket_m", "buckets", "circles", "edges", "kinds", "nbx", "nby",
-                 "origin", "reach_m")
+    __slots__ = ("anchors", "bboxes", "bucket_m", "buckets", "circles", "edges", "kinds", "local", "nbx",
+                 "nby", "origin", "reach_m")
 
     def __init__(self, obstacles: Sequence[Obstacle], extent: BBox, reach_m: float,
                  bucket_m: float = 4.0) -> None:
@@ -88,12 +89,9 @@ class ScalarObstacles:
         self.nbx = max(1, math.ceil((extent[2] - extent[0]) / bucket_m))
         self.nby = max(1, math.ceil((extent[3] - extent[1]) / bucket_m))
         self.buckets: list[list[int]] = [[] for _ in range(self.nbx * self.nby)]
-        for k, (x0, y0, x1, y1) in enumerate(self.bboxes):
-            i0, j0 = self._cell(x0 - reach_m, y0 - reach_m)
-            i1, j1 = self._cell(x1 + reach_m, y1 + reach_m)
-            for j in range(j0, j1 + 1):
-                for i in range(i0, i1 + 1):
-                    self.buckets[j * self.nbx + i].append(k)
+        for k, box in enumerate(self.bboxes):
+            for cell in self.buckets_of(box):
+                self.buckets[cell].append(k)
         self.kinds: list[bool] = [isinstance(o, Circle) for o in obstacles]  # True = circle
         self.circles: list[tuple[float, float, float]] = []
         self.edges: list[list[Edge]] = []
@@ -110,6 +108,68 @@ class ScalarObstacles:
                 self.edges.append([(float(p[0]), float(p[1]), float(q[0]), float(q[1]))
                                    for p, q in zip(a, b, strict=True)])
                 self.anchors.append((float(a[0, 0]), float(a[0, 1])))
+        self.local = self._local_edges()
+
+    def _local_edges(self) -> list[list[tuple[int, list[Edge] | None]]]:
+        """Per cell: (obstacle, its edges within reach of the cell) — None for a circle, [] for a polygon
+        that covers the whole cell with no edge within reach (the cell lies deep inside it)."""
+        size = self.bucket_m
+        local: list[list[tuple[int, list[Edge] | None]]] = [[] for _ in range(self.nbx * self.nby)]
+        for k, edges in enumerate(self.edges):
+            if self.kinds[k]:
+                for cell in self.buckets_of(self.bboxes[k]):
+                    local[cell].append((k, None))
+                continue
+            per_cell: dict[int, list[Edge]] = {}
+            for e in edges:
+                box = (min(e[0], e[2]), min(e[1], e[3]), max(e[0], e[2]), max(e[1], e[3]))
+                for cell in self.buckets_of(box):
+                    per_cell.setdefault(cell, []).append(e)
+            for cell in self.buckets_of(self.bboxes[k]):
+                if cell in per_cell:
+                    local[cell].append((k, per_cell[cell]))
+                else:
+                    cx = self.origin[0] + (cell % self.nbx + 0.5) * size
+                    cy = self.origin[1] + (cell // self.nbx + 0.5) * size
+                    if _ring_contains(cx, cy, edges):
+                        local[cell].append((k, []))
+        return local
+
+    def buckets_of(self, bbox: BBox) -> list[int]:
+        """Flat indices of the cells within reach of bbox."""
+        i0, j0 = self._cell(bbox[0] - self.reach_m, bbox[1] - self.reach_m)
+        i1, j1 = self._cell(bbox[2] + self.reach_m, bbox[3] + self.reach_m)
+        return [j * self.nbx + i for j in range(j0, j1 + 1) for i in range(i0, i1 + 1)]
+
+    def _local_cell(self, x: float, y: float, radius_m: float) -> int | None:
+        """The cell of (x, y) if its local lists answer a query of this radius, else None."""
+        if radius_m > self.reach_m or x < self.origin[0] or y < self.origin[1]:
+            return None
+        i = int((x - self.origin[0]) / self.bucket_m)
+        j = int((y - self.origin[1]) / self.bucket_m)
+        return None if i >= self.nbx or j >= self.nby else j * self.nbx + i
+
+    @staticmethod
+    def _nearest_on(edges: Sequence[Edge], x: float, y: float) -> tuple[float, float, float]:
+        best, bx_, by_ = math.inf, x, y
+        for ax, ay, ex, ey in edges:
+            dx, dy = ex - ax, ey - ay
+            t = min(1.0, max(0.0, ((x - ax) * dx + (y - ay) * dy) / (dx * dx + dy * dy)))
+            qx, qy = ax + t * dx, ay + t * dy
+            d = math.hypot(x - qx, y - qy)
+            if d < best:
+                best, bx_, by_ = d, qx, qy
+        return best, bx_, by_
+
+    def _local_distance(self, k: int, edges: list[Edge] | None, x: float, y: float, outside: bool
+                        ) -> tuple[float, float, float]:
+        """distance_to through a cell's local edge list (exact whenever the result is <= reach)."""
+        if edges is None or not edges:
+            return self.distance_to(k, x, y)  # a circle, or deep inside a polygon (rare)
+        d, qx, qy = self._nearest_on(edges, x, y)
+        if not outside and _ring_contains(x, y, self.edges[k]):
+            d = 0.0
+        return d, qx, qy
 
     def _cell(self, x: float, y: float) -> tuple[int, int]:
         i = int((x - self.origin[0]) / self.bucket_m)
@@ -135,25 +195,24 @@ class ScalarObstacles:
             if n == 0.0:
                 return 0.0, cx + r, cy
             return max(0.0, n - r), cx + r * vx / n, cy + r * vy / n
-        best, bx_, by_ = math.inf, x, y
-        for ax, ay, ex, ey in self.edges[index]:
-            dx, dy = ex - ax, ey - ay
-            denom = dx * dx + dy * dy
-            t = min(1.0, max(0.0, ((x - ax) * dx + (y - ay) * dy) / denom))
-            qx, qy = ax + t * dx, ay + t * dy
-            d = math.hypot(x - qx, y - qy)
-            if d < best:
-                best, bx_, by_ = d, qx, qy
+        best, bx_, by_ = self._nearest_on(self.edges[index], x, y)
         if _ring_contains(x, y, self.edges[index]):
             best = 0.0
         return best, bx_, by_
 
-    def distance(self, x: float, y: float, upper: float = math.inf) -> float:
+    def distance(self, x: float, y: float, upper: float = math.inf, *, outside: bool = False) -> float:
         """Exact distance to the obstacle union (0 inside), given any upper bound on it (for culling).
 
-        Returns min(distance, upper) when nothing is closer than `upper`.
+        Returns min(distance, upper) when nothing is closer than `upper`. `outside=True` promises that
+        (x, y) lies outside every obstacle (skips the inside tests).
         """
         best = upper
+        cell = self._local_cell(x, y, upper)
+        if cell is not None:
+            for k, edges in self.local[cell]:
+                d = self._local_distance(k, edges, x, y, outside)[0]
+                best = min(best, d)
+            return best
         bboxes = self.bboxes
         for i in self.candidates(x, y, upper):
             x0, y0, x1, y1 = bboxes[i]
@@ -168,9 +227,17 @@ class ScalarObstacles:
                     break
         return best
 
-    def near(self, x: float, y: float, max_m: float) -> list[tuple[int, float, float, float]]:
+    def near(self, x: float, y: float, max_m: float, *, outside: bool = False
+             ) -> list[tuple[int, float, float, float]]:
         """(index, distance, nearest x, nearest y) of every obstacle closer than max_m to (x, y)."""
         out = []
+        cell = self._local_cell(x, y, max_m)
+        if cell is not None:
+            for k, edges in self.local[cell]:
+                d, qx, qy = self._local_distance(k, edges, x, y, outside)
+                if d < max_m:
+                    out.append((k, d, qx, qy))
+            return out
         bboxes = self.bboxes
         for i in self.candidates(x, y, max_m):
             x0, y0, x1, y1 = bboxes[i]

@@ -364,7 +364,7 @@ class FreeSpace:
         e = math.hypot(x - nx_, y - ny_)
         if dn - e >= rho + cap:
             return cap
-        d = self.scalar.distance(x, y, min(dn + e, rho + cap))
+        d = self.scalar.distance(x, y, min(dn + e, rho + cap), outside=dn > e)
         return min(cap, max(0.0, d - rho))
 
     def clearance_lb_xy(self, x: float, y: float) -> float:
@@ -373,7 +373,8 @@ class FreeSpace:
 
     def obstacles_near_xy(self, x: float, y: float, max_m: float) -> list[tuple[int, float, float, float]]:
         """(index, raw distance, nearest x, nearest y) of obstacles whose raw distance is < max_m (exact)."""
-        return self.scalar.near(x, y, max_m)
+        dn, nx_, ny_ = self.grid.node_xy(x, y)
+        return self.scalar.near(x, y, max_m, outside=dn > math.hypot(x - nx_, y - ny_))
 
     def point_free_xy(self, x: float, y: float) -> bool:
         self.stats.checks += 1
@@ -387,7 +388,7 @@ class FreeSpace:
             return True
         if dn + e < rho:
             return False
-        return self.scalar.distance(x, y, rho) >= rho
+        return self.scalar.distance(x, y, rho, outside=dn > e) >= rho
 
     def segment_free_xy(self, ax: float, ay: float, bx: float, by: float) -> bool:
         """EXACT validity of segment [a, b]: sphere tracing on the grid's lower bound, exact fallback.

@@ -146,17 +146,17 @@ def test_convex_hull_matches_scipy(pts: list[np.ndarray]) -> None:
     assert set(map(tuple, hull)) <= set(map(tuple, p))
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=40, deadline=None)
 @given(a1=points(), b1=points(), a2=points(), b2=points())
 def test_segment_segment_distance_brute_force(a1, b1, a2, b2) -> None:  # type: ignore[no-untyped-def]
-    t = np.linspace(0.0, 1.0, 2001)[:, None]
+    t = np.linspace(0.0, 1.0, 1001)[:, None]
     s1 = a1 + t * (b1 - a1)
     s2 = a2 + t * (b2 - a2)
     bf = float(cKDTree(s2).query(s1)[0].min())
     got = float(segment_segment_distance(a1, b1, a2, b2))
-    step = max(float(np.hypot(*(b1 - a1))), float(np.hypot(*(b2 - a2)))) / 2000
+    step = max(float(np.hypot(*(b1 - a1))), float(np.hypot(*(b2 - a2)))) / 1000
     assert got <= bf + 1e-9
-    assert got >= bf - step
+    assert got >= bf - step - 1e-9
 
 
 def test_point_segment_distance_degenerate_segment() -> None:

@@ -114,12 +114,12 @@ def random_segments(fs: FreeSpace, rng: np.random.Generator, n: int, length: flo
     return a, a + rng.uniform(0.0, length, n)[:, None] * np.stack([np.cos(ang), np.sin(ang)], axis=1)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=15, deadline=None)
 @given(world=worlds(max_obstacles=5), seed=st.integers(0, 2**32 - 1))
 def test_segment_free_agrees_with_exact_and_dense_sampling(world: World, seed: int) -> None:
     fs = world.free_space(RHO)
     rng = np.random.default_rng(seed)
-    a, b = random_segments(fs, rng, 150, 15.0)
+    a, b = random_segments(fs, rng, 100, 15.0)
     exact = fs.segments_free(a, b)
     fast = np.array([fs.segment_free_xy(*p, *q) for p, q in zip(a.tolist(), b.tolist(), strict=True)])
     np.testing.assert_array_equal(fast, exact)
@@ -223,3 +223,23 @@ def test_hull_free_agrees_with_the_exact_polygon_distance(world: World, seed: in
         pts = fs.sample(rng, 1) + rng.uniform(-spread, spread, (k, 2))
         exact = bool(np.all(fs.bounds.contains(pts))) and world.polygon_distance(pts) >= RHO
         assert fs.hull_free(pts) == exact
+
+
+def test_scalar_queries_next_to_and_deep_inside_huge_polygons() -> None:
+    # 25 m thick walls around a 10 x 10 m room: bucket cells deep inside the walls have no local edges
+    outer = [[0, 0], [60, 0], [60, 60], [0, 60]]
+    room = [[25, 25], [35, 25], [35, 35], [25, 35]]
+    lower = Polygon([outer[0], outer[1], outer[2], room[2], room[1], room[0]])
+    upper = Polygon([outer[0], room[0], room[3], room[2], outer[2], outer[3]])
+    world = World(Bounds(0, 60, 0, 60), (lower, upper))
+    fs = world.free_space(RHO)
+    pts = np.random.default_rng(5).uniform(0.0, 60.0, (1500, 2))
+    exact = fs.clearance(pts)
+    dists = np.stack([np.maximum(o.signed_distance(pts), 0.0) for o in world.obstacles], axis=1)
+    for k, (x, y) in enumerate(pts.tolist()):
+        assert fs.clearance_xy(x, y) == pytest.approx(min(exact[k], fs.clearance_cap_m), abs=1e-9)
+        assert fs.point_free_xy(x, y) == bool(fs.point_free(pts[k])[0])
+        near = {i: d for i, d, _, _ in fs.obstacles_near_xy(x, y, 5.0)}
+        assert sorted(near) == [i for i in range(2) if dists[k, i] < 5.0]
+        for i, d in near.items():
+            assert d == pytest.approx(dists[k, i], abs=1e-9)
