@@ -198,3 +198,27 @@ def test_replay_with_a_mission_adds_world_formation_and_signals(third_party, tmp
     assert len(dpf) > 5 and max(row[0] for row in dpf) < 0.3  # the flown shapes are affine images
     _, clearance = read_rows(out, "/metrics/clearance", "Scalars:scalars")
     assert all(np.isfinite(row[0]) and row[0] >= 0.0 for row in clearance)
+
+
+def test_replay_serve_listens_on_loopback_until_interrupted(third_party) -> None:  # type: ignore
+    import signal
+    import subprocess
+    import sys
+
+    tlog, _ = third_party
+    port = _free_tcp_port()
+    argv = [sys.executable, "-m", "mavformation.cli", "replay", str(tlog), "--rerun", "serve", str(port)]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout is not None
+        lines = [proc.stdout.readline() for _ in range(3)]  # the server URL, the counts, the prompt
+        assert "press Ctrl-C to stop" in lines[-1], lines
+        listening = {row.split()[1] for row in Path("/proc/net/tcp").read_text().splitlines()[1:]
+                     if row.split()[3] == "0A"}
+        assert f"0100007F:{port:04X}" in listening and f"00000000:{port:04X}" not in listening
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import time
 from pathlib import Path
 from typing import Any
 
@@ -65,9 +66,21 @@ def run(args: argparse.Namespace) -> int:
         return 0
     try:
         counts = replay(contents, rec, context, rate_hz=args.rate)
+        print(f"replayed {contents.records} records of {len(contents.sysids)} vehicles from {tlog}: "
+              + ", ".join(f"{k} {v}" for k, v in counts.items())
+              + (f" -> {target.arg}" if target.mode == "save" else f" -> {target.mode}"))
+        if target.mode == "serve":
+            _serve_until_interrupted()
     finally:
         rec.disconnect()
-    print(f"replayed {contents.records} records of {len(contents.sysids)} vehicles from {tlog}: "
-          + ", ".join(f"{k} {v}" for k, v in counts.items())
-          + (f" -> {target.arg}" if target.mode == "save" else f" -> {target.mode}"))
     return 0
+
+
+def _serve_until_interrupted() -> None:
+    """The served recording lives in this process: keep it up until Ctrl-C."""
+    print("serving the recording; press Ctrl-C to stop", flush=True)
+    try:
+        while True:
+            time.sleep(3600.0)
+    except KeyboardInterrupt:
+        return
