@@ -33,6 +33,8 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--raw", action="store_true",
                         help="paper-faithful baseline B: resample the raw path, no pruning or smoothing")
     parser.add_argument("--out", type=Path, help="write the tape as JSON to this file")
+    parser.add_argument("--no-maneuver", dest="maneuver", action="store_false",
+                        help="skip building the formation maneuver (planning only, much faster)")
     parser.set_defaults(handler=run)
 
 
@@ -59,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     title = (f"mission      {where}\n"
              f"planner      {config.algorithm}  seed {seed}  status {out.result.status.value.upper()}")
     print(_summary(out, title=title, setup_s=setup_s, optimal_m=optimum.length_m, rho_m=space.rho_m))
-    maneuver = tape_maneuver(mission, out.tape) if out.tape is not None else None
+    maneuver = tape_maneuver(mission, out.tape) if out.tape is not None and args.maneuver else None
     if maneuver is not None:
         print("\n".join(maneuver_lines(maneuver)))
     if args.out is not None and out.tape is not None:

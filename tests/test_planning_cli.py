@@ -1,0 +1,61 @@
+"""`mavformation plan` and `mavformation bench planners` run headless through cli.main."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mavformation.cli import main
+from mavformation.tape import PathTape
+
+MISSIONS = Path(__file__).resolve().parents[1] / "missions"
+
+
+def test_plan_prints_a_summary_and_writes_the_tape(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "tape.json"
+    argv = ["plan", str(MISSIONS / "u_trap.toml"), "--seed", "3", "--out", str(out), "--no-maneuver"]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    for word in ("status EXACT", "iterations", "pruned", "optimal", "ratio", "certificate hull", "clearance"):
+        assert word in text
+    record = json.loads(out.read_text(encoding="utf-8"))
+    assert record["planner"] == "bi-apf-rrt" and record["seed"] == 3 and record["status"] == "exact"
+    t = record["tape"]
+    tape = PathTape(np.array(t["s_m"]), np.array(t["xy_m"]), np.array(t["heading_rad"]),
+                    np.array(t["curvature_1_m"]), np.array(t["clearance_m"]), t["certificate"])
+    np.testing.assert_allclose(tape.xy_m[0], [8.0, 50.0])
+    np.testing.assert_allclose(tape.xy_m[-1], [94.0, 50.0])
+    assert min(t["clearance_m"]) >= record["inflation_m"] - 1e-9
+
+
+def test_plan_reports_the_apf_stall_and_exits_nonzero(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["plan", str(MISSIONS / "u_trap.toml"), "--planner", "apf", "--no-maneuver"]) == 1
+    text = capsys.readouterr().out
+    assert "status STALLED" in text and "stalled at   (34.6" in text
+
+
+def test_plan_with_a_bad_mission_prints_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text((MISSIONS / "u_trap.toml").read_text(encoding="utf-8").replace(
+        "start = [8.0, 50.0]", "start = [39.0, 50.0]"), encoding="utf-8")
+    assert main(["plan", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.toml" in err[0] and "start" in err[0]
+
+
+def test_bench_planners_prints_the_table_and_writes_records(tmp_path: Path,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "runs.json"
+    assert main(["bench", "planners", "--family", "stair_corridor", "--seeds", "2", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "stair_corridor" in text and "bi-apf-rrt" in text and "paper Table 1" in text
+    records = json.loads(out.read_text(encoding="utf-8"))
+    assert len(records) == 6  # 3 planners x 2 seeds
+    need = {"family", "map", "seed", "planner", "success", "status", "plan_ms", "total_ms", "iterations",
+            "nodes", "length_raw_m", "length_tape_m", "optimal_m"}
+    assert all(need <= set(r) for r in records)
+    assert all(r["success"] for r in records if r["planner"] != "apf")
