@@ -268,6 +268,8 @@ class FreeSpace:
     scalar: ScalarObstacles = field(init=False, repr=False)
     stats: CheckStats = field(init=False, repr=False)
     _tau: float = field(init=False, repr=False)
+    # the grid's (values, x0, y0, h, 1/h, nx), unpacked at once in the hot loop
+    _grid_params: tuple[list[float], float, float, float, float, int] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         rho = float(self.rho_m)
@@ -289,6 +291,8 @@ class FreeSpace:
         object.__setattr__(self, "stats", CheckStats())
         # smallest sphere-tracing stride before handing over to the exact test
         object.__setattr__(self, "_tau", 0.25 * h)
+        g = self.grid
+        object.__setattr__(self, "_grid_params", (g.values, g.x0, g.y0, g.h, g.inv_h, g.nx))
 
     @property
     def checks(self) -> int:
@@ -408,10 +412,15 @@ class FreeSpace:
     def _trace_clear(self, ax: float, ay: float, bx: float, by: float) -> bool:
         """Exact obstacle test of a segment whose ends lie in the shrunk bounds (no counting)."""
         rho, tau = self.rho_m, self._tau
-        g = self.grid
-        values, x0, y0, h, inv_h, nx = g.values, g.x0, g.y0, g.h, g.inv_h, g.nx
+        values, x0, y0, h, inv_h, nx = self._grid_params
         dx, dy = bx - ax, by - ay
         length = math.hypot(dx, dy)
+        # one lookup settles most short segments: the midpoint's free disk covers the whole segment
+        mx, my = ax + 0.5 * dx, ay + 0.5 * dy
+        i = int((mx - x0) * inv_h + 0.5)
+        j = int((my - y0) * inv_h + 0.5)
+        if values[j * nx + i] - math.hypot(mx - (x0 + i * h), my - (y0 + j * h)) - rho >= 0.5 * length:
+            return True
         ux, uy = (dx / length, dy / length) if length > 0.0 else (0.0, 0.0)
         t = 0.0
         while True:
