@@ -204,3 +204,35 @@ def test_overhead_benchmark_runs_the_real_sinks(tmp_path: Path) -> None:
     assert read_timeseries(tmp_path / "timeseries.csv").t_s.size == 25
     t, _ = read_rows(tmp_path / "bench.rrd", "/world/uav/3/pos", "Points2D:positions")
     assert t.size == 25
+
+
+def test_maneuver_profile_and_certified_footprint(tmp_path: Path) -> None:
+    from mavformation.formation.trajectory import Maneuver
+
+    k = 101
+    sigma = np.linspace(0.0, 10.0, k)
+    offsets = np.array([[3.0, 0.0], [1.0, 2.0], [1.0, -2.0], [-1.0, 2.0], [-1.0, -2.0]])
+    maneuver = Maneuver(shape_mode="corridor", sigma_m=sigma, center_m=np.c_[sigma, np.full(k, 50.0)],
+                        theta_rad=np.zeros(k), s_par=np.ones(k), s_perp=np.linspace(1.0, 0.5, k),
+                        offsets_m=offsets, speed_m_s=np.full(k, 1.5), time_s=sigma / 1.5,
+                        footprint_clearance_m=np.full(k, 3.0), separation_m=np.full(k, 2.0),
+                        safety_radius_m=0.8)
+    path = tmp_path / "maneuver.rrd"
+    rec = open_rerun(RerunTarget("save", str(path)), recording_id="maneuver")
+    assert rec is not None
+    sink = RerunSink(rec)
+    sink.on_maneuver(maneuver)
+    sink.close()
+    t, scale = read_rows(path, "/profile/scale", "Scalars:scalars", index="station")
+    np.testing.assert_allclose(t * 1e9 / 100.0, sigma, atol=1e-9)  # station = σ in cm
+    np.testing.assert_allclose([row[0] for row in scale], np.linspace(1.0, 0.5, k))  # s_perp, s_par
+    np.testing.assert_allclose([row[1] for row in scale], np.ones(k))
+    static = [c for c in RrdReader(str(path)).stream().to_chunks()
+              if c.entity_path == "/world/plan/footprint" and c.is_static]
+    batch = static[0].to_record_batch()
+    strips = batch.column(batch.schema.names.index("LineStrips2D:strips")).to_pylist()[0]
+    assert len(strips) == 6  # every 2 m over 10 m, plus the last station
+    last = np.array(strips[-1])
+    # the last footprint: the squeezed formation at x = 10 grown by r_safe
+    assert last[:, 0].max() == pytest.approx(10.0 + 3.0 + 0.8, abs=0.02)
+    assert last[:, 1].max() == pytest.approx(50.0 + 0.5 * 2.0 + 0.8, abs=0.02)

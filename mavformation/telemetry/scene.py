@@ -21,6 +21,7 @@ from mavformation.telemetry import layout
 
 FloatArray = NDArray[np.float64]
 _CIRCLE_SAMPLES = 24
+FOOTPRINT_SPACING_M = 2.0  # one certified footprint outline per this much arc length
 
 
 def _xy(value: ArrayLike) -> FloatArray:
@@ -131,8 +132,23 @@ def log_plan(rec: rr.RecordingStream, plan: Any, tape: PathTape | None, *,
                                 class_ids=layout.FOOTPRINT_CLASS, show_labels=False), static=True)
 
 
+def footprint_outlines(maneuver: Any, spacing_m: float = FOOTPRINT_SPACING_M) -> list[FloatArray]:
+    """The certified footprint F(σ) = hull{p_i*(σ)} ⊕ disk(r_safe) (ALGORITHMS.md §5.3.5) every
+    `spacing_m` of arc length, from `maneuver.station_targets_m` (K, N, 2) and `.safety_radius_m`."""
+    sigma = np.asarray(maneuver.sigma_m, dtype=np.float64)
+    targets = np.asarray(maneuver.station_targets_m, dtype=np.float64)
+    picks = np.unique(np.searchsorted(sigma, np.arange(0.0, sigma[-1], spacing_m)))
+    picks = np.append(picks[picks < sigma.size - 1], sigma.size - 1)
+    return [inflated_outline(targets[k], float(maneuver.safety_radius_m)) for k in picks]
+
+
 def log_maneuver(rec: rr.RecordingStream, maneuver: Any) -> None:
-    """The offline shape profile s⊥(σ), s∥(σ), θ(σ) on the `station` timeline (σ in cm)."""
+    """The offline shape profile s⊥(σ), s∥(σ), θ(σ) on the `station` timeline (σ in cm), and the
+    certified footprint envelope on the map (when the maneuver carries station targets)."""
+    if getattr(maneuver, "station_targets_m", None) is not None:
+        rec.log(f"{layout.PLAN}/footprint", rr.LineStrips2D(footprint_outlines(maneuver), radii=0.03,
+                                                            class_ids=layout.FOOTPRINT_CLASS,
+                                                            show_labels=False), static=True)
     sigma = np.asarray(maneuver.sigma_m, dtype=np.float64)
     stations = rr.TimeColumn(layout.STATION, sequence=np.round(sigma / layout.STATION_M).astype(np.int64))
     names = [n for n in ("s_perp", "s_par") if getattr(maneuver, n, None) is not None]
