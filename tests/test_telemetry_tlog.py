@@ -114,3 +114,22 @@ def test_statustext_round_trip(tmp_path_factory: pytest.TempPathFactory,
         assert status.get_srcSystem() == clock.get_srcSystem() == sysid
         assert clock.time_boot_ms == boot_ms
         assert status.text == text
+
+
+def test_mavlogdump_reads_our_tlog(tmp_path: Path) -> None:
+    import shutil
+    import subprocess
+    import sys
+
+    path = tmp_path / "dump.tlog"
+    with TlogWriter(path) as writer:
+        for k, frame in enumerate(_frames(12, sysid=5)):
+            writer.write(frame, timestamp_us=T0_US + 100_000 * k)
+    tool = shutil.which("mavlogdump.py")
+    assert tool is not None, "pymavlink's mavlogdump.py is not on PATH"
+    out = subprocess.run([sys.executable, tool, "--types", "LOCAL_POSITION_NED", str(path)],
+                         capture_output=True, text=True, timeout=60, check=True,
+                         env={**os.environ, "MAVLINK20": "1"}).stdout
+    lines = [line for line in out.splitlines() if "LOCAL_POSITION_NED" in line]
+    assert len(lines) == 12
+    assert "time_boot_ms : 550" in lines[-1]
