@@ -1,0 +1,9 @@
+"""`python -m mavformation_sim ...` runs the simulator CLI."""
+
+from __future__ import annotations
+
+import sys
+
+from .cli import main
+
+sys.exit(main())

@@ -1,0 +1,221 @@
+"""`mavformation-sim`: start N simulated vehicles and print their endpoints as one JSON line.
+
+stdout carries machine-readable JSON lines only (flushed): first ``{"event": "ready", ...}`` with every
+vehicle's endpoints once all sockets are bound, then on SIGINT/SIGTERM ``{"event": "stats", ...}`` with the
+counters of malformed/ignored input and the achieved real-time factor. Logs go to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import logging
+import math
+import signal
+import sys
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .geo import GeoOrigin
+from .link import Impairment
+from .server import SimConfig, SimServer
+
+DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
+SPAWN_SPACING_M = 3.0
+
+
+def _floats(text: str, n: int, what: str) -> list[float]:
+    parts = text.split(",") if n > 1 else [text]
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{what}: expected {n} comma-separated numbers, got {text!r}"
+        ) from None
+    if len(values) != n or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"{what}: expected {n} finite numbers, got {text!r}")
+    return values
+
+
+def _outage(text: str) -> tuple[int, float, float]:
+    parts = text.split(":")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(
+            f"--outage expects I:T1:T2 (vehicle index, sim seconds), got {text!r}"
+        )
+    try:
+        vehicle, t1, t2 = int(parts[0]), float(parts[1]), float(parts[2])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--outage expects I:T1:T2 with numbers, got {text!r}") from None
+    if vehicle < 0 or not t2 > t1 >= 0:
+        raise argparse.ArgumentTypeError(f"--outage needs I >= 0 and 0 <= T1 < T2, got {text!r}")
+    return vehicle, t1, t2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="mavformation-sim", description=__doc__.splitlines()[0])
+    p.add_argument(
+        "--count", type=int, default=None, help="number of vehicles (sysid 1..N, compid 1); default 1"
+    )
+    p.add_argument("--spawn-from", type=Path, help="mission TOML: spawn at start + formation positions")
+    p.add_argument(
+        "--home", type=lambda s: _floats(s, 3, "--home"), help="origin LAT,LON,ALT (deg, deg, m AMSL)"
+    )
+    p.add_argument("--speedup", type=float, default=1.0, help="sim time = K x wall time")
+    p.add_argument("--flavour", choices=("px4", "ardupilot"), default="px4")
+    p.add_argument(
+        "--base-port",
+        type=int,
+        default=14540,
+        help="vehicle i sends its offboard/API stream to BASE+i (clients listen there)",
+    )
+    p.add_argument("--bind-port", type=int, default=14580, help="vehicle i binds BIND+i (0 = OS-chosen)")
+    p.add_argument("--gcs-port", type=int, default=14550, help="GCS link destination port (0 = no GCS link)")
+    p.add_argument("--gcs-bind-port", type=int, default=18570, help="GCS link binds BIND+i (0 = OS-chosen)")
+    p.add_argument(
+        "--tcp-port",
+        type=int,
+        default=5760,
+        help="ArduPilot: TCP listen port 5760+10i (0 = OS-chosen, -1 = none)",
+    )
+    p.add_argument("--loss", type=float, default=0.0, help="datagram loss probability, each direction")
+    p.add_argument("--delay-ms", type=float, default=0.0, help="one-way delay in sim milliseconds")
+    p.add_argument("--jitter-ms", type=float, default=0.0, help="uniform delay jitter (<= delay)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the impairment generators")
+    p.add_argument(
+        "--outage",
+        type=_outage,
+        action="append",
+        default=[],
+        help="I:T1:T2 — vehicle I silent (both directions) from sim time T1 to T2 s; repeatable",
+    )
+    p.add_argument("--log-level", default="WARNING")
+    return p
+
+
+def spawn_from_mission(path: Path, count: int | None) -> tuple[np.ndarray, GeoOrigin]:
+    """Spawn points (NED, on the ground) and origin from a mission TOML (core frame x east, y north)."""
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise SystemExit(f"{path}: cannot read mission: {exc}") from exc
+
+    def need(table: dict[str, Any], key: str, where: str) -> Any:
+        if key not in table:
+            raise SystemExit(f"{path}: missing key {where}{key}")
+        return table[key]
+
+    start = np.array(need(data, "start", ""), dtype=np.float64).reshape(-1)[:2]
+    formation = need(data, "formation", "")
+    vehicles = need(data, "vehicles", "")
+    if not isinstance(formation, dict) or not isinstance(vehicles, dict):
+        raise SystemExit(f"{path}: [formation] and [vehicles] must be tables")
+    positions = np.array(need(formation, "positions", "formation."), dtype=np.float64)
+    if positions.ndim != 2 or positions.shape[1] != 2:
+        raise SystemExit(f"{path}: formation.positions must be a list of [x, y] pairs")
+    if count is not None and count != len(positions):
+        raise SystemExit(f"{path}: --count {count} but the formation has {len(positions)} positions")
+    centre = (positions.min(axis=0) + positions.max(axis=0)) / 2.0
+    xy = start + positions - centre
+    ned = np.stack([xy[:, 1], xy[:, 0], np.zeros(len(xy))], axis=1)
+    try:
+        origin = GeoOrigin(
+            float(need(vehicles, "home_lat_deg", "vehicles.")),
+            float(need(vehicles, "home_lon_deg", "vehicles.")),
+            float(need(vehicles, "home_alt_m", "vehicles.")),
+        )
+    except (TypeError, ValueError) as exc:
+        raise SystemExit(f"{path}: bad [vehicles] home: {exc}") from exc
+    return ned, origin
+
+
+def config_from_args(args: argparse.Namespace) -> SimConfig:
+    if args.spawn_from is not None:
+        spawn, origin = spawn_from_mission(args.spawn_from, args.count)
+        yaw = np.full(len(spawn), math.pi / 2)  # facing +x (east), the formation's forward direction
+    else:
+        n = 1 if args.count is None else args.count
+        if n < 1:
+            raise SystemExit(f"--count must be >= 1, got {n}")
+        origin = GeoOrigin(*DEFAULT_HOME)
+        # a row along east, SPAWN_SPACING_M apart, centred on the origin
+        east = (np.arange(n) - (n - 1) / 2.0) * SPAWN_SPACING_M
+        spawn = np.stack([np.zeros(n), east, np.zeros(n)], axis=1)
+        yaw = np.zeros(n)
+    if args.home is not None:
+        origin = GeoOrigin(*args.home)
+    count = len(spawn)
+    if args.gcs_port and args.base_port <= args.gcs_port < args.base_port + count:
+        raise SystemExit(
+            f"offboard ports {args.base_port}..{args.base_port + count - 1} overlap the GCS port "
+            f"{args.gcs_port}; pass --base-port or --gcs-port"
+        )
+    outages: dict[int, list[tuple[float, float]]] = {}
+    for vehicle, t1, t2 in args.outage:
+        if vehicle >= count:
+            raise SystemExit(f"--outage vehicle {vehicle} does not exist (count {count})")
+        outages.setdefault(vehicle, []).append((t1, t2))
+    try:
+        imps = tuple(
+            Impairment(args.loss, args.delay_ms / 1000.0, args.jitter_ms / 1000.0, tuple(outages.get(i, ())))
+            for i in range(count)
+        )
+        return SimConfig(
+            count=count,
+            origin=origin,
+            spawn_ned_m=spawn,
+            spawn_yaw_rad=yaw,
+            flavour=args.flavour,
+            speedup=args.speedup,
+            offboard_bind_base=args.bind_port,
+            offboard_remote_base=args.base_port,
+            gcs_bind_base=args.gcs_bind_port,
+            gcs_remote_port=args.gcs_port,
+            tcp_base=args.tcp_port,
+            up=imps,
+            down=imps,
+            seed=args.seed,
+        )
+    except ValueError as exc:
+        raise SystemExit(f"mavformation-sim: {exc}") from exc
+
+
+def _emit(obj: object) -> None:
+    sys.stdout.write(json.dumps(obj, separators=(",", ":")) + "\n")
+    sys.stdout.flush()
+
+
+async def _serve(config: SimConfig) -> None:
+    server = SimServer(config)
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    try:
+        await server.start()
+    except OSError as exc:
+        await server.close()
+        raise SystemExit(f"mavformation-sim: {exc}") from exc
+    _emit(server.endpoints())
+    try:
+        await server.run(stop)
+    finally:
+        _emit(server.stats())
+        await server.close()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(
+        level=args.log_level.upper(),
+        stream=sys.stderr,
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+    )
+    config = config_from_args(args)
+    asyncio.run(_serve(config))
+    return 0

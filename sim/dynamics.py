@@ -1,0 +1,167 @@
+"""Vectorized point-mass dynamics for N vehicles with PX4-like cascaded setpoint tracking.
+
+State (all in the shared local NED frame, metres / seconds / radians): ``position_ned_m`` (N, 3),
+``velocity_ned_m_s`` (N, 3), ``yaw_rad`` (N,). Guidance per vehicle is a position, velocity and
+acceleration setpoint per axis (NaN = that axis is not commanded at that level), a yaw or yaw-rate
+setpoint, and limits. The cascade mirrors PX4's multicopter position controller: a P loop on position
+gives a velocity demand (plus the velocity feed-forward), saturated to the horizontal / up / down speed
+limits; a P loop on velocity gives an acceleration demand (plus the acceleration feed-forward), saturated
+to the horizontal / up / down acceleration limits. An axis with no setpoint brakes to zero velocity.
+Disarmed vehicles fall; the ground is the plane z = 0 (home altitude); vehicles on it do not slide.
+Roll and pitch follow from the commanded acceleration (a multicopter tilts to accelerate).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from .flavour import Tuning
+
+GRAVITY_M_S2 = 9.80665
+YAW_GAIN_1_S = 2.8
+YAW_RATE_MAX_RAD_S = np.radians(60.0)
+GROUND_EPS_M = 0.02
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+
+def wrap_pi(angle: FloatArray) -> FloatArray:
+    wrapped: FloatArray = (angle + np.pi) % (2.0 * np.pi) - np.pi
+    return wrapped
+
+
+class PointMassFleet:
+    """N point masses stepped together; guidance arrays are written by the autopilots on change."""
+
+    def __init__(self, position_ned_m: FloatArray, yaw_rad: FloatArray) -> None:
+        pos = np.array(position_ned_m, dtype=np.float64).reshape(-1, 3)
+        n = pos.shape[0]
+        self.count = n
+        self.position_ned_m: FloatArray = pos
+        self.velocity_ned_m_s: FloatArray = np.zeros((n, 3))
+        self.acceleration_ned_m_s2: FloatArray = np.zeros((n, 3))
+        self.yaw_rad: FloatArray = np.array(yaw_rad, dtype=np.float64).reshape(n)
+        self.yaw_rate_rad_s: FloatArray = np.zeros(n)
+        self.roll_rad: FloatArray = np.zeros(n)
+        self.pitch_rad: FloatArray = np.zeros(n)
+        self.armed: BoolArray = np.zeros(n, dtype=bool)
+        self.on_ground: BoolArray = pos[:, 2] >= -GROUND_EPS_M
+        self.battery_fraction: FloatArray = np.ones(n)
+        # guidance
+        self.pos_sp: FloatArray = np.full((n, 3), np.nan)
+        self.vel_sp: FloatArray = np.full((n, 3), np.nan)
+        self.acc_sp: FloatArray = np.full((n, 3), np.nan)
+        self.yaw_sp: FloatArray = np.full(n, np.nan)
+        self.yaw_rate_sp: FloatArray = np.full(n, np.nan)
+        # limits and gains (per vehicle, from its parameters)
+        self.max_xy_m_s: FloatArray = np.full(n, 5.0)
+        self.max_up_m_s: FloatArray = np.full(n, 3.0)
+        self.max_down_m_s: FloatArray = np.full(n, 1.5)
+        self.max_acc_xy_m_s2: FloatArray = np.full(n, 3.0)
+        self.max_acc_up_m_s2: FloatArray = np.full(n, 4.0)
+        self.max_acc_down_m_s2: FloatArray = np.full(n, 3.0)
+        self.kp: FloatArray = np.tile([0.95, 0.95, 1.0], (n, 1))
+        self.kv: FloatArray = np.tile([1.8, 1.8, 4.0], (n, 1))
+        self.drain_per_s: FloatArray = np.full(n, 0.5 / 60.0)
+        self.min_fraction: FloatArray = np.full(n, 0.5)
+
+    def set_guidance(
+        self,
+        i: int,
+        pos_sp: FloatArray | None = None,
+        vel_sp: FloatArray | None = None,
+        acc_sp: FloatArray | None = None,
+        *,
+        yaw_sp: float = float("nan"),
+        yaw_rate_sp: float = float("nan"),
+    ) -> None:
+        """Replace vehicle i's setpoints; None leaves a level uncommanded on every axis."""
+        self.pos_sp[i] = np.nan if pos_sp is None else pos_sp
+        self.vel_sp[i] = np.nan if vel_sp is None else vel_sp
+        self.acc_sp[i] = np.nan if acc_sp is None else acc_sp
+        self.yaw_sp[i] = yaw_sp
+        self.yaw_rate_sp[i] = yaw_rate_sp
+
+    def set_limits(
+        self,
+        i: int,
+        tuning: Tuning,
+        xy_speed_m_s: float,
+        up_m_s: float | None = None,
+        acc_xy_m_s2: float | None = None,
+    ) -> None:
+        """Limits for vehicle i: horizontal speed as given, vertical and acceleration from its tuning."""
+        self.max_xy_m_s[i] = xy_speed_m_s
+        self.max_up_m_s[i] = tuning.z_up_m_s if up_m_s is None else up_m_s
+        self.max_down_m_s[i] = tuning.z_down_m_s
+        self.max_acc_xy_m_s2[i] = tuning.acc_xy_m_s2 if acc_xy_m_s2 is None else acc_xy_m_s2
+        self.max_acc_up_m_s2[i] = tuning.acc_up_m_s2
+        self.max_acc_down_m_s2[i] = tuning.acc_down_m_s2
+        self.kp[i] = (tuning.kp_xy, tuning.kp_xy, tuning.kp_z)
+        self.kv[i] = (tuning.kv_xy, tuning.kv_xy, tuning.kv_z)
+        self.drain_per_s[i] = (1.0 - tuning.battery_min_fraction) / max(tuning.battery_drain_s, 1e-3)
+        self.min_fraction[i] = tuning.battery_min_fraction
+
+    def step(self, dt_s: float) -> None:
+        """Advance every vehicle by dt_s (semi-implicit Euler)."""
+        p, v = self.position_ned_m, self.velocity_ned_m_s
+        has_p = np.isfinite(self.pos_sp)
+        has_v = np.isfinite(self.vel_sp)
+        has_a = np.isfinite(self.acc_sp)
+        vel_ff = np.where(has_v, self.vel_sp, 0.0)
+        v_cmd = np.where(
+            has_p,
+            self.kp * (np.where(has_p, self.pos_sp, 0.0) - p) + vel_ff,
+            np.where(has_v, self.vel_sp, np.nan),
+        )
+        vel_ctl = np.isfinite(v_cmd)
+        v_cmd = np.where(vel_ctl, v_cmd, 0.0)
+        horiz = np.hypot(v_cmd[:, 0], v_cmd[:, 1])
+        scale = np.minimum(1.0, self.max_xy_m_s / np.maximum(horiz, 1e-9))
+        v_cmd[:, 0] *= scale
+        v_cmd[:, 1] *= scale
+        v_cmd[:, 2] = np.clip(v_cmd[:, 2], -self.max_up_m_s, self.max_down_m_s)
+        acc_ff = np.where(has_a, self.acc_sp, 0.0)
+        a = np.where(vel_ctl, self.kv * (v_cmd - v) + acc_ff, np.where(has_a, acc_ff, -self.kv * v))
+        a_h = np.hypot(a[:, 0], a[:, 1])
+        a_scale = np.minimum(1.0, self.max_acc_xy_m_s2 / np.maximum(a_h, 1e-9))
+        a[:, 0] *= a_scale
+        a[:, 1] *= a_scale
+        a[:, 2] = np.clip(a[:, 2], -self.max_acc_up_m_s2, self.max_acc_down_m_s2)
+        # disarmed: no thrust, gravity only
+        a = np.where(self.armed[:, None], a, np.array([0.0, 0.0, GRAVITY_M_S2]))
+        v += a * dt_s
+        p += v * dt_s
+        grounded = p[:, 2] >= 0.0
+        p[grounded, 2] = 0.0
+        # on the ground nothing slides; it only leaves the ground by climbing
+        resting = grounded & (v[:, 2] >= 0.0)
+        v[resting] = 0.0
+        a[resting] = 0.0
+        self.on_ground = p[:, 2] >= -GROUND_EPS_M
+        self.acceleration_ned_m_s2 = a
+        self._step_yaw(dt_s, resting)
+        self._step_attitude(a)
+        drain = np.where(self.armed, self.drain_per_s * dt_s, 0.0)
+        self.battery_fraction = np.maximum(self.min_fraction, self.battery_fraction - drain)
+
+    def _step_yaw(self, dt_s: float, resting: BoolArray) -> None:
+        has_yaw = np.isfinite(self.yaw_sp)
+        err = wrap_pi(np.where(has_yaw, self.yaw_sp, self.yaw_rad) - self.yaw_rad)
+        rate = np.where(
+            has_yaw, YAW_GAIN_1_S * err, np.where(np.isfinite(self.yaw_rate_sp), self.yaw_rate_sp, 0.0)
+        )
+        rate = np.clip(rate, -YAW_RATE_MAX_RAD_S, YAW_RATE_MAX_RAD_S)
+        rate = np.where(resting & ~self.armed, 0.0, rate)
+        self.yaw_rate_rad_s = rate
+        self.yaw_rad = wrap_pi(self.yaw_rad + rate * dt_s)
+
+    def _step_attitude(self, a: FloatArray) -> None:
+        c, s = np.cos(self.yaw_rad), np.sin(self.yaw_rad)
+        forward = c * a[:, 0] + s * a[:, 1]
+        right = -s * a[:, 0] + c * a[:, 1]
+        lift = np.maximum(GRAVITY_M_S2 - a[:, 2], 0.1)
+        self.pitch_rad = np.where(self.armed, -np.arctan2(forward, lift), 0.0)
+        self.roll_rad = np.where(self.armed, np.arctan2(right, lift), 0.0)

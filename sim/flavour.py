@@ -1,0 +1,401 @@
+"""Autopilot flavours: what differs on the wire between PX4 and ArduPilot, as one strategy object each.
+
+The autopilot state machine (`autopilot.py`) is written once in terms of *behaviours* (hold, takeoff,
+mission, return, land, external setpoints, manual with centred sticks); a flavour supplies the mode
+table and its HEARTBEAT packing, DO_SET_MODE decoding, the parameter set and encoding, which setpoint
+frames are accepted, the takeoff-altitude convention, the refusal result code and the mission item-0
+convention. Values follow MAVLINK.md §2, §4 and §5.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+from typing import ClassVar
+
+from .params import FLOAT_TYPE, ParamEncoding, ParamSpec, ParamStore
+from .wire import mavlink
+
+INT32 = mavlink.MAV_PARAM_TYPE_INT32
+INT16 = mavlink.MAV_PARAM_TYPE_INT16
+INT8 = mavlink.MAV_PARAM_TYPE_INT8
+
+FRAME_LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
+FRAME_LOCAL_OFFSET_NED = mavlink.MAV_FRAME_LOCAL_OFFSET_NED
+FRAME_BODY_NED = mavlink.MAV_FRAME_BODY_NED
+FRAME_BODY_OFFSET_NED = mavlink.MAV_FRAME_BODY_OFFSET_NED
+
+
+class Behaviour(Enum):
+    """What the vehicle does in a mode (the sim has a virtual RC with centred sticks)."""
+
+    MANUAL = "manual"  # sticks centred: brake and hold where it stopped
+    HOLD = "hold"
+    TAKEOFF = "takeoff"
+    MISSION = "mission"
+    RTL = "rtl"
+    LAND = "land"
+    EXTERNAL = "external"  # OFFBOARD (PX4) / GUIDED (ArduPilot): follow SET_POSITION_TARGET_LOCAL_NED
+
+
+@dataclass(frozen=True, slots=True)
+class ModeDef:
+    """One flight mode: its name, HEARTBEAT custom_mode word, behaviour and descriptive base_mode flags."""
+
+    name: str
+    custom_mode: int
+    behaviour: Behaviour
+    base_flags: int
+
+
+@dataclass(frozen=True, slots=True)
+class Tuning:
+    """Limits and timers the dynamics and state machine use, derived from the parameters (SI units)."""
+
+    xy_cruise_m_s: float
+    xy_vel_max_m_s: float
+    z_up_m_s: float
+    z_down_m_s: float
+    acc_xy_m_s2: float
+    acc_xy_max_m_s2: float
+    acc_up_m_s2: float
+    acc_down_m_s2: float
+    takeoff_speed_m_s: float
+    land_speed_m_s: float
+    acceptance_radius_m: float
+    takeoff_alt_m: float
+    rtl_alt_m: float
+    disarm_land_s: float
+    disarm_preflight_s: float
+    offboard_loss_s: float
+    offboard_loss_action: int
+    guided_timeout_s: float
+    kp_xy: float
+    kp_z: float
+    kv_xy: float
+    kv_z: float
+    battery_drain_s: float
+    battery_min_fraction: float
+
+
+_AUTO_FLAGS = (
+    mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+    | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+    | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+)
+_MANUAL_FLAGS = mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+
+
+class Flavour:
+    """Base strategy; subclasses fill the tables."""
+
+    name: str
+    autopilot: int
+    encoding: ParamEncoding
+    modes: tuple[ModeDef, ...]
+    setpoint_frames: frozenset[int]
+    mission_item0_is_home: bool
+    refused: int
+    role_modes: ClassVar[dict[str, str]]  # role ("hold", "takeoff", ...) -> mode name
+    entry_needs_setpoints: bool  # PX4 OFFBOARD entry rule
+    takeoff_modes: frozenset[str] | None  # modes in which NAV_TAKEOFF is accepted (None = any)
+    capabilities_extra: int
+
+    def __init__(self) -> None:
+        self._by_name = {m.name: m for m in self.modes}
+        self._by_custom = {m.custom_mode: m for m in self.modes}
+
+    def mode(self, name: str) -> ModeDef:
+        return self._by_name[name]
+
+    def role(self, role: str) -> ModeDef | None:
+        name = self.role_modes.get(role)
+        return None if name is None else self._by_name[name]
+
+    def from_custom(self, custom_mode: int) -> ModeDef | None:
+        return self._by_custom.get(custom_mode)
+
+    def from_set_mode(self, main: float, sub: float) -> ModeDef | None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def param_specs(self, sysid: int) -> list[ParamSpec]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def tuning(self, params: ParamStore) -> Tuning:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def takeoff_alt_amsl_m(self, param7: float, home_alt_m: float, tuning: Tuning) -> float:
+        raise NotImplementedError  # pragma: no cover - abstract
+
+    def new_params(self, sysid: int) -> ParamStore:
+        return ParamStore(self.param_specs(sysid), self.encoding)
+
+
+def _as_int(value: float) -> int:
+    return int(value) if math.isfinite(value) else 0
+
+
+def _px4(main: int, sub: int = 0) -> int:
+    return (main << 16) | (sub << 24)
+
+
+class PX4(Flavour):
+    """PX4 v1.15: packed main/sub custom mode, bytewise params, OFFBOARD with proof-of-life."""
+
+    name = "px4"
+    autopilot = mavlink.MAV_AUTOPILOT_PX4
+    encoding = ParamEncoding.BYTEWISE
+    modes = (
+        ModeDef("MANUAL", _px4(1), Behaviour.MANUAL, _MANUAL_FLAGS),
+        ModeDef("ALTCTL", _px4(2), Behaviour.MANUAL, _MANUAL_FLAGS),
+        ModeDef("POSCTL", _px4(3), Behaviour.MANUAL, _MANUAL_FLAGS | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED),
+        ModeDef("AUTO_READY", _px4(4, 1), Behaviour.HOLD, _AUTO_FLAGS),
+        ModeDef("AUTO_TAKEOFF", _px4(4, 2), Behaviour.TAKEOFF, _AUTO_FLAGS),
+        ModeDef("AUTO_LOITER", _px4(4, 3), Behaviour.HOLD, _AUTO_FLAGS),
+        ModeDef("AUTO_MISSION", _px4(4, 4), Behaviour.MISSION, _AUTO_FLAGS),
+        ModeDef("AUTO_RTL", _px4(4, 5), Behaviour.RTL, _AUTO_FLAGS),
+        ModeDef("AUTO_LAND", _px4(4, 6), Behaviour.LAND, _AUTO_FLAGS),
+        ModeDef("AUTO_FOLLOW_TARGET", _px4(4, 8), Behaviour.HOLD, _AUTO_FLAGS),
+        ModeDef("AUTO_PRECLAND", _px4(4, 9), Behaviour.LAND, _AUTO_FLAGS),
+        ModeDef("ACRO", _px4(5), Behaviour.MANUAL, mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED),
+        ModeDef("OFFBOARD", _px4(6), Behaviour.EXTERNAL, _AUTO_FLAGS),
+        ModeDef("STABILIZED", _px4(7), Behaviour.MANUAL, _MANUAL_FLAGS),
+    )
+    setpoint_frames = frozenset({FRAME_LOCAL_NED, FRAME_BODY_NED})
+    mission_item0_is_home = False
+    refused = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    role_modes: ClassVar[dict[str, str]] = {
+        "hold": "AUTO_LOITER",
+        "takeoff": "AUTO_TAKEOFF",
+        "after_takeoff": "AUTO_LOITER",
+        "land": "AUTO_LAND",
+        "rtl": "AUTO_RTL",
+        "mission": "AUTO_MISSION",
+        "external": "OFFBOARD",
+        "after_mission": "AUTO_LOITER",
+        "position": "POSCTL",
+        "altitude": "ALTCTL",
+        "stabilized": "STABILIZED",
+        "boot": "AUTO_LOITER",
+    }
+    entry_needs_setpoints = True
+    takeoff_modes = None
+    capabilities_extra = mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+
+    def from_set_mode(self, main: float, sub: float) -> ModeDef | None:
+        main_i, sub_i = _as_int(main) & 0xFF, _as_int(sub) & 0xFF
+        if main_i == 4 and sub_i == 0:
+            sub_i = 4  # PX4 treats AUTO without a sub mode as MISSION
+        if main_i != 4:
+            sub_i = 0
+        return self.from_custom(_px4(main_i, sub_i))
+
+    def param_specs(self, sysid: int) -> list[ParamSpec]:
+        f, i = FLOAT_TYPE, INT32
+        return [
+            ParamSpec(name, kind, value)
+            for name, kind, value in (
+                ("MAV_SYS_ID", i, sysid),
+                ("MAV_COMP_ID", i, 1),
+                ("MAV_TYPE", i, 2),
+                ("SYS_AUTOSTART", i, 10016),
+                ("COM_OF_LOSS_T", f, 1.0),
+                ("COM_OBL_RC_ACT", i, 0),
+                ("COM_DISARM_LAND", f, 2.0),
+                ("COM_DISARM_PRFLT", f, 10.0),
+                ("COM_RC_IN_MODE", i, 1),
+                ("COM_ARM_WO_GPS", i, 0),
+                ("NAV_DLL_ACT", i, 0),
+                ("NAV_RCL_ACT", i, 2),
+                ("NAV_ACC_RAD", f, 2.0),
+                ("MIS_TAKEOFF_ALT", f, 2.5),
+                ("MIS_DIST_1WP", f, 900.0),
+                ("MIS_YAW_TMT", f, -1.0),
+                ("MPC_XY_CRUISE", f, 5.0),
+                ("MPC_XY_VEL_MAX", f, 12.0),
+                ("MPC_Z_VEL_MAX_UP", f, 3.0),
+                ("MPC_Z_VEL_MAX_DN", f, 1.5),
+                ("MPC_ACC_HOR", f, 3.0),
+                ("MPC_ACC_HOR_MAX", f, 5.0),
+                ("MPC_ACC_UP_MAX", f, 4.0),
+                ("MPC_ACC_DOWN_MAX", f, 3.0),
+                ("MPC_TKO_SPEED", f, 1.5),
+                ("MPC_LAND_SPEED", f, 0.7),
+                ("MPC_XY_P", f, 0.95),
+                ("MPC_Z_P", f, 1.0),
+                ("MPC_XY_VEL_P_ACC", f, 1.8),
+                ("MPC_Z_VEL_P_ACC", f, 4.0),
+                ("MPC_YAWRAUTO_MAX", f, 45.0),
+                ("MPC_TILTMAX_AIR", f, 45.0),
+                ("RTL_RETURN_ALT", f, 60.0),
+                ("RTL_DESCEND_ALT", f, 30.0),
+                ("RTL_LAND_DELAY", f, 0.0),
+                ("BAT1_N_CELLS", i, 4),
+                ("BAT1_V_CHARGED", f, 4.05),
+                ("BAT1_V_EMPTY", f, 3.5),
+                ("BAT_LOW_THR", f, 0.15),
+                ("BAT_CRIT_THR", f, 0.07),
+                ("SIM_BAT_DRAIN", f, 60.0),
+                ("SIM_BAT_MIN_PCT", f, 50.0),
+                ("GF_ACTION", i, 2),
+                ("SDLOG_MODE", i, 0),
+                ("SYS_HAS_MAG", i, 1),
+            )
+        ]
+
+    def tuning(self, params: ParamStore) -> Tuning:
+        p = params.__getitem__
+        return Tuning(
+            xy_cruise_m_s=p("MPC_XY_CRUISE"),
+            xy_vel_max_m_s=p("MPC_XY_VEL_MAX"),
+            z_up_m_s=p("MPC_Z_VEL_MAX_UP"),
+            z_down_m_s=p("MPC_Z_VEL_MAX_DN"),
+            acc_xy_m_s2=p("MPC_ACC_HOR"),
+            acc_xy_max_m_s2=p("MPC_ACC_HOR_MAX"),
+            acc_up_m_s2=p("MPC_ACC_UP_MAX"),
+            acc_down_m_s2=p("MPC_ACC_DOWN_MAX"),
+            takeoff_speed_m_s=p("MPC_TKO_SPEED"),
+            land_speed_m_s=p("MPC_LAND_SPEED"),
+            acceptance_radius_m=p("NAV_ACC_RAD"),
+            takeoff_alt_m=p("MIS_TAKEOFF_ALT"),
+            rtl_alt_m=p("RTL_RETURN_ALT"),
+            disarm_land_s=p("COM_DISARM_LAND"),
+            disarm_preflight_s=p("COM_DISARM_PRFLT"),
+            offboard_loss_s=p("COM_OF_LOSS_T"),
+            offboard_loss_action=int(p("COM_OBL_RC_ACT")),
+            guided_timeout_s=float("inf"),
+            kp_xy=p("MPC_XY_P"),
+            kp_z=p("MPC_Z_P"),
+            kv_xy=p("MPC_XY_VEL_P_ACC"),
+            kv_z=p("MPC_Z_VEL_P_ACC"),
+            battery_drain_s=p("SIM_BAT_DRAIN"),
+            battery_min_fraction=p("SIM_BAT_MIN_PCT") / 100.0,
+        )
+
+    def takeoff_alt_amsl_m(self, param7: float, home_alt_m: float, tuning: Tuning) -> float:
+        # PX4: param7 is AMSL; NaN means MIS_TAKEOFF_ALT above home
+        return param7 if not math.isnan(param7) else home_alt_m + tuning.takeoff_alt_m
+
+
+class ArduPilot(Flavour):
+    """ArduCopter 4.x: plain mode numbers, C-cast params, GUIDED setpoints with a velocity timeout."""
+
+    name = "ardupilot"
+    autopilot = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    encoding = ParamEncoding.C_CAST
+    _flags = mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED | mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+    _guided = _flags | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+    modes = (
+        ModeDef("STABILIZE", 0, Behaviour.MANUAL, _flags),
+        ModeDef("ACRO", 1, Behaviour.MANUAL, _flags),
+        ModeDef("ALT_HOLD", 2, Behaviour.MANUAL, _flags),
+        ModeDef("AUTO", 3, Behaviour.MISSION, _guided),
+        ModeDef("GUIDED", 4, Behaviour.EXTERNAL, _guided),
+        ModeDef("LOITER", 5, Behaviour.HOLD, _flags),
+        ModeDef("RTL", 6, Behaviour.RTL, _guided),
+        ModeDef("LAND", 9, Behaviour.LAND, _guided),
+        ModeDef("POSHOLD", 16, Behaviour.MANUAL, _flags),
+        ModeDef("BRAKE", 17, Behaviour.HOLD, _guided),
+        ModeDef("SMART_RTL", 21, Behaviour.RTL, _guided),
+    )
+    setpoint_frames = frozenset(
+        {FRAME_LOCAL_NED, FRAME_LOCAL_OFFSET_NED, FRAME_BODY_NED, FRAME_BODY_OFFSET_NED}
+    )
+    mission_item0_is_home = True
+    refused = mavlink.MAV_RESULT_FAILED
+    role_modes: ClassVar[dict[str, str]] = {
+        "hold": "LOITER",
+        "land": "LAND",
+        "rtl": "RTL",
+        "mission": "AUTO",
+        "external": "GUIDED",
+        "position": "POSHOLD",
+        "altitude": "ALT_HOLD",
+        "stabilized": "STABILIZE",
+        "boot": "STABILIZE",
+    }
+    entry_needs_setpoints = False
+    takeoff_modes = frozenset({"GUIDED"})
+    capabilities_extra = mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+
+    def from_set_mode(self, main: float, sub: float) -> ModeDef | None:
+        return self.from_custom(_as_int(main))
+
+    def param_specs(self, sysid: int) -> list[ParamSpec]:
+        f = FLOAT_TYPE
+        return [
+            ParamSpec(name, kind, value)
+            for name, kind, value in (
+                ("SYSID_THISMAV", INT16, sysid),
+                ("SYSID_MYGCS", INT16, 255),
+                ("FRAME_CLASS", INT8, 1),
+                ("WPNAV_SPEED", f, 500.0),
+                ("WPNAV_SPEED_UP", f, 250.0),
+                ("WPNAV_SPEED_DN", f, 150.0),
+                ("WPNAV_ACCEL", f, 250.0),
+                ("WPNAV_RADIUS", f, 200.0),
+                ("LOIT_SPEED", f, 1250.0),
+                ("LAND_SPEED", INT16, 50),
+                ("PILOT_SPEED_UP", INT16, 250),
+                ("PILOT_TKOFF_ALT", f, 0.0),
+                ("RTL_ALT", INT32, 1500),
+                ("DISARM_DELAY", INT8, 10),
+                ("GUID_TIMEOUT", f, 3.0),
+                ("FS_GCS_ENABLE", INT8, 0),
+                ("ANGLE_MAX", INT16, 3000),
+                ("PSC_POSXY_P", f, 1.0),
+                ("PSC_VELXY_P", f, 2.0),
+                ("PSC_POSZ_P", f, 1.0),
+                ("PSC_VELZ_P", f, 5.0),
+                ("BATT_CAPACITY", INT32, 3300),
+                ("BATT_MONITOR", INT8, 4),
+                ("ARMING_CHECK", INT32, 1),
+                ("SIM_BATT_DRAIN", f, 60.0),
+                ("SIM_BATT_MIN_PCT", f, 50.0),
+                ("TKOFF_ALT_DFLT", f, 2.5),
+            )
+        ]
+
+    def tuning(self, params: ParamStore) -> Tuning:
+        p = params.__getitem__
+        speed = p("WPNAV_SPEED") / 100.0
+        return Tuning(
+            xy_cruise_m_s=speed,
+            xy_vel_max_m_s=max(speed, p("LOIT_SPEED") / 100.0),
+            z_up_m_s=p("WPNAV_SPEED_UP") / 100.0,
+            z_down_m_s=p("WPNAV_SPEED_DN") / 100.0,
+            acc_xy_m_s2=p("WPNAV_ACCEL") / 100.0,
+            acc_xy_max_m_s2=2.0 * p("WPNAV_ACCEL") / 100.0,
+            acc_up_m_s2=4.0,
+            acc_down_m_s2=3.0,
+            takeoff_speed_m_s=p("PILOT_SPEED_UP") / 100.0,
+            land_speed_m_s=p("LAND_SPEED") / 100.0,
+            acceptance_radius_m=p("WPNAV_RADIUS") / 100.0,
+            takeoff_alt_m=p("TKOFF_ALT_DFLT"),
+            rtl_alt_m=p("RTL_ALT") / 100.0,
+            disarm_land_s=p("DISARM_DELAY"),
+            disarm_preflight_s=p("DISARM_DELAY"),
+            offboard_loss_s=float("inf"),
+            offboard_loss_action=5,
+            guided_timeout_s=p("GUID_TIMEOUT"),
+            kp_xy=p("PSC_POSXY_P"),
+            kp_z=p("PSC_POSZ_P"),
+            kv_xy=p("PSC_VELXY_P"),
+            kv_z=p("PSC_VELZ_P"),
+            battery_drain_s=p("SIM_BATT_DRAIN"),
+            battery_min_fraction=p("SIM_BATT_MIN_PCT") / 100.0,
+        )
+
+    def takeoff_alt_amsl_m(self, param7: float, home_alt_m: float, tuning: Tuning) -> float:
+        # ArduPilot: param7 is metres above home
+        relative = param7 if not math.isnan(param7) and param7 > 0.0 else tuning.takeoff_alt_m
+        return home_alt_m + relative
+
+
+def flavour_named(name: str) -> Flavour:
+    """The flavour strategy for ``px4`` or ``ardupilot``."""
+    flavours: dict[str, type[Flavour]] = {"px4": PX4, "ardupilot": ArduPilot}
+    if name not in flavours:
+        raise ValueError(f"unknown flavour {name!r}; choose one of {sorted(flavours)}")
+    return flavours[name]()

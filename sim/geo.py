@@ -1,0 +1,59 @@
+"""Geodetic <-> local NED conversion about the shared EKF origin (PX4's azimuthal equidistant projection).
+
+PX4 maps its local frame to latitude/longitude with an azimuthal equidistant projection about the EKF
+origin (``map_projection`` in PX4's geo library, Earth radius 6 371 000 m). The sim uses the same so that
+GLOBAL_POSITION_INT and LOCAL_POSITION_NED agree the way they do on a real vehicle. Vectorized over
+arrays of points; angles in degrees at this edge only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+EARTH_RADIUS_M = 6_371_000.0
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class GeoOrigin:
+    """The local NED origin: latitude/longitude in degrees, altitude AMSL in metres (z = 0 there)."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+    def __post_init__(self) -> None:
+        if not (-90.0 < self.lat_deg < 90.0) or not (-180.0 <= self.lon_deg <= 180.0):
+            raise ValueError(f"origin latitude/longitude out of range: {self.lat_deg}, {self.lon_deg}")
+        if not np.isfinite(self.alt_m):
+            raise ValueError(f"origin altitude must be finite, got {self.alt_m}")
+
+    def to_global(self, north_m: FloatArray, east_m: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Latitude and longitude in degrees of local points (arrays of the same shape)."""
+        lat0, lon0 = np.radians(self.lat_deg), np.radians(self.lon_deg)
+        x = np.asarray(north_m, dtype=np.float64) / EARTH_RADIUS_M
+        y = np.asarray(east_m, dtype=np.float64) / EARTH_RADIUS_M
+        c = np.hypot(x, y)
+        safe_c = np.where(c > 0.0, c, 1.0)
+        sin_c, cos_c = np.sin(c), np.cos(c)
+        lat = np.where(c > 0.0, np.arcsin(cos_c * np.sin(lat0) + x * sin_c * np.cos(lat0) / safe_c), lat0)
+        lon = np.where(
+            c > 0.0, lon0 + np.arctan2(y * sin_c, c * np.cos(lat0) * cos_c - x * np.sin(lat0) * sin_c), lon0
+        )
+        return np.degrees(lat), np.degrees(lon)
+
+    def to_local(self, lat_deg: FloatArray, lon_deg: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """North and east in metres of geodetic points (arrays of the same shape)."""
+        lat0, lon0 = np.radians(self.lat_deg), np.radians(self.lon_deg)
+        lat = np.radians(np.asarray(lat_deg, dtype=np.float64))
+        dlon = np.radians(np.asarray(lon_deg, dtype=np.float64)) - lon0
+        cos_arg = np.clip(np.sin(lat0) * np.sin(lat) + np.cos(lat0) * np.cos(lat) * np.cos(dlon), -1.0, 1.0)
+        c = np.arccos(cos_arg)
+        k = np.where(np.abs(c) > 0.0, c / np.where(np.abs(c) > 0.0, np.sin(c), 1.0), 1.0)
+        north = k * (np.cos(lat0) * np.sin(lat) - np.sin(lat0) * np.cos(lat) * np.cos(dlon)) * EARTH_RADIUS_M
+        east = k * np.cos(lat) * np.sin(dlon) * EARTH_RADIUS_M
+        return north, east

@@ -1,0 +1,371 @@
+"""One asyncio process simulating N vehicles: links, a sim clock with speed-up, one vectorized physics tick.
+
+The local NED origin (EKF origin) of every vehicle is the SAME shared point (``SimConfig.origin``), so the
+LOCAL_POSITION_NED of all vehicles are in one frame — what a ground station flying a formation needs;
+real PX4 fleets launched together share an origin the same way through their GPS home. Each vehicle's
+home is where it spawned (on the ground, z = 0 is the origin altitude).
+
+Time: sim time = K × wall time (``speedup`` K). Physics runs in fixed steps of ``physics_dt_s`` sim
+seconds; each wall tick runs as many steps as sim time has advanced, capped, so when the CPU cannot keep
+up sim time falls behind instead of the steps growing: the achieved real-time factor is measured and
+logged, and reported in ``stats()``. Telemetry frames carry the sim time of the step they describe.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import functools
+import heapq
+import itertools
+import logging
+import math
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .autopilot import Autopilot
+from .dynamics import PointMassFleet
+from .flavour import flavour_named
+from .geo import GeoOrigin
+from .link import Address, ImpairedPath, Impairment, Link, TcpLink, UdpLink, path_pair
+from .telemetry import Telemetry
+from .wire import pack
+
+log = logging.getLogger(__name__)
+HOST = "127.0.0.1"
+AUTOPILOT_EVERY = 2  # autopilot state machines run every 2nd physics step (50 Hz sim at 100 Hz physics)
+
+
+@dataclass(frozen=True, slots=True)
+class SimConfig:
+    """Everything a sim run needs. Ports: 0 = let the OS pick (the chosen ones are in ``endpoints()``)."""
+
+    count: int
+    origin: GeoOrigin
+    spawn_ned_m: np.ndarray  # (count, 3), z = 0 on the ground
+    spawn_yaw_rad: np.ndarray  # (count,)
+    flavour: str = "px4"
+    speedup: float = 1.0
+    offboard_bind_base: int = 14580  # vehicle i binds base + i (0 = ephemeral)
+    offboard_remote_base: int = 14540  # ... and sends to remote base + i until it hears a partner
+    gcs_bind_base: int = 18570  # GCS link binds base + i (0 = ephemeral) ...
+    gcs_remote_port: int = 14550  # ... and sends to this port; 0 disables the GCS link
+    tcp_base: int = 5760  # ArduPilot flavour: TCP 5760 + 10 i; -1 disables
+    up: tuple[Impairment, ...] = ()  # per vehicle; empty = clear
+    down: tuple[Impairment, ...] = ()
+    seed: int = 0
+    physics_dt_s: float = 0.01
+    sysid_base: int = 1
+
+    def __post_init__(self) -> None:
+        if self.count < 1:
+            raise ValueError(f"count must be >= 1, got {self.count}")
+        if not self.speedup > 0.0:
+            raise ValueError(f"speedup must be > 0, got {self.speedup}")
+        spawn = np.array(self.spawn_ned_m, dtype=np.float64)
+        if spawn.shape != (self.count, 3):
+            raise ValueError(f"spawn_ned_m must have shape ({self.count}, 3), got {spawn.shape}")
+        spawn.setflags(write=False)
+        object.__setattr__(self, "spawn_ned_m", spawn)
+        yaw = np.array(self.spawn_yaw_rad, dtype=np.float64).reshape(self.count)
+        yaw.setflags(write=False)
+        object.__setattr__(self, "spawn_yaw_rad", yaw)
+        for imps in (self.up, self.down):
+            if imps and len(imps) != self.count:
+                raise ValueError("impairments must be given for every vehicle or none")
+
+
+@dataclass(slots=True)
+class _Clock:
+    speedup: float
+    wall0: float
+    sim_s: float = 0.0
+    lag_log_wall: float = 0.0
+    samples: list[tuple[float, float]] = field(default_factory=list)
+
+
+class SimServer:
+    """Create with a config, ``await start()``, then ``await run(stop_event)``."""
+
+    def __init__(self, config: SimConfig) -> None:
+        self.config = config
+        self.flavour = flavour_named(config.flavour)
+        self.fleet = PointMassFleet(config.spawn_ned_m, config.spawn_yaw_rad)
+        self.telemetry = Telemetry(self.fleet, config.origin, unix_epoch_s=time.time())
+        self.autopilots = [
+            Autopilot(
+                i,
+                self.flavour,
+                self.fleet,
+                config.origin,
+                telemetry=self.telemetry,
+                sysid=config.sysid_base + i,
+            )
+            for i in range(config.count)
+        ]
+        self.telemetry.autopilots = self.autopilots
+        self.links: list[Link] = []
+        self.vehicle_links: list[list[int]] = [[] for _ in range(config.count)]
+        clear = Impairment()
+        self.paths: list[tuple[ImpairedPath, ImpairedPath]] = [
+            path_pair(
+                i, config.seed, config.up[i] if config.up else clear, config.down[i] if config.down else clear
+            )
+            for i in range(config.count)
+        ]
+        self.counters: Counter[str] = Counter()
+        self._delayed: list[tuple[float, int, bool, int, bytes, Address | None]] = []
+        self._tie = itertools.count()
+        self._tcp_servers: list[asyncio.base_events.Server] = []
+        self._clock = _Clock(config.speedup, 0.0)
+        self._steps = 0
+        self._loop: asyncio.AbstractEventLoop | None = None
+
+    # -- setup ---------------------------------------------------------------------------------------
+    def _port(self, base: int, offset: int) -> int:
+        return 0 if base == 0 else base + offset
+
+    def _add_link(self, link: Link) -> None:
+        self.links.append(link)
+        self.vehicle_links[link.vehicle].append(link.row)
+
+    async def start(self) -> None:
+        """Bind every socket (raises OSError naming the port if one is taken)."""
+        self._loop = loop = asyncio.get_running_loop()
+        cfg = self.config
+        self._clock.wall0 = loop.time()
+        for i, ap in enumerate(self.autopilots):
+            specs = [("offboard", self._port(cfg.offboard_bind_base, i), cfg.offboard_remote_base + i)]
+            if cfg.gcs_remote_port:
+                specs.append(("gcs", self._port(cfg.gcs_bind_base, i), cfg.gcs_remote_port))
+            for name, bind_port, remote_port in specs:
+                row = self.telemetry.add_link(i, ap.sysid, 0.0)
+                try:
+                    link = UdpLink(
+                        i, row, name, ap.sysid, bind=(HOST, bind_port), default_remote=(HOST, remote_port)
+                    )
+                except OSError as exc:
+                    raise OSError(
+                        exc.errno, f"vehicle {i} {name} link: cannot bind {HOST}:{bind_port}: {exc.strerror}"
+                    ) from exc
+                self._add_link(link)
+                loop.add_reader(link.sock.fileno(), self._on_readable, link)
+            if self.flavour.name == "ardupilot" and cfg.tcp_base >= 0:
+                port = self._port(cfg.tcp_base, 10 * i)
+                server = await loop.create_server(functools.partial(self._new_tcp, i), HOST, port)
+                self._tcp_servers.append(server)
+
+    def _new_tcp(self, vehicle: int) -> TcpLink:
+        row = self.telemetry.add_link(vehicle, self.autopilots[vehicle].sysid, self._clock.sim_s)
+        link = TcpLink(vehicle, row, self.autopilots[vehicle].sysid, self._on_tcp_data, self._on_tcp_close)
+        self._add_link(link)
+        return link
+
+    def _on_tcp_close(self, link: TcpLink) -> None:
+        self.telemetry.set_active(link.row, False)
+        self.vehicle_links[link.vehicle].remove(link.row)
+
+    def endpoints(self) -> dict[str, Any]:
+        """The machine-readable description printed by the CLI once ready."""
+        vehicles = []
+        tcp_ports = [s.sockets[0].getsockname()[1] for s in self._tcp_servers]
+        for i, ap in enumerate(self.autopilots):
+            entry: dict[str, Any] = {
+                "index": i,
+                "sysid": ap.sysid,
+                "compid": 1,
+                "home": {"lat_deg": ap.home_lat_deg, "lon_deg": ap.home_lon_deg, "alt_m": ap.home_alt_m},
+                "spawn_ned_m": [float(x) for x in self.config.spawn_ned_m[i]],
+            }
+            for row in self.vehicle_links[i]:
+                link = self.links[row]
+                if isinstance(link, UdpLink):
+                    entry[link.name] = {
+                        "bind": f"{HOST}:{link.bound[1]}",
+                        "remote": f"{link.default_remote[0]}:{link.default_remote[1]}",
+                    }
+            entry["mavsdk_url"] = f"udpin://{HOST}:{self.config.offboard_remote_base + i}"
+            entry["tcp"] = f"{HOST}:{tcp_ports[i]}" if tcp_ports else None
+            vehicles.append(entry)
+        o = self.config.origin
+        return {
+            "event": "ready",
+            "flavour": self.flavour.name,
+            "speedup": self.config.speedup,
+            "count": self.config.count,
+            "origin": {"lat_deg": o.lat_deg, "lon_deg": o.lon_deg, "alt_m": o.alt_m},
+            "vehicles": vehicles,
+        }
+
+    # -- input ---------------------------------------------------------------------------------------
+    def _on_readable(self, link: UdpLink) -> None:
+        for data, addr in link.receive_all():
+            self._arrive(link, data, addr)
+
+    def _on_tcp_data(self, link: TcpLink, data: bytes) -> None:
+        self._process(link, data, None)
+
+    def _arrive(self, link: Link, data: bytes, addr: Address | None) -> None:
+        delay = self.paths[link.vehicle][1].delay_or_drop(self._clock.sim_s)
+        if delay is None:
+            return
+        if delay > 0.0:
+            heapq.heappush(
+                self._delayed, (self._clock.sim_s + delay, next(self._tie), True, link.row, data, addr)
+            )
+            return
+        self._process(link, data, addr)
+
+    def _process(self, link: Link, data: bytes, addr: Address | None) -> None:
+        if isinstance(link, UdpLink) and addr is not None:
+            link.remote = addr  # reply to whoever talks to us
+        ap = self.autopilots[link.vehicle]
+        for msg in link.parse(data, datagram=addr is not None):
+            if msg.get_type() == "BAD_DATA":
+                reason = str(getattr(msg, "reason", ""))
+                self.counters["bad_crc" if "CRC" in reason else "bad_data"] += 1
+                continue
+            try:
+                ap.handle(msg, link.row, self._clock.sim_s)
+            except (ValueError, TypeError, AttributeError, OverflowError, KeyError, IndexError) as exc:
+                self.counters["handler_errors"] += 1
+                log.warning(
+                    "vehicle %d: %s while handling %s: %s",
+                    link.vehicle,
+                    type(exc).__name__,
+                    msg.get_type(),
+                    exc,
+                )
+        self._flush(ap)
+
+    # -- output --------------------------------------------------------------------------------------
+    def _flush(self, ap: Autopilot) -> None:
+        if not ap.outbox:
+            return
+        for msg, row in ap.outbox:
+            rows = self.vehicle_links[ap.index] if row is None else [row]
+            for r in rows:
+                if not self.links[r].closed:
+                    self._send(r, pack(self.telemetry.codecs[r], msg))
+        ap.outbox.clear()
+
+    def _send(self, row: int, frame: bytes) -> None:
+        link = self.links[row]
+        delay = self.paths[link.vehicle][0].delay_or_drop(self._clock.sim_s)
+        if delay is None:
+            return
+        if delay > 0.0:
+            heapq.heappush(
+                self._delayed, (self._clock.sim_s + delay, next(self._tie), False, row, frame, None)
+            )
+            return
+        link.send(frame)
+
+    def _release_delayed(self) -> None:
+        now = self._clock.sim_s
+        while self._delayed and self._delayed[0][0] <= now:
+            _, _, incoming, row, data, addr = heapq.heappop(self._delayed)
+            link = self.links[row]
+            if link.closed:
+                continue
+            if incoming:
+                self._process(link, data, addr)
+            else:
+                link.send(data)
+
+    # -- the loop ------------------------------------------------------------------------------------
+    def _physics_step(self) -> None:
+        dt = self.config.physics_dt_s
+        self.fleet.step(dt)
+        self._clock.sim_s += dt
+        self._steps += 1
+        now = self._clock.sim_s
+        if self._steps % AUTOPILOT_EVERY == 0:
+            for ap in self.autopilots:
+                ap.step(now)
+                self._flush(ap)
+        for row, frame in self.telemetry.due(now):
+            self._send(row, frame)
+
+    async def run(self, stop: asyncio.Event) -> None:
+        """Run until ``stop`` is set."""
+        loop = asyncio.get_running_loop()
+        clock = self._clock
+        k = clock.speedup
+        dt = self.config.physics_dt_s
+        tick_wall_s = max(dt / k, 0.005)
+        max_steps = max(1, math.ceil(4 * tick_wall_s * k / dt))
+        clock.wall0 = loop.time() - clock.sim_s / k
+        clock.samples = [(loop.time(), clock.sim_s)]
+        while not stop.is_set():
+            target = (loop.time() - clock.wall0) * k
+            steps = min(int((target - clock.sim_s) / dt), max_steps)
+            for _ in range(steps):
+                self._physics_step()
+                self._release_delayed()
+            if (loop.time() - clock.wall0) * k - clock.sim_s > 4 * max_steps * dt:
+                clock.wall0 = loop.time() - clock.sim_s / k  # fall behind instead of catching up in a burst
+            self._note_rate(loop.time())
+            wake = clock.wall0 + (clock.sim_s + dt) / k
+            delay = max(wake - loop.time(), 0.0)
+            if self._delayed:
+                delay = min(delay, max((self._delayed[0][0] - clock.sim_s) / k, 0.0))
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(stop.wait(), timeout=max(delay, tick_wall_s if steps == 0 else 0.0))
+
+    def _note_rate(self, wall: float) -> None:
+        clock = self._clock
+        if wall - clock.samples[-1][0] < 1.0:
+            return
+        clock.samples.append((wall, clock.sim_s))
+        clock.samples = clock.samples[-10:]
+        rtf = self.real_time_factor()
+        if rtf is not None and rtf < 0.97 * clock.speedup and wall - clock.lag_log_wall > 5.0:
+            clock.lag_log_wall = wall
+            log.warning(
+                "CPU cannot keep up: achieved real-time factor %.2f of requested %.2f", rtf, clock.speedup
+            )
+
+    def real_time_factor(self) -> float | None:
+        """Sim seconds per wall second over the last ~10 s (None before the first second)."""
+        samples = self._clock.samples
+        if len(samples) < 2 or samples[-1][0] <= samples[0][0]:
+            return None
+        return (samples[-1][1] - samples[0][1]) / (samples[-1][0] - samples[0][0])
+
+    @property
+    def sim_time_s(self) -> float:
+        return self._clock.sim_s
+
+    def stats(self) -> dict[str, Any]:
+        """Counters of malformed/ignored input, drops, and the achieved real-time factor."""
+        total: Counter[str] = Counter(self.counters)
+        for ap in self.autopilots:
+            total.update(ap.counters)
+        for link in self.links:
+            total["truncated"] += link.truncated
+            total["send_errors"] += link.send_errors
+        total["dropped_up"] = sum(p[0].dropped for p in self.paths)
+        total["dropped_down"] = sum(p[1].dropped for p in self.paths)
+        return {
+            "event": "stats",
+            "sim_time_s": round(self._clock.sim_s, 3),
+            "real_time_factor": self.real_time_factor(),
+            "counters": dict(sorted(total.items())),
+        }
+
+    async def close(self) -> None:
+        loop = asyncio.get_running_loop()
+        for link in self.links:
+            if isinstance(link, UdpLink) and not link.closed:
+                loop.remove_reader(link.sock.fileno())
+                link.close()
+            elif isinstance(link, TcpLink) and link.transport is not None:
+                link.transport.close()
+        for server in self._tcp_servers:
+            server.close()
+            await server.wait_closed()

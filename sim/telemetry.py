@@ -1,0 +1,416 @@
+"""Telemetry: per-link stream schedules (SET_MESSAGE_INTERVAL) and the messages built from vehicle state.
+
+Each link (a row) has a next-due time and an interval per stream; a schedule check is one vectorized
+comparison per substep. The three high-rate streams (LOCAL_POSITION_NED, GLOBAL_POSITION_INT, ATTITUDE)
+are framed in batches from the fleet arrays (`wire.BatchPacker`); the rest are pymavlink messages built
+per vehicle. Default rates are PX4 SITL-like (MAVLINK.md §2.2, §4): 50 Hz positions on both links.
+time_boot_ms and SYSTEM_TIME are on sim time.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import numpy.typing as npt
+
+from .dynamics import PointMassFleet
+from .geo import GeoOrigin
+from .wire import BatchPacker, mavlink, new_codec, pack
+
+if TYPE_CHECKING:
+    from .autopilot import Autopilot
+
+M = mavlink
+ID = {
+    name: getattr(M, f"MAVLINK_MSG_ID_{name}")
+    for name in (
+        "HEARTBEAT",
+        "SYS_STATUS",
+        "SYSTEM_TIME",
+        "GPS_RAW_INT",
+        "ATTITUDE",
+        "ATTITUDE_QUATERNION",
+        "LOCAL_POSITION_NED",
+        "GLOBAL_POSITION_INT",
+        "MISSION_CURRENT",
+        "VFR_HUD",
+        "BATTERY_STATUS",
+        "HOME_POSITION",
+        "EXTENDED_SYS_STATE",
+        "AUTOPILOT_VERSION",
+        "GPS_GLOBAL_ORIGIN",
+    )
+}
+STREAMS: tuple[str, ...] = (
+    "HEARTBEAT",
+    "SYS_STATUS",
+    "SYSTEM_TIME",
+    "GPS_RAW_INT",
+    "ATTITUDE",
+    "ATTITUDE_QUATERNION",
+    "LOCAL_POSITION_NED",
+    "GLOBAL_POSITION_INT",
+    "MISSION_CURRENT",
+    "VFR_HUD",
+    "BATTERY_STATUS",
+    "HOME_POSITION",
+    "EXTENDED_SYS_STATE",
+)
+DEFAULT_RATES_HZ: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "SYS_STATUS": 2.0,
+    "SYSTEM_TIME": 1.0,
+    "GPS_RAW_INT": 2.0,
+    "ATTITUDE": 20.0,
+    "ATTITUDE_QUATERNION": 0.0,
+    "LOCAL_POSITION_NED": 50.0,
+    "GLOBAL_POSITION_INT": 50.0,
+    "MISSION_CURRENT": 1.0,
+    "VFR_HUD": 4.0,
+    "BATTERY_STATUS": 1.0,
+    "HOME_POSITION": 0.5,
+    "EXTENDED_SYS_STATE": 5.0,
+}
+SENSORS = (
+    M.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | M.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | M.MAV_SYS_STATUS_SENSOR_GPS
+    | M.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+    | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | M.MAV_SYS_STATUS_AHRS
+    | M.MAV_SYS_STATUS_SENSOR_BATTERY
+)
+PREARM = M.MAV_SYS_STATUS_PREARM_CHECK
+CAPABILITIES = (
+    M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+    | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
+)
+BATCHED = frozenset({"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ATTITUDE"})
+
+IntArray = npt.NDArray[np.int64]
+
+
+class Telemetry:
+    """Stream schedules for every link and message builders for every vehicle."""
+
+    def __init__(self, fleet: PointMassFleet, origin: GeoOrigin, unix_epoch_s: float) -> None:
+        self.fleet = fleet
+        self.origin = origin
+        self.unix_epoch_s = unix_epoch_s
+        self.autopilots: list[Autopilot] = []
+        self.codecs: list[Any] = []
+        self.link_vehicle: list[int] = []
+        self._index = {name: k for k, name in enumerate(STREAMS)}
+        self._defaults = np.array([1.0 / r if r > 0 else math.inf for r in DEFAULT_RATES_HZ.values()])
+        self.interval_s = np.zeros((0, len(STREAMS)))
+        self.next_due_s = np.zeros((0, len(STREAMS)))
+        self.active = np.zeros(0, dtype=bool)
+        self._now = 0.0
+        self._packers = {name: BatchPacker(getattr(M, f"MAVLink_{name.lower()}_message")) for name in BATCHED}
+
+    # -- links ---------------------------------------------------------------------------------------
+    def add_link(self, vehicle: int, sysid: int, now_s: float, active: bool = True) -> int:
+        """Register a link of ``vehicle``; returns its row id. Streams start staggered to spread load."""
+        row = len(self.link_vehicle)
+        self.link_vehicle.append(vehicle)
+        self.codecs.append(new_codec(sysid, 1))
+        phase = (vehicle * 0.618034) % 1.0
+        self.interval_s = np.vstack([self.interval_s, self._defaults])
+        first = np.where(
+            np.isfinite(self._defaults), now_s + phase * np.minimum(self._defaults, 1.0), math.inf
+        )
+        self.next_due_s = np.vstack([self.next_due_s, first])
+        self.active = np.append(self.active, active)
+        return row
+
+    def set_active(self, row: int, active: bool) -> None:
+        self.active[row] = active
+
+    def set_interval(self, vehicle: int, link: int, msgid: int, interval_us: float) -> bool:
+        names = [n for n in STREAMS if ID[n] == msgid]
+        if not names or not 0 <= link < len(self.link_vehicle) or not math.isfinite(interval_us):
+            return False
+        k = self._index[names[0]]
+        if interval_us < 0:
+            interval = math.inf
+        elif interval_us == 0:
+            interval = float(self._defaults[k])
+        else:
+            interval = max(interval_us * 1e-6, 1e-3)
+        self.interval_s[link, k] = interval
+        self.next_due_s[link, k] = self._now if math.isfinite(interval) else math.inf
+        return True
+
+    def interval_us(self, vehicle: int, link: int, msgid: int) -> float | None:
+        names = [n for n in STREAMS if ID[n] == msgid]
+        if not names or not 0 <= link < len(self.link_vehicle):
+            return None
+        interval = float(self.interval_s[link, self._index[names[0]]])
+        return -1.0 if not math.isfinite(interval) else interval * 1e6
+
+    # -- scheduling ----------------------------------------------------------------------------------
+    def due(self, now_s: float) -> list[tuple[int, bytes]]:
+        """Frames due at ``now_s`` as (link row, frame) pairs; advances the schedules."""
+        self._now = now_s
+        due = (self.next_due_s <= now_s) & self.active[:, None]
+        if not due.any():
+            return []
+        out: list[tuple[int, bytes]] = []
+        for k in np.flatnonzero(due.any(axis=0)):
+            rows = np.flatnonzero(due[:, k])
+            interval = self.interval_s[rows, k]
+            nxt = self.next_due_s[rows, k] + interval
+            self.next_due_s[rows, k] = np.where(nxt <= now_s, now_s + interval, nxt)
+            name = STREAMS[k]
+            if name in BATCHED:
+                out.extend(self._batch(name, rows, now_s))
+            else:
+                for row in rows:
+                    vehicle = self.link_vehicle[row]
+                    out.append((int(row), pack(self.codecs[row], self.build_stream(vehicle, name, now_s))))
+        return out
+
+    def _batch(self, name: str, rows: IntArray, now_s: float) -> list[tuple[int, bytes]]:
+        f = self.fleet
+        vehicles = np.array([self.link_vehicle[r] for r in rows])
+        seqs = np.empty(len(rows), dtype=np.int64)
+        for j, r in enumerate(rows):
+            codec = self.codecs[r]
+            seqs[j] = codec.seq
+            codec.seq = (codec.seq + 1) & 0xFF
+        sysids = np.array([self.autopilots[v].sysid for v in vehicles])
+        boot_ms = np.full(len(rows), int(now_s * 1000.0) & 0xFFFFFFFF)
+        p, v = f.position_ned_m[vehicles], f.velocity_ned_m_s[vehicles]
+        if name == "LOCAL_POSITION_NED":
+            cols: dict[str, npt.ArrayLike] = {
+                "time_boot_ms": boot_ms,
+                "x": p[:, 0],
+                "y": p[:, 1],
+                "z": p[:, 2],
+                "vx": v[:, 0],
+                "vy": v[:, 1],
+                "vz": v[:, 2],
+            }
+        elif name == "GLOBAL_POSITION_INT":
+            lat, lon = self.origin.to_global(p[:, 0], p[:, 1])
+            heading = np.degrees(f.yaw_rad[vehicles]) % 360.0
+            homes = np.array([self.autopilots[x].home_ned_m[2] for x in vehicles])
+            cols = {
+                "time_boot_ms": boot_ms,
+                "lat": np.round(lat * 1e7),
+                "lon": np.round(lon * 1e7),
+                "alt": np.round((self.origin.alt_m - p[:, 2]) * 1000.0),
+                "relative_alt": np.round((homes - p[:, 2]) * 1000.0),
+                "vx": np.round(v[:, 0] * 100.0),
+                "vy": np.round(v[:, 1] * 100.0),
+                "vz": np.round(v[:, 2] * 100.0),
+                "hdg": np.round(heading * 100.0) % 36000,
+            }
+        else:
+            cols = {
+                "time_boot_ms": boot_ms,
+                "roll": f.roll_rad[vehicles],
+                "pitch": f.pitch_rad[vehicles],
+                "yaw": f.yaw_rad[vehicles],
+                "rollspeed": np.zeros(len(rows)),
+                "pitchspeed": np.zeros(len(rows)),
+                "yawspeed": f.yaw_rate_rad_s[vehicles],
+            }
+        frames = self._packers[name].frames(seqs, sysids, cols)
+        return [(int(r), frame) for r, frame in zip(rows, frames, strict=True)]
+
+    # -- message builders ----------------------------------------------------------------------------
+    def build(self, vehicle: int, msgid: int) -> Any | None:
+        """One message for REQUEST_MESSAGE (None if we do not produce that message)."""
+        if msgid == ID["AUTOPILOT_VERSION"]:
+            return self.autopilot_version(vehicle)
+        if msgid == ID["GPS_GLOBAL_ORIGIN"]:
+            o = self.origin
+            return M.MAVLink_gps_global_origin_message(
+                round(o.lat_deg * 1e7), round(o.lon_deg * 1e7), round(o.alt_m * 1000), int(self._now * 1e6)
+            )
+        names = [n for n in STREAMS if ID[n] == msgid]
+        return self.build_stream(vehicle, names[0], self._now) if names else None
+
+    def autopilot_version(self, vehicle: int) -> Any:
+        ap = self.autopilots[vehicle]
+        caps = CAPABILITIES | ap.flavour.capabilities_extra
+        return M.MAVLink_autopilot_version_message(
+            caps,
+            0x010F00FF,
+            0x010F00FF,
+            0,
+            0,
+            b"\0" * 8,
+            b"\0" * 8,
+            b"\0" * 8,
+            0x26AC,
+            0x11,
+            0x5349_4D00 + ap.sysid,
+            b"\0" * 18,
+        )
+
+    def build_stream(self, vehicle: int, name: str, now_s: float) -> Any:
+        ap = self.autopilots[vehicle]
+        f = self.fleet
+        p, v = f.position_ned_m[vehicle], f.velocity_ned_m_s[vehicle]
+        boot_ms = int(now_s * 1000.0) & 0xFFFFFFFF
+        if name == "HEARTBEAT":
+            base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | ap.mode.base_flags
+            if ap.armed:
+                base |= M.MAV_MODE_FLAG_SAFETY_ARMED
+            status = M.MAV_STATE_ACTIVE if ap.armed else M.MAV_STATE_STANDBY
+            return M.MAVLink_heartbeat_message(
+                M.MAV_TYPE_QUADROTOR, ap.flavour.autopilot, base, ap.mode.custom_mode, status, 3
+            )
+        if name == "SYS_STATUS":
+            volts, frac = self._battery(vehicle)
+            health = SENSORS | (PREARM if frac > 0.07 else 0)
+            return M.MAVLink_sys_status_message(
+                SENSORS | PREARM,
+                SENSORS | PREARM,
+                health,
+                200,
+                round(volts * 1000),
+                1000 if ap.armed else 50,
+                round(frac * 100),
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
+        if name == "SYSTEM_TIME":
+            return M.MAVLink_system_time_message(int((self.unix_epoch_s + now_s) * 1e6), boot_ms)
+        if name in BATCHED:
+            lat, lon = self.origin.to_global(p[:1], p[1:2])
+            if name == "LOCAL_POSITION_NED":
+                return M.MAVLink_local_position_ned_message(boot_ms, *map(float, p), *map(float, v))
+            if name == "ATTITUDE":
+                return M.MAVLink_attitude_message(
+                    boot_ms,
+                    f.roll_rad[vehicle],
+                    f.pitch_rad[vehicle],
+                    f.yaw_rad[vehicle],
+                    0.0,
+                    0.0,
+                    f.yaw_rate_rad_s[vehicle],
+                )
+            return M.MAVLink_global_position_int_message(
+                boot_ms,
+                round(lat[0] * 1e7),
+                round(lon[0] * 1e7),
+                round((self.origin.alt_m - p[2]) * 1000),
+                round((ap.home_ned_m[2] - p[2]) * 1000),
+                round(v[0] * 100),
+                round(v[1] * 100),
+                round(v[2] * 100),
+                round(math.degrees(f.yaw_rad[vehicle]) % 360.0 * 100) % 36000,
+            )
+        if name == "GPS_RAW_INT":
+            lat, lon = self.origin.to_global(p[:1], p[1:2])
+            speed = math.hypot(v[0], v[1])
+            cog = round(math.degrees(math.atan2(v[1], v[0])) % 360.0 * 100) % 36000 if speed > 0.2 else 65535
+            return M.MAVLink_gps_raw_int_message(
+                int(now_s * 1e6),
+                3,
+                round(lat[0] * 1e7),
+                round(lon[0] * 1e7),
+                round((self.origin.alt_m - p[2]) * 1000),
+                90,
+                130,
+                round(speed * 100),
+                cog,
+                12,
+                0,
+                500,
+                800,
+                150,
+                0,
+                0,
+            )
+        if name == "ATTITUDE_QUATERNION":
+            q = _quaternion(f.roll_rad[vehicle], f.pitch_rad[vehicle], f.yaw_rad[vehicle])
+            return M.MAVLink_attitude_quaternion_message(
+                boot_ms, *q, 0.0, 0.0, f.yaw_rate_rad_s[vehicle], [0.0, 0.0, 0.0, 0.0]
+            )
+        if name == "MISSION_CURRENT":
+            return ap.mission_current_message()
+        if name == "VFR_HUD":
+            heading = round(math.degrees(f.yaw_rad[vehicle]) % 360.0) % 360
+            return M.MAVLink_vfr_hud_message(
+                math.hypot(v[0], v[1]),
+                math.hypot(v[0], v[1]),
+                heading,
+                50 if ap.armed else 0,
+                self.origin.alt_m - p[2],
+                -v[2],
+            )
+        if name == "BATTERY_STATUS":
+            volts, frac = self._battery(vehicle)
+            cell_mv = round(volts * 1000 / 4)
+            return M.MAVLink_battery_status_message(
+                0,
+                M.MAV_BATTERY_FUNCTION_ALL,
+                M.MAV_BATTERY_TYPE_LIPO,
+                32767,
+                [cell_mv] * 4 + [65535] * 6,
+                1000 if ap.armed else 50,
+                -1,
+                -1,
+                round(frac * 100),
+                0,
+                M.MAV_BATTERY_CHARGE_STATE_OK,
+                [0] * 4,
+                0,
+                0,
+            )
+        if name == "HOME_POSITION":
+            h = ap.home_ned_m
+            return M.MAVLink_home_position_message(
+                round(ap.home_lat_deg * 1e7),
+                round(ap.home_lon_deg * 1e7),
+                round(ap.home_alt_m * 1000),
+                float(h[0]),
+                float(h[1]),
+                float(h[2]),
+                [1.0, 0.0, 0.0, 0.0],
+                0.0,
+                0.0,
+                0.0,
+                int(now_s * 1e6),
+            )
+        if name == "EXTENDED_SYS_STATE":
+            return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, ap.landed_state())
+        raise KeyError(name)
+
+    def _battery(self, vehicle: int) -> tuple[float, float]:
+        frac = float(self.fleet.battery_fraction[vehicle])
+        return 4 * (3.5 + 0.7 * frac), frac
+
+
+def _quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
