@@ -63,7 +63,9 @@ def _controller(graph: FormationGraph, maneuver: Maneuver, control: ControlConfi
 
 
 def _fmt(value: float, digits: int = 3) -> str:
-    return "—" if not math.isfinite(value) else f"{value:.{digits}f}"
+    if not math.isfinite(value):
+        return "—"
+    return f"{value:.{digits}f}" if abs(value) < 1e4 else f"{value:.1e}"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -126,7 +128,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"\nideal double integrators, telemetry delay {args.delay} tick(s), loss {args.loss:.0%}; "
           f"δpf over t > 10 s; * = default law")
     header = (f"{'mission':15s} {'shape':8s} {'law':12s} {'gains kp/kv':>11s} {'ρ':>6s} {'ok':>3s} "
-              f"{'peak δpf':>9s} {'mean δpf':>9s} {'peak cmd':>9s} {'clear m':>8s} {'sep m':>6s} {'T s':>6s}")
+              f"{'peak δpf':>9s} {'mean δpf':>9s} {'peak cmd':>9s} {'clear m':>8s} {'sep m':>6s} {'T s':>6s}"
+              "  why")
     print(header)
     print("-" * len(header))
     for r in records:
@@ -137,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
               f"{r['follower_kp']:5.3g}/{r['follower_kv']:<5.3g} {r['spectral_radius']:6.4f} "
               f"{'yes' if r['success'] else 'NO':>3s} {_fmt(r['max_dpf_m']):>9s} {_fmt(r['mean_dpf_m']):>9s} "
               f"{_fmt(r['max_dpf_cmd_m']):>9s} {_fmt(r['min_clearance_m']):>8s} "
-              f"{_fmt(r['min_separation_m'], 2):>6s} {r['duration_s']:6.1f}")
+              f"{_fmt(r['min_separation_m'], 2):>6s} {r['duration_s']:6.1f}  {r['reason']}")
     if args.json is not None:
         clean = [_finite_or_none(r) for r in records]
         args.json.write_text(json.dumps(clean, indent=1, allow_nan=False), encoding="utf-8")
