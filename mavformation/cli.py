@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from mavformation import __version__
 from mavformation.errors import MavformationError
 
-COMMAND_MODULES: tuple[str, ...] = ("bench", "replay", "plan", "report")
+COMMAND_MODULES: tuple[str, ...] = ("bench", "replay", "plan", "report", "fly")
 
 
 def build_parser() -> argparse.ArgumentParser:
