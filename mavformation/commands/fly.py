@@ -1,0 +1,120 @@
+"""`mavformation fly MISSION`: plan, deform and fly the formation over MAVLink, then print its summary.
+
+By default the built-in simulator is started (spawned from the mission, on free loopback ports) and
+stopped afterwards; `--connect` flies external vehicles instead (PX4 / ArduPilot SITL or hardware).
+Every run writes a run directory (`runs/<mission>-<timestamp>/` or `--out DIR`) with `flight.tlog`,
+`flight.rrd`, `summary.json`, `scene.json`, `timeseries.csv` (and `sim.log` for the built-in sim).
+Exit code 0 when the formation reached the goal safely, 1 when the flight failed or was aborted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import sys
+import time
+from pathlib import Path
+from typing import Any, Literal, TextIO
+
+from mavformation.config import FOLLOWER_LAWS, PLANNER_NAMES, SHAPE_MODES
+from mavformation.runtime.flight import Progress
+from mavformation.runtime.session import FlyRequest, Overrides, fly_mission
+from mavformation.runtime.simproc import Outage, SimOptions
+from mavformation.runtime.summary import format_table
+from mavformation.telemetry.targets import add_rerun_argument
+
+_REDRAW_S = 0.25  # terminal progress line
+_LOG_EVERY_S = 10.0  # non-terminal progress line
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser("fly", help="fly a mission over MAVLink (built-in simulator by default)",
+                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("mission", type=Path, help="mission file (TOML)")
+    parser.add_argument("--connect", metavar="ENDPOINTS",
+                        help="external vehicles: a template such as 'udpin://0.0.0.0:{14540+i}' or a "
+                             "comma-separated list, one per vehicle (default: start the built-in simulator)")
+    parser.add_argument("--flavour", choices=("auto", "px4", "ardupilot"), default="auto",
+                        help="autopilot flavour (auto: from HEARTBEAT; with the built-in sim: its flavour)")
+    parser.add_argument("--sim-flavour", choices=("px4", "ardupilot"), default=None,
+                        help="flavour of the built-in simulator (default: --flavour, or px4)")
+    parser.add_argument("--speedup", type=float, default=1.0, help="built-in sim speed-up K (default 1)")
+    parser.add_argument("--loss", type=float, default=0.0, help="built-in sim: datagram loss each way (0..1)")
+    parser.add_argument("--delay-ms", type=float, default=0.0, help="built-in sim: one-way delay (sim ms)")
+    parser.add_argument("--outage", action="append", default=[], metavar="I:T1:T2",
+                        help="built-in sim: vehicle index I silent from sim time T1 to T2 s (repeatable)")
+    parser.add_argument("--planner", choices=PLANNER_NAMES, help="override planner.algorithm")
+    parser.add_argument("--seed", type=int, help="override planner.seed")
+    parser.add_argument("--map", type=int, dest="map_index", help="map index of a random-map mission")
+    parser.add_argument("--shape-mode", choices=SHAPE_MODES, help="override formation.shape_mode")
+    parser.add_argument("--follower-law", choices=FOLLOWER_LAWS, help="override control.follower_law")
+    parser.add_argument("--rate-hz", type=float, help="override control.rate_hz (loop and setpoint rate)")
+    parser.add_argument("--out", type=Path, help="run directory (default runs/<mission>-<timestamp>)")
+    add_rerun_argument(parser, "default: save RUN_DIR/flight.rrd")
+    parser.set_defaults(handler=run)
+
+
+def parse_outage(text: str) -> Outage:
+    parts = text.split(":")
+    try:
+        index, t1, t2 = int(parts[0]), float(parts[1]), float(parts[2])
+    except (IndexError, ValueError):
+        raise argparse.ArgumentTypeError(f"--outage: expected I:T1:T2, got {text!r}") from None
+    return Outage(index, t1, t2)
+
+
+def request_from_args(args: argparse.Namespace) -> FlyRequest:
+    wanted = args.sim_flavour or args.flavour
+    sim_flavour: Literal["px4", "ardupilot"] = "ardupilot" if wanted == "ardupilot" else "px4"
+    sim = SimOptions(speedup=args.speedup, flavour=sim_flavour, loss=args.loss, delay_ms=args.delay_ms,
+                     outages=tuple(parse_outage(o) for o in args.outage))
+    overrides = Overrides(planner=args.planner, seed=args.seed, shape_mode=args.shape_mode,
+                          follower_law=args.follower_law, rate_hz=args.rate_hz)
+    return FlyRequest(mission_path=args.mission, map_index=args.map_index, overrides=overrides,
+                      connect=args.connect, flavour=args.flavour, sim=sim, out=args.out,
+                      rerun=tuple(args.rerun) if args.rerun else None)
+
+
+class ProgressLine:
+    """The live progress line on stderr: redrawn in place on a terminal, a line every 10 s otherwise."""
+
+    def __init__(self, stream: TextIO | None = None) -> None:
+        self.stream = sys.stderr if stream is None else stream
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._last = -1e9
+        self._drawn = False
+
+    def __call__(self, p: Progress) -> None:
+        now = time.monotonic()
+        if now - self._last < (_REDRAW_S if self.tty else _LOG_EVERY_S):
+            return
+        self._last = now
+        stale = f" STALE {list(p.stale_sysids)}" if p.stale_sysids else ""
+        text = (f"[{p.phase:>8}] t {p.vehicle_time_s:7.1f} s  σ {p.sigma_m:6.1f}/{p.length_m:.1f} m  "
+                f"δpf {p.dpf_m:5.2f} m  clear {p.clearance_m:5.2f} m  sep {p.separation_m:4.2f} m  "
+                f"×{p.clock_rate:.1f}{stale}")
+        if self.tty:
+            self.stream.write("\r" + text + "\033[K")
+            self._drawn = True
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self._drawn:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def run(args: argparse.Namespace) -> int:
+    request = request_from_args(args)
+    line = ProgressLine()
+    try:
+        result = asyncio.run(fly_mission(request, line))
+    finally:
+        line.close()
+    summary = result.summary
+    print(format_table([summary]))
+    print(summary["outcome"])
+    print(f"run directory: {result.run_dir}")
+    return 0 if summary["success"] else 1

@@ -1,0 +1,217 @@
+"""One `mavformation fly` run: mission -> plan -> run directory, sinks, simulator -> flight -> summary.
+
+`fly_mission(request)` is the composition root of a flight (DESIGN.md §2) and what the CLI, the
+benchmark and the tests call. It loads the mission (with command-line overrides), prepares the plan and
+the maneuver before any socket opens, creates the run directory (`runs/<mission>-<timestamp>/` or
+`--out`), opens the sinks (`flight.tlog` through the bridge's frame tap, `flight.rrd` through the Rerun
+sink, `scene.json`/`timeseries.csv` through the run-directory sink), starts the built-in simulator unless
+endpoints were given, flies, and writes `summary.json`. The simulator is stopped and every file closed
+on every exit path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mavformation.config import FollowerLaw, PlannerName, ShapeMode
+from mavformation.formation.trajectory import maneuver_summary
+from mavformation.mission import Mission, load_mission
+from mavformation.runtime.flight import FlightOptions, FlightOutcome, Progress, run_flight
+from mavformation.runtime.prepare import Prepared, prepare_flight
+from mavformation.runtime.simproc import SimOptions, SimProcess
+from mavformation.runtime.summary import FlightRecorder, run_directory, write_summary
+from mavformation.telemetry.rundir import RunDirectorySink
+from mavformation.telemetry.sink import FanoutSink, TelemetrySink
+from mavformation.telemetry.tlog import TlogWriter
+
+log = logging.getLogger(__name__)
+
+TLOG_FILE = "flight.tlog"
+RRD_FILE = "flight.rrd"
+SUMMARY_FILE = "summary.json"
+SIM_LOG_FILE = "sim.log"
+
+
+@dataclass(frozen=True, slots=True)
+class Overrides:
+    """Command-line replacements for mission settings (None = keep the mission's)."""
+
+    planner: PlannerName | None = None
+    seed: int | None = None
+    shape_mode: ShapeMode | None = None
+    follower_law: FollowerLaw | None = None
+    rate_hz: float | None = None
+
+    def apply(self, mission: Mission) -> Mission:
+        planner, formation, control = mission.planner, mission.formation, mission.control
+        if self.planner is not None:
+            planner = dataclasses.replace(planner, algorithm=self.planner)
+        if self.seed is not None:
+            planner = dataclasses.replace(planner, seed=self.seed)
+        if self.shape_mode is not None:
+            formation = dataclasses.replace(formation, shape_mode=self.shape_mode)
+        if self.follower_law is not None:
+            control = dataclasses.replace(control, follower_law=self.follower_law)
+        if self.rate_hz is not None:
+            control = dataclasses.replace(control, rate_hz=self.rate_hz)
+        return dataclasses.replace(mission, planner=planner, formation=formation, control=control)
+
+
+@dataclass(frozen=True, slots=True)
+class FlyRequest:
+    """Everything `mavformation fly` was asked to do.
+
+    connect: None = start the built-in simulator with `sim`; else endpoints (template or list) of
+        external vehicles. rerun: `--rerun` tokens (`["spawn"]`, `["off"]`...), None = save `flight.rrd`.
+    """
+
+    mission_path: Path
+    map_index: int | None = None
+    overrides: Overrides = dataclasses.field(default_factory=Overrides)
+    connect: str | None = None
+    flavour: str = "auto"
+    sim: SimOptions = dataclasses.field(default_factory=SimOptions)
+    out: Path | None = None
+    runs_root: Path = Path("runs")
+    rerun: tuple[str, ...] | None = None
+    flight: dict[str, Any] = dataclasses.field(default_factory=dict)  # extra FlightOptions fields
+
+
+@dataclass(frozen=True, slots=True)
+class FlyResult:
+    summary: dict[str, Any]
+    run_dir: Path
+    outcome: FlightOutcome | None
+
+
+async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] | None = None) -> FlyResult:
+    """Plan, fly and record one mission; the summary is also written to `run_dir/summary.json`."""
+    wall0 = time.monotonic()
+    mission = request.overrides.apply(load_mission(request.mission_path, map_index=request.map_index))
+    prepared = prepare_flight(mission.world, mission.start_xy_m, mission.goal_xy_m, planner=mission.planner,
+                              formation=mission.formation, motion=mission.motion, control=mission.control,
+                              inflation_m=mission.planner_inflation_m,
+                              rng=np.random.default_rng(mission.planner.seed), clock=time.perf_counter)
+    run_dir = run_directory(_run_name(mission), request.out, root=request.runs_root)
+    sysids = [mission.vehicles.sysid_of(i) for i in range(mission.formation.count)]
+    recorder = FlightRecorder(world=mission.world, graph=prepared.graph,
+                              vehicle_radius_m=mission.formation.vehicle_radius_m,
+                              rate_hz=mission.control.rate_hz)
+    # sinks see at most ~rate_hz calls per ground second; the tlog keeps every message
+    every = max(1, math.ceil(request.sim.speedup)) if request.connect is None else 1
+    flight_fields: dict[str, Any] = {"sink_every_ticks": every, **request.flight}
+    options = FlightOptions(altitude_m=mission.vehicles.altitude_m, rate_hz=mission.control.rate_hz,
+                            cruise_speed_m_s=mission.motion.cruise_speed_m_s, **flight_fields)
+    sink, rrd = _open_sinks(run_dir, request.rerun, mission.name)
+    outcome: FlightOutcome | None = None
+    sim: SimProcess | None = None
+    tlog: TlogWriter | None = None
+    try:
+        _describe(sink, mission, prepared, sysids)
+        if prepared.controller is not None:
+            if request.connect is None:
+                sim = await SimProcess.start(request.mission_path, mission.formation.count, request.sim,
+                                             log_path=run_dir / SIM_LOG_FILE)
+                endpoints: str | list[str] = sim.endpoints
+                flavour = request.sim.flavour if request.flavour == "auto" else request.flavour
+            else:
+                endpoints, flavour = request.connect, request.flavour
+            tlog = TlogWriter(run_dir / TLOG_FILE)
+            outcome = await run_flight(prepared, endpoints, sysids, options=options, recorder=recorder,
+                                       sink=sink, flavour=flavour, tap=tlog.tap, progress=progress)
+    finally:
+        if sim is not None:
+            await sim.stop()
+        if tlog is not None:
+            tlog.close()
+        sink.close()
+    summary = _summary(mission, request, prepared, recorder, outcome=outcome, sim=sim,
+                       wall_s=time.monotonic() - wall0)
+    summary["files"] = {"run_dir": str(run_dir), "tlog": str(run_dir / TLOG_FILE) if tlog else None,
+                        "rrd": str(rrd) if rrd else None, "tlog_records": tlog.records if tlog else 0}
+    write_summary(run_dir / SUMMARY_FILE, summary)
+    return FlyResult(summary=summary, run_dir=run_dir, outcome=outcome)
+
+
+def _run_name(mission: Mission) -> str:
+    return mission.name if mission.map_index is None else f"{mission.name}-map{mission.map_index}"
+
+
+def _open_sinks(run_dir: Path, rerun: tuple[str, ...] | None, name: str) -> tuple[TelemetrySink, Path | None]:
+    """The run-directory sink plus the Rerun sink (saving flight.rrd unless `--rerun off`)."""
+    sinks: list[TelemetrySink] = [RunDirectorySink(run_dir)]
+    # imported here: rerun is only loaded when a recording is wanted
+    from mavformation.telemetry.rerun_sink import RerunSink  # noqa: PLC0415
+    from mavformation.telemetry.targets import RerunTarget, open_rerun, parse_target  # noqa: PLC0415
+
+    rrd = run_dir / RRD_FILE
+    target = parse_target(list(rerun) if rerun else None, RerunTarget("save", str(rrd)))
+    rec = open_rerun(target, recording_id=f"{name}-{run_dir.name}",
+                     also_save=None if target.mode in ("save", "off") else rrd)
+    saved: Path | None = None
+    if rec is not None:
+        sinks.append(RerunSink(rec))
+        saved = Path(str(target.arg)) if target.mode == "save" else rrd
+    return FanoutSink(sinks), saved
+
+
+def _describe(sink: TelemetrySink, mission: Mission, prepared: Prepared, sysids: list[int]) -> None:
+    sink.on_world(mission.world, mission.start_xy_m, mission.goal_xy_m,
+                  inflation_m=mission.planner_inflation_m)
+    f = mission.formation
+    sink.on_formation(sysids, [sysids[i] for i in f.leaders], [(sysids[a], sysids[b]) for a, b in f.edges])
+    planned = prepared.planned
+    pruned = planned.pruned_xy_m if planned.pruned_xy_m.shape[0] else None
+    sink.on_plan(planned.result, planned.tape, pruned_xy_m=pruned)
+    if prepared.maneuver is not None:
+        sink.on_maneuver(prepared.maneuver)
+
+
+def _summary(mission: Mission, request: FlyRequest, prepared: Prepared, recorder: FlightRecorder, *,
+             outcome: FlightOutcome | None, sim: SimProcess | None, wall_s: float) -> dict[str, Any]:
+    loop = recorder.loop_stats()
+    flight_wall = outcome.flight_wall_s if outcome else None
+    duration = outcome.sim_duration_s if outcome else None
+    rtf = duration / flight_wall if duration and flight_wall else None
+    reason = outcome.reason if outcome else (prepared.failure or "nothing to fly")
+    summary: dict[str, Any] = {
+        "mission": _run_name(mission),
+        "success": bool(outcome and outcome.success),
+        "reason": reason,
+        "sim_duration_s": None if duration is None else round(duration, 3),
+        "wall_s": round(wall_s, 3),
+        **recorder.numbers(),
+        "vehicles": list(outcome.vehicles) if outcome else [],
+        "outcome": outcome.line() if outcome else f"flight not started: {reason}",
+        "phase": outcome.phase if outcome else "plan",
+        "safe_state": outcome.safe_state if outcome else "on the ground (never connected)",
+        "flight_wall_s": None if flight_wall is None else round(flight_wall, 3),
+        "real_time_factor": None if rtf is None else round(rtf, 3),
+        "requested_speedup": request.sim.speedup if request.connect is None else None,
+        "sim_real_time_factor": sim.real_time_factor if sim else None,
+        "sim_counters": (sim.stats or {}).get("counters") if sim else None,
+        "loop": loop,
+        "loop_jitter_ms": loop["jitter_vehicle_ms"]["p99"],
+        "planner": prepared.stats.as_dict(),
+        "stall_xy_m": None if prepared.stall_xy_m is None else [float(v) for v in prepared.stall_xy_m],
+        "maneuver": maneuver_summary(prepared.maneuver) if prepared.maneuver is not None else None,
+        "separation_required_m": mission.formation.separation_m,
+        "vehicle_radius_m": mission.formation.vehicle_radius_m,
+        "dpf_settle_s": recorder.dpf_settle_s,
+        "settings": {"shape_mode": mission.formation.shape_mode, "follower_law": mission.control.follower_law,
+                     "rate_hz": mission.control.rate_hz, "planner": mission.planner.algorithm,
+                     "seed": mission.planner.seed, "altitude_m": mission.vehicles.altitude_m,
+                     "flavour": request.flavour if request.connect else request.sim.flavour,
+                     "connect": request.connect, "loss": request.sim.loss, "delay_ms": request.sim.delay_ms},
+        "events": list(outcome.events) if outcome else [],
+    }
+    return summary

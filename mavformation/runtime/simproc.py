@@ -1,0 +1,220 @@
+"""The built-in simulator as a child process: started on free loopback ports, stopped on every exit path.
+
+`SimProcess.start` runs `python -m mavformation_sim` (same interpreter, so the same install) spawned from
+the mission, waits for its machine-readable `{"event": "ready", ...}` stdout line and exposes one
+endpoint per vehicle for the bridge. The ground side listens (`udpin://127.0.0.1:PORT`) on a block of
+consecutive ports found free just before the start (the PX4 scheme "vehicle i sends to BASE+i"), the
+sim binds OS-chosen ports, so parallel runs never collide. `stop` sends SIGINT, waits, then kills, and
+reads the sim's final `stats` line (achieved real-time factor, drop counters). The runtime and the sim
+share no code: this module only speaks the sim's command line and its JSON lines.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import signal
+import socket
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Literal
+
+from mavformation.errors import LinkError
+
+log = logging.getLogger(__name__)
+
+HOST = "127.0.0.1"
+READY_TIMEOUT_S = 20.0
+STOP_TIMEOUT_S = 5.0
+_PORT_RANGE = (20000, 60000)
+_PORT_TRIES = 200
+
+
+@dataclass(frozen=True, slots=True)
+class Outage:
+    """Vehicle `index` (0-based formation order) silent in both directions from t1 to t2 sim seconds."""
+
+    index: int
+    start_s: float
+    end_s: float
+
+    def arg(self) -> str:
+        return f"{self.index}:{self.start_s:g}:{self.end_s:g}"
+
+
+@dataclass(frozen=True, slots=True)
+class SimOptions:
+    """How to run the built-in simulator.
+
+    loss: datagram loss probability in each direction of every link; delay_ms: one-way delay (sim ms).
+    gcs_port: where each vehicle's GCS link sends (0 = no GCS link), e.g. for an independent listener.
+    """
+
+    speedup: float = 1.0
+    flavour: Literal["px4", "ardupilot"] = "px4"
+    loss: float = 0.0
+    delay_ms: float = 0.0
+    jitter_ms: float = 0.0
+    outages: tuple[Outage, ...] = ()
+    gcs_port: int = 0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.speedup > 0.0:
+            raise ValueError(f"speedup must be > 0 (got {self.speedup!r})")
+        if not 0.0 <= self.loss < 1.0:
+            raise ValueError(f"loss must lie in [0, 1) (got {self.loss!r})")
+        if self.delay_ms < 0.0 or self.jitter_ms < 0.0:
+            raise ValueError(f"delay_ms and jitter_ms must be >= 0 (got {self.delay_ms}, {self.jitter_ms})")
+
+
+def _block_free(base: int, count: int, kind: int) -> bool:
+    socks: list[socket.socket] = []
+    try:
+        for port in range(base, base + count):
+            s = socket.socket(socket.AF_INET, kind)
+            socks.append(s)
+            s.bind((HOST, port))
+        return True
+    except OSError:
+        return False
+    finally:
+        for s in socks:
+            s.close()
+
+
+def free_port_block(count: int, *, start: int | None = None) -> int:
+    """A base port such that base..base+count-1 are all free for UDP on loopback right now.
+
+    Candidates come from the OS's ephemeral choice (so parallel callers spread out); LinkError if
+    nothing is found.
+    """
+    for attempt in range(_PORT_TRIES):
+        if start is not None:
+            base = start + attempt * count
+        else:
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+                probe.bind((HOST, 0))
+                base = probe.getsockname()[1]
+        if not _PORT_RANGE[0] <= base <= _PORT_RANGE[1] - count:
+            continue
+        if _block_free(base, count, socket.SOCK_DGRAM):
+            return base
+    raise LinkError(f"no block of {count} free UDP ports on {HOST}")
+
+
+@dataclass(slots=True)
+class SimProcess:
+    """A running simulator. Use `async with await SimProcess.start(...)` or call `stop()` in a finally."""
+
+    process: asyncio.subprocess.Process
+    ready: dict[str, Any]
+    base_port: int
+    log_path: Path | None
+    stats: dict[str, Any] | None = None
+    _log_file: Any = field(default=None, repr=False)
+
+    @classmethod
+    async def start(cls, mission_path: str | Path, count: int, options: SimOptions, *,
+                    log_path: Path | None = None, ready_timeout_s: float = READY_TIMEOUT_S) -> SimProcess:
+        """Start the sim spawned from `mission_path` (`count` vehicles); LinkError (with the tail of its
+        stderr) if it does not become ready."""
+        base = free_port_block(count)
+        args = [sys.executable, "-m", "mavformation_sim", "--spawn-from", str(mission_path),
+                "--speedup", f"{options.speedup:g}", "--flavour", options.flavour,
+                "--base-port", str(base), "--bind-port", "0", "--gcs-port", str(options.gcs_port),
+                "--gcs-bind-port", "0", "--tcp-port", "-1", "--seed", str(options.seed)]
+        if options.loss:
+            args += ["--loss", f"{options.loss:g}"]
+        if options.delay_ms:
+            args += ["--delay-ms", f"{options.delay_ms:g}", "--jitter-ms", f"{options.jitter_ms:g}"]
+        for outage in options.outages:
+            args += ["--outage", outage.arg()]
+        log_file = open(log_path, "wb") if log_path is not None else None  # noqa: SIM115 - closed in stop()
+        stderr: Any = log_file if log_file is not None else asyncio.subprocess.DEVNULL
+        log.info("starting the simulator: %s", " ".join(args))
+        process = await asyncio.create_subprocess_exec(*args, stdin=asyncio.subprocess.DEVNULL,
+                                                       stdout=asyncio.subprocess.PIPE, stderr=stderr)
+        sim = cls(process, {}, base, log_path, _log_file=log_file)
+        try:
+            sim.ready = await asyncio.wait_for(sim._read_event("ready"), ready_timeout_s)
+        except BaseException as exc:
+            await sim.stop()
+            if isinstance(exc, TimeoutError | EOFError):
+                raise LinkError(f"the simulator did not become ready in {ready_timeout_s:g} s "
+                                f"(exit code {process.returncode}){sim._stderr_tail()}") from None
+            raise
+        return sim
+
+    async def _read_event(self, event: str) -> dict[str, Any]:
+        assert self.process.stdout is not None
+        while True:
+            line = await self.process.stdout.readline()
+            if not line:
+                raise EOFError("simulator stdout closed")
+            try:
+                data = json.loads(line)
+            except json.JSONDecodeError:
+                log.debug("sim stdout: %r", line)
+                continue
+            if isinstance(data, dict) and data.get("event") == event:
+                return data
+
+    def _stderr_tail(self) -> str:
+        if self.log_path is None or not self.log_path.exists():
+            return ""
+        if self._log_file is not None:
+            self._log_file.flush()
+        tail = self.log_path.read_text(errors="replace").strip().splitlines()[-5:]
+        return (": " + " | ".join(tail)) if tail else ""
+
+    @property
+    def count(self) -> int:
+        return int(self.ready["count"])
+
+    @property
+    def endpoints(self) -> list[str]:
+        """One bridge endpoint per vehicle index (the ground listens where vehicle i sends)."""
+        return [f"udpin://{HOST}:{self.base_port + i}" for i in range(self.count)]
+
+    @property
+    def sysids(self) -> list[int]:
+        return [int(v["sysid"]) for v in self.ready["vehicles"]]
+
+    @property
+    def real_time_factor(self) -> float | None:
+        """The sim's achieved real-time factor (from its final stats line; None before `stop`)."""
+        value = None if self.stats is None else self.stats.get("real_time_factor")
+        return None if value is None else float(value)
+
+    async def stop(self) -> None:
+        """SIGINT, wait up to STOP_TIMEOUT_S for the stats line and exit, then kill. Idempotent."""
+        proc = self.process
+        if proc.returncode is None:
+            with contextlib.suppress(ProcessLookupError):
+                proc.send_signal(signal.SIGINT)
+            try:
+                if self.stats is None and self.ready:
+                    with contextlib.suppress(EOFError):
+                        self.stats = await asyncio.wait_for(self._read_event("stats"), STOP_TIMEOUT_S)
+                await asyncio.wait_for(proc.wait(), STOP_TIMEOUT_S)
+            except TimeoutError:
+                log.warning("the simulator did not stop on SIGINT; killing it")
+                with contextlib.suppress(ProcessLookupError):
+                    proc.kill()
+                await proc.wait()
+        if self._log_file is not None:
+            self._log_file.close()
+            self._log_file = None
+
+    async def __aenter__(self) -> SimProcess:
+        return self
+
+    async def __aexit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                        tb: TracebackType | None) -> None:
+        await self.stop()
+

@@ -1,0 +1,202 @@
+"""What a flight measured, from the vehicles' TELEMETRY: the run directory, summary.json and the table.
+
+`FlightRecorder` is fed once per control tick with the positions the vehicles reported (never the
+plan): clearance is `World.distance(vehicle xy) - r_a` over the mission's raw obstacles (a vehicle disk
+touching an obstacle gives a value <= 0), separation the smallest centre distance, δpf the formation
+error with the actual leader positions (only after `dpf_settle_s` of the control loop, so the
+assembly transient is not counted). It also keeps the loop's period statistics (vehicle and ground
+seconds). `run_directory` makes `runs/<mission>-<timestamp>/`; `write_summary` writes summary.json.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mavformation.formation.metrics import formation_error_m, min_separation_m
+from mavformation.formation.stress import FormationGraph
+from mavformation.world import World
+
+FloatArray = NDArray[np.float64]
+
+DPF_SETTLE_S = 10.0
+TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    # (summary key, header, format)
+    ("mission", "mission", "s"),
+    ("success", "ok", "s"),
+    ("sim_duration_s", "sim s", ".1f"),
+    ("wall_s", "wall s", ".1f"),
+    ("real_time_factor", "rtf", ".2f"),
+    ("min_clearance_m", "clear m", ".2f"),
+    ("min_separation_m", "sep m", ".2f"),
+    ("max_dpf_m", "max dpf", ".3f"),
+    ("mean_dpf_m", "mean dpf", ".3f"),
+    ("loop_jitter_ms", "jitter ms", ".1f"),
+    ("reason", "reason", "s"),
+)
+
+
+def _stats(values: list[float], scale: float = 1.0) -> dict[str, float | None]:
+    if not values:
+        return {"mean": None, "std": None, "p99": None, "max": None}
+    arr = np.asarray(values, dtype=np.float64) * scale
+    return {"mean": round(float(arr.mean()), 3), "std": round(float(arr.std()), 3),
+            "p99": round(float(np.percentile(arr, 99)), 3), "max": round(float(arr.max()), 3)}
+
+
+@dataclass(slots=True)
+class FlightRecorder:
+    """Accumulates the safety and formation numbers of one flight, tick by tick.
+
+    Per tick it keeps the telemetry positions and computes separation and δpf (cheap); the exact
+    clearance of every stored tick is computed in one vectorized call by `numbers()` (and, for the live
+    signal only, every `live_clearance_every` ticks), so the control loop does not pay for it.
+    """
+
+    world: World
+    graph: FormationGraph
+    vehicle_radius_m: float
+    rate_hz: float
+    dpf_settle_s: float = DPF_SETTLE_S
+    live_clearance_every: int = 10
+    ticks: int = 0
+    overruns: int = 0
+    min_separation_m: float = math.inf
+    dpf_values: list[float] = field(default_factory=list)
+    periods_vehicle_s: list[float] = field(default_factory=list)
+    periods_wall_s: list[float] = field(default_factory=list)
+    positions_xy_m: list[FloatArray] = field(default_factory=list)
+    _loop_start_s: float | None = None
+    _last: tuple[float, float] | None = None
+    _clearance: FloatArray | None = None  # (ticks, N) cache of numbers()
+
+    def record(self, vehicle_s: float, wall_s: float, positions_xy_m: FloatArray) -> dict[str, float]:
+        """One tick's telemetry positions (N, 2, core frame); returns this tick's signals."""
+        if self._loop_start_s is None:
+            self._loop_start_s = vehicle_s
+        if self._last is not None:
+            self.periods_vehicle_s.append(vehicle_s - self._last[0])
+            self.periods_wall_s.append(wall_s - self._last[1])
+        self._last = (vehicle_s, wall_s)
+        p = np.array(positions_xy_m, dtype=np.float64)
+        self.positions_xy_m.append(p)
+        self._clearance = None
+        separation = min_separation_m(p)
+        dpf = formation_error_m(self.graph, p)
+        self.min_separation_m = min(self.min_separation_m, separation)
+        if vehicle_s - self._loop_start_s >= self.dpf_settle_s:
+            self.dpf_values.append(dpf)
+        signals = {"dpf_actual": dpf, "min_separation_m": separation}
+        if self.ticks % self.live_clearance_every == 0:
+            leaders = list(self.graph.shape.leaders)
+            points = np.vstack([p, p[leaders].mean(axis=0)[None, :]])
+            distance = self.world.distance(points)
+            signals["clearance_closest_m"] = float(np.min(distance[:-1])) - self.vehicle_radius_m
+            signals["clearance_centroid_m"] = float(distance[-1])
+        self.ticks += 1
+        return signals
+
+    def note_overrun(self) -> None:
+        """The loop was more than one period late and skipped ahead."""
+        self.overruns += 1
+
+    def clearance_m(self) -> FloatArray:
+        """(ticks, N) exact clearance World.distance(p) - r_a of every recorded vehicle position."""
+        if self._clearance is None:
+            if not self.positions_xy_m:
+                self._clearance = np.zeros((0, 0))
+            else:
+                stacked = np.stack(self.positions_xy_m)
+                flat = self.world.distance(stacked.reshape(-1, 2)) - self.vehicle_radius_m
+                self._clearance = np.asarray(flat, dtype=np.float64).reshape(stacked.shape[:2])
+        return self._clearance
+
+    def clearance_by_vehicle_m(self) -> FloatArray | None:
+        clearance = self.clearance_m()
+        return None if clearance.size == 0 else np.asarray(clearance.min(axis=0), dtype=np.float64)
+
+    def loop_stats(self) -> dict[str, Any]:
+        nominal_ms = 1000.0 / self.rate_hz
+        jitter = [abs(p * 1000.0 - nominal_ms) for p in self.periods_vehicle_s]
+        return {"rate_hz": self.rate_hz, "ticks": self.ticks, "overruns": self.overruns,
+                "period_vehicle_ms": _stats(self.periods_vehicle_s, 1000.0),
+                "period_wall_ms": _stats(self.periods_wall_s, 1000.0),
+                "jitter_vehicle_ms": _stats(jitter)}
+
+    def numbers(self) -> dict[str, Any]:
+        clearance = self.clearance_m()
+        return {
+            "min_clearance_m": round(float(clearance.min()), 4) if clearance.size else None,
+            "min_separation_m": (round(self.min_separation_m, 4) if math.isfinite(self.min_separation_m)
+                                 else None),
+            "max_dpf_m": round(max(self.dpf_values), 4) if self.dpf_values else None,
+            "mean_dpf_m": round(float(np.mean(self.dpf_values)), 4) if self.dpf_values else None,
+        }
+
+
+def run_directory(mission_name: str, out: str | Path | None, *, root: str | Path = "runs",
+                  now: float | None = None) -> Path:
+    """`out` if given (created), else `root/<mission>-<YYYYmmdd-HHMMSS>` (suffixed -2, -3... if taken)."""
+    if out is not None:
+        path = Path(out)
+        path.mkdir(parents=True, exist_ok=True)
+        return path
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(now))
+    base = Path(root) / f"{mission_name}-{stamp}"
+    path, k = base, 1
+    while True:
+        try:
+            path.mkdir(parents=True, exist_ok=False)
+            return path
+        except FileExistsError:
+            k += 1
+            path = base.with_name(f"{base.name}-{k}")
+
+
+def _json_ready(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _json_ready(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _json_ready(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def write_summary(path: str | Path, summary: dict[str, Any]) -> Path:
+    """Write summary.json (non-finite numbers become null)."""
+    target = Path(path)
+    target.write_text(json.dumps(_json_ready(summary), indent=2) + "\n", encoding="utf-8")
+    return target
+
+
+def _cell(value: Any, fmt: str) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "NO"
+    if fmt != "s" and isinstance(value, int | float):
+        return format(value, fmt)
+    return str(value)
+
+
+def format_table(rows: list[dict[str, Any]]) -> str:
+    """A plain-text table of summary rows (the columns of TABLE_COLUMNS)."""
+    cells = [[header for _, header, _ in TABLE_COLUMNS]]
+    for row in rows:
+        cells.append([_cell(row.get(key), fmt) for key, _, fmt in TABLE_COLUMNS])
+    widths = [max(len(r[c]) for r in cells) for c in range(len(TABLE_COLUMNS))]
+    lines = ["  ".join(text.ljust(w) for text, w in zip(r, widths, strict=True)).rstrip() for r in cells]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
