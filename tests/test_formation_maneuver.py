@@ -13,6 +13,7 @@ from mavformation.formation.metrics import min_separation_m
 from mavformation.formation.shape import build_shape
 from mavformation.formation.stress import build_graph
 from mavformation.formation.trajectory import Maneuver, maneuver_summary, references_to_json
+from mavformation.geometry import rectangle
 from mavformation.world import Bounds, World
 from tests.formation_cases import arc_tape, design_config, gap_world, straight_tape
 
@@ -127,3 +128,15 @@ def test_summary_and_json_references(corridor: tuple[World, Maneuver]) -> None:
     doc = references_to_json(maneuver, 1.0)
     assert len(doc["vehicles"]) == 7  # type: ignore[arg-type]
     assert len(doc["time_s"]) == len(doc["vehicles"][0]["position_m"])  # type: ignore[arg-type, index]
+
+
+def test_a_wall_at_the_tape_end_is_repaired_by_longitudinal_compression() -> None:
+    # The tape ends 3.5 m before a wall: the nose vehicle (3 m ahead of r_c) must pull in, which lateral
+    # squeezing cannot do, so the repair bisects s∥ (3 s∥ + r_safe <= 3.5 -> s∥ <= 0.9).
+    world = World(Bounds(0.0, 60.0, -20.0, 20.0), (rectangle((48.5, 0.0), (10.0, 30.0)),))
+    maneuver = build_maneuver(world, straight_tape((5.0, 0.0), 35.0), SHAPE, CONFIG, MOTION)
+    assert isinstance(maneuver, Maneuver)
+    assert float(maneuver.s_par[-1]) == pytest.approx(0.9, abs=0.01)
+    assert float(np.min(maneuver.s_par)) >= CONFIG.s_par_min
+    assert float(np.min(maneuver.footprint_clearance_m)) >= CONFIG.safety_radius_m - 1e-9
+    assert world.polygon_distance(maneuver.station_targets_m[-1]) >= CONFIG.safety_radius_m - 1e-9
