@@ -212,6 +212,19 @@ class Circle:
         return np.asarray(np.maximum(d, 0.0))
 
 
+def segments_touch(a1: FloatArray, b1: FloatArray, a2: FloatArray, b2: FloatArray) -> BoolArray:
+    """True where two segments share at least one point (crossing, touching or collinear overlap)."""
+    o1, o2 = np.sign(_cross(a1, b1, a2)), np.sign(_cross(a1, b1, b2))
+    o3, o4 = np.sign(_cross(a2, b2, a1)), np.sign(_cross(a2, b2, b1))
+    general = (o1 * o2 <= 0) & (o3 * o4 <= 0)
+    collinear = (o1 == 0) & (o2 == 0)
+    # collinear segments meet iff their bounding boxes overlap
+    lo1, hi1 = np.minimum(a1, b1), np.maximum(a1, b1)
+    lo2, hi2 = np.minimum(a2, b2), np.maximum(a2, b2)
+    overlap = np.all((lo1 <= hi2) & (lo2 <= hi1), axis=-1)
+    return np.asarray(np.where(collinear, overlap, general))
+
+
 def _check_simple(v: FloatArray) -> None:
     n = v.shape[0]
     a, b = _ring_edges(v)
@@ -219,7 +232,9 @@ def _check_simple(v: FloatArray) -> None:
         raise GeometryError("polygon: repeated consecutive vertex (zero-length edge)")
     # adjacent edges i, i+1 must not fold back onto each other
     nxt_b = np.roll(b, -1, axis=0)
-    fold = (point_segment_distance(a, b, nxt_b) == 0.0) | (point_segment_distance(nxt_b, a, b) == 0.0)
+    # collinear consecutive edges that turn back: the middle vertex b is not between a and nxt_b
+    back = np.einsum("ij,ij->i", a - b, nxt_b - b) > 0.0
+    fold = (_cross(a, b, nxt_b) == 0.0) & back
     if np.any(fold):
         raise GeometryError(f"polygon: edges {int(np.argmax(fold))} and {(int(np.argmax(fold)) + 1) % n}"
                             " fold back onto each other")
@@ -227,9 +242,9 @@ def _check_simple(v: FloatArray) -> None:
     keep = ~((i == 0) & (j == n - 1))  # first and last edge are adjacent
     i, j = i[keep], j[keep]
     if i.size:
-        d = segment_segment_distance(a[i], b[i], a[j], b[j])
-        if np.any(d == 0.0):
-            k = int(np.argmax(d == 0.0))
+        meet = segments_touch(a[i], b[i], a[j], b[j])
+        if np.any(meet):
+            k = int(np.argmax(meet))
             raise GeometryError(f"polygon: self-intersecting (edges {int(i[k])} and {int(j[k])} meet)")
 
 

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from mavformation.clearance import DistanceGrid
 from mavformation.errors import GeometryError
 from mavformation.geometry import Circle, Obstacle, Polygon, convex_hull, obstacle_distance, rectangle
 from mavformation.world import Bounds, World
@@ -113,11 +114,11 @@ def feasible(world: World, start_xy_m: FloatArray, goal_xy_m: FloatArray, *, rho
              ) -> bool:
     """BFS (4-connected) on the nodes of a grid_m grid over the bounds: free nodes are those in the
     bounds shrunk by rho with distance >= rho to every obstacle. True if start and goal nodes connect."""
-    fs = world.free_space(rho_m, resolution_m=grid_m)
-    g = fs.grid
+    # the capped distance grid is all the BFS needs (exact at the nodes, cap > rho)
+    g = DistanceGrid(world.obstacles, world.bounds.bbox, grid_m, rho_m + 1.0)
     xs = g.x0 + g.h * np.arange(g.nx)
     ys = g.y0 + g.h * np.arange(g.ny)
-    sb = fs.bounds
+    sb = world.bounds.shrink(rho_m)
     inside = ((ys[:, None] >= sb.ymin) & (ys[:, None] <= sb.ymax)
               & (xs[None, :] >= sb.xmin) & (xs[None, :] <= sb.xmax))
     free = inside & (g.array >= rho_m)

@@ -21,6 +21,7 @@ from mavformation.geometry import (
     point_segment_distance,
     rectangle,
     segment_segment_distance,
+    segments_touch,
 )
 from tests.strategies import circles, obstacles, points, rectangles, star_polygons
 
@@ -173,3 +174,14 @@ def test_obstacle_distance_brute_force(first: Obstacle, second: Obstacle) -> Non
     expected = 0.0 if overlap else float(cKDTree(b2).query(b1)[0].min())
     assert obstacle_distance(first, second) == pytest.approx(expected, abs=TOL)
     assert obstacle_distance(second, first) == pytest.approx(expected, abs=TOL)
+
+
+lattice = st.lists(st.integers(-3, 3), min_size=2, max_size=2).map(lambda v: np.array(v, dtype=float))
+
+
+@settings(max_examples=150, deadline=None)
+@given(a1=lattice, b1=lattice, a2=lattice, b2=lattice)
+def test_segments_touch_matches_the_distance(a1, b1, a2, b2) -> None:  # type: ignore[no-untyped-def]
+    # small integer coordinates: many exact touches, collinear overlaps and degenerate segments
+    touch = bool(segments_touch(a1, b1, a2, b2))
+    assert touch == (float(segment_segment_distance(a1, b1, a2, b2)) < 1e-9)

@@ -142,20 +142,32 @@ def test_random_maps_follow_section_6_4(random_maps: list[Any]) -> None:
     assert {"circle", "polygon4"} <= kinds and any(k in kinds for k in ("polygon5", "polygon6", "polygon7"))
 
 
+def same_obstacles(first: tuple[Any, ...], second: tuple[Any, ...]) -> None:
+    assert len(first) == len(second)
+    for a, b in zip(first, second, strict=True):
+        assert type(a) is type(b)
+        if isinstance(a, Circle) and isinstance(b, Circle):
+            assert a.radius_m == b.radius_m
+            np.testing.assert_array_equal(a.center_xy_m, b.center_xy_m)
+        elif isinstance(a, Polygon) and isinstance(b, Polygon):
+            np.testing.assert_array_equal(a.vertices_xy_m, b.vertices_xy_m)
+
+
 def test_random_maps_are_deterministic_and_selected_by_map_index(random_maps: list[Any]) -> None:
+    spec, b = RandomMapSpec(), Bounds(-10.0, 110.0, -10.0, 110.0)
+    for k, first in enumerate(random_maps):  # every map, generated a second time
+        again = generate_random_map(spec, k, bounds=b, start_xy_m=np.zeros(2), goal_xy_m=np.full(2, 100.0),
+                                    rho_m=1.55)
+        same_obstacles(first.obstacles, again.obstacles)
     m = load_mission(MISSIONS / "random_dense.toml")
     assert m.map_index == 0
     m3 = load_mission(MISSIONS / "random_dense.toml", map_index=3)
     assert m3.map_index == 3
     for mission, k in ((m, 0), (m3, 3)):
-        for a, b in zip(mission.world.obstacles, random_maps[k].obstacles, strict=True):
-            assert type(a) is type(b)
-            if isinstance(a, Circle) and isinstance(b, Circle):
-                assert a.radius_m == b.radius_m
-                np.testing.assert_array_equal(a.center_xy_m, b.center_xy_m)
-            elif isinstance(a, Polygon) and isinstance(b, Polygon):
-                np.testing.assert_array_equal(a.vertices_xy_m, b.vertices_xy_m)
-    assert m.world.bounds == Bounds(-10.0, 110.0, -10.0, 110.0)
+        same_obstacles(mission.world.obstacles, random_maps[k].obstacles)
+    assert m.world.bounds == b
+    # distinct seeds give distinct maps
+    assert not np.array_equal(random_maps[0].obstacles[0].bbox, random_maps[1].obstacles[0].bbox)
 
 
 def test_random_map_feasibility_by_independent_bfs(random_maps: list[Any]) -> None:
