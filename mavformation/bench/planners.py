@@ -44,6 +44,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--family", choices=(*FAMILIES, "all"), default="all")
     parser.add_argument("--seeds", type=int, default=20, help="maps (dense) or planner seeds per family")
     parser.add_argument("--json", type=Path, help="write one JSON record per run to this file")
+    parser.add_argument("--connect-mode", choices=("greedy", "single", "threshold"),
+                        help="override planner.connect_mode (the §6.4 sensitivity study uses threshold)")
+    parser.add_argument("--step", type=float, help="override planner.step_m of the RRT planners")
     parser.add_argument("--missions", type=Path, default=Path(__file__).resolve().parents[2] / "missions",
                         help="folder holding the scenario files")
 
@@ -67,7 +70,8 @@ def _rng(family: str, planner: PlannerName, seed: int) -> np.random.Generator:
     return np.random.default_rng(seed)
 
 
-def run_family(family: str, folder: Path, n: int, progress: Progress) -> list[dict[str, Any]]:
+def run_family(family: str, folder: Path, n: int, progress: Progress,
+               overrides: dict[str, Any]) -> list[dict[str, Any]]:
     records: list[dict[str, Any]] = []
     for map_index, mission, runs in _cases(family, folder, n):
         t0 = time.perf_counter()
@@ -76,7 +80,8 @@ def run_family(family: str, folder: Path, n: int, progress: Progress) -> list[di
         setup_ms = 1e3 * (time.perf_counter() - t0)
         optimal_m = optimal_path(space, mission.start_xy_m, mission.goal_xy_m).length_m
         for planner, seed in runs:
-            config = dataclasses.replace(mission.planner, algorithm=planner)
+            config = dataclasses.replace(mission.planner, algorithm=planner,
+                                         **(overrides if planner != "apf" else {}))
             case = _Case(family, map_index, mission, space, field, setup_ms, optimal_m)
             records.append(_run(case, config, seed))
             progress.advance()
@@ -189,10 +194,17 @@ def run(args: argparse.Namespace) -> int:
         raise SystemExit("--seeds must be >= 1")
     families = list(FAMILIES) if args.family == "all" else [args.family]
     total = sum(args.seeds * (len(PLANNER_IDS) if f == "dense" else 3) for f in families)
+    overrides: dict[str, Any] = {}
+    if args.connect_mode is not None:
+        overrides["connect_mode"] = args.connect_mode
+    if args.step is not None:
+        overrides["step_m"] = args.step
     records: list[dict[str, Any]] = []
     with Progress(total, "bench planners") as progress:
         for family in families:
-            records.extend(run_family(family, args.missions, args.seeds, progress))
+            records.extend(run_family(family, args.missions, args.seeds, progress, overrides))
+    if overrides:
+        print(f"planner overrides for the RRT planners: {overrides}")
     print(format_table(records))
     if importlib.util.find_spec("ompl") is not None:
         print("note: ompl is installed, but the ompl-rrtconnect row is not implemented in this protocol")
