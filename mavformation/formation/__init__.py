@@ -1,1 +1,12 @@
-"""formation layer of mavformation (see DESIGN.md §2)."""
+"""formation layer of mavformation (see DESIGN.md §2): the affine formation engine, pure and I/O-free.
+
+    shape.build_shape(FormationConfig) -> FormationShape           validated positions, leaders, graph
+    stress.build_graph(shape, kind) -> FormationGraph              Ω (or L^s with D), G = -L_ff⁻¹ L_fl
+    maneuver.build_maneuver(world, tape, shape, config, motion)    -> Maneuver | ReplanRequest
+    trajectory.Maneuver                                            references(σ, σ̇, σ̈), reference_at_time,
+                                                                   progress/advance (σ̇ = v(σ) g(e_L))
+    control.FormationController(graph, maneuver, control)          stability-checked; per tick:
+        state, cmds = ctl.step(state, t_s, positions, velocities, prev_accelerations)   (N, 2) arrays
+    control.check_stability / closed_loop_spectral_radius          discrete loop, delay, substeps
+    metrics                                                        δpf, separation, clearance, θ/s∥/s⊥/sc
+"""
