@@ -7,11 +7,13 @@ angular pieces Δ <= π/24 — pushed outward by 1 µm, plus start and goal. Nod
 free; an edge joins two nodes only if it locally supports both nodes' obstacles (the reduced visibility
 graph's tangency rule) and the segment is exactly free (`FreeSpace.segment_free_xy`).
 
-So the result is a real collision-free path: its length is an UPPER bound on the true optimum L*. The
-detour of a circumscribed polygon over its arc is at most a factor 1/cos(Δ/2) − 1 <= 0.09% of the arc
-lengths it wraps, so L* <= L <= ~1.001·L* in practice (tangency pruning can only lengthen it, and every
-pruned edge is an edge that is not locally shortest). Ratios "tape / optimal" reported against it are
-therefore at most ~0.1% optimistic.
+So the result is a real collision-free path: its length is an UPPER bound on the true optimum L*.
+Tightness: in the reduced visibility graph of the circumscribed polygons the shortest path is exact for
+those polygons, and a circumscribed polygon's detour over the arc it replaces is at most a factor
+1/cos(Δ/2) − 1 <= 0.09% of that arc. One caveat: at reflex polygon corners the tangency rule uses the ring
+neighbours across the corner, which could drop an edge the optimum needs; that can only make L longer,
+never infeasible. Checked against the closed-form optimum around a circle (tests): within 0.1%. Ratios
+"tape / optimal" against L are therefore at worst ~0.1% optimistic (up to that caveat).
 """
 
 from __future__ import annotations
