@@ -1,17 +1,18 @@
 """Path post-processing (ALGORITHMS.md §2): shortcut, certified cubic B-spline, the path tape.
 
 Pipeline (`postprocess`):
-1. `shortcut`: the greedy shortcut of §2.1 (largest visible index, exact checks).
+1. `shortcut`: the greedy shortcut of §2.1 (farthest visible point by galloping search, exact checks).
 2. `tighten` (beyond the spec, for the length targets): a few rounds of "densify the polyline, shortcut
    again" (with a galloping search for the farthest visible point). Each round pulls the corners toward
    the taut string of the same homotopy class; every accepted segment is exactly checked, so validity is
    kept. It stops as soon as a round shortens the path by less than 0.1%.
 3. Smoothing (`approx`, default): the polyline is the control polygon of a clamped uniform cubic
    B-spline. Certificate: each polynomial piece lies in the convex hull of its 4 control points, so the
-   curve is free if every window's hull is (tested exactly: first the capsule around c0–c3 that holds the
-   window, then the exact hull test). Failing windows are repaired by inserting the midpoints of their
-   control-polygon segments, up to 6 rounds; then a 0.05 m sampled check (certificate 'sampled'); then
-   the polyline with exactly certified circular-arc corner fillets (certificate 'polyline').
+   curve is free if every window's hull is (exact: two cheap sufficient tests, a disc and a capsule that
+   hold the window, then the world's exact hull test). Failing windows are repaired by inserting the
+   midpoints of their control-polygon segments, up to 6 rounds; then a 0.05 m sampled check
+   (certificate 'sampled'); then the polyline with exactly certified circular-arc corner fillets
+   (certificate 'polyline').
    `interp` fits an interpolating spline through the waypoints (paper-literal) and checks it by sampling.
 4. `curve_tape` / `polyline_tape`: resampling at uniform arc length (spacing L / ceil(L / Δs) <= Δs),
    heading and curvature from the spline derivatives, clearance to the RAW obstacles (§2.3).
@@ -57,10 +58,6 @@ class Smoothed:
     prune_s: float = 0.0
     smooth_s: float = 0.0
     tape_s: float = 0.0
-
-    @property
-    def pruned_length_m(self) -> float:
-        return polyline_length(self.pruned_xy_m)
 
 
 def polyline_length(points: ArrayLike) -> float:
