@@ -231,3 +231,50 @@ def test_flavour_selection() -> None:
     assert select_flavour("ArduPilot", 12).name == "ardupilot"  # the override wins
     with pytest.raises(ValueError, match="expected 'auto'"):
         select_flavour("inav", 12)
+
+
+# ------------------------------------------------------------------ fast path
+
+_f32 = st.floats(width=32, allow_nan=False)
+_i32 = st.integers(min_value=-(2**31), max_value=2**31 - 1)
+_u32 = st.integers(min_value=0, max_value=2**32 - 1)
+
+
+@given(
+    boot=_u32,
+    lpn=st.tuples(_f32, _f32, _f32, _f32, _f32, _f32),
+    gpi=st.tuples(_i32, _i32, _i32, _i32, st.integers(-(2**15) + 1, 2**15 - 1), st.integers(0, 65535)),
+    att=st.tuples(_f32, _f32, _f32, _f32, _f32, _f32),
+)
+def test_fast_path_decodes_exactly_like_pymavlink(
+    boot: int, lpn: tuple[float, ...], gpi: tuple[int, ...], att: tuple[float, ...]
+) -> None:
+    vehicle = _vehicle()
+    frames = [
+        vehicle.encode(vehicle.mav.local_position_ned_encode(boot, *lpn)),
+        vehicle.encode(vehicle.mav.global_position_int_encode(boot, *gpi[:4], gpi[4], 0, -gpi[4], gpi[5])),
+        vehicle.encode(vehicle.mav.attitude_encode(boot, *att)),
+        _heartbeat(vehicle),  # not a fast-path message
+    ]
+    for frame in frames:
+        (fast,) = Codec().parse_datagram(frame)
+        (slow,) = Codec().parse(frame)
+        assert fast.get_type() == slow.get_type()
+        assert fast.to_dict() == slow.to_dict()
+        assert (fast.get_srcSystem(), fast.get_srcComponent(), fast.get_seq()) == (1, 1, slow.get_seq())
+        assert bytes(fast.get_msgbuf()) == frame
+
+
+def test_fast_path_counts_bad_crc_and_keeps_order_in_mixed_datagrams() -> None:
+    vehicle, gcs = _vehicle(), Codec()
+    lpn = vehicle.encode(vehicle.mav.local_position_ned_encode(10, 0, 0, 0, 0, 0, 0))  # all-zero payload
+    bad = bytearray(vehicle.encode(vehicle.mav.local_position_ned_encode(11, 1, 2, 3, 4, 5, 6)))
+    bad[12] ^= 0x01
+    v1 = vehicle.mav.local_position_ned_encode(12, 1, 2, 3, 4, 5, 6).pack(vehicle.mav, force_mavlink1=True)
+    assert v1[0] == 0xFE  # MAVLink 1 takes the pymavlink path
+    datagram = _heartbeat(vehicle) + lpn + bytes(bad) + b"\x00\x01" + v1
+    got = gcs.parse_datagram(datagram)
+    assert [m.get_type() for m in got] == ["HEARTBEAT", "LOCAL_POSITION_NED", "LOCAL_POSITION_NED"]
+    assert [m.time_boot_ms for m in got[1:]] == [10, 12]
+    assert got[1].x == 0.0 and gcs.stats.bad_crc == 1 and gcs.stats.garbage_bytes == 2
+    assert gcs.stats.frames_in == 3

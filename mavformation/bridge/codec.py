@@ -19,6 +19,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mavformation.bridge.fastpath import frame_end, try_decode
+
 logger = logging.getLogger(__name__)
 
 Message = Any  # a pymavlink MAVLink_message (the dialect module is untyped for mypy)
@@ -85,8 +87,26 @@ class Codec:
         return out
 
     def parse_datagram(self, data: bytes) -> list[Message]:
-        """Parse one UDP datagram; a frame cut off at its end is dropped, not glued to the next one."""
-        out = self.parse(data)
+        """Parse one UDP datagram; a frame cut off at its end is dropped, not glued to the next one.
+
+        Complete unsigned MAVLink 2 frames of the high-rate telemetry messages take the fast path
+        (`fastpath.py`); the rest of the datagram goes through pymavlink.
+        """
+        out: list[Message] = []
+        offset = 0
+        while (end := frame_end(data, offset)) is not None:
+            frame = data if offset == 0 and end == len(data) else data[offset:end]
+            fast = try_decode(frame)
+            if fast is None:
+                out.extend(self.parse(frame))
+            elif fast is False:
+                self.stats.bad_crc += 1
+            else:
+                self.stats.frames_in += 1
+                out.append(fast)
+            offset = end
+        if offset < len(data):
+            out.extend(self.parse(data[offset:] if offset else data))
         if self.mav.buf_len() > 0:
             self.stats.truncated += 1
             self.mav.buf = bytearray()

@@ -29,7 +29,7 @@ from mavformation.bridge.flavour import Flavour, select_flavour
 from mavformation.bridge.telemetry import VehicleTelemetry
 from mavformation.bridge.transport import Address, TcpTransport, UdpTransport, open_transport
 from mavformation.errors import LinkError
-from mavformation.state import FlightMode, Setpoint, VehicleState
+from mavformation.state import FlightMode, Setpoint, VehicleState, vec3
 
 logger = logging.getLogger(__name__)
 
@@ -282,8 +282,8 @@ class VehicleLink:
         return VehicleState(
             sysid=self.sysid,
             time_s=tel.local_time_ms / 1000.0 if tel.local_time_ms is not None else math.nan,
-            position_ned_m=tel.position_ned_m,
-            velocity_ned_m_s=tel.velocity_ned_m_s,
+            position_ned_m=vec3(tel.position_ned_m, "position_ned_m"),
+            velocity_ned_m_s=vec3(tel.velocity_ned_m_s, "velocity_ned_m_s"),
             armed=self._heartbeat.armed,
             mode=self._heartbeat.mode,
             landed_state=tel.landed_state,

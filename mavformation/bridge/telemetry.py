@@ -8,14 +8,15 @@ geodetic work (frames.py converts).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from mavformation.bridge.codec import Message
 from mavformation.state import FloatArray, LandedState, vec3
 
-_NAN3 = vec3([math.nan] * 3, "nan3")
+_NAN3 = (math.nan, math.nan, math.nan)
+Triple = tuple[float, float, float]
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,22 +49,41 @@ class HomePosition:
 
 @dataclass(slots=True)
 class VehicleTelemetry:
-    """Mutable latest values; `update` returns the message's time_boot_ms if it is a clock sample."""
+    """Mutable latest values; `update` returns the message's time_boot_ms if it is a clock sample.
 
-    position_ned_m: FloatArray = field(default_factory=lambda: _NAN3)
-    velocity_ned_m_s: FloatArray = field(default_factory=lambda: _NAN3)
+    Kept as plain floats / raw messages: `update` runs for every high-rate message, value objects are
+    only built when asked for.
+    """
+
+    position_ned_m: Triple = _NAN3
+    velocity_ned_m_s: Triple = _NAN3
     local_time_ms: int | None = None
     local_ground_s: float = -math.inf  # ground time the latest LOCAL_POSITION_NED arrived
     local_count: int = 0
     landed_state: LandedState = LandedState.UNKNOWN
-    global_position: GlobalPosition | None = None
     home: HomePosition | None = None
+    _global_msg: Message | None = None
+
+    @property
+    def global_position(self) -> GlobalPosition | None:
+        """The latest GLOBAL_POSITION_INT in SI units (None before the first)."""
+        msg = self._global_msg
+        if msg is None:
+            return None
+        return GlobalPosition(
+            time_boot_ms=int(msg.time_boot_ms),
+            lat_deg=msg.lat / 1e7,
+            lon_deg=msg.lon / 1e7,
+            alt_amsl_m=msg.alt / 1000.0,
+            relative_alt_m=msg.relative_alt / 1000.0,
+            velocity_ned_m_s=np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64) / 100.0,
+        )
 
     def update(self, msg: Message, ground_s: float) -> int | None:
         kind = msg.get_type()
         if kind == "LOCAL_POSITION_NED":
-            self.position_ned_m = vec3((msg.x, msg.y, msg.z), "LOCAL_POSITION_NED")
-            self.velocity_ned_m_s = vec3((msg.vx, msg.vy, msg.vz), "LOCAL_POSITION_NED")
+            self.position_ned_m = (msg.x, msg.y, msg.z)
+            self.velocity_ned_m_s = (msg.vx, msg.vy, msg.vz)
             self.local_time_ms = int(msg.time_boot_ms)
             self.local_ground_s = ground_s
             self.local_count += 1
@@ -75,14 +95,7 @@ class VehicleTelemetry:
                 self.landed_state = LandedState.UNKNOWN
             return None
         if kind == "GLOBAL_POSITION_INT":
-            self.global_position = GlobalPosition(
-                time_boot_ms=int(msg.time_boot_ms),
-                lat_deg=msg.lat / 1e7,
-                lon_deg=msg.lon / 1e7,
-                alt_amsl_m=msg.alt / 1000.0,
-                relative_alt_m=msg.relative_alt / 1000.0,
-                velocity_ned_m_s=np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64) / 100.0,
-            )
+            self._global_msg = msg
             return int(msg.time_boot_ms)
         if kind == "HOME_POSITION":
             self.home = HomePosition(msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0,

@@ -1,0 +1,102 @@
+"""Fast decoding of the high-rate telemetry messages (LOCAL_POSITION_NED, GLOBAL_POSITION_INT, ATTITUDE).
+
+pymavlink's parser costs ~40 µs per message in Python bookkeeping; at a sim speed-up of 20 a 7-vehicle
+fleet sends ~17 k of these per wall second, which would eat a core of a 2-core box. For a complete,
+unsigned MAVLink 2 frame of one of these scalar-only messages, this module checks the CRC (`fastcrc`,
+pymavlink's own CRC backend) and unpacks the payload with the dialect's own `struct` layout, giving a
+`FastMessage` that offers the part of the pymavlink message API the bridge uses. Everything else (other
+messages, MAVLink 1, signed or malformed frames) goes through pymavlink unchanged.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastcrc import crc16
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+_MARKER_V2 = 0xFD
+_HEADER_LEN = 10
+_CRC_LEN = 2
+
+
+class _Layout:
+    __slots__ = ("crc_extra", "name", "names", "size", "unpack")
+
+    def __init__(self, cls: Any) -> None:
+        if any(cls.array_lengths):
+            raise ValueError(f"{cls.msgname}: only scalar-only messages have a fast path")
+        self.name: str = cls.msgname
+        self.names: tuple[str, ...] = tuple(cls.ordered_fieldnames)
+        self.crc_extra: int = cls.crc_extra
+        self.size: int = cls.unpacker.size
+        self.unpack = cls.unpacker.unpack
+
+
+_LAYOUTS: dict[int, _Layout] = {
+    cls.id: _Layout(cls)
+    for cls in (mavlink.MAVLink_local_position_ned_message, mavlink.MAVLink_global_position_int_message,
+                mavlink.MAVLink_attitude_message)
+}
+
+
+class FastMessage:
+    """A decoded message with pymavlink's accessors (get_type, get_srcSystem, ...) and its fields."""
+
+    def __init__(self, name: str, frame: bytes, fields: dict[str, Any]) -> None:
+        # header bytes of a MAVLink 2 frame: 4 seq, 5 sysid, 6 compid
+        self._name = name
+        self._src_system = frame[5]
+        self._src_component = frame[6]
+        self._seq = frame[4]
+        self._frame = frame
+        self.__dict__.update(fields)
+
+    def get_type(self) -> str:
+        return self._name
+
+    def get_srcSystem(self) -> int:  # noqa: N802 - pymavlink's spelling
+        return self._src_system
+
+    def get_srcComponent(self) -> int:  # noqa: N802
+        return self._src_component
+
+    def get_seq(self) -> int:
+        return self._seq
+
+    def get_msgbuf(self) -> bytes:
+        return self._frame
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"mavpackettype": self._name}
+        out.update({k: v for k, v in self.__dict__.items() if not k.startswith("_")})
+        return out
+
+
+def frame_end(data: bytes, offset: int) -> int | None:
+    """End offset of the unsigned MAVLink 2 frame at `offset`, or None if it is not one / incomplete."""
+    if offset + _HEADER_LEN > len(data) or data[offset] != _MARKER_V2 or data[offset + 2] != 0:
+        return None
+    end = offset + _HEADER_LEN + data[offset + 1] + _CRC_LEN
+    return end if end <= len(data) else None
+
+
+def try_decode(frame: bytes) -> FastMessage | bool | None:
+    """Decode one complete unsigned MAVLink 2 frame if it is a fast-path message.
+
+    Returns the message; False if it is a fast-path message with a bad CRC; None if this module does
+    not handle it (the caller then uses pymavlink).
+    """
+    layout = _LAYOUTS.get(frame[7] | (frame[8] << 8) | (frame[9] << 16))
+    if layout is None:
+        return None
+    payload_end = len(frame) - _CRC_LEN
+    wire_crc = frame[payload_end] | (frame[payload_end + 1] << 8)
+    if crc16.mcrf4xx(frame[1:payload_end] + bytes((layout.crc_extra,)), 0xFFFF) != wire_crc:
+        return False
+    payload = frame[_HEADER_LEN:payload_end]
+    if len(payload) > layout.size:
+        return None  # longer than the known layout (a newer dialect's extensions): let pymavlink judge
+    # MAVLink 2 trims trailing zero bytes of the payload; restore them before unpacking
+    values = layout.unpack(payload.ljust(layout.size, b"\x00"))
+    return FastMessage(layout.name, frame, dict(zip(layout.names, values, strict=True)))
