@@ -217,8 +217,8 @@ def segments_touch(a1: FloatArray, b1: FloatArray, a2: FloatArray, b2: FloatArra
     o1, o2 = np.sign(_cross(a1, b1, a2)), np.sign(_cross(a1, b1, b2))
     o3, o4 = np.sign(_cross(a2, b2, a1)), np.sign(_cross(a2, b2, b1))
     general = (o1 * o2 <= 0) & (o3 * o4 <= 0)
-    collinear = (o1 == 0) & (o2 == 0)
-    # collinear segments meet iff their bounding boxes overlap
+    collinear = (o1 == 0) & (o2 == 0) & (o3 == 0) & (o4 == 0)
+    # all four points on one line (or a degenerate segment on the other's line): meet iff boxes overlap
     lo1, hi1 = np.minimum(a1, b1), np.maximum(a1, b1)
     lo2, hi2 = np.minimum(a2, b2), np.maximum(a2, b2)
     overlap = np.all((lo1 <= hi2) & (lo2 <= hi1), axis=-1)
