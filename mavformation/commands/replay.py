@@ -78,8 +78,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _serve_until_interrupted() -> None:
     """The served recording lives in this process: keep it up until Ctrl-C."""
-    print("serving the recording; press Ctrl-C to stop", flush=True)
     try:
+        print("serving the recording; press Ctrl-C to stop", flush=True)
         while True:
             time.sleep(3600.0)
     except KeyboardInterrupt:

@@ -300,7 +300,7 @@ def _replay_signals(contents: TlogContents, rec: rr.RecordingStream, ctx: Format
         col = {s: k for k, s in enumerate(samples.sysids)}
         strips = np.stack([np.stack([pos[:, col[a]], pos[:, col[b]]], axis=1) for a, b in edges], axis=1)
         rec.send_columns(f"{layout.FORMATION}/edges", indexes=index,
-                         columns=rr.LineStrips2D.columns(strips=list(strips.reshape(-1, 2, 2)))
+                         columns=rr.LineStrips2D.columns(strips=strips.reshape(-1, 2, 2).astype(np.float32))
                          .partition([len(edges)] * grid.size))
     return int(grid.size)
 

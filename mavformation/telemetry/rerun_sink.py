@@ -12,13 +12,13 @@ flight reproduces `/world/uav/{sysid}/pos` value for value. No wall-clock `log_t
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import rerun as rr
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from mavformation.state import Setpoint, VehicleState
 from mavformation.tape import PathTape
@@ -47,24 +47,40 @@ class ColumnBuffer:
         if not self.times_s:
             return
         index = [rr.TimeColumn(layout.TIME, duration=np.asarray(self.times_s, dtype=np.float64))]
-        f = self.fields
-        columns: Any
-        if self.kind == "points":
-            columns = rr.Points2D.columns(positions=np.asarray(f["positions"]).reshape(-1, 2),
-                                          **({"class_ids": f["class_ids"]} if "class_ids" in f else {}))
-        elif self.kind == "arrows":
-            columns = rr.Arrows2D.columns(origins=np.asarray(f["origins"]).reshape(-1, 2),
-                                          vectors=np.asarray(f["vectors"]).reshape(-1, 2))
-        elif self.kind == "strips":
-            columns = rr.LineStrips2D.columns(strips=np.asarray(f["strips"]).reshape(-1, 2, 2))
-        elif self.kind == "scalars":
-            columns = rr.Scalars.columns(scalars=np.asarray(f["scalars"], dtype=np.float64))
-        else:
-            columns = rr.TextLog.columns(text=f["text"], level=f["level"])
-        rec.send_columns(path, indexes=index, columns=columns.partition(self.lengths))
+        lengths = np.asarray(self.lengths, dtype=np.int32)
+        columns = [rr.ComponentColumn(descriptor, batch(values)).partition(lengths)
+                   for name, values in self.fields.items()
+                   for descriptor, batch in (_COMPONENTS[self.kind][name],)]
+        rec.send_columns(path, indexes=index, columns=columns)
         self.times_s.clear()
         self.lengths.clear()
         self.fields.clear()
+
+
+def _pairs(values: list[Any]) -> NDArray[np.float64]:
+    return np.asarray(values, dtype=np.float64).reshape(-1, 2)
+
+
+# Component columns built directly (descriptor + batch): half the cost of `Archetype.columns()`,
+# which matters because a flush happens on every tick (RERUN.md §3 measured the archetype path).
+_COMPONENTS: dict[str, dict[str, tuple[Any, Callable[[list[Any]], Any]]]] = {
+    "points": {
+        "positions": (rr.Points2D.descriptor_positions(), lambda v: rr.components.Position2DBatch(_pairs(v))),
+        "class_ids": (rr.Points2D.descriptor_class_ids(), rr.components.ClassIdBatch)},
+    "arrows": {
+        "origins": (rr.Arrows2D.descriptor_origins(), lambda v: rr.components.Position2DBatch(_pairs(v))),
+        "vectors": (rr.Arrows2D.descriptor_vectors(), lambda v: rr.components.Vector2DBatch(_pairs(v)))},
+    "strips": {
+        "strips": (rr.LineStrips2D.descriptor_strips(),
+                   lambda v: rr.components.LineStrip2DBatch(
+                       np.asarray(v, dtype=np.float32).reshape(-1, 2, 2)))},
+    "scalars": {
+        "scalars": (rr.Scalars.descriptor_scalars(),
+                    lambda v: rr.components.ScalarBatch(np.asarray(v, dtype=np.float64)))},
+    "text": {
+        "text": (rr.TextLog.descriptor_text(), rr.components.TextBatch),
+        "level": (rr.TextLog.descriptor_level(), rr.components.TextLogLevelBatch)},
+}
 
 
 def _ned_to_xy(ned: np.ndarray) -> list[float]:

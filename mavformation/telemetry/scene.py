@@ -111,9 +111,9 @@ def log_plan(rec: rr.RecordingStream, plan: Any, tape: PathTape | None, *,
     trees = tuple(getattr(plan, "trees", ()) or ())
     for name, cls, tree in zip(("tree_start", "tree_goal"),
                                (layout.TREE_START_CLASS, layout.TREE_GOAL_CLASS), trees, strict=False):
-        edges = np.asarray(tree.edges_xy_m(), dtype=np.float64)
+        edges = np.asarray(tree.edges_xy_m(), dtype=np.float32)  # (E, 2, 2): one 2-point strip per edge
         if edges.size:
-            rec.log(f"{layout.PLAN}/{name}", rr.LineStrips2D(list(edges), radii=0.05, class_ids=cls,
+            rec.log(f"{layout.PLAN}/{name}", rr.LineStrips2D(edges, radii=0.05, class_ids=cls,
                                                              show_labels=False), static=True)
     raw = _xy(getattr(plan, "path_xy_m", np.empty((0, 2))))
     if raw.shape[0] >= 2:
