@@ -14,6 +14,7 @@ from mavformation.geometry import Circle, rectangle
 from mavformation.planning import plan
 from mavformation.planning.optimal import optimal_path
 from mavformation.planning.smoothing import (
+    _capsule_clear,
     certified_bspline,
     filleted_polyline,
     polyline_length,
@@ -148,3 +149,14 @@ def test_optimal_reference_is_feasible_and_tight_around_one_circle() -> None:
     exact = 2.0 * tangent + arc
     assert exact <= ref.length_m <= exact * 1.001
     assert all(space.segment_free(a, b) for a, b in itertools.pairwise(ref.path_xy_m))
+
+
+@settings(max_examples=60, deadline=None)
+@given(planning_problems(), st.tuples(st.floats(-24, 24), st.floats(-24, 24), st.floats(-24, 24),
+                                      st.floats(-24, 24)), st.floats(0.0, 4.0))
+def test_traced_capsule_test_agrees_with_the_exact_one(problem: tuple[World, float, np.ndarray, np.ndarray],
+                                                       seg: tuple[float, float, float, float],
+                                                       r: float) -> None:
+    world, rho, _, _ = problem
+    space = world.free_space(rho, resolution_m=0.5)
+    assert _capsule_clear(space, seg, r) == space.scalar.segment_clear(*seg, rho + r)

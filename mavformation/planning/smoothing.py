@@ -152,9 +152,33 @@ def window_free(c: FloatArray, space: FreeSpace) -> bool:
     for x, y in zip(xs, ys, strict=True):
         t = min(1.0, max(0.0, ((x - ax) * dx + (y - ay) * dy) / den)) if den > 0.0 else 0.0
         r = max(r, math.hypot(x - ax - t * dx, y - ay - t * dy))
-    if space.scalar.segment_clear(ax, ay, ex, ey, space.rho_m + r):
+    if _capsule_clear(space, (ax, ay, ex, ey), r):
         return True
     return space.hull_free(c)
+
+
+def _capsule_clear(space: FreeSpace, seg: tuple[float, float, float, float], r: float) -> bool:
+    """Exact: every point within r of segment seg is free of the inflated obstacles (bounds excluded).
+
+    Traced on the grid's clearance lower bound L(p): the disc of radius L around p holds the capsule's
+    cross-sections within sqrt(L² − r²) of p along the line, so the trace jumps that far; where the bound
+    gets too small to make progress, the exact scalar capsule test decides the rest.
+    """
+    ax, ay, bx, by = seg
+    length = math.hypot(bx - ax, by - ay)
+    ux, uy = ((bx - ax) / length, (by - ay) / length) if length > 0.0 else (1.0, 0.0)
+    # trace the line from r before a to r beyond b, so the round end caps are covered too
+    t, lb = -r, space.clearance_lb_xy
+    while True:
+        px, py = ax + ux * t, ay + uy * t
+        clear = lb(px, py)
+        reach = math.sqrt(clear * clear - r * r) if clear > r else 0.0
+        if reach < 0.05:
+            # the capsule of [p, b] holds what is left (and, for t < 0, all of the capsule of [a, b])
+            return space.scalar.segment_clear(px, py, bx, by, space.rho_m + r)
+        t += reach
+        if t >= length + r:
+            return True
 
 
 def _knots(n_c: int) -> FloatArray:
