@@ -11,7 +11,10 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "mavformation"
 SIM = ROOT / "sim"
 
-PURE_CORE = ("geometry", "world", "planning", "formation", "tape", "state", "errors", "frames")
+PURE_CORE = (
+    "geometry", "world", "clearance", "scenarios", "planning", "formation",
+    "tape", "state", "errors", "frames", "config",
+)
 IO_MODULES = {
     "pymavlink", "mavsdk", "rerun", "asyncio", "socket", "selectors", "time", "random", "os", "io",
     "pathlib", "subprocess", "threading", "tomllib", "json", "logging.handlers", "urllib", "http",
