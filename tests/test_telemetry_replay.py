@@ -78,7 +78,9 @@ def write_third_party_tlog(path: Path, steps: int = 40, sysids: tuple[int, ...] 
             peer.mav.srcSystem = 3
             peer.mav.statustext_send(4, b"low battery")
             peer.mav.command_ack_send(400, 0)
-            expected += 2
+            peer.mav.srcSystem = 245
+            peer.mav.command_long_send(3, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+            expected += 3
         # receive this step before sending the next, so receive times are spread like a live link's
         deadline = time.monotonic() + 10.0
         while got < expected and time.monotonic() < deadline:
@@ -140,6 +142,7 @@ def test_replay_cli_reproduces_positions_setpoints_and_events(third_party, tmp_p
     flat = [x for c in texts for x in c]
     assert "uav3: low battery" in flat
     assert any(x.startswith("uav3: ack ") and "ACCEPTED" in x for x in flat)
+    assert "uav3: command MAV_CMD_COMPONENT_ARM_DISARM from 245" in flat
     assert "uav1: mode offboard" in flat and "uav1: armed" in flat and "uav2: mode position" in flat
 
 

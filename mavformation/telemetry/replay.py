@@ -3,7 +3,8 @@
 Works for tlogs from any tool (mavformation, MAVProxy, QGroundControl, pymavlink) and any number of
 vehicles: a vehicle is any sysid that sends LOCAL_POSITION_NED or a non-GCS HEARTBEAT. It reads
 vehicle tracks (LOCAL_POSITION_NED), setpoints (SET_POSITION_TARGET_LOCAL_NED, by target system),
-modes and arming (HEARTBEAT changes), STATUSTEXT and COMMAND_ACK, and link loss from MAVLink sequence
+modes and arming (HEARTBEAT changes), STATUSTEXT, commands (COMMAND_LONG/INT, as a ground station's own
+tlog has them) and COMMAND_ACK, and link loss from MAVLink sequence
 gaps; then writes the same entities as the live sink with `send_columns` (RERUN.md §3, §6.3).
 
 Timelines: `time` is the vehicle clock (time_boot_ms; messages without one are mapped through the
@@ -114,6 +115,9 @@ def load_tlog(path: str | Path) -> TlogContents:
         elif kind == "STATUSTEXT":
             level = _SEVERITY_LEVEL[min(int(msg.severity), 7)]
             out.events.append((t, sysid, str(msg.text).rstrip("\x00"), level))
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):  # sent by a ground station (in its own tlog)
+            out.events.append((t, msg.target_system, f"command {command_name(msg.command)} from {sysid}",
+                               "INFO"))
         elif kind == "COMMAND_ACK":
             text = f"ack {command_name(msg.command)} {result_name(msg.result)}"
             out.events.append((t, sysid, text, "INFO"))
