@@ -6,8 +6,9 @@ u_trap, stair_corridor: pure APF, BI-RRT and BI-APF-RRT with planner seeds 0..N-
 
 Times (time.perf_counter, ms): setup = free-space construction + the gridded APF field, once per map;
 plan = the planner call alone (§1.2.6); post = shortcut + tightening + certified smoothing + tape;
-total = plan + post. Lengths: raw (tree path), pruned, tape; optimal = the visibility-graph reference of
-`planning/optimal.py` (a feasible path, <= ~0.1% above the true optimum). `--json` writes one record per
+total = plan + post; with --repeat R each time is the fastest of R identical runs. Lengths: raw (tree
+path), pruned, tape; optimal = the visibility-graph reference of `planning/optimal.py` (a feasible path,
+<= ~0.1% above the true optimum). `--json` writes one record per
 run. An `ompl-rrtconnect` row would need the optional `ompl` package, which this protocol does not
 drive yet (see the note printed when it is importable).
 """
@@ -46,6 +47,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", type=Path, help="write one JSON record per run to this file")
     parser.add_argument("--connect-mode", choices=("greedy", "single", "threshold"),
                         help="override planner.connect_mode (the §6.4 sensitivity study uses threshold)")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="run each case R times and report the fastest time of each stage (same seed,"
+                             " same result; damps the noise of a shared machine)")
     parser.add_argument("--step", type=float, help="override planner.step_m of the RRT planners")
     parser.add_argument("--missions", type=Path, default=Path(__file__).resolve().parents[2] / "missions",
                         help="folder holding the scenario files")
@@ -70,8 +74,8 @@ def _rng(family: str, planner: PlannerName, seed: int) -> np.random.Generator:
     return np.random.default_rng(seed)
 
 
-def run_family(family: str, folder: Path, n: int, progress: Progress,
-               overrides: dict[str, Any]) -> list[dict[str, Any]]:
+def run_family(family: str, folder: Path, n: int, progress: Progress, *, overrides: dict[str, Any],
+               repeat: int) -> list[dict[str, Any]]:
     records: list[dict[str, Any]] = []
     for map_index, mission, runs in _cases(family, folder, n):
         t0 = time.perf_counter()
@@ -83,7 +87,7 @@ def run_family(family: str, folder: Path, n: int, progress: Progress,
             config = dataclasses.replace(mission.planner, algorithm=planner,
                                          **(overrides if planner != "apf" else {}))
             case = _Case(family, map_index, mission, space, field, setup_ms, optimal_m)
-            records.append(_run(case, config, seed))
+            records.append(_run(case, config, seed, repeat))
             progress.advance()
     return records
 
@@ -99,20 +103,26 @@ class _Case:
     optimal_m: float
 
 
-def _run(case: _Case, config: PlannerConfig, seed: int) -> dict[str, Any]:
+def _run(case: _Case, config: PlannerConfig, seed: int, repeat: int) -> dict[str, Any]:
     family, space, mission = case.family, case.space, case.mission
-    out = plan_tape(space, mission.start_xy_m, mission.goal_xy_m, config,
-                    _rng(family, config.algorithm, seed), time.perf_counter, field=case.field)
+    runs = [plan_tape(space, mission.start_xy_m, mission.goal_xy_m, config,
+                      _rng(family, config.algorithm, seed), time.perf_counter, field=case.field)
+            for _ in range(repeat)]
+    out = runs[0]  # every repeat is the same computation (same seed): only the times differ
+
+    def fastest(stage: str) -> float:
+        return 1e3 * min(float(getattr(o, stage)) for o in runs)
+
     r = out.result
     tape = out.tape
-    plan_ms = 1e3 * r.elapsed_s
-    post_ms = 1e3 * out.postproc_s
+    plan_ms = 1e3 * min(o.result.elapsed_s for o in runs)
+    post_ms = fastest("postproc_s")
     return {
         "family": family, "map": case.map_index, "seed": seed, "planner": config.algorithm,
         "success": r.succeeded, "status": r.status.value, "setup_ms": case.setup_ms,
         "plan_ms": plan_ms, "post_ms": post_ms, "total_ms": plan_ms + post_ms,
-        "prune_ms": 1e3 * out.prune_s, "smooth_ms": 1e3 * out.smooth_s, "tape_ms": 1e3 * out.tape_s,
-        "plan_prune_smooth_ms": plan_ms + 1e3 * (out.prune_s + out.smooth_s),
+        "prune_ms": fastest("prune_s"), "smooth_ms": fastest("smooth_s"), "tape_ms": fastest("tape_s"),
+        "plan_prune_smooth_ms": plan_ms + fastest("prune_s") + fastest("smooth_s"), "repeats": repeat,
         "iterations": r.iterations, "nodes": r.nodes, "collision_checks": r.collision_checks,
         "connect_steps": r.connect_steps, "length_raw_m": r.length_m,
         "length_pruned_m": polyline_length(out.pruned_xy_m) if out.pruned_xy_m.shape[0] > 1 else None,
@@ -190,8 +200,8 @@ def format_table(records: list[dict[str, Any]]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.seeds < 1:
-        raise SystemExit("--seeds must be >= 1")
+    if args.seeds < 1 or args.repeat < 1:
+        raise SystemExit("--seeds and --repeat must be >= 1")
     families = list(FAMILIES) if args.family == "all" else [args.family]
     total = sum(args.seeds * (len(PLANNER_IDS) if f == "dense" else 3) for f in families)
     overrides: dict[str, Any] = {}
@@ -202,9 +212,12 @@ def run(args: argparse.Namespace) -> int:
     records: list[dict[str, Any]] = []
     with Progress(total, "bench planners") as progress:
         for family in families:
-            records.extend(run_family(family, args.missions, args.seeds, progress, overrides))
+            records.extend(run_family(family, args.missions, args.seeds, progress, overrides=overrides,
+                                      repeat=args.repeat))
     if overrides:
         print(f"planner overrides for the RRT planners: {overrides}")
+    if args.repeat > 1:
+        print(f"times: fastest of {args.repeat} identical repeats per run")
     print(format_table(records))
     if importlib.util.find_spec("ompl") is not None:
         print("note: ompl is installed, but the ompl-rrtconnect row is not implemented in this protocol")
