@@ -69,6 +69,12 @@ class FlightOptions:
     cruise_speed_m_s: float
     stale_after_s: float = 1.0
     stale_abort_s: float = 5.0
+    # ground-time floors of the two stale thresholds: at a sim speed-up K a ground hiccup of h seconds
+    # looks like K h vehicle seconds of silence, which is the ground's problem, not the vehicle's
+    stale_after_floor_wall_s: float = 0.3
+    stale_abort_floor_wall_s: float = 1.5
+    # PX4 COM_OF_LOSS_T to set before OFFBOARD (None = keep the vehicle's; see session.py)
+    offboard_loss_timeout_s: float | None = None
     goal_hold_s: float = 2.0
     land_at_goal: bool = True
     prime_s: float = 1.0
@@ -196,6 +202,7 @@ class _Flight:
             await fleet.takeoff(self.options.altitude_m, timeout_s=self.options.takeoff_timeout_s)
             self._event(None, f"all vehicles at {self.options.altitude_m:g} m")
             self.phase = "offboard"
+            await self._set_offboard_loss_timeout(fleet)
             hold = self._hold_here(fleet)
             await fleet.enter_offboard(lambda: hold, prime_s=self.options.prime_s,
                                        rate_hz=self.options.rate_hz)
@@ -294,10 +301,11 @@ class _Flight:
         while True:
             await self._sleep_until(fleet, next_t)
             now = fleet.vehicle_time_s()
-            if now - next_t > dt:
-                self.recorder.note_overrun()
-                next_t = now
-            next_t += dt
+            if now >= next_t:  # else the vehicles' clock stalled: tick anyway, keep streaming
+                if now - next_t > dt:
+                    self.recorder.note_overrun()
+                    next_t = now
+                next_t += dt
             snapshot = fleet.snapshot()
             self.last_snapshot = snapshot
             commands = self._tick(fleet, controller, loop, snapshot, now)
@@ -317,7 +325,9 @@ class _Flight:
         opts = self.options
         maneuver = controller.maneuver
         rate = self._rate = fleet.vehicle_clock_rate()
-        stale = [i for i, s in snapshot.items() if not s.link_ok or s.age_s * rate > opts.stale_after_s]
+        # position age is the sharper signal (tens of Hz against the 1 Hz HEARTBEAT behind link_ok)
+        stale = [i for i, s in snapshot.items()
+                 if s.age_s > opts.stale_after_floor_wall_s and s.age_s * rate > opts.stale_after_s]
         for i, s in snapshot.items():
             if i in stale:
                 continue
@@ -334,7 +344,7 @@ class _Flight:
         if loop.stale_since_s:
             worst = max(loop.stale_since_s, key=lambda i: now - loop.stale_since_s[i])
             silent = now - loop.stale_since_s[worst]
-            if silent > opts.stale_abort_s:
+            if silent > max(opts.stale_abort_s, opts.stale_abort_floor_wall_s * rate):
                 raise _AbortError(f"sysid {snapshot[worst].sysid} silent for {silent:.1f} s "
                              f"(> {opts.stale_abort_s:g} s stale timeout)")
             loop.holding = True
@@ -362,6 +372,18 @@ class _Flight:
             ended = "end of the tape: holding" if self.prepared.failure else "goal reached: holding"
             self._event(None, ended)
         return commands
+
+    async def _set_offboard_loss_timeout(self, fleet: Fleet) -> None:
+        timeout = self.options.offboard_loss_timeout_s
+        px4 = [i for i in range(len(fleet)) if (f := fleet.link(i).flavour) is not None and f.name == "px4"]
+        if timeout is None or not px4:
+            return
+        results = await asyncio.gather(*(fleet.link(i).set_param("COM_OF_LOSS_T", timeout) for i in px4),
+                                       return_exceptions=True)
+        for i, result in zip(px4, results, strict=True):
+            if isinstance(result, Exception):
+                raise CommandError(f"sysid {fleet.sysids[i]}: PARAM_SET COM_OF_LOSS_T failed: {result}")
+        self._event(None, f"COM_OF_LOSS_T = {timeout:g} s on every vehicle")
 
     def _hold_commands(self, maneuver: Any, loop: _Loop) -> Commands:
         if loop.phase == "assemble":
@@ -427,8 +449,15 @@ class _Flight:
                                    clock_rate=self._rate))
 
     async def _sleep_until(self, fleet: Fleet, t_vehicle_s: float) -> None:
+        """Sleep until the vehicles' clock reaches `t_vehicle_s`, but at most 1.5 nominal periods of
+        ground time: when the vehicles' clock estimate stalls (a simulator that fell behind its
+        extrapolation), the stream must go on or PX4 leaves OFFBOARD (COM_OF_LOSS_T)."""
+        wall_limit = self.wall_clock() + 1.5 / (self.options.rate_hz * max(self._rate, 1.0))
         while (left := t_vehicle_s - fleet.vehicle_time_s()) > 0.0:
-            await asyncio.sleep(left / max(self._rate, 1e-3))
+            wall_left = wall_limit - self.wall_clock()
+            if wall_left <= 0.0:
+                return
+            await asyncio.sleep(min(left / max(self._rate, 1e-3), wall_left))
 
     def _event(self, sysid: int | None, text: str, *, level: str = "INFO") -> None:
         fleet = self.fleet

@@ -107,8 +107,15 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
                               vehicle_radius_m=mission.formation.vehicle_radius_m,
                               rate_hz=mission.control.rate_hz)
     # sinks see at most ~rate_hz calls per ground second; the tlog keeps every message
-    every = max(1, math.ceil(request.sim.speedup)) if request.connect is None else 1
-    flight_fields: dict[str, Any] = {"sink_every_ticks": every, **request.flight}
+    flight_fields: dict[str, Any] = {}
+    if request.connect is None and request.sim.speedup > 1.0:
+        k = request.sim.speedup
+        # The sim's clock runs K times faster than the ground's, so a ground hiccup of h s is K h s
+        # without setpoints for the vehicle: scale PX4's offboard-loss timeout (1 s) to stay 1 s of
+        # ground time, and give the sinks at most ~rate_hz calls per ground second (the tlog keeps
+        # every message).
+        flight_fields.update(offboard_loss_timeout_s=k * 1.0, sink_every_ticks=math.ceil(k))
+    flight_fields.update(request.flight)
     options = FlightOptions(altitude_m=mission.vehicles.altitude_m, rate_hz=mission.control.rate_hz,
                             cruise_speed_m_s=mission.motion.cruise_speed_m_s, **flight_fields)
     sink, rrd = _open_sinks(run_dir, request.rerun, mission.name)
