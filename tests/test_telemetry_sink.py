@@ -236,3 +236,21 @@ def test_maneuver_profile_and_certified_footprint(tmp_path: Path) -> None:
     # the last footprint: the squeezed formation at x = 10 grown by r_safe
     assert last[:, 0].max() == pytest.approx(10.0 + 3.0 + 0.8, abs=0.02)
     assert last[:, 1].max() == pytest.approx(50.0 + 0.5 * 2.0 + 0.8, abs=0.02)
+
+
+def test_blueprint_names_are_ascii_and_every_vehicle_has_a_trail_range() -> None:
+    """The native viewer aborts on a glyph its font lacks (⊥, ∥), so everything it shows is ASCII."""
+    from mavformation.telemetry.layout import make_blueprint
+
+    def walk(node):  # type: ignore[no-untyped-def]
+        yield node
+        for child in getattr(node, "contents", None) or ():
+            if not isinstance(child, str):
+                yield from walk(child)
+
+    nodes = list(walk(make_blueprint(SYSIDS, bounds=(0.0, 100.0, 0.0, 100.0)).root_container))
+    names = [str(n.name) for n in nodes if getattr(n, "name", None)]
+    assert len(names) >= 8 and all(name.isascii() for name in names), names
+    maps = [n for n in nodes if getattr(n, "visualizer_overrides", None)]
+    assert len(maps) == 1
+    assert set(maps[0].visualizer_overrides) == {f"/world/uav/{s}/trail" for s in SYSIDS}
