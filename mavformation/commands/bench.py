@@ -9,7 +9,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-PROTOCOLS: tuple[str, ...] = ("planners", "telemetry", "formation", "free_space")
+PROTOCOLS: tuple[str, ...] = ("planners", "telemetry", "formation", "free_space", "bridge", "sim")
 
 
 def register(subparsers: Any) -> None:
