@@ -33,11 +33,10 @@ from .flavour import flavour_named
 from .geo import GeoOrigin
 from .link import Address, ImpairedPath, Impairment, Link, TcpLink, UdpLink, path_pair
 from .telemetry import Telemetry
-from .wire import pack
 
 log = logging.getLogger(__name__)
 HOST = "127.0.0.1"
-AUTOPILOT_EVERY = 2  # autopilot state machines run every 2nd physics step (50 Hz sim at 100 Hz physics)
+AUTOPILOT_EVERY = 1  # autopilot state machines run every physics step (50 Hz sim)
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,7 +57,7 @@ class SimConfig:
     up: tuple[Impairment, ...] = ()  # per vehicle; empty = clear
     down: tuple[Impairment, ...] = ()
     seed: int = 0
-    physics_dt_s: float = 0.01
+    physics_dt_s: float = 0.02
     sysid_base: int = 1
 
     def __post_init__(self) -> None:
@@ -250,7 +249,7 @@ class SimServer:
             rows = self.vehicle_links[ap.index] if row is None else [row]
             for r in rows:
                 if not self.links[r].closed:
-                    self._send(r, pack(self.telemetry.codecs[r], msg))
+                    self._send(r, self.telemetry.frame(r, msg))
         ap.outbox.clear()
 
     def _send(self, row: int, frame: bytes) -> None:
@@ -288,8 +287,11 @@ class SimServer:
             for ap in self.autopilots:
                 ap.step(now)
                 self._flush(ap)
+        datagrams: dict[int, list[bytes]] = {}
         for row, frame in self.telemetry.due(now):
-            self._send(row, frame)
+            datagrams.setdefault(row, []).append(frame)
+        for row, frames in datagrams.items():  # frames due together share one datagram, as PX4 does
+            self._send(row, b"".join(frames))
 
     async def run(self, stop: asyncio.Event) -> None:
         """Run until ``stop`` is set."""

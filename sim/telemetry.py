@@ -17,7 +17,7 @@ import numpy.typing as npt
 
 from .dynamics import PointMassFleet
 from .geo import GeoOrigin
-from .wire import BatchPacker, mavlink, new_codec, pack
+from .wire import BatchPacker, frame_message, mavlink
 
 if TYPE_CHECKING:
     from .autopilot import Autopilot
@@ -96,6 +96,7 @@ CAPABILITIES = (
     | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
     | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
 )
+STAGGER_S = 0.02  # one 50 Hz period
 BATCHED = frozenset({"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ATTITUDE"})
 
 IntArray = npt.NDArray[np.int64]
@@ -109,8 +110,9 @@ class Telemetry:
         self.origin = origin
         self.unix_epoch_s = unix_epoch_s
         self.autopilots: list[Autopilot] = []
-        self.codecs: list[Any] = []
         self.link_vehicle: list[int] = []
+        self.link_sysid = np.zeros(0, dtype=np.int64)
+        self.seq = np.zeros(0, dtype=np.int64)  # MAVLink sequence number per link (row)
         self._index = {name: k for k, name in enumerate(STREAMS)}
         self._defaults = np.array([1.0 / r if r > 0 else math.inf for r in DEFAULT_RATES_HZ.values()])
         self.interval_s = np.zeros((0, len(STREAMS)))
@@ -121,15 +123,18 @@ class Telemetry:
 
     # -- links ---------------------------------------------------------------------------------------
     def add_link(self, vehicle: int, sysid: int, now_s: float, active: bool = True) -> int:
-        """Register a link of ``vehicle``; returns its row id. Streams start staggered to spread load."""
+        """Register a link of ``vehicle``; returns its row id.
+
+        All streams of a link start at the same phase, so frames due together leave in one datagram; the
+        phase differs between vehicles to spread the load over the physics steps.
+        """
         row = len(self.link_vehicle)
         self.link_vehicle.append(vehicle)
-        self.codecs.append(new_codec(sysid, 1))
-        phase = (vehicle * 0.618034) % 1.0
+        self.link_sysid = np.append(self.link_sysid, sysid)
+        self.seq = np.append(self.seq, 0)
+        phase_s = ((vehicle * 0.618034) % 1.0) * STAGGER_S
         self.interval_s = np.vstack([self.interval_s, self._defaults])
-        first = np.where(
-            np.isfinite(self._defaults), now_s + phase * np.minimum(self._defaults, 1.0), math.inf
-        )
+        first = np.where(np.isfinite(self._defaults), now_s + phase_s, math.inf)
         self.next_due_s = np.vstack([self.next_due_s, first])
         self.active = np.append(self.active, active)
         return row
@@ -160,6 +165,16 @@ class Telemetry:
         return -1.0 if not math.isfinite(interval) else interval * 1e6
 
     # -- scheduling ----------------------------------------------------------------------------------
+    def next_seq(self, row: int) -> int:
+        """Take the next sequence number of a link."""
+        seq = int(self.seq[row])
+        self.seq[row] = (seq + 1) & 0xFF
+        return seq
+
+    def frame(self, row: int, msg: Any) -> bytes:
+        """Frame a one-off message for a link (its sequence number, its vehicle's sysid)."""
+        return frame_message(msg, self.next_seq(row), int(self.link_sysid[row]))
+
     def due(self, now_s: float) -> list[tuple[int, bytes]]:
         """Frames due at ``now_s`` as (link row, frame) pairs; advances the schedules."""
         self._now = now_s
@@ -176,20 +191,20 @@ class Telemetry:
             if name in BATCHED:
                 out.extend(self._batch(name, rows, now_s))
             else:
-                for row in rows:
+                built: dict[int, Any] = {}  # both links of a vehicle share one built message
+                for row in rows.tolist():
                     vehicle = self.link_vehicle[row]
-                    out.append((int(row), pack(self.codecs[row], self.build_stream(vehicle, name, now_s))))
+                    if vehicle not in built:
+                        built[vehicle] = self.build_stream(vehicle, name, now_s)
+                    out.append((row, self.frame(row, built[vehicle])))
         return out
 
     def _batch(self, name: str, rows: IntArray, now_s: float) -> list[tuple[int, bytes]]:
         f = self.fleet
         vehicles = np.array([self.link_vehicle[r] for r in rows])
-        seqs = np.empty(len(rows), dtype=np.int64)
-        for j, r in enumerate(rows):
-            codec = self.codecs[r]
-            seqs[j] = codec.seq
-            codec.seq = (codec.seq + 1) & 0xFF
-        sysids = np.array([self.autopilots[v].sysid for v in vehicles])
+        seqs = self.seq[rows]
+        self.seq[rows] = (seqs + 1) & 0xFF
+        sysids = self.link_sysid[rows]
         boot_ms = np.full(len(rows), int(now_s * 1000.0) & 0xFFFFFFFF)
         p, v = f.position_ned_m[vehicles], f.velocity_ned_m_s[vehicles]
         if name == "LOCAL_POSITION_NED":

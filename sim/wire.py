@@ -22,7 +22,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from fastcrc import crc16
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-_HEADER = struct.Struct("<BBBBBBBHB")
+_BODY = struct.Struct("<BBBBBBHB")  # len, incompat, compat, seq, sysid, compid, msgid low 16, msgid high 8
 _CRC = struct.Struct("<H")
 _NUMPY_OF_STRUCT = {
     "B": "u1",
@@ -38,46 +38,46 @@ _NUMPY_OF_STRUCT = {
 }
 
 MAVLinkMessage = mavlink.MAVLink_message
-__all__ = ["BatchPacker", "MAVLinkMessage", "mavlink", "new_codec", "pack"]
+__all__ = ["BatchPacker", "MAVLinkMessage", "frame", "frame_message", "mavlink", "new_codec"]
 
 
 def new_codec(sysid: int, compid: int) -> mavlink.MAVLink:
-    """A sans-I/O pymavlink codec for one link: robust parsing, MAVLink 2 framing, our own ids."""
+    """A sans-I/O pymavlink codec (parser) for one link: robust parsing, our own ids."""
     codec = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
     codec.robust_parsing = True
     return codec
 
 
-def pack(codec: mavlink.MAVLink, msg: Any) -> bytes:
-    """Frame one pymavlink message with the link's sequence number, then advance the sequence."""
-    frame: bytes = msg.pack(codec)
-    codec.seq = (codec.seq + 1) & 0xFF
-    return frame
+def frame(payload: bytes, msgid: int, crc_extra: int, *, seq: int, sysid: int, compid: int = 1) -> bytes:
+    """One MAVLink 2 frame around an encoded payload (trailing zero bytes truncated, as MAVLink 2 asks)."""
+    payload = payload.rstrip(b"\x00") or b"\x00"
+    body = _BODY.pack(len(payload), 0, 0, seq, sysid, compid, msgid & 0xFFFF, msgid >> 16) + payload
+    crc: int = crc16.mcrf4xx(body + bytes((crc_extra,)), 0xFFFF)
+    return b"\xfd" + body + _CRC.pack(crc)
 
 
-def _crc(data: bytes, crc_extra: int) -> int:
-    value: int = crc16.mcrf4xx(data + bytes((crc_extra,)), 0xFFFF)
-    return value
+def frame_message(msg: Any, seq: int, sysid: int, compid: int = 1) -> bytes:
+    """Frame a pymavlink message with the given sequence number and source ids."""
+    cls = type(msg)
+    if any(cls.array_lengths):
+        codec = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        codec.seq = seq
+        packed: bytes = msg.pack(codec)
+        return packed
+    payload = cls.unpacker.pack(*(getattr(msg, name) for name in cls.ordered_fieldnames))
+    return frame(payload, cls.id, cls.crc_extra, seq=seq, sysid=sysid, compid=compid)
 
 
 class BatchPacker:
-    """Frames many instances of one scalar-only message type at once.
-
-    ``frames(codec_seqs, sysids, columns)`` takes the field columns (dict name -> array of length k), the
-    per-frame sequence numbers and source system ids, and returns k frames. Source component is 1.
-    """
+    """Frames many instances of one scalar-only message type at once from field columns."""
 
     def __init__(self, message_class: Any, compid: int = 1) -> None:
         if any(message_class.array_lengths):
-            raise ValueError(f"{message_class.msgname} has array fields; use pack() for it")
+            raise ValueError(f"{message_class.msgname} has array fields; use frame_message() for it")
         formats = message_class.unpacker.format.lstrip("<")
-        self._dtype = np.dtype(
-            [
-                (name, "<" + _NUMPY_OF_STRUCT[char])
-                for name, char in zip(message_class.ordered_fieldnames, formats, strict=True)
-            ]
-        )
-        self._names: tuple[str, ...] = tuple(message_class.ordered_fieldnames)
+        names = message_class.ordered_fieldnames
+        self._dtype = np.dtype([(n, "<" + _NUMPY_OF_STRUCT[c]) for n, c in zip(names, formats, strict=True)])
+        self._names: tuple[str, ...] = tuple(names)
         self._msgid: int = int(message_class.id)
         self._crc_extra: int = int(message_class.crc_extra)
         self._compid = compid
@@ -89,19 +89,13 @@ class BatchPacker:
         sysids: npt.NDArray[np.integer[Any]],
         columns: dict[str, npt.ArrayLike],
     ) -> list[bytes]:
-        count = len(seqs)
-        rows = np.empty(count, dtype=self._dtype)
+        """k frames: ``seqs``/``sysids`` of length k, ``columns`` maps every field name to k values."""
+        rows = np.empty(len(seqs), dtype=self._dtype)
         for name in self._names:
             rows[name] = columns[name]
         blob = rows.tobytes()
-        size = self.size
-        msgid_low, msgid_high = self._msgid & 0xFFFF, self._msgid >> 16
-        out: list[bytes] = []
-        for k in range(count):
-            payload = blob[k * size : (k + 1) * size].rstrip(b"\x00") or b"\x00"
-            head = _HEADER.pack(
-                0xFD, len(payload), 0, 0, int(seqs[k]), int(sysids[k]), self._compid, msgid_low, msgid_high
-            )
-            body = head[1:] + payload
-            out.append(head[:1] + body + _CRC.pack(_crc(body, self._crc_extra)))
-        return out
+        size, msgid, extra, compid = self.size, self._msgid, self._crc_extra, self._compid
+        return [
+            frame(blob[k * size : (k + 1) * size], msgid, extra, seq=seq, sysid=sysid, compid=compid)
+            for k, (seq, sysid) in enumerate(zip(seqs.tolist(), sysids.tolist(), strict=True))
+        ]
