@@ -278,3 +278,25 @@ def test_fast_path_counts_bad_crc_and_keeps_order_in_mixed_datagrams() -> None:
     assert [m.time_boot_ms for m in got[1:]] == [10, 12]
     assert got[1].x == 0.0 and gcs.stats.bad_crc == 1 and gcs.stats.garbage_bytes == 2
     assert gcs.stats.frames_in == 3
+
+
+@given(
+    boot=_u32,
+    values=st.lists(_f32, min_size=11, max_size=11),
+    mask=st.integers(0, 0xFFFF),
+    target=st.integers(0, 255),
+    seq=st.integers(0, 255),
+)
+def test_fast_setpoint_pack_is_byte_identical_to_pymavlink(
+    boot: int, values: list[float], mask: int, target: int, seq: int
+) -> None:
+    ours, reference = Codec(), Codec()
+    ours.mav.seq = reference.mav.seq = seq
+    frame = ours.set_position_target_local_ned(
+        target, time_boot_ms=boot, type_mask=mask, position_ned_m=values[0:3],
+        velocity_ned_m_s=values[3:6], acceleration_ned_m_s2=values[6:9], yaw_rad=values[9],
+    )
+    expected = reference.encode(reference.mav.set_position_target_local_ned_encode(
+        boot, target, 1, 1, mask, *values[0:10], 0.0))
+    assert frame == expected
+    assert ours.mav.seq == (seq + 1) % 256

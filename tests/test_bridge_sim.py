@@ -163,7 +163,7 @@ def test_outage_makes_one_link_stale_and_commands_to_it_fail() -> None:
         args = ["--count", "2", "--speedup", "2", "--outage", "0:6:600", *NO_EXTRA_LINKS]
         async with simulator(args) as ready:
             urls = [f"udpout://{v['offboard']['bind']}" for v in ready["vehicles"]]
-            options = LinkOptions(stale_timeout_s=1.0, command_timeout_s=0.3)
+            options = LinkOptions(stale_timeout_s=2.5, command_timeout_s=0.3)  # vehicle s; HEARTBEAT is 1 Hz
             async with await Fleet.open(urls, [1, 2], options=options) as fleet:
                 await fleet.wait_healthy(10.0)
                 assert fleet.unhealthy() == []

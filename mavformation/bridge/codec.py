@@ -19,7 +19,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavformation.bridge.fastpath import frame_end, try_decode
+from mavformation.bridge.fastpath import frame_end, pack_setpoint, try_decode
 
 logger = logging.getLogger(__name__)
 
@@ -188,12 +188,16 @@ class Codec:
         x, y, z = _triple(position_ned_m)
         vx, vy, vz = _triple(velocity_ned_m_s)
         ax, ay, az = _triple(acceleration_ned_m_s2)
-        return self.encode(
-            self.mav.set_position_target_local_ned_encode(
-                time_boot_ms & 0xFFFFFFFF, target_system, target_component, mavlink.MAV_FRAME_LOCAL_NED,
-                type_mask, x, y, z, vx, vy, vz, ax, ay, az, 0.0 if yaw_rad is None else yaw_rad, 0.0,
-            )
-        )
+        fields = {
+            "time_boot_ms": time_boot_ms & 0xFFFFFFFF, "target_system": target_system,
+            "target_component": target_component, "coordinate_frame": mavlink.MAV_FRAME_LOCAL_NED,
+            "type_mask": type_mask, "x": x, "y": y, "z": z, "vx": vx, "vy": vy, "vz": vz,
+            "afx": ax, "afy": ay, "afz": az, "yaw": 0.0 if yaw_rad is None else yaw_rad, "yaw_rate": 0.0,
+        }
+        frame = pack_setpoint(self.mav.seq, self.src_system, self.src_component, fields)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.stats.frames_out += 1
+        return frame
 
     def param_request_read(self, target_system: int, name: str) -> bytes:
         return self.encode(

@@ -10,6 +10,7 @@ messages, MAVLink 1, signed or malformed frames) goes through pymavlink unchange
 
 from __future__ import annotations
 
+import struct
 from typing import Any
 
 from fastcrc import crc16
@@ -21,7 +22,7 @@ _CRC_LEN = 2
 
 
 class _Layout:
-    __slots__ = ("crc_extra", "name", "names", "size", "unpack")
+    __slots__ = ("crc_extra", "msg_id", "name", "names", "pack", "size", "unpack")
 
     def __init__(self, cls: Any) -> None:
         if any(cls.array_lengths):
@@ -31,6 +32,8 @@ class _Layout:
         self.crc_extra: int = cls.crc_extra
         self.size: int = cls.unpacker.size
         self.unpack = cls.unpacker.unpack
+        self.pack = cls.unpacker.pack
+        self.msg_id: int = cls.id
 
 
 _LAYOUTS: dict[int, _Layout] = {
@@ -38,6 +41,25 @@ _LAYOUTS: dict[int, _Layout] = {
     for cls in (mavlink.MAVLink_local_position_ned_message, mavlink.MAVLink_global_position_int_message,
                 mavlink.MAVLink_attitude_message)
 }
+
+
+_SETPOINT = _Layout(mavlink.MAVLink_set_position_target_local_ned_message)
+_HEADER = struct.Struct("<BBBBBBBHB")
+
+
+def pack_setpoint(seq: int, src_system: int, src_component: int, fields: dict[str, Any]) -> bytes:
+    """SET_POSITION_TARGET_LOCAL_NED framed as pymavlink would (MAVLink 2, trailing zeros trimmed).
+
+    `fields` holds every field of the message by name; byte-identical to pymavlink's `pack` (tested),
+    at a fraction of its cost, because the control loop sends one per vehicle per tick.
+    """
+    layout = _SETPOINT
+    payload = layout.pack(*(fields[name] for name in layout.names)).rstrip(b"\x00") or b"\x00"
+    header = _HEADER.pack(_MARKER_V2, len(payload), 0, 0, seq, src_system, src_component,
+                          layout.msg_id & 0xFFFF, layout.msg_id >> 16)
+    body = header[1:] + payload
+    crc = crc16.mcrf4xx(body + bytes((layout.crc_extra,)), 0xFFFF)
+    return header[:1] + body + bytes((crc & 0xFF, crc >> 8))
 
 
 class FastMessage:

@@ -8,6 +8,7 @@ one by one, TCP as a stream.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import socket
 from collections.abc import Callable
@@ -38,26 +39,41 @@ class Transport(Protocol):
     def close(self) -> None: ...
 
 
-class _Datagrams(asyncio.DatagramProtocol):
-    def __init__(self, receiver: Receiver, name: str) -> None:
-        self._receiver = receiver
-        self._name = name
-
-    def datagram_received(self, data: bytes, addr: tuple[str | object, ...]) -> None:
-        self._receiver(data, (str(addr[0]), int(str(addr[1]))), True)
-
-    def error_received(self, exc: Exception) -> None:
-        # ICMP port unreachable etc.: the peer may come up later; keep the socket
-        logger.debug("%s: socket error %s", self._name, exc)
-
-
 class UdpTransport:
-    """udpin: bind HOST:PORT and reply to the sender. udpout: ephemeral socket sending to HOST:PORT."""
+    """udpin: bind HOST:PORT and reply to the sender. udpout: ephemeral socket sending to HOST:PORT.
 
-    def __init__(self, transport: asyncio.DatagramTransport, remote: Address | None, fixed: bool) -> None:
-        self._transport = transport
+    A plain non-blocking socket on the loop's reader callback, drained in one go: asyncio's datagram
+    transport reads a single datagram per loop iteration, which drops telemetry at high rates (a sim at
+    speed-up 20 sends a few thousand datagrams per second per vehicle).
+    """
+
+    RECEIVE_BUFFER_BYTES = 4 << 20
+    MAX_DATAGRAMS_PER_WAKEUP = 2000  # bounded so one busy link cannot starve the loop
+
+    def __init__(self, sock: socket.socket, receiver: Receiver, remote: Address | None, fixed: bool,
+                 name: str) -> None:
+        self._sock = sock
+        self._receiver = receiver
         self._remote = remote
         self._fixed = fixed
+        self._name = name
+        self._loop = asyncio.get_running_loop()
+        self._closed = False
+        self.send_errors = 0
+        self._loop.add_reader(sock.fileno(), self._drain)
+
+    @classmethod
+    def bind(cls, local: Address, receiver: Receiver, remote: Address | None, name: str) -> UdpTransport:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.setblocking(False)
+            with contextlib.suppress(OSError):  # a smaller buffer than asked for is still usable
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, cls.RECEIVE_BUFFER_BYTES)
+            sock.bind(local)
+        except OSError:
+            sock.close()
+            raise
+        return cls(sock, receiver, remote, fixed=remote is not None, name=name)
 
     @property
     def remote(self) -> Address | None:
@@ -65,13 +81,33 @@ class UdpTransport:
 
     @property
     def local(self) -> Address:
-        host, port = self._transport.get_extra_info("sockname")[:2]
+        host, port = self._sock.getsockname()[:2]
         return (str(host), int(port))
 
+    def _drain(self) -> None:
+        for _ in range(self.MAX_DATAGRAMS_PER_WAKEUP):
+            try:
+                data, addr = self._sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:
+                # ICMP port unreachable and the like: the peer may come up later; keep the socket
+                logger.debug("%s: socket error %s", self._name, exc)
+                return
+            self._receiver(data, (str(addr[0]), int(addr[1])), True)
+
     def send(self, data: bytes) -> bool:
-        if self._remote is None or self._transport.is_closing():
+        if self._remote is None or self._closed:
             return False
-        self._transport.sendto(data, self._remote)
+        try:
+            self._sock.sendto(data, self._remote)
+        except (BlockingIOError, InterruptedError):
+            self.send_errors += 1  # socket buffer full: a setpoint is superseded by the next one anyway
+            return False
+        except OSError as exc:
+            self.send_errors += 1
+            logger.debug("%s: send failed: %s", self._name, exc)
+            return False
         return True
 
     def adopt_remote(self, address: Address) -> None:
@@ -79,7 +115,10 @@ class UdpTransport:
             self._remote = address
 
     def close(self) -> None:
-        self._transport.close()
+        if not self._closed:
+            self._closed = True
+            self._loop.remove_reader(self._sock.fileno())
+            self._sock.close()
 
 
 class _Stream(asyncio.Protocol):
@@ -135,18 +174,11 @@ async def open_transport(endpoint: Endpoint, receiver: Receiver) -> UdpTransport
     name = endpoint.url
     try:
         if endpoint.scheme == "udpin":
-            dgram, _ = await loop.create_datagram_endpoint(
-                lambda: _Datagrams(receiver, name), local_addr=(endpoint.host, endpoint.port),
-                family=socket.AF_INET,
-            )
-            return UdpTransport(dgram, None, fixed=False)
+            return UdpTransport.bind((endpoint.host, endpoint.port), receiver, None, name)
         remote = await _resolve(endpoint)
         if endpoint.scheme == "udpout":
             local_host = "127.0.0.1" if remote[0].startswith("127.") else "0.0.0.0"
-            dgram, _ = await loop.create_datagram_endpoint(
-                lambda: _Datagrams(receiver, name), local_addr=(local_host, 0), family=socket.AF_INET
-            )
-            return UdpTransport(dgram, remote, fixed=True)
+            return UdpTransport.bind((local_host, 0), receiver, remote, name)
         stream = _Stream(receiver, name)
         tcp, _ = await loop.create_connection(lambda: stream, remote[0], remote[1])
         return TcpTransport(tcp, stream, remote)
