@@ -82,7 +82,7 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict[int,
     path = tmp_path_factory.mktemp("live") / "flight.rrd"
     rec = open_rerun(RerunTarget("save", str(path)), recording_id="test-live")
     assert rec is not None
-    return path, _fly(RerunSink(rec, flush_every_ticks=7))
+    return path, _fly(RerunSink(rec, flush_every_ticks=7, compact_path=path))  # the tests read it compacted
 
 
 def test_live_recording_has_the_scene_and_no_wall_clock(live) -> None:  # type: ignore[no-untyped-def]
@@ -254,3 +254,25 @@ def test_blueprint_names_are_ascii_and_every_vehicle_has_a_trail_range() -> None
     maps = [n for n in nodes if getattr(n, "visualizer_overrides", None)]
     assert len(maps) == 1
     assert set(maps[0].visualizer_overrides) == {f"/world/uav/{s}/trail" for s in SYSIDS}
+
+
+def test_compaction_keeps_every_row_and_shrinks_the_file(tmp_path: Path) -> None:
+    import shutil
+
+    from mavformation.telemetry.targets import compact_rrd
+
+    path = tmp_path / "many_chunks.rrd"
+    rec = open_rerun(RerunTarget("save", str(path)), recording_id="compact")
+    assert rec is not None
+    _fly(RerunSink(rec, flush_every_ticks=1))
+    original = tmp_path / "original.rrd"
+    shutil.copy(path, original)
+    before, after = compact_rrd(path)
+    assert before == original.stat().st_size and after < 0.8 * before
+    for entity, column in (("/world/uav/4/pos", "Points2D:positions"), ("/metrics/dpf", "Scalars:scalars"),
+                           ("/events", "TextLog:text")):
+        t0, rows0 = read_rows(original, entity, column)
+        t1, rows1 = read_rows(path, entity, column)
+        np.testing.assert_array_equal(t0, t1)
+        assert sorted(map(str, rows0)) == sorted(map(str, rows1))
+    assert RrdReader(str(path)).blueprints()

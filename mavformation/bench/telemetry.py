@@ -1,7 +1,7 @@
 """telemetry: per-tick cost of the Rerun and run-directory sinks on a synthetic N-vehicle flight.
 
 Prints, per sink configuration, mean / median / p99 / max milliseconds per `on_tick`, the time of
-the final `close`, and the size of the files written.
+the final `close` (which compacts the .rrd) and the size of the files written.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _rerun(path: Path, flush_every: int) -> TelemetrySink:
     rec = open_rerun(RerunTarget("save", str(path)), recording_id="bench-telemetry")
     assert rec is not None  # "save" always opens a stream
-    return RerunSink(rec, flush_every_ticks=flush_every)
+    return RerunSink(rec, flush_every_ticks=flush_every, compact_path=path)
 
 
 def run(args: argparse.Namespace) -> int:

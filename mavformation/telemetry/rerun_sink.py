@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -23,6 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 from mavformation.state import Setpoint, VehicleState
 from mavformation.tape import PathTape
 from mavformation.telemetry import layout, scene
+from mavformation.telemetry.targets import compact_rrd
 
 log = logging.getLogger(__name__)
 
@@ -90,13 +92,15 @@ def _ned_to_xy(ned: np.ndarray) -> list[float]:
 class RerunSink:
     """A `TelemetrySink` writing to `rec` (which it owns and disconnects on `close`)."""
 
-    def __init__(self, rec: rr.RecordingStream, *, flush_every_ticks: int = 20,
-                 trail_s: float = 10.0) -> None:
+    def __init__(self, rec: rr.RecordingStream, *, flush_every_ticks: int = 20, trail_s: float = 10.0,
+                 compact_path: str | Path | None = None) -> None:
+        """`compact_path`: the .rrd this stream saves to; compacted on `close` (see `compact_rrd`)."""
         if flush_every_ticks < 1:
             raise ValueError(f"flush_every_ticks: must be >= 1 (got {flush_every_ticks})")
         self.rec = rec
         self.flush_every_ticks = flush_every_ticks
         self.trail_s = trail_s
+        self.compact_path = None if compact_path is None else Path(compact_path)
         self._buffers: dict[str, ColumnBuffer] = {}
         self._flush_order: list[str] = []
         self._flush_cursor = 0
@@ -235,3 +239,6 @@ class RerunSink:
         self.flush()
         self.rec.flush()
         self.rec.disconnect()
+        if self.compact_path is not None and self.compact_path.is_file():
+            before, after = compact_rrd(self.compact_path)
+            log.info("%s: compacted %d -> %d bytes", self.compact_path, before, after)

@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
+import shutil
+import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -99,3 +102,35 @@ def open_rerun(target: RerunTarget, *, recording_id: str, also_save: str | Path 
         sinks.append(rr.FileSink(str(also_save)))
     rec.set_sinks(*sinks, default_blueprint=blueprint)
     return rec
+
+
+def rerun_cli() -> Path:
+    """The `rerun` binary bundled with rerun-sdk (the console script is only on PATH inside a venv)."""
+    import rerun_cli as bundled  # noqa: PLC0415 - ships with rerun-sdk
+
+    exe = Path(bundled.__file__).parent / "rerun"
+    if exe.is_file():
+        return exe
+    found = shutil.which("rerun")
+    if found is None:
+        raise MavformationError("rerun: the viewer/CLI binary of rerun-sdk was not found")
+    return Path(found)
+
+
+def compact_rrd(path: str | Path, *, timeout_s: float = 120.0) -> tuple[int, int]:
+    """Merge the many small chunks of a live recording (`rerun rrd optimize`), in place.
+
+    Batched live logging writes one chunk per entity per flush; compaction cuts a one-minute 7-vehicle
+    file to about a third, keeping every row and the embedded blueprints. Returns (bytes before, after).
+    """
+    source = Path(path)
+    before = source.stat().st_size
+    tmp = source.with_name(source.name + ".compact")
+    env = dict(os.environ, RERUN_ANALYTICS="0")
+    result = subprocess.run([str(rerun_cli()), "rrd", "optimize", str(source), "-o", str(tmp)],
+                            capture_output=True, text=True, timeout=timeout_s, env=env, check=False)
+    if result.returncode != 0 or not tmp.is_file():
+        tmp.unlink(missing_ok=True)
+        raise MavformationError(f"rerun rrd optimize {source} failed: {result.stderr.strip()[-300:]}")
+    tmp.replace(source)
+    return before, source.stat().st_size
