@@ -136,5 +136,7 @@ def test_vehicle_clock_fit_is_robust_to_arrival_jitter() -> None:
         clock.observe(vehicle, ground + k * 0.01 + rng.uniform(0.0, 0.004))
     assert clock.rate() == pytest.approx(20.0, rel=0.02)
     assert clock.estimate(ground + 2.0) == pytest.approx(40.0, abs=0.15)
+    newest = 20.0 * 199 * 0.01
+    assert clock.estimate(ground + 60.0) == pytest.approx(newest + 3 * 0.2)  # a stalled vehicle: bounded lead
     clock.observe(0.5, ground + 2.0)  # the vehicle rebooted: start over
     assert clock.rate() == 1.0 and clock.estimate(ground + 2.0) == 0.5

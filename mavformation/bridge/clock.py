@@ -12,7 +12,9 @@ from collections import deque
 from dataclasses import dataclass, field
 
 _MIN_SPAN_S = 0.2  # ground seconds of samples needed before a fitted rate is trusted
-_REBOOT_JUMP_S = 1.0  # vehicle time going back by more than this means a reboot: start over
+_REBOOT_JUMP_S = 1.0
+_LEAD_INTERVALS = 3.0  # extrapolate at most this many mean sample intervals past the newest stamp
+_MIN_LEAD_S = 0.05  # vehicle time going back by more than this means a reboot: start over
 
 
 @dataclass(slots=True)
@@ -65,5 +67,13 @@ class VehicleClock:
         if not self._samples:
             raise ValueError("VehicleClock.estimate: no time_boot_ms sample received yet")
         rate, mean_g, mean_v = self._fitted()
-        # never behind the newest stamp: a message cannot arrive before it was sent
-        return max(mean_v + rate * (ground_s - mean_g), self._samples[-1][1])
+        newest = self._samples[-1][1]
+        # never behind the newest stamp (a message cannot arrive before it was sent), and never more
+        # than a few sample intervals ahead of it: if the vehicle (or a CPU-starved sim) stalls, its
+        # clock stalls, and extrapolating the old rate would run away from it
+        return min(max(mean_v + rate * (ground_s - mean_g), newest), newest + self._max_lead_s())
+
+    def _max_lead_s(self) -> float:
+        n = len(self._samples)
+        interval = (self._samples[-1][1] - self._samples[0][1]) / (n - 1) if n > 1 else 0.0
+        return max(_LEAD_INTERVALS * interval, _MIN_LEAD_S)
