@@ -77,6 +77,7 @@ class FlightOptions:
     offboard_loss_timeout_s: float | None = None
     goal_hold_s: float = 2.0
     land_at_goal: bool = True
+    wait_landed: bool = True  # after a successful flight, wait until every vehicle is on the ground
     prime_s: float = 1.0
     takeoff_timeout_s: float = 120.0
     land_timeout_s: float = 120.0
@@ -247,9 +248,9 @@ class _Flight:
             return "on the ground (never armed)"
         if land:
             try:
-                await fleet.land(wait=True, timeout_s=self.options.land_timeout_s)
+                await fleet.land(wait=self.options.wait_landed, timeout_s=self.options.land_timeout_s)
                 self.last_snapshot = fleet.snapshot()
-                return "all landed"
+                return "all landed" if self.options.wait_landed else "all LAND"
             except (FleetCommandError, LinkError) as exc:
                 log.warning("landing: %s", exc)
         return await self._make_safe(fleet)
@@ -316,7 +317,7 @@ class _Flight:
             self._record(fleet, controller, loop, snapshot=snapshot, commands=commands, now=now)
             loop.previous_tick_s = now
             held = now - loop.goal_since_s if loop.goal_since_s is not None else -math.inf
-            if loop.phase == "goal" and held >= opts.goal_hold_s:
+            if held >= opts.goal_hold_s:
                 return self.prepared.failure is None
 
     def _tick(self, fleet: Fleet, controller: FormationController, loop: _Loop,
@@ -367,7 +368,7 @@ class _Flight:
         loop.state, commands = controller.step(loop.state, now, xy, vel, loop.accelerations_m_s2)
         loop.accelerations_m_s2 = np.array(commands.acceleration_m_s2)
         if loop.phase == "maneuver" and controller.finished(loop.state):
-            loop.phase = self.phase = "goal"
+            loop.phase = self.phase = "end_of_tape" if self.prepared.failure else "goal"
             loop.goal_since_s = now
             ended = "end of the tape: holding" if self.prepared.failure else "goal reached: holding"
             self._event(None, ended)

@@ -11,6 +11,7 @@ generator (it is called by the runtime, which owns both).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -27,7 +28,8 @@ from mavformation.formation.trajectory import Maneuver
 from mavformation.geometry import Obstacle
 from mavformation.planning import PlanResult, PlanStatus
 from mavformation.planning.pipeline import PlannedTape, plan_tape
-from mavformation.world import World
+from mavformation.planning.smoothing import raw_tape
+from mavformation.world import FreeSpace, World
 
 FloatArray = NDArray[np.float64]
 
@@ -99,7 +101,7 @@ def prepare_flight(world: World, start_xy_m: FloatArray, goal_xy_m: FloatArray, 
     for attempt in range(1, MAX_REPLANS + 2):
         planning_world = world.with_obstacles(extra) if extra else world
         space = planning_world.free_space(inflation_m)
-        planned = plan_tape(space, start_xy_m, goal_xy_m, planner, rng, clock)
+        planned = _until_stall(plan_tape(space, start_xy_m, goal_xy_m, planner, rng, clock), space, planner)
         result = planned.result
         plan_s += result.elapsed_s + result.setup_s + planned.postproc_s
 
@@ -130,6 +132,21 @@ def prepare_flight(world: World, start_xy_m: FloatArray, goal_xy_m: FloatArray, 
         return done(FormationController(graph, maneuver, control), failure)
     raise FormationError(f"no certified formation maneuver after {MAX_REPLANS} re-plans: "
                          + "; ".join(reasons))
+
+
+def _until_stall(planned: PlannedTape, space: FreeSpace, config: PlannerConfig) -> PlannedTape:
+    """A stalled APF trajectory ends in its local-minimum oscillation (a window of steps going back and
+    forth); flying that would spin the formation in place. Keep it only up to its first arrival within
+    `apf_stall_m` of the stall point."""
+    result = planned.result
+    if result.status is not PlanStatus.STALLED or result.stall_xy_m is None or planned.tape is None:
+        return planned
+    path = result.path_xy_m
+    near = np.flatnonzero(np.hypot(*(path - result.stall_xy_m).T) <= config.apf_stall_m)
+    cut = int(near[0]) + 1 if near.size else path.shape[0]
+    if cut >= path.shape[0] or cut < 2:
+        return planned
+    return dataclasses.replace(planned, tape=raw_tape(path[:cut], space, config))
 
 
 def _plan_failure(result: PlanResult) -> str:
