@@ -120,6 +120,9 @@ def test_fleet_clock_follows_a_sped_up_vehicle_and_survives_a_stale_reference() 
         await asyncio.sleep(0.8)
         values = [fleet.vehicle_time_s() for _ in range(3)]
         assert values == sorted(values) and values[0] >= after
+        peers[1].beating = False  # now every vehicle is silent: the clock stops, sleeping must not hang
+        with pytest.raises(LinkError, match="clock stopped"):
+            await fleet.sleep_vehicle_s(100.0, stall_timeout_wall_s=0.5)
         await _stop(fleet, peers, beats)
 
     run(main())

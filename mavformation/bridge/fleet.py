@@ -198,10 +198,19 @@ class Fleet:
         rates = [link.vehicle_clock.rate() for link in self._links if link.vehicle_clock.has_samples]
         return statistics.median(rates) if rates else 1.0
 
-    async def sleep_vehicle_s(self, duration_s: float) -> None:
-        """Sleep `duration_s` seconds of vehicle time (polling the clock, so rate changes are followed)."""
-        start = self.vehicle_time_s()
-        while (left := duration_s - (self.vehicle_time_s() - start)) > 0:
+    async def sleep_vehicle_s(self, duration_s: float, *, stall_timeout_wall_s: float = 5.0) -> None:
+        """Sleep `duration_s` seconds of vehicle time (polling the clock, so rate changes are followed).
+
+        LinkError if the vehicles' clock does not move for `stall_timeout_wall_s` ground seconds (every
+        vehicle silent), instead of sleeping forever.
+        """
+        start = last = self.vehicle_time_s()
+        last_move = self._clock()
+        while (left := duration_s - ((now := self.vehicle_time_s()) - start)) > 0:
+            if now > last:
+                last, last_move = now, self._clock()
+            elif self._clock() - last_move > stall_timeout_wall_s:
+                raise LinkError(f"the vehicles' clock stopped at {now:.3f} s for {stall_timeout_wall_s} s")
             await asyncio.sleep(min(left / max(self.vehicle_clock_rate(), 1e-3), 0.05))
 
     # ------------------------------------------------------------------ setpoints
