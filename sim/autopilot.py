@@ -617,7 +617,7 @@ class Autopilot:
                 after = self.flavour.role("after_mission")
                 if after is not None and self.in_air():
                     self.mode = after
-                    self.guidance.hold()
+                    self.guidance.hold_last_target()
                 self._send_mission_current()
         if self.armed and self.behaviour is Behaviour.EXTERNAL:
             if self.flavour.entry_needs_setpoints and not self.offboard_alive(now_s):

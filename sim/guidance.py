@@ -102,6 +102,11 @@ class Guidance:
         here[2] = self._target_z
         self.hold(here)
 
+    def hold_last_target(self) -> None:
+        """Hold at the position setpoint being flown (e.g. the last waypoint), or here if there is none."""
+        target = self.fleet.pos_sp[self.i].copy()
+        self.hold(target if np.isfinite(target).all() else None)
+
     def land(self, at_ne_m: tuple[float, float] | None = None) -> None:
         self.activity = "land"
         self._landed_since = None
@@ -280,7 +285,7 @@ class Guidance:
         if self._k >= len(self._items):
             events.append(Event("mission_done"))
             if self.in_air():
-                self.hold()
+                self.hold_last_target()
                 self.activity = "mission"
         else:
             self._start_leg()

@@ -1,0 +1,473 @@
+"""The sim's autopilot state machine and dynamics, driven directly (no sockets, manual sim clock).
+
+Messages are packed by a GCS-side pymavlink codec and decoded again before they reach the autopilot, so
+the state machine sees exactly what it would see from the wire.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+from mavformation_sim.autopilot import Autopilot
+from mavformation_sim.dynamics import PointMassFleet
+from mavformation_sim.flavour import ArduPilot, Behaviour, flavour_named
+from mavformation_sim.geo import GeoOrigin
+from mavformation_sim.params import FLOAT_TYPE, ParamEncoding, decode, encode
+from mavformation_sim.telemetry import Telemetry
+from mavformation_sim.wire import mavlink, new_codec
+
+M = mavlink
+NAN = float("nan")
+ORIGIN = GeoOrigin(47.397742, 8.545594, 488.0)
+DT = 0.02
+
+
+class Rig:
+    """N autopilots on a manual clock; ``send`` returns what the vehicle answered."""
+
+    def __init__(self, flavour: str = "px4", count: int = 1) -> None:
+        spawn = np.stack([np.zeros(count), np.arange(count) * 3.0, np.zeros(count)], axis=1)
+        self.fleet = PointMassFleet(spawn, np.zeros(count))
+        self.tel = Telemetry(self.fleet, ORIGIN, 0.0)
+        fl = flavour_named(flavour)
+        self.aps = [Autopilot(i, fl, self.fleet, ORIGIN, telemetry=self.tel) for i in range(count)]
+        self.tel.autopilots = self.aps
+        for ap in self.aps:
+            self.tel.add_link(ap.index, ap.sysid, 0.0)
+        self.gcs = M.MAVLink(None, 245, 190)
+        self.parser = new_codec(1, 1)
+        self.t = 0.0
+        self.seen: list[Any] = []
+
+    def texts(self) -> list[str]:
+        return [m.text for m in self.seen if m.get_type() == "STATUSTEXT"]
+
+    def send(self, msg: Any, i: int = 0) -> list[Any]:
+        decoded = self.parser.parse_buffer(msg.pack(self.gcs))
+        assert decoded is not None
+        self.aps[i].handle(decoded[0], i, self.t)
+        return self.drain(i)
+
+    def drain(self, i: int = 0) -> list[Any]:
+        out = [m for m, _ in self.aps[i].outbox]
+        self.aps[i].outbox.clear()
+        self.seen += out
+        return out
+
+    def run(self, seconds: float) -> None:
+        for _ in range(round(seconds / DT)):
+            self.fleet.step(DT)
+            self.t += DT
+            for ap in self.aps:
+                ap.step(self.t)
+
+    def command(self, cmd: int, *params: float, i: int = 0) -> int:
+        p = [*params, *([NAN] * (7 - len(params)))]
+        acks = [
+            m
+            for m in self.send(M.MAVLink_command_long_message(1 + i, 1, cmd, 0, *p), i)
+            if m.get_type() == "COMMAND_ACK"
+        ]
+        assert len(acks) == 1 and acks[0].command == cmd
+        assert (acks[0].target_system, acks[0].target_component) == (245, 190)
+        return int(acks[0].result)
+
+    def setpoint(
+        self,
+        mask: int,
+        *,
+        frame: int = 1,
+        pos: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        vel: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        acc: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        yaw: float = 0.0,
+        i: int = 0,
+    ) -> None:
+        self.send(
+            M.MAVLink_set_position_target_local_ned_message(
+                int(self.t * 1000), 1 + i, 1, frame, mask, *pos, *vel, *acc, yaw, 0.0
+            ),
+            i,
+        )
+
+    def airborne(self, alt_m: float = 5.0) -> None:
+        self.send(M.MAVLink_param_set_message(1, 1, b"MIS_TAKEOFF_ALT", alt_m, FLOAT_TYPE))
+        assert self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+        assert self.command(M.MAV_CMD_NAV_TAKEOFF) == M.MAV_RESULT_ACCEPTED
+        self.run(alt_m / 1.5 + 3.0)
+        assert self.fleet.position_ned_m[0, 2] == pytest.approx(-alt_m, abs=0.35)
+
+
+ACCEPTED, REJECTED = M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_TEMPORARILY_REJECTED
+POS, VEL, POSVEL, ALL, ACC, BODY_VEL = 0x09F8, 0x09C7, 0x09C0, 0x0800, 0x0C3F, 0x05C7
+
+
+def test_every_px4_mode_in_the_table_can_be_set_when_flying() -> None:
+    rig = Rig()
+    rig.airborne()
+    flavour = rig.aps[0].flavour
+    for mode in flavour.modes:
+        if mode.behaviour is Behaviour.EXTERNAL:
+            rig.setpoint(POS, pos=(0.0, 0.0, -5.0))
+        if mode.behaviour is Behaviour.MISSION:
+            continue  # needs a mission: covered below
+        main, sub = (mode.custom_mode >> 16) & 0xFF, (mode.custom_mode >> 24) & 0xFF
+        assert rig.command(M.MAV_CMD_DO_SET_MODE, 129, main, sub) == ACCEPTED, mode.name
+        # in the air a takeoff has nothing to do: PX4 goes on to Hold
+        expected = "AUTO_LOITER" if mode.behaviour is Behaviour.TAKEOFF else mode.name
+        assert rig.aps[0].mode.name == expected
+        if mode.behaviour in (Behaviour.LAND, Behaviour.RTL, Behaviour.TAKEOFF):
+            rig.command(M.MAV_CMD_DO_SET_MODE, 129, 4, 3)  # back to Hold before it lands or climbs away
+        rig.run(0.1)
+
+
+def test_mode_refusals_and_the_packed_word_quirk() -> None:
+    rig = Rig()
+    hold = rig.aps[0].mode
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0) == REJECTED  # offboard without setpoints
+    assert "Switching to Offboard is currently not possible" in rig.texts()
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, 1, 4, 4) == REJECTED  # mission without a mission
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, 1, 0x04040000, 0) == ACCEPTED  # PX4: truncates to 0, no-op
+    assert rig.aps[0].mode == hold
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, 1, 99, 0) == REJECTED
+    assert rig.command(4242) == M.MAV_RESULT_UNSUPPORTED
+
+
+def test_commands_are_idempotent_under_retries() -> None:
+    rig = Rig()
+    results = [rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) for _ in range(4)]
+    assert results == [ACCEPTED] * 4 and rig.aps[0].armed
+    takeoffs = [rig.command(M.MAV_CMD_NAV_TAKEOFF) for _ in range(4)]
+    assert takeoffs == [ACCEPTED] * 4
+    rig.run(1.0)
+    assert rig.command(M.MAV_CMD_NAV_TAKEOFF) == ACCEPTED  # a late retry does not restart the climb
+    rig.run(4.0)
+    assert rig.aps[0].mode.name == "AUTO_LOITER"
+    assert rig.fleet.position_ned_m[0, 2] == pytest.approx(-2.5, abs=0.3)
+
+
+def test_arming_rules_and_disarm_in_air_refused() -> None:
+    rig = Rig()
+    assert rig.command(M.MAV_CMD_NAV_TAKEOFF) == REJECTED
+    assert rig.texts() == ["Takeoff denied: disarmed"]
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+    rig.airborne()
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == REJECTED
+    assert rig.aps[0].armed
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196) == ACCEPTED  # kill: falls
+    rig.run(2.0)
+    assert rig.fleet.on_ground[0] and not rig.aps[0].armed
+    assert "Disarming denied: not landed" in rig.texts()
+
+
+def test_preflight_auto_disarm() -> None:
+    rig = Rig()
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+    rig.run(9.5)
+    assert rig.aps[0].armed
+    rig.run(1.0)
+    assert not rig.aps[0].armed  # COM_DISARM_PRFLT = 10 s
+
+
+@pytest.mark.parametrize("mask", [POS, POSVEL, ALL])
+def test_offboard_position_masks_reach_the_target(mask: int) -> None:
+    rig = Rig()
+    rig.airborne()
+    target = (8.0, -3.0, -6.0)
+    rig.setpoint(mask, pos=target)
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, 129, 6, 0) == ACCEPTED
+    for _ in range(150):  # stream at 10 Hz for 15 s
+        rig.setpoint(mask, pos=target)
+        rig.run(0.1)
+    assert np.linalg.norm(rig.fleet.position_ned_m[0] - target) < 0.1
+
+
+@pytest.mark.parametrize(
+    ("mask", "frame", "expect"),
+    [
+        (VEL, 1, (1.0, 2.0, -0.5)),
+        (BODY_VEL, 8, (0.0, 1.0, 0.0)),  # yaw is 90 deg: body forward = east
+    ],
+)
+def test_offboard_velocity_in_local_and_body_frames(mask: int, frame: int, expect: tuple[float, ...]) -> None:
+    rig = Rig()
+    rig.airborne()
+    rig.setpoint(POS, pos=(0.0, 0.0, -5.0), yaw=math.pi / 2)
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, 129, 6, 0) == ACCEPTED
+    for _ in range(30):
+        rig.setpoint(POS, pos=(0.0, 0.0, -5.0), yaw=math.pi / 2)
+        rig.run(0.1)
+    vel = (1.0, 2.0, -0.5) if frame == 1 else (1.0, 0.0, 0.0)
+    for _ in range(30):
+        rig.send(
+            M.MAVLink_set_position_target_local_ned_message(
+                0, 1, 1, frame, mask, 0, 0, 0, *vel, 0, 0, 0, math.pi / 2, 0.0
+            )
+        )
+        rig.run(0.1)
+    assert rig.fleet.velocity_ned_m_s[0] == pytest.approx(expect, abs=0.05)
+
+
+def test_acceleration_setpoints_and_rejections_are_counted() -> None:
+    rig = Rig()
+    rig.airborne()
+    ap = rig.aps[0]
+    rig.setpoint(ACC | (1 << 9), acc=(1.0, 0.0, 0.0))  # force flag with accelerations
+    rig.setpoint(0x0FFF)  # ignores everything
+    rig.setpoint(POS, frame=7, pos=(1.0, 0.0, 0.0))  # LOCAL_OFFSET_NED: PX4 rejects
+    rig.setpoint(POS, frame=9, pos=(1.0, 0.0, 0.0))  # BODY_OFFSET_NED: PX4 rejects
+    rig.setpoint(POS, pos=(NAN, 0.0, -5.0))  # NaN in a used field
+    rig.send(
+        M.MAVLink_set_position_target_local_ned_message(0, 7, 1, 1, POS, 1, 1, -5, 0, 0, 0, 0, 0, 0, 0, 0)
+    )
+    assert ap.counters["invalid_setpoint"] == 2
+    assert ap.counters["unsupported_frame"] == 2
+    assert ap.counters["nan_setpoint"] == 1
+    assert ap.counters["wrong_target"] == 1
+    assert not ap.offboard_alive(rig.t)  # none of them is proof of life
+    rig.setpoint(ACC, acc=(1.0, 0.0, 0.0))
+    assert ap.offboard_alive(rig.t)
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, 129, 6, 0) == ACCEPTED
+    for _ in range(10):
+        rig.setpoint(ACC, acc=(1.0, 0.0, 0.0))
+        rig.run(0.1)
+    assert rig.fleet.velocity_ned_m_s[0, 0] == pytest.approx(1.0, abs=0.1)
+
+
+@pytest.mark.parametrize(
+    ("action", "mode"), [(0, "POSCTL"), (3, "AUTO_RTL"), (4, "AUTO_LAND"), (5, "AUTO_LOITER")]
+)
+def test_offboard_loss_failsafe(action: int, mode: str) -> None:
+    rig = Rig()
+    rig.airborne()
+    ap = rig.aps[0]
+    value = struct.unpack("<f", struct.pack("<i", action))[0]
+    rig.send(M.MAVLink_param_set_message(1, 1, b"COM_OBL_RC_ACT", value, M.MAV_PARAM_TYPE_INT32))
+    rig.setpoint(POS, pos=(0.0, 0.0, -5.0))
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, 129, 6, 0) == ACCEPTED
+    rig.run(0.9)
+    assert ap.mode.name == "OFFBOARD"
+    rig.run(0.3)  # > COM_OF_LOSS_T = 1 s since the last setpoint
+    assert ap.mode.name == mode
+    assert ap.counters["offboard_loss_failsafe"] == 1
+    rig.setpoint(POS, pos=(0.0, 0.0, -5.0))
+    rig.run(0.5)
+    assert ap.mode.name == mode  # the stream resuming does not bring OFFBOARD back
+
+
+def test_land_then_auto_disarm_after_com_disarm_land() -> None:
+    rig = Rig()
+    rig.airborne(3.0)
+    assert rig.command(M.MAV_CMD_NAV_LAND) == ACCEPTED
+    assert rig.aps[0].landed_state() == M.MAV_LANDED_STATE_LANDING
+    rig.run(3.0 / 0.7 + 1.0)
+    assert rig.aps[0].landed_state() == M.MAV_LANDED_STATE_ON_GROUND
+    assert rig.aps[0].armed
+    rig.run(2.5)
+    assert not rig.aps[0].armed
+
+
+def test_rtl_returns_home_and_lands() -> None:
+    rig = Rig()
+    rig.send(M.MAVLink_param_set_message(1, 1, b"RTL_RETURN_ALT", 8.0, FLOAT_TYPE))
+    rig.airborne()
+    rig.setpoint(POS, pos=(15.0, 10.0, -5.0))
+    rig.command(M.MAV_CMD_DO_SET_MODE, 129, 6, 0)
+    for _ in range(80):
+        rig.setpoint(POS, pos=(15.0, 10.0, -5.0))
+        rig.run(0.1)
+    assert rig.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH) == ACCEPTED
+    peak = 0.0
+    for _ in range(60):
+        rig.run(0.5)
+        peak = min(peak, float(rig.fleet.position_ned_m[0, 2]))
+    assert peak == pytest.approx(-8.0, abs=0.5)
+    assert np.linalg.norm(rig.fleet.position_ned_m[0, :2]) < 0.5
+    assert rig.fleet.on_ground[0] and not rig.aps[0].armed
+
+
+def test_reposition_command_int_holds_at_the_target() -> None:
+    rig = Rig()
+    rig.airborne()
+    lat, lon = ORIGIN.to_global(np.array(20.0), np.array(-10.0))
+    rig.send(
+        M.MAVLink_command_int_message(
+            1,
+            1,
+            M.MAV_FRAME_GLOBAL_INT,
+            M.MAV_CMD_DO_REPOSITION,
+            0,
+            0,
+            -1,
+            1,
+            0,
+            NAN,
+            round(float(lat) * 1e7),
+            round(float(lon) * 1e7),
+            495.0,
+        )
+    )
+    rig.run(12.0)
+    assert rig.aps[0].mode.name == "AUTO_LOITER"
+    assert rig.fleet.position_ned_m[0] == pytest.approx((20.0, -10.0, -7.0), abs=0.2)
+
+
+def _upload(rig: Rig, items: list[tuple[int, int, float, float, float]], mission_type: int = 0) -> list[Any]:
+    out = rig.send(M.MAVLink_mission_count_message(1, 1, len(items), mission_type))
+    for seq, (frame, cmd, lat, lon, alt) in enumerate(items):
+        assert out[-1].get_type() == "MISSION_REQUEST_INT" and out[-1].seq == seq
+        out = rig.send(
+            M.MAVLink_mission_item_int_message(
+                1,
+                1,
+                seq,
+                frame,
+                cmd,
+                0,
+                1,
+                0,
+                1.0,
+                0,
+                NAN,
+                round(lat * 1e7),
+                round(lon * 1e7),
+                alt,
+                mission_type,
+            )
+        )
+    return out
+
+
+def test_mission_upload_retries_download_and_flight() -> None:
+    rig = Rig()
+    lat0, lon0 = ORIGIN.lat_deg, ORIGIN.lon_deg
+    dlat = 1 / 111_195.0
+    items = [
+        (3, 16, lat0 + 10 * dlat, lon0, 6.0),
+        (2, 178, 0.0, 0.0, 0.0),
+        (6, 16, lat0 + 20 * dlat, lon0, 7.0),
+    ]
+    out = rig.send(M.MAVLink_mission_count_message(1, 1, 3, 0))
+    out = rig.send(
+        M.MAVLink_mission_item_int_message(1, 1, 1, 3, 16, 0, 1, 0, 0, 0, 0, 0, 0, 5, 0)
+    )  # out of order
+    assert out[-1].get_type() == "MISSION_REQUEST_INT" and out[-1].seq == 0
+    out = _upload(rig, items)
+    assert out[-1].get_type() == "MISSION_ACK" and out[-1].type == M.MAV_MISSION_ACCEPTED
+    out = rig.send(
+        M.MAVLink_mission_item_int_message(1, 1, 2, 6, 16, 0, 1, 0, 0, 0, 0, 0, 0, 7, 0)
+    )  # lost ACK
+    assert out[-1].get_type() == "MISSION_ACK" and out[-1].type == M.MAV_MISSION_ACCEPTED
+    count = rig.send(M.MAVLink_mission_request_list_message(1, 1, 0))
+    assert count[-1].count == 3
+    item = rig.send(M.MAVLink_mission_request_int_message(1, 1, 2, 0))[-1]
+    assert (item.get_type(), item.seq, item.frame, item.z) == ("MISSION_ITEM_INT", 2, 6, 7.0)
+    legacy = rig.send(M.MAVLink_mission_request_message(1, 1, 0, 0))[-1]
+    assert legacy.get_type() == "MISSION_ITEM" and legacy.x == pytest.approx(lat0 + 10 * dlat)
+    for mission_type in (1, 2):  # fence and rally plans are accepted
+        assert _upload(rig, [(0, 5001, lat0, lon0, 0.0)], mission_type)[-1].type == M.MAV_MISSION_ACCEPTED
+    current = rig.send(M.MAVLink_mission_set_current_message(1, 1, 1))
+    assert current[-1].get_type() == "MISSION_CURRENT" and current[-1].seq == 1
+    rig.send(M.MAVLink_mission_set_current_message(1, 1, 0))
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, 129, 4, 4) == ACCEPTED
+    seen: list[Any] = []
+    for _ in range(40):
+        rig.run(1.0)
+        seen += rig.drain()
+    reached = [m.seq for m in seen if m.get_type() == "MISSION_ITEM_REACHED"]
+    assert reached == [0, 1, 2]
+    final = [m for m in seen if m.get_type() == "MISSION_CURRENT"][-1]
+    assert final.mission_state == M.MISSION_STATE_COMPLETE and final.total == 3
+    assert rig.aps[0].mode.name == "AUTO_LOITER"
+    assert rig.fleet.position_ned_m[0] == pytest.approx((20.0, 0.0, -7.0), abs=0.5)
+    assert rig.send(M.MAVLink_mission_clear_all_message(1, 1, 0))[-1].type == M.MAV_MISSION_ACCEPTED
+    assert rig.aps[0].mission_state == M.MISSION_STATE_NO_MISSION
+
+
+def test_ardupilot_guided_takeoff_item0_and_velocity_timeout() -> None:
+    rig = Rig("ardupilot")
+    ap = rig.aps[0]
+    assert ap.mode.name == "STABILIZE"
+    assert rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 4.0) == M.MAV_RESULT_FAILED  # disarmed
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, 1, 4) == ACCEPTED
+    assert ap.mode.custom_mode == 4
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+    assert rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 4.0) == ACCEPTED  # relative metres
+    rig.run(6.0)
+    assert rig.fleet.position_ned_m[0, 2] == pytest.approx(-4.0, abs=0.3)
+    assert ap.mode.name == "GUIDED"
+    mask = 0x0DC7  # ArduPilot velocity mask (all three axes)
+    rig.send(
+        M.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, mask, 0, 0, 0, 1.0, 0, 0, 0, 0, 0, 0, 0)
+    )
+    rig.run(2.5)
+    assert rig.fleet.velocity_ned_m_s[0, 0] == pytest.approx(1.0, abs=0.05)
+    rig.run(2.0)  # > GUID_TIMEOUT = 3 s without a new velocity command: it stops
+    assert abs(rig.fleet.velocity_ned_m_s[0, 0]) < 0.3
+    rig.run(2.0)
+    assert abs(rig.fleet.velocity_ned_m_s[0, 0]) < 0.05
+    rig.send(
+        M.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 0x09F8, 1, 1, 1, 0, 0, 0, 0, 0, 0, 0, 0)
+    )
+    assert ap.counters["invalid_setpoint"] == 0
+    rig.send(
+        M.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 0x0DFB, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    )
+    assert ap.counters["invalid_setpoint"] == 1  # ArduPilot wants all three axes
+    home = rig.send(M.MAVLink_mission_request_int_message(1, 1, 0, 0))[-1]
+    assert home.get_type() == "MISSION_ITEM_INT" and home.x == round(ap.home_lat_deg * 1e7)
+
+
+@pytest.mark.parametrize("name", ["px4", "ardupilot"])
+def test_param_protocol_encoding(name: str) -> None:
+    rig = Rig(name)
+    ap = rig.aps[0]
+    listed = rig.send(M.MAVLink_param_request_list_message(1, 1))
+    assert len(listed) == len(ap.params) and all(v.param_count == len(ap.params) for v in listed)
+    assert [v.param_index for v in listed] == list(range(len(ap.params)))
+    sysid_name = "MAV_SYS_ID" if name == "px4" else "SYSID_THISMAV"
+    value = next(v for v in listed if v.param_id == sysid_name)
+    if name == "px4":
+        assert value.param_type == M.MAV_PARAM_TYPE_INT32
+        assert struct.unpack("<i", struct.pack("<f", value.param_value))[0] == 1  # bytewise
+    else:
+        assert value.param_value == 1.0  # C-cast
+    by_index = rig.send(M.MAVLink_param_request_read_message(1, 1, b"", value.param_index))
+    assert by_index[0].param_id == sysid_name
+    assert rig.send(M.MAVLink_param_request_read_message(1, 1, b"NO_SUCH", -1)) == []
+    assert ap.counters["unknown_param"] == 1
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(-(2**31), 2**31 - 1), st.sampled_from(list(ParamEncoding)))
+def test_int_param_encodings_round_trip(value: int, encoding: ParamEncoding) -> None:
+    # bit patterns of signalling NaNs do not survive Python's float32 -> float64 -> float32 (known limit)
+    assume(not ((value >> 23) & 0xFF == 0xFF and value & 0x7FFFFF and not value & 0x400000))
+    wire = encode(value, M.MAV_PARAM_TYPE_INT32, encoding)
+    back = decode(struct.unpack("<f", struct.pack("<f", wire))[0], M.MAV_PARAM_TYPE_INT32, encoding)
+    if encoding is ParamEncoding.BYTEWISE:
+        assert back == value
+    else:
+        assert back == pytest.approx(value, rel=1e-7)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-2000, 2000), st.floats(-2000, 2000))
+def test_geo_projection_round_trip(north: float, east: float) -> None:
+    lat, lon = ORIGIN.to_global(np.array(north), np.array(east))
+    n2, e2 = ORIGIN.to_local(lat, lon)
+    assert float(n2) == pytest.approx(north, abs=1e-4)
+    assert float(e2) == pytest.approx(east, abs=1e-4)
+
+
+def test_ardupilot_modes_are_plain_numbers() -> None:
+    fl = ArduPilot()
+    assert {m.name: m.custom_mode for m in fl.modes}["GUIDED"] == 4
+    assert fl.from_set_mode(6, 0) is not None and fl.from_set_mode(6, 0).name == "RTL"  # type: ignore[union-attr]
