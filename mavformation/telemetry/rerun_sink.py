@@ -50,9 +50,10 @@ class ColumnBuffer:
             return
         index = [rr.TimeColumn(layout.TIME, duration=np.asarray(self.times_s, dtype=np.float64))]
         lengths = np.asarray(self.lengths, dtype=np.int32)
-        columns = [rr.ComponentColumn(descriptor, batch(values)).partition(lengths)
-                   for name, values in self.fields.items()
-                   for descriptor, batch in (_COMPONENTS[self.kind][name],)]
+        columns = []
+        for name, values in self.fields.items():
+            descriptor, batch = _COMPONENTS[self.kind][name]
+            columns.append(rr.ComponentColumn(descriptor, batch(values)).partition(lengths))
         rec.send_columns(path, indexes=index, columns=columns)
         self.times_s.clear()
         self.lengths.clear()
