@@ -1,1 +1,14 @@
-"""telemetry layer of mavformation (see DESIGN.md §2)."""
+"""telemetry layer of mavformation (DESIGN.md §2): sinks that record a flight; algorithms never log.
+
+    sink.py        TelemetrySink protocol (what the runtime calls), FanoutSink, SIGNAL_NAMES
+    rerun_sink.py  RerunSink: one explicit RecordingStream, batched columnar logging
+    targets.py     --rerun save|spawn|connect|serve|off -> open_rerun(); compact_rrd()
+    layout.py      entity paths, colours, timelines, the default blueprint
+    scene.py       static world / plan / maneuver logging shared by live and replay
+    tlog.py        TlogWriter (pymavlink/MAVProxy format, bridge frame tap), iter_frames, read_tlog
+    replay.py      tlog -> recording (load_tlog, replay, sample_tracks, recompute_signals)
+    signals.py     δpf, separation, clearances and the flown affine shape from positions
+    rundir.py      RunDirectorySink: scene.json + timeseries.csv, and their readers
+    report.py      figures and markdown of a run directory (matplotlib, optional)
+    overhead.py    per-tick cost of a sink (used by `mavformation bench telemetry`)
+"""
