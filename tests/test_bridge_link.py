@@ -357,3 +357,35 @@ def test_staleness_and_gcs_heartbeat_follow_the_vehicle_clock() -> None:
         await _teardown(peer, link, beat)
 
     run(main())
+
+
+def test_tcp_link_reconnects_after_the_peer_drops_the_connection() -> None:
+    async def main() -> None:
+        vehicle = Codec(1, 1)
+        connections: list[asyncio.StreamWriter] = []
+
+        async def serve(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+            connections.append(writer)
+            first = len(connections) == 1
+            writer.write(vehicle.encode(vehicle.mav.heartbeat_encode(2, 3, 1, 5, 3)))
+            if first:  # a torn frame, then the connection drops (a SITL restart)
+                writer.write(vehicle.encode(vehicle.mav.heartbeat_encode(2, 3, 1, 5, 3))[:7])
+                await writer.drain()
+                writer.close()
+                return
+            while not reader.at_eof():
+                writer.write(vehicle.encode(vehicle.mav.heartbeat_encode(2, 3, 1, 4, 3)))  # now GUIDED
+                await writer.drain()
+                await asyncio.sleep(0.05)
+
+        server = await asyncio.start_server(serve, "127.0.0.1", 0)
+        port = server.sockets[0].getsockname()[1]
+        link = VehicleLink(f"tcpout://127.0.0.1:{port}", options=FAST)
+        await link.open()
+        assert await link.wait_discovered(5.0) == 1
+        assert await link.wait_for(lambda: link.mode is FlightMode.OFFBOARD, 5.0)
+        assert len(connections) == 2 and link.link_ok and link.codec.stats.bad_crc == 0
+        await link.close()
+        server.close()
+
+    run(main())

@@ -109,10 +109,14 @@ class Codec:
             out.extend(self.parse(data[offset:] if offset else data))
         if self.mav.buf_len() > 0:
             self.stats.truncated += 1
-            self.mav.buf = bytearray()
-            self.mav.buf_index = 0
-            self.mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+            self.drop_partial()
         return out
+
+    def drop_partial(self) -> None:
+        """Forget a partly received frame (end of a datagram, or a TCP connection that was replaced)."""
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+        self.mav.expected_length = mavlink.HEADER_LEN_V1 + 2
 
     def _count_bad(self, msg: Message) -> None:
         reason = str(getattr(msg, "reason", ""))

@@ -299,8 +299,23 @@ class VehicleLink:
             self._tap("out", frame)
         return self._transport.send(frame)
 
+    async def _reconnect(self) -> None:
+        """TCP (ArduPilot SITL SERIAL0): the peer went away; try to connect again, quietly."""
+        try:
+            transport = await open_transport(self.endpoint, self._on_bytes)
+        except LinkError as exc:
+            logger.debug("%s: reconnect failed: %s", self.name, exc)
+            return
+        self.codec.drop_partial()
+        if self._transport is not None:
+            self._transport.close()
+        self._transport = transport
+        logger.info("%s: TCP reconnected", self.name)
+
     async def _heartbeat_loop(self) -> None:
         while True:
+            if isinstance(self._transport, TcpTransport) and self._transport.lost:
+                await self._reconnect()
             # udpin has no peer until the vehicle spoke; send() then just returns False
             self._send(self.codec.heartbeat_gcs())
             ok = self.link_ok

@@ -151,6 +151,11 @@ class TcpTransport:
         self._transport.write(data)
         return True
 
+    @property
+    def lost(self) -> bool:
+        """The peer closed the connection (the link then reconnects)."""
+        return self._protocol.closed
+
     def adopt_remote(self, address: Address) -> None:
         """A TCP peer is fixed."""
 
