@@ -265,9 +265,10 @@ def test_silent_vehicle_goes_stale_and_comes_back() -> None:
         peer, link, beat = await _pair()
         assert await link.wait_for(lambda: link.healthy, 2.0)
         peer.beating = False
-        assert await link.wait_for(lambda: False, 1.0) is False  # let the stale timeout (0.6 s) pass
+        # seen through silence: wait_for polls, it does not only wake on messages
+        assert await link.wait_for(lambda: not link.link_ok, 3.0)
         state = link.state()
-        assert state is not None and not state.link_ok and not link.healthy and state.age_s > 0.6
+        assert state is not None and not state.link_ok and not link.healthy and state.age_s > 0.5
         peer.beating = True
         assert await link.wait_for(lambda: link.link_ok, 2.0)
         await _teardown(peer, link, beat)

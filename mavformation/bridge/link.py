@@ -220,7 +220,14 @@ class VehicleLink:
             if stamp_ms is not None:
                 self.vehicle_clock.observe(stamp_ms / 1000.0, now)
         for waiter in list(self._waiters):
-            if not waiter.future.done() and waiter.predicate(msg):
+            if waiter.future.done():
+                continue
+            try:
+                matched = waiter.predicate(msg)
+            except Exception as exc:  # a broken predicate fails its own waiter, not the receive path
+                waiter.future.set_exception(exc)
+                continue
+            if matched:
                 waiter.future.set_result(msg)
 
     def _tap(self, direction: Direction, frame: bytes) -> None:
@@ -367,16 +374,26 @@ class VehicleLink:
         if not waiter.future.done():
             waiter.future.cancel()
 
-    async def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
-        """Wait until `predicate()` (checked after every message from the vehicle) holds; False on timeout."""
+    async def wait_for(self, predicate: Callable[[], bool], timeout_s: float, *, poll_s: float = 0.1) -> bool:
+        """Wait until `predicate()` holds; False on timeout (ground seconds).
+
+        Checked after every message from the vehicle and every `poll_s`, so conditions that become
+        true through silence (`not link.link_ok`) are seen too.
+        """
         if predicate():
             return True
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
         waiter = self._register(lambda _msg: predicate())
         try:
-            await asyncio.wait_for(asyncio.shield(waiter.future), timeout_s)
-            return True
-        except TimeoutError:
-            return False
+            while (remaining := deadline - loop.time()) > 0:
+                done, _ = await asyncio.wait({waiter.future}, timeout=min(remaining, poll_s))
+                if done:
+                    waiter.future.result()  # re-raises a predicate's exception
+                    return True
+                if predicate():
+                    return True
+            return predicate()
         finally:
             self._unregister(waiter)
 
