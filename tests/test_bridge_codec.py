@@ -4,24 +4,13 @@ from __future__ import annotations
 
 import math
 import struct
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
 from mavformation.bridge.ardupilot import ArduPilotFlavour
-from mavformation.bridge.codec import (
-    Codec,
-    command_name,
-    decode_frames,
-    frame_length,
-    result_name,
-    split_tlog,
-    tlog_record,
-)
+from mavformation.bridge.codec import Codec, command_name, decode_frames, result_name
 from mavformation.bridge.flavour import TakeoffPlan, select_flavour, setpoint_type_mask
 from mavformation.bridge.px4 import PX4Flavour, bytewise_decode, bytewise_encode, custom_mode_of
 from mavformation.state import FlightMode
@@ -102,33 +91,6 @@ def test_names_for_errors() -> None:
     assert command_name(65000) == "MAV_CMD_65000"
     assert result_name(1) == "TEMPORARILY_REJECTED"
     assert result_name(3) == "UNSUPPORTED"
-
-
-def test_tlog_split_round_trip_and_errors() -> None:
-    vehicle, gcs = _vehicle(), Codec()
-    frames = [_heartbeat(vehicle), gcs.heartbeat_gcs(), gcs.command_long(1, 400, [1, 0, 0, 0, 0, 0, 0])]
-    data = b"".join(tlog_record(1_700_000_000_000_000 + k, f) for k, f in enumerate(frames))
-    records = list(split_tlog(data))
-    assert [r.frame for r in records] == frames
-    assert [r.timestamp_us - 1_700_000_000_000_000 for r in records] == [0, 1, 2]
-    assert [r.message.get_type() for r in records] == ["HEARTBEAT", "HEARTBEAT", "COMMAND_LONG"]
-    assert len(list(split_tlog(data[:-3]))) == 2  # a log still being written: the torn tail is skipped
-    with pytest.raises(ValueError, match="byte 8"):
-        list(split_tlog(struct.pack(">Q", 5) + b"\x00" * 12))
-    with pytest.raises(ValueError, match=">= 0"):
-        tlog_record(-1, frames[0])
-    assert frame_length(frames[0]) == len(frames[0])
-
-
-def test_tlog_is_readable_by_mavlogdump(tmp_path: Path) -> None:
-    vehicle, gcs = _vehicle(), Codec()
-    path = tmp_path / "x.tlog"
-    path.write_bytes(tlog_record(1_700_000_000_000_000, _heartbeat(vehicle))
-                     + tlog_record(1_700_000_000_500_000, gcs.command_long(1, 400, [1, 0, 0, 0, 0, 0, 0])))
-    script = Path(sys.executable).parent / "mavlogdump.py"
-    out = subprocess.run([sys.executable, str(script), str(path)], capture_output=True, text=True,
-                         check=True, timeout=30, env={"MAVLINK20": "1", "PATH": ""}).stdout
-    assert "HEARTBEAT" in out and "COMMAND_LONG" in out
 
 
 # ------------------------------------------------------------------ flavours

@@ -20,16 +20,10 @@ import numpy as np
 import pytest
 from bridge_peer import run
 
-from mavformation.bridge import (
-    CommandFailedError,
-    Fleet,
-    FleetCommandError,
-    LinkOptions,
-    split_tlog,
-    tlog_record,
-)
+from mavformation.bridge import CommandFailedError, Direction, Fleet, FleetCommandError, LinkOptions
 from mavformation.frames import enu_to_ned, ned_to_enu
 from mavformation.state import FlightMode, LandedState, Setpoint
+from mavformation.telemetry.tlog import TlogWriter
 
 pytestmark = pytest.mark.integration
 NO_EXTRA_LINKS = ["--bind-port", "0", "--gcs-port", "0", "--tcp-port", "-1"]
@@ -84,12 +78,18 @@ def test_px4_fleet_discovers_takes_off_enters_offboard_tracks_and_lands(tmp_path
     async def main() -> None:
         base = _free_udp_block(3)
         frames: list[tuple[int, str, bytes]] = []
+        writer = TlogWriter(tmp_path / "flight.tlog")
+
+        def tap(t: int, d: Direction, f: bytes) -> None:
+            frames.append((t, d, f))
+            writer.tap(t, d, f)
+
         args = ["--count", "3", "--speedup", "4", "--base-port", str(base), *NO_EXTRA_LINKS]
         async with simulator(args) as ready:
             assert [v["sysid"] for v in ready["vehicles"]] == [1, 2, 3]
             fleet = await Fleet.open(
                 f"udpin://127.0.0.1:{{{base}+i}}", [3, 1, 2],  # formation order differs from port order
-                message_rates_hz={32: 50.0}, tap=lambda t, d, f: frames.append((t, d, f)),
+                message_rates_hz={32: 50.0}, tap=tap,
             )
             async with fleet:
                 await fleet.wait_healthy(10.0)
@@ -139,14 +139,12 @@ def test_px4_fleet_discovers_takes_off_enters_offboard_tracks_and_lands(tmp_path
                            for s in fleet.snapshot().values())
                 assert all(fleet.link(i).codec.stats.bad_crc == 0 for i in range(3))
 
-        # every frame went through the tap: a tlog of them reads back with pymavlink
-        path = tmp_path / "flight.tlog"
-        path.write_bytes(b"".join(tlog_record(t, f) for t, _, f in frames))
-        records = list(split_tlog(path.read_bytes()))
-        assert len(records) == len(frames)
+        # every frame went through the tap: the tlog written from it reads back with pymavlink
+        writer.close()
+        assert writer.records == len(frames)
         from pymavlink import mavutil
 
-        log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+        log = mavutil.mavlink_connection(str(writer.path), dialect="ardupilotmega")
         kinds: dict[str, int] = {}
         while (msg := log.recv_match()) is not None:
             kinds[msg.get_type()] = kinds.get(msg.get_type(), 0) + 1

@@ -9,7 +9,7 @@ Open, discover, wait::
     fleet = await Fleet.open("udpin://0.0.0.0:{14540+i}", expected_sysids=[1, 2, 3],
                              flavour="auto",                # or "px4" / "ardupilot"
                              message_rates_hz={32: 50.0},   # LOCAL_POSITION_NED at 50 Hz (optional)
-                             tap=tlog_writer)               # callable(timestamp_us, "in"|"out", frame)
+                             tap=tlog_writer.tap)           # callable(timestamp_us, "in"|"out", frame)
     await fleet.wait_healthy(timeout_s=10)                  # LinkError names who is not and why
     try: ... finally: await fleet.close()                   # or `async with fleet:`
 
@@ -47,15 +47,17 @@ and IN_PROGRESS handling; `set_mode`, `arm`, `takeoff`, `land`, `hold`, `get_par
 Errors: `CommandFailedError(CommandError)` names the command, the sysid and the MAV_RESULT (None =
 no ACK); `.temporarily_rejected` is PX4's "not now". Discovery and health problems are `LinkError`.
 
-Codec / tlog (sans-I/O, for telemetry and tests): `Codec().parse(bytes)`, `decode_frames(bytes)`,
-`tlog_record(timestamp_us, frame)`, `split_tlog(bytes) -> TlogRecord(timestamp_us, frame, message)`.
+Codec (sans-I/O, for telemetry and tests): `Codec().parse(bytes)` (a stream),
+`Codec().parse_datagram(frame)` (one datagram or tlog frame; high-rate telemetry comes back as a
+`FastMessage` with the same accessors), `decode_frames(bytes)`. Record a tlog with
+`Fleet.open(..., tap=TlogWriter(path).tap)`; mavformation/telemetry/tlog.py owns the format.
 """
 
 import os
 
 os.environ.setdefault("MAVLINK20", "1")  # before any pymavlink import: mavutil users get MAVLink 2 too
 
-from mavformation.bridge.codec import Codec, CodecStats, TlogRecord, decode_frames, split_tlog, tlog_record
+from mavformation.bridge.codec import Codec, CodecStats, decode_frames
 from mavformation.bridge.endpoints import Endpoint, expand_endpoints
 from mavformation.bridge.errors import CommandFailedError
 from mavformation.bridge.flavour import Flavour, select_flavour
@@ -74,11 +76,8 @@ __all__ = [
     "LinkOptions",
     "ParamValue",
     "Tap",
-    "TlogRecord",
     "VehicleLink",
     "decode_frames",
     "expand_endpoints",
     "select_flavour",
-    "split_tlog",
-    "tlog_record",
 ]

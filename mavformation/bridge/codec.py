@@ -1,19 +1,16 @@
-"""Sans-I/O MAVLink 2 codec: bytes in -> messages out, messages -> bytes, plus the `.tlog` framing.
+"""Sans-I/O MAVLink 2 codec: bytes in -> messages out, messages -> bytes.
 
 One `Codec` per peer (skybrush's channel habit): it owns a pymavlink `MAVLink(None, ...)` object used
 only for parsing and for its header fields (`seq`, source ids). Nothing here touches a socket or a
-clock, so the same code serves the live links, the tests and the tlog reader.
-
-The `.tlog` format is what MAVProxy and pymavlink write: each record is an 8-byte big-endian
-timestamp in microseconds since the Unix epoch followed by one raw MAVLink frame.
+clock, so the same code serves the live links, the tests and the tlog reader (the `.tlog` format
+itself lives in `mavformation/telemetry/tlog.py`, which decodes frames with `Codec.parse_datagram`).
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import struct
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,10 +26,6 @@ GCS_SYSID = 245  # MAVSDK's ground-station identity (MAVLINK.md §6); 255 is the
 GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
 AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
 
-_MARKER_V1 = 0xFE
-_MARKER_V2 = 0xFD
-_TLOG_STAMP = struct.Struct(">Q")
-_SIGNATURE_LEN = 13
 
 
 @dataclass(slots=True)
@@ -259,62 +252,6 @@ def result_name(result: int) -> str:
     """'TEMPORARILY_REJECTED' for 1 (MAV_RESULT_ prefix dropped)."""
     entry = mavlink.enums["MAV_RESULT"].get(result)
     return str(entry.name).removeprefix("MAV_RESULT_") if entry is not None else f"RESULT_{result}"
-
-
-# -------------------------------------------------------------------- tlog framing
-
-
-@dataclass(frozen=True, slots=True)
-class TlogRecord:
-    """One `.tlog` record: µs since the Unix epoch, the raw frame, and its decoded message (None if bad)."""
-
-    timestamp_us: int
-    frame: bytes
-    message: Message | None
-
-
-def tlog_record(timestamp_us: int, frame: bytes) -> bytes:
-    """The bytes of one `.tlog` record (8-byte big-endian µs timestamp + the raw frame)."""
-    if timestamp_us < 0:
-        raise ValueError(f"tlog timestamp must be >= 0 µs, got {timestamp_us}")
-    return _TLOG_STAMP.pack(timestamp_us) + frame
-
-
-def frame_length(data: bytes, offset: int = 0) -> int:
-    """Length of the MAVLink frame starting at `offset` from its header; raises ValueError on a bad marker."""
-    if offset + 3 > len(data):
-        raise ValueError(f"MAVLink frame header cut off at byte {offset}")
-    marker = data[offset]
-    if marker == _MARKER_V2:
-        signed = data[offset + 2] & mavlink.MAVLINK_IFLAG_SIGNED
-        return 12 + data[offset + 1] + (_SIGNATURE_LEN if signed else 0)
-    if marker == _MARKER_V1:
-        return 8 + data[offset + 1]
-    raise ValueError(f"no MAVLink start marker at byte {offset} (found 0x{marker:02X})")
-
-
-def split_tlog(data: bytes) -> Iterator[TlogRecord]:
-    """Split a `.tlog` byte stream into records, decoding each frame.
-
-    A record cut off at the very end (a log still being written) is skipped with a warning; a frame
-    without a MAVLink marker raises ValueError naming the byte offset.
-    """
-    codec = Codec()
-    offset = 0
-    while offset < len(data):
-        if offset + _TLOG_STAMP.size + 3 > len(data):
-            logger.warning("tlog: %d trailing bytes at offset %d ignored", len(data) - offset, offset)
-            return
-        (stamp,) = _TLOG_STAMP.unpack_from(data, offset)
-        start = offset + _TLOG_STAMP.size
-        length = frame_length(data, start)
-        if start + length > len(data):
-            logger.warning("tlog: last record at offset %d is truncated", offset)
-            return
-        frame = bytes(data[start : start + length])
-        messages = codec.parse_datagram(frame)
-        yield TlogRecord(stamp, frame, messages[0] if messages else None)
-        offset = start + length
 
 
 def decode_frames(data: bytes) -> list[Message]:
