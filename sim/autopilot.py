@@ -291,7 +291,7 @@ class Autopilot:
             interval = self.telemetry.interval_us(self.index, link, as_int(p[0]))
             if interval is None:
                 return int(M.MAV_RESULT_DENIED)
-            after.append(M.MAVLink_message_interval_message(as_int(p[0]), int(interval)))
+            after.append(M.MAVLink_message_interval_message(as_int(p[0]), round(interval)))
             return ok
         if cmd in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
             msgid = M.MAVLINK_MSG_ID_AUTOPILOT_VERSION if cmd != M.MAV_CMD_REQUEST_MESSAGE else as_int(p[0])

@@ -1,0 +1,416 @@
+"""The simulator on the wire: a plain pymavlink client over real loopback UDP (and TCP for ArduPilot).
+
+Covers MAVLINK.md §2 items that are about the wire rather than the state machine: identity, MAVLink 2,
+both PX4 links, connect-time answers, stream rates per link (SET_MESSAGE_INTERVAL), TIMESYNC/PING,
+reply-to-sender, the ArduPilot flavour over TCP, impairment (loss, delay), outages, and malformed input.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import socket
+import time
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+from mavformation_sim.wire import mavlink
+
+from tests.sim_harness import free_udp_base, running_sim
+
+pytestmark = pytest.mark.integration
+M = mavlink
+NAN = float("nan")
+
+
+class Gcs:
+    """A pymavlink ground station listening on one UDP port (or connected over TCP)."""
+
+    def __init__(self, port: int | None = None, tcp: tuple[str, int] | None = None) -> None:
+        if tcp is not None:
+            self.sock = socket.create_connection(tcp, timeout=5)
+        else:
+            self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.sock.bind(("127.0.0.1", port or 0))
+        self.sock.settimeout(0.05)
+        self.tcp = tcp is not None
+        self.mav = M.MAVLink(None, 245, 190)
+        self.mav.robust_parsing = True
+        self.peer: tuple[str, int] | None = None
+        self.arrivals: list[tuple[float, Any]] = []
+        self.backlog: list[Any] = []  # received but not yet consumed by wait()
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def poll(self, duration_s: float) -> list[Any]:
+        end = time.monotonic() + duration_s
+        got: list[Any] = []
+        while time.monotonic() < end:
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except (TimeoutError, BlockingIOError):
+                continue
+            if not self.tcp:
+                self.peer = addr
+            now = time.monotonic()
+            for msg in self.mav.parse_buffer(data) or []:
+                if msg.get_type() != "BAD_DATA":
+                    got.append(msg)
+                    self.arrivals.append((now, msg))
+        self.backlog += got
+        return got
+
+    def wait(self, pred: Callable[[Any], bool], timeout_s: float = 5.0, what: str = "message") -> Any:
+        end = time.monotonic() + timeout_s
+        while True:
+            for k, msg in enumerate(self.backlog):
+                if pred(msg):
+                    del self.backlog[: k + 1]
+                    return msg
+            self.backlog.clear()
+            if time.monotonic() >= end:
+                break
+            self.poll(0.05)
+        raise AssertionError(f"{what} not received within {timeout_s} s")
+
+    def send_raw(self, data: bytes, addr: tuple[str, int] | None = None) -> None:
+        if self.tcp:
+            self.sock.sendall(data)
+            return
+        if addr is None and self.peer is None:
+            self.wait(lambda m: True, what="a first datagram (to learn the vehicle's address)")
+        target = addr or self.peer
+        self.sock.sendto(data, target)
+
+    def send(self, msg: Any, addr: tuple[str, int] | None = None) -> None:
+        self.send_raw(msg.pack(self.mav), addr)
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
+
+    def command(self, cmd: int, *params: float, target: int = 1, timeout_s: float = 3.0) -> Any:
+        p = [*params, *([0.0] * (7 - len(params)))]
+        self.send(M.MAVLink_command_long_message(target, 1, cmd, 0, *p))
+        return self.wait(
+            lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, timeout_s, f"ACK {cmd}"
+        )
+
+
+def _of(msgs: list[Any], kind: str, sysid: int | None = None) -> list[Any]:
+    return [m for m in msgs if m.get_type() == kind and (sysid is None or m.get_srcSystem() == sysid)]
+
+
+def _rate_hz(msgs: list[Any]) -> float:
+    boots = sorted(m.time_boot_ms for m in msgs)
+    return (len(boots) - 1) / ((boots[-1] - boots[0]) / 1000.0)
+
+
+@pytest.fixture(scope="module")
+def px4() -> Any:
+    base = free_udp_base(3)
+    gcs_port = base + 2
+    with running_sim(
+        "--count",
+        "2",
+        "--base-port",
+        str(base),
+        "--bind-port",
+        "0",
+        "--gcs-port",
+        str(gcs_port),
+        "--gcs-bind-port",
+        "0",
+    ) as sim:
+        links = [Gcs(base), Gcs(base + 1), Gcs(gcs_port)]
+        yield sim, links
+        for link in links:
+            link.close()
+
+
+def test_identity_heartbeat_and_both_links(px4: Any) -> None:
+    sim, (v0, v1, gcs) = px4
+    for link, sysid in ((v0, 1), (v1, 2)):
+        hb = link.wait(lambda m: m.get_type() == "HEARTBEAT", what="heartbeat")
+        assert (hb.get_srcSystem(), hb.get_srcComponent()) == (sysid, 1)
+        assert (hb.type, hb.autopilot) == (M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4)
+        assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and not hb.base_mode & 128
+        assert hb.custom_mode == (4 << 16) | (3 << 24)  # AUTO_LOITER
+        assert (hb.system_status, hb.mavlink_version) == (M.MAV_STATE_STANDBY, 3)
+        assert hb.get_header().mlen >= 0 and hb.get_msgbuf()[0] == 0xFD  # MAVLink 2
+    seen = gcs.poll(1.5)
+    assert {m.get_srcSystem() for m in _of(seen, "HEARTBEAT")} == {1, 2}  # the shared GCS port hears everyone
+    vehicles = sim.ready["vehicles"]
+    assert [v["sysid"] for v in vehicles] == [1, 2] and vehicles[0]["gcs"]["remote"].endswith(
+        str(gcs.sock.getsockname()[1])
+    )
+
+
+def test_streams_and_connect_time_answers(px4: Any) -> None:
+    _, (v0, _, _) = px4
+    msgs = v0.poll(2.5)
+    assert 45.0 < _rate_hz(_of(msgs, "LOCAL_POSITION_NED")) < 55.0
+    assert 45.0 < _rate_hz(_of(msgs, "GLOBAL_POSITION_INT")) < 55.0
+    for kind in (
+        "ATTITUDE",
+        "SYS_STATUS",
+        "EXTENDED_SYS_STATE",
+        "BATTERY_STATUS",
+        "GPS_RAW_INT",
+        "SYSTEM_TIME",
+        "HOME_POSITION",
+        "MISSION_CURRENT",
+    ):
+        assert _of(msgs, kind), kind
+    sys_status = _of(msgs, "SYS_STATUS")[-1]
+    assert sys_status.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
+    assert _of(msgs, "EXTENDED_SYS_STATE")[-1].landed_state == M.MAV_LANDED_STATE_ON_GROUND
+    assert _of(msgs, "GPS_RAW_INT")[-1].fix_type == 3
+    battery = _of(msgs, "BATTERY_STATUS")[-1]
+    assert battery.voltages[4] == 65535 and battery.battery_remaining == 100
+    gpi = _of(msgs, "GLOBAL_POSITION_INT")[-1]
+    assert (gpi.alt, gpi.relative_alt) == (488000, 0)
+    ack = v0.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    assert ack.result == M.MAV_RESULT_ACCEPTED and (ack.target_system, ack.target_component) == (245, 190)
+    version = v0.wait(lambda m: m.get_type() == "AUTOPILOT_VERSION", what="AUTOPILOT_VERSION")
+    assert version.capabilities & M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    assert version.capabilities & M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    assert v0.command(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1).result == M.MAV_RESULT_ACCEPTED
+    v0.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
+    home = v0.wait(lambda m: m.get_type() == "HOME_POSITION", what="HOME_POSITION")
+    assert home.altitude == 488000
+    assert v0.command(M.MAV_CMD_REQUEST_MESSAGE, 9999).result == M.MAV_RESULT_DENIED
+    assert v0.command(31337).result == M.MAV_RESULT_UNSUPPORTED
+
+
+def test_message_interval_is_per_link(px4: Any) -> None:
+    _, (v0, _, gcs) = px4
+    lpn = M.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+    assert v0.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, lpn, 200_000).result == M.MAV_RESULT_ACCEPTED
+    v0.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, lpn)
+    interval = v0.wait(lambda m: m.get_type() == "MESSAGE_INTERVAL", what="MESSAGE_INTERVAL")
+    assert (interval.message_id, interval.interval_us) == (lpn, 200_000)
+    v0.poll(0.3)
+    slow = _of(v0.poll(2.5), "LOCAL_POSITION_NED")
+    assert 4.0 < _rate_hz(slow) < 6.0
+    gcs.poll(0.5)  # drain what queued up while nobody read this socket
+    fast = _of(gcs.poll(1.5), "LOCAL_POSITION_NED", sysid=1)
+    assert _rate_hz(fast) > 45.0  # the GCS link of the same vehicle is untouched
+    assert v0.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, lpn, -1).result == M.MAV_RESULT_ACCEPTED
+    v0.poll(0.3)
+    assert not _of(v0.poll(1.0), "LOCAL_POSITION_NED")
+    assert v0.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, lpn, 0).result == M.MAV_RESULT_ACCEPTED  # default again
+    v0.poll(0.3)
+    assert _rate_hz(_of(v0.poll(1.0), "LOCAL_POSITION_NED")) > 45.0
+
+
+def test_timesync_ping_and_reply_to_sender(px4: Any) -> None:
+    sim, (v0, _, _) = px4
+    v0.poll(0.2)
+    v0.send(M.MAVLink_timesync_message(0, 123456789))
+    reply = v0.wait(lambda m: m.get_type() == "TIMESYNC", what="TIMESYNC")
+    assert reply.ts1 == 123456789 and reply.tc1 > 0
+    v0.send(M.MAVLink_ping_message(42, 7, 0, 0))
+    pong = v0.wait(lambda m: m.get_type() == "PING", what="PING")
+    assert (pong.time_usec, pong.seq, pong.target_system) == (42, 7, 245)
+    # a udpout-style client: talks to the vehicle's bound port first and is answered there
+    bind = sim.ready["vehicles"][1]["offboard"]["bind"]
+    host, port = bind.split(":")
+    client = Gcs()
+    try:
+        client.send(M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3), addr=(host, int(port)))
+        hb = client.wait(lambda m: m.get_type() == "HEARTBEAT", what="reply-to-sender heartbeat")
+        assert hb.get_srcSystem() == 2
+    finally:
+        client.close()
+
+
+def test_malformed_input_is_ignored_counted_and_survived() -> None:
+    base = free_udp_base(1)
+    with running_sim("--count", "1", "--base-port", str(base), "--bind-port", "0", "--gcs-port", "0") as sim:
+        gcs = Gcs(base)
+        try:
+            gcs.wait(lambda m: m.get_type() == "HEARTBEAT")
+            good = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0)
+            frame = bytearray(good.pack(gcs.mav))
+            gcs.send_raw(b"\x00garbage\xffbytes" * 5)
+            bad_crc = bytearray(frame)
+            bad_crc[-1] ^= 0xFF
+            gcs.send_raw(bytes(bad_crc))
+            gcs.send_raw(bytes(frame[:9]))  # truncated
+            gcs.send(
+                M.MAVLink_command_long_message(9, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+            )
+            gcs.send(
+                M.MAVLink_command_long_message(1, 77, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+            )
+            gcs.send(
+                M.MAVLink_set_position_target_local_ned_message(
+                    0, 1, 1, 1, 0x09F8, NAN, 0, -5, 0, 0, 0, 0, 0, 0, 0, 0
+                )
+            )
+            gcs.send(
+                M.MAVLink_set_position_target_local_ned_message(
+                    0, 1, 1, 1, 0x09F8, math.inf, 0, -5, 0, 0, 0, 0, 0, 0, 0, 0
+                )
+            )
+            gcs.send(M.MAVLink_param_set_message(1, 1, b"MIS_TAKEOFF_ALT", NAN, M.MAV_PARAM_TYPE_REAL32))
+            gcs.send(
+                M.MAVLink_command_long_message(
+                    1, 1, M.MAV_CMD_DO_SET_MODE, 0, NAN, NAN, NAN, NAN, NAN, NAN, NAN
+                )
+            )
+            got = gcs.poll(0.5)
+            arm_acks = [m for m in _of(got, "COMMAND_ACK") if m.command == M.MAV_CMD_COMPONENT_ARM_DISARM]
+            assert arm_acks == []  # wrong targets are not ours: no ACK, no arming
+            hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT")
+            assert not hb.base_mode & 128
+            assert gcs.command(M.MAV_CMD_REQUEST_MESSAGE, 148).result == M.MAV_RESULT_ACCEPTED  # still alive
+        finally:
+            gcs.close()
+    counters = sim.stats["counters"]
+    assert counters["bad_data"] >= 1 and counters["bad_crc"] == 1 and counters["truncated"] == 1
+    assert (
+        counters["wrong_target"] == 2 and counters["nan_setpoint"] == 2 and counters["bad_param_value"] == 1
+    )
+    assert counters.get("handler_errors", 0) == 0
+
+
+def test_loss_and_delay_impairment() -> None:
+    base = free_udp_base(1)
+    with running_sim(
+        "--count",
+        "1",
+        "--base-port",
+        str(base),
+        "--bind-port",
+        "0",
+        "--gcs-port",
+        "0",
+        "--loss",
+        "0.5",
+        "--seed",
+        "3",
+    ) as sim:
+        gcs = Gcs(base)
+        try:
+            lpn = _of(gcs.poll(3.0), "LOCAL_POSITION_NED")
+        finally:
+            gcs.close()
+    boots = sorted(m.time_boot_ms for m in lpn)
+    expected = (boots[-1] - boots[0]) / 20 + 1
+    assert 0.35 < len(boots) / expected < 0.65
+    assert sim.stats["counters"]["dropped_up"] > 0
+    with running_sim(
+        "--count",
+        "1",
+        "--base-port",
+        str(base),
+        "--bind-port",
+        "0",
+        "--gcs-port",
+        "0",
+        "--delay-ms",
+        "300",
+        "--jitter-ms",
+        "50",
+    ) as sim:
+        gcs = Gcs(base)
+        try:
+            gcs.wait(lambda m: m.get_type() == "HEARTBEAT")
+            sent = time.monotonic()
+            gcs.command(M.MAV_CMD_REQUEST_MESSAGE, 148)
+            round_trip = time.monotonic() - sent
+        finally:
+            gcs.close()
+    assert round_trip >= 0.5  # 2 x (300 ms - 50 ms jitter) at speed-up 1: a lower bound, never flaky
+
+
+def test_scheduled_outage_silences_one_vehicle() -> None:
+    base = free_udp_base(2)
+    with running_sim(
+        "--count",
+        "2",
+        "--speedup",
+        "2",
+        "--base-port",
+        str(base),
+        "--bind-port",
+        "0",
+        "--gcs-port",
+        "0",
+        "--outage",
+        "0:2:4",
+    ):
+        links = [Gcs(base), Gcs(base + 1)]
+        try:
+            deadline = time.monotonic() + 6.0
+            while time.monotonic() < deadline:
+                for link in links:
+                    link.poll(0.05)
+                last = [
+                    max(
+                        (m.time_boot_ms for _, m in link.arrivals if m.get_type() == "LOCAL_POSITION_NED"),
+                        default=0,
+                    )
+                    for link in links
+                ]
+                if min(last) > 5000:
+                    break
+        finally:
+            for link in links:
+                link.close()
+    for k, link in enumerate(links):
+        boots = sorted(m.time_boot_ms for _, m in link.arrivals if m.get_type() == "LOCAL_POSITION_NED")
+        gaps = [(a, b) for a, b in itertools.pairwise(boots) if b - a > 200]
+        if k == 0:
+            assert len(gaps) == 1 and gaps[0][0] < 2000 and gaps[0][1] >= 4000
+        else:
+            assert gaps == []
+
+
+def test_ardupilot_flavour_over_tcp_and_udp() -> None:
+    base = free_udp_base(1)
+    with running_sim(
+        "--count",
+        "1",
+        "--flavour",
+        "ardupilot",
+        "--speedup",
+        "4",
+        "--base-port",
+        str(base),
+        "--bind-port",
+        "0",
+        "--gcs-port",
+        "0",
+        "--tcp-port",
+        "0",
+    ) as sim:
+        host, port = sim.ready["vehicles"][0]["tcp"].split(":")
+        tcp = Gcs(tcp=(host, int(port)))
+        udp = Gcs(base)
+        try:
+            hb = udp.wait(lambda m: m.get_type() == "HEARTBEAT")
+            assert hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == 0  # STABILIZE
+            tcp.wait(lambda m: m.get_type() == "HEARTBEAT", what="heartbeat over TCP")
+            tcp.send(M.MAVLink_param_request_read_message(1, 1, b"WPNAV_SPEED", -1))
+            speed = tcp.wait(lambda m: m.get_type() == "PARAM_VALUE", what="PARAM_VALUE")
+            assert speed.param_value == 500.0
+            tcp.send(M.MAVLink_param_request_read_message(1, 1, b"RTL_ALT", -1))
+            rtl = tcp.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "RTL_ALT")
+            assert (rtl.param_value, rtl.param_type) == (
+                1500.0,
+                M.MAV_PARAM_TYPE_INT32,
+            )  # C-cast, not bytewise
+            assert tcp.command(M.MAV_CMD_DO_SET_MODE, 1, 4).result == M.MAV_RESULT_ACCEPTED
+            assert tcp.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+            assert tcp.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0).result == M.MAV_RESULT_ACCEPTED
+            up = udp.wait(
+                lambda m: m.get_type() == "GLOBAL_POSITION_INT" and m.relative_alt > 2800, 10, "3 m"
+            )
+            assert up.relative_alt < 3300
+            hb = udp.wait(lambda m: m.get_type() == "HEARTBEAT")
+            assert hb.custom_mode == 4 and hb.base_mode & 128  # GUIDED, armed
+        finally:
+            tcp.close()
+            udp.close()
