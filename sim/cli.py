@@ -186,8 +186,11 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
 
 
 def _emit(obj: object) -> None:
-    sys.stdout.write(json.dumps(obj, separators=(",", ":")) + "\n")
-    sys.stdout.flush()
+    try:
+        sys.stdout.write(json.dumps(obj, separators=(",", ":")) + "\n")
+        sys.stdout.flush()
+    except BrokenPipeError:
+        logging.getLogger(__name__).info("stdout closed; not printing %s", type(obj).__name__)
 
 
 async def _serve(config: SimConfig) -> None:

@@ -1,0 +1,89 @@
+"""`mavformation-sim` command line: spawn from a mission, the endpoints line, argument errors, clean exit."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mavformation_sim.cli import build_parser, config_from_args, spawn_from_mission
+
+from tests.sim_harness import free_udp_base, running_sim
+
+MISSIONS = Path(__file__).resolve().parents[1] / "missions"
+
+
+def test_spawn_from_mission_puts_the_formation_at_the_start() -> None:
+    spawn, origin = spawn_from_mission(MISSIONS / "u_trap.toml", None)
+    assert spawn.shape == (7, 3) and np.all(spawn[:, 2] == 0.0)
+    # start (x east 8, y north 50) + leader (4, 0) - bounding-box centre (1, 0) -> north 50, east 11
+    assert spawn[0] == pytest.approx((50.0, 11.0, 0.0))
+    assert (origin.lat_deg, origin.lon_deg, origin.alt_m) == (47.397742, 8.545594, 488.0)
+    args = build_parser().parse_args(["--spawn-from", str(MISSIONS / "u_trap.toml")])
+    config = config_from_args(args)
+    assert config.count == 7 and config.spawn_yaw_rad == pytest.approx(np.full(7, np.pi / 2))
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--count", "20"], "overlap the GCS port"),
+        (["--count", "2", "--outage", "5:1:2"], "does not exist"),
+        (["--count", "2", "--loss", "1.5"], "loss probability"),
+    ],
+)
+def test_bad_arguments_name_the_problem(argv: list[str], message: str) -> None:
+    with pytest.raises(SystemExit, match=message):
+        config_from_args(build_parser().parse_args(argv))
+
+
+def test_mismatched_count_and_bad_mission(tmp_path: Path) -> None:
+    with pytest.raises(SystemExit, match="formation has 7 positions"):
+        spawn_from_mission(MISSIONS / "u_trap.toml", 3)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        "start = [0.0, 0.0]\n[formation]\npositions = [[0.0, 0.0]]\n[vehicles]\nhome_lat_deg = 1.0\n"
+    )
+    with pytest.raises(SystemExit, match=r"vehicles\.home_lon_deg"):
+        spawn_from_mission(bad, None)
+
+
+def test_ready_line_then_clean_sigint_shutdown() -> None:
+    base = free_udp_base(2)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "mavformation_sim",
+            "--count",
+            "2",
+            "--base-port",
+            str(base),
+            "--bind-port",
+            "0",
+            "--gcs-port",
+            "0",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout is not None
+    ready = json.loads(proc.stdout.readline())
+    assert ready["event"] == "ready" and ready["count"] == 2
+    assert ready["vehicles"][1]["mavsdk_url"] == f"udpin://127.0.0.1:{base + 1}"
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=10)
+    assert proc.returncode == 0
+    stats = json.loads(out.strip().splitlines()[-1])
+    assert stats["event"] == "stats" and stats["sim_time_s"] >= 0.0
+
+
+def test_harness_sees_the_same_contract() -> None:
+    base = free_udp_base(1)
+    with running_sim("--count", "1", "--base-port", str(base), "--bind-port", "0", "--gcs-port", "0") as sim:
+        assert sim.ready["vehicles"][0]["offboard"]["remote"] == f"127.0.0.1:{base}"
+    assert sim.stats["event"] == "stats"
