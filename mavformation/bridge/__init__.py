@@ -62,7 +62,8 @@ from mavformation.bridge.endpoints import Endpoint, expand_endpoints
 from mavformation.bridge.errors import CommandFailedError
 from mavformation.bridge.flavour import Flavour, select_flavour
 from mavformation.bridge.fleet import Fleet, FleetCommandError
-from mavformation.bridge.link import Direction, LinkOptions, ParamValue, Tap, VehicleLink
+from mavformation.bridge.link import Direction, LinkOptions, Tap, VehicleLink
+from mavformation.bridge.operations import ParamValue
 
 __all__ = [
     "Codec",

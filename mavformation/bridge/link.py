@@ -1,10 +1,10 @@
-"""One vehicle's MAVLink link: discovery, state tracking, heartbeat watchdog, commands with ACK futures.
+"""One vehicle's MAVLink link: transport, discovery, state tracking, heartbeat watchdog, waiting.
 
 A `VehicleLink` owns a transport (`transport.py`), a codec (`codec.py`) and a flavour (`flavour.py`).
 It sends a GCS HEARTBEAT at 1 Hz, adopts the first HEARTBEAT from compid 1 as its vehicle, and folds
 that vehicle's telemetry into the latest-value fields behind `state()`. Awaitable operations (commands,
-mode changes, params) wait on message predicates registered in `_waiters`; the synchronous
-`send_setpoint` never awaits, so it is safe inside a control step.
+mode changes, params: `operations.py`) wait on message predicates registered in `_waiters`; the
+synchronous `send_setpoint` never awaits, so it is safe inside a control step.
 """
 
 from __future__ import annotations
@@ -22,10 +22,10 @@ from typing import Literal
 import numpy as np
 
 from mavformation.bridge.clock import VehicleClock
-from mavformation.bridge.codec import AUTOPILOT_COMPID, GCS_COMPID, GCS_SYSID, Codec, Message, param_name
+from mavformation.bridge.codec import AUTOPILOT_COMPID, GCS_COMPID, GCS_SYSID, Codec, Message
 from mavformation.bridge.endpoints import Endpoint
-from mavformation.bridge.errors import CommandFailedError
 from mavformation.bridge.flavour import Flavour, select_flavour
+from mavformation.bridge.operations import VehicleOperations
 from mavformation.bridge.telemetry import VehicleTelemetry
 from mavformation.bridge.transport import Address, TcpTransport, UdpTransport, open_transport
 from mavformation.errors import LinkError
@@ -38,15 +38,6 @@ Tap = Callable[[int, Direction, bytes], None]
 """Raw-frame observer: (wall-clock µs since the epoch, "in" | "out", one MAVLink frame)."""
 
 MAV_TYPE_GCS = 6
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_IN_PROGRESS = 5
-MAV_CMD_NAV_LAND = 21
-MAV_CMD_NAV_TAKEOFF = 22
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MAV_CMD_REQUEST_MESSAGE = 512
-_FORCE_MAGIC = 21196.0  # COMPONENT_ARM_DISARM param2 that forces arm/disarm
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,13 +63,6 @@ class LinkOptions:
             raise ValueError(f"LinkOptions.command_attempts must be >= 1, got {self.command_attempts}")
 
 
-@dataclass(frozen=True, slots=True)
-class ParamValue:
-    name: str
-    value: float
-    param_type: int
-
-
 @dataclass(slots=True)
 class _Waiter:
     predicate: Callable[[Message], bool]
@@ -99,8 +83,8 @@ class _Heartbeat:
         return bool(self.base_mode & 128)
 
 
-class VehicleLink:
-    """MAVLink link to one vehicle (compid 1) over one endpoint."""
+class VehicleLink(VehicleOperations):
+    """MAVLink link to one vehicle (compid 1) over one endpoint; commands and params in `operations.py`."""
 
     def __init__(
         self,
@@ -405,165 +389,6 @@ class VehicleLink:
             )
         assert self.sysid is not None
         return self.sysid
-
-    # ------------------------------------------------------------------ commands
-    async def command_long(
-        self, command: int, params: Sequence[float], *, attempts: int | None = None
-    ) -> Message:
-        """Send COMMAND_LONG until a COMMAND_ACK arrives; the ACK if ACCEPTED, else CommandFailedError.
-
-        Resent every `command_timeout_s` (confirmation counting up) up to `command_attempts` times; an
-        IN_PROGRESS ACK stops the resends and waits up to `in_progress_timeout_s` for the final one.
-        """
-        sysid, _ = self._require_vehicle()
-        return await self._command(
-            command, lambda n: self.codec.command_long(sysid, command, params, confirmation=n), attempts
-        )
-
-    async def command_int(self, command: int, params: Sequence[float], *, frame: int = 6) -> Message:
-        """COMMAND_INT (default frame GLOBAL_RELATIVE_ALT_INT); params 5/6 are lat/lon in 1e7 degrees."""
-        sysid, _ = self._require_vehicle()
-        return await self._command(
-            command, lambda _n: self.codec.command_int(sysid, command, params, frame=frame), None
-        )
-
-    async def _command(self, command: int, build: Callable[[int], bytes], attempts: int | None) -> Message:
-        sysid, _ = self._require_vehicle()
-        opts = self.options
-        tries = attempts or opts.command_attempts
-        in_progress = False
-
-        def is_final_ack(msg: Message) -> bool:
-            nonlocal in_progress
-            if msg.get_type() != "COMMAND_ACK" or msg.command != command:
-                return False
-            if getattr(msg, "target_system", 0) not in (0, opts.gcs_sysid):
-                return False  # another ground station's ACK
-            if msg.result == MAV_RESULT_IN_PROGRESS:
-                in_progress = True
-                return False
-            return True
-
-        lock = self._command_locks.setdefault(command, asyncio.Lock())
-        async with lock:  # one outstanding command per id, so ACKs are unambiguous
-            waiter = self._register(is_final_ack)
-            try:
-                for attempt in range(tries):
-                    self._send(build(attempt))
-                    done, _ = await asyncio.wait({waiter.future}, timeout=opts.command_timeout_s)
-                    if done or in_progress:
-                        break
-                if in_progress and not waiter.future.done():
-                    await asyncio.wait({waiter.future}, timeout=opts.in_progress_timeout_s)
-                if not waiter.future.done():
-                    waited = tries * opts.command_timeout_s
-                    detail = (
-                        "stuck IN_PROGRESS" if in_progress
-                        else f"no COMMAND_ACK after {tries} sends in {waited:.1f} s"
-                    )
-                    raise CommandFailedError(command, sysid, None, detail)
-                ack = waiter.future.result()
-            finally:
-                self._unregister(waiter)
-        if ack.result != MAV_RESULT_ACCEPTED:
-            raise CommandFailedError(command, sysid, int(ack.result))
-        return ack
-
-    async def _confirm(self, what: str, command: int, predicate: Callable[[], bool]) -> None:
-        sysid, _ = self._require_vehicle()
-        if not await self.wait_for(predicate, self.options.confirm_timeout_s):
-            raise CommandFailedError(
-                command, sysid, MAV_RESULT_ACCEPTED,
-                f"acknowledged, but HEARTBEAT shows {self.mode.name} "
-                f"{'armed' if self.armed else 'disarmed'} "
-                f"instead of {what} after {self.options.confirm_timeout_s} s",
-            )
-
-    async def set_mode(self, mode: FlightMode) -> None:
-        """DO_SET_MODE with the flavour's numbers, confirmed by a HEARTBEAT reporting `mode`."""
-        _, flavour = self._require_vehicle()
-        if self.mode is mode:
-            return
-        await self.command_long(MAV_CMD_DO_SET_MODE, [*flavour.set_mode_params(mode, self.armed), 0, 0, 0, 0])
-        await self._confirm(mode.name, MAV_CMD_DO_SET_MODE, lambda: self.mode is mode)
-
-    async def arm(self, *, force: bool = False) -> None:
-        if self.armed:
-            return
-        magic = _FORCE_MAGIC if force else 0.0
-        await self.command_long(MAV_CMD_COMPONENT_ARM_DISARM, [1, magic, 0, 0, 0, 0, 0])
-        await self._confirm("armed", MAV_CMD_COMPONENT_ARM_DISARM, lambda: self.armed)
-
-    async def disarm(self, *, force: bool = False) -> None:
-        if not self.armed:
-            return
-        magic = _FORCE_MAGIC if force else 0.0
-        await self.command_long(MAV_CMD_COMPONENT_ARM_DISARM, [0, magic, 0, 0, 0, 0, 0])
-        await self._confirm("disarmed", MAV_CMD_COMPONENT_ARM_DISARM, lambda: not self.armed)
-
-    async def takeoff(self, altitude_m: float) -> None:
-        """Arm and take off to `altitude_m` above home the flavour's way (does not wait for the climb)."""
-        _, flavour = self._require_vehicle()
-        plan = flavour.takeoff_plan(altitude_m)
-        for spec in plan.params:
-            await self.set_param(spec.name, spec.value, spec.param_type)
-        if plan.mode_before_arm is not None:
-            await self.set_mode(plan.mode_before_arm)
-        await self.arm()
-        await self.command_long(MAV_CMD_NAV_TAKEOFF, plan.command_params)
-
-    async def land(self) -> None:
-        """MAV_CMD_NAV_LAND here (NaN = current position), confirmed by HEARTBEAT LAND (or disarmed)."""
-        nan = math.nan
-        await self.command_long(MAV_CMD_NAV_LAND, [0, 0, 0, nan, nan, nan, nan])
-        await self._confirm("LAND", MAV_CMD_NAV_LAND, lambda: self.mode is FlightMode.LAND or not self.armed)
-
-    async def hold(self) -> None:
-        await self.set_mode(FlightMode.HOLD)
-
-    async def set_message_interval(self, message_id: int, rate_hz: float) -> None:
-        """SET_MESSAGE_INTERVAL for this link (rate <= 0 disables the stream)."""
-        interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
-        await self.command_long(MAV_CMD_SET_MESSAGE_INTERVAL, [message_id, interval_us, 0, 0, 0, 0, 0])
-
-    async def request_message(self, message_id: int) -> None:
-        await self.command_long(MAV_CMD_REQUEST_MESSAGE, [message_id, 0, 0, 0, 0, 0, 0])
-
-    # ------------------------------------------------------------------ params
-    async def _param_exchange(self, name: str, build: Callable[[], bytes], accept: Callable[[Message], bool],
-                              what: str) -> Message:
-        sysid, _ = self._require_vehicle()
-        waiter = self._register(
-            lambda m: m.get_type() == "PARAM_VALUE" and param_name(m) == name and accept(m)
-        )
-        try:
-            for _attempt in range(self.options.command_attempts):
-                self._send(build())
-                done, _ = await asyncio.wait({waiter.future}, timeout=self.options.command_timeout_s)
-                if done:
-                    return waiter.future.result()
-        finally:
-            self._unregister(waiter)
-        raise CommandFailedError(None, sysid, None, f"{what} {name}: no PARAM_VALUE after "
-                                 f"{self.options.command_attempts} tries")
-
-    async def get_param(self, name: str) -> ParamValue:
-        sysid, flavour = self._require_vehicle()
-        msg = await self._param_exchange(name, lambda: self.codec.param_request_read(sysid, name),
-                                         lambda _m: True, "PARAM_REQUEST_READ")
-        return ParamValue(name, flavour.decode_param(msg.param_value, msg.param_type), int(msg.param_type))
-
-    async def set_param(self, name: str, value: float, param_type: int | None = None) -> ParamValue:
-        """PARAM_SET, confirmed by the echoed PARAM_VALUE; the type is read first if not given."""
-        sysid, flavour = self._require_vehicle()
-        kind = param_type if param_type is not None else (await self.get_param(name)).param_type
-        wire = flavour.encode_param(value, kind)
-        want = np.float32(wire).tobytes()
-        msg = await self._param_exchange(
-            name, lambda: self.codec.param_set(sysid, name, wire, kind),
-            lambda m: np.float32(m.param_value).tobytes() == want, "PARAM_SET",
-        )
-        return ParamValue(name, flavour.decode_param(msg.param_value, msg.param_type), int(msg.param_type))
 
 
 def _as_seq(value: np.ndarray | None) -> Sequence[float] | None:
