@@ -18,18 +18,24 @@ from mavformation.errors import MavformationError
 COMMAND_MODULES: tuple[str, ...] = ("bench", "replay", "plan", "report", "fly")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The full parser, or with only `command`'s module imported when it names one.
+
+    Importing every command pulls in rerun and pymavlink (~1 s); `mavformation plan` needs neither.
+    """
     parser = argparse.ArgumentParser(prog="mavformation", description=__doc__)
     parser.add_argument("--version", action="version", version=f"mavformation {__version__}")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in COMMAND_MODULES:
+    for name in (command,) if command in COMMAND_MODULES else COMMAND_MODULES:
         importlib.import_module(f"mavformation.commands.{name}").register(subparsers)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # the first bare word is the command (the top-level options take no values)
+    parser = build_parser(next((a for a in argv if not a.startswith("-")), None))
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
