@@ -276,3 +276,71 @@ def test_compaction_keeps_every_row_and_shrinks_the_file(tmp_path: Path) -> None
         np.testing.assert_array_equal(t0, t1)
         assert sorted(map(str, rows0)) == sorted(map(str, rows1))
     assert RrdReader(str(path)).blueprints()
+
+
+def test_replay_recomputes_the_live_signals_at_the_control_ticks(tmp_path: Path) -> None:
+    """Live: each tick logs δpf and separation of the snapshot it used, then sends setpoints. Replay of
+    the tlog (telemetry + the ground station's own setpoints) recomputes the same values per tick."""
+    from test_telemetry_replay import EDGES, NOMINAL, _affine_positions
+
+    from mavformation.config import FormationConfig, nominal_reference_point
+    from mavformation.formation.shape import build_shape
+    from mavformation.formation.stress import build_graph
+    from mavformation.telemetry.replay import FormationContext
+    from mavformation.telemetry.signals import compute_signals
+
+    sysids = tuple(range(1, 8))
+    config = FormationConfig(positions_m=NOMINAL, leaders=(0, 1, 2), edges=EDGES)
+    graph = build_graph(build_shape(config))
+    rng = np.random.default_rng(7)
+    flown: list[np.ndarray] = []
+    live_path, tlog = tmp_path / "live.rrd", tmp_path / "flight.tlog"
+    rec = open_rerun(RerunTarget("save", str(live_path)), recording_id="live-ticks")
+    assert rec is not None
+    sink = RerunSink(rec)
+    sink.on_formation(sysids, sysids[:3], [(a + 1, b + 1) for a, b in EDGES])
+    mavs = {s: mavlink2.MAVLink(None, srcSystem=s, srcComponent=1) for s in (*sysids, 245)}
+    with TlogWriter(tlog) as writer:
+        def send(sysid: int, msg, stamp_us: int) -> None:  # type: ignore[no-untyped-def]
+            mav = mavs[sysid]
+            writer.write(bytes(msg.pack(mav)), timestamp_us=stamp_us)
+            mav.seq = (mav.seq + 1) % 256
+
+        for k in range(30):
+            xy = _affine_positions(k) + rng.normal(0.0, 0.05, (7, 2))  # flown: the target plus noise
+            flown.append(xy)
+            stamp = T0_US + 50_000 * k
+            for i, s in enumerate(sysids):
+                position = mavs[s].local_position_ned_encode(50 * k, xy[i, 1], xy[i, 0], -10, 0, 0, 0)
+                send(s, position, stamp + 10 * i)
+            snapshot = {s: VehicleState(s, 0.05 * k, [xy[i, 1], xy[i, 0], -10.0], [0, 0, 0], True,
+                                        FlightMode.OFFBOARD, LandedState.IN_AIR, True, 0.0)
+                        for i, s in enumerate(sysids)}
+            values = compute_signals(xy[None], graph=graph)
+            sink.on_tick(0.05 * k, snapshot, {}, {n: float(v[0]) for n, v in values.items()})
+            target = _affine_positions(k)
+            for i, s in enumerate(sysids):  # the ground station's setpoints, a few µs apart
+                send(245, mavs[245].set_position_target_local_ned_encode(
+                    50 * k, s, 1, 1, 0b110111111000, target[i, 1], target[i, 0], -10, 0, 0, 0, 0, 0, 0, 0, 0),
+                    stamp + 1_000 + 5 * i)  # sent 1 ms after the snapshot
+    sink.close()
+    replayed = tmp_path / "replay.rrd"
+    rec = rr.RecordingStream("mavformation", recording_id="replay-ticks")
+    rec.save(str(replayed))
+    context = FormationContext(sysids=sysids, leader_sysids=sysids[:3], graph=graph,
+                               offsets_m=NOMINAL - nominal_reference_point(config))
+    counts = replay(load_tlog(tlog), rec, context)
+    rec.disconnect()
+    assert counts["grid"] == 30  # one sample per control tick
+    t_live, dpf_live = read_rows(live_path, "/metrics/dpf", "Scalars:scalars")
+    t_rep, dpf_rep = read_rows(replayed, "/metrics/dpf", "Scalars:scalars")
+    np.testing.assert_allclose(t_rep, t_live, atol=2e-3)  # replay stamps a tick at its send time
+    # equal up to MAVLink's float32 positions
+    np.testing.assert_allclose([r[0] for r in dpf_rep], [r[0] for r in dpf_live], atol=1e-4)
+    _, sep_live = read_rows(live_path, "/metrics/separation", "Scalars:scalars")
+    _, sep_rep = read_rows(replayed, "/metrics/separation", "Scalars:scalars")
+    np.testing.assert_allclose(np.array(sep_rep), np.array(sep_live), atol=1e-5)  # float32 on the wire
+    # the commanded variant uses the leaders' setpoints of the same tick
+    expected_cmd = [compute_signals(xy[None], graph=graph, leader_setpoints_m=_affine_positions(k)[None, :3])
+                    ["dpf_cmd"][0] for k, xy in enumerate(flown)]
+    np.testing.assert_allclose([r[1] for r in dpf_rep], expected_cmd, atol=1e-4)  # float32 setpoints

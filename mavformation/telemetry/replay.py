@@ -220,9 +220,11 @@ def replay(contents: TlogContents, rec: rr.RecordingStream, context: FormationCo
 
 @dataclass(frozen=True, slots=True)
 class Samples:
-    """Vehicle tracks resampled on a common receive-time grid (linear in position, zero-order hold for
-    setpoints): tlog_s / time_s (T,), positions / setpoints (T, N, 2) core frame in `sysids` order
-    (NaN where a vehicle had no setpoint yet). `complete`: every formation vehicle is tracked."""
+    """Vehicle tracks resampled on a common receive-time grid: at each grid time the latest position
+    and setpoint received by then (a zero-order hold: what the ground station's controller saw, so the
+    recomputed signals match the live ones): tlog_s / time_s (T,), positions / setpoints (T, N, 2) core
+    frame in `sysids` order (NaN where a vehicle had no setpoint yet). `complete`: every formation
+    vehicle is tracked."""
 
     tlog_s: FloatArray
     time_s: FloatArray
@@ -241,7 +243,9 @@ def _clock(contents: TlogContents, sysid: int) -> _Clock:
 
 
 def sample_tracks(contents: TlogContents, vehicles: Sequence[int], rate_hz: float) -> Samples | None:
-    """Resample the tracked `vehicles` at `rate_hz` over the span where all of them have positions."""
+    """Sample the tracked `vehicles` over the span where all of them have positions: at the control
+    ticks when the tlog has them (the send times of the setpoints to the first vehicle, as a ground
+    station logs its own traffic), else on a `rate_hz` grid."""
     tracked = tuple(s for s in vehicles if s in contents.positions)
     if not tracked:
         return None
@@ -249,13 +253,22 @@ def sample_tracks(contents: TlogContents, vehicles: Sequence[int], rate_hz: floa
     ends = [contents.positions[s].tlog_s[-1] for s in tracked]
     if max(starts) >= min(ends):
         return None
+    ticks = contents.setpoints.get(tracked[0])
     grid = np.arange(max(starts), min(ends), 1.0 / rate_hz)
+    # a tick's setpoints go out one vehicle after another: look this far past the first one's send time
+    same_tick_s = 0.0
+    if ticks is not None:
+        sent = np.unique(np.asarray(ticks.tlog_s))
+        sent = sent[sent >= max(starts)]  # after a track ends the controller still holds its last state
+        if sent.size >= 2:
+            grid, same_tick_s = sent, 0.25 * float(np.min(np.diff(sent)))
     pos, sps = [], []
     for s in tracked:
         t_rows, rows = np.asarray(contents.positions[s].tlog_s), contents.positions[s].array()
-        pos.append(np.stack([np.interp(grid, t_rows, rows[:, c]) for c in (2, 1)], axis=1))  # east, north
+        pos.append(_zero_order_hold(grid, t_rows, rows[:, [2, 1]]))  # east, north
         sp = contents.setpoints.get(s)
-        sps.append(_zero_order_hold(grid, np.asarray(sp.tlog_s), sp.array()[:, [1, 0]]) if sp is not None
+        sps.append(_zero_order_hold(grid + same_tick_s, np.asarray(sp.tlog_s), sp.array()[:, [1, 0]])
+                   if sp is not None
                    else np.full((grid.size, 2), np.nan))
     return Samples(tlog_s=grid, time_s=_clock(contents, tracked[0])(grid), sysids=tracked,
                    positions_xy_m=np.stack(pos, axis=1), setpoints_xy_m=np.stack(sps, axis=1),
