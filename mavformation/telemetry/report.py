@@ -134,7 +134,9 @@ def plot_signals(plt: Any, ts: Timeseries, path: Path) -> None:
             values = ts.signals.get(name)
             if values is None or np.all(np.isnan(values)):
                 continue
-            ax.plot(ts.t_s, np.degrees(values) if name == "theta_rad" else values, label=label, lw=1.2)
+            shown = np.isfinite(values)  # a runtime may compute some signals on fewer ticks
+            y = np.degrees(values[shown]) if name == "theta_rad" else values[shown]
+            ax.plot(ts.t_s[shown], y, label=label, lw=1.2)
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
         if ax.lines:
