@@ -70,15 +70,18 @@ def tape_maneuver(mission: Mission, tape: PathTape) -> Maneuver | ReplanRequest:
     return build_maneuver(mission.world, tape, build_shape(formation), formation, mission.motion)
 
 
-def maneuver_lines(result: Maneuver | ReplanRequest) -> list[str]:
-    """Summary lines for `mavformation plan` (same column layout as its planner summary)."""
+def maneuver_lines(result: Maneuver | ReplanRequest, build_s: float | None = None) -> list[str]:
+    """Summary lines for `mavformation plan` (same column layout as its planner summary); `build_s`, the
+    time `build_maneuver` took, is printed when given."""
+    built = "" if build_s is None else f"  (built in {1e3 * build_s:.0f} ms)"
     if isinstance(result, ReplanRequest):
         where = ", ".join(f"{s:.1f}" for s in result.stations_m)
         return [f"maneuver     {result.reason}: no certified footprint at σ = {where} m "
-                f"(re-plan around {len(result.extra_obstacles)} extra 3 m disks)"]
+                f"(re-plan around {len(result.extra_obstacles)} extra 3 m disks){built}"]
     s = maneuver_summary(result)
     return [
-        f"maneuver     {result.shape_mode}  duration {s['duration_s']:.1f} s over {s['length_m']:.1f} m",
+        f"maneuver     {result.shape_mode}  duration {s['duration_s']:.1f} s over {s['length_m']:.1f} m"
+        f"{built}",
         f"shape        s⊥ [{s['s_perp_min']:.3f}, {s['s_perp_max']:.3f}]  s∥ [{s['s_par_min']:.3f}, "
         f"{s['s_par_max']:.3f}]  θ [{math.degrees(s['theta_min_rad']):.1f}, "
         f"{math.degrees(s['theta_max_rad']):.1f}] deg",

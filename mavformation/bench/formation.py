@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
                 f"{summary['min_footprint_clearance_m']:.3f} m "
                 f"(r_safe {mission.formation.safety_radius_m:.2f})  separation "
                 f"{summary['min_separation_m']:.3f} m (d_sep {mission.formation.separation_m:.2f})"
-                f"  built in {build_s:.1f} s")
+                f"  planned + built in {build_s:.2f} s")
             for law in FOLLOWER_LAWS:
                 control = dataclasses.replace(mission.control, follower_law=law,
                                               measurement_delay_ticks=args.delay)

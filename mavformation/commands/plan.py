@@ -61,9 +61,10 @@ def run(args: argparse.Namespace) -> int:
     title = (f"mission      {where}\n"
              f"planner      {config.algorithm}  seed {seed}  status {out.result.status.value.upper()}")
     print(_summary(out, title=title, setup_s=setup_s, optimal_m=optimum.length_m, rho_m=space.rho_m))
+    t1 = time.perf_counter()
     maneuver = tape_maneuver(mission, out.tape) if out.tape is not None and args.maneuver else None
     if maneuver is not None:
-        print("\n".join(maneuver_lines(maneuver)))
+        print("\n".join(maneuver_lines(maneuver, time.perf_counter() - t1)))
     if args.out is not None and out.tape is not None:
         record = {"mission": mission.name, "map": mission.map_index, "planner": config.algorithm,
                   "seed": seed, "status": out.result.status.value, "inflation_m": space.rho_m,
