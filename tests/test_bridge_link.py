@@ -123,8 +123,8 @@ def test_unanswered_command_raises_naming_command_vehicle_and_tries() -> None:
             await link.command_long(400, [1, 0, 0, 0, 0, 0, 0])
         assert info.value.result is None and info.value.sysid == 1 and info.value.command == 400
         assert "MAV_CMD_COMPONENT_ARM_DISARM on sysid 1: no answer" in str(info.value)
-        assert "after 4 sends" in str(info.value)
-        assert len(peer.of_type("COMMAND_LONG")) == 4
+        assert "after 6 sends" in str(info.value)
+        assert len(peer.of_type("COMMAND_LONG")) == 6
         await _teardown(peer, link, beat)
 
     run(main())

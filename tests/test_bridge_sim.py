@@ -50,20 +50,27 @@ def _free_udp_block(count: int) -> int:
 
 @contextlib.asynccontextmanager
 async def simulator(args: Sequence[str]) -> AsyncIterator[dict[str, Any]]:
+    """The sim's "ready" line; after the block, its "stats" line (printed on SIGTERM) is under "stats"."""
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "mavformation_sim", *args,
         stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.DEVNULL,
     )
+    assert proc.stdout is not None
+    ready: dict[str, Any] = {}
     try:
-        assert proc.stdout is not None
         line = await asyncio.wait_for(proc.stdout.readline(), 20.0)
-        ready: dict[str, Any] = json.loads(line)
+        ready.update(json.loads(line))
         assert ready["event"] == "ready", ready
         yield ready
     finally:
         if proc.returncode is None:
             proc.terminate()
+        rest = await asyncio.wait_for(proc.stdout.read(), 10.0)
         await asyncio.wait_for(proc.wait(), 10.0)
+        for text in rest.decode().splitlines():
+            event = json.loads(text)
+            if event.get("event") == "stats":
+                ready["stats"] = event
 
 
 async def _track(fleet: Fleet, targets_ned: np.ndarray, duration_s: float, rate_hz: float = 20.0) -> None:
@@ -207,5 +214,29 @@ def test_ardupilot_flavour_over_tcp_is_detected_and_flies_guided() -> None:
                 assert np.abs(fleet.snapshot()[0].position_ned_m - target[0]).max() < 0.5
                 await fleet.land(wait=True, timeout_s=60.0)
                 assert link.custom_mode == 9  # LAND
+
+    run(main(), timeout_s=60.0)
+
+
+def test_lossy_delayed_links_still_fly_thanks_to_retries_and_confirmation() -> None:
+    async def main() -> None:
+        args = ["--count", "2", "--speedup", "4", "--loss", "0.1", "--delay-ms", "30", "--jitter-ms", "10",
+                "--seed", "3", *NO_EXTRA_LINKS]
+        async with simulator(args) as ready:
+            urls = [f"udpout://{v['offboard']['bind']}" for v in ready["vehicles"]]
+            async with await Fleet.open(urls, [1, 2], message_rates_hz={32: 50.0}) as fleet:
+                await fleet.wait_healthy(10.0)
+                await fleet.takeoff(3.0, timeout_s=30.0)
+                start_ned = np.stack([s.position_ned_m for s in fleet.snapshot().values()])
+                hold = [Setpoint(s, start_ned[i]) for i, s in enumerate(fleet.sysids)]
+                await fleet.enter_offboard(lambda: hold)
+                target_ned = start_ned + np.array([0.0, 3.0, 0.0])
+                await _track(fleet, target_ned, duration_s=6.0)
+                final = np.stack([s.position_ned_m for s in fleet.snapshot().values()])
+                assert np.abs(final - target_ned).max() < 0.5
+                await fleet.land(wait=True, timeout_s=60.0)
+                assert all(fleet.link(i).codec.stats.bad_crc == 0 for i in range(2))
+        counters = ready["stats"]["counters"]  # the impairment really dropped datagrams both ways
+        assert counters["dropped_up"] > 0 and counters["dropped_down"] > 0
 
     run(main(), timeout_s=60.0)

@@ -39,7 +39,7 @@ one `FleetCommandError` with `.failures {index: exception}` and `.succeeded` aft
 - `await fleet.set_mode(FlightMode.X)`, `fleet.hold()`, `fleet.land(wait=False)`, `fleet.arm()`,
   `fleet.disarm()`. Mode changes are confirmed by HEARTBEAT (DO_SET_MODE ACCEPTED is not enough).
 
-Single-vehicle level (`VehicleLink`): `command_long(cmd, 7 params)` with retries every 0.5 s (4 sends)
+Single-vehicle level (`VehicleLink`): `command_long(cmd, 7 params)` with retries every 0.5 s (6 sends)
 and IN_PROGRESS handling; `set_mode`, `arm`, `takeoff`, `land`, `hold`, `get_param`, `set_param`,
 `set_message_interval`, `request_message`, `send_setpoint`, `state()`, `healthy`, `link_ok`, `mode`,
 `armed`, `telemetry.global_position` / `telemetry.home`, `statustexts`, `codec.stats`.

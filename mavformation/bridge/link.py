@@ -50,7 +50,9 @@ class LinkOptions:
     stale_timeout_s: float = 3.0  # vehicle seconds without HEARTBEAT (MAVSDK's disconnect threshold)
     stale_floor_wall_s: float = 0.3  # ... but never less than this on the ground clock (scheduling jitter)
     command_timeout_s: float = 0.5  # per send; MAVSDK resends every 0.5 s
-    command_attempts: int = 4
+    # 6 sends (MAVSDK: 4): at 10 % loss each way a command then fails ~5e-5 of the time instead of
+    # ~1e-3, which matters over the ~10 commands per vehicle of a flight; PX4 dedups retries
+    command_attempts: int = 6
     in_progress_timeout_s: float = 5.0
     confirm_timeout_s: float = 3.0  # HEARTBEAT confirmation of a mode change / arming
     statustext_keep: int = 100
