@@ -15,6 +15,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import random
 import signal
 import socket
 import sys
@@ -30,7 +31,8 @@ log = logging.getLogger(__name__)
 HOST = "127.0.0.1"
 READY_TIMEOUT_S = 20.0
 STOP_TIMEOUT_S = 5.0
-_PORT_RANGE = (20000, 60000)
+# below Linux's ephemeral range (32768-60999), so the OS-chosen ports the sim binds never land in it
+_PORT_RANGE = (20000, 32768)
 _PORT_TRIES = 200
 
 
@@ -90,16 +92,12 @@ def _block_free(base: int, count: int, kind: int) -> bool:
 def free_port_block(count: int, *, start: int | None = None) -> int:
     """A base port such that base..base+count-1 are all free for UDP on loopback right now.
 
-    Candidates come from the OS's ephemeral choice (so parallel callers spread out); LinkError if
-    nothing is found.
+    Candidates are random in a range below the OS's ephemeral ports (so parallel callers spread out
+    and the sim's own OS-chosen ports cannot take them); LinkError if nothing is found.
     """
+    rng = random.Random()
     for attempt in range(_PORT_TRIES):
-        if start is not None:
-            base = start + attempt * count
-        else:
-            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-                probe.bind((HOST, 0))
-                base = probe.getsockname()[1]
+        base = start + attempt * count if start is not None else rng.randrange(*_PORT_RANGE)
         if not _PORT_RANGE[0] <= base <= _PORT_RANGE[1] - count:
             continue
         if _block_free(base, count, socket.SOCK_DGRAM):

@@ -1,0 +1,98 @@
+"""Helpers of the end-to-end flight tests: fly a mission against the real simulator subprocess, re-read
+the tlog with pymavlink, listen to the vehicles' GCS links, write small mission files."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mavformation.runtime.session import FlyRequest, FlyResult, fly_mission
+from mavformation.runtime.simproc import SimOptions
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil
+
+MISSIONS = Path(__file__).resolve().parent.parent / "missions"
+SPEEDUP = 3.0
+# The modes a vehicle may be left in after a flight that did not land: holding or landing.
+SAFE_PX4_MODES = frozenset({"LOITER", "POSCTL", "LAND", "RTL"})
+
+
+def fly(tmp_path: Path, mission: Path, *, speedup: float = SPEEDUP, timeout_s: float = 240.0,
+        **request: Any) -> FlyResult:
+    """One flight through the public composition root, with real UDP and the real sim process."""
+    sim = request.pop("sim", SimOptions(speedup=speedup))
+    flight = {"wait_landed": False, **request.pop("flight", {})}
+    req = FlyRequest(mission_path=mission, sim=sim, out=tmp_path / "run", runs_root=tmp_path,
+                     rerun=request.pop("rerun", ("off",)), flight=flight, **request)
+    return asyncio.run(asyncio.wait_for(fly_mission(req), timeout_s))
+
+
+@dataclass(frozen=True, slots=True)
+class TlogContents:
+    """What pymavlink reads back from a flight's tlog."""
+
+    counts: dict[tuple[int, str], int]  # (source sysid, message type) -> count
+    positions: dict[int, np.ndarray]  # sysid -> (K, 3) LOCAL_NED from LOCAL_POSITION_NED
+    last_mode: dict[int, str]  # sysid -> mode string of its last HEARTBEAT
+
+
+def read_tlog(path: Path) -> TlogContents:
+    log = mavutil.mavlink_connection(str(path), dialect="common")
+    counts: dict[tuple[int, str], int] = {}
+    positions: dict[int, list[tuple[float, float, float]]] = {}
+    last_mode: dict[int, str] = {}
+    while (msg := log.recv_match()) is not None:
+        kind, sysid = msg.get_type(), msg.get_srcSystem()
+        counts[(sysid, kind)] = counts.get((sysid, kind), 0) + 1
+        if kind == "LOCAL_POSITION_NED":
+            positions.setdefault(sysid, []).append((msg.x, msg.y, msg.z))
+        elif kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
+            last_mode[sysid] = mavutil.mode_string_v10(msg)
+    return TlogContents(counts, {s: np.array(p) for s, p in positions.items()}, last_mode)
+
+
+def listen_modes(port: int, sysids: set[int], duration_s: float = 3.0) -> dict[int, tuple[str, bool]]:
+    """A fresh pymavlink GCS listener on `port`: sysid -> (mode string, armed) of its latest HEARTBEAT."""
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="common")
+    seen: dict[int, tuple[str, bool]] = {}
+    try:
+        end = time.monotonic() + duration_s
+        while time.monotonic() < end:
+            msg = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
+            if msg is None or msg.get_srcComponent() != 1:
+                continue
+            armed = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            seen[msg.get_srcSystem()] = (mavutil.mode_string_v10(msg), armed)
+            if set(seen) >= sysids and time.monotonic() > end - duration_s / 2:
+                break
+    finally:
+        conn.close()
+    return seen
+
+
+def short_mission(tmp_path: Path) -> Path:
+    """A 30 m flight past one pillar with the shipped 7-vehicle formation (the U-trap's settings)."""
+    text = (MISSIONS / "u_trap.toml").read_text(encoding="utf-8")
+    settings = text[text.index("# §1 and §6.1"):]
+    head = "\n".join([
+        "schema_version = 1", 'name = "short_open"', 'description = "a short flight past one pillar"',
+        "start = [8.0, 20.0]", "goal = [38.0, 20.0]", "", "[world]", "bounds = [0.0, 50.0, 0.0, 40.0]", "",
+        "[[world.obstacles]]", 'kind = "circle"', "center = [24.0, 27.0]", "radius_m = 2.0", "", ""])
+    path = tmp_path / "short_open.toml"
+    path.write_text(head + settings, encoding="utf-8")
+    return path
+
+
+def flight_positions(contents: TlogContents, min_altitude_m: float = 1.0) -> Iterator[np.ndarray]:
+    """Per vehicle, the (K, 2) core-frame positions it reported while airborne."""
+    for ned in contents.positions.values():
+        airborne = ned[-ned[:, 2] > min_altitude_m]
+        yield np.stack([airborne[:, 1], airborne[:, 0]], axis=1)

@@ -1,0 +1,101 @@
+"""Every abort path leaves every vehicle holding or landing: a link cut mid-flight (checked from the
+simulator's side by an independent pymavlink GCS listener), Ctrl-C (task cancellation), and a pure-APF
+plan that stalls in the U-trap (reported with its stall point, vehicles left holding)."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from pathlib import Path
+
+import pytest
+from flight_cases import MISSIONS, SAFE_PX4_MODES, fly, listen_modes, read_tlog, short_mission
+
+from mavformation.runtime.flight import Progress
+from mavformation.runtime.session import FlyRequest, Overrides, fly_mission
+from mavformation.runtime.simproc import Outage, SimOptions, SimProcess, free_port_block
+
+pytestmark = pytest.mark.integration
+SPEEDUP = 4.0
+SYSIDS = set(range(1, 8))
+
+
+def _external(speedup: float) -> dict[str, object]:
+    """What the session sets for its own sim at a speed-up, for a sim the test started itself."""
+    return {"offboard_loss_timeout_s": speedup, "sink_every_ticks": math.ceil(speedup), "wait_landed": False}
+
+
+def test_cut_link_aborts_and_every_vehicle_ends_holding_or_landing(tmp_path: Path) -> None:
+    mission = MISSIONS / "stair_corridor.toml"
+    gcs_port = free_port_block(1)
+    # vehicle index 3 (sysid 4, a follower) goes silent in both directions mid-maneuver for 20 sim s
+    options = SimOptions(speedup=SPEEDUP, outages=(Outage(3, 30.0, 50.0),), gcs_port=gcs_port)
+
+    async def scenario() -> tuple[dict[str, object], dict[int, tuple[str, bool]]]:
+        sim = await SimProcess.start(mission, 7, options, log_path=tmp_path / "sim.log")
+        try:
+            request = FlyRequest(mission_path=mission, connect=",".join(sim.endpoints), flavour="px4",
+                                 out=tmp_path / "run", rerun=("off",), flight=_external(SPEEDUP))
+            result = await fly_mission(request)
+            # the outage is over by now: every vehicle, as the simulator itself reports it
+            modes = await asyncio.to_thread(listen_modes, gcs_port, SYSIDS, 4.0)
+        finally:
+            await sim.stop()
+        return result.summary, modes
+
+    summary, modes = asyncio.run(asyncio.wait_for(scenario(), 180.0))
+    assert not summary["success"]
+    reason = str(summary["reason"])
+    assert reason.startswith("aborted: sysid 4 silent for"), reason
+    assert summary["phase"] == "maneuver"
+    outcome = str(summary["outcome"])
+    assert "\n" not in outcome and "sysid 4" in outcome
+    assert any("link stale: the formation holds" in e for e in summary["events"])  # type: ignore[attr-defined]
+    assert set(modes) == SYSIDS, modes
+    for sysid, (mode, _armed) in modes.items():
+        assert mode in SAFE_PX4_MODES, (sysid, mode)
+    # the six reachable vehicles acknowledged HOLD: their last HEARTBEAT in the tlog says so
+    tlog = read_tlog(tmp_path / "run" / "flight.tlog")
+    for sysid in SYSIDS - {4}:
+        assert tlog.last_mode[sysid] == "LOITER", (sysid, tlog.last_mode[sysid])
+
+
+def test_ctrl_c_mid_flight_leaves_the_fleet_holding(tmp_path: Path) -> None:
+    mission = short_mission(tmp_path)
+
+    async def scenario() -> dict[str, object]:
+        started = asyncio.Event()
+
+        def progress(p: Progress) -> None:
+            if p.phase == "maneuver" and p.sigma_m > 2.0:
+                started.set()
+
+        request = FlyRequest(mission_path=mission, sim=SimOptions(speedup=SPEEDUP), out=tmp_path / "run",
+                             rerun=("off",))
+        task = asyncio.create_task(fly_mission(request, progress))
+        await asyncio.wait_for(started.wait(), 120.0)
+        task.cancel()  # what asyncio.run does on SIGINT
+        return (await task).summary
+
+    summary = asyncio.run(asyncio.wait_for(scenario(), 180.0))
+    assert not summary["success"]
+    assert summary["reason"] == "interrupted (Ctrl-C)"
+    assert summary["safe_state"] == "all HOLD"
+    assert [v["mode"] for v in summary["vehicles"]] == ["HOLD"] * 7  # type: ignore[index, union-attr]
+
+
+def test_pure_apf_stalls_in_the_u_trap_and_holds(tmp_path: Path) -> None:
+    result = fly(tmp_path, MISSIONS / "u_trap.toml", speedup=SPEEDUP, overrides=Overrides(planner="apf"))
+    summary = result.summary
+    assert not summary["success"]
+    assert str(summary["reason"]).startswith("planner apf stalled at ("), summary["reason"]
+    x, y = summary["stall_xy_m"]
+    assert 26.0 <= x <= 38.0 and 44.0 <= y <= 56.0  # inside trap 1, U(38, 50)
+    assert summary["planner"]["status"] == "stalled"
+    assert summary["safe_state"] == "all HOLD"
+    assert all(v["mode"] == "HOLD" for v in summary["vehicles"])
+    # it still flew safely up to the trap
+    assert summary["min_clearance_m"] > 0.0
+    assert summary["min_separation_m"] >= 1.5
+    tlog = read_tlog(result.run_dir / "flight.tlog")
+    assert all(tlog.last_mode[s] == "LOITER" for s in SYSIDS)
