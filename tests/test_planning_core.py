@@ -152,3 +152,16 @@ def test_trace_holds_both_trees_with_the_path_on_them(u_trap: tuple[Mission, Fre
     edges = start_tree.edges_xy_m()
     assert edges.shape == (start_tree.nodes_xy_m.shape[0] - 1, 2, 2)
     assert all(space.segment_free(a, b) for a, b in edges)
+
+
+@pytest.mark.parametrize("algorithm", ["apf", "bi-rrt", "bi-apf-rrt"])
+def test_start_equal_goal_is_exact_with_nothing_to_fly(u_trap: tuple[Mission, FreeSpace],
+                                                      algorithm: PlannerName) -> None:
+    from mavformation.planning.pipeline import plan_tape
+
+    mission, space = u_trap
+    config = dataclasses.replace(mission.planner, algorithm=algorithm)
+    out = plan_tape(space, mission.start_xy_m, mission.start_xy_m, config, np.random.default_rng(0),
+                    manual_clock)
+    assert out.result.status is PlanStatus.EXACT and out.result.length_m == 0.0
+    assert out.tape is None

@@ -68,10 +68,12 @@ def plan_apf(space: ApfSpace, start: complex, goal: complex, config: PlannerConf
         if k >= window and math.hypot(x - xs[-1 - window], y - ys[-1 - window]) < stall_m:
             break
     path = np.stack([np.asarray(xs), np.asarray(ys)], axis=1)
-    if status is PlanStatus.EXACT and (path[-1, 0] != gx or path[-1, 1] != gy):
+    if status is PlanStatus.EXACT and (path.shape[0] == 1 or path[-1, 0] != gx or path[-1, 1] != gy):
         checks += 1
         if space.segment_free_xy(x, y, gx, gy):  # finish on the goal itself when the last hop is free
             path = np.vstack([path, [gx, gy]])
+        elif path.shape[0] == 1:  # within tolerance of the goal without a single step: stay put
+            path = np.vstack([path, path])
     stall = None if status is PlanStatus.EXACT else path[-1]
     return PlanResult(status=status, path_xy_m=path, iterations=k, nodes=path.shape[0],
                       collision_checks=checks, connect_steps=0, elapsed_s=clock() - t0, planner=NAME,

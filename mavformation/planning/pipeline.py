@@ -46,11 +46,13 @@ def plan_tape(  # noqa: PLR0917 - mirrors plan(space, start, goal, config, rng, 
     result = plan(free_space, start, goal, config, rng, clock, trace=trace, field=field)
     empty = np.zeros((0, 2))
     t0 = clock()
+    if result.length_m <= 0.0:  # start == goal, or nothing found: nothing to fly
+        return PlannedTape(result, None, empty, 0.0, 0)
     if result.status is PlanStatus.EXACT and not raw and config.algorithm != "apf":
         sm = postprocess(result.path_xy_m, free_space, config, clock)
         return PlannedTape(result, sm.tape, sm.pruned_xy_m, clock() - t0, sm.repair_rounds,
                            prune_s=sm.prune_s, smooth_s=sm.smooth_s, tape_s=sm.tape_s)
-    if result.path_xy_m.shape[0] >= 2 and (result.status is PlanStatus.EXACT or config.algorithm == "apf"):
+    if result.status is PlanStatus.EXACT or config.algorithm == "apf":
         tape = raw_tape(result.path_xy_m, free_space, config)
         elapsed = clock() - t0
         return PlannedTape(result, tape, empty, elapsed, 0, tape_s=elapsed)

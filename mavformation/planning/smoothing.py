@@ -186,8 +186,12 @@ def _knots(n_c: int) -> FloatArray:
 
 
 def _at_least_four(c: FloatArray) -> FloatArray:
+    """Insert segment midpoints until there are >= 4 points (a cubic needs 4 control points)."""
     while c.shape[0] < 4:
-        c = _densify(c, polyline_length(c) / (2 * (c.shape[0] - 1)))
+        mids = (c[:-1] + c[1:]) / 2.0
+        out = np.empty((2 * c.shape[0] - 1, 2))
+        out[0::2], out[1::2] = c, mids
+        c = out
     return c
 
 
@@ -393,11 +397,14 @@ def postprocess(path: ArrayLike, space: FreeSpace, config: PlannerConfig,
                 clock: Callable[[], float] | None = None) -> Smoothed:
     """§2.1–2.3 for a planned (valid) path: prune, smooth with a certificate, resample into a tape.
 
-    With a `clock`, the three stage times are recorded in the result (else they are 0).
+    With a `clock`, the three stage times are recorded in the result (else they are 0). A path of zero
+    length (start == goal) has no tape: ValueError.
     """
     tick = clock if clock is not None else _no_clock
     t0 = tick()
     p = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+    if polyline_length(p) <= 0.0:
+        raise ValueError("path: zero length (start == goal), there is no tape to resample")
     pruned = tighten(shortcut(p, space), space) if config.prune else p
     t1 = tick()
     certificate, curve, polyline, rounds = _smooth(pruned, space, config)
