@@ -225,7 +225,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     header = (
         f"{'vehicles':>8} {'speedup':>7} {'rtf':>7} {'cpu':>6} {'msg/s':>8} {'period_ms':>9} "
-        f"{'jit_std':>7} {'jit_p99':>7} {'lost':>6}"
+        f"{'jit_std':>7} {'jit_p99':>7} {'lost':>6} {'sim_s/cpu_s':>11}"
     )
     print(header)
     print("-" * len(header))
@@ -233,12 +233,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         r = run_case(vehicles, speedup, args.duration, args.warmup)
         print(
             f"{r.vehicles:>8} {r.speedup:>7.1f} {r.rtf:>7.3f} {r.cpu_cores:>6.2f} {r.msgs_per_s:>8.0f} "
-            f"{r.period_ms:>9.2f} {r.jitter_std_ms:>7.2f} {r.jitter_p99_ms:>7.2f} {r.lost:>6.3f}",
+            f"{r.period_ms:>9.2f} {r.jitter_std_ms:>7.2f} {r.jitter_p99_ms:>7.2f} {r.lost:>6.3f} "
+            f"{r.rtf / max(r.cpu_cores, 1e-9):>11.1f}",
             flush=True,
         )
     print(
         "rtf = sim s per wall s (achieved; requested = speedup); cpu = sim process cores; jitter = "
-        "LOCAL_POSITION_NED inter-arrival std / p99 |dev| (wall ms); lost = missing LOCAL_POSITION_NED"
+        "LOCAL_POSITION_NED inter-arrival std / p99 |dev| (wall ms); lost = missing LOCAL_POSITION_NED; "
+        "sim_s/cpu_s = speed-up one free core sustains"
     )
     return 0
 

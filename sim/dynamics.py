@@ -8,7 +8,7 @@ gives a velocity demand (plus the velocity feed-forward), saturated to the horiz
 limits; a P loop on velocity gives an acceleration demand (plus the acceleration feed-forward), saturated
 to the horizontal / up / down acceleration limits. An axis with no setpoint brakes to zero velocity.
 Disarmed vehicles fall; the ground is the plane z = 0 (home altitude); vehicles on it do not slide.
-Roll and pitch follow from the commanded acceleration (a multicopter tilts to accelerate).
+Roll and pitch follow from the acceleration (a multicopter tilts to accelerate), computed on demand.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ GRAVITY_M_S2 = 9.80665
 YAW_GAIN_1_S = 2.8
 YAW_RATE_MAX_RAD_S = np.radians(60.0)
 GROUND_EPS_M = 0.02
+_FREE_FALL = np.array([0.0, 0.0, GRAVITY_M_S2])
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -44,8 +45,6 @@ class PointMassFleet:
         self.acceleration_ned_m_s2: FloatArray = np.zeros((n, 3))
         self.yaw_rad: FloatArray = np.array(yaw_rad, dtype=np.float64).reshape(n)
         self.yaw_rate_rad_s: FloatArray = np.zeros(n)
-        self.roll_rad: FloatArray = np.zeros(n)
-        self.pitch_rad: FloatArray = np.zeros(n)
         self.armed: BoolArray = np.zeros(n, dtype=bool)
         self.on_ground: BoolArray = pos[:, 2] >= -GROUND_EPS_M
         self.battery_fraction: FloatArray = np.ones(n)
@@ -55,6 +54,9 @@ class PointMassFleet:
         self.acc_sp: FloatArray = np.full((n, 3), np.nan)
         self.yaw_sp: FloatArray = np.full(n, np.nan)
         self.yaw_rate_sp: FloatArray = np.full(n, np.nan)
+        self._has_yaw: BoolArray = np.zeros(n, dtype=bool)
+        self._yaw_rate0: FloatArray = np.zeros(n)
+        self._dirty = True
         # limits and gains (per vehicle, from its parameters)
         self.max_xy_m_s: FloatArray = np.full(n, 5.0)
         self.max_up_m_s: FloatArray = np.full(n, 3.0)
@@ -83,6 +85,9 @@ class PointMassFleet:
         self.acc_sp[i] = np.nan if acc_sp is None else acc_sp
         self.yaw_sp[i] = yaw_sp
         self.yaw_rate_sp[i] = yaw_rate_sp
+        self._has_yaw[i] = np.isfinite(yaw_sp)
+        self._yaw_rate0[i] = yaw_rate_sp if np.isfinite(yaw_rate_sp) else 0.0
+        self._dirty = True
 
     def set_limits(
         self,
@@ -104,64 +109,71 @@ class PointMassFleet:
         self.drain_per_s[i] = (1.0 - tuning.battery_min_fraction) / max(tuning.battery_drain_s, 1e-3)
         self.min_fraction[i] = tuning.battery_min_fraction
 
-    def step(self, dt_s: float) -> None:
-        """Advance every vehicle by dt_s (semi-implicit Euler)."""
-        p, v = self.position_ned_m, self.velocity_ned_m_s
+    def _prepare(self) -> None:
+        """Cache what only changes with the guidance: masks and NaN-free setpoints."""
         has_p = np.isfinite(self.pos_sp)
         has_v = np.isfinite(self.vel_sp)
         has_a = np.isfinite(self.acc_sp)
-        vel_ff = np.where(has_v, self.vel_sp, 0.0)
-        v_cmd = np.where(
-            has_p,
-            self.kp * (np.where(has_p, self.pos_sp, 0.0) - p) + vel_ff,
-            np.where(has_v, self.vel_sp, np.nan),
-        )
-        vel_ctl = np.isfinite(v_cmd)
-        v_cmd = np.where(vel_ctl, v_cmd, 0.0)
-        horiz = np.hypot(v_cmd[:, 0], v_cmd[:, 1])
-        scale = np.minimum(1.0, self.max_xy_m_s / np.maximum(horiz, 1e-9))
-        v_cmd[:, 0] *= scale
-        v_cmd[:, 1] *= scale
-        v_cmd[:, 2] = np.clip(v_cmd[:, 2], -self.max_up_m_s, self.max_down_m_s)
-        acc_ff = np.where(has_a, self.acc_sp, 0.0)
-        a = np.where(vel_ctl, self.kv * (v_cmd - v) + acc_ff, np.where(has_a, acc_ff, -self.kv * v))
-        a_h = np.hypot(a[:, 0], a[:, 1])
-        a_scale = np.minimum(1.0, self.max_acc_xy_m_s2 / np.maximum(a_h, 1e-9))
-        a[:, 0] *= a_scale
-        a[:, 1] *= a_scale
-        a[:, 2] = np.clip(a[:, 2], -self.max_acc_up_m_s2, self.max_acc_down_m_s2)
+        vel_ctl = has_p | has_v
+        self._p0 = np.where(has_p, self.pos_sp, 0.0)
+        self._p_gain = np.where(has_p, 1.0, 0.0)
+        self._v_term = np.where(has_v, self.vel_sp, 0.0)
+        self._acc_ff = np.where(has_a, self.acc_sp, 0.0)
+        # velocity loop active where a velocity is demanded, or as a brake on axes with no setpoint at all
+        self._v_gain = np.where(vel_ctl | ~has_a, 1.0, 0.0)
+        self._dirty = False
+
+    def step(self, dt_s: float) -> None:
+        """Advance every vehicle by dt_s (semi-implicit Euler)."""
+        if self._dirty:
+            self._prepare()
+        p, v = self.position_ned_m, self.velocity_ned_m_s
+        v_cmd = self.kp * self._p_gain * (self._p0 - p) + self._v_term
+        scale = np.minimum(1.0, self.max_xy_m_s / np.maximum(np.hypot(v_cmd[:, 0], v_cmd[:, 1]), 1e-9))
+        v_cmd[:, :2] *= scale[:, None]
+        np.clip(v_cmd[:, 2], -self.max_up_m_s, self.max_down_m_s, out=v_cmd[:, 2])
+        a = self.kv * self._v_gain * (v_cmd - v) + self._acc_ff
+        a_scale = np.minimum(1.0, self.max_acc_xy_m_s2 / np.maximum(np.hypot(a[:, 0], a[:, 1]), 1e-9))
+        a[:, :2] *= a_scale[:, None]
+        np.clip(a[:, 2], -self.max_acc_up_m_s2, self.max_acc_down_m_s2, out=a[:, 2])
         # disarmed: no thrust, gravity only
-        a = np.where(self.armed[:, None], a, np.array([0.0, 0.0, GRAVITY_M_S2]))
+        a = np.where(self.armed[:, None], a, _FREE_FALL)
         v += a * dt_s
         p += v * dt_s
         grounded = p[:, 2] >= 0.0
-        p[grounded, 2] = 0.0
-        # on the ground nothing slides; it only leaves the ground by climbing
-        resting = grounded & (v[:, 2] >= 0.0)
-        v[resting] = 0.0
-        a[resting] = 0.0
+        if grounded.any():
+            p[grounded, 2] = 0.0
+            # on the ground nothing slides; it only leaves the ground by climbing
+            resting = grounded & (v[:, 2] >= 0.0)
+            v[resting] = 0.0
+            a[resting] = 0.0
+        else:
+            resting = grounded
         self.on_ground = p[:, 2] >= -GROUND_EPS_M
         self.acceleration_ned_m_s2 = a
         self._step_yaw(dt_s, resting)
-        self._step_attitude(a)
-        drain = np.where(self.armed, self.drain_per_s * dt_s, 0.0)
+        drain = self.armed * self.drain_per_s * dt_s
         self.battery_fraction = np.maximum(self.min_fraction, self.battery_fraction - drain)
 
     def _step_yaw(self, dt_s: float, resting: BoolArray) -> None:
-        has_yaw = np.isfinite(self.yaw_sp)
-        err = wrap_pi(np.where(has_yaw, self.yaw_sp, self.yaw_rad) - self.yaw_rad)
-        rate = np.where(
-            has_yaw, YAW_GAIN_1_S * err, np.where(np.isfinite(self.yaw_rate_sp), self.yaw_rate_sp, 0.0)
-        )
-        rate = np.clip(rate, -YAW_RATE_MAX_RAD_S, YAW_RATE_MAX_RAD_S)
-        rate = np.where(resting & ~self.armed, 0.0, rate)
+        err = wrap_pi(self._yaw_target() - self.yaw_rad)
+        rate = np.where(self._has_yaw, YAW_GAIN_1_S * err, self._yaw_rate0)
+        np.clip(rate, -YAW_RATE_MAX_RAD_S, YAW_RATE_MAX_RAD_S, out=rate)
+        rate[resting & ~self.armed] = 0.0
         self.yaw_rate_rad_s = rate
         self.yaw_rad = wrap_pi(self.yaw_rad + rate * dt_s)
 
-    def _step_attitude(self, a: FloatArray) -> None:
-        c, s = np.cos(self.yaw_rad), np.sin(self.yaw_rad)
+    def _yaw_target(self) -> FloatArray:
+        target: FloatArray = np.where(self._has_yaw, self.yaw_sp, self.yaw_rad)
+        return target
+
+    def attitude(self, vehicles: npt.NDArray[np.int64]) -> tuple[FloatArray, FloatArray]:
+        """Roll and pitch (rad) of some vehicles: a multicopter tilts to produce its acceleration."""
+        a = self.acceleration_ned_m_s2[vehicles]
+        yaw = self.yaw_rad[vehicles]
+        c, s = np.cos(yaw), np.sin(yaw)
         forward = c * a[:, 0] + s * a[:, 1]
         right = -s * a[:, 0] + c * a[:, 1]
         lift = np.maximum(GRAVITY_M_S2 - a[:, 2], 0.1)
-        self.pitch_rad = np.where(self.armed, -np.arctan2(forward, lift), 0.0)
-        self.roll_rad = np.where(self.armed, np.arctan2(right, lift), 0.0)
+        armed = self.armed[vehicles]
+        return np.where(armed, np.arctan2(right, lift), 0.0), np.where(armed, -np.arctan2(forward, lift), 0.0)

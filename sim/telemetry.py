@@ -119,7 +119,17 @@ class Telemetry:
         self.next_due_s = np.zeros((0, len(STREAMS)))
         self.active = np.zeros(0, dtype=bool)
         self._now = 0.0
+        self.link_vehicle_array = np.zeros(0, dtype=np.int64)
+        self._snap_t = math.nan
+        self._home_z_cache = np.zeros(0)
+        self._snap: dict[str, npt.NDArray[Any]] = {}
         self._packers = {name: BatchPacker(getattr(M, f"MAVLink_{name.lower()}_message")) for name in BATCHED}
+
+    @property
+    def _home_z(self) -> npt.NDArray[np.float64]:
+        if len(self._home_z_cache) != len(self.autopilots):
+            self._home_z_cache = np.array([ap.home_ned_m[2] for ap in self.autopilots])
+        return self._home_z_cache
 
     # -- links ---------------------------------------------------------------------------------------
     def add_link(self, vehicle: int, sysid: int, now_s: float, active: bool = True) -> int:
@@ -130,6 +140,7 @@ class Telemetry:
         """
         row = len(self.link_vehicle)
         self.link_vehicle.append(vehicle)
+        self.link_vehicle_array = np.array(self.link_vehicle, dtype=np.int64)
         self.link_sysid = np.append(self.link_sysid, sysid)
         self.seq = np.append(self.seq, 0)
         phase_s = ((vehicle * 0.618034) % 1.0) * STAGGER_S
@@ -199,15 +210,33 @@ class Telemetry:
                     out.append((row, self.frame(row, built[vehicle])))
         return out
 
+    def _snapshot(self, now_s: float) -> dict[str, npt.NDArray[Any]]:
+        """Wire-ready columns of every vehicle at ``now_s``, computed once per step when something is due."""
+        if self._snap_t == now_s:
+            return self._snap
+        f = self.fleet
+        p, v = f.position_ned_m, f.velocity_ned_m_s
+        lat, lon = self.origin.to_global(p[:, 0], p[:, 1])
+        self._snap = {
+            "lat": np.round(lat * 1e7),
+            "lon": np.round(lon * 1e7),
+            "alt": np.round((self.origin.alt_m - p[:, 2]) * 1000.0),
+            "relative_alt": np.round((self._home_z - p[:, 2]) * 1000.0),
+            "cm_s": np.round(v * 100.0),
+            "hdg": np.round(np.degrees(f.yaw_rad) % 360.0 * 100.0) % 36000,
+        }
+        self._snap_t = now_s
+        return self._snap
+
     def _batch(self, name: str, rows: IntArray, now_s: float) -> list[tuple[int, bytes]]:
         f = self.fleet
-        vehicles = np.array([self.link_vehicle[r] for r in rows])
+        vehicles = self.link_vehicle_array[rows]
         seqs = self.seq[rows]
         self.seq[rows] = (seqs + 1) & 0xFF
         sysids = self.link_sysid[rows]
-        boot_ms = np.full(len(rows), int(now_s * 1000.0) & 0xFFFFFFFF)
-        p, v = f.position_ned_m[vehicles], f.velocity_ned_m_s[vehicles]
+        boot_ms = int(now_s * 1000.0) & 0xFFFFFFFF
         if name == "LOCAL_POSITION_NED":
+            p, v = f.position_ned_m[vehicles], f.velocity_ned_m_s[vehicles]
             cols: dict[str, npt.ArrayLike] = {
                 "time_boot_ms": boot_ms,
                 "x": p[:, 0],
@@ -218,32 +247,32 @@ class Telemetry:
                 "vz": v[:, 2],
             }
         elif name == "GLOBAL_POSITION_INT":
-            lat, lon = self.origin.to_global(p[:, 0], p[:, 1])
-            heading = np.degrees(f.yaw_rad[vehicles]) % 360.0
-            homes = np.array([self.autopilots[x].home_ned_m[2] for x in vehicles])
+            snap = self._snapshot(now_s)
+            cm_s = snap["cm_s"][vehicles]
             cols = {
                 "time_boot_ms": boot_ms,
-                "lat": np.round(lat * 1e7),
-                "lon": np.round(lon * 1e7),
-                "alt": np.round((self.origin.alt_m - p[:, 2]) * 1000.0),
-                "relative_alt": np.round((homes - p[:, 2]) * 1000.0),
-                "vx": np.round(v[:, 0] * 100.0),
-                "vy": np.round(v[:, 1] * 100.0),
-                "vz": np.round(v[:, 2] * 100.0),
-                "hdg": np.round(heading * 100.0) % 36000,
+                "lat": snap["lat"][vehicles],
+                "lon": snap["lon"][vehicles],
+                "alt": snap["alt"][vehicles],
+                "relative_alt": snap["relative_alt"][vehicles],
+                "vx": cm_s[:, 0],
+                "vy": cm_s[:, 1],
+                "vz": cm_s[:, 2],
+                "hdg": snap["hdg"][vehicles],
             }
         else:
+            roll, pitch = f.attitude(vehicles)
             cols = {
                 "time_boot_ms": boot_ms,
-                "roll": f.roll_rad[vehicles],
-                "pitch": f.pitch_rad[vehicles],
+                "roll": roll,
+                "pitch": pitch,
                 "yaw": f.yaw_rad[vehicles],
-                "rollspeed": np.zeros(len(rows)),
-                "pitchspeed": np.zeros(len(rows)),
+                "rollspeed": 0.0,
+                "pitchspeed": 0.0,
                 "yawspeed": f.yaw_rate_rad_s[vehicles],
             }
         frames = self._packers[name].frames(seqs, sysids, cols)
-        return [(int(r), frame) for r, frame in zip(rows, frames, strict=True)]
+        return list(zip(rows.tolist(), frames, strict=True))
 
     # -- message builders ----------------------------------------------------------------------------
     def build(self, vehicle: int, msgid: int) -> Any | None:
@@ -317,10 +346,11 @@ class Telemetry:
             if name == "LOCAL_POSITION_NED":
                 return M.MAVLink_local_position_ned_message(boot_ms, *map(float, p), *map(float, v))
             if name == "ATTITUDE":
+                roll, pitch = f.attitude(np.array([vehicle]))
                 return M.MAVLink_attitude_message(
                     boot_ms,
-                    f.roll_rad[vehicle],
-                    f.pitch_rad[vehicle],
+                    float(roll[0]),
+                    float(pitch[0]),
                     f.yaw_rad[vehicle],
                     0.0,
                     0.0,
@@ -360,7 +390,8 @@ class Telemetry:
                 0,
             )
         if name == "ATTITUDE_QUATERNION":
-            q = _quaternion(f.roll_rad[vehicle], f.pitch_rad[vehicle], f.yaw_rad[vehicle])
+            roll, pitch = f.attitude(np.array([vehicle]))
+            q = _quaternion(float(roll[0]), float(pitch[0]), float(f.yaw_rad[vehicle]))
             return M.MAVLink_attitude_quaternion_message(
                 boot_ms, *q, 0.0, 0.0, f.yaw_rate_rad_s[vehicle], [0.0, 0.0, 0.0, 0.0]
             )

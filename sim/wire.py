@@ -94,8 +94,15 @@ class BatchPacker:
         for name in self._names:
             rows[name] = columns[name]
         blob = rows.tobytes()
-        size, msgid, extra, compid = self.size, self._msgid, self._crc_extra, self._compid
-        return [
-            frame(blob[k * size : (k + 1) * size], msgid, extra, seq=seq, sysid=sysid, compid=compid)
-            for k, (seq, sysid) in enumerate(zip(seqs.tolist(), sysids.tolist(), strict=True))
-        ]
+        size, compid, lo, hi = self.size, self._compid, self._msgid & 0xFFFF, self._msgid >> 16
+        extra = bytes((self._crc_extra,))
+        body_pack, crc_pack, crc = _BODY.pack, _CRC.pack, crc16.mcrf4xx
+        out: list[bytes] = []
+        start = 0
+        for seq, sysid in zip(seqs.tolist(), sysids.tolist(), strict=True):
+            # the same framing as frame(), inlined: this loop runs ~30 k times a second
+            payload = blob[start : start + size].rstrip(b"\x00") or b"\x00"
+            start += size
+            body = body_pack(len(payload), 0, 0, seq, sysid, compid, lo, hi) + payload
+            out.append(b"\xfd" + body + crc_pack(crc(body + extra, 0xFFFF)))
+        return out
