@@ -9,7 +9,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-PROTOCOLS: tuple[str, ...] = ("planners", "telemetry", "formation", "free_space", "bridge", "sim")
+PROTOCOLS: tuple[str, ...] = ("planners", "telemetry", "formation", "free_space", "bridge", "sim", "flights")
 
 
 def register(subparsers: Any) -> None:
