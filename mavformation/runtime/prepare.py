@@ -1,12 +1,11 @@
 """Everything a flight computes before any socket opens: plan, smooth, deform, check the control loop.
 
-`prepare_flight` runs the centroid planner, post-processes the path into a certified tape, builds the
-formation maneuver along it and the `FormationController` (whose construction checks discrete
-stability). A `ReplanRequest` from the maneuver builder adds its extra obstacles to the planner's world
-and plans again, at most `MAX_REPLANS` times. A planner that stalls (pure APF in a local minimum) still
-yields a flyable maneuver along the truncated path when one exists, so the flight can show the stall;
-`Prepared.failure` then says why the flight cannot succeed. Pure apart from the injected clock and
-generator (it is called by the runtime, which owns both).
+`prepare_flight` runs `scenario.plan_maneuver` (plan the tape, build the formation maneuver, re-plan
+around the stations a `ReplanRequest` names, at most 3 times) and builds the `FormationController`
+(whose construction checks discrete stability). A planner that stalls (pure APF in a local minimum)
+still yields a flyable maneuver along its trajectory up to the stall point, so the flight can show the
+stall; `Prepared.failure` then says why the flight cannot succeed. Deterministic given the mission
+(its planner seed); only the clock is injected.
 """
 
 from __future__ import annotations
@@ -18,28 +17,25 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from mavformation.config import ControlConfig, FormationConfig, MotionConfig, PlannerConfig
 from mavformation.errors import FormationError
 from mavformation.formation.control import FormationController
-from mavformation.formation.maneuver import ReplanRequest, build_maneuver
-from mavformation.formation.shape import build_shape
-from mavformation.formation.stress import FormationGraph, build_graph
+from mavformation.formation.stress import FormationGraph
 from mavformation.formation.trajectory import Maneuver
-from mavformation.geometry import Obstacle
+from mavformation.geometry import Circle
+from mavformation.mission import Mission
 from mavformation.planning import PlanResult, PlanStatus
-from mavformation.planning.pipeline import PlannedTape, plan_tape
+from mavformation.planning.pipeline import PlannedTape
 from mavformation.planning.smoothing import raw_tape
-from mavformation.world import FreeSpace, World
+from mavformation.scenario import plan_maneuver, tape_maneuver
 
 FloatArray = NDArray[np.float64]
 
 MAX_REPLANS = 3
-_MIN_TAPE_M = 0.5  # a truncated path shorter than this is not worth flying
 
 
 @dataclass(frozen=True, slots=True)
 class PlannerStats:
-    """What the planning stage cost and produced (for summary.json)."""
+    """What the planning stage cost and produced (for summary.json); times of the last attempt."""
 
     planner: str
     status: str
@@ -63,17 +59,15 @@ class PlannerStats:
 class Prepared:
     """The offline half of a flight.
 
-    controller/maneuver: None when there is nothing to fly (the planner found no path at all).
+    controller: None when there is nothing to fly (no path at all).
     failure: None when the plan reaches the goal; otherwise why the flight cannot succeed (e.g. a
-        stalled APF, with `stall_xy_m`); the runtime still flies `maneuver` if there is one, then holds.
+        stalled APF, with `stall_xy_m`); the runtime still flies the maneuver if there is one, then holds.
     planned: the last planner result with its tape (None without a path) and pruned polyline.
-    planning_world: the world the planner used (the mission's plus any re-plan obstacles).
     """
 
     graph: FormationGraph
     controller: FormationController | None
     planned: PlannedTape
-    planning_world: World
     stats: PlannerStats
     failure: str | None = None
     stall_xy_m: FloatArray | None = None
@@ -87,66 +81,51 @@ class Prepared:
         return self.planned.result
 
 
-def prepare_flight(world: World, start_xy_m: FloatArray, goal_xy_m: FloatArray, *, planner: PlannerConfig,
-                   formation: FormationConfig, motion: MotionConfig, control: ControlConfig,
-                   inflation_m: float, rng: np.random.Generator, clock: Callable[[], float]) -> Prepared:
-    """Plan and deform (re-planning on a ReplanRequest); FormationError/StabilityError if unusable."""
+def prepare_flight(mission: Mission, clock: Callable[[], float]) -> Prepared:
+    """Plan and deform `mission`; FormationError if no certified maneuver exists after the re-plans,
+    StabilityError if the configured control loop is unstable."""
     t0 = clock()
-    shape = build_shape(formation)
-    graph = build_graph(shape, formation.laplacian)
-    extra: list[Obstacle] = []
-    plan_s = 0.0
-    planning_world = world
-    reasons: list[str] = []
-    for attempt in range(1, MAX_REPLANS + 2):
-        planning_world = world.with_obstacles(extra) if extra else world
-        space = planning_world.free_space(inflation_m)
-        planned = _until_stall(plan_tape(space, start_xy_m, goal_xy_m, planner, rng, clock), space, planner)
-        result = planned.result
-        plan_s += result.elapsed_s + result.setup_s + planned.postproc_s
-
-        def done(controller: FormationController | None, failure: str | None, *,
-                 planned: PlannedTape = planned, attempt: int = attempt, plan_s: float = plan_s,
-                 planning_world: World = planning_world) -> Prepared:
-            tape_m = 0.0 if planned.tape is None else planned.tape.length_m
-            stats = PlannerStats(planner=planner.algorithm, status=planned.result.status.value,
-                                 attempts=attempt, plan_s=plan_s, prepare_s=clock() - t0,
-                                 path_length_m=planned.result.length_m, tape_length_m=tape_m,
-                                 iterations=planned.result.iterations, nodes=planned.result.nodes,
-                                 extra_obstacles=len(extra))
-            return Prepared(graph=graph, controller=controller, planned=planned,
-                            planning_world=planning_world, stats=stats, failure=failure,
-                            stall_xy_m=planned.result.stall_xy_m)
-
-        failure = None if result.succeeded else _plan_failure(result)
-        if planned.tape is None or planned.tape.length_m < _MIN_TAPE_M:
-            return done(None, failure or "planner returned no path")
-        maneuver = build_maneuver(world, planned.tape, shape, formation, motion)
-        if isinstance(maneuver, ReplanRequest):
-            stations = ", ".join(f"{s:.1f}" for s in maneuver.stations_m)
-            reasons.append(f"formation does not fit at s = {stations} m")
-            if attempt > MAX_REPLANS:
-                break
-            extra.extend(maneuver.extra_obstacles)
-            continue
-        return done(FormationController(graph, maneuver, control), failure)
-    raise FormationError(f"no certified formation maneuver after {MAX_REPLANS} re-plans: "
-                         + "; ".join(reasons))
+    planned_maneuver = plan_maneuver(mission, clock, max_replans=MAX_REPLANS)
+    planned, maneuver = planned_maneuver.planned, planned_maneuver.maneuver
+    failure: str | None = None
+    if planned_maneuver.reason == "planner_fail":
+        failure = _plan_failure(planned.result)
+        planned, maneuver = _until_stall(mission, planned, planned_maneuver.extra_obstacles)
+    elif planned_maneuver.reason != "ok":
+        raise FormationError(f"{mission.name}: no certified formation maneuver after "
+                             f"{planned_maneuver.replans} re-plans ({planned_maneuver.reason})")
+    result = planned.result
+    stats = PlannerStats(planner=mission.planner.algorithm, status=result.status.value,
+                         attempts=planned_maneuver.replans + 1,
+                         plan_s=result.elapsed_s + result.setup_s + planned.postproc_s,
+                         prepare_s=clock() - t0, path_length_m=result.length_m,
+                         tape_length_m=0.0 if planned.tape is None else planned.tape.length_m,
+                         iterations=result.iterations, nodes=result.nodes,
+                         extra_obstacles=len(planned_maneuver.extra_obstacles))
+    controller = None if maneuver is None else FormationController(planned_maneuver.graph, maneuver,
+                                                                   mission.control)
+    return Prepared(graph=planned_maneuver.graph, controller=controller, planned=planned, stats=stats,
+                    failure=failure, stall_xy_m=result.stall_xy_m)
 
 
-def _until_stall(planned: PlannedTape, space: FreeSpace, config: PlannerConfig) -> PlannedTape:
+def _until_stall(mission: Mission, planned: PlannedTape, extra: tuple[Circle, ...]
+                 ) -> tuple[PlannedTape, Maneuver | None]:
     """A stalled APF trajectory ends in its local-minimum oscillation (a window of steps going back and
     forth); flying that would spin the formation in place. Keep it only up to its first arrival within
-    `apf_stall_m` of the stall point."""
+    `apf_stall_m` of the stall point, and build the maneuver along that (None if it does not fit)."""
     result = planned.result
     if result.status is not PlanStatus.STALLED or result.stall_xy_m is None or planned.tape is None:
-        return planned
+        return planned, None
+    config = mission.planner
     path = result.path_xy_m
     near = np.flatnonzero(np.hypot(*(path - result.stall_xy_m).T) <= config.apf_stall_m)
     cut = int(near[0]) + 1 if near.size else path.shape[0]
-    if cut >= path.shape[0] or cut < 2:
-        return planned
-    return dataclasses.replace(planned, tape=raw_tape(path[:cut], space, config))
+    if cut >= 2:
+        space = mission.world.with_obstacles(extra).free_space(mission.planner_inflation_m)
+        planned = dataclasses.replace(planned, tape=raw_tape(path[:cut], space, config))
+    assert planned.tape is not None
+    maneuver = tape_maneuver(mission, planned.tape)
+    return planned, maneuver if isinstance(maneuver, Maneuver) else None
 
 
 def _plan_failure(result: PlanResult) -> str:

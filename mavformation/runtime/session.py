@@ -20,8 +20,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from mavformation.config import FollowerLaw, PlannerName, ShapeMode
 from mavformation.formation.trajectory import maneuver_summary
 from mavformation.mission import Mission, load_mission
@@ -97,10 +95,7 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
     """Plan, fly and record one mission; the summary is also written to `run_dir/summary.json`."""
     wall0 = time.monotonic()
     mission = request.overrides.apply(load_mission(request.mission_path, map_index=request.map_index))
-    prepared = prepare_flight(mission.world, mission.start_xy_m, mission.goal_xy_m, planner=mission.planner,
-                              formation=mission.formation, motion=mission.motion, control=mission.control,
-                              inflation_m=mission.planner_inflation_m,
-                              rng=np.random.default_rng(mission.planner.seed), clock=time.perf_counter)
+    prepared = prepare_flight(mission, clock=time.perf_counter)
     run_dir = run_directory(_run_name(mission), request.out, root=request.runs_root)
     sysids = [mission.vehicles.sysid_of(i) for i in range(mission.formation.count)]
     recorder = FlightRecorder(world=mission.world, graph=prepared.graph,

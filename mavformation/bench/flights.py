@@ -1,0 +1,110 @@
+"""Fly every shipped mission over MAVLink against the built-in simulator and print the summary rows.
+
+Rows: each mission with its default settings (random_dense: map 0) at `--speedup`; the same missions
+with `--loss` / `--delay-ms` impairment on every link, each way (default 10 % and 30 ms); the U-trap at
+`--fast-speedup` (default 20) for the achieved real-time factor and the control-loop jitter. Every run
+leaves its run directory under `--runs` (default runs/bench-flights-<timestamp>/). Numbers are from
+the vehicles' telemetry (summary.json), never asserted here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import logging
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from mavformation.runtime.session import FlyRequest, fly_mission
+from mavformation.runtime.simproc import SimOptions
+from mavformation.runtime.summary import format_table
+
+log = logging.getLogger(__name__)
+
+MISSIONS_DIR = Path(__file__).resolve().parent.parent.parent / "missions"
+MISSIONS = ("u_trap", "stair_corridor", "random_dense")
+TARGET_MAX_DPF_M = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class Case:
+    label: str
+    mission: str
+    sim: SimOptions
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--speedup", type=float, default=4.0, help="sim speed-up of the mission rows (4)")
+    parser.add_argument("--loss", type=float, default=0.10, help="impaired rows: loss each way (0.10)")
+    parser.add_argument("--delay-ms", type=float, default=30.0, help="impaired rows: delay each way (30)")
+    parser.add_argument("--fast-speedup", type=float, default=20.0, help="the U-trap speed-up row (20)")
+    parser.add_argument("--missions", nargs="+", choices=MISSIONS, default=list(MISSIONS))
+    parser.add_argument("--no-impaired", action="store_true", help="skip the impaired rows")
+    parser.add_argument("--no-fast", action="store_true", help="skip the fast speed-up row")
+    parser.add_argument("--missions-dir", type=Path, default=MISSIONS_DIR)
+    parser.add_argument("--runs", type=Path, default=None, help="parent of the run directories")
+    parser.add_argument("--json", type=Path, default=None, help="write every summary to this JSON file")
+
+
+def cases(args: argparse.Namespace) -> list[Case]:
+    out = [Case(m, m, SimOptions(speedup=args.speedup)) for m in args.missions]
+    if not args.no_impaired:
+        tag = f"+{args.loss * 100:g}%/{args.delay_ms:g}ms"
+        impaired = SimOptions(speedup=args.speedup, loss=args.loss, delay_ms=args.delay_ms)
+        out += [Case(f"{m} {tag}", m, impaired) for m in args.missions]
+    if not args.no_fast:
+        out.append(Case(f"u_trap x{args.fast_speedup:g}", "u_trap", SimOptions(speedup=args.fast_speedup)))
+    return out
+
+
+def verdict(summary: dict[str, Any], separation_m: float) -> str:
+    """The issue's targets for one row: safe (clearance > 0, separation >= d_sep, δpf <= 1 m) and done."""
+    problems = []
+    if not summary["success"]:
+        problems.append("failed")
+    clearance, separation, dpf = summary["min_clearance_m"], summary["min_separation_m"], summary["max_dpf_m"]
+    if clearance is None or clearance <= 0.0:
+        problems.append("clearance")
+    if separation is None or separation < separation_m:
+        problems.append("separation")
+    if dpf is None or dpf > TARGET_MAX_DPF_M:
+        problems.append("dpf")
+    return "PASS" if not problems else "MISS " + ",".join(problems)
+
+
+def run(args: argparse.Namespace) -> int:
+    root = args.runs or Path("runs") / f"bench-flights-{time.strftime('%Y%m%d-%H%M%S')}"
+    rows: list[dict[str, Any]] = []
+    summaries: list[dict[str, Any]] = []
+    for k, case in enumerate(cases(args)):
+        out = root / f"{k:02d}-{case.label.replace(' ', '_').replace('/', '-').replace('%', 'pc')}"
+        request = FlyRequest(mission_path=args.missions_dir / f"{case.mission}.toml", sim=case.sim, out=out,
+                             rerun=("off",))
+        print(f"[{k + 1}] {case.label} (speed-up {case.sim.speedup:g}) ...", file=sys.stderr, flush=True)
+        summary = asyncio.run(fly_mission(request)).summary
+        summary["label"] = case.label
+        summary["verdict"] = verdict(summary, summary["separation_required_m"])
+        summaries.append(summary)
+        reason = f"{summary['verdict']}: {summary['reason']}"
+        rows.append({**summary, "mission": case.label, "reason": reason})
+        print(f"    {summary['verdict']}: {summary['outcome']}", file=sys.stderr, flush=True)
+    print(format_table(rows))
+    print()
+    print("speed-up  achieved rtf  loop period (vehicle ms) mean/p99/max  jitter p99  overruns  label")
+    for s in summaries:
+        period = s["loop"]["period_vehicle_ms"]
+        print(f"{s['requested_speedup']:8g}  {_num(s['real_time_factor'], '.2f'):>12}  "
+              f"{_num(period['mean'], '.1f')}/{_num(period['p99'], '.1f')}/{_num(period['max'], '.1f'):<22}"
+              f"  {_num(s['loop_jitter_ms'], '.1f'):>10}  {s['loop']['overruns']:8d}  {s['label']}")
+    if args.json is not None:
+        args.json.write_text(json.dumps(summaries, indent=2) + "\n", encoding="utf-8")
+    print(f"run directories under {root}")
+    return 0
+
+
+def _num(value: Any, fmt: str) -> str:
+    return "-" if value is None else format(value, fmt)
