@@ -156,9 +156,9 @@ def bidirectional_search(search: Search, start: complex, goal: complex, *, sampl
     status = PlanStatus.TIMEOUT
     path: list[complex] = []
     while it < max_iterations:
-        it += 1
-        if (it & 31) == 0 and clock() - t0 > time_limit_s:
+        if (it & 31) == 31 and clock() - t0 > time_limit_s:  # the clock is read every 32 iterations
             break
+        it += 1
         q_rand = sample(t_a)
         q_new = extend(t_a, q_rand)
         if q_new is not None:
