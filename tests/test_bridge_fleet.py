@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import socket
 from typing import Any
 
 import numpy as np
@@ -143,3 +144,28 @@ def test_vehicle_clock_fit_is_robust_to_arrival_jitter() -> None:
     assert clock.estimate(ground + 60.0) == pytest.approx(newest + 3 * 0.2)  # a stalled vehicle: bounded lead
     clock.observe(0.5, ground + 2.0)  # the vehicle rebooted: start over
     assert clock.rate() == 1.0 and clock.estimate(ground + 2.0) == 0.5
+
+
+def test_one_udpin_port_shared_by_several_vehicles_is_demultiplexed_by_sysid() -> None:
+    async def main() -> None:
+        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+        probe.close()
+        peers, beats = await _peers([2, 1, 9])  # sysid 9 is not in the fleet and must be ignored
+        for p in peers:
+            p.remote = ("127.0.0.1", port)
+        fleet = await Fleet.open(f"udpin://127.0.0.1:{port}", [1, 2], options=FAST)
+        await fleet.wait_healthy(5.0)
+        assert fleet.sysids == (1, 2)
+        assert fleet.link(0).local_address == fleet.link(1).local_address == ("127.0.0.1", port)
+        await fleet.set_mode(FlightMode.LAND, indices=[1])  # only sysid 2 (the first peer) lands
+        assert fleet.link(1).mode is FlightMode.LAND and fleet.link(0).mode is FlightMode.HOLD
+        fleet.send_setpoints([Setpoint(1, np.array([1.0, 0, 0])), Setpoint(2, np.array([2.0, 0, 0]))])
+        await asyncio.sleep(0.2)
+        got = {p.codec.src_system: [m.x for m in p.of_type("SET_POSITION_TARGET_LOCAL_NED")] for p in peers}
+        assert got == {1: [1.0], 2: [2.0], 9: []}  # each reply went to its own vehicle's address
+        assert all(m.command != 176 for m in peers[2].of_type("COMMAND_LONG"))
+        await _stop(fleet, peers, beats)
+
+    run(main())

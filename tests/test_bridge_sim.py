@@ -240,3 +240,21 @@ def test_lossy_delayed_links_still_fly_thanks_to_retries_and_confirmation() -> N
         assert counters["dropped_up"] > 0 and counters["dropped_down"] > 0
 
     run(main(), timeout_s=60.0)
+
+
+def test_every_vehicle_on_one_gcs_port_like_px4_sitl_14550() -> None:
+    async def main() -> None:
+        gcs = _free_udp_block(1)
+        args = ["--count", "3", "--speedup", "2", "--bind-port", "0", "--gcs-port", str(gcs),
+                "--gcs-bind-port", "0", "--tcp-port", "-1", "--base-port", str(_free_udp_block(3))]
+        async with simulator(args), await Fleet.open(f"udpin://127.0.0.1:{gcs}", [2, 3, 1]) as fleet:
+            await fleet.wait_healthy(10.0)
+            assert fleet.sysids == (2, 3, 1)
+            for i, sysid in enumerate(fleet.sysids):
+                assert (await fleet.link(i).get_param("MAV_SYS_ID")).value == sysid
+            await fleet.set_mode(FlightMode.POSITION, indices=[1])  # sysid 3 only
+            await fleet.link(0).wait_for(lambda: False, 1.0)  # a few more HEARTBEATs of everyone
+            assert [fleet.link(i).mode for i in range(3)] == [FlightMode.HOLD, FlightMode.POSITION,
+                                                               FlightMode.HOLD]
+
+    run(main(), timeout_s=40.0)

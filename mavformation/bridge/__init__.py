@@ -13,6 +13,9 @@ Open, discover, wait::
     await fleet.wait_healthy(timeout_s=10)                  # LinkError names who is not and why
     try: ... finally: await fleet.close()                   # or `async with fleet:`
 
+Endpoints: a template, a list, or ONE UDP endpoint for all vehicles (e.g. PX4's GCS port
+`udpin://0.0.0.0:14550`), demultiplexed by sysid. Schemes: udpin (listen, answer the sender), udpout
+(send first), tcpout (ArduPilot SITL 5760+10i; reconnects if the peer restarts).
 Formation index i is the position of a sysid in `expected_sysids` (endpoint order does not matter).
 `fleet.sysids[i]`, `fleet.index_of(sysid)`, `fleet.link(i)` -> `VehicleLink`.
 

@@ -20,6 +20,7 @@ from mavformation.bridge.codec import message_name
 from mavformation.bridge.endpoints import Endpoint, expand_endpoints
 from mavformation.bridge.flavour import Flavour
 from mavformation.bridge.link import LinkOptions, Tap, VehicleLink
+from mavformation.bridge.shared import SharedUdpEndpoint
 from mavformation.errors import CommandError, LinkError
 from mavformation.state import FlightMode, LandedState, Setpoint, VehicleState
 
@@ -79,9 +80,11 @@ class Fleet:
         """Open one link per endpoint, discover the vehicles and map them to formation indices.
 
         `endpoints` is a template (`udpin://0.0.0.0:{14540+i}`), a comma-separated string or a list,
-        with one endpoint per expected sysid. `message_rates_hz` (message id -> Hz) is requested on every
-        link with SET_MESSAGE_INTERVAL after discovery; a refusal is logged, not fatal. Raises LinkError
-        naming the endpoints that stayed silent and the sysids that are missing or unexpected.
+        with one endpoint per expected sysid - or ONE UDP endpoint that every vehicle uses (PX4's GCS
+        port `udpin://0.0.0.0:14550`, a radio, mavlink-router), demultiplexed by sysid.
+        `message_rates_hz` (message id -> Hz) is requested on every link with SET_MESSAGE_INTERVAL after
+        discovery; a refusal is logged, not fatal. Raises LinkError naming the endpoints that stayed
+        silent and the sysids that are missing or unexpected.
         """
         expected = list(expected_sysids)
         if not expected:
@@ -89,8 +92,7 @@ class Fleet:
         bad = [s for s in expected if not 1 <= s <= 255]
         if bad or len(set(expected)) != len(expected):
             raise ValueError(f"Fleet.open: expected_sysids must be distinct ids in 1..255, got {expected}")
-        parsed: list[Endpoint] = expand_endpoints(endpoints, len(expected))
-        links = [VehicleLink(ep, flavour=flavour, options=options, clock=clock) for ep in parsed]
+        links = _make_links(endpoints, expected, flavour, options, clock)
         try:
             for link in links:
                 await link.open()
@@ -319,6 +321,19 @@ class Fleet:
                 raise LinkError(f"{link.name}: still {link.telemetry.landed_state.name} after {timeout_s} s")
 
         await self._each("land", one, indices)
+
+
+def _make_links(endpoints: str | Sequence[str], expected: Sequence[int], flavour: str | Flavour,
+                options: LinkOptions | None, clock: Callable[[], float]) -> list[VehicleLink]:
+    """One link per endpoint, or - for ONE endpoint and several vehicles - links sharing that endpoint."""
+    single = [endpoints] if isinstance(endpoints, str) and "{" not in endpoints and "," not in endpoints \
+        else list(endpoints) if not isinstance(endpoints, str) and len(endpoints) == 1 else None
+    if single is not None and len(expected) > 1:
+        shared = SharedUdpEndpoint(Endpoint.parse(single[0]))
+        return [VehicleLink(shared.endpoint, flavour=flavour, options=options, clock=clock, expected_sysid=s,
+                            shared=shared) for s in expected]
+    parsed: list[Endpoint] = expand_endpoints(endpoints, len(expected))
+    return [VehicleLink(ep, flavour=flavour, options=options, clock=clock) for ep in parsed]
 
 
 async def _wait_healthy(link: VehicleLink, timeout_s: float) -> bool:

@@ -26,6 +26,7 @@ from mavformation.bridge.codec import AUTOPILOT_COMPID, GCS_COMPID, GCS_SYSID, C
 from mavformation.bridge.endpoints import Endpoint
 from mavformation.bridge.flavour import Flavour, select_flavour
 from mavformation.bridge.operations import VehicleOperations
+from mavformation.bridge.shared import SharedUdpEndpoint, UdpView
 from mavformation.bridge.telemetry import VehicleTelemetry
 from mavformation.bridge.transport import Address, TcpTransport, UdpTransport, open_transport
 from mavformation.errors import LinkError
@@ -96,8 +97,16 @@ class VehicleLink(VehicleOperations):
         options: LinkOptions | None = None,
         clock: Callable[[], float] = time.monotonic,
         wall_clock_us: Callable[[], int] = lambda: time.time_ns() // 1000,
+        expected_sysid: int | None = None,
+        shared: SharedUdpEndpoint | None = None,
     ) -> None:
+        """`expected_sysid` makes discovery accept only that vehicle; `shared` (which needs it) puts the
+        link on a UDP endpoint that other vehicles' links use too."""
         self.endpoint = endpoint if isinstance(endpoint, Endpoint) else Endpoint.parse(endpoint)
+        if shared is not None and expected_sysid is None:
+            raise ValueError(f"{self.endpoint.url}: a shared endpoint needs the link's expected_sysid")
+        self._expected_sysid = expected_sysid
+        self._shared = shared
         self.options = options or LinkOptions()
         self._requested_flavour = flavour
         self._clock = clock
@@ -112,7 +121,7 @@ class VehicleLink(VehicleOperations):
         self._taps: list[Tap] = []
         self._waiters: list[_Waiter] = []
         self._command_locks: dict[int, asyncio.Lock] = {}
-        self._transport: UdpTransport | TcpTransport | None = None
+        self._transport: UdpTransport | TcpTransport | UdpView | None = None
         self._tasks: list[asyncio.Task[None]] = []
         self._opened_s = clock()
         self._was_ok = False
@@ -123,7 +132,10 @@ class VehicleLink(VehicleOperations):
         """Open the transport and start the GCS heartbeat (1 Hz) / watchdog task."""
         if self._transport is not None:
             raise LinkError(f"{self.endpoint.url}: link already open")
-        self._transport = await open_transport(self.endpoint, self._on_bytes)
+        if self._shared is not None and self._expected_sysid is not None:
+            self._transport = await self._shared.attach(self._expected_sysid, self._on_bytes)
+        else:
+            self._transport = await open_transport(self.endpoint, self._on_bytes)
         self._opened_s = self._clock()
         self._tasks.append(asyncio.create_task(self._heartbeat_loop(), name=f"gcs-heartbeat {self.name}"))
 
@@ -149,7 +161,7 @@ class VehicleLink(VehicleOperations):
     @property
     def local_address(self) -> Address | None:
         """The bound (host, port) of a UDP link (useful with port 0 in tests)."""
-        return self._transport.local if isinstance(self._transport, UdpTransport) else None
+        return self._transport.local if isinstance(self._transport, UdpTransport | UdpView) else None
 
     def add_tap(self, tap: Tap) -> None:
         """Observe every raw frame in both directions (e.g. a tlog writer)."""
@@ -175,6 +187,8 @@ class VehicleLink(VehicleOperations):
             return False
         if self.sysid is None:
             if msg.get_type() != "HEARTBEAT" or msg.type == MAV_TYPE_GCS or src_system == 0:
+                return False
+            if self._expected_sysid is not None and src_system != self._expected_sysid:
                 return False
             self.sysid = src_system
             if self.flavour is None:

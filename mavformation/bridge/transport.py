@@ -97,10 +97,13 @@ class UdpTransport:
             self._receiver(data, (str(addr[0]), int(addr[1])), True)
 
     def send(self, data: bytes) -> bool:
-        if self._remote is None or self._closed:
+        return self.send_to(data, self._remote)
+
+    def send_to(self, data: bytes, remote: Address | None) -> bool:
+        if remote is None or self._closed:
             return False
         try:
-            self._sock.sendto(data, self._remote)
+            self._sock.sendto(data, remote)
         except (BlockingIOError, InterruptedError):
             self.send_errors += 1  # socket buffer full: a setpoint is superseded by the next one anyway
             return False
