@@ -214,3 +214,53 @@ def test_mavsdk_flies_three_vehicles() -> None:
         assert report["progress"][-1][1] == 3
     assert sim.stats["counters"]["offboard_loss_failsafe"] == COUNT
     assert sim.stats["counters"].get("handler_errors", 0) == 0
+
+
+async def fly_ardupilot(tcp: str) -> None:
+    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(cfg) as m:
+        await m.add_any_connection(f"tcpout://{tcp}")
+        system = await m.first_autopilot(timeout_s=10)
+        assert system is not None
+        tel, act, off, par = (
+            TelemetryAsync(system),
+            ActionAsync(system),
+            OffboardAsync(system),
+            ParamAsync(system),
+        )
+        await first(tel.subscribe_health(), lambda h: h.is_home_position_ok and h.is_armable, 10, "health ok")
+        assert await tel.flight_mode() == FlightMode.STABILIZED  # ArduCopter STABILIZE (0)
+        assert await par.get_param_int("RTL_ALT") == 1500  # C-cast integer
+        await act.set_takeoff_altitude(4.0)
+        await act.arm()
+        await act.takeoff()  # MAVSDK: GUIDED, then NAV_TAKEOFF with a relative altitude
+        await first(tel.subscribe_position(), lambda p: p.relative_altitude_m > 3.7, 15, "4 m")
+        target = (5.0, 3.0, -5.0)
+        await off.set_position_ned(PositionNedYaw(*target, 0.0))
+        await off.start()  # GUIDED
+        await first(tel.subscribe_position_velocity_ned(), lambda p: distance(p, target) < 0.5, 15, "target")
+        assert await tel.flight_mode() == FlightMode.OFFBOARD
+        await act.land()
+        await first(tel.subscribe_armed(), lambda a: not a, 30, "disarmed after landing")
+
+
+def test_mavsdk_flies_the_ardupilot_flavour_over_tcp() -> None:
+    base = free_udp_base(1)
+    with running_sim(
+        "--count",
+        "1",
+        "--flavour",
+        "ardupilot",
+        "--speedup",
+        str(SPEEDUP),
+        "--base-port",
+        str(base),
+        "--bind-port",
+        "0",
+        "--gcs-port",
+        "0",
+        "--tcp-port",
+        "0",
+    ) as sim:
+        asyncio.run(fly_ardupilot(sim.ready["vehicles"][0]["tcp"]))
+    assert sim.stats["counters"].get("handler_errors", 0) == 0
