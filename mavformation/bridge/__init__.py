@@ -29,7 +29,8 @@ Every-tick calls (synchronous, never await, safe inside the control step):
   groups given (pos+vel+acc, no yaw = 0x0C00). Convert from the planar core frame with
   `mavformation.frames.enu_to_ned`.
 - `fleet.vehicle_time_s()` -> the vehicles' clock (seconds, monotonic, follows a sim at speed-up K);
-  `fleet.vehicle_clock_rate()` -> K; `await fleet.sleep_vehicle_s(dt)` sleeps vehicle seconds.
+  `fleet.vehicle_clock_rate()` -> K; `await fleet.sleep_vehicle_s(dt)` sleeps vehicle seconds (LinkError
+  if every vehicle's clock stops). The clock never runs more than 3 sample intervals past the newest stamp.
 - `fleet.unhealthy() -> [index]`.
 
 Flight phases (awaitable; each runs on all vehicles concurrently, or on `indices=[...]`, and raises
@@ -45,7 +46,9 @@ one `FleetCommandError` with `.failures {index: exception}` and `.succeeded` aft
 Single-vehicle level (`VehicleLink`): `command_long(cmd, 7 params)` with retries every 0.5 s (6 sends)
 and IN_PROGRESS handling; `set_mode`, `arm`, `takeoff`, `land`, `hold`, `get_param`, `set_param`,
 `set_message_interval`, `request_message`, `send_setpoint`, `state()`, `healthy`, `link_ok`, `mode`,
-`armed`, `telemetry.global_position` / `telemetry.home`, `statustexts`, `codec.stats`.
+`armed`, `telemetry.global_position` / `telemetry.home`, `statustexts`, `codec.stats`,
+`await link.wait_for(predicate, timeout_s) -> bool` (re-checked on every message and every 0.1 s).
+Costs per message: `mavformation bench bridge`.
 
 Errors: `CommandFailedError(CommandError)` names the command, the sysid and the MAV_RESULT (None =
 no ACK); `.temporarily_rejected` is PX4's "not now". Discovery and health problems are `LinkError`.
