@@ -110,7 +110,10 @@ class FormationConfig:
     tracking_margin_m: float = 0.30  # m_track
     clearance_margin_m: float = 0.20  # m_s
     separation_m: float = 1.5  # d_sep
-    s_perp_min: float = 0.375
+    # Tracking allowance for pairs (the pairwise analogue of m_track): the maneuver certifies target
+    # distances >= d_sep + this, so vehicles that lag their targets still keep d_sep from each other.
+    separation_margin_m: float = 0.10
+    s_perp_min: float = 0.375  # user-set hard floors; the effective floors also respect the separation
     s_par_min: float = 0.75
     shape_mode: ShapeMode = "corridor"
     laplacian: LaplacianKind = "stress"
@@ -136,6 +139,9 @@ class FormationConfig:
             raise ValueError(f"{own}.leaders: duplicate leader (got {[i + 1 for i in self.leaders]})")
         _positive(own, vehicle_radius_m=self.vehicle_radius_m, separation_m=self.separation_m,
                   kd_max_m=self.kd_max_m)
+        if not (math.isfinite(self.separation_margin_m) and self.separation_margin_m >= 0.0):
+            raise ValueError(f"{own}.separation_margin_m: must be a finite number >= 0 "
+                             f"(got {self.separation_margin_m!r})")
         _in_unit(own, s_perp_min=self.s_perp_min, s_par_min=self.s_par_min, sc_min=self.sc_min)
 
     @property
@@ -150,6 +156,27 @@ class FormationConfig:
     def safety_radius_m(self) -> float:
         """r_safe = r_a + m_track + m_s (0.80 m by default)."""
         return self.vehicle_radius_m + self.tracking_margin_m + self.clearance_margin_m
+
+    @property
+    def pair_distance_m(self) -> float:
+        """The certified pairwise target distance d_sep + separation margin (1.60 m by default).
+
+        Certifying exactly d_sep leaves nothing for tracking error: the binding pairs of §4.3 then fly
+        below d_sep (1.48 m measured on ideal vehicles in random_dense).
+        """
+        return self.separation_m + self.separation_margin_m
+
+    @property
+    def s_perp_floor(self) -> float:
+        """Effective smallest lateral scale: max(s_perp_min, the s⊥ keeping every pair >= pair_distance_m
+        at s∥ = 1). 0.40 for the §4.3 design (pairs 2-3, 4-5, 6-7 are 4 m apart across the path)."""
+        return scale_floors(self.positions_m, self.pair_distance_m, self.s_par_min, self.s_perp_min)[1]
+
+    @property
+    def s_par_floor(self) -> float:
+        """Effective smallest longitudinal scale: max(s_par_min, the s∥ keeping every pair >=
+        pair_distance_m at s⊥ = s_perp_floor). 0.80 for the §4.3 design (pairs 2 m apart along it)."""
+        return scale_floors(self.positions_m, self.pair_distance_m, self.s_par_min, self.s_perp_min)[0]
 
 
 @dataclass(frozen=True, slots=True)
@@ -230,6 +257,37 @@ class VehiclesConfig:
         return (self.home_lat_deg, self.home_lon_deg, self.home_alt_m)
 
 
+def scale_floors(positions_m: FloatArray, pair_distance_m: float, s_par_min: float, s_perp_min: float
+                 ) -> tuple[float, float]:
+    """(s∥ floor, s⊥ floor): the smallest scales with min_{i<j} ‖diag(s∥, s⊥)(r_i - r_j)‖ >= pair distance
+    (§4.3, computed in closed form per pair), never below the user's hard floors.
+
+    The lateral floor is taken at s∥ = 1, the longitudinal one at that lateral floor, so every scale pair
+    in [s∥ floor, 1] x [s⊥ floor, 1] keeps the distance (it grows with both scales). ValueError if the
+    nominal formation itself has a pair closer than the distance along one axis.
+    """
+    i, j = np.triu_indices(positions_m.shape[0], k=1)
+    dx = np.abs(positions_m[i, 0] - positions_m[j, 0])
+    dy = np.abs(positions_m[i, 1] - positions_m[j, 1])
+    d2 = pair_distance_m**2
+
+    def floor(along: FloatArray, across: FloatArray, minimum: float, axis: str) -> float:
+        """Smallest scale of `along` with (scale·along)² + across² >= d² for every pair."""
+        need = d2 - across**2
+        binding = need > 0.0
+        if np.any(binding & (along == 0.0)) or np.any(need[binding] > along[binding] ** 2 * (1.0 + 1e-12)):
+            k = int(np.argmax(np.where(binding, need - along**2, -np.inf)))
+            raise ValueError(f"formation: vehicles {i[k] + 1} and {j[k] + 1} are closer than separation_m + "
+                             f"separation_margin_m = {pair_distance_m:.3f} m even at the nominal scale "
+                             f"(finding the {axis} floor)")
+        required = np.sqrt(need[binding]) / along[binding] if np.any(binding) else np.zeros(1)
+        return max(minimum, float(np.max(required)))
+
+    s_perp = floor(dy, dx, s_perp_min, "lateral")
+    s_par = floor(dx, s_perp * dy, s_par_min, "longitudinal")
+    return s_par, s_perp
+
+
 def nominal_reference_point(formation: FormationConfig) -> FloatArray:
     """r_c: the centre of the nominal bounding box, so the footprint is centred on the path (§5.3.1)."""
     pos = formation.positions_m
@@ -239,11 +297,12 @@ def nominal_reference_point(formation: FormationConfig) -> FloatArray:
 def planner_inflation_m(formation: FormationConfig) -> float:
     """ρ_infl of §0: obstacle inflation for the centroid planner.
 
-    Corridor mode: s⊥,min · h_lat + r_safe, where h_lat is the largest lateral offset from r_c (1.55 m
-    for the §4.3 design), so a laterally squeezed formation always fits normal to the path. Paper mode
-    (uniform scaling): r_safe.
+    Corridor mode: s⊥,floor · h_lat + r_safe, where h_lat is the largest lateral offset from r_c and
+    s⊥,floor the effective lateral floor the maneuver may squeeze to (`FormationConfig.s_perp_floor`,
+    which includes the separation margin): 0.40 · 2 + 0.80 = 1.60 m for the §4.3 design, so a laterally
+    squeezed formation always fits normal to the path. Paper mode (uniform scaling): r_safe.
     """
     if formation.shape_mode == "paper":
         return formation.safety_radius_m
     h_lat = float(np.max(np.abs(formation.positions_m[:, 1] - nominal_reference_point(formation)[1])))
-    return formation.s_perp_min * h_lat + formation.safety_radius_m
+    return formation.s_perp_floor * h_lat + formation.safety_radius_m

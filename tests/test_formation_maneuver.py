@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mavformation.config import MotionConfig
+from mavformation.config import MotionConfig, planner_inflation_m
 from mavformation.formation.maneuver import ReplanRequest, build_maneuver
 from mavformation.formation.metrics import min_separation_m
 from mavformation.formation.shape import build_shape
@@ -39,7 +39,7 @@ def test_corridor_footprint_is_certified_at_every_station(corridor: tuple[World,
     for targets in maneuver.station_targets_m[::3]:
         assert world.polygon_distance(targets) >= r_safe - 1e-9
         assert bool(np.all(inner.contains(targets)))
-        assert min_separation_m(targets) >= CONFIG.separation_m - 1e-9
+        assert min_separation_m(targets) >= CONFIG.pair_distance_m - 1e-9  # d_sep + the pair margin
     assert float(np.min(maneuver.footprint_clearance_m)) >= r_safe - 1e-9
 
 
@@ -48,7 +48,7 @@ def test_corridor_squeezes_laterally_only_in_the_passage(corridor: tuple[World, 
     x = maneuver.center_m[:, 0]
     inside = (x > 26.0) & (x < 34.0)
     assert float(np.max(maneuver.s_perp[inside])) == pytest.approx(0.725, abs=0.01)
-    assert float(np.min(maneuver.s_perp)) >= CONFIG.s_perp_min
+    assert float(np.min(maneuver.s_perp)) >= CONFIG.s_perp_floor
     np.testing.assert_allclose(maneuver.s_perp[(x < 10.0) | (x > 50.0)], 1.0, atol=1e-12)
     np.testing.assert_allclose(maneuver.s_par, 1.0, atol=1e-12)
     # slope limit k_s = ṡ_max / v_ref holds along σ
@@ -60,6 +60,7 @@ def test_corridor_squeezes_laterally_only_in_the_passage(corridor: tuple[World, 
 @given(st.floats(min_value=0.0, max_value=1.0))
 def test_maneuver_targets_are_affine_images_of_the_nominal_shape(fraction: float) -> None:
     maneuver = _CORRIDOR_FOR_PROPERTIES
+    assert isinstance(maneuver, Maneuver)
     ref = maneuver.reference_at_time(fraction * maneuver.duration_s)
     lifted = np.hstack([SHAPE.positions_m, np.ones((7, 1))])
     fit, *_ = np.linalg.lstsq(lifted, ref.position_m, rcond=None)
@@ -124,7 +125,7 @@ def test_summary_and_json_references(corridor: tuple[World, Maneuver]) -> None:
     assert summary["s_perp_min"] == pytest.approx(0.725, abs=0.01)
     assert summary["s_perp_max"] == pytest.approx(1.0)
     assert summary["min_footprint_clearance_m"] >= CONFIG.safety_radius_m - 1e-9
-    assert summary["min_separation_m"] >= CONFIG.separation_m
+    assert summary["min_separation_m"] >= CONFIG.pair_distance_m - 1e-9
     doc = references_to_json(maneuver, 1.0)
     assert len(doc["vehicles"]) == 7  # type: ignore[arg-type]
     assert len(doc["time_s"]) == len(doc["vehicles"][0]["position_m"])  # type: ignore[arg-type, index]
@@ -137,6 +138,45 @@ def test_a_wall_at_the_tape_end_is_repaired_by_longitudinal_compression() -> Non
     maneuver = build_maneuver(world, straight_tape((5.0, 0.0), 35.0), SHAPE, CONFIG, MOTION)
     assert isinstance(maneuver, Maneuver)
     assert float(maneuver.s_par[-1]) == pytest.approx(0.9, abs=0.01)
-    assert float(np.min(maneuver.s_par)) >= CONFIG.s_par_min
+    assert float(np.min(maneuver.s_par)) >= CONFIG.s_par_floor
     assert float(np.min(maneuver.footprint_clearance_m)) >= CONFIG.safety_radius_m - 1e-9
     assert world.polygon_distance(maneuver.station_targets_m[-1]) >= CONFIG.safety_radius_m - 1e-9
+
+
+def test_pair_margin_sets_the_scale_floors_and_the_planner_inflation() -> None:
+    # §4.3: the 4 m lateral pairs (2-3, 4-5, 6-7) bind s⊥, the 2 m longitudinal pairs bind s∥
+    assert CONFIG.pair_distance_m == pytest.approx(1.6)
+    assert (CONFIG.s_par_floor, CONFIG.s_perp_floor) == pytest.approx((0.80, 0.40))
+    assert planner_inflation_m(CONFIG) == pytest.approx(0.40 * 2.0 + 0.80)
+    assert SHAPE.min_separation_m(CONFIG.s_par_floor, CONFIG.s_perp_floor) == pytest.approx(1.6)
+    # no margin: the spec's separation limits 0.375 / 0.75 and ρ_infl = 1.55 m
+    bare = design_config(separation_margin_m=0.0)
+    assert (bare.s_par_floor, bare.s_perp_floor) == pytest.approx((0.75, 0.375))
+    assert planner_inflation_m(bare) == pytest.approx(1.55)
+    # the user's floors are hard floors: the effective floor is the larger one
+    firm = design_config(s_perp_min=0.5, s_par_min=0.9)
+    assert (firm.s_par_floor, firm.s_perp_floor) == pytest.approx((0.9, 0.5))
+    assert planner_inflation_m(firm) == pytest.approx(1.8)
+    with pytest.raises(ValueError, match="vehicles 2 and 4 are closer than"):
+        _ = design_config(separation_margin_m=0.6).s_perp_floor  # 2.1 m > the nominal 2 m spacing
+    with pytest.raises(ValueError, match="separation_margin_m"):
+        design_config(separation_margin_m=-0.1)
+
+
+def test_the_pair_margin_holds_where_the_squeeze_binds() -> None:
+    # a 3.25 m gap needs s⊥ <= (1.625 - 0.8) / 2 = 0.4125, just above the 0.40 floor: the squeezed
+    # lateral pairs keep d_sep + margin = 1.6 m and the footprint stays certified
+    maneuver = build_maneuver(gap_world(3.25), straight_tape((5.0, 0.0), 50.0), SHAPE, CONFIG, MOTION)
+    assert isinstance(maneuver, Maneuver)
+    assert CONFIG.s_perp_floor <= float(np.min(maneuver.s_perp)) <= 0.4125 + 1e-9
+    assert float(np.min(maneuver.separation_m)) >= CONFIG.pair_distance_m - 1e-9
+    assert float(np.min(maneuver.footprint_clearance_m)) >= CONFIG.safety_radius_m - 1e-9
+    # a 3.15 m gap fits only below the margin (s⊥ <= 0.3875): without it the pairs would be certified
+    # at 1.55 m, leaving 5 cm for tracking error; with it the builder asks for a re-plan instead
+    narrow = gap_world(3.15)
+    assert isinstance(build_maneuver(narrow, straight_tape((5.0, 0.0), 50.0), SHAPE, CONFIG, MOTION),
+                      ReplanRequest)
+    bare = build_maneuver(narrow, straight_tape((5.0, 0.0), 50.0), SHAPE,
+                          design_config(separation_margin_m=0.0), MOTION)
+    assert isinstance(bare, Maneuver)
+    assert CONFIG.separation_m - 1e-9 <= float(np.min(bare.separation_m)) < CONFIG.pair_distance_m

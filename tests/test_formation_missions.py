@@ -25,7 +25,7 @@ def test_stair_corridor_squeezes_at_each_junction_with_a_certified_footprint() -
     for targets in maneuver.station_targets_m[::4]:
         assert mission.world.polygon_distance(targets) >= r_safe - 1e-9
         assert bool(np.all(inner.contains(targets)))
-        assert min_separation_m(targets) >= mission.formation.separation_m - 1e-9
+        assert min_separation_m(targets) >= mission.formation.pair_distance_m - 1e-9
     s_perp = np.asarray(maneuver.s_perp)
     assert count_dips(s_perp) == 5  # one per junction between the six steps
     # between consecutive dips (inside each step) the formation recovers its nominal width
@@ -34,4 +34,5 @@ def test_stair_corridor_squeezes_at_each_junction_with_a_certified_footprint() -
     ends = np.flatnonzero(~below[1:] & below[:-1]) + 1
     for end, start in zip(ends[:-1], starts[1:], strict=True):
         assert float(np.max(s_perp[end:start])) >= 1.0 - 1e-9
-    assert 0.375 <= float(np.min(s_perp)) <= 0.61  # 4 s⊥ + 2 r_safe <= 4.03 m at a junction
+    # the floor 0.40 keeps the 4 m lateral pairs at d_sep + margin; 4 s⊥ + 2 r_safe <= 4.03 m at a junction
+    assert mission.formation.s_perp_floor <= float(np.min(s_perp)) <= 0.61

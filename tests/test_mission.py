@@ -29,6 +29,9 @@ from mavformation.scenarios import RandomMapSpec, feasible, generate_random_map
 from mavformation.world import Bounds, World
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
+# ρ_infl of the §4.3 design in corridor mode: s⊥ floor 0.40 (d_sep 1.5 m + 0.10 m pair margin over the
+# 4 m lateral pairs) x h_lat 2 m + r_safe 0.80 m
+RHO_M = 1.60
 SHIPPED = sorted(MISSIONS.glob("*.toml"))
 
 
@@ -46,7 +49,7 @@ def test_every_shipped_mission_loads_with_the_paper_formation(path: Path) -> Non
     np.testing.assert_array_equal(f.positions_m, nominal)
     assert f.leaders == (0, 1, 2) and len(f.edges) == 12
     assert (3, 4) in f.edges and (1, 6) in f.edges  # 4-5 and 2-7, converted to 0-based
-    assert m.planner_inflation_m == pytest.approx(1.55)
+    assert m.planner_inflation_m == pytest.approx(RHO_M)
     assert f.safety_radius_m == pytest.approx(0.80)
     assert m.vehicles.altitude_m == 10.0 and m.vehicles.home == (47.397742, 8.545594, 488.0)
     assert m.motion.cruise_speed_m_s == 1.5 and m.control.rate_hz == 20.0
@@ -115,7 +118,7 @@ def random_maps() -> list[Any]:
     spec = RandomMapSpec()
     b = Bounds(-10.0, 110.0, -10.0, 110.0)
     return [generate_random_map(spec, k, bounds=b, start_xy_m=np.zeros(2), goal_xy_m=np.full(2, 100.0),
-                                rho_m=1.55) for k in range(20)]
+                                rho_m=RHO_M) for k in range(20)]
 
 
 def test_random_maps_follow_section_6_4(random_maps: list[Any]) -> None:
@@ -138,7 +141,7 @@ def test_random_maps_follow_section_6_4(random_maps: list[Any]) -> None:
             if isinstance(o, Circle):
                 assert 3.0 <= o.radius_m <= 8.0
         world = World(world_bounds, obs)
-        assert feasible(world, start, goal, rho_m=1.55, grid_m=0.5)
+        assert feasible(world, start, goal, rho_m=RHO_M, grid_m=0.5)
     assert {"circle", "polygon4"} <= kinds and any(k in kinds for k in ("polygon5", "polygon6", "polygon7"))
 
 
@@ -157,7 +160,7 @@ def test_random_maps_are_deterministic_and_selected_by_map_index(random_maps: li
     spec, b = RandomMapSpec(), Bounds(-10.0, 110.0, -10.0, 110.0)
     for k, first in enumerate(random_maps):  # every map, generated a second time
         again = generate_random_map(spec, k, bounds=b, start_xy_m=np.zeros(2), goal_xy_m=np.full(2, 100.0),
-                                    rho_m=1.55)
+                                    rho_m=RHO_M)
         same_obstacles(first.obstacles, again.obstacles)
     m = load_mission(MISSIONS / "random_dense.toml")
     assert m.map_index == 0
@@ -171,7 +174,7 @@ def test_random_maps_are_deterministic_and_selected_by_map_index(random_maps: li
 
 
 def test_random_map_feasibility_by_independent_bfs(random_maps: list[Any]) -> None:
-    rho, h = 1.55, 0.5
+    rho, h = RHO_M, 0.5
     for rm in random_maps[:1]:
         world = World(Bounds(-10.0, 110.0, -10.0, 110.0), rm.obstacles)
         n = 241
@@ -295,9 +298,9 @@ def test_bad_shapes() -> None:
 def test_start_and_goal_must_be_free() -> None:
     err = bad(edit("start", [38.5, 50.0]), "start")  # on trap 1's inflated back wall
     assert "inside obstacle" in err.problem
-    err = bad(edit("start", [37.0, 50.0]), "start")  # 1 m from the wall: inside the 1.55 m inflation
+    err = bad(edit("start", [37.0, 50.0]), "start")  # 1 m from the wall: inside the 1.60 m inflation
     assert "inside obstacle" in err.problem
-    err = bad(edit("goal", [99.0, 50.0]), "goal")  # outside [1.55, 98.45]^2
+    err = bad(edit("goal", [99.0, 50.0]), "goal")  # outside [1.60, 98.40]^2
     assert "outside the workspace" in err.problem
     bad(edit("goal", [150.0, 50.0]), "goal")
 

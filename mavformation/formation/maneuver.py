@@ -5,6 +5,9 @@ Two shape modes (ALGORITHMS.md §5):
   the free width on each side (rays), is slope-limited and eroded-then-averaged, and every station's
   footprint (convex hull of the targets, buffered by r_safe) is certified against the raw obstacles
   and the bounds, with bisection repair. Stations that cannot be repaired produce a `ReplanRequest`.
+  Pairs are certified at d_sep + separation_margin_m (`FormationConfig.pair_distance_m`), not at d_sep:
+  the margin is the pairs' tracking allowance, as m_track is the obstacles'. The scales never go below
+  the effective floors `s_perp_floor` / `s_par_floor` that keep that distance (0.40 / 0.80 for §4.3).
 * `paper` (§5.2, corrected eq. 5–8): uniform scale clip(d/kd_max, sc_min, 1) from the reference
   point's obstacle distance and θ from the look-ahead chord, about the leader centroid, absolute (no
   drift); its footprint is measured, not certified.
@@ -90,9 +93,10 @@ def _corridor_profiles(world: World, tape: PathTape, offsets_m: FloatArray, conf
     Each round certifies (in one batch) only the stations whose scales changed, repairs the failing
     ones by bisection (also batched), writes the repaired scales back as caps and re-smooths.
     """
+    # pairs are certified at d_sep + separation margin, and the scale floors are the ones that keep it
     certifier = FootprintCertifier(world, tape.xy_m, offsets_m, config.safety_radius_m,
-                                   config.separation_m)
-    s_perp_floor, s_par_floor = config.s_perp_min, config.s_par_min
+                                   config.pair_distance_m)
+    s_perp_floor, s_par_floor = config.s_perp_floor, config.s_par_floor
     spacing = _spacing(tape)
     heading = np.asarray(tape.heading_rad, dtype=np.float64)
     width_left, width_right = lateral_free_width(world, tape)
@@ -159,7 +163,7 @@ def build_maneuver(world: World, tape: PathTape, shape: FormationShape, config: 
         theta, scale = _paper_profiles(world, tape, config, motion)
         s_par = s_perp = scale
         certifier = FootprintCertifier(world, tape.xy_m, offsets, config.safety_radius_m,
-                                       config.separation_m)
+                                       config.pair_distance_m)
         clearance = certifier.clearance(np.arange(tape.s_m.size), theta, s_par, s_perp)
     rotation_rate = np.abs(np.gradient(theta, tape.s_m))
     scale_rate = np.maximum(np.abs(np.gradient(s_par, tape.s_m)), np.abs(np.gradient(s_perp, tape.s_m)))
