@@ -213,9 +213,7 @@ class _Flight:
             reason = "goal reached" if success else (self.prepared.failure or "maneuver ended early")
         except _AbortError as exc:
             reason = f"aborted: {exc}"
-        except FleetCommandError as exc:
-            reason = f"command refused: {exc}"
-        except CommandError as exc:
+        except CommandError as exc:  # FleetCommandError included
             reason = f"command refused: {exc}"
         except LinkError as exc:
             reason = f"link error: {exc}"
@@ -225,14 +223,17 @@ class _Flight:
                 task.uncancel()  # the flight converts Ctrl-C into an outcome after making the fleet safe
             reason = "interrupted (Ctrl-C)"
         finally:
-            safe_state = await self._finish(land=success and self.options.land_at_goal)
-        done = self.fleet
-        rate = done.vehicle_clock_rate() if done is not None else 1.0
-        duration = None
-        if done is not None and t_first is not None:
-            duration = done.vehicle_time_s() - t_first
-        if done is not None:
-            await done.close()
+            # also on an unexpected error (which then propagates): make safe, then close the links
+            try:
+                safe_state = await self._finish(land=success and self.options.land_at_goal)
+            finally:
+                done = self.fleet
+                rate = done.vehicle_clock_rate() if done is not None else 1.0
+                duration = None
+                if done is not None and t_first is not None:
+                    duration = done.vehicle_time_s() - t_first
+                if done is not None:
+                    await done.close()
         self._event(None, reason)
         return FlightOutcome(success=success, reason=reason, phase=self.phase, safe_state=safe_state,
                              sim_duration_s=duration, flight_wall_s=self.wall_clock() - wall0,

@@ -1,0 +1,101 @@
+"""The runtime's pieces that need no vehicles: the assembly move, the recorder's numbers, the run
+directory and table, free ports, and the simulator process failing to start."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import socket
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mavformation.errors import LinkError
+from mavformation.formation.metrics import min_separation_m
+from mavformation.formation.shape import build_shape
+from mavformation.formation.stress import build_graph
+from mavformation.geometry import Circle
+from mavformation.mission import load_mission
+from mavformation.runtime.assembly import Assembly
+from mavformation.runtime.simproc import SimOptions, SimProcess, free_port_block
+from mavformation.runtime.summary import FlightRecorder, format_table, run_directory
+from mavformation.world import Bounds, World
+
+MISSIONS = Path(__file__).resolve().parent.parent / "missions"
+FORMATION = load_mission(MISSIONS / "u_trap.toml").formation
+OFFSETS = FORMATION.positions_m - np.array([1.0, 0.0])  # box centre of the §4.3 design
+
+
+@settings(max_examples=60, deadline=None)
+@given(theta=st.floats(-math.pi, math.pi), s_par=st.floats(0.75, 1.0), s_perp=st.floats(0.375, 1.0),
+       u=st.floats(0.0, 1.0))
+def test_assembly_never_squeezes_below_its_end_shape(theta: float, s_par: float, s_perp: float,
+                                                     u: float) -> None:
+    assembly = Assembly(offsets_m=OFFSETS, center_from_m=np.array([5.0, 5.0]),
+                        center_to_m=np.array([7.0, 4.0]), theta_from_rad=0.0, theta_to_rad=theta,
+                        s_par_to=s_par, s_perp_to=s_perp, duration_s=4.0, fit_residual_m=0.0)
+    end = min_separation_m(assembly.targets_at(4.0))
+    assert min_separation_m(assembly.targets_at(4.0 * u)) >= end - 1e-9
+    np.testing.assert_allclose(assembly.targets_at(0.0), OFFSETS + np.array([5.0, 5.0]), atol=1e-12)
+    commands = assembly.commands(4.0 * u)
+    assert commands.velocity_m_s.shape == OFFSETS.shape
+    if u in (0.0, 1.0):  # smoothstep: at rest at both ends
+        np.testing.assert_allclose(commands.velocity_m_s, 0.0, atol=1e-2)
+
+
+def test_recorder_computes_clearance_separation_and_dpf_from_the_positions() -> None:
+    world = World(Bounds(0.0, 50.0, 0.0, 50.0), (Circle(np.array([20.0, 16.0]), 1.0),))
+    graph = build_graph(build_shape(FORMATION))
+    recorder = FlightRecorder(world=world, graph=graph, vehicle_radius_m=0.3, rate_hz=20.0,
+                              dpf_settle_s=1.0)
+    nominal = OFFSETS + np.array([10.0, 10.0])
+    closest = math.inf
+    for k in range(40):
+        t = k / 20.0
+        positions = nominal + np.array([0.25 * k, 0.0])
+        if k == 30:
+            positions[4, 1] += 0.5  # a follower off its place (δpf 0.5 m)
+        closest = min(closest, float(np.min(np.hypot(positions[:, 0] - 20.0, positions[:, 1] - 16.0))))
+        recorder.record(t, t, positions)
+    numbers = recorder.numbers()
+    # vehicle disk (r_a 0.3) to the circle's edge, from the recorded positions
+    assert numbers["min_clearance_m"] == pytest.approx(closest - 1.0 - 0.3, abs=1e-4)
+    assert numbers["min_separation_m"] == pytest.approx(2.0, abs=1e-4)
+    assert numbers["max_dpf_m"] == pytest.approx(0.5, abs=1e-3)
+    assert recorder.loop_stats()["ticks"] == 40
+    assert recorder.loop_stats()["period_vehicle_ms"]["mean"] == pytest.approx(50.0)
+
+
+def test_run_directories_are_unique_and_the_table_has_every_row(tmp_path: Path) -> None:
+    a = run_directory("u_trap", None, root=tmp_path, now=0.0)
+    b = run_directory("u_trap", None, root=tmp_path, now=0.0)
+    assert a != b and a.is_dir() and b.is_dir() and b.name.startswith(a.name)
+    assert run_directory("x", tmp_path / "given") == tmp_path / "given"
+    table = format_table([{"mission": "u_trap", "success": True, "min_clearance_m": 0.5},
+                          {"mission": "apf", "success": False, "reason": "stalled"}]).splitlines()
+    assert len(table) == 4 and "yes" in table[2] and "NO" in table[3] and "stalled" in table[3]
+
+
+def test_free_port_block_is_bindable() -> None:
+    base = free_port_block(7)
+    socks = []
+    try:
+        for port in range(base, base + 7):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(s)
+            s.bind(("127.0.0.1", port))
+    finally:
+        for s in socks:
+            s.close()
+
+
+def test_a_simulator_that_cannot_start_is_a_link_error_with_its_stderr(tmp_path: Path) -> None:
+    async def start() -> None:
+        await SimProcess.start(tmp_path / "missing.toml", 7, SimOptions(), log_path=tmp_path / "sim.log",
+                               ready_timeout_s=30.0)
+
+    with pytest.raises(LinkError, match=r"did not become ready.*missing\.toml"):
+        asyncio.run(start())
