@@ -231,6 +231,10 @@ def test_params_get_and_set_bytewise_and_c_cast() -> None:
             assert store["NAV_DLL_ACT"] == (pytest.approx(wire_of_7, abs=0, rel=1e-12), 6)
             with pytest.raises(CommandFailedError, match="parameter on sysid 1: no answer"):
                 await link.get_param("NO_SUCH")
+            peer.handlers["PARAM_SET"] = lambda p, m: answer(p, m.__class__(  # the vehicle clamps to 1.0
+                m.target_system, m.target_component, m.param_id.encode(), 1.0, 9))
+            with pytest.raises(CommandFailedError, match="COM_OF_LOSS_T: the vehicle reports 1 after"):
+                await link.set_param("COM_OF_LOSS_T", 5.0)
             await _teardown(peer, link, beat)
 
     run(main())

@@ -189,10 +189,18 @@ class VehicleOperations:
     # ------------------------------------------------------------------ params
     async def _param_exchange(self, name: str, build: Callable[[], bytes], accept: Callable[[Message], bool],
                               what: str) -> Message:
-        sysid, _ = self._require_vehicle()
-        waiter = self._register(
-            lambda m: m.get_type() == "PARAM_VALUE" and param_name(m) == name and accept(m)
-        )
+        sysid, flavour = self._require_vehicle()
+        seen: list[Message] = []  # PARAM_VALUEs of this name that did not match (e.g. a clamped value)
+
+        def matches(m: Message) -> bool:
+            if m.get_type() != "PARAM_VALUE" or param_name(m) != name:
+                return False
+            if accept(m):
+                return True
+            seen.append(m)
+            return False
+
+        waiter = self._register(matches)
         try:
             for _attempt in range(self.options.command_attempts):
                 self._send(build())
@@ -201,8 +209,12 @@ class VehicleOperations:
                     return waiter.future.result()
         finally:
             self._unregister(waiter)
-        raise CommandFailedError(None, sysid, None, f"{what} {name}: no PARAM_VALUE after "
-                                 f"{self.options.command_attempts} tries")
+        tries = self.options.command_attempts
+        if seen:
+            kept = flavour.decode_param(seen[-1].param_value, seen[-1].param_type)
+            raise CommandFailedError(None, sysid, None, f"{what} {name}: the vehicle reports {kept:g} after "
+                                     f"{tries} tries")
+        raise CommandFailedError(None, sysid, None, f"{what} {name}: no PARAM_VALUE after {tries} tries")
 
     async def get_param(self, name: str) -> ParamValue:
         sysid, flavour = self._require_vehicle()
