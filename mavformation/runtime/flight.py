@@ -10,13 +10,15 @@ speed-up is followed. Each tick: snapshot (no await) -> pure control step -> one
 (core frame -> LOCAL_NED at the mission altitude) -> recorder and sinks. Phases: `assemble` (an affine
 move from the take-off shape to the maneuver's first station, `assembly.py`), `maneuver` (leaders
 track their affine targets, followers run the configured law on their neighbours' telemetry), `goal`
-(hold at the last station for `goal_hold_s`).
+(hold at the last station for `goal_hold_s`; `end_of_tape` when the plan did not reach the goal).
 
-Stale-vehicle policy: a vehicle whose position is older than `stale_after_s` vehicle seconds (or whose
-HEARTBEAT is stale) makes the whole formation HOLD: progress along the tape is paused and every vehicle
-gets its current station target with zero velocity, setpoints keep streaming. If it comes back within
-`stale_abort_s` vehicle seconds (still in OFFBOARD) the maneuver resumes where it paused; otherwise the
-flight aborts.
+Stale-vehicle policy: a vehicle whose position telemetry is older than `stale_after_s` vehicle seconds
+(1 s; and older than `stale_after_floor_wall_s` ground seconds) makes the whole formation HOLD: progress
+along the tape is paused and every vehicle gets its current station target with zero velocity,
+setpoints keep streaming. If it comes back within `stale_abort_s` vehicle seconds (5 s; at least
+`stale_abort_floor_wall_s` ground seconds) still in OFFBOARD, the maneuver resumes where it paused;
+otherwise the flight aborts. (The ground-time floors keep a ground-side hiccup, which a sim at
+speed-up K stretches K-fold in vehicle time, from passing for a lost vehicle.)
 
 Abort paths — Ctrl-C (task cancellation), a stale vehicle beyond the timeout, a vehicle seen outside
 OFFBOARD or disarmed (a failsafe), a refused or unacknowledged command, a link error, the loop timeout
