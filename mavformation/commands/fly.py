@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, Literal, TextIO
 
 from mavformation.config import FOLLOWER_LAWS, PLANNER_NAMES, SHAPE_MODES
+from mavformation.errors import MavformationError
 from mavformation.runtime.flight import Progress
 from mavformation.runtime.session import FlyRequest, Overrides, fly_mission
 from mavformation.runtime.simproc import Outage, SimOptions
@@ -41,7 +42,7 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--speedup", type=float, default=1.0, help="built-in sim speed-up K (default 1)")
     parser.add_argument("--loss", type=float, default=0.0, help="built-in sim: datagram loss each way (0..1)")
     parser.add_argument("--delay-ms", type=float, default=0.0, help="built-in sim: one-way delay (sim ms)")
-    parser.add_argument("--outage", action="append", default=[], metavar="I:T1:T2",
+    parser.add_argument("--outage", action="append", default=[], metavar="I:T1:T2", type=parse_outage,
                         help="built-in sim: vehicle index I silent from sim time T1 to T2 s (repeatable)")
     parser.add_argument("--planner", choices=PLANNER_NAMES, help="override planner.algorithm")
     parser.add_argument("--seed", type=int, help="override planner.seed")
@@ -59,7 +60,9 @@ def parse_outage(text: str) -> Outage:
     try:
         index, t1, t2 = int(parts[0]), float(parts[1]), float(parts[2])
     except (IndexError, ValueError):
-        raise argparse.ArgumentTypeError(f"--outage: expected I:T1:T2, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected I:T1:T2, got {text!r}") from None
+    if index < 0 or not t2 > t1 >= 0.0:
+        raise argparse.ArgumentTypeError(f"needs I >= 0 and 0 <= T1 < T2, got {text!r}")
     return Outage(index, t1, t2)
 
 
@@ -67,7 +70,7 @@ def request_from_args(args: argparse.Namespace) -> FlyRequest:
     wanted = args.sim_flavour or args.flavour
     sim_flavour: Literal["px4", "ardupilot"] = "ardupilot" if wanted == "ardupilot" else "px4"
     sim = SimOptions(speedup=args.speedup, flavour=sim_flavour, loss=args.loss, delay_ms=args.delay_ms,
-                     outages=tuple(parse_outage(o) for o in args.outage))
+                     outages=tuple(args.outage))
     overrides = Overrides(planner=args.planner, seed=args.seed, shape_mode=args.shape_mode,
                           follower_law=args.follower_law, rate_hz=args.rate_hz)
     return FlyRequest(mission_path=args.mission, map_index=args.map_index, overrides=overrides,
@@ -107,7 +110,10 @@ class ProgressLine:
 
 
 def run(args: argparse.Namespace) -> int:
-    request = request_from_args(args)
+    try:
+        request = request_from_args(args)
+    except ValueError as exc:
+        raise MavformationError(f"fly: {exc}") from exc
     line = ProgressLine()
     try:
         result = asyncio.run(fly_mission(request, line))

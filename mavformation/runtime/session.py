@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from mavformation.config import FollowerLaw, PlannerName, ShapeMode
+from mavformation.errors import MissionError
 from mavformation.formation.trajectory import maneuver_summary
 from mavformation.mission import Mission, load_mission
 from mavformation.runtime.flight import FlightOptions, FlightOutcome, Progress, run_flight
@@ -94,7 +95,10 @@ class FlyResult:
 async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] | None = None) -> FlyResult:
     """Plan, fly and record one mission; the summary is also written to `run_dir/summary.json`."""
     wall0 = time.monotonic()
-    mission = request.overrides.apply(load_mission(request.mission_path, map_index=request.map_index))
+    try:
+        mission = request.overrides.apply(load_mission(request.mission_path, map_index=request.map_index))
+    except ValueError as exc:  # a command-line override that the settings refuse
+        raise MissionError(str(request.mission_path), "command line", str(exc)) from exc
     prepared = prepare_flight(mission, clock=time.perf_counter)
     run_dir = run_directory(_run_name(mission), request.out, root=request.runs_root)
     sysids = [mission.vehicles.sysid_of(i) for i in range(mission.formation.count)]
