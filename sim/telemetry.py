@@ -320,7 +320,8 @@ class Telemetry:
             )
         if name == "SYS_STATUS":
             volts, frac = self._battery(vehicle)
-            health = SENSORS | (PREARM if frac > 0.07 else 0)
+            # GEOFENCE healthy though absent: MAVProxy reads a missing health bit as "fence breach"
+            health = SENSORS | M.MAV_SYS_STATUS_GEOFENCE | (PREARM if frac > 0.07 else 0)
             return M.MAVLink_sys_status_message(
                 SENSORS | PREARM,
                 SENSORS | PREARM,
