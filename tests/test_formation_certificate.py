@@ -18,9 +18,10 @@ from mavformation.formation.certificate import FootprintCertifier, pairwise_sepa
 from mavformation.formation.metrics import min_separation_m
 from mavformation.formation.shape import build_shape
 from mavformation.formation.trajectory import station_targets
+from mavformation.geometry import Circle
 from mavformation.mission import load_mission
 from mavformation.planning.pipeline import plan_tape
-from mavformation.world import World
+from mavformation.world import Bounds, World
 from tests.formation_cases import design_config
 from tests.strategies import points, worlds
 
@@ -93,3 +94,10 @@ def test_repair_returns_the_largest_passing_scales_and_flags_infeasible_stations
     above = np.minimum(perp[:1] + (1.0 - 0.375) / 2**8 * 1.01, 1.0)
     assert not certifier.passes(stations[:1], heading[:1], par[:1], above).any()
     np.testing.assert_allclose(pairwise_separation(OFFSETS, np.ones(1), np.full(1, 0.375)), 1.5)
+
+
+def test_scales_above_one_are_refused() -> None:
+    world = World(Bounds(-20.0, 20.0, -20.0, 20.0), (Circle(np.array([5.0, 5.0]), 1.0),))
+    certifier = FootprintCertifier(world, np.zeros((1, 2)), OFFSETS, 0.8, 1.5)
+    with pytest.raises(ValueError, match="scales must lie in"):
+        certifier.clearance(np.arange(1), np.zeros(1), np.full(1, 1.2), np.ones(1))

@@ -76,7 +76,7 @@ class FootprintCertifier:
     # (station, feature) pairs that can hold a station's nearest feature, each sorted by station
     _circle_pairs: tuple[IntArray, FloatArray, FloatArray] = field(init=False, repr=False)
     _edge_pairs: tuple[IntArray, FloatArray, FloatArray] = field(init=False, repr=False)
-    _polygon_pairs: tuple[IntArray, IntArray] = field(init=False, repr=False)
+    _polygon_pairs: tuple[IntArray, IntArray, FloatArray] = field(init=False, repr=False)  # + first vertex
     _polygons: tuple[Polygon, ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -107,10 +107,11 @@ class FootprintCertifier:
             ks, es = np.nonzero(gap <= limit[:, None])
             edge_pairs = (ks, ea[es], eb[es])
             station_owner = np.unique(np.stack([ks, owner[es]], axis=1), axis=0).reshape(-1, 2)
-            polygon_pairs = (station_owner[:, 0], station_owner[:, 1])
+            first = np.array([p.vertices_xy_m[0] for p in polygons])
+            polygon_pairs = (station_owner[:, 0], station_owner[:, 1], first[station_owner[:, 1]])
         else:
             edge_pairs = (np.zeros(0, np.intp), np.zeros((0, 2)), np.zeros((0, 2)))
-            polygon_pairs = (np.zeros(0, np.intp), np.zeros(0, np.intp))
+            polygon_pairs = (np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros((0, 2)))
         object.__setattr__(self, "_circle_pairs", circle_pairs)
         object.__setattr__(self, "_edge_pairs", edge_pairs)
         object.__setattr__(self, "_polygon_pairs", polygon_pairs)
@@ -121,8 +122,11 @@ class FootprintCertifier:
         bounds or overlaps an obstacle; +inf without obstacles)."""
         stations = np.asarray(stations, dtype=np.intp)
         n = stations.size
-        hull = station_targets(self.centers_m[stations], np.asarray(theta, dtype=np.float64),
-                               np.asarray(s_par, dtype=np.float64), np.asarray(s_perp, dtype=np.float64),
+        s_par, s_perp = np.asarray(s_par, dtype=np.float64), np.asarray(s_perp, dtype=np.float64)
+        if n and max(float(np.max(s_par)), float(np.max(s_perp))) > 1.0:
+            raise ValueError("footprint certificate: scales must lie in (0, 1] (the feature culling "
+                             "assumes the formation never grows beyond its nominal reach)")
+        hull = station_targets(self.centers_m[stations], np.asarray(theta, dtype=np.float64), s_par, s_perp,
                                self._hull_body)  # (n, H, 2), CCW like the body hull
         out = np.full(n, np.inf)
         row_of = np.full(self.centers_m.shape[0], -1, dtype=np.intp)
@@ -150,12 +154,11 @@ class FootprintCertifier:
             rows, ea, eb = rows[use], ea[use], eb[use]
             value = segment_segment_distance(ha[rows], hb[rows], ea[:, None, :], eb[:, None, :]).min(axis=1)
             np.minimum.at(out, rows, value)
-        ks, owner = self._polygon_pairs
+        ks, owner, first = self._polygon_pairs
         rows = row_of[ks]
         use = rows >= 0
         if np.any(use):
-            rows, owner = rows[use], owner[use]
-            first = np.array([p.vertices_xy_m[0] for p in self._polygons])[owner]
+            rows, owner, first = rows[use], owner[use], first[use]
             out[rows[inside_hull(rows, first)]] = 0.0  # the obstacle lies (partly) inside the hull
             for j in np.unique(owner).tolist():
                 mine = rows[owner == j]
