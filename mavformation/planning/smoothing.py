@@ -166,18 +166,18 @@ def _capsule_clear(space: FreeSpace, seg: tuple[float, float, float, float], r: 
     """
     ax, ay, bx, by = seg
     length = math.hypot(bx - ax, by - ay)
-    ux, uy = ((bx - ax) / length, (by - ay) / length) if length > 0.0 else (1.0, 0.0)
-    # trace the line from r before a to r beyond b, so the round end caps are covered too
-    t, lb = -r, space.clearance_lb_xy
+    ux, uy = ((bx - ax) / length, (by - ay) / length) if length > 0.0 else (0.0, 0.0)
+    t, lb = 0.0, space.clearance_lb_xy
     while True:
         px, py = ax + ux * t, ay + uy * t
         clear = lb(px, py)
         reach = math.sqrt(clear * clear - r * r) if clear > r else 0.0
-        if reach < 0.05:
-            # the capsule of [p, b] holds what is left (and, for t < 0, all of the capsule of [a, b])
+        # the first disc (clear > r at a) also holds a's round cap; b's cap needs the disc at b
+        if reach < 0.05 or (t + reach >= length and lb(bx, by) < r):
+            # the capsule of [p, b] holds everything not yet covered
             return space.scalar.segment_clear(px, py, bx, by, space.rho_m + r)
         t += reach
-        if t >= length + r:
+        if t >= length:
             return True
 
 
