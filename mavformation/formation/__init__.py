@@ -3,6 +3,8 @@
     shape.build_shape(FormationConfig) -> FormationShape           validated positions, leaders, graph
     stress.build_graph(shape, kind) -> FormationGraph              Ω (or L^s with D), G = -L_ff⁻¹ L_fl
     maneuver.build_maneuver(world, tape, shape, config, motion)    -> Maneuver | ReplanRequest
+    certificate.FootprintCertifier(world, centers, offsets, ...)   exact §5.3.5 footprint test, batched
+                                                                   over stations (clearance/passes/repair)
     trajectory.Maneuver                                            references(σ, σ̇, σ̈), reference_at_time,
                                                                    progress/advance (σ̇ = v(σ) g(e_L))
     control.FormationController(graph, maneuver, control)          stability-checked; per tick:
