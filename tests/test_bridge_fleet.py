@@ -169,3 +169,20 @@ def test_one_udpin_port_shared_by_several_vehicles_is_demultiplexed_by_sysid() -
         await _stop(fleet, peers, beats)
 
     run(main())
+
+
+def test_ardupilot_links_request_their_streams_at_connect_and_user_rates_win() -> None:
+    async def main() -> None:
+        peers = [await Peer.start(sysid=1, autopilot=3), await Peer.start(sysid=2, autopilot=12)]
+        for p in peers:
+            p.handlers["COMMAND_LONG"] = _honest
+        beats = [asyncio.create_task(p.beat_forever()) for p in peers]
+        urls = [f"udpout://127.0.0.1:{p.port}" for p in peers]
+        fleet = await Fleet.open(urls, [1, 2], options=FAST, message_rates_hz={32: 40.0})
+        requested = [{int(m.param1): 1e6 / m.param2 for m in p.of_type("COMMAND_LONG") if m.command == 511}
+                     for p in peers]
+        assert requested[0] == {32: 40.0, 33: 5.0, 245: 2.0}  # ArduPilot: its defaults, LPN from the user
+        assert requested[1] == {32: 40.0}  # PX4 streams unasked
+        await _stop(fleet, peers, beats)
+
+    run(main())

@@ -8,7 +8,9 @@ with param7 = altitude above home (MAVLINK.md §5). Integer params are C-cast in
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 from mavformation.bridge.flavour import TakeoffPlan, base_mode_flags, setpoint_type_mask
 from mavformation.state import FlightMode
@@ -40,6 +42,8 @@ _DECODE: dict[int, FlightMode] = {
 }
 
 MAV_PARAM_TYPE_REAL32 = 9
+# LOCAL_POSITION_NED, GLOBAL_POSITION_INT, EXTENDED_SYS_STATE
+_CONNECT_RATES_HZ: Mapping[int, float] = MappingProxyType({32: 10.0, 33: 5.0, 245: 2.0})
 MAV_PARAM_TYPE_REAL64 = 10
 # integer MAV_PARAM_TYPEs and their (min, max)
 _INT_RANGE: dict[int, tuple[int, int]] = {
@@ -53,6 +57,11 @@ class ArduPilotFlavour:
     """Strategy for ArduCopter (HEARTBEAT.autopilot = 3)."""
 
     name: str = "ardupilot"
+
+    @property
+    def default_message_rates_hz(self) -> Mapping[int, float]:
+        # a direct SERIAL0 link (no MAVProxy requesting data streams) has its SRx stream rates at 0
+        return _CONNECT_RATES_HZ
 
     def decode_mode(self, base_mode: int, custom_mode: int) -> FlightMode:
         if not base_mode & 1:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -83,6 +84,12 @@ class Flavour(Protocol):
 
     @property
     def name(self) -> str: ...
+
+    @property
+    def default_message_rates_hz(self) -> Mapping[int, float]:
+        """Streams to request at connect (message id -> Hz) because this autopilot does not send them
+        unasked on a fresh link; the user's `message_rates_hz` override these."""
+        ...
 
     def decode_mode(self, base_mode: int, custom_mode: int) -> FlightMode:
         """The flavour-neutral mode of a HEARTBEAT."""

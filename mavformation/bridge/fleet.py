@@ -106,8 +106,7 @@ class Fleet:
                 await link.close()
             raise
         fleet = cls(ordered, clock)
-        if message_rates_hz:
-            await fleet._request_rates(message_rates_hz)
+        await fleet._request_rates(message_rates_hz or {})
         return fleet
 
     async def close(self) -> None:
@@ -121,14 +120,23 @@ class Fleet:
         await self.close()
 
     async def _request_rates(self, rates_hz: Mapping[int, float]) -> None:
-        for message_id, rate_hz in rates_hz.items():
-            def request(link: VehicleLink, m: int = message_id, r: float = rate_hz) -> Awaitable[None]:
-                return link.set_message_interval(m, r)
+        """The flavour's connect-time streams merged with `rates_hz`; refusals are logged, not fatal."""
 
-            try:
-                await self._each(f"set_message_interval({message_name(message_id)}, {rate_hz} Hz)", request)
-            except FleetCommandError as exc:
-                logger.warning("%s", exc)
+        async def one(link: VehicleLink) -> None:
+            defaults = link.flavour.default_message_rates_hz if link.flavour is not None else {}
+            refused = []
+            for message_id, rate_hz in {**defaults, **rates_hz}.items():
+                try:
+                    await link.set_message_interval(message_id, rate_hz)
+                except CommandError as exc:
+                    refused.append(f"{message_name(message_id)} at {rate_hz} Hz: {exc}")
+            if refused:
+                raise LinkError("; ".join(refused))
+
+        try:
+            await self._each("set_message_interval", one)
+        except FleetCommandError as exc:
+            logger.warning("%s", exc)
 
     # ------------------------------------------------------------------ lookup and state
     def __len__(self) -> int:

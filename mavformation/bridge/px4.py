@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 from mavformation.bridge.flavour import ParamSpec, TakeoffPlan, base_mode_flags, nan7, setpoint_type_mask
 from mavformation.state import FlightMode
@@ -44,6 +46,7 @@ _MAIN: dict[int, FlightMode] = {
 }
 
 MAV_PARAM_TYPE_REAL32 = 9
+_NO_RATES: Mapping[int, float] = MappingProxyType({})
 # MAV_PARAM_TYPE -> struct code of the integer carried bytewise in the 4 bytes of the float field
 _BYTEWISE: dict[int, str] = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
 
@@ -100,6 +103,10 @@ class PX4Flavour:
     """Strategy for PX4 (HEARTBEAT.autopilot = 12) and for PX4-like peers such as our simulator."""
 
     name: str = "px4"
+
+    @property
+    def default_message_rates_hz(self) -> Mapping[int, float]:
+        return _NO_RATES  # PX4 streams positions, EXTENDED_SYS_STATE and HOME on every MAVLink link
 
     def decode_mode(self, base_mode: int, custom_mode: int) -> FlightMode:
         if not base_mode & 1:  # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED missing: custom_mode is meaningless
