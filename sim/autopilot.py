@@ -194,8 +194,10 @@ class Autopilot:
                     (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
                 )
             )
-            if mode is None or not self._set_mode(mode, now_s):
-                self.counters["refused_mode"] += 1
+            if mode is None:
+                self.counters["unknown_mode"] += 1
+            else:
+                self._set_mode(mode, now_s)  # no COMMAND_ACK for SET_MODE; refusals are counted inside
         elif kind == "TIMESYNC":
             if msg.tc1 == 0:
                 self._send(M.MAVLink_timesync_message(int(now_s * 1e9), msg.ts1), link)

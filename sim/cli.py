@@ -57,6 +57,21 @@ def _outage(text: str) -> tuple[int, float, float]:
     return vehicle, t1, t2
 
 
+def _impair(text: str) -> tuple[int, str, float, float, float]:
+    parts = text.split(":")
+    if len(parts) not in (4, 5) or parts[1] not in ("up", "down", "both"):
+        raise argparse.ArgumentTypeError(
+            f"--impair expects I:up|down|both:LOSS:DELAY_MS[:JITTER_MS], got {text!r}"
+        )
+    try:
+        numbers = [float(x) for x in parts[2:]]
+        vehicle = int(parts[0])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--impair expects numbers, got {text!r}") from None
+    jitter = numbers[2] if len(numbers) == 3 else 0.0
+    return vehicle, parts[1], numbers[0], numbers[1], jitter
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mavformation-sim", description=__doc__.splitlines()[0])
     p.add_argument(
@@ -93,6 +108,14 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         help="I:T1:T2 — vehicle I silent (both directions) from sim time T1 to T2 s; repeatable",
+    )
+    p.add_argument(
+        "--impair",
+        type=_impair,
+        action="append",
+        default=[],
+        help="I:up|down|both:LOSS:DELAY_MS[:JITTER_MS] — per-vehicle, per-direction override; repeatable "
+        "(up = vehicle to ground)",
     )
     p.add_argument("--log-level", default="WARNING")
     return p
@@ -160,11 +183,21 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         if vehicle >= count:
             raise SystemExit(f"--outage vehicle {vehicle} does not exist (count {count})")
         outages.setdefault(vehicle, []).append((t1, t2))
+    overrides: dict[tuple[int, str], tuple[float, float, float]] = {}
+    for vehicle, direction, loss, delay_ms, jitter_ms in args.impair:
+        if not 0 <= vehicle < count:
+            raise SystemExit(f"--impair vehicle {vehicle} does not exist (count {count})")
+        for d in ("up", "down") if direction == "both" else (direction,):
+            overrides[(vehicle, d)] = (loss, delay_ms, jitter_ms)
+    default = (args.loss, args.delay_ms, args.jitter_ms)
+
+    def impairment(vehicle: int, direction: str) -> Impairment:
+        loss, delay_ms, jitter_ms = overrides.get((vehicle, direction), default)
+        return Impairment(loss, delay_ms / 1000.0, jitter_ms / 1000.0, tuple(outages.get(vehicle, ())))
+
     try:
-        imps = tuple(
-            Impairment(args.loss, args.delay_ms / 1000.0, args.jitter_ms / 1000.0, tuple(outages.get(i, ())))
-            for i in range(count)
-        )
+        up = tuple(impairment(i, "up") for i in range(count))
+        down = tuple(impairment(i, "down") for i in range(count))
         return SimConfig(
             count=count,
             origin=origin,
@@ -177,8 +210,8 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
             gcs_bind_base=args.gcs_bind_port,
             gcs_remote_port=args.gcs_port,
             tcp_base=args.tcp_port,
-            up=imps,
-            down=imps,
+            up=up,
+            down=down,
             seed=args.seed,
         )
     except ValueError as exc:

@@ -471,3 +471,36 @@ def test_ardupilot_modes_are_plain_numbers() -> None:
     fl = ArduPilot()
     assert {m.name: m.custom_mode for m in fl.modes}["GUIDED"] == 4
     assert fl.from_set_mode(6, 0) is not None and fl.from_set_mode(6, 0).name == "RTL"  # type: ignore[union-attr]
+
+
+def test_mission_with_takeoff_land_and_return_items() -> None:
+    rig = Rig()
+    lat0, lon0 = ORIGIN.lat_deg, ORIGIN.lon_deg
+    dlat = 1 / 111_195.0
+    items = [(6, 22, 0.0, 0.0, 4.0), (6, 16, lat0 + 12 * dlat, lon0, 4.0), (6, 20, 0.0, 0.0, 0.0)]
+    rig.send(M.MAVLink_param_set_message(1, 1, b"RTL_RETURN_ALT", 6.0, FLOAT_TYPE))
+    assert _upload(rig, items)[-1].type == M.MAV_MISSION_ACCEPTED
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+    assert rig.command(M.MAV_CMD_MISSION_START, 0) == ACCEPTED
+    assert rig.aps[0].mode.name == "AUTO_MISSION"
+    seen: list[Any] = []
+    peak = 0.0
+    for _ in range(100):
+        rig.run(0.5)
+        peak = min(peak, float(rig.fleet.position_ned_m[0, 2]))
+        seen += rig.drain()
+    assert [m.seq for m in seen if m.get_type() == "MISSION_ITEM_REACHED"] == [0, 1, 2]
+    assert peak == pytest.approx(-6.0, abs=0.3)  # RTL climbed to RTL_RETURN_ALT before returning
+    assert np.linalg.norm(rig.fleet.position_ned_m[0, :2]) < 0.5 and rig.fleet.on_ground[0]
+    assert not rig.aps[0].armed and rig.aps[0].mission_state == M.MISSION_STATE_COMPLETE
+
+
+def test_set_mode_message_for_both_flavours() -> None:
+    px4 = Rig()
+    px4.send(M.MAVLink_set_mode_message(1, 1, (6 << 16)))  # OFFBOARD without setpoints: refused
+    assert px4.aps[0].counters["refused_mode"] == 1
+    px4.send(M.MAVLink_set_mode_message(1, 1, (3 << 16)))
+    assert px4.aps[0].mode.name == "POSCTL"
+    ardu = Rig("ardupilot")
+    ardu.send(M.MAVLink_set_mode_message(1, 1, 5))
+    assert ardu.aps[0].mode.name == "LOITER"

@@ -414,3 +414,31 @@ def test_ardupilot_flavour_over_tcp_and_udp() -> None:
         finally:
             tcp.close()
             udp.close()
+
+
+def test_impairment_is_per_vehicle_and_per_direction() -> None:
+    base = free_udp_base(2)
+    with running_sim(
+        "--count",
+        "2",
+        "--base-port",
+        str(base),
+        "--bind-port",
+        "0",
+        "--gcs-port",
+        "0",
+        "--impair",
+        "0:down:1.0:0",
+        "--impair",
+        "1:up:1.0:0",
+    ) as sim:
+        v0, v1 = Gcs(base), Gcs(base + 1)
+        try:
+            v0.wait(lambda m: m.get_type() == "HEARTBEAT")  # vehicle 0 still talks ...
+            v0.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0))
+            assert not _of(v0.poll(1.0), "COMMAND_ACK")  # ... but hears nothing
+            assert v1.poll(1.0) == []  # vehicle 1 is mute
+        finally:
+            v0.close()
+            v1.close()
+    assert sim.stats["counters"]["dropped_down"] >= 1 and sim.stats["counters"]["dropped_up"] > 50
