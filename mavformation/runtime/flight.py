@@ -362,6 +362,7 @@ class _Flight:
             if not loop.assembly.done(loop.assembly_elapsed_s):
                 return loop.assembly.commands(loop.assembly_elapsed_s)
             loop.phase = self.phase = "maneuver"
+            self.recorder.start_maneuver(now)
             self._event(None, "assembled: maneuver starts")
         assert loop.state is not None and loop.accelerations_m_s2 is not None
         if resumed and loop.state.last_t_s is not None:

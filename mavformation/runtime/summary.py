@@ -3,9 +3,11 @@
 `FlightRecorder` is fed once per control tick with the positions the vehicles reported (never the
 plan): clearance is `World.distance(vehicle xy) - r_a` over the mission's raw obstacles (a vehicle disk
 touching an obstacle gives a value <= 0), separation the smallest centre distance, δpf the formation
-error with the actual leader positions (only after `dpf_settle_s` of the control loop, so the
-assembly transient is not counted). It also keeps the loop's period statistics (vehicle and ground
-seconds). `run_directory` makes `runs/<mission>-<timestamp>/`; `write_summary` writes summary.json.
+error with the actual leader positions: `max_dpf_m`/`mean_dpf_m` count from `dpf_settle_s` after the
+formation maneuver started (`start_maneuver`; the first tick if it is never called), the issue's "after
+the first 10 s"; `max_dpf_all_m` is the peak over every tick, assembly included, so nothing is hidden.
+It also keeps the loop's period statistics (vehicle and ground seconds). `run_directory` makes
+`runs/<mission>-<timestamp>/`; `write_summary` writes summary.json.
 """
 
 from __future__ import annotations
@@ -73,14 +75,15 @@ class FlightRecorder:
     periods_vehicle_s: list[float] = field(default_factory=list)
     periods_wall_s: list[float] = field(default_factory=list)
     positions_xy_m: list[FloatArray] = field(default_factory=list)
-    _loop_start_s: float | None = None
+    max_dpf_all_m: float = 0.0
+    _maneuver_start_s: float | None = None
     _last: tuple[float, float] | None = None
     _clearance: FloatArray | None = None  # (ticks, N) cache of numbers()
 
     def record(self, vehicle_s: float, wall_s: float, positions_xy_m: FloatArray) -> dict[str, float]:
         """One tick's telemetry positions (N, 2, core frame); returns this tick's signals."""
-        if self._loop_start_s is None:
-            self._loop_start_s = vehicle_s
+        if self._maneuver_start_s is None and not self.positions_xy_m:
+            self._maneuver_start_s = vehicle_s  # until start_maneuver says otherwise
         if self._last is not None:
             self.periods_vehicle_s.append(vehicle_s - self._last[0])
             self.periods_wall_s.append(wall_s - self._last[1])
@@ -91,7 +94,8 @@ class FlightRecorder:
         separation = min_separation_m(p)
         dpf = formation_error_m(self.graph, p)
         self.min_separation_m = min(self.min_separation_m, separation)
-        if vehicle_s - self._loop_start_s >= self.dpf_settle_s:
+        self.max_dpf_all_m = max(self.max_dpf_all_m, dpf)
+        if self._maneuver_start_s is not None and vehicle_s - self._maneuver_start_s >= self.dpf_settle_s:
             self.dpf_values.append(dpf)
         signals = {"dpf_actual": dpf, "min_separation_m": separation}
         if self.ticks % self.live_clearance_every == 0:
@@ -102,6 +106,11 @@ class FlightRecorder:
             signals["clearance_centroid_m"] = float(distance[-1])
         self.ticks += 1
         return signals
+
+    def start_maneuver(self, vehicle_s: float) -> None:
+        """The formation maneuver (after the assembly) starts now: δpf settles from here."""
+        self._maneuver_start_s = vehicle_s
+        self.dpf_values.clear()
 
     def note_overrun(self) -> None:
         """The loop was more than one period late and skipped ahead."""
@@ -138,6 +147,7 @@ class FlightRecorder:
                                  else None),
             "max_dpf_m": round(max(self.dpf_values), 4) if self.dpf_values else None,
             "mean_dpf_m": round(float(np.mean(self.dpf_values)), 4) if self.dpf_values else None,
+            "max_dpf_all_m": round(self.max_dpf_all_m, 4) if self.positions_xy_m else None,
         }
 
 
