@@ -229,6 +229,9 @@ def test_params_get_and_set_bytewise_and_c_cast() -> None:
             result = await link.set_param("NAV_DLL_ACT", 7)  # type read first
             assert result.value == 7.0 and result.param_type == 6
             assert store["NAV_DLL_ACT"] == (pytest.approx(wire_of_7, abs=0, rel=1e-12), 6)
+            if autopilot == 3:  # the failure paths are flavour-independent: check them once
+                await _teardown(peer, link, beat)
+                continue
             with pytest.raises(CommandFailedError, match="parameter on sysid 1: no answer"):
                 await link.get_param("NO_SUCH")
             peer.handlers["PARAM_SET"] = lambda p, m: answer(p, m.__class__(  # the vehicle clamps to 1.0

@@ -164,8 +164,8 @@ def test_px4_fleet_discovers_takes_off_enters_offboard_tracks_and_lands(tmp_path
 
 def test_outage_makes_one_link_stale_and_commands_to_it_fail() -> None:
     async def main() -> None:
-        # vehicle 0 (the fleet clock's reference) falls silent from sim time 6 s on
-        args = ["--count", "2", "--speedup", "2", "--outage", "0:6:600", *NO_EXTRA_LINKS]
+        # vehicle 0 (the fleet clock's reference) falls silent from sim time 8 s on
+        args = ["--count", "2", "--speedup", "4", "--outage", "0:8:900", *NO_EXTRA_LINKS]
         async with simulator(args) as ready:
             urls = [f"udpout://{v['offboard']['bind']}" for v in ready["vehicles"]]
             options = LinkOptions(stale_timeout_s=2.5, command_timeout_s=0.3)  # vehicle s; HEARTBEAT is 1 Hz
