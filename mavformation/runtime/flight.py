@@ -58,8 +58,18 @@ log = logging.getLogger(__name__)
 
 # Telemetry the flight asks for (message id -> Hz): positions a little faster than the loop, the rest
 # slowed down, because at a sim speed-up K every vehicle-second of telemetry costs 1/K ground seconds.
-SYS_STATUS, GPS_RAW_INT, ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, VFR_HUD = 1, 24, 30, 32, 33, 74
-_SLOW_STREAMS_HZ = {SYS_STATUS: 1.0, GPS_RAW_INT: 1.0, ATTITUDE: 2.0, GLOBAL_POSITION_INT: 2.0, VFR_HUD: 1.0}
+LOCAL_POSITION_NED = 32
+_SLOW_STREAMS_HZ = {
+    1: 1.0,  # SYS_STATUS
+    24: 0.5,  # GPS_RAW_INT
+    30: 1.0,  # ATTITUDE
+    33: 1.0,  # GLOBAL_POSITION_INT
+    42: 0.2,  # MISSION_CURRENT
+    74: 0.5,  # VFR_HUD
+    147: 0.2,  # BATTERY_STATUS
+    242: 0.2,  # HOME_POSITION
+    245: 2.0,  # EXTENDED_SYS_STATE (landed state)
+}
 
 
 @dataclass(frozen=True, slots=True)
@@ -190,7 +200,7 @@ class _Flight:
         t_first: float | None = None
         success, reason, goal = False, "", False
         try:
-            rates = {LOCAL_POSITION_NED: 1.5 * self.options.rate_hz, **_SLOW_STREAMS_HZ}
+            rates = {LOCAL_POSITION_NED: 1.25 * self.options.rate_hz, **_SLOW_STREAMS_HZ}
             self.fleet = await Fleet.open(endpoints, sysids, flavour=flavour, tap=tap,
                                           discovery_timeout_s=self.options.discovery_timeout_wall_s,
                                           message_rates_hz=rates)
