@@ -21,9 +21,6 @@ import numpy as np
 
 from .dynamics import PointMassFleet
 from .flavour import (
-    FRAME_BODY_NED,
-    FRAME_BODY_OFFSET_NED,
-    FRAME_LOCAL_OFFSET_NED,
     Behaviour,
     Flavour,
     ModeDef,
@@ -31,7 +28,8 @@ from .flavour import (
 from .geo import GeoOrigin
 from .guidance import Guidance
 from .mission import MISSION, Item, MissionServer
-from .params import decode
+from .offboard import Setpoint, decode_setpoint
+from .params import param_protocol
 from .wire import mavlink
 
 FORCE_MAGIC = 21196
@@ -103,7 +101,7 @@ class Autopilot:
         self.outbox: list[OUT] = []
         self._setpoint_s = -math.inf
         self._motion_s = -math.inf  # last velocity/acceleration setpoint (ArduPilot GUID_TIMEOUT)
-        self._setpoint: tuple[np.ndarray, np.ndarray, np.ndarray, float, float] | None = None
+        self._setpoint: Setpoint | None = None
         self._ground_since_s: float | None = None
         self._flew = False
         self._taken_off = False  # ArduPilot GUIDED: setpoints act only after takeoff
@@ -459,63 +457,17 @@ class Autopilot:
 
     # -- setpoints -----------------------------------------------------------------------------------
     def _on_setpoint(self, msg: Any, now_s: float) -> None:
-        frame, mask = int(msg.coordinate_frame), int(msg.type_mask)
-        if frame not in self.flavour.setpoint_frames:
-            self.counters["unsupported_frame"] += 1
-            if self.counters["unsupported_frame"] == 1:
-                self.statustext(M.MAV_SEVERITY_WARNING, f"offboard: coordinate frame {frame} unsupported")
-            return
-        use_pos = np.array([not mask & (1 << b) for b in (0, 1, 2)])
-        use_vel = np.array([not mask & (1 << b) for b in (3, 4, 5)])
-        use_acc = np.array([not mask & (1 << b) for b in (6, 7, 8)])
-        if use_acc.any() and mask & (1 << 9):
-            self.counters["invalid_setpoint"] += 1  # force setpoints are not supported (PX4 rejects them)
-            return
-        if self.flavour.name == "ardupilot" and any(
-            u.any() and not u.all() for u in (use_pos, use_vel, use_acc)
-        ):
-            self.counters["invalid_setpoint"] += 1
-            return
-        if frame == FRAME_BODY_NED and self.flavour.name == "px4":
-            use_pos[:] = False  # PX4 ignores positions in BODY_NED
-        if not (use_pos.any() or use_vel.any() or use_acc.any()):
-            self.counters["invalid_setpoint"] += 1
-            return
-        pos = np.array([msg.x, msg.y, msg.z], dtype=np.float64)
-        vel = np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64)
-        acc = np.array([msg.afx, msg.afy, msg.afz], dtype=np.float64)
-        use_yaw, use_rate = not mask & (1 << 10), not mask & (1 << 11)
-        used = np.concatenate(
-            [
-                pos[use_pos],
-                vel[use_vel],
-                acc[use_acc],
-                [msg.yaw] if use_yaw else [],
-                [msg.yaw_rate] if use_rate else [],
-            ]
+        decoded = decode_setpoint(
+            msg, self.flavour, float(self.fleet.yaw_rad[self.index]), self.fleet.position_ned_m[self.index]
         )
-        if not np.all(np.isfinite(used)):
-            self.counters["nan_setpoint"] += 1
+        if isinstance(decoded, str):
+            self.counters[decoded] += 1
+            if decoded == "unsupported_frame" and self.counters[decoded] == 1:
+                self.statustext(M.MAV_SEVERITY_WARNING, f"offboard: frame {msg.coordinate_frame} unsupported")
             return
-        yaw_now = float(self.fleet.yaw_rad[self.index])
-        c, s = math.cos(yaw_now), math.sin(yaw_now)
-        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        here = self.fleet.position_ned_m[self.index]
-        if frame in (FRAME_BODY_NED, FRAME_BODY_OFFSET_NED):
-            vel, acc = rot @ vel, rot @ acc
-        if frame == FRAME_BODY_OFFSET_NED:
-            pos = rot @ pos + here
-        elif frame == FRAME_LOCAL_OFFSET_NED:
-            pos = pos + here
-        self._setpoint = (
-            np.where(use_pos, pos, np.nan),
-            np.where(use_vel, vel, np.nan),
-            np.where(use_acc, acc, np.nan),
-            float(msg.yaw) if use_yaw else math.nan,
-            float(msg.yaw_rate) if use_rate and not use_yaw else math.nan,
-        )
+        self._setpoint = decoded
         self._setpoint_s = now_s
-        if use_vel.any() or use_acc.any():
+        if decoded.has_motion:
             self._motion_s = now_s
         if (
             self.behaviour is Behaviour.EXTERNAL
@@ -526,51 +478,33 @@ class Autopilot:
             self._apply_setpoint()
 
     def _apply_setpoint(self) -> None:
-        assert self._setpoint is not None
-        pos, vel, acc, yaw, rate = self._setpoint
+        sp = self._setpoint
+        assert sp is not None
         self.fleet.set_limits(
             self.index, self.tuning, self.tuning.xy_vel_max_m_s, acc_xy_m_s2=self.tuning.acc_xy_max_m_s2
         )
-        self.fleet.set_guidance(self.index, pos, vel, acc, yaw_sp=yaw, yaw_rate_sp=rate)
-
-    # -- params --------------------------------------------------------------------------------------
-    def _param_value(self, index: int) -> Any:
-        spec = self.params.spec(index)
-        return M.MAVLink_param_value_message(
-            spec.name.encode(), self.params.wire_value(index), spec.param_type, len(self.params), index
+        self.fleet.set_guidance(
+            self.index,
+            sp.position_ned_m,
+            sp.velocity_ned_m_s,
+            sp.acceleration_ned_m_s2,
+            yaw_sp=sp.yaw_rad,
+            yaw_rate_sp=sp.yaw_rate_rad_s,
         )
 
+    # -- params --------------------------------------------------------------------------------------
     def _on_param(self, msg: Any, kind: str, link: int) -> None:
-        if kind == "PARAM_REQUEST_LIST":
-            for k in range(len(self.params)):
-                self._send(self._param_value(k), link)
-            return
-        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
-        name = name.rstrip("\x00")
-        if kind == "PARAM_REQUEST_READ":
-            if msg.param_index >= 0:
-                if msg.param_index < len(self.params):
-                    self._send(self._param_value(int(msg.param_index)), link)
-                else:
-                    self.counters["unknown_param"] += 1
-            elif name in self.params:
-                self._send(self._param_value(self.params.index_of(name)), link)
-            else:
-                self.counters["unknown_param"] += 1
-            return
-        if name not in self.params:
-            self.counters["unknown_param"] += 1
-            self.statustext(M.MAV_SEVERITY_WARNING, f"unknown parameter {name}")
-            return
-        k = self.params.index_of(name)
-        declared = self.params.spec(k).param_type
-        try:
-            self.params.set(name, decode(float(msg.param_value), declared, self.params.encoding))
-        except ValueError:
-            self.counters["bad_param_value"] += 1
-        self.tuning = self.flavour.tuning(self.params)
-        self.guidance.tuning = self.tuning
-        self._send(self._param_value(k))  # PX4 echoes on every link
+        answer = param_protocol(self.params, msg, kind)
+        for reply in answer.replies:
+            self._send(reply, link)
+        if answer.problem:
+            self.counters[answer.problem] += 1
+            if answer.problem == "unknown_param" and kind == "PARAM_SET":
+                self.statustext(M.MAV_SEVERITY_WARNING, f"unknown parameter {msg.param_id}")
+        if answer.changed is not None:
+            self.tuning = self.flavour.tuning(self.params)
+            self.guidance.tuning = self.tuning
+            self._send(answer.changed)  # PX4 echoes a PARAM_SET on every link
 
     # -- mission -------------------------------------------------------------------------------------
     def _after_mission_change(self) -> None:

@@ -10,8 +10,9 @@ from __future__ import annotations
 import math
 import struct
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
+from typing import Any
 
 from .wire import mavlink
 
@@ -113,3 +114,42 @@ class ParamStore:
     def wire_value(self, index: int) -> float:
         spec = self._specs[index]
         return encode(self._values[index], spec.param_type, self.encoding)
+
+
+@dataclass(slots=True)
+class ParamAnswer:
+    """What the parameter protocol answers: replies to the asking link, an echo for every link, a problem."""
+
+    replies: list[Any] = field(default_factory=list)
+    changed: Any | None = None
+    problem: str = ""
+
+
+def param_value_message(store: ParamStore, index: int) -> Any:
+    spec = store.spec(index)
+    return mavlink.MAVLink_param_value_message(
+        spec.name.encode(), store.wire_value(index), spec.param_type, len(store), index
+    )
+
+
+def param_protocol(store: ParamStore, msg: Any, kind: str) -> ParamAnswer:
+    """PARAM_REQUEST_LIST / PARAM_REQUEST_READ (by name or index) / PARAM_SET (applied, then echoed)."""
+    if kind == "PARAM_REQUEST_LIST":
+        return ParamAnswer([param_value_message(store, k) for k in range(len(store))])
+    raw = msg.param_id
+    name = (raw if isinstance(raw, str) else raw.decode(errors="replace")).rstrip("\x00")
+    if kind == "PARAM_REQUEST_READ":
+        index = int(msg.param_index)
+        if index < 0:
+            index = store.index_of(name) if name in store else len(store)
+        if index >= len(store):
+            return ParamAnswer(problem="unknown_param")
+        return ParamAnswer([param_value_message(store, index)])
+    if name not in store:
+        return ParamAnswer(problem="unknown_param")
+    k = store.index_of(name)
+    try:
+        store.set(name, decode(float(msg.param_value), store.spec(k).param_type, store.encoding))
+    except ValueError:
+        return ParamAnswer(changed=param_value_message(store, k), problem="bad_param_value")
+    return ParamAnswer(changed=param_value_message(store, k))
