@@ -48,7 +48,7 @@ class UdpTransport:
     """
 
     RECEIVE_BUFFER_BYTES = 4 << 20
-    MAX_DATAGRAMS_PER_WAKEUP = 2000  # bounded so one busy link cannot starve the loop
+    MAX_DATAGRAMS_PER_WAKEUP = 256  # bounded (~5 ms of parsing) so busy links cannot starve the control loop
 
     def __init__(self, sock: socket.socket, receiver: Receiver, remote: Address | None, fixed: bool,
                  name: str) -> None:
