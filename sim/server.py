@@ -14,7 +14,6 @@ logged, and reported in ``stats()``. Telemetry frames carry the sim time of the 
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import functools
 import heapq
 import itertools
@@ -37,6 +36,7 @@ from .telemetry import Telemetry
 log = logging.getLogger(__name__)
 HOST = "127.0.0.1"
 AUTOPILOT_EVERY = 1  # autopilot state machines run every physics step (50 Hz sim)
+RESYNC_WALL_S = 0.5  # a backlog longer than this (wall) is dropped: sim time falls behind instead
 
 
 @dataclass(frozen=True, slots=True)
@@ -299,8 +299,7 @@ class SimServer:
         clock = self._clock
         k = clock.speedup
         dt = self.config.physics_dt_s
-        tick_wall_s = max(dt / k, 0.005)
-        max_steps = max(1, math.ceil(4 * tick_wall_s * k / dt))
+        max_steps = max(1, math.ceil(0.02 * k / dt))  # at most 20 ms of wall time worth of steps at once
         clock.wall0 = loop.time() - clock.sim_s / k
         clock.samples = [(loop.time(), clock.sim_s)]
         while not stop.is_set():
@@ -309,15 +308,11 @@ class SimServer:
             for _ in range(steps):
                 self._physics_step()
                 self._release_delayed()
-            if (loop.time() - clock.wall0) * k - clock.sim_s > 4 * max_steps * dt:
+            if (loop.time() - clock.wall0) * k - clock.sim_s > max(4 * max_steps * dt, RESYNC_WALL_S * k):
                 clock.wall0 = loop.time() - clock.sim_s / k  # fall behind instead of catching up in a burst
             self._note_rate(loop.time())
-            wake = clock.wall0 + (clock.sim_s + dt) / k
-            delay = max(wake - loop.time(), 0.0)
-            if self._delayed:
-                delay = min(delay, max((self._delayed[0][0] - clock.sim_s) / k, 0.0))
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(stop.wait(), timeout=max(delay, tick_wall_s if steps == 0 else 0.0))
+            # sleep until the next physics step is due (asyncio.sleep(0) still serves the sockets)
+            await asyncio.sleep(max(clock.wall0 + (clock.sim_s + dt) / k - loop.time(), 0.0))
 
     def _note_rate(self, wall: float) -> None:
         clock = self._clock
