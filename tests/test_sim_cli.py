@@ -6,6 +6,7 @@ import json
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -87,3 +88,15 @@ def test_harness_sees_the_same_contract() -> None:
     with running_sim("--count", "1", "--base-port", str(base), "--bind-port", "0", "--gcs-port", "0") as sim:
         assert sim.ready["vehicles"][0]["offboard"]["remote"] == f"127.0.0.1:{base}"
     assert sim.stats["event"] == "stats"
+
+
+def test_lag_is_reported_when_the_cpu_cannot_keep_up() -> None:
+    base = free_udp_base(20)
+    # 20 vehicles at 1000x real time is beyond any CPU in pure Python: sim time must fall behind, visibly
+    with running_sim(
+        "--count", "20", "--speedup", "1000", "--base-port", str(base), "--bind-port", "0", "--gcs-port", "0"
+    ) as sim:
+        time.sleep(3.0)  # the achieved rate is measured over whole wall seconds
+        assert sim.proc.poll() is None
+    assert sim.stats["real_time_factor"] < 1000.0
+    assert "CPU cannot keep up: achieved real-time factor" in sim.stderr
