@@ -264,14 +264,19 @@ class _Flight:
                 await fleet.land(wait=self.options.wait_landed, timeout_s=self.options.land_timeout_s)
                 self.last_snapshot = fleet.snapshot()
                 return "all landed" if self.options.wait_landed else "all LAND"
-            except (FleetCommandError, LinkError) as exc:
+            except FleetCommandError as exc:  # the ones that refused LAND are held instead
+                log.warning("landing: %s", exc)
+                landed = f"{_names(fleet, exc.succeeded)} LAND; " if exc.succeeded else ""
+                return landed + await self._make_safe(fleet, sorted(exc.failures))
+            except LinkError as exc:
                 log.warning("landing: %s", exc)
         return await self._make_safe(fleet)
 
-    async def _make_safe(self, fleet: Fleet) -> str:
+    async def _make_safe(self, fleet: Fleet, indices: Sequence[int] | None = None) -> str:
+        chosen = list(range(len(fleet))) if indices is None else list(indices)
         refused: dict[int, Exception] = {}
         try:
-            await fleet.hold()
+            await fleet.hold(chosen)
         except FleetCommandError as exc:
             refused = dict(exc.failures)
         unreachable: list[int] = []
@@ -284,7 +289,7 @@ class _Flight:
                 unreachable = sorted(exc.failures)
                 landing = [i for i in refused if i not in exc.failures]
         self.last_snapshot = fleet.snapshot()
-        holding = [i for i in range(len(fleet)) if i not in refused]
+        holding = [i for i in chosen if i not in refused]
         parts = []
         if holding:
             parts.append(f"{_names(fleet, holding)} HOLD")
