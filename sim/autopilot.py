@@ -105,7 +105,7 @@ class Autopilot:
         self._ground_since_s: float | None = None
         self._flew = False
         self._taken_off = False  # ArduPilot GUIDED: setpoints act only after takeoff
-        self._boot_s = 0.0
+        self._gcs_seen_s: float | None = None  # last GCS HEARTBEAT (data-link loss failsafe)
         fleet.set_limits(index, self.tuning, self.tuning.xy_cruise_m_s)
         self.guidance.idle()
 
@@ -166,7 +166,11 @@ class Autopilot:
         kind = msg.get_type()
         target = getattr(msg, "target_system", 0)
         component = getattr(msg, "target_component", 0)
-        if kind in {"HEARTBEAT", "BAD_DATA"}:
+        if kind == "HEARTBEAT":
+            if msg.type == M.MAV_TYPE_GCS:
+                self._gcs_seen_s = now_s
+            return
+        if kind == "BAD_DATA":
             return
         if target not in (0, self.sysid) or component not in (0, 1):
             self.counters["wrong_target"] += 1
@@ -540,6 +544,7 @@ class Autopilot:
     # -- time ----------------------------------------------------------------------------------------
     def step(self, now_s: float) -> None:
         """Advance timers, failsafes and the running activity to sim time ``now_s``."""
+        self._check_gcs_link(now_s)
         for event in self.guidance.step(now_s):
             if event.kind == "takeoff_done":
                 self._on_takeoff_done()
@@ -565,6 +570,25 @@ class Autopilot:
             ):
                 self.guidance.external()  # GUIDED velocity timeout: stop and hold
         self._auto_disarm(now_s)
+
+    def _check_gcs_link(self, now_s: float) -> None:
+        """NAV_DLL_ACT (PX4) / FS_GCS_ENABLE (ArduPilot): act once when GCS heartbeats stop in flight."""
+        t = self.tuning
+        if self._gcs_seen_s is None or t.gcs_loss_action == 0 or now_s - self._gcs_seen_s <= t.gcs_loss_s:
+            return
+        self._gcs_seen_s = None  # one action per loss; a new heartbeat re-arms the check
+        if not (self.armed and self.in_air()):
+            return
+        self.statustext(M.MAV_SEVERITY_CRITICAL, "Failsafe activated: no connection to the ground station")
+        self.counters["gcs_loss_failsafe"] += 1
+        role = {1: "hold", 2: "rtl", 3: "land"}.get(t.gcs_loss_action)
+        if role is None:
+            self._disarm(True)  # terminate / disarm
+            return
+        mode = self.flavour.role(role)
+        assert mode is not None
+        self.mode = mode
+        self._enter_behaviour(now_s)
 
     def _auto_disarm(self, now_s: float) -> None:
         if not self.armed:

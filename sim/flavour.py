@@ -71,6 +71,8 @@ class Tuning:
     offboard_loss_s: float
     offboard_loss_action: int
     guided_timeout_s: float
+    gcs_loss_s: float
+    gcs_loss_action: int
     kp_xy: float
     kp_z: float
     kv_xy: float
@@ -207,6 +209,7 @@ class PX4(Flavour):
                 ("COM_RC_IN_MODE", i, 1),
                 ("COM_ARM_WO_GPS", i, 0),
                 ("NAV_DLL_ACT", i, 0),
+                ("COM_DL_LOSS_T", f, 10.0),
                 ("NAV_RCL_ACT", i, 2),
                 ("NAV_ACC_RAD", f, 2.0),
                 ("MIS_TAKEOFF_ALT", f, 2.5),
@@ -264,6 +267,8 @@ class PX4(Flavour):
             disarm_preflight_s=p("COM_DISARM_PRFLT"),
             offboard_loss_s=p("COM_OF_LOSS_T"),
             offboard_loss_action=int(p("COM_OBL_RC_ACT")),
+            gcs_loss_s=p("COM_DL_LOSS_T"),
+            gcs_loss_action=int(p("NAV_DLL_ACT")),
             guided_timeout_s=float("inf"),
             kp_xy=p("MPC_XY_P"),
             kp_z=p("MPC_Z_P"),
@@ -343,6 +348,7 @@ class ArduPilot(Flavour):
                 ("DISARM_DELAY", INT8, 10),
                 ("GUID_TIMEOUT", f, 3.0),
                 ("FS_GCS_ENABLE", INT8, 0),
+                ("FS_GCS_TIMEOUT", f, 5.0),
                 ("ANGLE_MAX", INT16, 3000),
                 ("PSC_POSXY_P", f, 1.0),
                 ("PSC_VELXY_P", f, 2.0),
@@ -378,6 +384,8 @@ class ArduPilot(Flavour):
             disarm_preflight_s=p("DISARM_DELAY"),
             offboard_loss_s=float("inf"),
             offboard_loss_action=5,
+            gcs_loss_s=p("FS_GCS_TIMEOUT"),
+            gcs_loss_action=2 if p("FS_GCS_ENABLE") else 0,
             guided_timeout_s=p("GUID_TIMEOUT"),
             kp_xy=p("PSC_POSXY_P"),
             kp_z=p("PSC_POSZ_P"),

@@ -504,3 +504,19 @@ def test_set_mode_message_for_both_flavours() -> None:
     ardu = Rig("ardupilot")
     ardu.send(M.MAVLink_set_mode_message(1, 1, 5))
     assert ardu.aps[0].mode.name == "LOITER"
+
+
+def test_gcs_link_loss_failsafe_when_enabled() -> None:
+    rig = Rig()
+    rig.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, 8, 0, 0, 0, 3))
+    rig.airborne()
+    rig.run(15.0)
+    assert rig.aps[0].mode.name == "AUTO_LOITER"  # NAV_DLL_ACT = 0: disabled by default, as on PX4
+    on = struct.unpack("<f", struct.pack("<i", 2))[0]
+    rig.send(M.MAVLink_param_set_message(1, 1, b"NAV_DLL_ACT", on, M.MAV_PARAM_TYPE_INT32))
+    rig.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, 8, 0, 0, 0, 3))
+    rig.run(9.0)
+    assert rig.aps[0].mode.name == "AUTO_LOITER"
+    rig.run(1.5)  # > COM_DL_LOSS_T = 10 s without a GCS heartbeat
+    assert rig.aps[0].mode.name == "AUTO_RTL"
+    assert rig.aps[0].counters["gcs_loss_failsafe"] == 1

@@ -7,6 +7,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from mavformation_sim.flavour import PX4
 
 from tests.sim_harness import free_udp_base, running_sim
 
@@ -40,5 +41,5 @@ def test_mavproxy_connects_and_reads_px4_modes_and_params(tmp_path: Path) -> Non
             out, _ = proxy.communicate(timeout=10)
     assert "Detected vehicle 1:1" in out
     assert "Mode LOITER" in out  # PX4 AUTO_LOITER decoded from the packed custom_mode
-    assert "Received 45 parameters" in out
+    assert f"Received {len(PX4().param_specs(1))} parameters" in out
     assert "fence breach" not in out
