@@ -20,14 +20,10 @@ from typing import Any, Protocol
 import numpy as np
 
 from .dynamics import PointMassFleet
-from .flavour import (
-    Behaviour,
-    Flavour,
-    ModeDef,
-)
+from .flavour import Behaviour, Flavour, ModeDef
 from .geo import GeoOrigin
 from .guidance import Guidance
-from .mission import MISSION, Item, MissionServer
+from .mission import MISSION, PROTOCOL_MESSAGES, Item, MissionServer
 from .offboard import Setpoint, decode_setpoint
 from .params import param_protocol
 from .wire import mavlink
@@ -36,18 +32,6 @@ FORCE_MAGIC = 21196
 OUT = tuple[Any, int | None]
 M = mavlink
 FAILSAFE_ROLES = {0: "position", 1: "altitude", 2: "stabilized", 3: "rtl", 4: "land", 5: "hold"}
-MISSION_MESSAGES = frozenset(
-    {
-        "MISSION_COUNT",
-        "MISSION_ITEM_INT",
-        "MISSION_ITEM",
-        "MISSION_REQUEST_LIST",
-        "MISSION_REQUEST_INT",
-        "MISSION_REQUEST",
-        "MISSION_CLEAR_ALL",
-        "MISSION_ACK",
-    }
-)
 
 
 def as_int(value: float) -> int:
@@ -180,7 +164,7 @@ class Autopilot:
             self._on_command(msg, kind == "COMMAND_INT", peer, link, now_s)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             self._on_setpoint(msg, now_s)
-        elif kind in MISSION_MESSAGES:
+        elif kind in PROTOCOL_MESSAGES:
             for reply, out_link in self.missions.handle(msg, peer, link, self.home_item()):
                 self._send(reply, out_link)
             self._after_mission_change()
