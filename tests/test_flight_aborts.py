@@ -5,14 +5,16 @@ plan that stalls in the U-trap (reported with its stall point, vehicles left hol
 from __future__ import annotations
 
 import asyncio
+import json
 import math
 from pathlib import Path
 
 import pytest
-from flight_cases import MISSIONS, SAFE_PX4_MODES, fly, listen_modes, read_tlog, short_mission
+from flight_cases import MISSIONS, SAFE_PX4_MODES, listen_modes, read_tlog, short_mission
 
+from mavformation.cli import main
 from mavformation.runtime.flight import Progress
-from mavformation.runtime.session import FlyRequest, Overrides, fly_mission
+from mavformation.runtime.session import FlyRequest, fly_mission
 from mavformation.runtime.simproc import Outage, SimOptions, SimProcess, free_port_block
 
 pytestmark = pytest.mark.integration
@@ -84,9 +86,14 @@ def test_ctrl_c_mid_flight_leaves_the_fleet_holding(tmp_path: Path) -> None:
     assert [v["mode"] for v in summary["vehicles"]] == ["HOLD"] * 7  # type: ignore[index, union-attr]
 
 
-def test_pure_apf_stalls_in_the_u_trap_and_holds(tmp_path: Path) -> None:
-    result = fly(tmp_path, MISSIONS / "u_trap.toml", speedup=SPEEDUP, overrides=Overrides(planner="apf"))
-    summary = result.summary
+def test_pure_apf_stalls_in_the_u_trap_and_holds(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # through the command line: exit code 1, the table and the one-line outcome on stdout
+    code = main(["fly", str(MISSIONS / "u_trap.toml"), "--planner", "apf", "--speedup", f"{SPEEDUP:g}",
+                 "--out", str(tmp_path / "run"), "--rerun", "off"])
+    assert code == 1
+    out = capsys.readouterr().out
+    assert "flight FAILED in end_of_tape: planner apf stalled at (" in out and "vehicles: all HOLD" in out
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert not summary["success"]
     assert str(summary["reason"]).startswith("planner apf stalled at ("), summary["reason"]
     x, y = summary["stall_xy_m"]
@@ -97,5 +104,5 @@ def test_pure_apf_stalls_in_the_u_trap_and_holds(tmp_path: Path) -> None:
     # it still flew safely up to the trap
     assert summary["min_clearance_m"] > 0.0
     assert summary["min_separation_m"] >= 1.5
-    tlog = read_tlog(result.run_dir / "flight.tlog")
+    tlog = read_tlog(tmp_path / "run" / "flight.tlog")
     assert all(tlog.last_mode[s] == "LOITER" for s in SYSIDS)
