@@ -135,8 +135,11 @@ class SimProcess:
         log_file = open(log_path, "wb") if log_path is not None else None  # noqa: SIM115 - closed in stop()
         stderr: Any = log_file if log_file is not None else asyncio.subprocess.DEVNULL
         log.info("starting the simulator: %s", " ".join(args))
+        # A session of its own: a terminal's Ctrl-C reaches only the ground process, which first makes
+        # the fleet safe over MAVLink and then stops the sim itself (`stop`).
         process = await asyncio.create_subprocess_exec(*args, stdin=asyncio.subprocess.DEVNULL,
-                                                       stdout=asyncio.subprocess.PIPE, stderr=stderr)
+                                                       stdout=asyncio.subprocess.PIPE, stderr=stderr,
+                                                       start_new_session=True)
         sim = cls(process, {}, base, log_path, _log_file=log_file)
         try:
             sim.ready = await asyncio.wait_for(sim._read_event("ready"), ready_timeout_s)
