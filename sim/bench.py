@@ -8,8 +8,9 @@ minimal MAVLink 2 frame splitter, and prints one table row per case:
 - rtf: sim seconds per wall second from LOCAL_POSITION_NED.time_boot_ms versus arrival time;
 - cpu: CPU time of the sim process per wall second (from /proc/PID/stat; 1.0 = one full core);
 - msg/s: frames received per wall second (all links);
-- period / jitter: LOCAL_POSITION_NED inter-arrival on the offboard links, mean and standard deviation,
-  and the 99th percentile of |period − mean| (wall ms, at speed-up 1 the nominal period is 20 ms);
+- period / jitter: LOCAL_POSITION_NED inter-arrival on the offboard links (kernel receive timestamps,
+  SO_TIMESTAMPNS), mean and standard deviation, and the 99th percentile of |period − mean| (wall ms; at
+  speed-up 1 the nominal period is 20 ms);
 - lost: fraction of LOCAL_POSITION_NED frames missing (from gaps in time_boot_ms).
 """
 
@@ -18,7 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import select
+import selectors
 import socket
 import struct
 import subprocess
@@ -30,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 LPN_ID = 32
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # Linux
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 
 
@@ -71,6 +73,14 @@ def _free_base(count: int) -> int:
     raise RuntimeError("no free port range")
 
 
+def _kernel_time(ancillary: list[tuple[int, int, bytes]]) -> float:
+    for level, kind, payload in ancillary:
+        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
+            sec, nsec = struct.unpack("qq", payload[:16])
+            return float(sec + nsec * 1e-9)
+    return time.time()
+
+
 def _frames(data: bytes) -> list[tuple[int, int, bytes]]:
     """(msgid, sysid, payload) of every MAVLink 2 frame in a datagram (v1 frames are skipped)."""
     out: list[tuple[int, int, bytes]] = []
@@ -97,6 +107,8 @@ def run_case(vehicles: int, speedup: float, duration_s: float, warmup_s: float) 
     for i in range(vehicles + 1):
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        # kernel receive timestamps: the arrival times do not depend on how fast this client reads
+        s.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
         s.bind(("127.0.0.1", base + i))
         s.setblocking(False)
         socks.append(s)
@@ -118,6 +130,9 @@ def run_case(vehicles: int, speedup: float, duration_s: float, warmup_s: float) 
         "0",
     ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    selector = selectors.DefaultSelector()
+    for s in socks:
+        selector.register(s, selectors.EVENT_READ)
     try:
         assert proc.stdout is not None
         json.loads(proc.stdout.readline())
@@ -135,15 +150,16 @@ def run_case(vehicles: int, speedup: float, duration_s: float, warmup_s: float) 
                 break
             if not measuring and now >= t_measure:
                 measuring, cpu0, frames = True, _cpu_s(proc.pid), 0
-            readable, _, _ = select.select(socks, [], [], 0.05)
-            for s in readable:
-                is_offboard = s is not socks[-1]
+            for key, _ in selector.select(0.05):
+                sock = key.fileobj
+                assert isinstance(sock, socket.socket)
+                is_offboard = sock is not socks[-1]
                 while True:
                     try:
-                        data = s.recv(65536)
+                        data, ancillary, _, _ = sock.recvmsg(65536, 64)
                     except BlockingIOError:
                         break
-                    arrival = time.monotonic()
+                    arrival = _kernel_time(ancillary)
                     for msgid, sysid, payload in _frames(data):
                         frames += 1
                         if measuring and is_offboard and msgid == LPN_ID:
@@ -155,6 +171,7 @@ def run_case(vehicles: int, speedup: float, duration_s: float, warmup_s: float) 
     finally:
         proc.terminate()
         proc.wait(10)
+        selector.close()
         for s in socks:
             s.close()
     return _summarise(vehicles, speedup, arrivals=arrivals, boots=boots, msgs_per_s=frames / wall, cpu=cpu)

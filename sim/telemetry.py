@@ -96,7 +96,7 @@ CAPABILITIES = (
     | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
     | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
 )
-STAGGER_S = 0.02  # one 50 Hz period
+STAGGER_S = 1.0  # vehicles' 1 Hz streams spread over the steps of a second, not all in one step
 BATCHED = frozenset({"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ATTITUDE"})
 
 IntArray = npt.NDArray[np.int64]

@@ -54,7 +54,10 @@ def test_velocity_setpoints_are_tracked_per_vehicle(vel: tuple[float, float, flo
     fleet.set_guidance(1, np.array([0.0, 0.0, -20.0]))
     for _ in range(int(6.0 / DT)):  # short enough not to reach the ground from 20 m at 1 m/s
         fleet.step(DT)
-    assert np.allclose(fleet.velocity_ned_m_s[0], vel, atol=0.02)
+    horizontal = float(np.hypot(vel[0], vel[1]))
+    scale = min(1.0, TUNING.xy_cruise_m_s / horizontal) if horizontal > 0 else 1.0
+    expected = (vel[0] * scale, vel[1] * scale, min(max(vel[2], -TUNING.z_up_m_s), TUNING.z_down_m_s))
+    assert np.allclose(fleet.velocity_ned_m_s[0], expected, atol=0.02)  # saturated at the speed limits
     assert np.allclose(fleet.position_ned_m[1], (0.0, 0.0, -20.0), atol=1e-6)  # the other one holds
 
 
