@@ -229,9 +229,14 @@ def _sampled_free(curve: BSpline, space: FreeSpace, length_m: float) -> bool:
     return bool(np.all(space.segments_free(xy[:-1], xy[1:])))
 
 
-def interp_spline(polyline: FloatArray, space: FreeSpace) -> BSpline | None:
-    """§2.2 interp mode: interpolating cubic through the waypoints, refit with midpoints where it clips."""
-    p = _at_least_four(polyline)
+def interp_spline(polyline: FloatArray, space: FreeSpace, spacing_m: float) -> BSpline | None:
+    """§2.2 interp mode: interpolating cubic through the waypoints, refit with midpoints where it clips.
+
+    The waypoints are densified to `spacing_m` first: through a few far-apart corners an interpolating
+    cubic overshoots by metres (found by the property test: a 14 % longer tape); through points every
+    Δ_cp it stays within centimetres of the polyline except right at the corners.
+    """
+    p = _at_least_four(_densify(polyline, spacing_m))
     for _ in range(_REPAIR_ROUNDS + 1):
         u = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(p, axis=0).T))])
         u /= u[-1]
@@ -387,7 +392,7 @@ def _smooth(pruned: FloatArray, space: FreeSpace,
         if _sampled_free(curve, space, polyline_length(pruned)):
             return "sampled", curve, pruned, rounds
     else:
-        fitted = interp_spline(pruned, space)
+        fitted = interp_spline(pruned, space, config.control_spacing_m)
         if fitted is not None:
             return "sampled", fitted, pruned, 0
     return "polyline", None, filleted_polyline(pruned, space), _REPAIR_ROUNDS
