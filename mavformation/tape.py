@@ -12,19 +12,11 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from mavformation.arrays import frozen_array
+
 Certificate = Literal["hull", "sampled", "polyline", "none"]
 
 FloatArray = NDArray[np.float64]
-
-
-def _frozen(array: object, shape_tail: tuple[int, ...], name: str) -> FloatArray:
-    out = np.array(array, dtype=np.float64, copy=True)
-    if out.ndim != 1 + len(shape_tail) or out.shape[1:] != shape_tail:
-        raise ValueError(f"{name}: expected shape (K, {', '.join(map(str, shape_tail))}) got {out.shape}")
-    if not np.all(np.isfinite(out)):
-        raise ValueError(f"{name}: contains non-finite values")
-    out.setflags(write=False)
-    return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,12 +40,10 @@ class PathTape:
     certificate: Certificate
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "s_m", _frozen(self.s_m, (), "s_m"))
+        for name, tail in (("s_m", ()), ("xy_m", (2,)), ("heading_rad", ()), ("curvature_1_m", ()),
+                           ("clearance_m", ())):
+            object.__setattr__(self, name, frozen_array(getattr(self, name), name, shape_tail=tail))
         k = self.s_m.shape[0]
-        object.__setattr__(self, "xy_m", _frozen(self.xy_m, (2,), "xy_m"))
-        object.__setattr__(self, "heading_rad", _frozen(self.heading_rad, (), "heading_rad"))
-        object.__setattr__(self, "curvature_1_m", _frozen(self.curvature_1_m, (), "curvature_1_m"))
-        object.__setattr__(self, "clearance_m", _frozen(self.clearance_m, (), "clearance_m"))
         for name in ("xy_m", "heading_rad", "curvature_1_m", "clearance_m"):
             if getattr(self, name).shape[0] != k:
                 raise ValueError(f"{name}: has {getattr(self, name).shape[0]} samples, s_m has {k}")

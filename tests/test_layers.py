@@ -12,6 +12,7 @@ PACKAGE = ROOT / "mavformation"
 SIM = ROOT / "sim"
 
 PURE_CORE = (
+    "arrays",
     "geometry", "world", "clearance", "scenarios", "planning", "formation",
     "tape", "state", "errors", "frames", "config",
 )
