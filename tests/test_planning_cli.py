@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from rerun.chunk import RrdReader
 
 from mavformation.cli import main
 from mavformation.tape import PathTape
@@ -62,3 +65,28 @@ def test_bench_planners_prints_the_table_and_writes_records(tmp_path: Path,
             "nodes", "length_raw_m", "length_tape_m", "optimal_m"}
     assert all(need <= set(r) for r in records)
     assert all(r["success"] for r in records if r["planner"] != "apf")
+
+
+def test_plan_records_the_map_trees_paths_and_maneuver_to_rerun(tmp_path: Path,
+                                                                capsys: pytest.CaptureFixture[str]) -> None:
+    rrd = tmp_path / "plan.rrd"
+    assert main(["plan", str(MISSIONS / "u_trap.toml"), "--seed", "1", "--rerun", "save", str(rrd)]) == 0
+    assert f"rerun        save {rrd}" in capsys.readouterr().out
+    paths = set(RrdReader(str(rrd)).stream().collect().schema().entity_paths())
+    need = {"/world/obstacles/polygons", "/world/obstacles_inflated/polygons", "/world/start_goal",
+            "/world/plan/tree_start", "/world/plan/tree_goal", "/world/plan/raw", "/world/plan/pruned",
+            "/world/plan/tape"}
+    assert need <= paths
+    assert {"/world/plan/footprint", "/profile/scale", "/profile/rotation_deg"} <= paths  # the maneuver
+
+
+def test_plan_without_rerun_does_not_load_rerun(tmp_path: Path) -> None:
+    code = ("import sys; from mavformation.cli import main; "
+            f"rc = main(['plan', {str(MISSIONS / 'u_trap.toml')!r}, '--no-maneuver']); "
+            "sys.exit(rc if 'rerun' not in sys.modules else 99)")
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, check=False).returncode == 0
+
+
+def test_plan_rejects_a_bad_rerun_target(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["plan", str(MISSIONS / "u_trap.toml"), "--no-maneuver", "--rerun", "save"]) == 2
+    assert "--rerun save" in capsys.readouterr().err

@@ -1,5 +1,6 @@
 """`mavformation plan MISSION`: plan the centroid path of a mission, print a one-screen summary, write
-the tape as JSON."""
+the tape as JSON, and optionally show the map, both RRT trees, the paths and the maneuver in Rerun
+(`--rerun save PATH | spawn | connect [URL] | serve [[HOST:]PORT]`; off by default)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ import numpy as np
 
 from mavformation.config import PLANNER_NAMES
 from mavformation.formation.trajectory import Maneuver, maneuver_summary, references_to_json
-from mavformation.mission import load_mission
+from mavformation.mission import Mission, load_mission
 from mavformation.planning.optimal import optimal_path
 from mavformation.planning.pipeline import PlannedTape, plan_tape
 from mavformation.planning.smoothing import polyline_length
@@ -35,6 +36,11 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--out", type=Path, help="write the tape as JSON to this file")
     parser.add_argument("--no-maneuver", dest="maneuver", action="store_false",
                         help="skip building the formation maneuver (planning only, much faster)")
+    # the same option as `fly --rerun` (telemetry.targets.add_rerun_argument), declared here because
+    # importing telemetry.targets loads rerun (~0.5 s), which a plan without a recording must not pay
+    parser.add_argument("--rerun", nargs="+", metavar="MODE", default=None,
+                        help="save PATH | spawn | connect [URL] | serve [[HOST:]PORT] | off"
+                             " (default: off): record the map, both trees, the paths and the maneuver")
     parser.set_defaults(handler=run)
 
 
@@ -55,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     space = mission.free_space()
     setup_s = time.perf_counter() - t0
     out = plan_tape(space, mission.start_xy_m, mission.goal_xy_m, config, np.random.default_rng(seed),
-                    time.perf_counter, raw=args.raw)
+                    time.perf_counter, raw=args.raw, trace=bool(args.rerun))
     optimum = optimal_path(space, mission.start_xy_m, mission.goal_xy_m)
     where = mission.name + ("" if mission.map_index is None else f" (map {mission.map_index})")
     title = (f"mission      {where}\n"
@@ -74,7 +80,34 @@ def run(args: argparse.Namespace) -> int:
             record["references"] = references_to_json(maneuver)
         args.out.write_text(json.dumps(record), encoding="utf-8")
         print(f"tape written to {args.out}")
+    if args.rerun:
+        _record(args.rerun, mission, out, maneuver if isinstance(maneuver, Maneuver) else None,
+                recording_id=f"plan-{where}-{config.algorithm}-{seed}")
     return 0 if out.result.succeeded else 1
+
+
+def _record(tokens: list[str], mission: Mission, out: PlannedTape, maneuver: Maneuver | None, *,
+            recording_id: str) -> None:
+    """Send the plan to the `--rerun` target through the flight's own sink (same entities, same look)."""
+    # imported here: rerun loads only when a recording is asked for
+    from mavformation.telemetry.rerun_sink import RerunSink  # noqa: PLC0415
+    from mavformation.telemetry.targets import RerunTarget, open_rerun, parse_target  # noqa: PLC0415
+
+    target = parse_target(tokens, RerunTarget("off"))
+    rec = open_rerun(target, recording_id=recording_id)
+    if rec is None:
+        return
+    sink = RerunSink(rec)
+    try:
+        sink.on_world(mission.world, mission.start_xy_m, mission.goal_xy_m,
+                      inflation_m=mission.planner_inflation_m)
+        pruned = out.pruned_xy_m if out.pruned_xy_m.shape[0] else None
+        sink.on_plan(out.result, out.tape, pruned_xy_m=pruned)
+        if maneuver is not None:
+            sink.on_maneuver(maneuver)
+    finally:
+        sink.close()
+    print(f"rerun        {target.mode}" + (f" {target.arg}" if target.arg else ""))
 
 
 def _summary(out: PlannedTape, *, title: str, setup_s: float, optimal_m: float, rho_m: float) -> str:
