@@ -12,7 +12,15 @@ from collections.abc import Callable
 from mavformation.config import PlannerConfig
 from mavformation.planning.apf import ApfGains, RepulsionField, attraction
 from mavformation.planning.problem import PlanResult
-from mavformation.planning.rrt import Extender, Sampler, Search, Tree, bidirectional_search, uniform_sampler
+from mavformation.planning.rrt import (
+    Extender,
+    Sampler,
+    Search,
+    Tree,
+    bidirectional_search,
+    nearest_distinct,
+    uniform_sampler,
+)
 
 NAME = "bi-apf-rrt"
 
@@ -30,14 +38,7 @@ def apf_extender(search: Search, sample: Sampler, repulsion: RepulsionField,
     two_pi = 2.0 * math.pi
 
     def extend(tree: Tree, q_rand: complex) -> complex | None:
-        i = tree.nearest(q_rand)
-        q_near = tree.point(i)
-        d = abs(q_rand - q_near)
-        while d < 1e-9:  # the sample coincides with a node: resample within the same iteration
-            q_rand = sample(tree)
-            i = tree.nearest(q_rand)
-            q_near = tree.point(i)
-            d = abs(q_rand - q_near)
+        i, q_near, q_rand, d = nearest_distinct(tree, q_rand, sample)
         ur = (q_rand - q_near) / d
         x, y = q_near.real, q_near.imag
         target = tree.target

@@ -17,6 +17,7 @@ from mavformation.planning.rrt import (
     Search,
     Tree,
     bidirectional_search,
+    nearest_distinct,
     uniform_sampler,
 )
 
@@ -28,14 +29,7 @@ def plain_extender(search: Search, sample: Sampler) -> Extender:
     step = search.step_m
 
     def extend(tree: Tree, q_rand: complex) -> complex | None:
-        i = tree.nearest(q_rand)
-        q_near = tree.point(i)
-        d = abs(q_rand - q_near)
-        while d < 1e-9:  # the sample coincides with a node: resample within the same iteration
-            q_rand = sample(tree)
-            i = tree.nearest(q_rand)
-            q_near = tree.point(i)
-            d = abs(q_rand - q_near)
+        i, q_near, q_rand, d = nearest_distinct(tree, q_rand, sample)
         q_new = q_rand if d <= step else q_near + (q_rand - q_near) * (step / d)
         if not search.free(q_near, q_new):
             return None

@@ -16,6 +16,8 @@ from enum import Enum
 import numpy as np
 from numpy.typing import NDArray
 
+from mavformation.arrays import frozen_array
+
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
@@ -42,16 +44,6 @@ class PlanStatus(Enum):
     BLOCKED = "blocked"
 
 
-def _frozen_points(value: object, name: str) -> FloatArray:
-    out = np.array(value, dtype=np.float64, copy=True)
-    if out.ndim != 2 or out.shape[1] != 2:
-        raise ValueError(f"{name}: expected shape (K, 2), got {out.shape}")
-    if not np.all(np.isfinite(out)):
-        raise ValueError(f"{name}: contains non-finite values")
-    out.setflags(write=False)
-    return out
-
-
 @dataclass(frozen=True, slots=True)
 class TreeTrace:
     """One search tree, for visualization: nodes_xy_m (N, 2) and parent (N,) with parent[root] == -1."""
@@ -60,7 +52,7 @@ class TreeTrace:
     parent: IntArray
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "nodes_xy_m", _frozen_points(self.nodes_xy_m, "nodes_xy_m"))
+        object.__setattr__(self, "nodes_xy_m", frozen_array(self.nodes_xy_m, "nodes_xy_m", shape_tail=(2,)))
         parent = np.array(self.parent, dtype=np.int64, copy=True)
         if parent.shape != (self.nodes_xy_m.shape[0],):
             raise ValueError(f"parent: expected shape ({self.nodes_xy_m.shape[0]},), got {parent.shape}")
@@ -105,7 +97,7 @@ class PlanResult:
 
     def __post_init__(self) -> None:
         path = np.array(self.path_xy_m, dtype=np.float64, copy=True).reshape(-1, 2)
-        object.__setattr__(self, "path_xy_m", _frozen_points(path, "path_xy_m"))
+        object.__setattr__(self, "path_xy_m", frozen_array(path, "path_xy_m", shape_tail=(2,)))
         if self.status is PlanStatus.EXACT and self.path_xy_m.shape[0] < 2:
             raise ValueError("path_xy_m: an EXACT result needs at least 2 waypoints")
         for name in ("iterations", "nodes", "collision_checks", "connect_steps"):

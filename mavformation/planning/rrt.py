@@ -135,6 +135,22 @@ class Search:
 
 
 Sampler = Callable[[Tree], complex]
+
+
+def nearest_distinct(tree: Tree, q_rand: complex, sample: Sampler) -> tuple[int, complex, complex, float]:
+    """Step 1 of §1.2.3 (and §1.3): (index, q_near, q_rand, |q_rand − q_near|) with a distance >= 1e-9;
+    a sample that coincides with a node is redrawn within the same iteration."""
+    i = tree.nearest(q_rand)
+    q_near = tree.point(i)
+    d = abs(q_rand - q_near)
+    while d < 1e-9:
+        q_rand = sample(tree)
+        i = tree.nearest(q_rand)
+        q_near = tree.point(i)
+        d = abs(q_rand - q_near)
+    return i, q_near, q_rand, d
+
+
 Extender = Callable[[Tree, complex], complex | None]  # q_rand -> q_new (already added) or None = TRAPPED
 
 
