@@ -1,20 +1,25 @@
-"""How much a telemetry sink costs the control loop: a synthetic N-vehicle flight timed per `on_tick`.
+"""How much a telemetry sink costs the control loop, in a real flight and on a synthetic one.
 
-The flight bench calls `measure_sink_overhead` with the sink it really uses; `mavformation bench
-telemetry` prints the numbers for the default Rerun + run-directory sinks. Numbers are printed, never
-asserted (RULES.md).
+`TimedSink` wraps the sink a flight really uses and times every call the control loop makes
+(`on_tick`, `on_event`) and the final `close`; the runtime puts `overhead()` into summary.json and
+`mavformation bench flights` prints it. `measure_sink_overhead` feeds a synthetic N-vehicle flight
+through any sink (`mavformation bench telemetry`). Numbers are printed, never asserted (RULES.md).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from array import array
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from mavformation.state import FlightMode, LandedState, Setpoint, VehicleState
+from mavformation.tape import PathTape
 from mavformation.telemetry.sink import SIGNAL_NAMES, TelemetrySink
 
 
@@ -34,6 +39,78 @@ class Overhead:
         return (f"{self.vehicles} vehicles x {self.ticks} ticks: mean {self.mean_ms:.3f} ms, "
                 f"median {self.median_ms:.3f} ms, p99 {self.p99_ms:.3f} ms, max {self.max_ms:.3f} ms; "
                 f"close {self.close_ms:.1f} ms")
+
+    def as_dict(self) -> dict[str, float | int]:
+        """For summary.json: milliseconds rounded to the microsecond."""
+        return {"ticks": self.ticks, "vehicles": self.vehicles, "mean_ms": round(self.mean_ms, 3),
+                "median_ms": round(self.median_ms, 3), "p99_ms": round(self.p99_ms, 3),
+                "max_ms": round(self.max_ms, 3), "close_ms": round(self.close_ms, 1)}
+
+
+def _overhead(tick_s: Sequence[float], vehicles: int, close_s: float) -> Overhead:
+    ms = np.asarray(tick_s, dtype=np.float64) * 1e3
+    if ms.size == 0:
+        ms = np.zeros(1)
+    return Overhead(ticks=len(tick_s), vehicles=vehicles, mean_ms=float(ms.mean()),
+                    median_ms=float(np.median(ms)), p99_ms=float(np.percentile(ms, 99)),
+                    max_ms=float(ms.max()), close_ms=close_s * 1e3)
+
+
+class TimedSink:
+    """A `TelemetrySink` that forwards to `inner` and times what the control loop pays for it.
+
+    Per tick it keeps one float (8 bytes: 0.6 MB for an hour at 20 Hz) in an `array`, so the timing
+    itself stays cheap and bounded. Events are timed into the tick they happen in; the one-off scene
+    calls (world, formation, plan, maneuver) happen before take-off and are not counted.
+    """
+
+    def __init__(self, inner: TelemetrySink, clock: Callable[[], float] = time.perf_counter) -> None:
+        self.inner = inner
+        self._clock = clock
+        self._tick_s = array("d")
+        self._event_s = 0.0
+        self._vehicles = 0
+        self._close_s = 0.0
+
+    def on_world(self, world: Any, start_xy_m: ArrayLike, goal_xy_m: ArrayLike, *,
+                 inflation_m: float = 0.0) -> None:
+        self.inner.on_world(world, start_xy_m, goal_xy_m, inflation_m=inflation_m)
+
+    def on_formation(self, sysids: Sequence[int], leader_sysids: Sequence[int],
+                     edges: Sequence[tuple[int, int]]) -> None:
+        self.inner.on_formation(sysids, leader_sysids, edges)
+
+    def on_plan(self, plan: Any, tape: PathTape | None, *, pruned_xy_m: ArrayLike | None = None,
+                footprint_xy_m: Sequence[ArrayLike] | None = None) -> None:
+        self.inner.on_plan(plan, tape, pruned_xy_m=pruned_xy_m, footprint_xy_m=footprint_xy_m)
+
+    def on_maneuver(self, maneuver: Any) -> None:
+        self.inner.on_maneuver(maneuver)
+
+    def on_tick(self, vehicle_time_s: float, snapshot: Mapping[int, VehicleState],
+                setpoints: Mapping[int, Setpoint], signals: Mapping[str, float], *,
+                targets_xy_m: Mapping[int, ArrayLike] | None = None) -> None:
+        start = self._clock()
+        self.inner.on_tick(vehicle_time_s, snapshot, setpoints, signals, targets_xy_m=targets_xy_m)
+        self._tick_s.append(self._clock() - start + self._event_s)
+        self._event_s = 0.0
+        self._vehicles = max(self._vehicles, len(snapshot))
+
+    def on_event(self, time_s: float, sysid: int | None, text: str, *, level: str = "INFO") -> None:
+        start = self._clock()
+        self.inner.on_event(time_s, sysid, text, level=level)
+        self._event_s += self._clock() - start
+
+    def close(self) -> None:
+        start = self._clock()
+        try:
+            self.inner.close()
+        finally:
+            self._close_s += self._clock() - start
+
+    def overhead(self) -> Overhead:
+        """The per-tick cost so far (ticks = on_tick calls) and the time `close` took."""
+        return _overhead(self._tick_s, self._vehicles, self._close_s)
 
 
 def synthetic_flight(vehicles: int, ticks: int, rate_hz: float = 20.0
@@ -61,19 +138,12 @@ def measure_sink_overhead(make_sink: Callable[[], TelemetrySink], *, vehicles: i
                           rate_hz: float = 20.0) -> Overhead:
     """Feed `ticks` synthetic ticks (inputs built before timing) and time each `on_tick`."""
     flight = synthetic_flight(vehicles, ticks, rate_hz)
-    sink = make_sink()
+    sink = TimedSink(make_sink())
     sysids = list(range(1, vehicles + 1))
     edges = [(a, b) for a in sysids for b in sysids if a < b and b - a <= 2]
     sink.on_formation(sysids, sysids[:3], edges)
-    durations = np.empty(ticks)
-    for k, (t, snapshot, setpoints, signals) in enumerate(flight):
+    for t, snapshot, setpoints, signals in flight:
         targets = {s: (st.position_ned_m[1], st.position_ned_m[0]) for s, st in snapshot.items()}
-        start = time.perf_counter()
         sink.on_tick(t, snapshot, setpoints, signals, targets_xy_m=targets)
-        durations[k] = time.perf_counter() - start
-    start = time.perf_counter()
     sink.close()
-    close_s = time.perf_counter() - start
-    ms = durations * 1e3
-    return Overhead(ticks=ticks, vehicles=vehicles, mean_ms=float(ms.mean()), median_ms=float(np.median(ms)),
-                    p99_ms=float(np.percentile(ms, 99)), max_ms=float(ms.max()), close_ms=close_s * 1e3)
+    return sink.overhead()
