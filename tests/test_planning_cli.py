@@ -90,3 +90,14 @@ def test_plan_without_rerun_does_not_load_rerun(tmp_path: Path) -> None:
 def test_plan_rejects_a_bad_rerun_target(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["plan", str(MISSIONS / "u_trap.toml"), "--no-maneuver", "--rerun", "save"]) == 2
     assert "--rerun save" in capsys.readouterr().err
+
+
+def test_bench_planners_writes_the_table_as_markdown(tmp_path: Path) -> None:
+    md = tmp_path / "table1.md"
+    assert main(["bench", "planners", "--family", "dense", "--seeds", "2", "--markdown", str(md)]) == 0
+    text = md.read_text(encoding="utf-8")
+    assert "`mavformation bench planners --family dense --seeds 2`" in text
+    rows = [ln for ln in text.splitlines() if ln.startswith("| dense |")]
+    assert [r.split("|")[2].strip() for r in rows] == ["bi-rrt", "bi-apf-rrt"]
+    assert all(r.split("|")[3].strip() == "2/2" for r in rows)
+    assert "- dense: iterations" in text and "| BI-APF-RRT | 0.46 | 711 | 150 |" in text

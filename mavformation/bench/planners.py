@@ -8,9 +8,10 @@ Times (time.perf_counter, ms): setup = free-space construction + the gridded APF
 plan = the planner call alone (§1.2.6); post = shortcut + tightening + certified smoothing + tape;
 total = plan + post; with --repeat R each time is the fastest of R identical runs. Lengths: raw (tree
 path), pruned, tape; optimal = the visibility-graph reference of `planning/optimal.py` (a feasible path,
-<= ~0.1% above the true optimum). `--json` writes one record per
-run. An `ompl-rrtconnect` row would need the optional `ompl` package, which this protocol does not
-drive yet (see the note printed when it is importable).
+<= ~0.1% above the true optimum). `--json` writes one record per run; `--markdown` writes the table (with
+the paper's Table 1 and the command that produced it) for a README or a closing note. An
+`ompl-rrtconnect` row would need the optional `ompl` package, which this protocol does not drive yet
+(see the note printed when it is importable).
 """
 
 from __future__ import annotations
@@ -45,6 +46,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--family", choices=(*FAMILIES, "all"), default="all")
     parser.add_argument("--seeds", type=int, default=20, help="maps (dense) or planner seeds per family")
     parser.add_argument("--json", type=Path, help="write one JSON record per run to this file")
+    parser.add_argument("--markdown", type=Path,
+                        help="write the table (and the paper's Table 1 beside it) as markdown to this file")
     parser.add_argument("--connect-mode", choices=("greedy", "single", "threshold"),
                         help="override planner.connect_mode (the §6.4 sensitivity study uses threshold)")
     parser.add_argument("--repeat", type=int, default=1,
@@ -154,6 +157,36 @@ _COLUMNS = (("setup", "ms", "setup_ms", "8.1f", False), ("plan", "ms", "plan_ms"
             ("L_opt", "m", "optimal_m", "7.1f", False))
 
 
+def _groups(records: list[dict[str, Any]]) -> dict[tuple[str, str], list[dict[str, Any]]]:
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in records:
+        groups.setdefault((r["family"], r["planner"]), []).append(r)
+    return groups
+
+
+def _certificates(rows: list[dict[str, Any]]) -> str:
+    """'hull:18 sampled:2': how many tapes got each certificate kind."""
+    kinds = [r["certificate"] for r in rows if r["certificate"] is not None]
+    return " ".join(f"{k}:{kinds.count(k)}" for k in sorted(set(kinds)))
+
+
+def _relative(records: list[dict[str, Any]]) -> dict[str, list[tuple[str, float]]]:
+    """Per family: (label, % change of the BI-APF-RRT median relative to the BI-RRT median)."""
+    out: dict[str, list[tuple[str, float]]] = {}
+    for family in dict.fromkeys(r["family"] for r in records):
+        a = [r for r in records if r["family"] == family and r["planner"] == "bi-apf-rrt" and r["success"]]
+        b = [r for r in records if r["family"] == family and r["planner"] == "bi-rrt" and r["success"]]
+        if a and b:
+            out[family] = [(label, 100.0 * (_median(a, key) / _median(b, key) - 1.0))
+                           for label, key in (("iterations", "iterations"), ("plan time", "plan_ms"),
+                                              ("L_raw", "length_raw_m"), ("L_tape", "length_tape_m"))]
+    return out
+
+
+_PAPER_LINE = ("paper Table 1 (MATLAB, 20-run means): BI-RRT 0.68 s, 956 it, 174 m; BI-APF-RRT 0.46 s,"
+               " 711 it, 150 m -> iterations -25.6%, time -32.3%, length -13.7%")
+
+
 def format_table(records: list[dict[str, Any]]) -> str:
     width = [int(fmt.split(".")[0]) for *_, fmt, _ in _COLUMNS]
     heads = "".join(f"{c[0]:>{w}}" for c, w in zip(_COLUMNS, width, strict=True))
@@ -163,20 +196,13 @@ def format_table(records: list[dict[str, Any]]) -> str:
     lines = ["medians over successful runs (all runs for a planner that never succeeds); p+p+s = plan +"
              " prune + smooth; total = plan + all post-processing; ratio = L_tape / L_opt (median, max)",
              head, units]
-    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
-    for r in records:
-        groups.setdefault((r["family"], r["planner"]), []).append(r)
-    for (family, planner), rows in groups.items():
+    for (family, planner), rows in _groups(records).items():
         ok = [r for r in rows if r["success"]] or rows  # a planner that never succeeds: all its runs
         med, worst = _ratio(rows)
-        certs: dict[str, int] = {}
-        for r in rows:
-            if r["certificate"] is not None:
-                certs[r["certificate"]] = certs.get(r["certificate"], 0) + 1
         clr = min((r["min_clearance_m"] for r in rows if r["min_clearance_m"] is not None), default=math.nan)
         cells = "".join(f"{_median(ok if only_ok else rows, key):{fmt}}"
                         for *_, key, fmt, only_ok in _COLUMNS)
-        kinds = " ".join(f"{k}:{v}" for k, v in sorted(certs.items()))
+        kinds = _certificates(rows)
         lines.append(f"{family:<15}{planner:<12}{sum(r['success'] for r in rows):>3}/{len(rows):<2}{cells}"
                      f"{med:>7.3f}{worst:>7.3f}{clr:>8.3f}  {kinds}")
         stalls = [r["stall_xy_m"] for r in rows if r["stall_xy_m"] is not None]
@@ -186,16 +212,42 @@ def format_table(records: list[dict[str, Any]]) -> str:
                          f" after {_median(rows, 'iterations'):.0f} steps")
     lines.append("")
     lines.append("BI-APF-RRT relative to BI-RRT (medians; negative = BI-APF-RRT smaller)")
-    for family in dict.fromkeys(r["family"] for r in records):
-        a = [r for r in records if r["family"] == family and r["planner"] == "bi-apf-rrt" and r["success"]]
-        b = [r for r in records if r["family"] == family and r["planner"] == "bi-rrt" and r["success"]]
-        if a and b:
-            parts = [f"{label} {100.0 * (_median(a, key) / _median(b, key) - 1.0):+.1f}%"
-                     for label, key in (("iterations", "iterations"), ("plan time", "plan_ms"),
-                                        ("L_raw", "length_raw_m"), ("L_tape", "length_tape_m"))]
-            lines.append(f"  {family:<15}" + "  ".join(parts))
-    lines.append("paper Table 1 (MATLAB, 20-run means): BI-RRT 0.68 s, 956 it, 174 m; BI-APF-RRT 0.46 s,"
-                 " 711 it, 150 m -> iterations -25.6%, time -32.3%, length -13.7%")
+    for family, parts in _relative(records).items():
+        lines.append(f"  {family:<15}" + "  ".join(f"{label} {pct:+.1f}%" for label, pct in parts))
+    lines.append(_PAPER_LINE)
+    return "\n".join(lines)
+
+
+# (header, record key, format) of the markdown table: the Table 1 columns plus the timing split
+_MD_COLUMNS = (("plan ms", "plan_ms", ".2f"), ("plan+post ms", "total_ms", ".2f"),
+               ("iterations", "iterations", ".0f"), ("nodes", "nodes", ".0f"),
+               ("L_raw m", "length_raw_m", ".1f"), ("L_tape m", "length_tape_m", ".1f"),
+               ("L_opt m", "optimal_m", ".1f"))
+
+
+def format_markdown(records: list[dict[str, Any]], command: str) -> str:
+    """Table 1 as markdown (medians; the same numbers as the text table), with the command that made it."""
+    head = ["family", "planner", "success", *(c[0] for c in _MD_COLUMNS), "L_tape/L_opt (med, max)",
+            "certificates"]
+    lines = [f"Measured with `{command}` (medians over successful runs).", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for (family, planner), rows in _groups(records).items():
+        ok = [r for r in rows if r["success"]] or rows
+        med, worst = _ratio(rows)
+        cells = [family, planner, f"{sum(r['success'] for r in rows)}/{len(rows)}",
+                 *(f"{_median(ok, key):{fmt}}" for _, key, fmt in _MD_COLUMNS),
+                 f"{med:.3f}, {worst:.3f}", _certificates(rows) or "-"]
+        lines.append("| " + " | ".join(cells) + " |")
+    relative = _relative(records)
+    if relative:
+        lines += ["", "BI-APF-RRT relative to BI-RRT (medians; negative = BI-APF-RRT smaller):", ""]
+        lines += [f"- {family}: " + ", ".join(f"{label} {pct:+.1f}%" for label, pct in parts)
+                  for family, parts in relative.items()]
+    lines += ["", "| paper Table 1 (MATLAB, 20-run means) | planning time (s) | iterations | length (m) |",
+              "|---|---|---|---|",
+              *(f"| {name.upper()} | {ms / 1e3:.2f} | {it} | {m:.0f} |"
+                for name, (ms, it, m) in PAPER_TABLE1.items()),
+              ""]
     return "\n".join(lines)
 
 
@@ -221,7 +273,23 @@ def run(args: argparse.Namespace) -> int:
     print(format_table(records))
     if importlib.util.find_spec("ompl") is not None:
         print("note: ompl is installed, but the ompl-rrtconnect row is not implemented in this protocol")
+    if args.markdown is not None:
+        command = "mavformation bench planners " + " ".join(_argv_of(args))
+        args.markdown.write_text(format_markdown(records, command.strip()), encoding="utf-8")
+        print(f"markdown table written to {args.markdown}")
     if args.json is not None:
         args.json.write_text(json.dumps(records, indent=1), encoding="utf-8")
         print(f"{len(records)} records written to {args.json}")
     return 0 if all(r["success"] for r in records if r["planner"] != "apf") else 1
+
+
+def _argv_of(args: argparse.Namespace) -> list[str]:
+    """The options that change the numbers, as they would be typed (for the markdown's caption)."""
+    out = [f"--family {args.family}", f"--seeds {args.seeds}"]
+    if args.repeat > 1:
+        out.append(f"--repeat {args.repeat}")
+    if args.connect_mode is not None:
+        out.append(f"--connect-mode {args.connect_mode}")
+    if args.step is not None:
+        out.append(f"--step {args.step}")
+    return out
