@@ -419,8 +419,18 @@ class FreeSpace:
         mx, my = ax + 0.5 * dx, ay + 0.5 * dy
         i = int((mx - x0) * inv_h + 0.5)
         j = int((my - y0) * inv_h + 0.5)
-        if values[j * nx + i] - math.hypot(mx - (x0 + i * h), my - (y0 + j * h)) - rho >= 0.5 * length:
+        dn = values[j * nx + i]
+        e = math.hypot(mx - (x0 + i * h), my - (y0 + j * h))
+        if dn - e - rho >= 0.5 * length:
             return True
+        # certain rejections before tracing: a blocked segment (a step into an obstacle, most of the
+        # planners' failed checks) usually has its far end or its midpoint surely inside (upper bound < rho)
+        if dn + e < rho:
+            return False
+        i = int((bx - x0) * inv_h + 0.5)
+        j = int((by - y0) * inv_h + 0.5)
+        if values[j * nx + i] + math.hypot(bx - (x0 + i * h), by - (y0 + j * h)) < rho:
+            return False
         ux, uy = (dx / length, dy / length) if length > 0.0 else (0.0, 0.0)
         t = 0.0
         while True:
