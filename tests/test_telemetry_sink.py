@@ -344,3 +344,36 @@ def test_replay_recomputes_the_live_signals_at_the_control_ticks(tmp_path: Path)
     expected_cmd = [compute_signals(xy[None], graph=graph, leader_setpoints_m=_affine_positions(k)[None, :3])
                     ["dpf_cmd"][0] for k, xy in enumerate(flown)]
     np.testing.assert_allclose([r[1] for r in dpf_rep], expected_cmd, atol=1e-4)  # float32 setpoints
+
+
+def test_timed_sink_counts_ticks_events_and_close_on_both_clocks(tmp_path: Path) -> None:
+    from mavformation.telemetry.overhead import TimedSink
+    from mavformation.telemetry.rundir import RunDirectorySink, read_timeseries
+
+    ticks = [0.0]
+    cpu = [0.0]
+
+    def wall() -> float:  # every read advances 1 ms: each timed call costs exactly 1 ms
+        ticks[0] += 1e-3
+        return ticks[0]
+
+    def thread() -> float:
+        cpu[0] += 0.25e-3
+        return cpu[0]
+
+    sink = TimedSink(RunDirectorySink(tmp_path), wall_clock=wall, cpu_clock=thread)
+    assert isinstance(sink, TelemetrySink)
+    _fly(sink, ticks=12)  # one event, after the last tick, then close
+    wall_cost, cpu_cost = sink.overhead("wall"), sink.overhead("cpu")
+    assert wall_cost.ticks == 12 and wall_cost.vehicles == len(SYSIDS)
+    assert wall_cost.mean_ms == pytest.approx(1.0) and wall_cost.max_ms == pytest.approx(1.0)
+    assert cpu_cost.median_ms == pytest.approx(0.25)
+    assert wall_cost.close_ms == pytest.approx(1.0)  # the pending event is not a tick
+    assert read_timeseries(tmp_path / "timeseries.csv").t_s.size == 12  # forwarded
+    quiet = TimedSink(FanoutSink([]), wall_clock=wall, cpu_clock=thread)
+    quiet.on_event(9.0, 1, "late")
+    quiet.on_event(9.1, 1, "later")
+    quiet.on_tick(9.2, {}, {}, {})
+    assert quiet.overhead("wall").max_ms == pytest.approx(3.0)  # two events land in the next tick
+    assert quiet.as_dict()["cpu"] == {"ticks": 1, "vehicles": 0, "mean_ms": 0.75, "median_ms": 0.75,
+                                      "p99_ms": 0.75, "max_ms": 0.75, "close_ms": 0.0}

@@ -1,9 +1,10 @@
 """How much a telemetry sink costs the control loop, in a real flight and on a synthetic one.
 
 `TimedSink` wraps the sink a flight really uses and times every call the control loop makes
-(`on_tick`, `on_event`) and the final `close`; the runtime puts `overhead()` into summary.json and
-`mavformation bench flights` prints it. `measure_sink_overhead` feeds a synthetic N-vehicle flight
-through any sink (`mavformation bench telemetry`). Numbers are printed, never asserted (RULES.md).
+(`on_tick`, `on_event`) and the final `close`, on the wall and the thread-CPU clock; the runtime puts
+`as_dict()` into summary.json and `mavformation bench flights` prints it. `measure_sink_overhead`
+feeds a synthetic N-vehicle flight through any sink (`mavformation bench telemetry`). Numbers are
+printed, never asserted (RULES.md).
 """
 
 from __future__ import annotations
@@ -59,18 +60,30 @@ def _overhead(tick_s: Sequence[float], vehicles: int, close_s: float) -> Overhea
 class TimedSink:
     """A `TelemetrySink` that forwards to `inner` and times what the control loop pays for it.
 
-    Per tick it keeps one float (8 bytes: 0.6 MB for an hour at 20 Hz) in an `array`, so the timing
-    itself stays cheap and bounded. Events are timed into the tick they happen in; the one-off scene
-    calls (world, formation, plan, maneuver) happen before take-off and are not counted.
+    Two clocks per call: wall time (what the loop waits; on a loaded box it includes preemption by
+    other processes) and the calling thread's CPU time (the sink's own work). Per tick it keeps two
+    floats in `array`s (16 bytes: about 1 MB for an hour at 20 Hz), so the timing stays cheap and
+    bounded. Events are added to the tick they happen in; the one-off scene calls (world, formation,
+    plan, maneuver) happen before take-off and are not counted.
     """
 
-    def __init__(self, inner: TelemetrySink, clock: Callable[[], float] = time.perf_counter) -> None:
+    def __init__(self, inner: TelemetrySink, *, wall_clock: Callable[[], float] = time.perf_counter,
+                 cpu_clock: Callable[[], float] = time.thread_time) -> None:
         self.inner = inner
-        self._clock = clock
-        self._tick_s = array("d")
-        self._event_s = 0.0
+        self._clocks = (wall_clock, cpu_clock)
+        self._ticks = (array("d"), array("d"))
+        self._pending = [0.0, 0.0]  # event time since the last tick
+        self._close = [0.0, 0.0]
         self._vehicles = 0
-        self._close_s = 0.0
+
+    def _timed(self, call: Callable[[], None], into: list[float]) -> None:
+        wall, cpu = self._clocks
+        w0, c0 = wall(), cpu()
+        try:
+            call()
+        finally:
+            into[0] += wall() - w0
+            into[1] += cpu() - c0
 
     def on_world(self, world: Any, start_xy_m: ArrayLike, goal_xy_m: ArrayLike, *,
                  inflation_m: float = 0.0) -> None:
@@ -90,27 +103,29 @@ class TimedSink:
     def on_tick(self, vehicle_time_s: float, snapshot: Mapping[int, VehicleState],
                 setpoints: Mapping[int, Setpoint], signals: Mapping[str, float], *,
                 targets_xy_m: Mapping[int, ArrayLike] | None = None) -> None:
-        start = self._clock()
-        self.inner.on_tick(vehicle_time_s, snapshot, setpoints, signals, targets_xy_m=targets_xy_m)
-        self._tick_s.append(self._clock() - start + self._event_s)
-        self._event_s = 0.0
+        spent = self._pending
+        self._pending = [0.0, 0.0]
+        self._timed(lambda: self.inner.on_tick(vehicle_time_s, snapshot, setpoints, signals,
+                                               targets_xy_m=targets_xy_m), spent)
+        self._ticks[0].append(spent[0])
+        self._ticks[1].append(spent[1])
         self._vehicles = max(self._vehicles, len(snapshot))
 
     def on_event(self, time_s: float, sysid: int | None, text: str, *, level: str = "INFO") -> None:
-        start = self._clock()
-        self.inner.on_event(time_s, sysid, text, level=level)
-        self._event_s += self._clock() - start
+        self._timed(lambda: self.inner.on_event(time_s, sysid, text, level=level), self._pending)
 
     def close(self) -> None:
-        start = self._clock()
-        try:
-            self.inner.close()
-        finally:
-            self._close_s += self._clock() - start
+        self._timed(self.inner.close, self._close)
 
-    def overhead(self) -> Overhead:
-        """The per-tick cost so far (ticks = on_tick calls) and the time `close` took."""
-        return _overhead(self._tick_s, self._vehicles, self._close_s)
+    def overhead(self, clock: str = "wall") -> Overhead:
+        """The per-tick cost so far (ticks = on_tick calls) and the time `close` took, on the `wall`
+        or the thread's `cpu` clock."""
+        k = ("wall", "cpu").index(clock)
+        return _overhead(self._ticks[k], self._vehicles, self._close[k])
+
+    def as_dict(self) -> dict[str, dict[str, float | int]]:
+        """Both clocks, for summary.json."""
+        return {"wall": self.overhead("wall").as_dict(), "cpu": self.overhead("cpu").as_dict()}
 
 
 def synthetic_flight(vehicles: int, ticks: int, rate_hz: float = 20.0

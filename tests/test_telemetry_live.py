@@ -1,0 +1,135 @@
+"""A short real flight against the real simulator, recorded three ways: our ground side's live Rerun
+sink and tlog (offboard links), and MAVProxy itself logging the vehicles' GCS link.
+
+Checks: the live recording's vehicle positions are exactly the LOCAL_POSITION_NED frames of the
+flight's tlog (read with pymavlink's own reader), the replay of that tlog matches the live recording on
+the shared entities, and the tlog MAVProxy wrote replays into the same tracks.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil
+from test_telemetry_replay import entity_paths, read_rows
+
+from mavformation.bridge.fleet import Fleet
+from mavformation.cli import main
+from mavformation.state import Setpoint
+from mavformation.telemetry.rerun_sink import RerunSink
+from mavformation.telemetry.targets import RerunTarget, open_rerun
+from mavformation.telemetry.tlog import TlogWriter
+from tests.sim_harness import free_udp_base, running_sim
+
+pytestmark = pytest.mark.integration
+
+SYSIDS = (1, 2, 3)
+STEP_EAST_M = 3.0
+
+
+def _lpn_by_time(tlog: Path) -> dict[int, dict[int, tuple[float, float, float, float]]]:
+    """sysid -> time_boot_ms -> (north, east, vn, ve), read by pymavlink's mavutil (not our reader)."""
+    out: dict[int, dict[int, tuple[float, float, float, float]]] = {}
+    log = mavutil.mavlink_connection(str(tlog), dialect="common")
+    while (msg := log.recv_match(type="LOCAL_POSITION_NED")) is not None:
+        out.setdefault(msg.get_srcSystem(), {})[msg.time_boot_ms] = (msg.x, msg.y, msg.vx, msg.vy)
+    return out
+
+
+async def _fly(base: int, tlog: Path, rrd: Path) -> None:
+    """Take off, enter offboard and step every vehicle 3 m east, logging each control tick."""
+    rec = open_rerun(RerunTarget("save", str(rrd)), recording_id="live-sim")
+    assert rec is not None
+    sink = RerunSink(rec)
+    sink.on_formation(SYSIDS, SYSIDS[:1], ((1, 2), (2, 3)))
+    with TlogWriter(tlog) as writer:
+        fleet = await Fleet.open(f"udpin://127.0.0.1:{{{base}+i}}", list(SYSIDS), tap=writer.tap)
+        async with fleet:
+            await fleet.wait_healthy(10.0)
+            await fleet.takeoff(2.0, timeout_s=30.0)
+            start = {s.sysid: s.position_ned_m for s in fleet.snapshot().values()}
+            await fleet.enter_offboard(lambda: [Setpoint(s, start[s]) for s in SYSIDS])
+            t0 = fleet.vehicle_time_s()
+            while (now := fleet.vehicle_time_s()) - t0 < 4.0:  # the runtime's loop: snapshot, log, send
+                states = {s.sysid: s for s in fleet.snapshot().values()}
+                setpoints = {s: Setpoint(s, start[s] + np.array([0.0, STEP_EAST_M, 0.0])) for s in SYSIDS}
+                sink.on_tick(now, states, setpoints, {})
+                fleet.send_setpoints(setpoints.values())
+                await asyncio.sleep(0.05 / max(fleet.vehicle_clock_rate(), 1.0))
+            await fleet.hold()
+    sink.close()
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    tmp = tmp_path_factory.mktemp("live")
+    exe = shutil.which("mavproxy.py")
+    assert exe is not None, "MAVProxy is part of the test extra (pip install -e .[test])"
+    base, gcs = free_udp_base(len(SYSIDS)), free_udp_base(1)
+    with running_sim("--count", str(len(SYSIDS)), "--speedup", "4", "--base-port", str(base),
+                     "--bind-port", "0", "--gcs-port", str(gcs), "--tcp-port", "-1"):
+        proxy = subprocess.Popen([exe, f"--master=udpin:127.0.0.1:{gcs}",
+                                  f"--logfile={tmp / 'mavproxy.tlog'}", "--non-interactive", "--daemon",
+                                  "--state-basedir", str(tmp)],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            asyncio.run(_fly(base, tmp / "flight.tlog", tmp / "live.rrd"))
+        finally:
+            proxy.terminate()
+            proxy.wait(timeout=15)
+    return tmp
+
+
+def test_live_positions_are_the_tlogs_local_position_ned(flight: Path) -> None:
+    lpn = _lpn_by_time(flight / "flight.tlog")
+    for s in SYSIDS:
+        t, cells = read_rows(flight / "live.rrd", f"/world/uav/{s}/pos", "Points2D:positions")
+        assert t.size >= 30  # ~4 vehicle s of ticks at 20 Hz, no repeats of a stale position
+        frames = [lpn[s][round(k * 1000)] for k in t]  # KeyError = a position the tlog never had
+        np.testing.assert_allclose([c[0] for c in cells], [(e, n) for n, e, _, _ in frames], atol=1e-4)
+        _, vel = read_rows(flight / "live.rrd", f"/world/uav/{s}/vel", "Arrows2D:vectors")
+        np.testing.assert_allclose([c[0] for c in vel], [(ve, vn) for _, _, vn, ve in frames], atol=1e-4)
+        east = np.array([c[0][0] for c in cells])
+        assert east.max() - east.min() > 1.0  # the step east is in the recording
+
+
+def test_replay_of_the_flight_tlog_matches_the_live_recording(flight: Path, tmp_path: Path) -> None:
+    out = tmp_path / "replay.rrd"
+    assert main(["replay", str(flight / "flight.tlog"), "--rerun", "save", str(out)]) == 0
+    for s in SYSIDS:
+        for part, column in (("pos", "Points2D:positions"), ("vel", "Arrows2D:vectors")):
+            t_live, live = read_rows(flight / "live.rrd", f"/world/uav/{s}/{part}", column)
+            t_rep, rep = read_rows(out, f"/world/uav/{s}/{part}", column)
+            at = {round(t * 1000): row[0] for t, row in zip(t_rep, rep, strict=True)}
+            # the live sink logs the position of each tick, the replay every message: live ⊂ replay
+            np.testing.assert_allclose([at[round(t * 1000)] for t in t_live], [r[0] for r in live],
+                                       atol=1e-4)
+    _, texts = read_rows(out, "/events", "TextLog:text")
+    flat = {x for row in texts for x in row}
+    assert {f"uav{s}: mode offboard" for s in SYSIDS} <= flat and "uav1: armed" in flat
+
+
+def test_a_tlog_recorded_by_mavproxy_replays_into_the_same_tracks(flight: Path, tmp_path: Path) -> None:
+    tlog = flight / "mavproxy.tlog"
+    out = tmp_path / "mavproxy.rrd"
+    assert main(["replay", str(tlog), "--rerun", "save", str(out)]) == 0
+    assert {f"/world/uav/{s}/pos" for s in SYSIDS} <= entity_paths(out)
+    assert "/world/uav/255/pos" not in entity_paths(out)  # MAVProxy's own traffic is not a vehicle
+    by_proxy, ours = _lpn_by_time(tlog), _lpn_by_time(flight / "flight.tlog")
+    for s in SYSIDS:
+        t, cells = read_rows(out, f"/world/uav/{s}/pos", "Points2D:positions")
+        assert t.size == len(by_proxy[s]) > 20
+        frames = [by_proxy[s][round(k * 1000)] for k in t]
+        np.testing.assert_allclose([c[0] for c in cells], [(e, n) for n, e, _, _ in frames], atol=1e-4)
+        # the GCS link reports the same vehicle state as the offboard link at the same vehicle time
+        shared = sorted(set(by_proxy[s]) & set(ours[s]))
+        assert len(shared) > 10
+        np.testing.assert_allclose([by_proxy[s][k] for k in shared], [ours[s][k] for k in shared], atol=1e-5)
