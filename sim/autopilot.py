@@ -21,6 +21,7 @@ import numpy as np
 
 from .dynamics import PointMassFleet
 from .flavour import Behaviour, Flavour, ModeDef
+from .ftp import ftp_reply
 from .geo import GeoOrigin
 from .guidance import Guidance
 from .mission import MISSION, PROTOCOL_MESSAGES, Item, MissionServer
@@ -190,6 +191,12 @@ class Autopilot:
         elif kind == "PING":
             if msg.target_system == 0:
                 self._send(M.MAVLink_ping_message(msg.time_usec, msg.seq, peer[0], peer[1]), link)
+        elif kind == "FILE_TRANSFER_PROTOCOL":
+            reply = ftp_reply(msg, peer)
+            if reply is None:
+                self.counters["ignored_file_transfer_protocol"] += 1
+            else:
+                self._send(reply, link)
         else:
             self.counters["ignored_" + kind.lower()] += 1
 

@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .ports import free_udp_base, loopback_argv
+
 LPN_ID = 32
 SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # Linux
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
@@ -54,23 +56,6 @@ def _cpu_s(pid: int) -> float:
     with open(f"/proc/{pid}/stat", encoding="ascii") as f:
         fields = f.read().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
-
-
-def _free_base(count: int) -> int:
-    for base in range(31000, 60000 - count, 997):
-        socks: list[socket.socket] = []
-        try:
-            for k in range(count):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-        return base
-    raise RuntimeError("no free port range")
 
 
 def _kernel_time(ancillary: list[tuple[int, int, bytes]]) -> float:
@@ -101,7 +86,7 @@ def _frames(data: bytes) -> list[tuple[int, int, bytes]]:
 
 
 def run_case(vehicles: int, speedup: float, duration_s: float, warmup_s: float) -> Row:
-    base = _free_base(vehicles + 1)
+    base = free_udp_base(vehicles + 1)
     gcs_port = base + vehicles
     socks = []
     for i in range(vehicles + 1):
@@ -116,18 +101,9 @@ def run_case(vehicles: int, speedup: float, duration_s: float, warmup_s: float) 
         sys.executable,
         "-m",
         "mavformation_sim",
-        "--count",
-        str(vehicles),
+        *loopback_argv(vehicles, base, gcs_port=gcs_port),
         "--speedup",
         str(speedup),
-        "--base-port",
-        str(base),
-        "--bind-port",
-        "0",
-        "--gcs-port",
-        str(gcs_port),
-        "--gcs-bind-port",
-        "0",
     ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     selector = selectors.DefaultSelector()

@@ -1,12 +1,10 @@
-"""Sim test harness: free UDP port ranges and the simulator as a real subprocess."""
+"""Sim test harness: the simulator as a real subprocess on free loopback ports, stopped with SIGTERM."""
 
 from __future__ import annotations
 
 import contextlib
 import json
-import random
 import select
-import socket
 import subprocess
 import sys
 import tempfile
@@ -14,25 +12,9 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
+from mavformation_sim.ports import free_udp_base, loopback_argv
 
-def free_udp_base(count: int) -> int:
-    """A base port P with P..P+count-1 free for UDP on loopback (random, so parallel tests do not collide)."""
-    rng = random.Random()
-    for _ in range(200):
-        base = rng.randrange(20000, 60000 - count)
-        socks: list[socket.socket] = []
-        try:
-            for k in range(count):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-        return base
-    raise RuntimeError("no free UDP port range found")
+__all__ = ["SimProcess", "free_udp_base", "loopback_sim", "running_sim"]
 
 
 @dataclass
@@ -43,6 +25,9 @@ class SimProcess:
     ready: dict[str, Any]
     stats: dict[str, Any] = field(default_factory=dict)
     stderr: str = ""
+    returncode: int | None = None
+    base: int = 0  # vehicle i's offboard link sends to base + i (loopback_sim)
+    gcs_port: int = 0
 
 
 def _readline(proc: subprocess.Popen[str], timeout_s: float) -> str:
@@ -78,6 +63,18 @@ def running_sim(*args: str, startup_timeout_s: float = 20.0) -> Iterator[SimProc
                 out, _ = proc.communicate()
             err.seek(0)
             if sim is not None:
+                sim.returncode = proc.returncode
                 sim.stderr = err.read()
                 lines = [json.loads(x) for x in out.splitlines() if x.startswith("{")]
                 sim.stats = next((x for x in lines if x.get("event") == "stats"), {})
+
+
+@contextlib.contextmanager
+def loopback_sim(count: int, *args: str, gcs: bool = False) -> Iterator[SimProcess]:
+    """``count`` vehicles whose offboard links send to a free block base..base+count-1 (``sim.base``);
+    with ``gcs`` their shared GCS link sends to ``sim.gcs_port`` = base + count, else it is off."""
+    base = free_udp_base(count + 1 if gcs else count)
+    gcs_port = base + count if gcs else 0
+    with running_sim(*loopback_argv(count, base, gcs_port=gcs_port), *args) as sim:
+        sim.base, sim.gcs_port = base, gcs_port
+        yield sim

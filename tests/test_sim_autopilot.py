@@ -520,3 +520,16 @@ def test_gcs_link_loss_failsafe_when_enabled() -> None:
     rig.run(1.5)  # > COM_DL_LOSS_T = 10 s without a GCS heartbeat
     assert rig.aps[0].mode.name == "AUTO_RTL"
     assert rig.aps[0].counters["gcs_loss_failsafe"] == 1
+
+
+def test_ftp_requests_are_refused_at_once() -> None:
+    rig = Rig()
+    open_ro = struct.pack("<HBBBBBBI", 41, 0, 4, 0, 0, 0, 0, 0) + b"@PARAM/param.pck"
+    reply = rig.send(M.MAVLink_file_transfer_protocol_message(0, 1, 1, list(open_ro.ljust(251, b"\0"))))
+    assert [m.get_type() for m in reply] == ["FILE_TRANSFER_PROTOCOL"]
+    assert (reply[0].target_system, reply[0].target_component) == (245, 190)
+    seq, _, opcode, size, req_opcode = struct.unpack_from("<HBBBB", bytes(reply[0].payload))
+    assert (seq, opcode, size, req_opcode, reply[0].payload[12]) == (42, 129, 1, 4, 10)  # NAK FileNotFound
+    reset = struct.pack("<HBBBBBBI", 7, 0, 2, 0, 0, 0, 0, 0)
+    ack = rig.send(M.MAVLink_file_transfer_protocol_message(0, 1, 1, list(reset.ljust(251, b"\0"))))
+    assert struct.unpack_from("<HBB", bytes(ack[0].payload)) == (8, 0, 128)

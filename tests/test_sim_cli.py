@@ -12,8 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mavformation_sim.cli import build_parser, config_from_args, spawn_from_mission
+from mavformation_sim.ports import free_udp_base, loopback_argv
 
-from tests.sim_harness import free_udp_base, running_sim
+from tests.sim_harness import loopback_sim
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 
@@ -56,21 +57,7 @@ def test_mismatched_count_and_bad_mission(tmp_path: Path) -> None:
 def test_ready_line_then_clean_sigint_shutdown() -> None:
     base = free_udp_base(2)
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "mavformation_sim",
-            "--count",
-            "2",
-            "--base-port",
-            str(base),
-            "--bind-port",
-            "0",
-            "--gcs-port",
-            "0",
-        ],
-        stdout=subprocess.PIPE,
-        text=True,
+        [sys.executable, "-m", "mavformation_sim", *loopback_argv(2, base)], stdout=subprocess.PIPE, text=True
     )
     assert proc.stdout is not None
     ready = json.loads(proc.stdout.readline())
@@ -83,20 +70,29 @@ def test_ready_line_then_clean_sigint_shutdown() -> None:
     assert stats["event"] == "stats" and stats["sim_time_s"] >= 0.0
 
 
-def test_harness_sees_the_same_contract() -> None:
-    base = free_udp_base(1)
-    with running_sim("--count", "1", "--base-port", str(base), "--bind-port", "0", "--gcs-port", "0") as sim:
-        assert sim.ready["vehicles"][0]["offboard"]["remote"] == f"127.0.0.1:{base}"
-    assert sim.stats["event"] == "stats"
+def test_clean_sigterm_shutdown_with_stats() -> None:
+    with loopback_sim(1) as sim:
+        assert sim.ready["vehicles"][0]["offboard"]["remote"] == f"127.0.0.1:{sim.base}"
+    # the harness stops the sim with SIGTERM: exit code 0 and the stats line last
+    assert sim.returncode == 0 and sim.stats["event"] == "stats"
 
 
 def test_lag_is_reported_when_the_cpu_cannot_keep_up() -> None:
-    base = free_udp_base(20)
-    # 20 vehicles at 1000x real time is beyond any CPU in pure Python: sim time must fall behind, visibly
-    with running_sim(
-        "--count", "20", "--speedup", "1000", "--base-port", str(base), "--bind-port", "0", "--gcs-port", "0"
-    ) as sim:
-        time.sleep(3.0)  # the achieved rate is measured over whole wall seconds
+    # 4 vehicles at 1000x real time (50 000 physics steps a second) is beyond any CPU in pure Python:
+    # sim time must fall behind, visibly
+    with loopback_sim(4, "--speedup", "1000") as sim:
+        time.sleep(2.5)  # the achieved rate is measured over whole wall seconds
         assert sim.proc.poll() is None
     assert sim.stats["real_time_factor"] < 1000.0
     assert "CPU cannot keep up: achieved real-time factor" in sim.stderr
+
+
+def test_home_flag_and_ardupilot_tcp_ports_at_5760_plus_10i() -> None:
+    tcp_base = free_udp_base(11)  # below the ephemeral range, so also free for TCP in practice
+    with loopback_sim(
+        2, "--flavour", "ardupilot", "--home", "40.5,-3.25,650", "--tcp-port", str(tcp_base)
+    ) as sim:
+        ready = sim.ready
+    assert ready["origin"] == {"lat_deg": 40.5, "lon_deg": -3.25, "alt_m": 650.0}
+    assert [v["tcp"] for v in ready["vehicles"]] == [f"127.0.0.1:{tcp_base}", f"127.0.0.1:{tcp_base + 10}"]
+    assert [v["sysid"] for v in ready["vehicles"]] == [1, 2] and ready["flavour"] == "ardupilot"

@@ -1,33 +1,57 @@
-"""MAVProxy (the pip `MAVProxy` in our test extra) connects to the sim, sees PX4 mode names and all params."""
+"""MAVProxy (the pip `MAVProxy` in our test extra) connects to the sim, sees PX4 mode names and all params.
+
+MAVProxy asks for the parameters over MAVLink FTP first; the sim refuses at once (it has no files), so
+the plain PARAM_REQUEST_LIST download follows without MAVProxy's ~12 s FTP timeout.
+"""
 
 from __future__ import annotations
 
+import select
 import shutil
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
 from mavformation_sim.flavour import PX4
 
-from tests.sim_harness import free_udp_base, running_sim
+from tests.sim_harness import loopback_sim
 
 pytestmark = pytest.mark.integration
+
+
+def _read_until(proc: subprocess.Popen[str], marker: str, timeout_s: float) -> str:
+    """MAVProxy's output up to and including the first line containing ``marker`` (or the deadline)."""
+    assert proc.stdout is not None
+    lines: list[str] = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        readable, _, _ = select.select([proc.stdout], [], [], 0.2)
+        if not readable:
+            continue
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if marker in line:
+            break
+    return "".join(lines)
 
 
 def test_mavproxy_connects_and_reads_px4_modes_and_params(tmp_path: Path) -> None:
     exe = shutil.which("mavproxy.py")
     assert exe is not None, "MAVProxy is part of the test extra (pip install -e .[test])"
-    base = free_udp_base(1)
+    expected = f"Received {len(PX4().param_specs(1))} parameters"
     with (
-        running_sim("--count", "1", "--base-port", str(base), "--bind-port", "0", "--gcs-port", "0"),
+        loopback_sim(1) as sim,
         subprocess.Popen(
             [
                 exe,
-                f"--master=udpin:127.0.0.1:{base}",
+                f"--master=udpin:127.0.0.1:{sim.base}",
                 "--non-interactive",
                 "--daemon",
                 "--state-basedir",
-                "/tmp",
+                str(tmp_path),
             ],
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -35,11 +59,12 @@ def test_mavproxy_connects_and_reads_px4_modes_and_params(tmp_path: Path) -> Non
         ) as proxy,
     ):
         try:
-            out, _ = proxy.communicate(timeout=14)  # MAVProxy tries FTP first, then the param list
-        except subprocess.TimeoutExpired:
+            out = _read_until(proxy, expected, timeout_s=30.0)
+        finally:
             proxy.terminate()
-            out, _ = proxy.communicate(timeout=10)
+            proxy.communicate(timeout=10)
     assert "Detected vehicle 1:1" in out
     assert "Mode LOITER" in out  # PX4 AUTO_LOITER decoded from the packed custom_mode
-    assert f"Received {len(PX4().param_specs(1))} parameters" in out
-    assert "fence breach" not in out
+    assert expected in out
+    assert "fence breach" not in out and "FTP: request timed out" not in out
+    assert sim.stats["counters"].get("handler_errors", 0) == 0

@@ -25,7 +25,7 @@ from mavsdk.plugins.mission import MissionItem, MissionPlan
 from mavsdk.plugins.offboard import PositionNedYaw, VelocityNedYaw
 from mavsdk.plugins.telemetry import FlightMode, LandedState
 
-from tests.sim_harness import free_udp_base, running_sim
+from tests.sim_harness import loopback_sim
 
 pytestmark = pytest.mark.integration
 COUNT = 3
@@ -188,24 +188,12 @@ async def fly(i: int, port: int, vehicle: dict[str, Any]) -> dict[str, Any]:
 
 def test_mavsdk_flies_three_vehicles() -> None:
     mavsdk.log_subscribe(lambda level, msg, file, line: True)
-    base = free_udp_base(COUNT)
-    with running_sim(
-        "--count",
-        str(COUNT),
-        "--speedup",
-        str(SPEEDUP),
-        "--base-port",
-        str(base),
-        "--bind-port",
-        "0",
-        "--gcs-port",
-        "0",
-    ) as sim:
+    with loopback_sim(COUNT, "--speedup", str(SPEEDUP)) as sim:
         vehicles = sim.ready["vehicles"]
         assert [v["sysid"] for v in vehicles] == [1, 2, 3]
 
         async def all_vehicles() -> list[dict[str, Any]]:
-            return await asyncio.gather(*(fly(i, base + i, vehicles[i]) for i in range(COUNT)))
+            return await asyncio.gather(*(fly(i, sim.base + i, vehicles[i]) for i in range(COUNT)))
 
         reports = asyncio.run(all_vehicles())
     for report in reports:
@@ -245,22 +233,6 @@ async def fly_ardupilot(tcp: str) -> None:
 
 
 def test_mavsdk_flies_the_ardupilot_flavour_over_tcp() -> None:
-    base = free_udp_base(1)
-    with running_sim(
-        "--count",
-        "1",
-        "--flavour",
-        "ardupilot",
-        "--speedup",
-        str(SPEEDUP),
-        "--base-port",
-        str(base),
-        "--bind-port",
-        "0",
-        "--gcs-port",
-        "0",
-        "--tcp-port",
-        "0",
-    ) as sim:
+    with loopback_sim(1, "--flavour", "ardupilot", "--speedup", str(SPEEDUP), "--tcp-port", "0") as sim:
         asyncio.run(fly_ardupilot(sim.ready["vehicles"][0]["tcp"]))
     assert sim.stats["counters"].get("handler_errors", 0) == 0

@@ -17,7 +17,7 @@ from typing import Any
 import pytest
 from mavformation_sim.wire import mavlink
 
-from tests.sim_harness import free_udp_base, running_sim
+from tests.sim_harness import loopback_sim
 
 pytestmark = pytest.mark.integration
 M = mavlink
@@ -107,21 +107,8 @@ def _rate_hz(msgs: list[Any]) -> float:
 
 @pytest.fixture(scope="module")
 def px4() -> Any:
-    base = free_udp_base(3)
-    gcs_port = base + 2
-    with running_sim(
-        "--count",
-        "2",
-        "--base-port",
-        str(base),
-        "--bind-port",
-        "0",
-        "--gcs-port",
-        str(gcs_port),
-        "--gcs-bind-port",
-        "0",
-    ) as sim:
-        links = [Gcs(base), Gcs(base + 1), Gcs(gcs_port)]
+    with loopback_sim(2, gcs=True) as sim:
+        links = [Gcs(sim.base), Gcs(sim.base + 1), Gcs(sim.gcs_port)]
         yield sim, links
         for link in links:
             link.close()
@@ -190,17 +177,17 @@ def test_message_interval_is_per_link(px4: Any) -> None:
     interval = v0.wait(lambda m: m.get_type() == "MESSAGE_INTERVAL", what="MESSAGE_INTERVAL")
     assert (interval.message_id, interval.interval_us) == (lpn, 200_000)
     v0.poll(0.3)
-    slow = _of(v0.poll(2.5), "LOCAL_POSITION_NED")
+    slow = _of(v0.poll(1.2), "LOCAL_POSITION_NED")
     assert 4.0 < _rate_hz(slow) < 6.0
-    gcs.poll(0.5)  # drain what queued up while nobody read this socket
-    fast = _of(gcs.poll(1.5), "LOCAL_POSITION_NED", sysid=1)
+    gcs.poll(0.2)  # drain what queued up while nobody read this socket
+    fast = _of(gcs.poll(0.6), "LOCAL_POSITION_NED", sysid=1)
     assert _rate_hz(fast) > 45.0  # the GCS link of the same vehicle is untouched
     assert v0.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, lpn, -1).result == M.MAV_RESULT_ACCEPTED
     v0.poll(0.3)
-    assert not _of(v0.poll(1.0), "LOCAL_POSITION_NED")
+    assert not _of(v0.poll(0.6), "LOCAL_POSITION_NED")
     assert v0.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, lpn, 0).result == M.MAV_RESULT_ACCEPTED  # default again
     v0.poll(0.3)
-    assert _rate_hz(_of(v0.poll(1.0), "LOCAL_POSITION_NED")) > 45.0
+    assert _rate_hz(_of(v0.poll(0.5), "LOCAL_POSITION_NED")) > 45.0
 
 
 def test_timesync_ping_and_reply_to_sender(px4: Any) -> None:
@@ -225,9 +212,8 @@ def test_timesync_ping_and_reply_to_sender(px4: Any) -> None:
 
 
 def test_malformed_input_is_ignored_counted_and_survived() -> None:
-    base = free_udp_base(1)
-    with running_sim("--count", "1", "--base-port", str(base), "--bind-port", "0", "--gcs-port", "0") as sim:
-        gcs = Gcs(base)
+    with loopback_sim(1) as sim:
+        gcs = Gcs(sim.base)
         try:
             gcs.wait(lambda m: m.get_type() == "HEARTBEAT")
             good = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0)
@@ -276,45 +262,18 @@ def test_malformed_input_is_ignored_counted_and_survived() -> None:
 
 
 def test_loss_and_delay_impairment() -> None:
-    base = free_udp_base(1)
-    with running_sim(
-        "--count",
-        "1",
-        "--base-port",
-        str(base),
-        "--bind-port",
-        "0",
-        "--gcs-port",
-        "0",
-        "--loss",
-        "0.5",
-        "--seed",
-        "3",
-    ) as sim:
-        gcs = Gcs(base)
+    with loopback_sim(1, "--loss", "0.5", "--seed", "3") as sim:
+        gcs = Gcs(sim.base)
         try:
-            lpn = _of(gcs.poll(3.0), "LOCAL_POSITION_NED")
+            lpn = _of(gcs.poll(2.0), "LOCAL_POSITION_NED")
         finally:
             gcs.close()
     boots = sorted(m.time_boot_ms for m in lpn)
     expected = (boots[-1] - boots[0]) / 20 + 1
     assert 0.35 < len(boots) / expected < 0.65
     assert sim.stats["counters"]["dropped_up"] > 0
-    with running_sim(
-        "--count",
-        "1",
-        "--base-port",
-        str(base),
-        "--bind-port",
-        "0",
-        "--gcs-port",
-        "0",
-        "--delay-ms",
-        "300",
-        "--jitter-ms",
-        "50",
-    ) as sim:
-        gcs = Gcs(base)
+    with loopback_sim(1, "--delay-ms", "300", "--jitter-ms", "50") as sim:
+        gcs = Gcs(sim.base)
         try:
             gcs.wait(lambda m: m.get_type() == "HEARTBEAT")
             sent = time.monotonic()
@@ -325,23 +284,9 @@ def test_loss_and_delay_impairment() -> None:
     assert round_trip >= 0.5  # 2 x (300 ms - 50 ms jitter) at speed-up 1: a lower bound, never flaky
 
 
-def test_scheduled_outage_silences_one_vehicle() -> None:
-    base = free_udp_base(2)
-    with running_sim(
-        "--count",
-        "2",
-        "--speedup",
-        "2",
-        "--base-port",
-        str(base),
-        "--bind-port",
-        "0",
-        "--gcs-port",
-        "0",
-        "--outage",
-        "0:2:4",
-    ):
-        links = [Gcs(base), Gcs(base + 1)]
+def test_scheduled_outage_silences_one_vehicle_on_sim_time() -> None:
+    with loopback_sim(2, "--speedup", "4", "--outage", "0:1:2.5") as sim:
+        links = [Gcs(sim.base), Gcs(sim.base + 1)]
         try:
             deadline = time.monotonic() + 6.0
             while time.monotonic() < deadline:
@@ -354,7 +299,7 @@ def test_scheduled_outage_silences_one_vehicle() -> None:
                     )
                     for link in links
                 ]
-                if min(last) > 5000:
+                if min(last) > 3500:
                     break
         finally:
             for link in links:
@@ -363,32 +308,21 @@ def test_scheduled_outage_silences_one_vehicle() -> None:
         boots = sorted(m.time_boot_ms for _, m in link.arrivals if m.get_type() == "LOCAL_POSITION_NED")
         gaps = [(a, b) for a, b in itertools.pairwise(boots) if b - a > 200]
         if k == 0:
-            assert len(gaps) == 1 and gaps[0][0] < 2000 and gaps[0][1] >= 4000
+            assert len(gaps) == 1 and gaps[0][0] < 1000 and gaps[0][1] >= 2500
         else:
             assert gaps == []
+        # SYSTEM_TIME runs on the sim clock: unix time minus boot time stays put while both advance 4x
+        times = [m for _, m in link.arrivals if m.get_type() == "SYSTEM_TIME"]
+        assert len(times) >= 2 and times[-1].time_boot_ms - times[0].time_boot_ms >= 1000
+        offsets = [m.time_unix_usec - 1000 * m.time_boot_ms for m in times]
+        assert max(offsets) - min(offsets) <= 2000
 
 
 def test_ardupilot_flavour_over_tcp_and_udp() -> None:
-    base = free_udp_base(1)
-    with running_sim(
-        "--count",
-        "1",
-        "--flavour",
-        "ardupilot",
-        "--speedup",
-        "4",
-        "--base-port",
-        str(base),
-        "--bind-port",
-        "0",
-        "--gcs-port",
-        "0",
-        "--tcp-port",
-        "0",
-    ) as sim:
+    with loopback_sim(1, "--flavour", "ardupilot", "--speedup", "4", "--tcp-port", "0") as sim:
         host, port = sim.ready["vehicles"][0]["tcp"].split(":")
         tcp = Gcs(tcp=(host, int(port)))
-        udp = Gcs(base)
+        udp = Gcs(sim.base)
         try:
             hb = udp.wait(lambda m: m.get_type() == "HEARTBEAT")
             assert hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == 0  # STABILIZE
@@ -417,22 +351,8 @@ def test_ardupilot_flavour_over_tcp_and_udp() -> None:
 
 
 def test_impairment_is_per_vehicle_and_per_direction() -> None:
-    base = free_udp_base(2)
-    with running_sim(
-        "--count",
-        "2",
-        "--base-port",
-        str(base),
-        "--bind-port",
-        "0",
-        "--gcs-port",
-        "0",
-        "--impair",
-        "0:down:1.0:0",
-        "--impair",
-        "1:up:1.0:0",
-    ) as sim:
-        v0, v1 = Gcs(base), Gcs(base + 1)
+    with loopback_sim(2, "--impair", "0:down:1.0:0", "--impair", "1:up:1.0:0") as sim:
+        v0, v1 = Gcs(sim.base), Gcs(sim.base + 1)
         try:
             v0.wait(lambda m: m.get_type() == "HEARTBEAT")  # vehicle 0 still talks ...
             v0.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0))
