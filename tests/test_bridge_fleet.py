@@ -9,6 +9,8 @@ from typing import Any
 import numpy as np
 import pytest
 from bridge_peer import FAST, Peer, run
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from mavformation.bridge.clock import VehicleClock
 from mavformation.bridge.errors import CommandFailedError
@@ -144,6 +146,31 @@ def test_vehicle_clock_fit_is_robust_to_arrival_jitter() -> None:
     assert clock.estimate(ground + 60.0) == pytest.approx(newest + 3 * 0.2)  # a stalled vehicle: bounded lead
     clock.observe(0.5, ground + 2.0)  # the vehicle rebooted: start over
     assert clock.rate() == 1.0 and clock.estimate(ground + 2.0) == 0.5
+
+
+@settings(max_examples=40, deadline=None)
+@given(rate=st.floats(0.5, 40.0), start_s=st.floats(0.0, 1e5), steps=st.integers(30, 3000),
+       seed=st.integers(0, 2**31))
+def test_vehicle_clock_running_sums_equal_a_direct_fit_of_the_window(rate: float, start_s: float,
+                                                                     steps: int, seed: int) -> None:
+    """The O(1) running-sum fit (re-based every few windows) equals a least-squares fit of the window."""
+    rng = np.random.default_rng(seed)
+    clock = VehicleClock(window_s=2.0)
+    ground = start_s + np.cumsum(rng.uniform(0.001, 0.03, steps))
+    vehicle = 50.0 + rate * (ground - ground[0]) + rng.uniform(0.0, 0.003, steps)
+    for g, v in zip(ground, vehicle, strict=True):
+        clock.observe(float(v), float(g))
+    kept = ground >= ground[-1] - 2.0
+    g_w, v_w = ground[kept], vehicle[kept]
+    if g_w[-1] - g_w[0] >= 0.2:
+        expected = max(float(np.polyfit(g_w - g_w[0], v_w, 1)[0]), 0.0)
+        assert clock.rate() == pytest.approx(expected, rel=1e-6, abs=1e-9)
+    else:
+        assert clock.rate() == 1.0
+    at = float(ground[-1])
+    mean_g, mean_v = float(g_w.mean()), float(v_w.mean())
+    line = mean_v + clock.rate() * (at - mean_g)
+    assert clock.estimate(at) == pytest.approx(max(line, float(v_w[-1])), abs=1e-6)
 
 
 def test_one_udpin_port_shared_by_several_vehicles_is_demultiplexed_by_sysid() -> None:

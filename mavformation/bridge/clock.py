@@ -12,31 +12,67 @@ from collections import deque
 from dataclasses import dataclass, field
 
 _MIN_SPAN_S = 0.2  # ground seconds of samples needed before a fitted rate is trusted
-_REBOOT_JUMP_S = 1.0
+_REBOOT_JUMP_S = 1.0  # vehicle time going back by more than this means a reboot: start over
 _LEAD_INTERVALS = 3.0  # extrapolate at most this many mean sample intervals past the newest stamp
-_MIN_LEAD_S = 0.05  # vehicle time going back by more than this means a reboot: start over
+_MIN_LEAD_S = 0.05
+_REBASE_WINDOWS = 8.0  # re-base the running sums once the newest sample is this many windows from the origin
 
 
 @dataclass(slots=True)
 class VehicleClock:
     """Sliding-window line fit vehicle_s ≈ rate · ground_s + offset.
 
+    The fit is kept as running sums (Σg, Σv, Σgg, Σgv over the window), so observing a message and
+    reading the estimate are O(1): at a sim speed-up of 20 a link delivers ~1000 stamped messages per
+    ground second, and the control loop reads the clock several times per tick. The sums are taken
+    relative to an origin sample, re-based every few windows, so they stay small and the centred sums
+    (differences of large numbers otherwise) keep their precision in long flights.
+
     Attributes:
         window_s:  ground seconds of samples kept for the fit.
     """
 
     window_s: float = 2.0
-    _samples: deque[tuple[float, float]] = field(default_factory=deque, init=False)
+    _samples: deque[tuple[float, float]] = field(default_factory=deque, init=False)  # (g, v) - origin
+    _origin: tuple[float, float] = field(default=(0.0, 0.0), init=False)
+    _sums: list[float] = field(default_factory=lambda: [0.0] * 4, init=False)  # Σg, Σv, Σgg, Σgv
     _fit: tuple[float, float, float] | None = field(default=None, init=False)  # (rate, mean_g, mean_v)
 
     def observe(self, vehicle_s: float, ground_s: float) -> None:
         """One message stamped `vehicle_s` (time_boot) received at `ground_s`."""
-        if self._samples and vehicle_s < self._samples[-1][1] - _REBOOT_JUMP_S:
-            self._samples.clear()
-        self._samples.append((ground_s, vehicle_s))
-        while self._samples and self._samples[0][0] < ground_s - self.window_s:
-            self._samples.popleft()
+        samples = self._samples
+        g0, v0 = self._origin
+        if samples and vehicle_s - v0 < samples[-1][1] - _REBOOT_JUMP_S:
+            samples.clear()
+        if not samples:
+            self._origin = g0, v0 = ground_s, vehicle_s
+            self._sums = [0.0] * 4
+        g, v = ground_s - g0, vehicle_s - v0
+        samples.append((g, v))
+        sums = self._sums
+        sums[0] += g
+        sums[1] += v
+        sums[2] += g * g
+        sums[3] += g * v
+        oldest = g - self.window_s
+        while samples[0][0] < oldest:
+            og, ov = samples.popleft()
+            sums[0] -= og
+            sums[1] -= ov
+            sums[2] -= og * og
+            sums[3] -= og * ov
+        if g > _REBASE_WINDOWS * self.window_s:
+            self._rebase()
         self._fit = None
+
+    def _rebase(self) -> None:
+        """Move the origin to the oldest sample and recompute the sums exactly (amortised O(1))."""
+        bg, bv = self._samples[0]
+        g0, v0 = self._origin
+        self._origin = (g0 + bg, v0 + bv)
+        self._samples = deque((g - bg, v - bv) for g, v in self._samples)
+        self._sums = [sum(g for g, _ in self._samples), sum(v for _, v in self._samples),
+                      sum(g * g for g, _ in self._samples), sum(g * v for g, v in self._samples)]
 
     @property
     def has_samples(self) -> bool:
@@ -45,15 +81,17 @@ class VehicleClock:
     def _fitted(self) -> tuple[float, float, float]:
         if self._fit is None:
             n = len(self._samples)
-            mean_g = sum(g for g, _ in self._samples) / n
-            mean_v = sum(v for _, v in self._samples) / n
+            sg, sv, sgg, sgv = self._sums
+            mean_g, mean_v = sg / n, sv / n
             span = self._samples[-1][0] - self._samples[0][0]
             rate = 1.0
             if span >= _MIN_SPAN_S:
-                sgg = sum((g - mean_g) ** 2 for g, _ in self._samples)
-                sgv = sum((g - mean_g) * (v - mean_v) for g, v in self._samples)
-                rate = max(sgv / sgg, 0.0)
-            self._fit = (rate, mean_g, mean_v)
+                # centred sums: Σ(g - ḡ)² = Σgg - n ḡ², Σ(g - ḡ)(v - v̄) = Σgv - n ḡ v̄
+                var_g = sgg - sg * mean_g
+                cov_gv = sgv - sg * mean_v
+                rate = max(cov_gv / var_g, 0.0) if var_g > 0.0 else 1.0
+            g0, v0 = self._origin
+            self._fit = (rate, g0 + mean_g, v0 + mean_v)
         return self._fit
 
     def rate(self) -> float:
@@ -67,7 +105,7 @@ class VehicleClock:
         if not self._samples:
             raise ValueError("VehicleClock.estimate: no time_boot_ms sample received yet")
         rate, mean_g, mean_v = self._fitted()
-        newest = self._samples[-1][1]
+        newest = self._origin[1] + self._samples[-1][1]
         # never behind the newest stamp (a message cannot arrive before it was sent), and never more
         # than a few sample intervals ahead of it: if the vehicle (or a CPU-starved sim) stalls, its
         # clock stalls, and extrapolating the old rate would run away from it

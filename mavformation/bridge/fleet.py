@@ -16,6 +16,9 @@ import statistics
 import time
 from collections.abc import Awaitable, Callable, Iterable, Mapping, Sequence
 
+import numpy as np
+from numpy.typing import NDArray
+
 from mavformation.bridge.codec import message_name
 from mavformation.bridge.endpoints import Endpoint, expand_endpoints
 from mavformation.bridge.flavour import Flavour
@@ -23,6 +26,8 @@ from mavformation.bridge.link import LinkOptions, Tap, VehicleLink
 from mavformation.bridge.shared import SharedUdpEndpoint
 from mavformation.errors import CommandError, LinkError
 from mavformation.state import FlightMode, LandedState, Setpoint, VehicleState
+
+FloatArray = NDArray[np.float64]
 
 logger = logging.getLogger(__name__)
 
@@ -229,6 +234,23 @@ class Fleet:
         sent = 0
         for sp in setpoints:
             sent += self._links[self.index_of(sp.sysid)].send_setpoint(sp)
+        return sent
+
+    def send_targets(self, position_ned_m: FloatArray, velocity_ned_m_s: FloatArray,
+                     acceleration_ned_m_s2: FloatArray) -> int:
+        """One position+velocity+acceleration setpoint per vehicle, row i to formation index i.
+
+        The control loop's fast path: (N, 3) arrays checked once, no `Setpoint` objects per tick.
+        """
+        block = np.stack([position_ned_m, velocity_ned_m_s, acceleration_ned_m_s2], axis=1)
+        if block.shape != (len(self._links), 3, 3):
+            raise ValueError(f"Fleet.send_targets: expected 3 arrays of shape ({len(self._links)}, 3), "
+                             f"got {block.shape[:1] + block.shape[2:]}")
+        if not np.all(np.isfinite(block)):
+            raise ValueError(f"Fleet.send_targets: non-finite setpoint {block.tolist()}")
+        sent = 0
+        for link, (pos, vel, acc) in zip(self._links, block.tolist(), strict=True):
+            sent += link.send_target(pos, vel, acc)
         return sent
 
     async def enter_offboard(

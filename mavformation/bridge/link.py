@@ -342,23 +342,25 @@ class VehicleLink(VehicleOperations):
 
     def send_setpoint(self, setpoint: Setpoint) -> bool:
         """Send one SET_POSITION_TARGET_LOCAL_NED now (sync, never awaits); False if there is no peer yet."""
-        sysid, flavour = self._require_vehicle()
-        if setpoint.sysid != sysid:
+        if setpoint.sysid != self.sysid:
             raise ValueError(f"{self.name}: setpoint addressed to sysid {setpoint.sysid}")
-        mask = flavour.setpoint_type_mask(
-            setpoint.position_ned_m is not None,
-            setpoint.velocity_ned_m_s is not None,
-            setpoint.acceleration_ned_m_s2 is not None,
-            setpoint.yaw_rad is not None,
-        )
+        return self.send_target(_as_seq(setpoint.position_ned_m), _as_seq(setpoint.velocity_ned_m_s),
+                                _as_seq(setpoint.acceleration_ned_m_s2), setpoint.yaw_rad)
+
+    def send_target(self, position_ned_m: Sequence[float] | None, velocity_ned_m_s: Sequence[float] | None,
+                    acceleration_ned_m_s2: Sequence[float] | None, yaw_rad: float | None = None) -> bool:
+        """`send_setpoint` from already validated finite float triples (the control loop's fast path)."""
+        sysid, flavour = self._require_vehicle()
+        mask = flavour.setpoint_type_mask(position_ned_m is not None, velocity_ned_m_s is not None,
+                                          acceleration_ned_m_s2 is not None, yaw_rad is not None)
         frame = self.codec.set_position_target_local_ned(
             sysid,
             time_boot_ms=int((self._clock() - self._opened_s) * 1000),
             type_mask=mask,
-            position_ned_m=_as_seq(setpoint.position_ned_m),
-            velocity_ned_m_s=_as_seq(setpoint.velocity_ned_m_s),
-            acceleration_ned_m_s2=_as_seq(setpoint.acceleration_ned_m_s2),
-            yaw_rad=setpoint.yaw_rad,
+            position_ned_m=position_ned_m,
+            velocity_ned_m_s=velocity_ned_m_s,
+            acceleration_ned_m_s2=acceleration_ned_m_s2,
+            yaw_rad=yaw_rad,
         )
         return self._send(frame)
 

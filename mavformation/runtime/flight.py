@@ -189,7 +189,7 @@ class _Flight:
         self.phase = "connect"
         self.events: list[str] = []
         self.last_snapshot: dict[int, VehicleState] = {}
-        self._last_setpoints: list[Setpoint] = []
+        self._last_targets_ned: tuple[FloatArray, FloatArray, FloatArray] | None = None  # pos, vel, acc
         self._live_clearance_m = math.nan
         self._rate = 1.0  # the vehicles' clock rate, sampled once per tick
 
@@ -327,19 +327,20 @@ class _Flight:
                 next_t += dt
             snapshot = fleet.snapshot()
             self.last_snapshot = snapshot
-            commands = self._tick(fleet, controller, loop, snapshot, now)
+            xy, vel = self._positions(snapshot)  # once per tick: the control step and the recorder share it
+            commands = self._tick(fleet, controller, loop, snapshot, now, xy=xy, vel=vel)
             if now > deadline:
                 raise _AbortError(f"timeout: control loop exceeded {deadline - t0:.0f} s "
                              f"(σ = {self._sigma(loop):.1f} of {maneuver.length_m:.1f} m)")
             self._send(fleet, commands)
-            self._record(fleet, controller, loop, snapshot=snapshot, commands=commands, now=now)
+            self._record(fleet, controller, loop, snapshot=snapshot, xy=xy, commands=commands, now=now)
             loop.previous_tick_s = now
             held = now - loop.goal_since_s if loop.goal_since_s is not None else -math.inf
             if held >= opts.goal_hold_s:
                 return self.prepared.failure is None
 
     def _tick(self, fleet: Fleet, controller: FormationController, loop: _Loop,
-              snapshot: dict[int, VehicleState], now: float) -> Commands:
+              snapshot: dict[int, VehicleState], now: float, *, xy: FloatArray, vel: FloatArray) -> Commands:
         """One control decision from the snapshot; _AbortError on a failsafe or a lost vehicle."""
         opts = self.options
         maneuver = controller.maneuver
@@ -383,7 +384,6 @@ class _Flight:
         if resumed and loop.state.last_t_s is not None:
             # a hold paused the progress clock: continue as if the previous tick had just happened
             loop.state = dataclasses.replace(loop.state, last_t_s=loop.previous_tick_s)
-        xy, vel = self._positions(snapshot)
         loop.state, commands = controller.step(loop.state, now, xy, vel, loop.accelerations_m_s2)
         loop.accelerations_m_s2 = np.array(commands.acceleration_m_s2)
         if loop.phase == "maneuver" and controller.finished(loop.state):
@@ -434,19 +434,21 @@ class _Flight:
         ned = enu_to_ned(xy, self.options.altitude_m)
         return [Setpoint(fleet.sysids[i], ned[i], np.zeros(3), None) for i in range(len(fleet))]
 
-    def _setpoints(self, fleet: Fleet, commands: Commands) -> list[Setpoint]:
-        pos = enu_to_ned(commands.position_m, self.options.altitude_m)
-        vel = planar_to_ned(commands.velocity_m_s)
-        acc = planar_to_ned(commands.acceleration_m_s2)
-        return [Setpoint(fleet.sysids[i], pos[i], vel[i], acc[i]) for i in range(len(fleet))]
-
     def _send(self, fleet: Fleet, commands: Commands) -> None:
-        self._last_setpoints = self._setpoints(fleet, commands)
-        fleet.send_setpoints(self._last_setpoints)
+        # arrays straight to the wire: Setpoint objects are built only for the (decimated) sinks
+        targets = (enu_to_ned(commands.position_m, self.options.altitude_m),
+                   planar_to_ned(commands.velocity_m_s), planar_to_ned(commands.acceleration_m_s2))
+        fleet.send_targets(*targets)
+        self._last_targets_ned = targets
+
+    def _last_setpoints(self, fleet: Fleet) -> dict[int, Setpoint]:
+        if self._last_targets_ned is None:
+            return {}
+        pos, vel, acc = self._last_targets_ned
+        return {sysid: Setpoint(sysid, pos[i], vel[i], acc[i]) for i, sysid in enumerate(fleet.sysids)}
 
     def _record(self, fleet: Fleet, controller: FormationController, loop: _Loop, *,
-                snapshot: dict[int, VehicleState], commands: Commands, now: float) -> None:
-        xy, _ = self._positions(snapshot)
+                snapshot: dict[int, VehicleState], xy: FloatArray, commands: Commands, now: float) -> None:
         signals = self.recorder.record(now, self.wall_clock(), xy)
         self._live_clearance_m = signals.get("clearance_closest_m", self._live_clearance_m)
         maneuver = controller.maneuver
@@ -458,7 +460,7 @@ class _Flight:
                            theta_rad=shape.theta_rad,
                            dpf_cmd=formation_error_m(controller.graph, xy, commands.position_m[leaders]))
             self.sink.on_tick(now, {s.sysid: s for s in snapshot.values()},
-                              {sp.sysid: sp for sp in self._last_setpoints}, signals,
+                              self._last_setpoints(fleet), signals,
                               targets_xy_m=dict(zip(fleet.sysids, commands.position_m, strict=True)))
         if self.progress is not None:
             stale = tuple(snapshot[i].sysid for i in loop.stale_since_s)

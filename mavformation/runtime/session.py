@@ -102,9 +102,6 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
     prepared = prepare_flight(mission, clock=time.perf_counter)
     run_dir = run_directory(_run_name(mission), request.out, root=request.runs_root)
     sysids = [mission.vehicles.sysid_of(i) for i in range(mission.formation.count)]
-    recorder = FlightRecorder(world=mission.world, graph=prepared.graph,
-                              vehicle_radius_m=mission.formation.vehicle_radius_m,
-                              rate_hz=mission.control.rate_hz)
     # sinks see at most ~rate_hz calls per ground second; the tlog keeps every message
     flight_fields: dict[str, Any] = {}
     if request.connect is None and request.sim.speedup > 1.0:
@@ -117,6 +114,12 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
     flight_fields.update(request.flight)
     options = FlightOptions(altitude_m=mission.vehicles.altitude_m, rate_hz=mission.control.rate_hz,
                             cruise_speed_m_s=mission.motion.cruise_speed_m_s, **flight_fields)
+    # the live clearance (a few ms per call) on the sink ticks at a speed-up, so it never adds to
+    # the ticks in between (the summary's clearance covers every tick, computed at the end)
+    recorder = FlightRecorder(world=mission.world, graph=prepared.graph,
+                              vehicle_radius_m=mission.formation.vehicle_radius_m,
+                              rate_hz=mission.control.rate_hz,
+                              live_clearance_every=max(10, options.sink_every_ticks))
     sink, rrd = _open_sinks(run_dir, request.rerun, mission.name)
     outcome: FlightOutcome | None = None
     sim: SimProcess | None = None
