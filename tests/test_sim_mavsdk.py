@@ -61,6 +61,29 @@ def distance(pos: Any, target: tuple[float, float, float]) -> float:
     return math.dist((p.north_m, p.east_m, p.down_m), target)
 
 
+async def steer_by_velocity(tel: Any, off: Any, target: tuple[float, float, float], timeout_s: float) -> None:
+    """Fly to ``target`` with velocity setpoints only (P steering, at most 2 m/s), then command zero."""
+
+    async def scan() -> None:
+        k = 0
+        async for p in tel.subscribe_position_velocity_ned():
+            here = (p.position.north_m, p.position.east_m, p.position.down_m)
+            error = [t - h for t, h in zip(target, here, strict=True)]
+            gap = math.hypot(*error)
+            if gap < 0.25:
+                return
+            k += 1
+            if k % 5 == 1:  # ~10 Hz of setpoint updates from the 50 Hz telemetry
+                gain = min(1.0, 2.0 / gap)
+                await off.set_velocity_ned(VelocityNedYaw(*(gain * e for e in error), 0.0))
+
+    try:
+        await asyncio.wait_for(scan(), timeout_s)
+    except TimeoutError:
+        raise AssertionError(f"velocity steering did not reach {target} within {timeout_s} s") from None
+    await off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+
+
 async def fly(i: int, port: int, vehicle: dict[str, Any]) -> dict[str, Any]:
     report: dict[str, Any] = {}
     m, system = await connect(port)
@@ -119,6 +142,11 @@ async def fly(i: int, port: int, vehicle: dict[str, Any]) -> dict[str, Any]:
         "velocity setpoint",
     )
     report["velocity"] = moving.velocity.east_m_s
+    by_velocity = (spawn[0] + 2.0, spawn[1] + 9.0, -6.5)
+    await steer_by_velocity(tel, off, by_velocity, 20)
+    await asyncio.sleep(1.0 / SPEEDUP)  # 1 s sim at zero velocity: it stays at the target
+    held = await first(tel.subscribe_position_velocity_ned(), lambda p: True, 5, "held position")
+    assert distance(held, by_velocity) < 0.5
     back = (spawn[0], spawn[1], -6.0)
     await off.set_position_ned(PositionNedYaw(*back, 0.0))
     await first(tel.subscribe_position_velocity_ned(), lambda p: distance(p, back) < 0.5, 20, "offboard back")
@@ -199,6 +227,7 @@ def test_mavsdk_flies_three_vehicles() -> None:
     for report in reports:
         currents = [c for c, _ in report["progress"]]
         assert currents == sorted(currents) and currents[-1] == 3
+        assert len(set(currents)) >= 3  # progress is reported along the way, not only at the end
         assert report["progress"][-1][1] == 3
     assert sim.stats["counters"]["offboard_loss_failsafe"] == COUNT
     assert sim.stats["counters"].get("handler_errors", 0) == 0
