@@ -15,7 +15,12 @@ from collections.abc import Sequence
 from mavformation import __version__
 from mavformation.errors import MavformationError
 
-COMMAND_MODULES: tuple[str, ...] = ("bench", "replay", "plan", "report", "fly")
+COMMAND_MODULES: tuple[str, ...] = ("plan", "fly", "replay", "report", "bench")
+
+DESCRIPTION = """\
+Plan a UAV formation's path through clutter (BI-APF-RRT + certified B-spline), deform it along the path
+(stress-matrix affine formation), fly it over MAVLink against the built-in PX4-like simulator or real
+autopilots, and look at it in Rerun. Start with: mavformation fly missions/u_trap.toml"""
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -23,7 +28,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
     Importing every command pulls in rerun and pymavlink (~1 s); `mavformation plan` needs neither.
     """
-    parser = argparse.ArgumentParser(prog="mavformation", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="mavformation", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--version", action="version", version=f"mavformation {__version__}")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
