@@ -12,6 +12,7 @@ import asyncio
 import json
 import logging
 import math
+import os
 import signal
 import sys
 import tomllib
@@ -27,6 +28,7 @@ from .server import SimConfig, SimServer
 
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 SPAWN_SPACING_M = 3.0
+_PARENT_POLL_S = 0.5  # wall seconds between --parent-pid checks
 
 
 def _floats(text: str, n: int, what: str) -> list[float]:
@@ -116,6 +118,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         help="I:up|down|both:LOSS:DELAY_MS[:JITTER_MS] — per-vehicle, per-direction override; repeatable "
         "(up = vehicle to ground)",
+    )
+    p.add_argument(
+        "--parent-pid",
+        type=int,
+        default=None,
+        help="exit (as on SIGTERM) once this process is no longer our parent, e.g. a ground station "
+        "that was SIGKILLed: the sim then never outlives the process that started it",
     )
     p.add_argument("--log-level", default="WARNING")
     return p
@@ -226,7 +235,15 @@ def _emit(obj: object) -> None:
         logging.getLogger(__name__).info("stdout closed; not printing %s", type(obj).__name__)
 
 
-async def _serve(config: SimConfig) -> None:
+async def _watch_parent(pid: int, stop: asyncio.Event) -> None:
+    # a dead parent reparents us (to init or a subreaper), so getppid() changes; polling is the portable way
+    while os.getppid() == pid:
+        await asyncio.sleep(_PARENT_POLL_S)
+    logging.getLogger(__name__).warning("parent process %d is gone: stopping", pid)
+    stop.set()
+
+
+async def _serve(config: SimConfig, parent_pid: int | None = None) -> None:
     server = SimServer(config)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
@@ -238,9 +255,12 @@ async def _serve(config: SimConfig) -> None:
         await server.close()
         raise SystemExit(f"mavformation-sim: {exc}") from exc
     _emit(server.endpoints())
+    watchdog = None if parent_pid is None else asyncio.create_task(_watch_parent(parent_pid, stop))
     try:
         await server.run(stop)
     finally:
+        if watchdog is not None:
+            watchdog.cancel()
         _emit(server.stats())
         await server.close()
 
@@ -253,5 +273,5 @@ def main(argv: Sequence[str] | None = None) -> int:
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
     )
     config = config_from_args(args)
-    asyncio.run(_serve(config))
+    asyncio.run(_serve(config, args.parent_pid))
     return 0

@@ -5,7 +5,12 @@ from __future__ import annotations
 
 import asyncio
 import math
+import os
+import signal
 import socket
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -99,3 +104,46 @@ def test_a_simulator_that_cannot_start_is_a_link_error_with_its_stderr(tmp_path:
 
     with pytest.raises(LinkError, match=r"did not become ready.*missing\.toml"):
         asyncio.run(start())
+
+
+_GROUND = """
+import asyncio, sys
+from mavformation.runtime.simproc import SimOptions, SimProcess
+
+async def main() -> None:
+    sim = await SimProcess.start(sys.argv[1], 1, SimOptions())
+    print(sim.process.pid, flush=True)
+    await asyncio.sleep(600)
+
+asyncio.run(main())
+"""
+
+
+def _gone(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return True
+    return state in {"Z", "X"}  # exited (a zombie waits for its new parent to reap it)
+
+
+def test_the_simulator_exits_when_the_ground_process_is_killed(tmp_path: Path) -> None:
+    """SIGKILL of `fly` cannot stop the sim it started (own session); the sim's --parent-pid watchdog does."""
+    ground = subprocess.Popen([sys.executable, "-c", _GROUND, str(MISSIONS / "u_trap.toml")],
+                              stdout=subprocess.PIPE, text=True)
+    sim_pid = None
+    try:
+        assert ground.stdout is not None
+        sim_pid = int(ground.stdout.readline())
+        assert not _gone(sim_pid)
+        ground.kill()
+        ground.wait()
+        for _ in range(200):  # the watchdog polls every 0.5 s
+            if _gone(sim_pid):
+                break
+            time.sleep(0.05)
+        assert _gone(sim_pid), "the simulator outlived the ground process that started it"
+    finally:
+        ground.kill()
+        if sim_pid is not None and not _gone(sim_pid):
+            os.kill(sim_pid, signal.SIGKILL)

@@ -15,6 +15,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import os
 import random
 import signal
 import socket
@@ -125,7 +126,8 @@ class SimProcess:
         args = [sys.executable, "-m", "mavformation_sim", "--spawn-from", str(mission_path),
                 "--speedup", f"{options.speedup:g}", "--flavour", options.flavour,
                 "--base-port", str(base), "--bind-port", "0", "--gcs-port", str(options.gcs_port),
-                "--gcs-bind-port", "0", "--tcp-port", "-1", "--seed", str(options.seed)]
+                "--gcs-bind-port", "0", "--tcp-port", "-1", "--seed", str(options.seed),
+                "--parent-pid", str(os.getpid())]
         if options.loss:
             args += ["--loss", f"{options.loss:g}"]
         if options.delay_ms:
@@ -136,7 +138,8 @@ class SimProcess:
         stderr: Any = log_file if log_file is not None else asyncio.subprocess.DEVNULL
         log.info("starting the simulator: %s", " ".join(args))
         # A session of its own: a terminal's Ctrl-C reaches only the ground process, which first makes
-        # the fleet safe over MAVLink and then stops the sim itself (`stop`).
+        # the fleet safe over MAVLink and then stops the sim itself (`stop`). If the ground process is
+        # killed outright (SIGKILL), `--parent-pid` makes the sim notice and exit instead of orphaning.
         process = await asyncio.create_subprocess_exec(*args, stdin=asyncio.subprocess.DEVNULL,
                                                        stdout=asyncio.subprocess.PIPE, stderr=stderr,
                                                        start_new_session=True)
