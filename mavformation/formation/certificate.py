@@ -21,6 +21,7 @@ bounds), identical to `World.polygon_distance` of the targets; tests compare the
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -55,6 +56,15 @@ def _cross_ccw(edge_a: FloatArray, edge_b: FloatArray, points: FloatArray) -> Fl
     """z of (b - a) x (p - a): >= 0 on the inner side of a counter-clockwise edge."""
     return np.asarray((edge_b[..., 0] - edge_a[..., 0]) * (points[..., 1] - edge_a[..., 1])
                       - (edge_b[..., 1] - edge_a[..., 1]) * (points[..., 0] - edge_a[..., 0]))
+
+
+def _pairs_of(row_of: IntArray, pairs: tuple[IntArray, NDArray[Any], NDArray[Any]]
+              ) -> tuple[IntArray, tuple[NDArray[Any], NDArray[Any]]]:
+    """The (station, feature) pairs whose station is in this batch: batch rows and feature data."""
+    ks, first, second = pairs
+    rows = row_of[ks]
+    use = rows >= 0
+    return rows[use], (first[use], second[use])
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -139,26 +149,17 @@ class FootprintCertifier:
                 return np.zeros(rows.size, dtype=bool)
             return np.asarray(np.all(_cross_ccw(ha[rows], hb[rows], points[:, None, :]) >= 0.0, axis=1))
 
-        ks, centre, radius = self._circle_pairs
-        rows = row_of[ks]
-        use = rows >= 0
-        if np.any(use):
-            rows, centre, radius = rows[use], centre[use], radius[use]
+        rows, (centre, radius) = _pairs_of(row_of, self._circle_pairs)
+        if rows.size:
             edge = point_segment_distance(centre[:, None, :], ha[rows], hb[rows]).min(axis=1)
             value = np.where(inside_hull(rows, centre), 0.0, np.maximum(edge - radius, 0.0))
             np.minimum.at(out, rows, value)
-        ks, ea, eb = self._edge_pairs
-        rows = row_of[ks]
-        use = rows >= 0
-        if np.any(use):
-            rows, ea, eb = rows[use], ea[use], eb[use]
+        rows, (ea, eb) = _pairs_of(row_of, self._edge_pairs)
+        if rows.size:
             value = segment_segment_distance(ha[rows], hb[rows], ea[:, None, :], eb[:, None, :]).min(axis=1)
             np.minimum.at(out, rows, value)
-        ks, owner, first = self._polygon_pairs
-        rows = row_of[ks]
-        use = rows >= 0
-        if np.any(use):
-            rows, owner, first = rows[use], owner[use], first[use]
+        rows, (owner, first) = _pairs_of(row_of, self._polygon_pairs)
+        if rows.size:
             out[rows[inside_hull(rows, first)]] = 0.0  # the obstacle lies (partly) inside the hull
             for j in np.unique(owner).tolist():
                 mine = rows[owner == j]

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from mavformation.arrays import frozen_array
 from mavformation.config import FormationConfig, nominal_reference_point
 from mavformation.errors import FormationError
 
@@ -45,10 +46,9 @@ class FormationShape:
     reference_m: FloatArray
 
     def __post_init__(self) -> None:
-        for name in ("positions_m", "reference_m"):
-            array = np.array(getattr(self, name), dtype=np.float64, copy=True)
-            array.setflags(write=False)
-            object.__setattr__(self, name, array)
+        object.__setattr__(self, "positions_m", frozen_array(self.positions_m, "FormationShape.positions_m",
+                                                             shape_tail=(DIMENSION,)))
+        object.__setattr__(self, "reference_m", frozen_array(self.reference_m, "FormationShape.reference_m"))
 
     @property
     def count(self) -> int:

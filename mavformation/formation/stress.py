@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 from scipy.linalg import null_space
 from scipy.optimize import minimize
 
+from mavformation.arrays import frozen_array
 from mavformation.config import LaplacianKind
 from mavformation.errors import FormationError
 from mavformation.formation.shape import DIMENSION, FormationShape
@@ -25,12 +26,6 @@ FloatArray = NDArray[np.float64]
 _EIG_TOL = 1e-8
 # Accept an SDP-free selection whose trace-normalised λ_min exceeds this (§4.1.2 step 2).
 _MIN_SELECTED_LAMBDA = 1e-6
-
-
-def _frozen(array: FloatArray) -> FloatArray:
-    out = np.array(array, dtype=np.float64, copy=True)
-    out.setflags(write=False)
-    return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,7 +46,7 @@ class FormationGraph:
 
     def __post_init__(self) -> None:
         for name in ("laplacian", "damping", "gain"):
-            object.__setattr__(self, name, _frozen(getattr(self, name)))
+            object.__setattr__(self, name, frozen_array(getattr(self, name), f"FormationGraph.{name}"))
 
     @property
     def l_ff(self) -> FloatArray:

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from mavformation.arrays import frozen_array
 from mavformation.config import ShapeMode
 
 FloatArray = NDArray[np.float64]
@@ -20,12 +21,6 @@ FloatArray = NDArray[np.float64]
 # g(e_L) = clip(1 - (e_L - e0)/(e1 - e0), 0, 1) (§3).
 PAUSE_START_M = 0.3
 PAUSE_FULL_M = 1.0
-
-
-def _frozen(array: object) -> FloatArray:
-    out = np.array(array, dtype=np.float64, copy=True)
-    out.setflags(write=False)
-    return out
 
 
 def progress_gain(leader_error_m: float) -> float:
@@ -85,26 +80,34 @@ class Maneuver:
     def __post_init__(self) -> None:
         for name in ("sigma_m", "center_m", "theta_rad", "s_par", "s_perp", "offsets_m", "speed_m_s",
                      "time_s", "footprint_clearance_m", "separation_m"):
-            object.__setattr__(self, name, _frozen(getattr(self, name)))
+            points = name in ("center_m", "offsets_m")
+            # the clearance is +inf in a world without obstacles
+            object.__setattr__(self, name, frozen_array(getattr(self, name), f"Maneuver.{name}",
+                                                        shape_tail=(2,) if points else (),
+                                                        finite=name != "footprint_clearance_m"))
         k = self.sigma_m.shape[0]
-        for name in ("theta_rad", "s_par", "s_perp", "speed_m_s", "time_s", "footprint_clearance_m",
-                     "separation_m"):
-            if getattr(self, name).shape != (k,):
-                raise ValueError(f"Maneuver.{name}: expected shape ({k},), got {getattr(self, name).shape}")
-        if self.center_m.shape != (k, 2) or self.offsets_m.ndim != 2 or self.offsets_m.shape[1] != 2:
-            raise ValueError("Maneuver: center_m must be (K, 2) and offsets_m (N, 2)")
+        for name in ("center_m", "theta_rad", "s_par", "s_perp", "speed_m_s", "time_s",
+                     "footprint_clearance_m", "separation_m"):
+            got = getattr(self, name).shape[0]
+            if got != k:
+                raise ValueError(f"Maneuver.{name}: expected {k} stations, got {got}")
         # Target arrays and their σ-derivatives (central differences on the certified profile, §5.3.6).
         targets = station_targets(self.center_m, self.theta_rad, self.s_par, self.s_perp, self.offsets_m)
         d1 = np.gradient(targets, self.sigma_m, axis=0)
         d2 = np.gradient(d1, self.sigma_m, axis=0)
         dv = np.gradient(self.speed_m_s, self.sigma_m)
         for name, value in (("_targets", targets), ("_d1", d1), ("_d2", d2), ("_accel", self.speed_m_s * dv)):
-            object.__setattr__(self, name, _frozen(value))
+            object.__setattr__(self, name, frozen_array(value, f"Maneuver.{name}"))
 
 
     @property
     def count(self) -> int:
         return int(self.offsets_m.shape[0])
+
+    @property
+    def certified(self) -> bool:
+        """Whether the footprint was certified (corridor mode); paper mode only measures it (§5.2)."""
+        return self.shape_mode == "corridor"
 
     @property
     def length_m(self) -> float:
