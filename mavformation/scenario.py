@@ -85,6 +85,7 @@ def maneuver_lines(result: Maneuver | ReplanRequest, build_s: float | None = Non
         f"shape        s⊥ [{s['s_perp_min']:.3f}, {s['s_perp_max']:.3f}]  s∥ [{s['s_par_min']:.3f}, "
         f"{s['s_par_max']:.3f}]  θ [{math.degrees(s['theta_min_rad']):.1f}, "
         f"{math.degrees(s['theta_max_rad']):.1f}] deg",
-        f"footprint    min clearance {s['min_footprint_clearance_m']:.3f} m (r_safe "
+        f"footprint    {'certified' if result.certified else 'UNCERTIFIED (paper mode, measured only)'}"
+        f"  min clearance {s['min_footprint_clearance_m']:.3f} m (r_safe "
         f"{result.safety_radius_m:.2f})  min separation {s['min_separation_m']:.3f} m",
     ]

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mavformation.config import MotionConfig, planner_inflation_m
-from mavformation.formation.maneuver import ReplanRequest, build_maneuver
+from mavformation.formation.maneuver import ReplanRequest, build_maneuver, paper_scale_floor
 from mavformation.formation.metrics import min_separation_m
 from mavformation.formation.shape import build_shape
 from mavformation.formation.stress import build_graph
@@ -34,6 +34,7 @@ def corridor() -> tuple[World, Maneuver]:
 
 def test_corridor_footprint_is_certified_at_every_station(corridor: tuple[World, Maneuver]) -> None:
     world, maneuver = corridor
+    assert maneuver.certified
     r_safe = CONFIG.safety_radius_m
     inner = world.bounds.shrink(r_safe)
     for targets in maneuver.station_targets_m[::3]:
@@ -100,14 +101,27 @@ def test_speed_profile_respects_every_rate_limit_on_an_arc() -> None:
 
 def test_paper_mode_scales_uniformly_with_the_obstacle_distance() -> None:
     config = design_config(shape_mode="paper")
-    maneuver = build_maneuver(gap_world(9.0), straight_tape((5.0, 0.0), 50.0), SHAPE, config, MOTION)
-    assert isinstance(maneuver, Maneuver)
+    maneuver = build_maneuver(gap_world(14.0), straight_tape((5.0, 0.0), 50.0), SHAPE, config, MOTION)
+    assert isinstance(maneuver, Maneuver) and not maneuver.certified
     np.testing.assert_array_equal(maneuver.s_par, maneuver.s_perp)
-    assert float(np.min(maneuver.s_perp)) == pytest.approx(4.5 / config.kd_max_m, abs=0.02)
-    assert float(np.min(maneuver.s_perp)) >= config.sc_min
+    assert float(np.min(maneuver.s_perp)) == pytest.approx(7.0 / config.kd_max_m, abs=0.02)
     np.testing.assert_allclose(maneuver.s_perp[[0, -1]], 1.0, atol=1e-12)
     # about the leader centroid: at σ = 0 the leader centroid sits on the tape start
     np.testing.assert_allclose(maneuver.station_targets_m[0, :3].mean(axis=0), [5.0, 0.0], atol=1e-9)
+
+
+def test_paper_mode_floor_keeps_the_separation_not_the_spec_sc_min() -> None:
+    # d/kd_max = 2.25/8 and sc_min = 0.375 would put the 2 m pairs 0.75 m apart; the floor is the
+    # uniform scale keeping d_sep + margin = 1.6 m, i.e. 0.8, and the footprint is measured, not repaired
+    config = design_config(shape_mode="paper")
+    assert config.sc_min == 0.375
+    assert paper_scale_floor(SHAPE, config) == pytest.approx(0.8)
+    maneuver = build_maneuver(gap_world(4.5), straight_tape((5.0, 0.0), 50.0), SHAPE, config, MOTION)
+    assert isinstance(maneuver, Maneuver) and not maneuver.certified
+    assert float(np.min(maneuver.s_perp)) == pytest.approx(0.8)
+    assert float(np.min(maneuver.separation_m)) == pytest.approx(config.pair_distance_m)
+    assert float(np.min(maneuver.footprint_clearance_m)) < config.safety_radius_m  # uncertified: touches
+    assert paper_scale_floor(SHAPE, design_config(shape_mode="paper", sc_min=0.9)) == 0.9
 
 
 def test_progress_law_pauses_when_the_leaders_lag(corridor: tuple[World, Maneuver]) -> None:

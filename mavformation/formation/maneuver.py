@@ -8,9 +8,10 @@ Two shape modes (ALGORITHMS.md §5):
   Pairs are certified at d_sep + separation_margin_m (`FormationConfig.pair_distance_m`), not at d_sep:
   the margin is the pairs' tracking allowance, as m_track is the obstacles'. The scales never go below
   the effective floors `s_perp_floor` / `s_par_floor` that keep that distance (0.40 / 0.80 for §4.3).
-* `paper` (§5.2, corrected eq. 5–8): uniform scale clip(d/kd_max, sc_min, 1) from the reference
-  point's obstacle distance and θ from the look-ahead chord, about the leader centroid, absolute (no
-  drift); its footprint is measured, not certified.
+* `paper` (§5.2, corrected eq. 5–8): the paper-faithful baseline. Uniform scale clip(d/kd_max, floor, 1)
+  from the tape point's obstacle distance (floor: `paper_scale_floor`, which keeps d_sep) and θ from the
+  look-ahead chord, about the leader centroid, absolute (no drift). Its footprint is measured, NOT
+  certified or repaired: it may touch obstacles, which is the point of the comparison.
 The result is a `Maneuver` (trajectory.py) or a `ReplanRequest` value: the caller re-plans.
 """
 
@@ -131,9 +132,20 @@ def _corridor_profiles(world: World, tape: PathTape, offsets_m: FloatArray, conf
     return _replan_request(tape, stuck.tolist())
 
 
-def _paper_profiles(world: World, tape: PathTape, config: FormationConfig,
+def paper_scale_floor(shape: FormationShape, config: FormationConfig) -> float:
+    """Smallest uniform scale of the paper mode: max(sc_min, the scale keeping every pair >= d_sep + margin).
+
+    The spec's sc_min = 0.375 is the *lateral* separation limit of §4.3 (the 4 m pairs); a uniform scale
+    also shrinks the 2 m pairs, which at 0.375 would be 0.75 m apart, half of d_sep. The separation floor
+    (0.80 for §4.3, the same pair distance corridor mode certifies) wins, so the paper-faithful mode
+    keeps the vehicles apart even though its obstacle clearance is not certified.
+    """
+    return max(config.sc_min, config.pair_distance_m / shape.min_separation_m())
+
+
+def _paper_profiles(world: World, tape: PathTape, shape: FormationShape, config: FormationConfig,
                     motion: MotionConfig) -> tuple[FloatArray, FloatArray]:
-    """θ from the look-ahead chord (held when short) and the uniform scale clip(d/kd_max, sc_min, 1)."""
+    """θ from the look-ahead chord (held when short) and the uniform scale clip(d/kd_max, floor, 1)."""
     ahead = tape.position_at(tape.s_m + LOOKAHEAD_M)
     chord = ahead - tape.xy_m
     theta = np.array(tape.heading_rad, copy=True)
@@ -143,8 +155,9 @@ def _paper_profiles(world: World, tape: PathTape, config: FormationConfig,
         elif k > 0:
             theta[k] = theta[k - 1]
     theta = np.unwrap(theta)
-    required = np.clip(world.distance(tape.xy_m) / config.kd_max_m, config.sc_min, 1.0)
-    scale = safe_scale_profile(required, config.sc_min, motion, _spacing(tape))
+    floor = paper_scale_floor(shape, config)
+    required = np.clip(world.distance(tape.xy_m) / config.kd_max_m, floor, 1.0)
+    scale = safe_scale_profile(required, floor, motion, _spacing(tape))
     return theta, scale
 
 
@@ -160,7 +173,7 @@ def build_maneuver(world: World, tape: PathTape, shape: FormationShape, config: 
         theta = np.asarray(tape.heading_rad, dtype=np.float64)
     else:
         offsets = shape.positions_m - shape.leader_centroid_m
-        theta, scale = _paper_profiles(world, tape, config, motion)
+        theta, scale = _paper_profiles(world, tape, shape, config, motion)
         s_par = s_perp = scale
         certifier = FootprintCertifier(world, tape.xy_m, offsets, config.safety_radius_m,
                                        config.pair_distance_m)
