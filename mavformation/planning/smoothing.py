@@ -116,7 +116,7 @@ def tighten(path: ArrayLike, space: FreeSpace) -> FloatArray:
     """Rounds of densify + galloping shortcut at 2, 1, 0.5, 0.25 m; stop when a round gains < 0.1%.
 
     Forward passes only: their vertices stay on the input path, so a corner that only a point beyond it
-    can see past survives (up to ~5% on a few U-trap BI-RRT paths). A backward pass per round cuts it,
+    can see past survives (up to ~8% on a few U-trap BI-RRT paths). A backward pass per round cuts it,
     but the tauter path needs more hull repairs: measured -0.8% mean tape length, +75% post-processing
     time on the random maps (+25% with one backward pass at 2 m), against a 10 ms budget, so it is not
     done. No local shortening moves a path to the other side of an obstacle: a tree path in a longer
