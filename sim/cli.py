@@ -85,21 +85,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--speedup", type=float, default=1.0, help="sim time = K x wall time")
     p.add_argument("--flavour", choices=("px4", "ardupilot"), default="px4")
-    p.add_argument(
-        "--base-port",
-        type=int,
-        default=14540,
-        help="vehicle i sends its offboard/API stream to BASE+i (clients listen there)",
+    ports = (
+        ("--base-port", 14540, "vehicle i sends its offboard/API stream to BASE+i (clients listen there)"),
+        ("--bind-port", 14580, "vehicle i binds BIND+i (0 = OS-chosen)"),
+        ("--gcs-port", 14550, "GCS link destination port (0 = no GCS link)"),
+        ("--gcs-bind-port", 18570, "GCS link binds BIND+i (0 = OS-chosen)"),
+        ("--tcp-port", 5760, "ArduPilot: TCP listen port 5760+10i (0 = OS-chosen, -1 = none)"),
     )
-    p.add_argument("--bind-port", type=int, default=14580, help="vehicle i binds BIND+i (0 = OS-chosen)")
-    p.add_argument("--gcs-port", type=int, default=14550, help="GCS link destination port (0 = no GCS link)")
-    p.add_argument("--gcs-bind-port", type=int, default=18570, help="GCS link binds BIND+i (0 = OS-chosen)")
-    p.add_argument(
-        "--tcp-port",
-        type=int,
-        default=5760,
-        help="ArduPilot: TCP listen port 5760+10i (0 = OS-chosen, -1 = none)",
-    )
+    for flag, default, text in ports:
+        p.add_argument(flag, type=int, default=default, help=text)
     p.add_argument("--loss", type=float, default=0.0, help="datagram loss probability, each direction")
     p.add_argument("--delay-ms", type=float, default=0.0, help="one-way delay in sim milliseconds")
     p.add_argument("--jitter-ms", type=float, default=0.0, help="uniform delay jitter (<= delay)")

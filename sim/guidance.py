@@ -87,13 +87,15 @@ class Guidance:
 
     def takeoff(self, alt_amsl_m: float) -> None:
         self.activity = "takeoff"
-        self._target_z = min(self.alt_to_z(alt_amsl_m), -1.0)
+        self._climb_to(min(self.alt_to_z(alt_amsl_m), -1.0))
+
+    def _climb_to(self, z_m: float) -> None:
+        """Climb straight up to local z at the takeoff speed, keeping the heading."""
+        self._target_z = z_m
         here = self.position
         self._limits(up=self.tuning.takeoff_speed_m_s)
         self.fleet.set_guidance(
-            self.i,
-            pos_sp=np.array([here[0], here[1], self._target_z]),
-            yaw_sp=float(self.fleet.yaw_rad[self.i]),
+            self.i, pos_sp=np.array([here[0], here[1], z_m]), yaw_sp=float(self.fleet.yaw_rad[self.i])
         )
 
     def hold_at_takeoff_altitude(self) -> None:
@@ -183,14 +185,7 @@ class Guidance:
             target = self._item_target(item)
             if not self.in_air() and target[2] < -0.5:
                 self._phase = "preclimb"
-                self._target_z = float(min(target[2], -self.tuning.takeoff_alt_m))
-                self._limits(up=self.tuning.takeoff_speed_m_s)
-                here = self.position
-                self.fleet.set_guidance(
-                    self.i,
-                    pos_sp=np.array([here[0], here[1], self._target_z]),
-                    yaw_sp=float(self.fleet.yaw_rad[self.i]),
-                )
+                self._climb_to(float(min(target[2], -self.tuning.takeoff_alt_m)))
                 return
             self._phase = "fly"
             delta = target - self.position
@@ -207,15 +202,7 @@ class Guidance:
             self.fleet.set_guidance(self.i, pos_sp=target, yaw_sp=yaw_rad)
         elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
             self._phase = "takeoff"
-            target = self._item_target(item)
-            self._target_z = float(min(target[2], -1.0))
-            here = self.position
-            self._limits(up=self.tuning.takeoff_speed_m_s)
-            self.fleet.set_guidance(
-                self.i,
-                pos_sp=np.array([here[0], here[1], self._target_z]),
-                yaw_sp=float(self.fleet.yaw_rad[self.i]),
-            )
+            self._climb_to(float(min(self._item_target(item)[2], -1.0)))
         elif cmd == mavlink.MAV_CMD_NAV_LAND:
             target = self._item_target(item)
             self._phase = "land_approach"

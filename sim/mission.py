@@ -22,12 +22,8 @@ MISSION, FENCE, RALLY = (
 )
 ALL_TYPES = mavlink.MAV_MISSION_TYPE_ALL
 GLOBAL_FRAMES = frozenset(
-    {
-        mavlink.MAV_FRAME_GLOBAL,
-        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-        mavlink.MAV_FRAME_GLOBAL_INT,
-        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-    }
+    getattr(mavlink, f"MAV_FRAME_{name}")
+    for name in ("GLOBAL", "GLOBAL_RELATIVE_ALT", "GLOBAL_INT", "GLOBAL_RELATIVE_ALT_INT")
 )
 RELATIVE_FRAMES = frozenset(
     {mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
@@ -47,15 +43,8 @@ PROTOCOL_MESSAGES = frozenset(
     }
 )
 NAV_COMMANDS = frozenset(
-    {
-        mavlink.MAV_CMD_NAV_WAYPOINT,
-        mavlink.MAV_CMD_NAV_TAKEOFF,
-        mavlink.MAV_CMD_NAV_LAND,
-        mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
-        mavlink.MAV_CMD_NAV_LOITER_TIME,
-        mavlink.MAV_CMD_NAV_LOITER_UNLIM,
-        mavlink.MAV_CMD_NAV_DELAY,
-    }
+    getattr(mavlink, f"MAV_CMD_NAV_{name}")
+    for name in ("WAYPOINT", "TAKEOFF", "LAND", "RETURN_TO_LAUNCH", "LOITER_TIME", "LOITER_UNLIM", "DELAY")
 )
 
 
@@ -209,27 +198,11 @@ class MissionServer:
         return items
 
     def _item_message(self, item: Item, peer: tuple[int, int], legacy: bool) -> Any:
-        p1, p2, p3, p4 = item.params
         current = int(item.seq == self.current_seq and item.mission_type == MISSION)
-        if legacy:
-            return mavlink.MAVLink_mission_item_message(
-                peer[0],
-                peer[1],
-                item.seq,
-                item.frame,
-                item.command,
-                current,
-                item.autocontinue,
-                p1,
-                p2,
-                p3,
-                p4,
-                item.x / 1e7,
-                item.y / 1e7,
-                item.z,
-                item.mission_type,
-            )
-        return mavlink.MAVLink_mission_item_int_message(
+        # legacy MISSION_ITEM carries degrees as floats, MISSION_ITEM_INT degrees x 1e7 as integers
+        make = mavlink.MAVLink_mission_item_message if legacy else mavlink.MAVLink_mission_item_int_message
+        x, y = (item.x / 1e7, item.y / 1e7) if legacy else (item.x, item.y)
+        return make(
             peer[0],
             peer[1],
             item.seq,
@@ -237,12 +210,9 @@ class MissionServer:
             item.command,
             current,
             item.autocontinue,
-            p1,
-            p2,
-            p3,
-            p4,
-            item.x,
-            item.y,
+            *item.params,
+            x,
+            y,
             item.z,
             item.mission_type,
         )

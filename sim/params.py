@@ -18,14 +18,8 @@ from .wire import mavlink
 
 FLOAT_TYPE = mavlink.MAV_PARAM_TYPE_REAL32
 INT_TYPES = frozenset(
-    {
-        mavlink.MAV_PARAM_TYPE_INT8,
-        mavlink.MAV_PARAM_TYPE_UINT8,
-        mavlink.MAV_PARAM_TYPE_INT16,
-        mavlink.MAV_PARAM_TYPE_UINT16,
-        mavlink.MAV_PARAM_TYPE_INT32,
-        mavlink.MAV_PARAM_TYPE_UINT32,
-    }
+    getattr(mavlink, f"MAV_PARAM_TYPE_{name}")
+    for name in ("INT8", "UINT8", "INT16", "UINT16", "INT32", "UINT32")
 )
 
 

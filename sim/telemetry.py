@@ -23,26 +23,7 @@ if TYPE_CHECKING:
     from .autopilot import Autopilot
 
 M = mavlink
-ID = {
-    name: getattr(M, f"MAVLINK_MSG_ID_{name}")
-    for name in (
-        "HEARTBEAT",
-        "SYS_STATUS",
-        "SYSTEM_TIME",
-        "GPS_RAW_INT",
-        "ATTITUDE",
-        "ATTITUDE_QUATERNION",
-        "LOCAL_POSITION_NED",
-        "GLOBAL_POSITION_INT",
-        "MISSION_CURRENT",
-        "VFR_HUD",
-        "BATTERY_STATUS",
-        "HOME_POSITION",
-        "EXTENDED_SYS_STATE",
-        "AUTOPILOT_VERSION",
-        "GPS_GLOBAL_ORIGIN",
-    )
-}
+# the periodic streams, in schedule-column order
 STREAMS: tuple[str, ...] = (
     "HEARTBEAT",
     "SYS_STATUS",
@@ -58,6 +39,12 @@ STREAMS: tuple[str, ...] = (
     "HOME_POSITION",
     "EXTENDED_SYS_STATE",
 )
+# message ids of the streams and of the one-shot answers to REQUEST_MESSAGE
+ID = {
+    name: getattr(M, f"MAVLINK_MSG_ID_{name}")
+    for name in (*STREAMS, "AUTOPILOT_VERSION", "GPS_GLOBAL_ORIGIN")
+}
+STREAM_OF_ID = {ID[name]: name for name in STREAMS}
 DEFAULT_RATES_HZ: dict[str, float] = {
     "HEARTBEAT": 1.0,
     "SYS_STATUS": 2.0,
@@ -114,7 +101,7 @@ class Telemetry:
         self.link_sysid = np.zeros(0, dtype=np.int64)
         self.seq = np.zeros(0, dtype=np.int64)  # MAVLink sequence number per link (row)
         self._index = {name: k for k, name in enumerate(STREAMS)}
-        self._defaults = np.array([1.0 / r if r > 0 else math.inf for r in DEFAULT_RATES_HZ.values()])
+        self._defaults = np.array([1.0 / r if (r := DEFAULT_RATES_HZ[n]) > 0 else math.inf for n in STREAMS])
         self.interval_s = np.zeros((0, len(STREAMS)))
         self.next_due_s = np.zeros((0, len(STREAMS)))
         self.active = np.zeros(0, dtype=bool)
@@ -154,10 +141,10 @@ class Telemetry:
         self.active[row] = active
 
     def set_interval(self, vehicle: int, link: int, msgid: int, interval_us: float) -> bool:
-        names = [n for n in STREAMS if ID[n] == msgid]
-        if not names or not 0 <= link < len(self.link_vehicle) or not math.isfinite(interval_us):
+        name = STREAM_OF_ID.get(msgid)
+        if name is None or not 0 <= link < len(self.link_vehicle) or not math.isfinite(interval_us):
             return False
-        k = self._index[names[0]]
+        k = self._index[name]
         if interval_us < 0:
             interval = math.inf
         elif interval_us == 0:
@@ -169,10 +156,10 @@ class Telemetry:
         return True
 
     def interval_us(self, vehicle: int, link: int, msgid: int) -> float | None:
-        names = [n for n in STREAMS if ID[n] == msgid]
-        if not names or not 0 <= link < len(self.link_vehicle):
+        name = STREAM_OF_ID.get(msgid)
+        if name is None or not 0 <= link < len(self.link_vehicle):
             return None
-        interval = float(self.interval_s[link, self._index[names[0]]])
+        interval = float(self.interval_s[link, self._index[name]])
         return -1.0 if not math.isfinite(interval) else interval * 1e6
 
     # -- scheduling ----------------------------------------------------------------------------------
@@ -284,8 +271,8 @@ class Telemetry:
             return M.MAVLink_gps_global_origin_message(
                 round(o.lat_deg * 1e7), round(o.lon_deg * 1e7), round(o.alt_m * 1000), int(self._now * 1e6)
             )
-        names = [n for n in STREAMS if ID[n] == msgid]
-        return self.build_stream(vehicle, names[0], self._now) if names else None
+        name = STREAM_OF_ID.get(msgid)
+        return None if name is None else self.build_stream(vehicle, name, self._now)
 
     def autopilot_version(self, vehicle: int) -> Any:
         ap = self.autopilots[vehicle]
