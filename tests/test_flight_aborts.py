@@ -1,16 +1,26 @@
 """Every abort path leaves every vehicle holding or landing: a link cut mid-flight (checked from the
-simulator's side by an independent pymavlink GCS listener), Ctrl-C (task cancellation), and a pure-APF
-plan that stalls in the U-trap (reported with its stall point, vehicles left holding)."""
+simulator's side by an independent pymavlink GCS listener), Ctrl-C (task cancellation), a vehicle seen
+leaving OFFBOARD (a second GCS switches it, over `fly --connect` to a separately started simulator), the
+control-loop timeout, and a pure-APF plan that stalls in the U-trap (reported with its stall point,
+vehicles left holding). Refused and unanswered commands are covered against scripted peers and the real
+sim in tests/test_bridge_*.py."""
 
 from __future__ import annotations
 
 import asyncio
 import json
 import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
 from pathlib import Path
 
 import pytest
-from flight_cases import MISSIONS, SAFE_PX4_MODES, listen_modes, read_tlog, short_mission
+from flight_cases import MISSIONS, SAFE_PX4_MODES, fly, listen_modes, read_tlog, short_mission
+from pymavlink import mavutil
 
 from mavformation.cli import main
 from mavformation.runtime.flight import Progress
@@ -20,6 +30,7 @@ from mavformation.runtime.simproc import Outage, SimOptions, SimProcess, free_po
 pytestmark = pytest.mark.integration
 SPEEDUP = 4.0
 SYSIDS = set(range(1, 8))
+PX4_OFFBOARD_MAIN, PX4_AUTO_MAIN, PX4_AUTO_LOITER_SUB = 6, 4, 3
 
 
 def _external(speedup: float) -> dict[str, object]:
@@ -106,3 +117,70 @@ def test_pure_apf_stalls_in_the_u_trap_and_holds(tmp_path: Path, capsys: pytest.
     assert summary["min_separation_m"] >= 1.5
     tlog = read_tlog(tmp_path / "run" / "flight.tlog")
     assert all(tlog.last_mode[s] == "LOITER" for s in SYSIDS)
+
+
+def _pilot_takes_over(gcs_port: int, gcs_bind: tuple[str, int], sysid: int, done: list[str]) -> None:
+    """A second GCS (pymavlink) on the sim's GCS link: once `sysid` flies OFFBOARD, switch it to HOLD."""
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", dialect="common", source_system=250)
+    try:
+        end = time.monotonic() + 120.0
+        offboard_since = None
+        while time.monotonic() < end and not done:
+            msg = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
+            if msg is not None and msg.get_srcSystem() == sysid and msg.get_srcComponent() == 1:
+                offboard = (msg.custom_mode >> 16) & 0xFF == PX4_OFFBOARD_MAIN
+                offboard_since = (offboard_since or time.monotonic()) if offboard else None
+            if offboard_since is not None and time.monotonic() - offboard_since > 1.0:
+                conn.last_address = gcs_bind  # udpin answers its last sender: aim at this vehicle's link
+                conn.mav.command_long_send(sysid, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0,
+                                           mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                           PX4_AUTO_MAIN, PX4_AUTO_LOITER_SUB, 0, 0, 0, 0)
+                done.append("sent")
+    finally:
+        conn.close()
+
+
+def test_connect_to_an_external_simulator_and_a_pilot_takeover_is_a_failsafe_abort(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The hardware-in-the-loop path: `fly --connect TEMPLATE` to a sim started on its own with
+    `python -m mavformation_sim`; mid-flight a second GCS switches one vehicle to HOLD (what a safety
+    pilot or a failsafe does): the flight sees the mode, aborts, and holds every other vehicle."""
+    mission = short_mission(tmp_path)
+    base, gcs_port = free_port_block(7), free_port_block(1)
+    sim = subprocess.Popen([sys.executable, "-m", "mavformation_sim", "--spawn-from", str(mission),
+                            "--speedup", "2", "--base-port", str(base), "--bind-port", "0",
+                            "--gcs-port", str(gcs_port), "--gcs-bind-port", "0", "--tcp-port", "-1",
+                            "--parent-pid", str(os.getpid())],
+                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        assert sim.stdout is not None
+        ready = json.loads(sim.stdout.readline())
+        host, port = ready["vehicles"][2]["gcs"]["bind"].rsplit(":", 1)
+        done: list[str] = []
+        pilot = threading.Thread(target=_pilot_takes_over, args=(gcs_port, (host, int(port)), 3, done))
+        pilot.start()
+        try:
+            code = main(["fly", str(mission), "--connect", f"udpin://127.0.0.1:{{{base}+i}}",
+                         "--out", str(tmp_path / "run"), "--rerun", "off"])
+        finally:
+            done.append("flight over")
+            pilot.join()
+    finally:
+        sim.send_signal(signal.SIGINT)
+        sim.wait(30)
+    assert code == 1
+    out = capsys.readouterr().out
+    assert "flight FAILED in" in out and "failsafe: sysid 3 left OFFBOARD (mode HOLD)" in out
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["settings"]["connect"] == f"udpin://127.0.0.1:{{{base}+i}}"
+    assert summary["safe_state"] == "all HOLD", summary["safe_state"]
+    assert [v["mode"] for v in summary["vehicles"]] == ["HOLD"] * 7
+    assert summary["min_separation_m"] >= 1.5 and summary["min_clearance_m"] > 0.0
+
+
+def test_control_loop_timeout_aborts_and_holds(tmp_path: Path) -> None:
+    summary = fly(tmp_path, short_mission(tmp_path), speedup=SPEEDUP, flight={"timeout_s": 2.0}).summary
+    assert not summary["success"]
+    assert str(summary["reason"]).startswith("aborted: timeout: control loop exceeded 2 s"), summary["reason"]
+    assert summary["safe_state"] == "all HOLD"
+    assert [v["mode"] for v in summary["vehicles"]] == ["HOLD"] * 7
