@@ -8,7 +8,12 @@ import pytest
 from mavformation.bench.ideal_fleet import fly_ideal
 from mavformation.config import ControlConfig, MotionConfig
 from mavformation.errors import StabilityError
-from mavformation.formation.control import FormationController, check_stability, closed_loop_spectral_radius
+from mavformation.formation.control import (
+    FormationController,
+    check_stability,
+    closed_loop_spectral_radius,
+    derated_gains,
+)
 from mavformation.formation.maneuver import build_maneuver
 from mavformation.formation.metrics import formation_error_m
 from mavformation.formation.shape import build_shape
@@ -19,8 +24,15 @@ from tests.formation_cases import design_config, gap_world, straight_tape
 CONFIG = design_config()
 GRAPH = build_graph(build_shape(CONFIG))
 WORLD = gap_world(4.5)
-MANEUVER = build_maneuver(WORLD, straight_tape((5.0, 0.0), 50.0), GRAPH.shape, CONFIG, MotionConfig())
-assert isinstance(MANEUVER, Maneuver)
+
+
+def _passage_maneuver() -> Maneuver:
+    built = build_maneuver(WORLD, straight_tape((5.0, 0.0), 50.0), GRAPH.shape, CONFIG, MotionConfig())
+    assert isinstance(built, Maneuver)
+    return built
+
+
+MANEUVER = _passage_maneuver()
 
 # §4.1.5: (dt, law, k_p, k_v) -> spectral radius of the semi-implicit Euler loop, no telemetry delay.
 TABLE = [
@@ -48,7 +60,7 @@ def test_default_configuration_is_stable_and_unstable_ones_are_rejected_with_num
     assert check_stability(GRAPH, ControlConfig()) < 1.0  # target law at 20 Hz, one tick of delay
     for law in ("consensus", "feedforward"):
         with pytest.raises(StabilityError, match=r"spectral radius 1\.\d+ >= 1 at 20 Hz") as caught:
-            FormationController(GRAPH, MANEUVER, ControlConfig(follower_law=law))  # type: ignore[arg-type]
+            FormationController(GRAPH, MANEUVER, ControlConfig(follower_law=law))
         assert "k_p=1" in str(caught.value) and "1 tick(s)" in str(caught.value)
     # derated gains make both acceleration laws stable at 20 Hz with one tick of delay
     for law in ("consensus", "feedforward"):
@@ -87,10 +99,35 @@ def test_ideal_closed_loop_holds_the_formation_through_the_passage() -> None:
     assert result.min_clearance_m >= CONFIG.safety_radius_m - CONFIG.tracking_margin_m
 
 
-def test_acceleration_laws_track_with_derated_gains_but_worse_than_target() -> None:
+def test_derating_picks_the_most_stable_gains_and_keeps_k_p_for_consensus() -> None:
+    # consensus is unstable at 20 Hz through k_v alone (k_v λ_max over the held neighbour telemetry):
+    # halving k_v suffices, and keeping k_p = 1 keeps its steady error under acceleration 4x smaller
+    assert derated_gains(GRAPH, ControlConfig(), "target") == ControlConfig()  # stable: unchanged
+    chosen = {}
+    for law in ("consensus", "feedforward"):
+        control = derated_gains(GRAPH, ControlConfig(), law)
+        assert control.follower_law == law
+        chosen[law] = (control.follower_kp, control.follower_kv)
+        rho = check_stability(GRAPH, control)
+        for j in range(4):
+            for k in range(4):
+                other = closed_loop_spectral_radius(GRAPH, law, kp=1.0 / 4**j, kv=2.0 / 2**k,
+                                                    loop_dt_s=0.05, integration_dt_s=0.01, delay_ticks=1)
+                assert rho <= other + 1e-12
+    assert chosen == {"consensus": (1.0, 1.0), "feedforward": (0.25, 1.0)}
+    with pytest.raises(StabilityError, match="spectral radius"):
+        derated_gains(GRAPH, ControlConfig(rate_hz=2.0), "consensus")  # 0.5 s ticks: nothing is stable
+
+
+def test_every_law_flies_the_passage_with_its_derated_gains_target_best() -> None:
     errors = {}
-    for law in ("feedforward", "target"):
-        control = ControlConfig(follower_law=law, follower_kp=0.25, follower_kv=1.0)  # type: ignore[arg-type]
-        errors[law] = fly_ideal(FormationController(GRAPH, MANEUVER, control), WORLD,
-                                vehicle_radius_m=CONFIG.vehicle_radius_m).max_dpf_m
-    assert errors["target"] < errors["feedforward"] < 5.0
+    for law in ("consensus", "feedforward", "target"):
+        control = derated_gains(GRAPH, ControlConfig(), law)
+        result = fly_ideal(FormationController(GRAPH, MANEUVER, control), WORLD,
+                           vehicle_radius_m=CONFIG.vehicle_radius_m)
+        assert result.success, (law, result)
+        # the flight settles on the goal instead of stopping a fixed time after the maneuver
+        assert result.goal_error_m <= 1.0 and result.duration_s >= MANEUVER.duration_s + 3.0
+        errors[law] = result.max_dpf_m
+    assert errors["target"] < min(errors["consensus"], errors["feedforward"])
+    assert max(errors.values()) < 5.0

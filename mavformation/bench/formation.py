@@ -4,9 +4,10 @@ For each mission (random_dense: map 0) and shape mode (corridor, paper) the tape
 mission's planner and seed (re-planning around infeasible stations, `scenario.plan_maneuver`), the
 maneuver is built, and each follower law flies it in `ideal_fleet` at the mission's loop rate with
 `--delay` ticks of telemetry delay and `--loss` message loss. A law whose configured gains fail the
-discrete stability check is flown with derated gains (k_p/4, k_v/2 until stable), and the gains used
-are printed. δpf statistics are over t > 10 s. Also printed per maneuver: the certified footprint
-clearance, the commanded separation, and how many separate s⊥ dips the profile has.
+discrete stability check is flown with the most stable derated gains (`control.derated_gains`); the
+gains used are printed. δpf statistics are over t > 10 s. Also printed per maneuver: the footprint
+clearance (certified in corridor mode; only measured in the paper-faithful mode, which is not
+certified), the commanded separation, and how many separate s⊥ dips the profile has.
 """
 
 from __future__ import annotations
@@ -22,17 +23,17 @@ from typing import Any
 import numpy as np
 
 from mavformation.bench.ideal_fleet import fly_ideal
-from mavformation.config import FOLLOWER_LAWS, SHAPE_MODES, ControlConfig
-from mavformation.errors import StabilityError
-from mavformation.formation.control import FormationController
-from mavformation.formation.stress import FormationGraph
-from mavformation.formation.trajectory import Maneuver, maneuver_summary
+from mavformation.config import FOLLOWER_LAWS, SHAPE_MODES
+from mavformation.formation.control import FormationController, derated_gains
+from mavformation.formation.trajectory import maneuver_summary
 from mavformation.mission import load_mission
 from mavformation.progress import Progress
 from mavformation.scenario import plan_maneuver
 
 MISSIONS = {"u_trap": ("u_trap.toml", None), "stair_corridor": ("stair_corridor.toml", None),
             "random_dense": ("random_dense.toml", 0)}
+# the listed per-run numbers; null in the records of a mode that produced no maneuver
+_FLIGHT_KEYS = ("max_dpf_m", "mean_dpf_m", "min_clearance_m", "min_separation_m", "duration_s")
 _DIP_BELOW = 0.95  # an s⊥ "dip" is a maximal stretch of the profile below this
 
 
@@ -49,17 +50,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def count_dips(s_perp: np.ndarray) -> int:
     below = s_perp < _DIP_BELOW
     return int(np.sum(below[1:] & ~below[:-1]) + int(below[0]))
-
-
-def _controller(graph: FormationGraph, maneuver: Maneuver, control: ControlConfig) -> FormationController:
-    """The controller with the configured gains, derated until the stability check passes."""
-    for _ in range(8):
-        try:
-            return FormationController(graph, maneuver, control)
-        except StabilityError:
-            control = dataclasses.replace(control, follower_kp=control.follower_kp / 4.0,
-                                          follower_kv=control.follower_kv / 2.0)
-    return FormationController(graph, maneuver, control)
 
 
 def _fmt(value: float, digits: int = 3) -> str:
@@ -86,9 +76,10 @@ def run(args: argparse.Namespace) -> int:
                 lines.append(f"{name:15s} {mode:8s} no maneuver: {planned.reason} "
                              f"after {planned.replans} re-plans")
                 for law in FOLLOWER_LAWS:
-                    records.append({"mission": name, "shape_mode": mode, "follower_law": law,
-                                    "is_default_law": law == default_law, "success": False,
-                                    "reason": planned.reason})
+                    records.append({"mission": name, "map_index": map_index, "shape_mode": mode,
+                                    "follower_law": law, "is_default_law": law == default_law,
+                                    "success": False, "reason": planned.reason,
+                                    **dict.fromkeys(_FLIGHT_KEYS)})
                 progress.advance(len(FOLLOWER_LAWS))
                 continue
             summary = maneuver_summary(maneuver)
@@ -96,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
             lines.append(
                 f"{name:15s} {mode:8s} tape {maneuver.length_m:6.1f} m  {summary['duration_s']:5.1f} s  "
                 f"re-plans {planned.replans}  s⊥ [{summary['s_perp_min']:.3f}, {summary['s_perp_max']:.3f}] "
-                f"dips {dips}  s∥ min {summary['s_par_min']:.3f}  footprint clearance "
+                f"dips {dips}  s∥ min {summary['s_par_min']:.3f}  "
+                f"{'certified' if maneuver.certified else 'UNCERTIFIED'} footprint clearance "
                 f"{summary['min_footprint_clearance_m']:.3f} m "
                 f"(r_safe {mission.formation.safety_radius_m:.2f})  separation "
                 f"{summary['min_separation_m']:.3f} m (d_sep {mission.formation.separation_m:.2f})"
@@ -104,7 +96,8 @@ def run(args: argparse.Namespace) -> int:
             for law in FOLLOWER_LAWS:
                 control = dataclasses.replace(mission.control, follower_law=law,
                                               measurement_delay_ticks=args.delay)
-                controller = _controller(planned.graph, maneuver, control)
+                controller = FormationController(planned.graph, maneuver,
+                                                 derated_gains(planned.graph, control))
                 rng = np.random.default_rng(args.seed)
                 flight = fly_ideal(controller, mission.world,
                                    vehicle_radius_m=mission.formation.vehicle_radius_m,
@@ -120,7 +113,8 @@ def run(args: argparse.Namespace) -> int:
                     "follower_kp": used.follower_kp, "follower_kv": used.follower_kv,
                     "spectral_radius": controller.spectral_radius, "rate_hz": used.rate_hz,
                     "delay_ticks": args.delay, "loss": args.loss, "replans": planned.replans,
-                    "s_perp_dips": dips, **{f"maneuver_{k}": v for k, v in summary.items()},
+                    "s_perp_dips": dips, "certified": maneuver.certified,
+                    **{f"maneuver_{k}": v for k, v in summary.items()},
                 })
                 progress.advance()
     progress.close()
@@ -133,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
     print(header)
     print("-" * len(header))
     for r in records:
-        if "max_dpf_m" not in r:
+        if r["max_dpf_m"] is None:
             continue
         star = "*" if r["is_default_law"] else " "
         print(f"{r['mission']:15s} {r['shape_mode']:8s} {r['follower_law'] + star:12s} "
@@ -141,6 +135,10 @@ def run(args: argparse.Namespace) -> int:
               f"{'yes' if r['success'] else 'NO':>3s} {_fmt(r['max_dpf_m']):>9s} {_fmt(r['mean_dpf_m']):>9s} "
               f"{_fmt(r['max_dpf_cmd_m']):>9s} {_fmt(r['min_clearance_m']):>8s} "
               f"{_fmt(r['min_separation_m'], 2):>6s} {r['duration_s']:6.1f}  {r['reason']}")
+    if any(r["shape_mode"] == "paper" for r in records):
+        print("\npaper = the paper-faithful baseline (§5.2: uniform scale, planner inflated by r_safe only); "
+              "its footprint is NOT\ncertified, so its collisions are expected: they are what corridor "
+              "mode's certificate removes. Its scale floor keeps d_sep.")
     if args.json is not None:
         clean = [_finite_or_none(r) for r in records]
         args.json.write_text(json.dumps(clean, indent=1, allow_nan=False), encoding="utf-8")

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mavformation.formation.control import FormationController, tracking_acceleration
-from mavformation.formation.metrics import formation_error_m, min_separation_m, vehicle_clearance_m
+from mavformation.formation.metrics import formation_error_m, vehicle_clearance_m
 from mavformation.world import World
 
 FloatArray = NDArray[np.float64]
@@ -42,7 +42,11 @@ def fly_ideal(controller: FormationController, world: World, *, vehicle_radius_m
               delay_ticks: int = 1,
               loss: float = 0.0, rng: np.random.Generator | None = None, skip_s: float = 10.0,
               substep_s: float = 0.01, settle_s: float = 3.0, goal_radius_m: float = 1.0) -> FlightResult:
-    """Fly `controller`'s maneuver from rest on its start targets until it ends (or the time limit)."""
+    """Fly `controller`'s maneuver from rest on its start targets.
+
+    The flight ends `settle_s` after the maneuver once every vehicle is within `goal_radius_m` of its
+    final target, or at the time limit 3·T + 60 s (§6.1), which makes it a timeout.
+    """
     if loss > 0.0 and rng is None:
         raise ValueError("fly_ideal: loss > 0 needs an rng")
     maneuver, control, graph = controller.maneuver, controller.control, controller.graph
@@ -61,8 +65,10 @@ def fly_ideal(controller: FormationController, world: World, *, vehicle_radius_m
     state = controller.initial_state()
     dpf: list[float] = []
     dpf_cmd: list[float] = []
-    min_clear, min_sep, max_lead = math.inf, math.inf, 0.0
-    t, finished_at = 0.0, None
+    track: list[FloatArray] = []  # positions after every tick; clearance and separation are batched
+    max_lead = 0.0
+    t, finished_at, goal_error = 0.0, None, math.inf
+    final_targets = maneuver.targets_at(maneuver.length_m)
     while t < time_limit:
         # telemetry: the sample from `delay_ticks` ago, unless it was lost on the way
         old_p, old_v = history[0]
@@ -86,19 +92,23 @@ def fly_ideal(controller: FormationController, world: World, *, vehicle_radius_m
         t += tick
         history = [*history[1:], (p.copy(), v.copy())]
         if not np.all(np.isfinite(p)) or float(np.max(np.abs(p))) > 1e6:
-            return _result("diverged", t, (dpf, dpf_cmd), (min_clear, min_sep, max_lead, math.inf))
-        min_clear = min(min_clear, vehicle_clearance_m(world, p))
-        min_sep = min(min_sep, min_separation_m(p))
-        commanded = maneuver.targets_at(state.progress.sigma_m)
-        max_lead = max(max_lead, float(np.max(np.hypot(*(p[leaders] - commanded[leaders]).T))))
+            return _result("diverged", t, (dpf, dpf_cmd), _extremes(world, track, max_lead, math.inf))
+        track.append(p.copy())
+        # the leaders' commanded positions are the maneuver's targets at the current progress
+        commanded = cmd.position_m[leaders]
+        max_lead = max(max_lead, float(np.max(np.hypot(*(p[leaders] - commanded).T))))
         if t > skip_s:
             dpf.append(formation_error_m(graph, p))
-            dpf_cmd.append(formation_error_m(graph, p, commanded[leaders]))
+            dpf_cmd.append(formation_error_m(graph, p, commanded))
         if finished_at is None and controller.finished(state):
             finished_at = t
-        if finished_at is not None and t >= finished_at + settle_s:
-            break
-    goal_error = float(np.max(np.hypot(*(p - maneuver.targets_at(maneuver.length_m)).T)))
+        if finished_at is not None:
+            # the maneuver is over: settle, then stop as soon as every vehicle is at its goal (a slow law
+            # may take longer; only the time limit makes that a timeout)
+            goal_error = float(np.max(np.hypot(*(p - final_targets).T)))
+            if t >= finished_at + settle_s and goal_error <= goal_radius_m:
+                break
+    min_clear, min_sep, max_lead, goal_error = _extremes(world, track, max_lead, goal_error)
     if min_clear < vehicle_radius_m:
         reason = "collision"
     elif min_sep < 2.0 * vehicle_radius_m:
@@ -108,6 +118,19 @@ def fly_ideal(controller: FormationController, world: World, *, vehicle_radius_m
     else:
         reason = "ok"
     return _result(reason, t, (dpf, dpf_cmd), (min_clear, min_sep, max_lead, goal_error))
+
+
+def _extremes(world: World, track: list[FloatArray], max_lead: float, goal_error: float
+              ) -> tuple[float, float, float, float]:
+    """(min vehicle clearance, min separation, max leader error, goal error) over the flown track."""
+    if not track:
+        return math.inf, math.inf, max_lead, goal_error
+    positions = np.stack(track)  # (T, N, 2)
+    clearance = vehicle_clearance_m(world, positions.reshape(-1, 2))
+    diff = positions[:, :, None, :] - positions[:, None, :, :]
+    dist = np.hypot(diff[..., 0], diff[..., 1])
+    iu = np.triu_indices(positions.shape[1], k=1)
+    return clearance, float(np.min(dist[:, iu[0], iu[1]])), max_lead, goal_error
 
 
 def _delivered(count: int, loss: float, rng: np.random.Generator | None) -> NDArray[np.bool_]:

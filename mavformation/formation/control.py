@@ -21,12 +21,14 @@ by `measurement_delay_ticks`), and `FormationController` refuses an unstable con
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
+from mavformation.arrays import frozen_array
 from mavformation.config import ControlConfig, FollowerLaw
 from mavformation.errors import StabilityError
 from mavformation.formation.stress import FormationGraph
@@ -34,12 +36,6 @@ from mavformation.formation.trajectory import Maneuver, ProgressStep
 
 FloatArray = NDArray[np.float64]
 Discretisation = Literal["setpoint", "semi_implicit"]
-
-
-def _frozen(array: object) -> FloatArray:
-    out = np.array(array, dtype=np.float64, copy=True)
-    out.setflags(write=False)
-    return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,7 +48,8 @@ class Commands:
 
     def __post_init__(self) -> None:
         for name in ("position_m", "velocity_m_s", "acceleration_m_s2"):
-            object.__setattr__(self, name, _frozen(getattr(self, name)))
+            object.__setattr__(self, name, frozen_array(getattr(self, name), f"Commands.{name}",
+                                                        shape_tail=(2,)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -158,13 +155,17 @@ def closed_loop_spectral_radius(graph: FormationGraph, law: FollowerLaw, *, kp: 
     return float(np.max(np.abs(np.linalg.eigvals(tick))))
 
 
+def _configured_radius(graph: FormationGraph, control: ControlConfig) -> float:
+    return closed_loop_spectral_radius(graph, control.follower_law, kp=control.follower_kp,
+                                       kv=control.follower_kv, loop_dt_s=1.0 / control.rate_hz,
+                                       integration_dt_s=control.integration_dt_s,
+                                       delay_ticks=control.measurement_delay_ticks)
+
+
 def check_stability(graph: FormationGraph, control: ControlConfig, law: FollowerLaw | None = None) -> float:
     """Spectral radius of `law` (default: the configured one); StabilityError with the numbers if >= 1."""
     chosen = law or control.follower_law
-    rho = closed_loop_spectral_radius(graph, chosen, kp=control.follower_kp, kv=control.follower_kv,
-                                      loop_dt_s=1.0 / control.rate_hz,
-                                      integration_dt_s=control.integration_dt_s,
-                                      delay_ticks=control.measurement_delay_ticks)
+    rho = _configured_radius(graph, dataclasses.replace(control, follower_law=chosen))
     if not rho < 1.0:
         raise StabilityError(
             f"follower law {chosen!r} is unstable: discrete spectral radius {rho:.4f} >= 1 at "
@@ -174,6 +175,33 @@ def check_stability(graph: FormationGraph, control: ControlConfig, law: Follower
             f"follower_law='target'"
         )
     return rho
+
+
+def derated_gains(graph: FormationGraph, control: ControlConfig, law: FollowerLaw | None = None,
+                  steps: int = 3) -> ControlConfig:
+    """`control` for `law`, with the follower gains derated if the configured ones fail `check_stability`.
+
+    Candidates are k_p/4^j, k_v/2^k (j, k <= `steps`); the one with the smallest spectral radius (the
+    fastest-decaying slowest mode) wins. Derating both together keeps the damping ratio but is needlessly
+    slow for `consensus`: its instability at the loop rate comes from k_v λ_max(M) times the tick over
+    which the neighbours' telemetry is held, so it only needs a smaller k_v, while its steady error under
+    leader acceleration grows as 1/k_p. StabilityError if no candidate is stable.
+    """
+    chosen = dataclasses.replace(control, follower_law=law or control.follower_law)
+    best: tuple[float, ControlConfig] | None = None
+    for j in range(steps + 1):
+        for k in range(steps + 1):
+            trial = dataclasses.replace(chosen, follower_kp=chosen.follower_kp / 4.0**j,
+                                        follower_kv=chosen.follower_kv / 2.0**k)
+            rho = _configured_radius(graph, trial)
+            if j == k == 0 and rho < 1.0:
+                return chosen
+            if rho < 1.0 and (best is None or rho < best[0]):
+                best = (rho, trial)
+    if best is None:
+        check_stability(graph, chosen)  # raises with the configured numbers
+        raise StabilityError(f"no derated gains down to k_p/{4**steps}, k_v/{2**steps} are stable")
+    return best[1]
 
 
 @dataclass(frozen=True, slots=True)
@@ -238,7 +266,8 @@ class FormationController:
             # acceleration, so an autopilot propagating it lands on the model's next state.
             pos[followers], vel[followers] = start_p[followers], start_v[followers]
             acc[followers] = (fv[followers] - start_v[followers]) / tick
-            ref_p, ref_v = _frozen(fp), _frozen(fv)
+            ref_p = frozen_array(fp, "reference_position_m", shape_tail=(2,))
+            ref_v = frozen_array(fv, "reference_velocity_m_s", shape_tail=(2,))
         new_state = ControllerState(progress=progress, last_t_s=t_s, reference_position_m=ref_p,
                                     reference_velocity_m_s=ref_v)
         return new_state, Commands(position_m=pos, velocity_m_s=vel, acceleration_m_s2=acc)
