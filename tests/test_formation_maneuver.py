@@ -57,22 +57,44 @@ def test_corridor_squeezes_laterally_only_in_the_passage(corridor: tuple[World, 
     assert float(np.max(slope)) <= MOTION.max_scale_rate_1_s / MOTION.cruise_speed_m_s + 1e-6
 
 
-@settings(max_examples=30, deadline=None)
-@given(st.floats(min_value=0.0, max_value=1.0))
-def test_maneuver_targets_are_affine_images_of_the_nominal_shape(fraction: float) -> None:
-    maneuver = _CORRIDOR_FOR_PROPERTIES
-    assert isinstance(maneuver, Maneuver)
+def _property_maneuvers() -> dict[str, Maneuver]:
+    """Both shape modes, on a straight passage and on a curve (rotation and squeeze at once)."""
+    cases = {
+        "corridor straight": (gap_world(GAP_WIDTH_M), straight_tape((5.0, 0.0), 50.0), CONFIG),
+        "paper straight": (gap_world(GAP_WIDTH_M), straight_tape((5.0, 0.0), 50.0),
+                           design_config(shape_mode="paper")),
+        "corridor arc": (World(Bounds(-40.0, 40.0, -40.0, 40.0), (rectangle((0.0, 0.0), (16.0, 16.0)),)),
+                         arc_tape((0.0, 0.0), 14.0, 0.0, np.pi), CONFIG),
+    }
+    out = {}
+    for name, (world, tape, config) in cases.items():
+        built = build_maneuver(world, tape, SHAPE, config, MOTION)
+        assert isinstance(built, Maneuver), name
+        out[name] = built
+    return out
+
+
+_PROPERTY_MANEUVERS = _property_maneuvers()
+
+
+def test_the_curved_property_case_rotates_and_squeezes() -> None:
+    arc = _PROPERTY_MANEUVERS["corridor arc"]
+    assert float(np.ptp(arc.theta_rad)) > 3.0 and float(np.min(arc.s_perp)) < 0.95
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.sampled_from(sorted(_PROPERTY_MANEUVERS)), st.floats(min_value=0.0, max_value=1.0))
+def test_maneuver_targets_are_affine_images_of_the_nominal_shape(name: str, fraction: float) -> None:
+    maneuver = _PROPERTY_MANEUVERS[name]
     ref = maneuver.reference_at_time(fraction * maneuver.duration_s)
     lifted = np.hstack([SHAPE.positions_m, np.ones((7, 1))])
     fit, *_ = np.linalg.lstsq(lifted, ref.position_m, rcond=None)
     np.testing.assert_allclose(lifted @ fit, ref.position_m, atol=1e-9)
+    assert abs(float(np.linalg.det(fit[:2]))) > 0.1  # a non-degenerate image (det A = s∥ s⊥)
     np.testing.assert_allclose(GRAPH.follower_targets(ref.position_m[:3]), ref.position_m[3:], atol=1e-9)
     np.testing.assert_allclose(GRAPH.follower_targets(ref.velocity_m_s[:3]), ref.velocity_m_s[3:], atol=1e-9)
-
-
-_CORRIDOR_FOR_PROPERTIES = build_maneuver(gap_world(GAP_WIDTH_M), straight_tape((5.0, 0.0), 50.0), SHAPE,
-                                          CONFIG, MOTION)
-assert isinstance(_CORRIDOR_FOR_PROPERTIES, Maneuver)
+    np.testing.assert_allclose(GRAPH.follower_targets(ref.acceleration_m_s2[:3]), ref.acceleration_m_s2[3:],
+                               atol=1e-8)
 
 
 def test_too_narrow_passage_asks_for_a_replan_with_obstacles_at_the_bad_stations() -> None:
