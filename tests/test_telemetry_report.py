@@ -62,3 +62,20 @@ def test_report_names_a_run_directory_without_data(tmp_path: Path,
                                                    capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["report", str(tmp_path)]) == 2
     assert "has neither timeseries.csv nor flight.tlog" in capsys.readouterr().err
+
+
+def test_report_from_a_tlog_with_the_mission_has_the_world_and_dpf(tmp_path: Path) -> None:
+    write_third_party_tlog(tmp_path / "flight.tlog", steps=20)  # the 7 vehicles of the mission
+    mission = Path(__file__).resolve().parents[1] / "missions" / "u_trap.toml"
+    assert main(["report", str(tmp_path), "--mission", str(mission)]) == 0
+    text = (tmp_path / "report.md").read_text()
+    assert "Source: flight.tlog; 7 vehicles" in text
+    assert "| max / mean δpf actual [m] | —" not in text  # the formation is known: δpf recomputed
+    assert "| min clearance, centroid [m] | —" not in text  # the world is known
+    from mavformation.commands.replay import context_from_mission
+    from mavformation.telemetry.report import scene_from_context
+
+    scene = scene_from_context(context_from_mission(mission))
+    assert scene["bounds"] == [0.0, 100.0, 0.0, 100.0] and len(scene["polygons"]) == 12
+    assert scene["start_xy_m"] == [8.0, 50.0] and scene["leaders"] == [1, 2, 3]
+    assert len(scene["edges"]) == 12 and scene["inflation_m"] > 0.0

@@ -20,7 +20,14 @@ from numpy.typing import NDArray
 from mavformation.errors import MavformationError
 from mavformation.telemetry import layout
 from mavformation.telemetry.replay import FormationContext, load_tlog, recompute_signals, sample_tracks
-from mavformation.telemetry.rundir import SCENE_FILE, TIMESERIES_FILE, Timeseries, read_scene, read_timeseries
+from mavformation.telemetry.rundir import (
+    SCENE_FILE,
+    TIMESERIES_FILE,
+    Timeseries,
+    read_scene,
+    read_timeseries,
+    world_scene,
+)
 from mavformation.telemetry.scene import inflated_outline
 
 FloatArray = NDArray[np.float64]
@@ -53,19 +60,12 @@ def timeseries_from_tlog(tlog: Path, context: FormationContext | None, rate_hz: 
 
 
 def scene_from_context(context: FormationContext | None) -> dict[str, Any]:
+    """What `scene.json` would hold, from a mission's context (for a run directory without one)."""
     if context is None or context.world is None:
         return {}
-    from mavformation.telemetry.scene import bounds_tuple, split_obstacles  # noqa: PLC0415
-
-    circles, polygons = split_obstacles(context.world)
-    scene: dict[str, Any] = {"bounds": list(bounds_tuple(context.world)),
-                             "circles": [[float(c[0]), float(c[1]), r] for c, r in circles],
-                             "polygons": [p.tolist() for p in polygons], "inflation_m": context.inflation_m,
-                             "sysids": list(context.sysids), "leaders": list(context.leader_sysids),
-                             "edges": [list(e) for e in context.edges]}
-    for key, value in (("start_xy_m", context.start_xy_m), ("goal_xy_m", context.goal_xy_m)):
-        if value is not None:
-            scene[key] = np.asarray(value, dtype=np.float64).tolist()
+    scene = world_scene(context.world, context.start_xy_m, context.goal_xy_m, context.inflation_m)
+    scene.update(sysids=list(context.sysids), leaders=list(context.leader_sysids),
+                 edges=[list(e) for e in context.edges])
     return scene
 
 

@@ -46,6 +46,19 @@ def _points(value: ArrayLike) -> list[list[float]]:
     return out
 
 
+def world_scene(world: Any, start_xy_m: ArrayLike | None, goal_xy_m: ArrayLike | None,
+                inflation_m: float) -> dict[str, Any]:
+    """The world keys of `scene.json` (start/goal only when given)."""
+    circles, polygons = split_obstacles(world)
+    scene: dict[str, Any] = {"bounds": list(bounds_tuple(world)),
+                             "circles": [[float(c[0]), float(c[1]), r] for c, r in circles],
+                             "polygons": [_points(p) for p in polygons], "inflation_m": float(inflation_m)}
+    for key, value in (("start_xy_m", start_xy_m), ("goal_xy_m", goal_xy_m)):
+        if value is not None:
+            scene[key] = _points(value)[0]
+    return scene
+
+
 def _cell(value: float | None) -> str:
     return "" if value is None or not math.isfinite(value) else repr(float(value))
 
@@ -71,11 +84,7 @@ class RunDirectorySink:
 
     def on_world(self, world: Any, start_xy_m: ArrayLike, goal_xy_m: ArrayLike, *,
                  inflation_m: float = 0.0) -> None:
-        circles, polygons = split_obstacles(world)
-        self._scene.update(bounds=list(bounds_tuple(world)),
-                           circles=[[float(c[0]), float(c[1]), r] for c, r in circles],
-                           polygons=[_points(p) for p in polygons], inflation_m=float(inflation_m),
-                           start_xy_m=_points(start_xy_m)[0], goal_xy_m=_points(goal_xy_m)[0])
+        self._scene.update(world_scene(world, start_xy_m, goal_xy_m, inflation_m))
         self._save_scene()
 
     def on_formation(self, sysids: Sequence[int], leader_sysids: Sequence[int],

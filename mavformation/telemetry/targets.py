@@ -3,6 +3,8 @@
 `open_rerun` builds one explicit `rr.RecordingStream` (never the global one) with wall-clock
 `log_time` off, so the same flight gives the same file. Anything served binds to 127.0.0.1 unless a
 host is given explicitly. A live target can also write a file at the same time (`also_save`).
+rerun is imported only when a stream is opened, so commands whose recording is optional (`plan`) can
+declare `--rerun` with `add_rerun_argument` without paying the rerun import (~0.5 s).
 """
 
 from __future__ import annotations
@@ -14,12 +16,12 @@ import shutil
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
-
-import rerun as rr
+from typing import TYPE_CHECKING, Literal
 
 from mavformation.errors import MavformationError
-from mavformation.telemetry import layout
+
+if TYPE_CHECKING:
+    import rerun as rr
 
 log = logging.getLogger(__name__)
 
@@ -69,16 +71,22 @@ def _serve_address(arg: str | None) -> tuple[str, int]:
 
 
 def open_rerun(target: RerunTarget, *, recording_id: str, also_save: str | Path | None = None,
-               application_id: str = layout.APP_ID,
+               application_id: str | None = None,
                batcher: rr.ChunkBatcherConfig | None = None) -> rr.RecordingStream | None:
     """A new recording stream connected to `target` (None for `off`).
 
     `recording_id` should name the flight (the same id merges streams in the viewer). `also_save`
     adds a file sink to a live target, so `fly --rerun spawn` still leaves `flight.rrd` behind.
+    `application_id` defaults to `layout.APP_ID`.
     """
     if target.mode == "off":
         return None
-    rec = rr.RecordingStream(application_id, recording_id=recording_id, batcher_config=batcher)
+    import rerun as rr  # noqa: PLC0415 - loaded only when a recording is made
+
+    from mavformation.telemetry import layout  # noqa: PLC0415 - imports rerun
+
+    rec = rr.RecordingStream(application_id or layout.APP_ID, recording_id=recording_id,
+                             batcher_config=batcher)
     rec.set_log_time_enabled(False)
     blueprint = layout.make_blueprint()
     sinks: list[rr.FileSink | rr.GrpcSink | rr.GrpcServerSink] = []
