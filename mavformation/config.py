@@ -89,6 +89,8 @@ class PlannerConfig:
         if self.perturb_threshold_m >= self.influence_m:
             raise ValueError(f"{own}.perturb_threshold_m: must be < influence_m ({self.influence_m})"
                              f" (got {self.perturb_threshold_m!r})")
+        if self.seed < 0:  # numpy's default_rng refuses negative seeds
+            raise ValueError(f"{own}.seed: must be >= 0 (got {self.seed!r})")
         for name in ("max_iterations", "apf_window", "apf_max_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{own}.{name}: must be >= 1 (got {getattr(self, name)!r})")

@@ -29,7 +29,9 @@ from mavformation.config import (
     VehiclesConfig,
     planner_inflation_m,
 )
-from mavformation.errors import GeometryError, MissionError
+from mavformation.errors import FormationError, GeometryError, MissionError
+from mavformation.formation.shape import build_shape
+from mavformation.formation.stress import build_graph
 from mavformation.geometry import Circle, Obstacle, Polygon, rectangle
 from mavformation.scenarios import RandomMapSpec, generate_random_map
 from mavformation.world import Bounds, FreeSpace, World
@@ -213,6 +215,14 @@ def _formation(reader: _Reader, raw: object) -> FormationConfig:
         FormationConfig, raw, "formation",
         {"positions": ("positions_m", reader.points), "leaders": ("leaders", leaders),
          "edges": ("edges", edges)})
+    # the design checks of the formation layer (leaders spanning the plane, degrees, a PSD stress of the
+    # right rank, Ω_ff ≻ 0), ~1 ms: a mission that could never fly fails when it is read, naming its file
+    try:
+        build_graph(build_shape(result), result.laplacian)
+    except FormationError as exc:
+        head, _, problem = str(exc).partition(": ")
+        key_path = head if head.startswith("formation") and problem else "formation"
+        raise reader.fail(key_path, problem or str(exc)) from exc
     return result
 
 
@@ -311,7 +321,11 @@ def parse_mission(data: Mapping[str, Any], source: str, map_index: int | None = 
     if vehicles.sysids and len(vehicles.sysids) != formation.count:
         raise reader.fail("vehicles.sysids", f"must list one system id per agent ({formation.count})",
                           list(vehicles.sysids))
-    rho = planner_inflation_m(formation)
+    try:
+        rho = planner_inflation_m(formation)
+    except ValueError as exc:  # nominal positions too close for the certified pair distance
+        raise reader.fail("formation.positions", str(exc).removeprefix("formation: "),
+                          formation.positions_m.tolist()) from exc
     world, index = _world(reader, top.get("world"), rho, np.array([start, goal]), map_index)
     _check_endpoint(reader, world, start, "start", rho)
     _check_endpoint(reader, world, goal, "goal", rho)

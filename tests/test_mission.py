@@ -378,3 +378,17 @@ def test_readme_documents_every_key() -> None:
              "radius_m", "size_m", "angle_deg", "vertices"]
     missing = [k for k in keys if f"`{k}`" not in text]
     assert not missing, f"missions/README.md does not document {missing}"
+
+
+def test_formation_design_errors_are_mission_errors() -> None:
+    small = [[0.3 * x, 0.3 * y] for x, y in raw()["formation"]["positions"]]  # same stress, pairs < 1.6 m
+    err = bad(edit("formation.positions", small), "formation.positions")
+    assert "closer than" in err.problem
+    err = bad(edit("formation.edges", [[1, 2], [1, 3]]), "formation.edges")
+    assert "degree" in err.problem
+    bad(edit("formation.leaders", [1, 2]), "formation.leaders")  # 2 leaders cannot fix a 2-D affine image
+    bad(edit("formation.leaders", [2, 4, 6]), "formation.leaders")  # collinear (all at y = 2)
+
+
+def test_negative_planner_seed() -> None:
+    assert ">= 0" in bad(edit("planner.seed", -1), "planner.seed").problem

@@ -101,3 +101,9 @@ def test_bench_planners_writes_the_table_as_markdown(tmp_path: Path) -> None:
     assert [r.split("|")[2].strip() for r in rows] == ["bi-rrt", "bi-apf-rrt"]
     assert all(r.split("|")[3].strip() == "2/2" for r in rows)
     assert "- dense: iterations" in text and "| BI-APF-RRT | 0.46 | 711 | 150 |" in text
+
+
+def test_plan_rejects_a_negative_seed(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["plan", str(MISSIONS / "u_trap.toml"), "--seed", "-1"])
+    assert info.value.code == 2 and "--seed: must be >= 0" in capsys.readouterr().err

@@ -29,7 +29,7 @@ def register(subparsers: Any) -> None:
                                    description=__doc__)
     parser.add_argument("mission", help="mission file (TOML)")
     parser.add_argument("--planner", choices=PLANNER_NAMES, help="override the mission's planner.algorithm")
-    parser.add_argument("--seed", type=int, help="planner seed (default: the mission's planner.seed)")
+    parser.add_argument("--seed", type=_seed, help="planner seed >= 0 (default: the mission's planner.seed)")
     parser.add_argument("--map", type=int, dest="map_index", help="map index of a random-map mission")
     parser.add_argument("--raw", action="store_true",
                         help="paper-faithful baseline B: resample the raw path, no pruning or smoothing")
@@ -42,6 +42,17 @@ def register(subparsers: Any) -> None:
                         help="save PATH | spawn | connect [URL] | serve [[HOST:]PORT] | off"
                              " (default: off): record the map, both trees, the paths and the maneuver")
     parser.set_defaults(handler=run)
+
+
+def _seed(text: str) -> int:
+    """argparse type of --seed: numpy's generators take only non-negative integers."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
 
 
 def tape_record(tape: PathTape) -> dict[str, Any]:
