@@ -41,6 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--missions", type=Path, default=Path(__file__).resolve().parents[2] / "missions",
                         help="folder holding the scenario files")
     parser.add_argument("--mission", choices=(*MISSIONS, "all"), default="all")
+    parser.add_argument("--shape-mode", choices=(*SHAPE_MODES, "all"), default="all")
+    parser.add_argument("--law", choices=(*FOLLOWER_LAWS, "all"), default="all", help="follower law")
     parser.add_argument("--delay", type=int, default=1, help="telemetry delay in control ticks")
     parser.add_argument("--loss", type=float, default=0.0, help="probability of losing each message")
     parser.add_argument("--seed", type=int, default=0, help="seed of the loss process")
@@ -60,14 +62,16 @@ def _fmt(value: float, digits: int = 3) -> str:
 
 def run(args: argparse.Namespace) -> int:
     names = list(MISSIONS) if args.mission == "all" else [args.mission]
+    modes = list(SHAPE_MODES) if args.shape_mode == "all" else [args.shape_mode]
+    laws = list(FOLLOWER_LAWS) if args.law == "all" else [args.law]
     records: list[dict[str, Any]] = []
     lines: list[str] = []
-    progress = Progress(len(names) * len(SHAPE_MODES) * len(FOLLOWER_LAWS), "formation runs")
+    progress = Progress(len(names) * len(modes) * len(laws), "formation runs")
     for name in names:
         filename, map_index = MISSIONS[name]
         mission = load_mission(args.missions / filename, map_index=map_index)
         default_law = mission.control.follower_law
-        for mode in SHAPE_MODES:
+        for mode in modes:
             t0 = time.perf_counter()
             planned = plan_maneuver(mission, time.perf_counter, shape_mode=mode)
             build_s = time.perf_counter() - t0
@@ -75,12 +79,12 @@ def run(args: argparse.Namespace) -> int:
             if maneuver is None:
                 lines.append(f"{name:15s} {mode:8s} no maneuver: {planned.reason} "
                              f"after {planned.replans} re-plans")
-                for law in FOLLOWER_LAWS:
+                for law in laws:
                     records.append({"mission": name, "map_index": map_index, "shape_mode": mode,
                                     "follower_law": law, "is_default_law": law == default_law,
                                     "success": False, "reason": planned.reason,
                                     **dict.fromkeys(_FLIGHT_KEYS)})
-                progress.advance(len(FOLLOWER_LAWS))
+                progress.advance(len(laws))
                 continue
             summary = maneuver_summary(maneuver)
             dips = count_dips(np.asarray(maneuver.s_perp))
@@ -93,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
                 f"(r_safe {mission.formation.safety_radius_m:.2f})  separation "
                 f"{summary['min_separation_m']:.3f} m (d_sep {mission.formation.separation_m:.2f})"
                 f"  planned + built in {build_s:.2f} s")
-            for law in FOLLOWER_LAWS:
+            for law in laws:
                 control = dataclasses.replace(mission.control, follower_law=law,
                                               measurement_delay_ticks=args.delay)
                 controller = FormationController(planned.graph, maneuver,
@@ -120,7 +124,9 @@ def run(args: argparse.Namespace) -> int:
     progress.close()
     print("\n".join(lines))
     print(f"\nideal double integrators, telemetry delay {args.delay} tick(s), loss {args.loss:.0%}; "
-          f"δpf over t > 10 s; * = default law")
+          f"δpf over t > 10 s; * = default law (target: followers track G p̂_l, so no stress feedback is "
+          f"closed over the\ndelayed link and the full gains are stable; consensus and feedforward close "
+          f"it and must be derated at this rate)")
     header = (f"{'mission':15s} {'shape':8s} {'law':12s} {'gains kp/kv':>11s} {'ρ':>6s} {'ok':>3s} "
               f"{'peak δpf':>9s} {'mean δpf':>9s} {'peak cmd':>9s} {'clear m':>8s} {'sep m':>6s} {'T s':>6s}"
               "  why")
@@ -138,7 +144,9 @@ def run(args: argparse.Namespace) -> int:
     if any(r["shape_mode"] == "paper" for r in records):
         print("\npaper = the paper-faithful baseline (§5.2: uniform scale, planner inflated by r_safe only); "
               "its footprint is NOT\ncertified, so its collisions are expected: they are what corridor "
-              "mode's certificate removes. Its scale floor keeps d_sep.")
+              "mode's certificate removes. Its scale floor keeps d_sep, so it cannot\nsqueeze through gaps "
+              "narrower than 0.8 x the nominal width (the stair junctions need 0.61): uniform scaling "
+              "trades separation for clearance.")
     if args.json is not None:
         clean = [_finite_or_none(r) for r in records]
         args.json.write_text(json.dumps(clean, indent=1, allow_nan=False), encoding="utf-8")
