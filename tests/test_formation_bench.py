@@ -30,5 +30,7 @@ def test_bench_formation_prints_the_table_and_writes_the_listed_keys(
     corridor, paper = records
     assert corridor["success"] and corridor["max_dpf_m"] <= 0.5  # the target for the default law
     assert corridor["min_clearance_m"] >= 0.8 - 0.3 and corridor["min_separation_m"] >= 1.5
+    # the flown hull stays within the tracking margin of the certified r_safe
+    assert corridor["min_footprint_clearance_m"] >= 0.8 - 0.3
     assert paper["min_separation_m"] >= 1.5  # the paper mode's scale floor keeps d_sep
     assert corridor["s_perp_dips"] == 5 and corridor["replans"] == 0

@@ -112,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
                     "is_default_law": law == default_law, "success": flight.success, "reason": flight.reason,
                     "max_dpf_m": flight.max_dpf_m, "mean_dpf_m": flight.mean_dpf_m,
                     "max_dpf_cmd_m": flight.max_dpf_cmd_m, "min_clearance_m": flight.min_clearance_m,
+                    "min_footprint_clearance_m": flight.min_footprint_clearance_m,
                     "min_separation_m": flight.min_separation_m, "duration_s": flight.duration_s,
                     "max_leader_error_m": flight.max_leader_error_m, "goal_error_m": flight.goal_error_m,
                     "follower_kp": used.follower_kp, "follower_kv": used.follower_kv,
@@ -124,11 +125,13 @@ def run(args: argparse.Namespace) -> int:
     progress.close()
     print("\n".join(lines))
     print(f"\nideal double integrators, telemetry delay {args.delay} tick(s), loss {args.loss:.0%}; "
-          f"δpf over t > 10 s; * = default law (target: followers track G p̂_l, so no stress feedback is "
-          f"closed over the\ndelayed link and the full gains are stable; consensus and feedforward close "
-          f"it and must be derated at this rate)")
+          f"δpf over t > 10 s; clear / hull = obstacle distance of the vehicle centres / of their convex "
+          f"hull;\n* = default law (target: followers track G p̂_l, so no stress feedback is closed over the "
+          f"delayed link and the full gains\nare stable; consensus and feedforward close it and must be "
+          f"derated at this rate)")
     header = (f"{'mission':15s} {'shape':8s} {'law':12s} {'gains kp/kv':>11s} {'ρ':>6s} {'ok':>3s} "
-              f"{'peak δpf':>9s} {'mean δpf':>9s} {'peak cmd':>9s} {'clear m':>8s} {'sep m':>6s} {'T s':>6s}"
+              f"{'peak δpf':>9s} {'mean δpf':>9s} {'peak cmd':>9s} {'clear m':>8s} {'hull m':>7s} "
+              f"{'sep m':>6s} {'T s':>6s}"
               "  why")
     print(header)
     print("-" * len(header))
@@ -140,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
               f"{r['follower_kp']:5.3g}/{r['follower_kv']:<5.3g} {r['spectral_radius']:6.4f} "
               f"{'yes' if r['success'] else 'NO':>3s} {_fmt(r['max_dpf_m']):>9s} {_fmt(r['mean_dpf_m']):>9s} "
               f"{_fmt(r['max_dpf_cmd_m']):>9s} {_fmt(r['min_clearance_m']):>8s} "
+              f"{_fmt(r['min_footprint_clearance_m']):>7s} "
               f"{_fmt(r['min_separation_m'], 2):>6s} {r['duration_s']:6.1f}  {r['reason']}")
     if any(r["shape_mode"] == "paper" for r in records):
         print("\npaper = the paper-faithful baseline (§5.2: uniform scale, planner inflated by r_safe only); "

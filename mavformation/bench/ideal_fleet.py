@@ -16,15 +16,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mavformation.formation.control import FormationController, tracking_acceleration
-from mavformation.formation.metrics import formation_error_m, vehicle_clearance_m
+from mavformation.formation.metrics import footprint_clearance_m, formation_error_m, vehicle_clearance_m
 from mavformation.world import World
 
 FloatArray = NDArray[np.float64]
 
+HULL_EVERY_TICKS = 4
+
 
 @dataclass(frozen=True, slots=True)
 class FlightResult:
-    """Outcome of one ideal flight. δpf statistics cover t > skip_s; clearances are of vehicle centres."""
+    """Outcome of one ideal flight. δpf statistics cover t > skip_s; min_clearance_m is of vehicle centres."""
 
     success: bool
     reason: str
@@ -33,6 +35,7 @@ class FlightResult:
     mean_dpf_m: float
     max_dpf_cmd_m: float
     min_clearance_m: float
+    min_footprint_clearance_m: float  # of the vehicles' convex hull, sampled every HULL_EVERY_TICKS
     min_separation_m: float
     max_leader_error_m: float
     goal_error_m: float
@@ -92,7 +95,8 @@ def fly_ideal(controller: FormationController, world: World, *, vehicle_radius_m
         t += tick
         history = [*history[1:], (p.copy(), v.copy())]
         if not np.all(np.isfinite(p)) or float(np.max(np.abs(p))) > 1e6:
-            return _result("diverged", t, (dpf, dpf_cmd), _extremes(world, track, max_lead, math.inf))
+            return _result("diverged", t, (dpf, dpf_cmd), _extremes(world, track, max_lead, math.inf)[:-1],
+                           math.inf)
         track.append(p.copy())
         # the leaders' commanded positions are the maneuver's targets at the current progress
         commanded = cmd.position_m[leaders]
@@ -108,7 +112,7 @@ def fly_ideal(controller: FormationController, world: World, *, vehicle_radius_m
             goal_error = float(np.max(np.hypot(*(p - final_targets).T)))
             if t >= finished_at + settle_s and goal_error <= goal_radius_m:
                 break
-    min_clear, min_sep, max_lead, goal_error = _extremes(world, track, max_lead, goal_error)
+    min_clear, min_sep, max_lead, goal_error, hull_clear = _extremes(world, track, max_lead, goal_error)
     if min_clear < vehicle_radius_m:
         reason = "collision"
     elif min_sep < 2.0 * vehicle_radius_m:
@@ -117,20 +121,22 @@ def fly_ideal(controller: FormationController, world: World, *, vehicle_radius_m
         reason = "timeout"
     else:
         reason = "ok"
-    return _result(reason, t, (dpf, dpf_cmd), (min_clear, min_sep, max_lead, goal_error))
+    return _result(reason, t, (dpf, dpf_cmd), (min_clear, min_sep, max_lead, goal_error), hull_clear)
 
 
 def _extremes(world: World, track: list[FloatArray], max_lead: float, goal_error: float
-              ) -> tuple[float, float, float, float]:
-    """(min vehicle clearance, min separation, max leader error, goal error) over the flown track."""
+              ) -> tuple[float, float, float, float, float]:
+    """(min vehicle clearance, min separation, max leader error, goal error, min footprint clearance)."""
     if not track:
-        return math.inf, math.inf, max_lead, goal_error
+        return math.inf, math.inf, max_lead, goal_error, math.inf
     positions = np.stack(track)  # (T, N, 2)
     clearance = vehicle_clearance_m(world, positions.reshape(-1, 2))
     diff = positions[:, :, None, :] - positions[:, None, :, :]
     dist = np.hypot(diff[..., 0], diff[..., 1])
     iu = np.triu_indices(positions.shape[1], k=1)
-    return clearance, float(np.min(dist[:, iu[0], iu[1]])), max_lead, goal_error
+    # the hull test is ~0.5 ms, so it is sampled; it never exceeds the vehicles' own clearance
+    hull = min(footprint_clearance_m(world, p) for p in positions[::HULL_EVERY_TICKS])
+    return clearance, float(np.min(dist[:, iu[0], iu[1]])), max_lead, goal_error, hull
 
 
 def _delivered(count: int, loss: float, rng: np.random.Generator | None) -> NDArray[np.bool_]:
@@ -141,11 +147,12 @@ def _delivered(count: int, loss: float, rng: np.random.Generator | None) -> NDAr
 
 
 def _result(reason: str, t: float, errors: tuple[list[float], list[float]],
-            extremes: tuple[float, float, float, float]) -> FlightResult:
+            extremes: tuple[float, float, float, float], footprint_clearance: float) -> FlightResult:
     dpf, dpf_cmd = errors
     min_clear, min_sep, max_lead, goal_error = extremes
     return FlightResult(success=reason == "ok", reason=reason, duration_s=t,
                         max_dpf_m=max(dpf, default=math.nan),
                         mean_dpf_m=float(np.mean(dpf)) if dpf else math.nan,
                         max_dpf_cmd_m=max(dpf_cmd, default=math.nan), min_clearance_m=min_clear,
+                        min_footprint_clearance_m=footprint_clearance,
                         min_separation_m=min_sep, max_leader_error_m=max_lead, goal_error_m=goal_error)
