@@ -24,6 +24,7 @@ from test_telemetry_replay import entity_paths, read_rows
 from mavformation.bridge.fleet import Fleet
 from mavformation.cli import main
 from mavformation.state import Setpoint
+from mavformation.telemetry.linkloss import LinkLossMeter
 from mavformation.telemetry.rerun_sink import RerunSink
 from mavformation.telemetry.targets import RerunTarget, open_rerun
 from mavformation.telemetry.tlog import TlogWriter
@@ -33,6 +34,7 @@ pytestmark = pytest.mark.integration
 
 SYSIDS = (1, 2, 3)
 STEP_EAST_M = 3.0
+LOSS_UP_1 = 0.2  # vehicle 1 loses this fraction of what it sends (impaired in the sim)
 
 
 def _lpn_by_time(tlog: Path) -> dict[int, dict[int, tuple[float, float, float, float]]]:
@@ -48,10 +50,15 @@ async def _fly(base: int, tlog: Path, rrd: Path) -> None:
     """Take off, enter offboard and step every vehicle 3 m east, logging each control tick."""
     rec = open_rerun(RerunTarget("save", str(rrd)), recording_id="live-sim")
     assert rec is not None
-    sink = RerunSink(rec)
+    meter = LinkLossMeter()
+    sink = RerunSink(rec, link_loss=meter)
     sink.on_formation(SYSIDS, SYSIDS[:1], ((1, 2), (2, 3)))
     with TlogWriter(tlog) as writer:
-        fleet = await Fleet.open(f"udpin://127.0.0.1:{{{base}+i}}", list(SYSIDS), tap=writer.tap)
+        def tap(timestamp_us: int, direction: str, frame: bytes) -> None:
+            writer.tap(timestamp_us, direction, frame)
+            meter.tap(timestamp_us, direction, frame)
+
+        fleet = await Fleet.open(f"udpin://127.0.0.1:{{{base}+i}}", list(SYSIDS), tap=tap)
         async with fleet:
             await fleet.wait_healthy(10.0)
             await fleet.takeoff(2.0, timeout_s=30.0)
@@ -75,7 +82,8 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
     assert exe is not None, "MAVProxy is part of the test extra (pip install -e .[test])"
     base, gcs = free_udp_base(len(SYSIDS)), free_udp_base(1)
     with running_sim("--count", str(len(SYSIDS)), "--speedup", "4", "--base-port", str(base),
-                     "--bind-port", "0", "--gcs-port", str(gcs), "--tcp-port", "-1"):
+                     "--bind-port", "0", "--gcs-port", str(gcs), "--tcp-port", "-1",
+                     "--impair", f"0:up:{LOSS_UP_1}:0", "--seed", "5"):
         proxy = subprocess.Popen([exe, f"--master=udpin:127.0.0.1:{gcs}",
                                   f"--logfile={tmp / 'mavproxy.tlog'}", "--non-interactive", "--daemon",
                                   "--state-basedir", str(tmp)],
@@ -115,6 +123,13 @@ def test_replay_of_the_flight_tlog_matches_the_live_recording(flight: Path, tmp_
     _, texts = read_rows(out, "/events", "TextLog:text")
     flat = {x for row in texts for x in row}
     assert {f"uav{s}: mode offboard" for s in SYSIDS} <= flat and "uav1: armed" in flat
+    # link loss: the live meter and the replay's sequence-gap estimate see the impaired vehicle alike
+    _, live_loss = read_rows(flight / "live.rrd", "/metrics/link/loss", "Scalars:scalars")
+    _, replay_loss = read_rows(out, "/metrics/link/loss", "Scalars:scalars")
+    live_mean = np.nanmean(np.array(live_loss), axis=0)
+    replay_mean = np.nanmean(np.array(replay_loss), axis=0)
+    assert 0.5 * LOSS_UP_1 < live_mean[0] < 1.6 * LOSS_UP_1 and live_mean[1:].max() < 0.02, live_mean
+    np.testing.assert_allclose(live_mean, replay_mean, atol=0.05)
 
 
 def test_a_tlog_recorded_by_mavproxy_replays_into_the_same_tracks(flight: Path, tmp_path: Path) -> None:

@@ -133,3 +133,30 @@ def test_mavlogdump_reads_our_tlog(tmp_path: Path) -> None:
     lines = [line for line in out.splitlines() if "LOCAL_POSITION_NED" in line]
     assert len(lines) == 12
     assert "time_boot_ms : 550" in lines[-1]
+
+
+def test_link_loss_meter_counts_gaps_per_vehicle_over_its_window() -> None:
+    from pymavlink.dialects.v10 import common as mavlink1
+
+    from mavformation.telemetry.linkloss import LinkLossMeter
+
+    meter = LinkLossMeter(window_s=1.0)
+    v2 = mavlink2.MAVLink(None, srcSystem=2, srcComponent=1)
+    v1 = mavlink1.MAVLink(None, srcSystem=7, srcComponent=1)
+    assert meter.signals() == {}
+    for k in range(40):  # 10 frames/s; vehicle 2 drops every 4th frame during the first 2 s
+        stamp = T0_US + 100_000 * k
+        frame = bytes(v2.local_position_ned_encode(100 * k, 0, 0, 0, 0, 0, 0).pack(v2))
+        v2.seq = (v2.seq + 1) % 256
+        if k < 20 and k % 4 == 3:
+            continue
+        meter.tap(stamp, "in", frame)
+        meter.tap(stamp, "out", bytes(v1.heartbeat_encode(6, 8, 0, 0, 4).pack(v1)))  # ours: ignored
+        if k == 16:  # the 1 s window holds k = 6..16: 7 frames received after k = 6, 3 gaps (7, 11, 15)
+            assert meter.loss(2) == pytest.approx(3 / 10)
+        meter.tap(stamp, "in", bytes(v1.heartbeat_encode(2, 12, 0, 0, 4).pack(v1)))  # MAVLink 1
+        v1.seq = (v1.seq + 1) % 256
+    assert meter.signals() == {"link_loss/2": 0.0, "link_loss/7": 0.0}  # the window forgot the gaps
+    meter.tap(T0_US + 4_000_000, "in", b"\x00garbage")  # not a frame: ignored
+    with pytest.raises(ValueError, match="window_s"):
+        LinkLossMeter(window_s=0.0)

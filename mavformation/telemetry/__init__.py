@@ -8,7 +8,8 @@
     tlog.py        TlogWriter (pymavlink/MAVProxy format, bridge frame tap), iter_frames, read_tlog
     replay.py      tlog -> recording (load_tlog, replay, sample_tracks, recompute_signals)
     signals.py     δpf, separation, clearances and the flown affine shape from positions
+    linkloss.py    per-vehicle link loss from MAVLink sequence gaps (live frame tap and replay)
     rundir.py      RunDirectorySink: scene.json + timeseries.csv, and their readers
     report.py      figures and markdown of a run directory (matplotlib, optional)
-    overhead.py    per-tick cost of a sink (used by `mavformation bench telemetry`)
+    overhead.py    TimedSink (per-tick cost in a real flight) and `mavformation bench telemetry`
 """

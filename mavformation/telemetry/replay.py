@@ -25,6 +25,7 @@ import rerun as rr
 from numpy.typing import NDArray
 
 from mavformation.telemetry import layout, scene, signals
+from mavformation.telemetry.linkloss import LOSS_WINDOW_S, SequenceGaps
 from mavformation.telemetry.tlog import read_tlog
 
 log = logging.getLogger(__name__)
@@ -34,7 +35,6 @@ MAV_TYPE_GCS = 6
 _ARMED_FLAG = 128
 _POSITION_IGNORED = 0b111  # POSITION_TARGET_TYPEMASK_{X,Y,Z}_IGNORE
 _SEVERITY_LEVEL = ("CRITICAL", "CRITICAL", "CRITICAL", "ERROR", "WARN", "INFO", "INFO", "DEBUG")
-LOSS_WINDOW_S = 2.0
 
 
 @dataclass(slots=True)
@@ -80,20 +80,18 @@ def load_tlog(path: str | Path) -> TlogContents:
     from mavformation.bridge.codec import command_name, result_name  # noqa: PLC0415
 
     out = TlogContents()
-    last_seq: dict[tuple[int, int], int] = {}
+    gaps = SequenceGaps()
     last_heartbeat: dict[int, tuple[str, bool]] = {}
     for stamp_us, msg in read_tlog(path):
         out.records += 1
         t = stamp_us * 1e-6
         kind = msg.get_type()
-        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
-        key = (sysid, compid)
-        if key in last_seq:
-            gap = (msg.get_seq() - last_seq[key] - 1) % 256
+        sysid = msg.get_srcSystem()
+        gap = gaps.gap(sysid, msg.get_srcComponent(), msg.get_seq())
+        if gap is not None:
             rows = out.seq_lost.setdefault(sysid, _Rows())
             rows.tlog_s.append(t)
             rows.values.append((float(gap),))
-        last_seq[key] = msg.get_seq()
         if kind == "LOCAL_POSITION_NED":
             rows = out.positions.setdefault(sysid, _Rows())
             rows.tlog_s.append(t)

@@ -24,6 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 from mavformation.state import Setpoint, VehicleState
 from mavformation.tape import PathTape
 from mavformation.telemetry import layout, scene
+from mavformation.telemetry.linkloss import LinkLossMeter
 from mavformation.telemetry.targets import compact_rrd
 
 log = logging.getLogger(__name__)
@@ -94,8 +95,10 @@ class RerunSink:
     """A `TelemetrySink` writing to `rec` (which it owns and disconnects on `close`)."""
 
     def __init__(self, rec: rr.RecordingStream, *, flush_every_ticks: int = 20, trail_s: float = 10.0,
-                 compact_path: str | Path | None = None) -> None:
-        """`compact_path`: the .rrd this stream saves to; compacted on `close` (see `compact_rrd`)."""
+                 compact_path: str | Path | None = None, link_loss: LinkLossMeter | None = None) -> None:
+        """`compact_path`: the .rrd this stream saves to; compacted on `close` (see `compact_rrd`).
+        `link_loss`: a meter tapping the vehicles' frames; its per-vehicle loss is logged every tick
+        (a `link_loss/<sysid>` signal given to `on_tick` takes precedence)."""
         if flush_every_ticks < 1:
             raise ValueError(f"flush_every_ticks: must be >= 1 (got {flush_every_ticks})")
         self.rec = rec
@@ -112,6 +115,7 @@ class RerunSink:
         self._last_pos_time: dict[int, float] = {}
         self._last_mode: dict[int, tuple[str, bool, bool]] = {}
         self._closed = False
+        self.link_loss = link_loss
         rec.set_log_time_enabled(False)
         scene.log_series_styles(rec)
 
@@ -183,7 +187,7 @@ class RerunSink:
             flat = [float(v) for s in ids for v in np.asarray(targets_xy_m[s], dtype=np.float64).reshape(2)]
             self._buffer(f"{layout.FORMATION}/targets", "points").add(
                 t, len(ids), positions=flat, class_ids=ids)
-        self._add_signals(t, signals)
+        self._add_signals(t, {**self.link_loss.signals(), **signals} if self.link_loss else signals)
         self._flush_some()
 
     def _flush_some(self) -> None:
