@@ -60,11 +60,13 @@ def test_bench_planners_prints_the_table_and_writes_records(tmp_path: Path,
     text = capsys.readouterr().out
     assert "stair_corridor" in text and "bi-apf-rrt" in text and "paper Table 1" in text
     records = json.loads(out.read_text(encoding="utf-8"))
-    assert len(records) == 6  # 3 planners x 2 seeds
+    ours = [r for r in records if r["planner"] != "ompl-rrtconnect"]  # + 2 OMPL rows with the [bench] extra
+    assert len(ours) == 6 and len(records) in {6, 8}  # 3 planners x 2 seeds
     need = {"family", "map", "seed", "planner", "success", "status", "plan_ms", "total_ms", "iterations",
             "nodes", "length_raw_m", "length_tape_m", "optimal_m"}
     assert all(need <= set(r) for r in records)
     assert all(r["success"] for r in records if r["planner"] != "apf")
+    assert all(r["min_clearance_m"] >= r["inflation_m"] - 1e-9 for r in records if r["planner"] != "apf")
 
 
 def test_plan_records_the_map_trees_paths_and_maneuver_to_rerun(tmp_path: Path,
@@ -94,7 +96,8 @@ def test_plan_rejects_a_bad_rerun_target(capsys: pytest.CaptureFixture[str]) -> 
 
 def test_bench_planners_writes_the_table_as_markdown(tmp_path: Path) -> None:
     md = tmp_path / "table1.md"
-    assert main(["bench", "planners", "--family", "dense", "--seeds", "2", "--markdown", str(md)]) == 0
+    assert main(["bench", "planners", "--family", "dense", "--seeds", "2", "--no-ompl",
+                 "--markdown", str(md)]) == 0
     text = md.read_text(encoding="utf-8")
     assert "`mavformation bench planners --family dense --seeds 2`" in text
     rows = [ln for ln in text.splitlines() if ln.startswith("| dense |")]

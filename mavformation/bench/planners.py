@@ -10,29 +10,31 @@ total = plan + post; with --repeat R each time is the fastest of R identical run
 path), pruned, tape; optimal = the visibility-graph reference of `planning/optimal.py` (a feasible path,
 <= ~0.1% above the true optimum). `--json` writes one record per run; `--markdown` writes the table (with
 the paper's Table 1 and the command that produced it) for a README or a closing note. An
-`ompl-rrtconnect` row would need the optional `ompl` package, which this protocol does not drive yet
-(see the note printed when it is importable).
+`ompl-rrtconnect` row (OMPL's RRTConnect through the same collision model, see `ompl_rrtconnect.py`)
+runs on every family when the optional `ompl` package is installed (`--no-ompl` skips it).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib.util
 import json
 import math
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
+from mavformation.bench.ompl_rrtconnect import NAME as OMPL_NAME
+from mavformation.bench.ompl_rrtconnect import OmplRrtConnect
+from mavformation.bench.ompl_rrtconnect import available as ompl_available
 from mavformation.config import PlannerConfig, PlannerName
 from mavformation.mission import Mission, load_mission
 from mavformation.planning import RepulsionField, repulsion_field
 from mavformation.planning.optimal import optimal_path
-from mavformation.planning.pipeline import plan_tape
+from mavformation.planning.pipeline import PlannedTape, plan_tape, tape_of
 from mavformation.planning.smoothing import polyline_length
 from mavformation.progress import Progress
 from mavformation.world import FreeSpace
@@ -54,19 +56,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run each case R times and report the fastest time of each stage (same seed,"
                              " same result; damps the noise of a shared machine)")
     parser.add_argument("--step", type=float, help="override planner.step_m of the RRT planners")
+    parser.add_argument("--no-ompl", dest="ompl", action="store_false",
+                        help="skip the ompl-rrtconnect row even when the optional ompl package is installed")
     parser.add_argument("--missions", type=Path, default=Path(__file__).resolve().parents[2] / "missions",
                         help="folder holding the scenario files")
 
 
-def _cases(family: str, folder: Path,
-           n: int) -> Iterator[tuple[int | None, Mission, list[tuple[PlannerName, int]]]]:
+def _cases(family: str, folder: Path, n: int,
+           ompl: bool) -> Iterator[tuple[int | None, Mission, list[tuple[str, int]]]]:
     """(map index, mission, [(planner, seed)]) per map of a family."""
     path = folder / FAMILIES[family]
     if family == "dense":
         for k in range(n):
-            yield k, load_mission(path, map_index=k), [(p, k) for p in PLANNER_IDS]
+            names: list[str] = [*PLANNER_IDS, *([OMPL_NAME] if ompl else [])]
+            yield k, load_mission(path, map_index=k), [(p, k) for p in names]
     else:
-        planners: tuple[PlannerName, ...] = ("apf", "bi-rrt", "bi-apf-rrt")
+        planners = ("apf", "bi-rrt", "bi-apf-rrt", *([OMPL_NAME] if ompl else []))
         runs = [(p, s) for p in planners for s in range(n)]
         yield None, load_mission(path), runs
 
@@ -78,19 +83,21 @@ def _rng(family: str, planner: PlannerName, seed: int) -> np.random.Generator:
 
 
 def run_family(family: str, folder: Path, n: int, progress: Progress, *, overrides: dict[str, Any],
-               repeat: int) -> list[dict[str, Any]]:
+               repeat: int, ompl: OmplRrtConnect | None = None) -> list[dict[str, Any]]:
     records: list[dict[str, Any]] = []
-    for map_index, mission, runs in _cases(family, folder, n):
+    for map_index, mission, runs in _cases(family, folder, n, ompl is not None):
         t0 = time.perf_counter()
         space = mission.free_space()
         field = repulsion_field(space, mission.planner)
         setup_ms = 1e3 * (time.perf_counter() - t0)
         optimal_m = optimal_path(space, mission.start_xy_m, mission.goal_xy_m).length_m
+        case = _Case(family, map_index, mission, space, field, setup_ms, optimal_m)
         for planner, seed in runs:
-            config = dataclasses.replace(mission.planner, algorithm=planner,
+            # the OMPL row is post-processed like an RRT planner's path (algorithm only selects that)
+            algorithm = cast(PlannerName, "bi-rrt" if planner == OMPL_NAME else planner)
+            config = dataclasses.replace(mission.planner, algorithm=algorithm,
                                          **(overrides if planner != "apf" else {}))
-            case = _Case(family, map_index, mission, space, field, setup_ms, optimal_m)
-            records.append(_run(case, config, seed, repeat))
+            records.append(_run(case, config, seed, repeat, planner=planner, ompl=ompl))
             progress.advance()
     return records
 
@@ -106,12 +113,22 @@ class _Case:
     optimal_m: float
 
 
-def _run(case: _Case, config: PlannerConfig, seed: int, repeat: int) -> dict[str, Any]:
-    family, space, mission = case.family, case.space, case.mission
-    runs = [plan_tape(space, mission.start_xy_m, mission.goal_xy_m, config,
-                      _rng(family, config.algorithm, seed), time.perf_counter, field=case.field)
-            for _ in range(repeat)]
-    out = runs[0]  # every repeat is the same computation (same seed): only the times differ
+def _plan(case: _Case, config: PlannerConfig, seed: int, planner: str,
+          ompl: OmplRrtConnect | None) -> PlannedTape:
+    mission, space = case.mission, case.space
+    if planner == OMPL_NAME and ompl is not None:
+        result = ompl.plan(space, mission.start_xy_m, mission.goal_xy_m, step_m=config.step_m,
+                           time_limit_s=config.time_limit_s, clock=time.perf_counter)
+        return tape_of(result, space, config, time.perf_counter)
+    return plan_tape(space, mission.start_xy_m, mission.goal_xy_m, config,
+                     _rng(case.family, config.algorithm, seed), time.perf_counter, field=case.field)
+
+
+def _run(case: _Case, config: PlannerConfig, seed: int, repeat: int, *, planner: str,
+         ompl: OmplRrtConnect | None) -> dict[str, Any]:
+    family, space = case.family, case.space
+    runs = [_plan(case, config, seed, planner, ompl) for _ in range(repeat)]
+    out = runs[0]  # our planners: every repeat is the same computation (same seed), only times differ
 
     def fastest(stage: str) -> float:
         return 1e3 * min(float(getattr(o, stage)) for o in runs)
@@ -121,12 +138,13 @@ def _run(case: _Case, config: PlannerConfig, seed: int, repeat: int) -> dict[str
     plan_ms = 1e3 * min(o.result.elapsed_s for o in runs)
     post_ms = fastest("postproc_s")
     return {
-        "family": family, "map": case.map_index, "seed": seed, "planner": config.algorithm,
+        "family": family, "map": case.map_index, "seed": seed, "planner": planner,
         "success": r.succeeded, "status": r.status.value, "setup_ms": case.setup_ms,
         "plan_ms": plan_ms, "post_ms": post_ms, "total_ms": plan_ms + post_ms,
         "prune_ms": fastest("prune_s"), "smooth_ms": fastest("smooth_s"), "tape_ms": fastest("tape_s"),
         "plan_prune_smooth_ms": plan_ms + fastest("prune_s") + fastest("smooth_s"), "repeats": repeat,
-        "iterations": r.iterations, "nodes": r.nodes, "collision_checks": r.collision_checks,
+        "iterations": None if planner == OMPL_NAME else r.iterations, "nodes": r.nodes,
+        "collision_checks": r.collision_checks,
         "connect_steps": r.connect_steps, "length_raw_m": r.length_m,
         "length_pruned_m": polyline_length(out.pruned_xy_m) if out.pruned_xy_m.shape[0] > 1 else None,
         "length_tape_m": tape.length_m if tape is not None else None, "optimal_m": case.optimal_m,
@@ -190,9 +208,9 @@ _PAPER_LINE = ("paper Table 1 (MATLAB, 20-run means): BI-RRT 0.68 s, 956 it, 174
 def format_table(records: list[dict[str, Any]]) -> str:
     width = [int(fmt.split(".")[0]) for *_, fmt, _ in _COLUMNS]
     heads = "".join(f"{c[0]:>{w}}" for c, w in zip(_COLUMNS, width, strict=True))
-    head = f"{'family':<15}{'planner':<12}{'succ':>6}{heads}{'ratio':>7}{'max':>7}{'clr_min':>8}  certs"
+    head = f"{'family':<15}{'planner':<16}{'succ':>6}{heads}{'ratio':>7}{'max':>7}{'clr_min':>8}  certs"
     units = "".join(f"{c[1]:>{w}}" for c, w in zip(_COLUMNS, width, strict=True))
-    units = f"{'':<33}{units}{'med':>7}{'':>7}{'m':>8}"
+    units = f"{'':<37}{units}{'med':>7}{'':>7}{'m':>8}"
     lines = ["medians over successful runs (all runs for a planner that never succeeds); p+p+s = plan +"
              " prune + smooth; total = plan + all post-processing; ratio = L_tape / L_opt (median, max)",
              head, units]
@@ -203,12 +221,12 @@ def format_table(records: list[dict[str, Any]]) -> str:
         cells = "".join(f"{_median(ok if only_ok else rows, key):{fmt}}"
                         for *_, key, fmt, only_ok in _COLUMNS)
         kinds = _certificates(rows)
-        lines.append(f"{family:<15}{planner:<12}{sum(r['success'] for r in rows):>3}/{len(rows):<2}{cells}"
+        lines.append(f"{family:<15}{planner:<16}{sum(r['success'] for r in rows):>3}/{len(rows):<2}{cells}"
                      f"{med:>7.3f}{worst:>7.3f}{clr:>8.3f}  {kinds}")
         stalls = [r["stall_xy_m"] for r in rows if r["stall_xy_m"] is not None]
         if stalls:
             x, y = np.median(np.asarray(stalls), axis=0)
-            lines.append(f"{'':<27}{len(stalls)} runs stalled/blocked; median stall point ({x:.2f}, {y:.2f})"
+            lines.append(f"{'':<31}{len(stalls)} runs stalled/blocked; median stall point ({x:.2f}, {y:.2f})"
                          f" after {_median(rows, 'iterations'):.0f} steps")
     lines.append("")
     lines.append("BI-APF-RRT relative to BI-RRT (medians; negative = BI-APF-RRT smaller)")
@@ -255,7 +273,9 @@ def run(args: argparse.Namespace) -> int:
     if args.seeds < 1 or args.repeat < 1:
         raise SystemExit("--seeds and --repeat must be >= 1")
     families = list(FAMILIES) if args.family == "all" else [args.family]
-    total = sum(args.seeds * (len(PLANNER_IDS) if f == "dense" else 3) for f in families)
+    ompl = OmplRrtConnect(seed=1) if args.ompl and ompl_available() else None
+    extra = 1 if ompl is not None else 0
+    total = sum(args.seeds * ((len(PLANNER_IDS) if f == "dense" else 3) + extra) for f in families)
     overrides: dict[str, Any] = {}
     if args.connect_mode is not None:
         overrides["connect_mode"] = args.connect_mode
@@ -265,14 +285,12 @@ def run(args: argparse.Namespace) -> int:
     with Progress(total, "bench planners") as progress:
         for family in families:
             records.extend(run_family(family, args.missions, args.seeds, progress, overrides=overrides,
-                                      repeat=args.repeat))
+                                      repeat=args.repeat, ompl=ompl))
     if overrides:
         print(f"planner overrides for the RRT planners: {overrides}")
     if args.repeat > 1:
         print(f"times: fastest of {args.repeat} identical repeats per run")
     print(format_table(records))
-    if importlib.util.find_spec("ompl") is not None:
-        print("note: ompl is installed, but the ompl-rrtconnect row is not implemented in this protocol")
     if args.markdown is not None:
         command = "mavformation bench planners " + " ".join(_argv_of(args))
         args.markdown.write_text(format_markdown(records, command.strip()), encoding="utf-8")
@@ -280,7 +298,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json is not None:
         args.json.write_text(json.dumps(records, indent=1), encoding="utf-8")
         print(f"{len(records)} records written to {args.json}")
-    return 0 if all(r["success"] for r in records if r["planner"] != "apf") else 1
+    return 0 if all(r["success"] for r in records if r["planner"] in PLANNER_IDS) else 1
 
 
 def _argv_of(args: argparse.Namespace) -> list[str]:

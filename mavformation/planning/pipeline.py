@@ -44,6 +44,12 @@ def plan_tape(  # noqa: PLR0917 - mirrors plan(space, start, goal, config, rng, 
         rng: np.random.Generator, clock: Callable[[], float], *, field: RepulsionField | None = None,
         raw: bool = False, trace: bool = False) -> PlannedTape:
     result = plan(free_space, start, goal, config, rng, clock, trace=trace, field=field)
+    return tape_of(result, free_space, config, clock, raw=raw)
+
+
+def tape_of(result: PlanResult, free_space: FreeSpace, config: PlannerConfig, clock: Callable[[], float], *,
+            raw: bool = False) -> PlannedTape:
+    """Post-process a planner result (ours, or an outside planner's on the same free space) into a tape."""
     empty = np.zeros((0, 2))
     t0 = clock()
     if result.length_m <= 0.0:  # start == goal, or nothing found: nothing to fly
