@@ -8,7 +8,8 @@ arrays of points; angles in degrees at this edge only.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -25,35 +26,45 @@ class GeoOrigin:
     lat_deg: float
     lon_deg: float
     alt_m: float
+    # the origin's trigonometry, computed once: telemetry projects every vehicle at 50 Hz
+    _lon0: float = field(init=False, repr=False, compare=False)
+    _sin_lat0: float = field(init=False, repr=False, compare=False)
+    _cos_lat0: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not (-90.0 < self.lat_deg < 90.0) or not (-180.0 <= self.lon_deg <= 180.0):
             raise ValueError(f"origin latitude/longitude out of range: {self.lat_deg}, {self.lon_deg}")
         if not np.isfinite(self.alt_m):
             raise ValueError(f"origin altitude must be finite, got {self.alt_m}")
+        lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
+        for name, value in (
+            ("_lon0", lon0),
+            ("_sin_lat0", math.sin(lat0)),
+            ("_cos_lat0", math.cos(lat0)),
+        ):
+            object.__setattr__(self, name, value)
 
     def to_global(self, north_m: FloatArray, east_m: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Latitude and longitude in degrees of local points (arrays of the same shape)."""
-        lat0, lon0 = np.radians(self.lat_deg), np.radians(self.lon_deg)
+        lon0, sin_lat0, cos_lat0 = self._lon0, self._sin_lat0, self._cos_lat0
         x = np.asarray(north_m, dtype=np.float64) / EARTH_RADIUS_M
         y = np.asarray(east_m, dtype=np.float64) / EARTH_RADIUS_M
         c = np.hypot(x, y)
-        safe_c = np.where(c > 0.0, c, 1.0)
-        sin_c, cos_c = np.sin(c), np.cos(c)
-        lat = np.where(c > 0.0, np.arcsin(cos_c * np.sin(lat0) + x * sin_c * np.cos(lat0) / safe_c), lat0)
-        lon = np.where(
-            c > 0.0, lon0 + np.arctan2(y * sin_c, c * np.cos(lat0) * cos_c - x * np.sin(lat0) * sin_c), lon0
-        )
+        # sin(c)/c -> 1 at the origin itself, where the formulas below become 0/0
+        sinc = np.sinc(c / np.pi)
+        cos_c = np.cos(c)
+        lat = np.arcsin(cos_c * sin_lat0 + x * sinc * cos_lat0)
+        lon = lon0 + np.arctan2(y * sinc, cos_lat0 * cos_c - x * sin_lat0 * sinc)
         return np.degrees(lat), np.degrees(lon)
 
     def to_local(self, lat_deg: FloatArray, lon_deg: FloatArray) -> tuple[FloatArray, FloatArray]:
         """North and east in metres of geodetic points (arrays of the same shape)."""
-        lat0, lon0 = np.radians(self.lat_deg), np.radians(self.lon_deg)
+        lon0, sin_lat0, cos_lat0 = self._lon0, self._sin_lat0, self._cos_lat0
         lat = np.radians(np.asarray(lat_deg, dtype=np.float64))
         dlon = np.radians(np.asarray(lon_deg, dtype=np.float64)) - lon0
-        cos_arg = np.clip(np.sin(lat0) * np.sin(lat) + np.cos(lat0) * np.cos(lat) * np.cos(dlon), -1.0, 1.0)
+        cos_arg = np.clip(sin_lat0 * np.sin(lat) + cos_lat0 * np.cos(lat) * np.cos(dlon), -1.0, 1.0)
         c = np.arccos(cos_arg)
         k = np.where(np.abs(c) > 0.0, c / np.where(np.abs(c) > 0.0, np.sin(c), 1.0), 1.0)
-        north = k * (np.cos(lat0) * np.sin(lat) - np.sin(lat0) * np.cos(lat) * np.cos(dlon)) * EARTH_RADIUS_M
+        north = k * (cos_lat0 * np.sin(lat) - sin_lat0 * np.cos(lat) * np.cos(dlon)) * EARTH_RADIUS_M
         east = k * np.cos(lat) * np.sin(dlon) * EARTH_RADIUS_M
         return north, east

@@ -61,10 +61,13 @@ class ImpairedPath:
     def __init__(self, impairment: Impairment, rng: np.random.Generator) -> None:
         self.impairment = impairment
         self._rng = rng
+        self._clear = impairment.is_clear
         self.dropped = 0
 
     def delay_or_drop(self, now_s: float) -> float | None:
         """None to drop the datagram, else its delay in sim seconds (0 = now)."""
+        if self._clear:  # the common case, once per datagram: no generator, no RNG draw
+            return 0.0
         imp = self.impairment
         if any(t1 <= now_s < t2 for t1, t2 in imp.outages_s) or (
             imp.loss > 0 and self._rng.random() < imp.loss

@@ -107,6 +107,7 @@ class Telemetry:
         self.active = np.zeros(0, dtype=bool)
         self._now = 0.0
         self.link_vehicle_array = np.zeros(0, dtype=np.int64)
+        self._all_rows = np.zeros(0, dtype=np.int64)
         self._snap_t = math.nan
         self._home_z_cache = np.zeros(0)
         self._snap: dict[str, npt.NDArray[Any]] = {}
@@ -128,6 +129,7 @@ class Telemetry:
         row = len(self.link_vehicle)
         self.link_vehicle.append(vehicle)
         self.link_vehicle_array = np.array(self.link_vehicle, dtype=np.int64)
+        self._all_rows = np.arange(len(self.link_vehicle))
         self.link_sysid = np.append(self.link_sysid, sysid)
         self.seq = np.append(self.seq, 0)
         phase_s = ((vehicle * 0.618034) % 1.0) * STAGGER_S
@@ -179,12 +181,14 @@ class Telemetry:
         due = (self.next_due_s <= now_s) & self.active[:, None]
         if not due.any():
             return []
+        # advance every due schedule in one pass (a late one restarts from now instead of bursting)
+        nxt = self.next_due_s + self.interval_s
+        np.copyto(nxt, now_s + self.interval_s, where=nxt <= now_s)
+        np.copyto(self.next_due_s, nxt, where=due)
         out: list[tuple[int, bytes]] = []
-        for k in np.flatnonzero(due.any(axis=0)):
-            rows = np.flatnonzero(due[:, k])
-            interval = self.interval_s[rows, k]
-            nxt = self.next_due_s[rows, k] + interval
-            self.next_due_s[rows, k] = np.where(nxt <= now_s, now_s + interval, nxt)
+        for k in np.flatnonzero(due.any(axis=0)).tolist():
+            column = due[:, k]
+            rows = self._all_rows if column.all() else np.flatnonzero(column)
             name = STREAMS[k]
             if name in BATCHED:
                 out.extend(self._batch(name, rows, now_s))

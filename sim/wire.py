@@ -11,6 +11,7 @@ CRC extra) comes from the pymavlink dialect classes, so nothing of the message d
 from __future__ import annotations
 
 import os
+import re
 import struct
 from typing import Any
 
@@ -24,6 +25,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 _BODY = struct.Struct("<BBBBBBHB")  # len, incompat, compat, seq, sysid, compid, msgid low 16, msgid high 8
 _CRC = struct.Struct("<H")
+_TOKEN = re.compile(r"(\d*)([a-zA-Z?])")  # one struct item (with its repeat count) per message field
 _NUMPY_OF_STRUCT = {
     "B": "u1",
     "b": "i1",
@@ -37,6 +39,7 @@ _NUMPY_OF_STRUCT = {
     "d": "f8",
 }
 
+_LAYOUTS: dict[int, tuple[tuple[str, str], ...]] = {}  # per message id, filled on first use
 MAVLinkMessage = mavlink.MAVLink_message
 __all__ = ["BatchPacker", "MAVLinkMessage", "frame", "frame_message", "mavlink", "new_codec"]
 
@@ -56,16 +59,32 @@ def frame(payload: bytes, msgid: int, crc_extra: int, *, seq: int, sysid: int, c
     return b"\xfd" + body + _CRC.pack(crc)
 
 
+def _layout(message_class: Any) -> tuple[tuple[str, str], ...]:
+    """(attribute, kind) per field in wire order: kind "array" (numeric, one struct item per element),
+    "chars" (one ``s`` item; pymavlink keeps the raw bytes in ``_<name>_raw``) or "scalar"."""
+    layout = _LAYOUTS.get(message_class.id)
+    if layout is not None:
+        return layout
+    codes = _TOKEN.findall(message_class.unpacker.format.lstrip("<"))
+    fields = zip(message_class.ordered_fieldnames, message_class.array_lengths, codes, strict=True)
+    layout = _LAYOUTS[message_class.id] = tuple(
+        (f"_{name}_raw", "chars") if code == "s" else (name, "array" if length > 0 else "scalar")
+        for name, length, (_, code) in fields
+    )
+    return layout
+
+
 def frame_message(msg: Any, seq: int, sysid: int, compid: int = 1) -> bytes:
-    """Frame a pymavlink message with the given sequence number and source ids."""
+    """Frame a pymavlink message with the given sequence number and source ids (the bytes ``msg.pack``
+    gives, without building a codec per call)."""
     cls = type(msg)
-    if any(cls.array_lengths):
-        codec = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-        codec.seq = seq
-        packed: bytes = msg.pack(codec)
-        return packed
-    payload = cls.unpacker.pack(*(getattr(msg, name) for name in cls.ordered_fieldnames))
-    return frame(payload, cls.id, cls.crc_extra, seq=seq, sysid=sysid, compid=compid)
+    values: list[Any] = []
+    for attribute, kind in _layout(cls):
+        if kind == "array":
+            values.extend(getattr(msg, attribute))
+        else:
+            values.append(getattr(msg, attribute))
+    return frame(cls.unpacker.pack(*values), cls.id, cls.crc_extra, seq=seq, sysid=sysid, compid=compid)
 
 
 class BatchPacker:
@@ -82,6 +101,9 @@ class BatchPacker:
         self._crc_extra: int = int(message_class.crc_extra)
         self._compid = compid
         self.size: int = self._dtype.itemsize
+        # one structured buffer and its field views per batch size: taking a field view costs more
+        # than filling it, and the batch sizes repeat every step
+        self._buffers: dict[int, tuple[npt.NDArray[np.void], list[npt.NDArray[Any]]]] = {}
 
     def frames(
         self,
@@ -90,9 +112,14 @@ class BatchPacker:
         columns: dict[str, npt.ArrayLike],
     ) -> list[bytes]:
         """k frames: ``seqs``/``sysids`` of length k, ``columns`` maps every field name to k values."""
-        rows = np.empty(len(seqs), dtype=self._dtype)
-        for name in self._names:
-            rows[name] = columns[name]
+        k = len(seqs)
+        buffer = self._buffers.get(k)
+        if buffer is None:
+            rows = np.empty(k, dtype=self._dtype)
+            buffer = self._buffers[k] = (rows, [rows[name] for name in self._names])
+        rows, views = buffer
+        for view, name in zip(views, self._names, strict=True):
+            view[...] = columns[name]
         blob = rows.tobytes()
         size, compid, lo, hi = self.size, self._compid, self._msgid & 0xFFFF, self._msgid >> 16
         extra = bytes((self._crc_extra,))
