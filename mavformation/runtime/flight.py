@@ -57,18 +57,19 @@ FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
 
 # Telemetry the flight asks for (message id -> Hz): positions a little faster than the loop, the rest
-# slowed down, because at a sim speed-up K every vehicle-second of telemetry costs 1/K ground seconds.
+# (which the loop does not read; kept for the log) slowed down, because at a sim speed-up K every
+# vehicle-second of telemetry costs 1/K ground seconds of the ground's CPU.
 LOCAL_POSITION_NED = 32
 _SLOW_STREAMS_HZ = {
-    1: 1.0,  # SYS_STATUS
-    24: 0.5,  # GPS_RAW_INT
-    30: 1.0,  # ATTITUDE
-    33: 1.0,  # GLOBAL_POSITION_INT
-    42: 0.2,  # MISSION_CURRENT
-    74: 0.5,  # VFR_HUD
-    147: 0.2,  # BATTERY_STATUS
-    242: 0.2,  # HOME_POSITION
-    245: 2.0,  # EXTENDED_SYS_STATE (landed state)
+    1: 0.5,  # SYS_STATUS
+    24: 0.2,  # GPS_RAW_INT
+    30: 0.2,  # ATTITUDE
+    33: 0.5,  # GLOBAL_POSITION_INT
+    42: 0.1,  # MISSION_CURRENT
+    74: 0.2,  # VFR_HUD
+    147: 0.1,  # BATTERY_STATUS
+    242: 0.1,  # HOME_POSITION
+    245: 2.0,  # EXTENDED_SYS_STATE (landed state: take-off and landing wait on it)
 }
 
 
@@ -190,7 +191,8 @@ class _Flight:
         self.events: list[str] = []
         self.last_snapshot: dict[int, VehicleState] = {}
         self._last_targets_ned: tuple[FloatArray, FloatArray, FloatArray] | None = None  # pos, vel, acc
-        self._live_clearance_m = math.nan
+        self._live_clearance_m = math.nan  # the recorder's live signals, refreshed every few ticks
+        self._live_separation_m = math.nan
         self._rate = 1.0  # the vehicles' clock rate, sampled once per tick
 
     # ------------------------------------------------------------------ outline
@@ -451,6 +453,7 @@ class _Flight:
                 snapshot: dict[int, VehicleState], xy: FloatArray, commands: Commands, now: float) -> None:
         signals = self.recorder.record(now, self.wall_clock(), xy)
         self._live_clearance_m = signals.get("clearance_closest_m", self._live_clearance_m)
+        self._live_separation_m = signals.get("min_separation_m", self._live_separation_m)
         maneuver = controller.maneuver
         sigma = self._sigma(loop) if loop.phase != "assemble" else 0.0
         if (self.recorder.ticks - 1) % self.options.sink_every_ticks == 0:
@@ -467,7 +470,7 @@ class _Flight:
             self.progress(Progress(phase="hold" if loop.holding else loop.phase, vehicle_time_s=now,
                                    sigma_m=sigma, length_m=maneuver.length_m, dpf_m=signals["dpf_actual"],
                                    clearance_m=self._live_clearance_m,
-                                   separation_m=signals["min_separation_m"], stale_sysids=stale,
+                                   separation_m=self._live_separation_m, stale_sysids=stale,
                                    clock_rate=self._rate))
 
     async def _sleep_until(self, fleet: Fleet, t_vehicle_s: float) -> None:

@@ -114,11 +114,12 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
     flight_fields.update(request.flight)
     options = FlightOptions(altitude_m=mission.vehicles.altitude_m, rate_hz=mission.control.rate_hz,
                             cruise_speed_m_s=mission.motion.cruise_speed_m_s, **flight_fields)
-    # the live clearance (a few ms per call) on the sink ticks at a speed-up, so it never adds to
-    # the ticks in between (the summary's clearance covers every tick, computed at the end)
+    # the live separation and clearance (a few ms per call) on the sink ticks, so they never add to the
+    # ticks in between (the summary's numbers cover every tick, computed at the end)
     recorder = FlightRecorder(world=mission.world, graph=prepared.graph,
                               vehicle_radius_m=mission.formation.vehicle_radius_m,
                               rate_hz=mission.control.rate_hz,
+                              live_separation_every=options.sink_every_ticks,
                               live_clearance_every=max(10, options.sink_every_ticks))
     sink, rrd = _open_sinks(run_dir, request.rerun, mission.name)
     outcome: FlightOutcome | None = None

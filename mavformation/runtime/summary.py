@@ -57,9 +57,10 @@ def _stats(values: list[float], scale: float = 1.0) -> dict[str, float | None]:
 class FlightRecorder:
     """Accumulates the safety and formation numbers of one flight, tick by tick.
 
-    Per tick it keeps the telemetry positions and computes separation and δpf (cheap); the exact
-    clearance of every stored tick is computed in one vectorized call by `numbers()` (and, for the live
-    signal only, every `live_clearance_every` ticks), so the control loop does not pay for it.
+    Per tick it keeps the telemetry positions and computes δpf (cheap); the exact clearance and the
+    separation of every stored tick are computed in vectorized calls by `numbers()` (and, for the live
+    signals only, every `live_separation_every` / `live_clearance_every` ticks: the sink cadence), so
+    the control loop does not pay for them.
     """
 
     world: World
@@ -67,10 +68,10 @@ class FlightRecorder:
     vehicle_radius_m: float
     rate_hz: float
     dpf_settle_s: float = DPF_SETTLE_S
+    live_separation_every: int = 1
     live_clearance_every: int = 10
     ticks: int = 0
     overruns: int = 0
-    min_separation_m: float = math.inf
     dpf_values: list[float] = field(default_factory=list)
     periods_vehicle_s: list[float] = field(default_factory=list)
     periods_wall_s: list[float] = field(default_factory=list)
@@ -79,6 +80,7 @@ class FlightRecorder:
     _maneuver_start_s: float | None = None
     _last: tuple[float, float] | None = None
     _clearance: FloatArray | None = None  # (ticks, N) cache of numbers()
+    _separation_m: float | None = None  # cache of numbers()
 
     def record(self, vehicle_s: float, wall_s: float, positions_xy_m: FloatArray) -> dict[str, float]:
         """One tick's telemetry positions (N, 2, core frame); returns this tick's signals."""
@@ -90,14 +92,14 @@ class FlightRecorder:
         self._last = (vehicle_s, wall_s)
         p = np.array(positions_xy_m, dtype=np.float64)
         self.positions_xy_m.append(p)
-        self._clearance = None
-        separation = min_separation_m(p)
+        self._clearance = self._separation_m = None
         dpf = formation_error_m(self.graph, p)
-        self.min_separation_m = min(self.min_separation_m, separation)
         self.max_dpf_all_m = max(self.max_dpf_all_m, dpf)
         if self._maneuver_start_s is not None and vehicle_s - self._maneuver_start_s >= self.dpf_settle_s:
             self.dpf_values.append(dpf)
-        signals = {"dpf_actual": dpf, "min_separation_m": separation}
+        signals = {"dpf_actual": dpf}
+        if self.ticks % self.live_separation_every == 0:
+            signals["min_separation_m"] = min_separation_m(p)
         if self.ticks % self.live_clearance_every == 0:
             leaders = list(self.graph.shape.leaders)
             points = np.vstack([p, p[leaders].mean(axis=0)[None, :]])
@@ -127,6 +129,14 @@ class FlightRecorder:
                 self._clearance = np.asarray(flat, dtype=np.float64).reshape(stacked.shape[:2])
         return self._clearance
 
+    def min_separation_m(self) -> float | None:
+        """Smallest centre distance between any two vehicles over every recorded tick."""
+        if self._separation_m is None and self.positions_xy_m:
+            p = np.stack(self.positions_xy_m)  # (ticks, N, 2)
+            i, j = np.triu_indices(p.shape[1], k=1)
+            self._separation_m = float(np.min(np.linalg.norm(p[:, i] - p[:, j], axis=-1)))
+        return self._separation_m
+
     def clearance_by_vehicle_m(self) -> FloatArray | None:
         clearance = self.clearance_m()
         return None if clearance.size == 0 else np.asarray(clearance.min(axis=0), dtype=np.float64)
@@ -143,8 +153,7 @@ class FlightRecorder:
         clearance = self.clearance_m()
         return {
             "min_clearance_m": round(float(clearance.min()), 4) if clearance.size else None,
-            "min_separation_m": (round(self.min_separation_m, 4) if math.isfinite(self.min_separation_m)
-                                 else None),
+            "min_separation_m": None if (sep := self.min_separation_m()) is None else round(sep, 4),
             "max_dpf_m": round(max(self.dpf_values), 4) if self.dpf_values else None,
             "mean_dpf_m": round(float(np.mean(self.dpf_values)), 4) if self.dpf_values else None,
             "max_dpf_all_m": round(self.max_dpf_all_m, 4) if self.positions_xy_m else None,
