@@ -79,3 +79,17 @@ def test_report_from_a_tlog_with_the_mission_has_the_world_and_dpf(tmp_path: Pat
     assert scene["bounds"] == [0.0, 100.0, 0.0, 100.0] and len(scene["polygons"]) == 12
     assert scene["start_xy_m"] == [8.0, 50.0] and scene["leaders"] == [1, 2, 3]
     assert len(scene["edges"]) == 12 and scene["inflation_m"] > 0.0
+
+
+def test_report_without_matplotlib_says_how_to_install_it(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    _fly(RunDirectorySink(tmp_path), ticks=5)
+    code = ("import sys; sys.modules['matplotlib'] = None\n"  # makes `import matplotlib` fail
+            "from mavformation.cli import main; sys.exit(main(['report', sys.argv[1]]))")
+    done = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True,
+                          timeout=60, check=False)
+    assert done.returncode == 2, done.stderr
+    assert "matplotlib is not installed; pip install 'mavformation[report]'" in done.stderr
+    assert not (tmp_path / "map.png").exists()

@@ -29,6 +29,7 @@ RerunMode = Literal["save", "spawn", "connect", "serve", "off"]
 MODES: tuple[RerunMode, ...] = ("save", "spawn", "connect", "serve", "off")
 DEFAULT_VIEWER_PORT = 9876
 DEFAULT_CONNECT_URL = f"rerun+http://127.0.0.1:{DEFAULT_VIEWER_PORT}/proxy"
+SERVER_MEMORY_LIMIT = "256MiB"  # a one-minute 7-vehicle flight is ~2 MB; the oldest data goes first
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,7 +104,8 @@ def open_rerun(target: RerunTarget, *, recording_id: str, also_save: str | Path 
         sinks.append(rr.GrpcSink(target.arg or DEFAULT_CONNECT_URL))
     else:
         host, port = _serve_address(target.arg)
-        server = rr.GrpcServerSink(bind_ip=host, port=port)
+        # the server keeps the recording for viewers that connect late: cap it on long flights
+        server = rr.GrpcServerSink(bind_ip=host, port=port, server_memory_limit=SERVER_MEMORY_LIMIT)
         log.warning("rerun: serving the recording at %s", server.uri)
         sinks.append(server)
     if also_save is not None and target.mode != "save":
