@@ -85,6 +85,16 @@ class _LawMatrices:
     acc_f: FloatArray  # (N_f, N_f)
     acc_l: FloatArray  # (N_f, N_l)
 
+    def in_vehicle_order(self, graph: FormationGraph) -> tuple[FloatArray, FloatArray]:
+        """(coupling, acceleration) as (N_f, N) matrices on whole-fleet arrays: [off | lead], [acc_f | acc_l].
+        """
+        n = graph.shape.count
+        f, leaders = list(graph.shape.followers), list(graph.shape.leaders)
+        coupling, accel = np.zeros((len(f), n)), np.zeros((len(f), n))
+        coupling[:, f], coupling[:, leaders] = self.off, self.lead
+        accel[:, f], accel[:, leaders] = self.acc_f, self.acc_l
+        return coupling, accel
+
 
 def _law_matrices(graph: FormationGraph, law: FollowerLaw) -> _LawMatrices:
     l_ff, l_fl = graph.l_ff, graph.l_fl
@@ -216,12 +226,14 @@ class FormationController:
     control: ControlConfig
     spectral_radius: float = field(init=False)
     _mats: _LawMatrices = field(init=False, repr=False)
+    _fleet_maps: tuple[FloatArray, FloatArray] = field(init=False, repr=False)  # in_vehicle_order
 
     def __post_init__(self) -> None:
         if self.maneuver.count != self.graph.shape.count:
             raise ValueError(f"maneuver has {self.maneuver.count} vehicles, graph {self.graph.shape.count}")
         object.__setattr__(self, "spectral_radius", check_stability(self.graph, self.control))
         object.__setattr__(self, "_mats", _law_matrices(self.graph, self.control.follower_law))
+        object.__setattr__(self, "_fleet_maps", self._mats.in_vehicle_order(self.graph))
 
     def initial_state(self) -> ControllerState:
         return ControllerState(progress=self.maneuver.progress(0.0))
@@ -278,23 +290,26 @@ class FormationController:
         """Advance the followers' reference models over one tick with the acceleration law."""
         m = self._mats
         p, v, a = telemetry
-        leaders, followers = list(self.graph.shape.leaders), list(self.graph.shape.followers)
+        coupling, accel_map = self._fleet_maps
+        followers = list(self.graph.shape.followers)
         kp, kv = self.control.follower_kp, self.control.follower_kv
         n_sub = _substeps(tick_s, self.control.integration_dt_s)
         h = tick_s / n_sub
-        accel = m.acc_f @ a[followers] + m.acc_l @ a[leaders]
-        out_p, out_v = np.array(ref_p, copy=True), np.array(ref_v, copy=True)
+        accel = accel_map @ a
+        # Neighbours' telemetry is extrapolated through the tick with their last accelerations (a frozen
+        # value would bias every follower backwards by about v·tick/2, amplified by Ω_ff⁻¹Γ); the coupling
+        # is linear, so it is applied once to p, v and a and the substeps only combine the three.
+        wp, wv, wa = coupling @ p, coupling @ v, coupling @ a
+        own = m.own[:, None]
+        pf, vf = np.array(ref_p[followers], copy=True), np.array(ref_v[followers], copy=True)
         for j in range(n_sub):
-            # Neighbours' telemetry, extrapolated through the tick with their last accelerations: a
-            # frozen value would bias every follower backwards by about v·tick/2, amplified by Ω_ff⁻¹Γ.
             tau = j * h
-            p_nb = p + v * tau + 0.5 * a * tau**2
-            v_nb = v + a * tau
-            coupling = (-kp * (m.off @ p_nb[followers] + m.lead @ p_nb[leaders])
-                        - kv * (m.off @ v_nb[followers] + m.lead @ v_nb[leaders]) + accel)
-            u = coupling - kp * m.own[:, None] * out_p[followers] - kv * m.own[:, None] * out_v[followers]
-            out_v[followers] += h * u
-            out_p[followers] += h * out_v[followers]
+            u = (-kp * (wp + tau * wv + 0.5 * tau**2 * wa) - kv * (wv + tau * wa) + accel
+                 - kp * own * pf - kv * own * vf)
+            vf += h * u
+            pf += h * vf
+        out_p, out_v = np.array(ref_p, copy=True), np.array(ref_v, copy=True)
+        out_v[followers] = vf
         # An autopilot propagating (p, v, mean a) over the tick ends on the trapezoid position; keep the
         # reference model there so model and vehicle agree (and the stability model is exact).
         out_p[followers] = ref_p[followers] + 0.5 * tick_s * (ref_v[followers] + out_v[followers])
