@@ -26,7 +26,6 @@ import rerun.blueprint as rrb
 
 APP_ID = "mavformation"
 TIME = "time"  # duration timeline: vehicle (sim) clock, seconds
-TICK = "tick"  # sequence timeline: control tick number (live only)
 STATION = "station"  # sequence timeline: tape station index (offline profile)
 STATION_M = 0.01  # one station step in metres of arc length
 
@@ -75,8 +74,6 @@ def vehicle_color(sysid: int) -> tuple[int, int, int]:
 
 def vehicle_path(sysid: int, part: str) -> str:
     return f"world/uav/{sysid}/{part}"
-
-
 
 
 def annotation_context(sysids: Sequence[int], leaders: Sequence[int]) -> rr.AnnotationContext:
