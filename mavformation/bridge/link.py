@@ -169,16 +169,23 @@ class VehicleLink(VehicleOperations):
 
     # ------------------------------------------------------------------ receive path
     def _on_bytes(self, data: bytes, source: Address | None, datagram: bool) -> None:
+        # the hot path at a sim speed-up (~1000 datagrams per ground second and vehicle): one clock
+        # read and one tap stamp per datagram, the remote adopted once
         messages = self.codec.parse_datagram(data) if datagram else self.codec.parse(data)
+        if not messages:
+            return
         now = self._clock()
+        if self._taps:
+            stamp = self._wall_clock_us()
+            for msg in messages:
+                self._tap("in", bytes(msg.get_msgbuf()), stamp)
+        accepted = False
         for msg in messages:
-            if self._taps:
-                self._tap("in", bytes(msg.get_msgbuf()))
-            if not self._accept(msg):
-                continue
-            if source is not None and self._transport is not None:
-                self._transport.adopt_remote(source)
-            self._dispatch(msg, now)
+            if self._accept(msg):
+                accepted = True
+                self._dispatch(msg, now)
+        if accepted and source is not None and self._transport is not None:
+            self._transport.adopt_remote(source)
 
     def _accept(self, msg: Message) -> bool:
         """True if `msg` comes from our vehicle's autopilot; discovers the vehicle on its first HEARTBEAT."""
@@ -219,6 +226,8 @@ class VehicleLink(VehicleOperations):
             stamp_ms = self.telemetry.update(msg, now)
             if stamp_ms is not None:
                 self.vehicle_clock.observe(stamp_ms / 1000.0, now)
+        if not self._waiters:
+            return
         for waiter in list(self._waiters):
             if waiter.future.done():
                 continue
@@ -230,9 +239,10 @@ class VehicleLink(VehicleOperations):
             if matched:
                 waiter.future.set_result(msg)
 
-    def _tap(self, direction: Direction, frame: bytes) -> None:
-        stamp = self._wall_clock_us()
-        for tap in list(self._taps):
+    def _tap(self, direction: Direction, frame: bytes, stamp: int | None = None) -> None:
+        if stamp is None:
+            stamp = self._wall_clock_us()
+        for tap in tuple(self._taps):
             try:
                 tap(stamp, direction, frame)
             except Exception:  # a broken sink must not take the link down; drop it once, loudly
