@@ -181,7 +181,8 @@ class World:
         u = as_points(directions, "directions")
         u = np.broadcast_to(u, o.shape)
         b = self.bounds
-        with np.errstate(divide="ignore", invalid="ignore"):
+        # a tiny direction component gives a huge (or infinite) exit distance: that is the right answer
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             tx = np.where(u[:, 0] > 0.0, (b.xmax - o[:, 0]) / u[:, 0],
                           np.where(u[:, 0] < 0.0, (b.xmin - o[:, 0]) / u[:, 0], np.inf))
             ty = np.where(u[:, 1] > 0.0, (b.ymax - o[:, 1]) / u[:, 1],
