@@ -7,12 +7,11 @@ with param7 = altitude above home (MAVLINK.md §5). Integer params are C-cast in
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 
-from mavformation.bridge.flavour import TakeoffPlan, base_mode_flags, setpoint_type_mask
+from mavformation.bridge.flavour import TakeoffPlan, base_mode_flags, setpoint_type_mask, takeoff_altitude_m
 from mavformation.state import FlightMode
 
 # Copter mode numbers (HEARTBEAT.custom_mode)
@@ -73,18 +72,14 @@ class ArduPilotFlavour:
             raise ValueError(f"ArduPilot has no mode to request for {mode.name}")
         return (base_mode_flags(armed), float(_REQUEST[mode]), 0.0)
 
-    def setpoint_type_mask(
-        self, has_position: bool, has_velocity: bool, has_acceleration: bool, has_yaw: bool
-    ) -> int:
-        return setpoint_type_mask(has_position, has_velocity, has_acceleration, has_yaw)
+    setpoint_type_mask = staticmethod(setpoint_type_mask)  # the same MAVLink bits on both autopilots
 
     def takeoff_plan(self, altitude_m: float) -> TakeoffPlan:
-        if not (math.isfinite(altitude_m) and altitude_m > 0):
-            raise ValueError(f"takeoff altitude must be > 0 m, got {altitude_m!r}")
+        altitude_m = takeoff_altitude_m(altitude_m)
         return TakeoffPlan(
             params=(),
             mode_before_arm=FlightMode.OFFBOARD,  # GUIDED: Copter only takes off by command in GUIDED
-            command_params=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, float(altitude_m)),
+            command_params=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, altitude_m),
             mode_after=FlightMode.OFFBOARD,
         )
 

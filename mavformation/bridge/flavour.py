@@ -119,6 +119,13 @@ def base_mode_flags(armed: bool) -> float:
     return float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV_MODE_FLAG_SAFETY_ARMED if armed else 0))
 
 
+def takeoff_altitude_m(altitude_m: float) -> float:
+    """`altitude_m` checked for a takeoff plan (finite, > 0), as a float; ValueError naming it otherwise."""
+    if not (math.isfinite(altitude_m) and altitude_m > 0):
+        raise ValueError(f"takeoff altitude must be > 0 m, got {altitude_m!r}")
+    return float(altitude_m)
+
+
 def nan7() -> tuple[float, float, float, float, float, float, float]:
     n = math.nan
     return (n, n, n, n, n, n, n)

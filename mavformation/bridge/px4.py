@@ -8,13 +8,19 @@ so the altitude goes through the parameter. INT32 params travel bytewise inside 
 
 from __future__ import annotations
 
-import math
 import struct
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 
-from mavformation.bridge.flavour import ParamSpec, TakeoffPlan, base_mode_flags, nan7, setpoint_type_mask
+from mavformation.bridge.flavour import (
+    ParamSpec,
+    TakeoffPlan,
+    base_mode_flags,
+    nan7,
+    setpoint_type_mask,
+    takeoff_altitude_m,
+)
 from mavformation.state import FlightMode
 
 MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO = 1, 2, 3, 4
@@ -66,13 +72,21 @@ def custom_mode_of(mode: FlightMode) -> int:
     return pack_custom_mode(*_REQUEST[mode])
 
 
-def bytewise_encode(value: float, param_type: int) -> float:
-    """PX4/MAVSDK bytewise encoding: the integer's little-endian bytes reinterpreted as a float32."""
+def _bytewise_code(param_type: int) -> str | None:
+    """The struct code of an integer MAV_PARAM_TYPE (None for REAL32, which travels as itself)."""
     if param_type == MAV_PARAM_TYPE_REAL32:
-        return float(value)
+        return None
     code = _BYTEWISE.get(param_type)
     if code is None:
         raise ValueError(f"PX4 param: unsupported MAV_PARAM_TYPE {param_type}")
+    return code
+
+
+def bytewise_encode(value: float, param_type: int) -> float:
+    """PX4/MAVSDK bytewise encoding: the integer's little-endian bytes reinterpreted as a float32."""
+    code = _bytewise_code(param_type)
+    if code is None:
+        return float(value)
     if not float(value).is_integer():
         raise ValueError(f"PX4 param: integer type {param_type} needs a whole value, got {value!r}")
     try:
@@ -88,11 +102,9 @@ def bytewise_encode(value: float, param_type: int) -> float:
 
 def bytewise_decode(wire_value: float, param_type: int) -> float:
     """Inverse of `bytewise_encode`."""
-    if param_type == MAV_PARAM_TYPE_REAL32:
-        return float(wire_value)
-    code = _BYTEWISE.get(param_type)
+    code = _bytewise_code(param_type)
     if code is None:
-        raise ValueError(f"PX4 param: unsupported MAV_PARAM_TYPE {param_type}")
+        return float(wire_value)
     raw = struct.pack("<f", wire_value)
     (value,) = struct.unpack_from(code, raw)
     return float(value)
@@ -122,16 +134,12 @@ class PX4Flavour:
         main, sub = _REQUEST[mode]
         return (base_mode_flags(armed), float(main), float(sub))
 
-    def setpoint_type_mask(
-        self, has_position: bool, has_velocity: bool, has_acceleration: bool, has_yaw: bool
-    ) -> int:
-        return setpoint_type_mask(has_position, has_velocity, has_acceleration, has_yaw)
+    setpoint_type_mask = staticmethod(setpoint_type_mask)  # the same MAVLink bits on both autopilots
 
     def takeoff_plan(self, altitude_m: float) -> TakeoffPlan:
-        if not (math.isfinite(altitude_m) and altitude_m > 0):
-            raise ValueError(f"takeoff altitude must be > 0 m, got {altitude_m!r}")
+        altitude_m = takeoff_altitude_m(altitude_m)
         return TakeoffPlan(
-            params=(ParamSpec("MIS_TAKEOFF_ALT", float(altitude_m), MAV_PARAM_TYPE_REAL32),),
+            params=(ParamSpec("MIS_TAKEOFF_ALT", altitude_m, MAV_PARAM_TYPE_REAL32),),
             mode_before_arm=None,
             command_params=nan7(),
             mode_after=FlightMode.HOLD,
