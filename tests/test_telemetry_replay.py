@@ -225,3 +225,34 @@ def test_replay_serve_listens_on_loopback_until_interrupted(third_party) -> None
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # `rerun --save` streams, writes no footer
+def test_replay_connect_streams_to_a_listening_rerun(third_party, tmp_path: Path) -> None:  # type: ignore
+    """`--rerun connect URL`: the recording goes to a running Rerun (here `rerun --save`, which writes
+    what it receives to a file), complete and with the tlog's values."""
+    import select
+    import signal
+    import subprocess
+
+    from mavformation.telemetry.targets import rerun_cli
+
+    tlog, sent = third_party
+    port, out = _free_tcp_port(), tmp_path / "received.rrd"
+    argv = [str(rerun_cli()), "--save", str(out), "--bind", "127.0.0.1", "--port", str(port)]
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "RERUN_ANALYTICS": "0"})
+    try:
+        assert proc.stderr is not None
+        deadline = time.monotonic() + 20.0
+        while "Listening for gRPC connections" not in proc.stderr.readline():
+            assert time.monotonic() < deadline and select.select([proc.stderr], [], [], 20.0)[0]
+        url = f"rerun+http://127.0.0.1:{port}/proxy"
+        assert main(["replay", str(tlog), "--rerun", "connect", url]) == 0
+    finally:
+        proc.send_signal(signal.SIGINT)  # rerun --save ends its file on Ctrl-C
+        proc.wait(timeout=20)
+    for s, rows in sent.items():
+        t, cells = read_rows(out, f"/world/uav/{s}/pos", "Points2D:positions")
+        np.testing.assert_allclose(t, np.array(rows)[:, 0] / 1000.0, atol=1e-9)
+        np.testing.assert_allclose([c[0] for c in cells], np.array(rows)[:, [2, 1]], rtol=1e-6, atol=1e-4)
