@@ -10,5 +10,6 @@
     control.FormationController(graph, maneuver, control)          stability-checked; per tick:
         state, cmds = ctl.step(state, t_s, positions, velocities, prev_accelerations)   (N, 2) arrays
     control.check_stability / closed_loop_spectral_radius          discrete loop, delay, substeps
+    control.derated_gains                                          most stable k_p/4^j, k_v/2^k if unstable
     metrics                                                        δpf, separation, clearance, θ/s∥/s⊥/sc
 """
