@@ -40,6 +40,14 @@ def _point_segment_distance(px: float, py: float, ax: float, ay: float, bx: floa
     return math.hypot(wx - t * dx, wy - t * dy)
 
 
+def _bbox_gap_sq(box: BBox, x: float, y: float) -> float:
+    """Squared distance from (x, y) to a bounding box (0 inside): a lower bound for what it holds."""
+    x0, y0, x1, y1 = box
+    gx = x0 - x if x < x0 else (x - x1 if x > x1 else 0.0)
+    gy = y0 - y if y < y0 else (y - y1 if y > y1 else 0.0)
+    return gx * gx + gy * gy
+
+
 def _orient(ox: float, oy: float, ax: float, ay: float, bx: float, by: float) -> float:  # noqa: PLR0917
     return (ax - ox) * (by - oy) - (ay - oy) * (bx - ox)
 
@@ -215,10 +223,7 @@ class ScalarObstacles:
             return best
         bboxes = self.bboxes
         for i in self.candidates(x, y, upper):
-            x0, y0, x1, y1 = bboxes[i]
-            gx = x0 - x if x < x0 else (x - x1 if x > x1 else 0.0)
-            gy = y0 - y if y < y0 else (y - y1 if y > y1 else 0.0)
-            if gx >= best or gy >= best or gx * gx + gy * gy >= best * best:
+            if _bbox_gap_sq(bboxes[i], x, y) >= best * best:
                 continue
             d = self.distance_to(i, x, y)[0]
             if d < best:
@@ -240,10 +245,7 @@ class ScalarObstacles:
             return out
         bboxes = self.bboxes
         for i in self.candidates(x, y, max_m):
-            x0, y0, x1, y1 = bboxes[i]
-            gx = x0 - x if x < x0 else (x - x1 if x > x1 else 0.0)
-            gy = y0 - y if y < y0 else (y - y1 if y > y1 else 0.0)
-            if gx * gx + gy * gy >= max_m * max_m:
+            if _bbox_gap_sq(bboxes[i], x, y) >= max_m * max_m:
                 continue
             d, qx, qy = self.distance_to(i, x, y)
             if d < max_m:
