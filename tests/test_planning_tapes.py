@@ -4,8 +4,8 @@ Every family (20 random maps, the U-trap and the corridor with seeds 0..19), bot
 pipeline (shortcut, tightening, certified smoothing, resampling). Each tape is sampled every 0.05 m by
 linear interpolation between its samples and every sample must keep the inflation distance from the raw
 obstacles by `World.distance` and lie in the shrunk bounds. Tolerance: the tape stores points ON the
-curve 0.1 m apart; a chord between them sags inside a bend by at most κ·Δs²/8, which for the 1.55 m
-inflation and the curvatures the smoother produces stays below 1 mm, so 1 mm is allowed on the
+curve 0.1 m apart; a chord between them sags inside a bend by at most κ·Δs²/8, which for the
+inflation (1.60 m) and the curvatures the smoother produces stays below 1 mm, so 1 mm is allowed on the
 interpolated points and 1e-9 m on the stored ones.
 """
 
