@@ -110,3 +110,13 @@ def test_plan_rejects_a_negative_seed(capsys: pytest.CaptureFixture[str]) -> Non
     with pytest.raises(SystemExit) as info:
         main(["plan", str(MISSIONS / "u_trap.toml"), "--seed", "-1"])
     assert info.value.code == 2 and "--seed: must be >= 0" in capsys.readouterr().err
+
+
+def test_outputs_into_a_missing_folder_fail_before_any_work(tmp_path: Path,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    missing = tmp_path / "no" / "such"
+    assert main(["plan", str(MISSIONS / "u_trap.toml"), "--out", str(missing / "tape.json")]) == 2
+    assert main(["bench", "planners", "--markdown", str(missing / "t.md")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all("does not exist" in line for line in err)
+    assert "--out" in err[0] and "--markdown" in err[1]

@@ -31,6 +31,7 @@ from mavformation.bench.ompl_rrtconnect import NAME as OMPL_NAME
 from mavformation.bench.ompl_rrtconnect import OmplRrtConnect
 from mavformation.bench.ompl_rrtconnect import available as ompl_available
 from mavformation.config import PlannerConfig, PlannerName
+from mavformation.errors import MavformationError
 from mavformation.mission import Mission, load_mission
 from mavformation.planning import RepulsionField, repulsion_field
 from mavformation.planning.optimal import optimal_path
@@ -272,6 +273,9 @@ def format_markdown(records: list[dict[str, Any]], command: str) -> str:
 def run(args: argparse.Namespace) -> int:
     if args.seeds < 1 or args.repeat < 1:
         raise SystemExit("--seeds and --repeat must be >= 1")
+    for option, path in (("--json", args.json), ("--markdown", args.markdown)):
+        if path is not None and not path.parent.is_dir():  # fail before the run, not after it
+            raise MavformationError(f"{option} {path}: the folder {path.parent} does not exist")
     families = list(FAMILIES) if args.family == "all" else [args.family]
     ompl = OmplRrtConnect(seed=1) if args.ompl and ompl_available() else None
     extra = 1 if ompl is not None else 0

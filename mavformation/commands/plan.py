@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from mavformation.config import PLANNER_NAMES
+from mavformation.errors import MavformationError
 from mavformation.formation.trajectory import Maneuver, maneuver_summary, references_to_json
 from mavformation.mission import Mission, load_mission
 from mavformation.planning.optimal import optimal_path
@@ -63,6 +64,8 @@ def tape_record(tape: PathTape) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.out is not None and not args.out.parent.is_dir():  # fail before planning, not after
+        raise MavformationError(f"--out {args.out}: the folder {args.out.parent} does not exist")
     mission = load_mission(args.mission, map_index=args.map_index)
     config = mission.planner
     if args.planner is not None:
