@@ -244,6 +244,10 @@ _MD_COLUMNS = (("plan ms", "plan_ms", ".2f"), ("plan+post ms", "total_ms", ".2f"
                ("L_opt m", "optimal_m", ".1f"))
 
 
+def _cell(value: float, fmt: str) -> str:
+    return "-" if math.isnan(value) else f"{value:{fmt}}"  # e.g. OMPL reports no iteration count
+
+
 def format_markdown(records: list[dict[str, Any]], command: str) -> str:
     """Table 1 as markdown (medians; the same numbers as the text table), with the command that made it."""
     head = ["family", "planner", "success", *(c[0] for c in _MD_COLUMNS), "L_tape/L_opt (med, max)",
@@ -254,7 +258,7 @@ def format_markdown(records: list[dict[str, Any]], command: str) -> str:
         ok = [r for r in rows if r["success"]] or rows
         med, worst = _ratio(rows)
         cells = [family, planner, f"{sum(r['success'] for r in rows)}/{len(rows)}",
-                 *(f"{_median(ok, key):{fmt}}" for _, key, fmt in _MD_COLUMNS),
+                 *(_cell(_median(ok, key), fmt) for _, key, fmt in _MD_COLUMNS),
                  f"{med:.3f}, {worst:.3f}", _certificates(rows) or "-"]
         lines.append("| " + " | ".join(cells) + " |")
     relative = _relative(records)
