@@ -94,12 +94,13 @@ class Tree:
 class Search:
     """State shared by the sampler, the extender and CONNECT during one bidirectional search."""
 
-    __slots__ = ("checks", "connect_distance_m", "connect_mode", "connect_steps", "space", "step_m",
-                 "uniform")
+    __slots__ = ("_segment_free", "checks", "connect_distance_m", "connect_mode", "connect_steps", "space",
+                 "step_m", "uniform")
 
     def __init__(self, space: SegmentChecker, uniform: UniformStream, step_m: float,
                  connect_mode: ConnectMode, connect_distance_m: float) -> None:
         self.space = space
+        self._segment_free = space.segment_free_xy  # bound once: this is the planners' hottest call
         self.uniform = uniform
         self.step_m = step_m
         self.connect_mode = connect_mode
@@ -109,7 +110,7 @@ class Search:
 
     def free(self, a: complex, b: complex) -> bool:
         self.checks += 1
-        return self.space.segment_free_xy(a.real, a.imag, b.real, b.imag)
+        return self._segment_free(a.real, a.imag, b.real, b.imag)
 
     def connect(self, tree: Tree, q: complex) -> int | None:
         """CONNECT of §1.2.4: tree steps straight toward q. Returns q's index in `tree` when REACHED."""
