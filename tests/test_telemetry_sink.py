@@ -377,3 +377,25 @@ def test_timed_sink_counts_ticks_events_and_close_on_both_clocks(tmp_path: Path)
     assert quiet.overhead("wall").max_ms == pytest.approx(3.0)  # two events land in the next tick
     assert quiet.as_dict()["cpu"] == {"ticks": 1, "vehicles": 0, "mean_ms": 0.75, "median_ms": 0.75,
                                       "p99_ms": 0.75, "max_ms": 0.75, "close_ms": 0.0}
+
+
+def test_live_targets_fail_at_once_with_a_clear_error(tmp_path: Path) -> None:
+    """connect: nothing listening -> error before the flight; spawn: a viewer that cannot open a window
+    (no display here) -> error naming the alternatives, and no stream is left half-open."""
+    import socket
+
+    from mavformation.errors import MavformationError
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(MavformationError, match="nothing listens at rerun"):
+        open_rerun(RerunTarget("connect", f"rerun+http://127.0.0.1:{port}/proxy"), recording_id="c")
+    with pytest.raises(MavformationError, match="expected rerun"):
+        open_rerun(RerunTarget("connect", f"127.0.0.1:{port}"), recording_id="c")
+    env_display = {k: os.environ.pop(k) for k in ("DISPLAY", "WAYLAND_DISPLAY") if k in os.environ}
+    try:
+        with pytest.raises(MavformationError, match=r"viewer exited at start-up.*save PATH or serve"):
+            open_rerun(RerunTarget("spawn", str(port)), recording_id="s")
+    finally:
+        os.environ.update(env_display)

@@ -15,7 +15,7 @@ from typing import Any
 
 from mavformation.errors import MavformationError
 from mavformation.telemetry.replay import FormationContext, load_tlog, replay
-from mavformation.telemetry.targets import RerunTarget, add_rerun_argument, open_rerun, parse_target
+from mavformation.telemetry.targets import RerunTarget, add_rerun_argument, finish, open_rerun, parse_target
 
 log = logging.getLogger(__name__)
 
@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         if target.mode == "serve":
             _serve_until_interrupted()
     finally:
-        rec.disconnect()
+        finish(rec)
     return 0
 
 

@@ -212,7 +212,6 @@ def replay(contents: TlogContents, rec: rr.RecordingStream, context: FormationCo
             level=[lvl for _, _, _, lvl in contents.events]))
         counts["events"] = len(contents.events)
     counts["grid"] = _replay_signals(contents, rec, ctx, vehicles=vehicles, rate_hz=rate_hz)
-    rec.flush()
     return counts
 
 

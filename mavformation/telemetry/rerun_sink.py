@@ -25,7 +25,7 @@ from mavformation.state import Setpoint, VehicleState
 from mavformation.tape import PathTape
 from mavformation.telemetry import layout, scene
 from mavformation.telemetry.linkloss import LinkLossMeter
-from mavformation.telemetry.targets import compact_rrd
+from mavformation.telemetry.targets import compact_rrd, finish
 
 log = logging.getLogger(__name__)
 
@@ -242,8 +242,7 @@ class RerunSink:
             return
         self._closed = True
         self.flush()
-        self.rec.flush()
-        self.rec.disconnect()
+        finish(self.rec)
         if self.compact_path is not None and self.compact_path.is_file():
             before, after = compact_rrd(self.compact_path)
             log.info("%s: compacted %d -> %d bytes", self.compact_path, before, after)

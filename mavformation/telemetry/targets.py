@@ -1,4 +1,4 @@
-"""Where a recording goes: `--rerun save PATH | spawn | connect URL | serve [[HOST:]PORT]`.
+"""Where a recording goes: `--rerun save PATH | spawn [PORT] | connect URL | serve [[HOST:]PORT]`.
 
 `open_rerun` builds one explicit `rr.RecordingStream` (never the global one) with wall-clock
 `log_time` off, so the same flight gives the same file. Anything served binds to 127.0.0.1 unless a
@@ -13,10 +13,14 @@ import argparse
 import logging
 import os
 import shutil
+import socket
 import subprocess
+import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
+from urllib.parse import urlsplit
 
 from mavformation.errors import MavformationError
 
@@ -30,6 +34,8 @@ MODES: tuple[RerunMode, ...] = ("save", "spawn", "connect", "serve", "off")
 DEFAULT_VIEWER_PORT = 9876
 DEFAULT_CONNECT_URL = f"rerun+http://127.0.0.1:{DEFAULT_VIEWER_PORT}/proxy"
 SERVER_MEMORY_LIMIT = "256MiB"  # a one-minute 7-vehicle flight is ~2 MB; the oldest data goes first
+FLUSH_TIMEOUT_S = 15.0  # a live viewer that went away must not hang the end of a flight
+SPAWN_TIMEOUT_S = 20.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,18 +63,83 @@ def parse_target(tokens: list[str] | None, default: RerunTarget) -> RerunTarget:
 
 def add_rerun_argument(parser: argparse.ArgumentParser, default_help: str) -> None:
     parser.add_argument("--rerun", nargs="+", metavar="MODE", default=None,
-                        help="save PATH | spawn | connect [URL] | serve [[HOST:]PORT] | off "
+                        help="save PATH | spawn [PORT] | connect [URL] | serve [[HOST:]PORT] | off "
                              f"({default_help})")
 
 
-def _serve_address(arg: str | None) -> tuple[str, int]:
-    if not arg:
-        return "127.0.0.1", DEFAULT_VIEWER_PORT
-    host, _, port = arg.rpartition(":")
+def _port(text: str | None, default: int) -> int:
+    if not text:
+        return default
     try:
-        return host or "127.0.0.1", int(port)
+        return int(text)
     except ValueError:
-        raise MavformationError(f"--rerun serve: expected [HOST:]PORT, got {arg!r}") from None
+        raise MavformationError(f"--rerun: expected a port number, got {text!r}") from None
+
+
+def _serve_address(arg: str | None) -> tuple[str, int]:
+    host, _, port = (arg or "").rpartition(":")
+    return host or "127.0.0.1", _port(port, DEFAULT_VIEWER_PORT)
+
+
+def _listening(host: str, port: int) -> bool:
+    try:
+        with socket.create_connection((host, port), timeout=1.0):
+            return True
+    except OSError:
+        return False
+
+
+def _require_listener(url: str) -> None:
+    """Fail at once, not at the end of a flight, when nothing listens at a `connect` URL."""
+    parts = urlsplit(url)
+    if not parts.scheme.startswith("rerun") or parts.hostname is None:
+        raise MavformationError(f"--rerun connect: expected rerun+http://HOST:PORT/proxy, got {url!r}")
+    if not _listening(parts.hostname, parts.port or DEFAULT_VIEWER_PORT):
+        raise MavformationError(f"--rerun connect: nothing listens at {url} (start a viewer with "
+                                "`rerun`, or use --rerun spawn | save PATH | serve)")
+
+
+def spawn_viewer(port: int = DEFAULT_VIEWER_PORT, timeout_s: float = SPAWN_TIMEOUT_S) -> str:
+    """Start the native viewer on 127.0.0.1:`port` (or reuse one already there); its gRPC URL.
+
+    Started by hand rather than with `rr.spawn`, which listens on 0.0.0.0 and lets the viewer write
+    into our stdout (RERUN.md §7.9, §7.10). The viewer outlives this process (it is the user's window,
+    in its own session); one that exits at start-up (no display) raises a clear error.
+    """
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    if _listening("127.0.0.1", port):
+        return url
+    with tempfile.TemporaryFile("w+") as errors:
+        viewer = subprocess.Popen([str(rerun_cli()), "--port", str(port), "--bind", "127.0.0.1",
+                                   "--expect-data-soon"], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                  stderr=errors, start_new_session=True,
+                                  env=dict(os.environ, RERUN_ANALYTICS="0"))
+        deadline = time.monotonic() + timeout_s
+        up_since: float | None = None
+        while time.monotonic() < deadline:
+            if viewer.poll() is not None:
+                errors.seek(0)
+                lines = [line for line in errors.read().splitlines() if line.strip()] or ["no output"]
+                why = lines[-1] if len(lines[-1]) <= 160 else "..." + lines[-1][-160:]
+                raise MavformationError(f"--rerun spawn: the viewer exited at start-up ({why}); "
+                                        "without a display use --rerun save PATH or serve")
+            if up_since is None and _listening("127.0.0.1", port):
+                up_since = time.monotonic()
+            if up_since is not None and time.monotonic() - up_since > 1.0:  # still alive once up
+                return url
+            time.sleep(0.1)
+    viewer.terminate()
+    raise MavformationError(f"--rerun spawn: the viewer did not listen on 127.0.0.1:{port} "
+                            f"within {timeout_s:.0f} s")
+
+
+def finish(rec: rr.RecordingStream) -> None:
+    """Deliver what is buffered (at most FLUSH_TIMEOUT_S: a live viewer may be gone) and close the sinks."""
+    try:
+        rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+    except RuntimeError as exc:  # rerun reports an unreachable viewer this way
+        log.warning("rerun: the recording was not fully delivered: %s", exc)
+    rec.disconnect()
 
 
 def open_rerun(target: RerunTarget, *, recording_id: str, also_save: str | Path | None = None,
@@ -97,11 +168,11 @@ def open_rerun(target: RerunTarget, *, recording_id: str, also_save: str | Path 
     if target.mode == "save":
         sinks.append(rr.FileSink(str(target.arg)))
     elif target.mode == "spawn":
-        # the detached viewer inherits stdout/stderr (RERUN.md §7.9); it is the user's window
-        rec.spawn(connect=False, default_blueprint=blueprint)
-        sinks.append(rr.GrpcSink(DEFAULT_CONNECT_URL))
+        sinks.append(rr.GrpcSink(spawn_viewer(_port(target.arg, DEFAULT_VIEWER_PORT))))
     elif target.mode == "connect":
-        sinks.append(rr.GrpcSink(target.arg or DEFAULT_CONNECT_URL))
+        url = target.arg or DEFAULT_CONNECT_URL
+        _require_listener(url)
+        sinks.append(rr.GrpcSink(url))
     else:
         host, port = _serve_address(target.arg)
         # the server keeps the recording for viewers that connect late: cap it on long flights
