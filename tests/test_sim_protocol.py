@@ -327,6 +327,11 @@ def test_ardupilot_flavour_over_tcp_and_udp() -> None:
             hb = udp.wait(lambda m: m.get_type() == "HEARTBEAT")
             assert hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == 0  # STABILIZE
             tcp.wait(lambda m: m.get_type() == "HEARTBEAT", what="heartbeat over TCP")
+            # a byte stream survives garbage and a corrupted frame: the parser resynchronises
+            tcp.send_raw(b"\x00garbage\xff" * 4)
+            corrupted = bytearray(M.MAVLink_param_request_read_message(1, 1, b"RTL_ALT", -1).pack(tcp.mav))
+            corrupted[-2] ^= 0xFF
+            tcp.send_raw(bytes(corrupted))
             tcp.send(M.MAVLink_param_request_read_message(1, 1, b"WPNAV_SPEED", -1))
             speed = tcp.wait(lambda m: m.get_type() == "PARAM_VALUE", what="PARAM_VALUE")
             assert speed.param_value == 500.0
@@ -348,6 +353,9 @@ def test_ardupilot_flavour_over_tcp_and_udp() -> None:
         finally:
             tcp.close()
             udp.close()
+    counters = sim.stats["counters"]
+    assert counters["bad_crc"] == 1 and counters["bad_data"] >= 1
+    assert counters.get("handler_errors", 0) == 0
 
 
 def test_impairment_is_per_vehicle_and_per_direction() -> None:
