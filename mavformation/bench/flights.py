@@ -94,16 +94,26 @@ def run(args: argparse.Namespace) -> int:
         print(f"    {summary['verdict']}: {summary['outcome']}", file=sys.stderr, flush=True)
     print(format_table(rows))
     print()
-    print("speed-up  achieved rtf  loop period (vehicle ms) mean/p99/max  jitter p99  overruns  label")
+    # the speed-up target: wall <= sim duration / K + start-up (planning, sim start, connect, health)
+    print("speed-up  achieved rtf  wall s  sim s/K + start-up s  loop period (vehicle ms) mean/p99/max"
+          "  jitter p99  overruns  label")
     for s in summaries:
         period = s["loop"]["period_vehicle_ms"]
-        print(f"{s['requested_speedup']:8g}  {_num(s['real_time_factor'], '.2f'):>12}  "
+        print(f"{s['requested_speedup']:8g}  {_num(s['real_time_factor'], '.2f'):>12}  {s['wall_s']:6.2f}  "
+              f"{_budget(s):>20}  "
               f"{_num(period['mean'], '.1f')}/{_num(period['p99'], '.1f')}/{_num(period['max'], '.1f'):<22}"
               f"  {_num(s['loop_jitter_ms'], '.1f'):>10}  {s['loop']['overruns']:8d}  {s['label']}")
     if args.json is not None:
         args.json.write_text(json.dumps(summaries, indent=2) + "\n", encoding="utf-8")
     print(f"run directories under {root}")
     return 0
+
+
+def _budget(summary: dict[str, Any]) -> str:
+    duration, startup = summary["sim_duration_s"], summary["startup_wall_s"]
+    if duration is None or startup is None:
+        return "-"
+    return f"{duration / summary['requested_speedup']:.2f} + {startup:.2f}"
 
 
 def _num(value: Any, fmt: str) -> str:

@@ -140,6 +140,7 @@ class FlightOutcome:
     clock_rate: float
     vehicles: tuple[dict[str, Any], ...]
     events: tuple[str, ...] = ()
+    connect_wall_s: float | None = None  # ground seconds from the start until the fleet was healthy
 
     def line(self) -> str:
         verdict = "flight succeeded" if self.success else f"flight FAILED in {self.phase}"
@@ -200,6 +201,7 @@ class _Flight:
                   tap: Tap | None) -> FlightOutcome:
         wall0 = self.wall_clock()
         t_first: float | None = None
+        connect_wall: float | None = None
         success, reason, goal = False, "", False
         try:
             rates = {LOCAL_POSITION_NED: 1.25 * self.options.rate_hz, **_SLOW_STREAMS_HZ}
@@ -208,7 +210,8 @@ class _Flight:
                                           message_rates_hz=rates)
             fleet = self.fleet
             await fleet.wait_healthy(self.options.healthy_timeout_wall_s)
-            t_first = fleet.vehicle_time_s()
+            t_first = fleet.vehicle_time_s()  # sim_duration_s counts from here
+            connect_wall = self.wall_clock() - wall0
             self._event(None, f"fleet healthy: sysids {list(fleet.sysids)}")
             if self.prepared.controller is None:
                 raise _AbortError(self.prepared.failure or "nothing to fly")
@@ -251,7 +254,8 @@ class _Flight:
         self._event(None, reason)
         return FlightOutcome(success=success, reason=reason, phase=self.phase, safe_state=safe_state,
                              sim_duration_s=duration, flight_wall_s=self.wall_clock() - wall0,
-                             clock_rate=rate, vehicles=self._vehicle_rows(), events=tuple(self.events))
+                             clock_rate=rate, vehicles=self._vehicle_rows(), events=tuple(self.events),
+                             connect_wall_s=connect_wall)
 
     async def _finish(self, *, land: bool) -> str:
         """Leave every vehicle safe: LAND after success, else HOLD (LAND for a vehicle refusing HOLD)."""

@@ -191,7 +191,12 @@ def _summary(mission: Mission, request: FlyRequest, prepared: Prepared, recorder
     loop = recorder.loop_stats()
     flight_wall = outcome.flight_wall_s if outcome else None
     duration = outcome.sim_duration_s if outcome else None
-    rtf = duration / flight_wall if duration and flight_wall else None
+    connect_wall = outcome.connect_wall_s if outcome else None
+    # the real-time factor over the span sim_duration_s measures (fleet healthy -> links closed);
+    # start-up = planning, sim start, discovery and the health wait
+    flown_wall = flight_wall - connect_wall if flight_wall is not None and connect_wall is not None else None
+    rtf = duration / flown_wall if duration and flown_wall else None
+    startup = wall_s - flown_wall if flown_wall is not None else None
     reason = outcome.reason if outcome else (prepared.failure or "nothing to fly")
     summary: dict[str, Any] = {
         "mission": _run_name(mission),
@@ -206,6 +211,7 @@ def _summary(mission: Mission, request: FlyRequest, prepared: Prepared, recorder
         "safe_state": outcome.safe_state if outcome else "on the ground (never connected)",
         "flight_wall_s": None if flight_wall is None else round(flight_wall, 3),
         "real_time_factor": None if rtf is None else round(rtf, 3),
+        "startup_wall_s": None if startup is None else round(startup, 3),
         "requested_speedup": request.sim.speedup if request.connect is None else None,
         "sim_real_time_factor": sim.real_time_factor if sim else None,
         "sim_counters": (sim.stats or {}).get("counters") if sim else None,
