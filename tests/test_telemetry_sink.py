@@ -199,8 +199,8 @@ def test_overhead_benchmark_runs_the_real_sinks(tmp_path: Path) -> None:
         assert rec is not None
         return FanoutSink([RunDirectorySink(tmp_path), RerunSink(rec)])
 
-    result = measure_sink_overhead(make, vehicles=3, ticks=25)
-    assert result.ticks == 25 and result.max_ms >= result.median_ms > 0.0
+    result, cpu = measure_sink_overhead(make, vehicles=3, ticks=25)
+    assert result.ticks == cpu.ticks == 25 and result.max_ms >= result.median_ms > 0.0
     assert read_timeseries(tmp_path / "timeseries.csv").t_s.size == 25
     t, _ = read_rows(tmp_path / "bench.rrd", "/world/uav/3/pos", "Points2D:positions")
     assert t.size == 25

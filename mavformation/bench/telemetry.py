@@ -1,7 +1,8 @@
 """telemetry: per-tick cost of the Rerun and run-directory sinks on a synthetic N-vehicle flight.
 
-Prints, per sink configuration, mean / median / p99 / max milliseconds per `on_tick`, the time of
-the final `close` (which compacts the .rrd) and the size of the files written.
+Prints, per sink configuration, mean / median / p99 / max wall milliseconds per `on_tick`, the
+thread-CPU mean / p99 (the sink's own work, without preemption by other processes), the time of the
+final `close` (which compacts the .rrd) and the size of the files written.
 """
 
 from __future__ import annotations
@@ -36,8 +37,8 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="mavformation-bench-") as tmp:
         root = Path(tmp)
         print(f"| sink | {args.vehicles} vehicles x {args.ticks} ticks: mean | median | p99 | max [ms/tick] "
-              "| close [ms] | file [KiB] |")
-        print("|---|---|---|---|---|---|---|")
+              "| CPU mean / p99 [ms/tick] | close [ms] | file [KiB] |")
+        print("|---|---|---|---|---|---|---|---|")
         cases: list[tuple[str, Path, Callable[[], TelemetrySink]]] = [
             ("run directory (timeseries.csv)", root / "rundir" / "timeseries.csv",
              lambda: RunDirectorySink(root / "rundir"))]
@@ -48,8 +49,9 @@ def run(args: argparse.Namespace) -> int:
         cases.append(("rerun (20) + run directory", both / "flight.rrd",
                       lambda: FanoutSink([RunDirectorySink(both), _rerun(both / "flight.rrd", 20)])))
         for name, output, factory in cases:
-            result = measure_sink_overhead(factory, vehicles=args.vehicles, ticks=args.ticks)
+            result, cpu = measure_sink_overhead(factory, vehicles=args.vehicles, ticks=args.ticks)
             size = output.stat().st_size / 1024 if output.exists() else float("nan")
             print(f"| {name} | {result.mean_ms:.3f} | {result.median_ms:.3f} | {result.p99_ms:.3f} "
-                  f"| {result.max_ms:.3f} | {result.close_ms:.1f} | {size:.0f} |")
+                  f"| {result.max_ms:.3f} | {cpu.mean_ms:.3f} / {cpu.p99_ms:.3f} | {result.close_ms:.1f} "
+                  f"| {size:.0f} |")
     return 0

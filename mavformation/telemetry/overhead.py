@@ -150,8 +150,8 @@ def synthetic_flight(vehicles: int, ticks: int, rate_hz: float = 20.0
 
 
 def measure_sink_overhead(make_sink: Callable[[], TelemetrySink], *, vehicles: int = 7, ticks: int = 1200,
-                          rate_hz: float = 20.0) -> Overhead:
-    """Feed `ticks` synthetic ticks (inputs built before timing) and time each `on_tick`."""
+                          rate_hz: float = 20.0) -> tuple[Overhead, Overhead]:
+    """Feed `ticks` synthetic ticks (inputs built before timing) and time each `on_tick`: (wall, cpu)."""
     flight = synthetic_flight(vehicles, ticks, rate_hz)
     sink = TimedSink(make_sink())
     sysids = list(range(1, vehicles + 1))
@@ -161,4 +161,4 @@ def measure_sink_overhead(make_sink: Callable[[], TelemetrySink], *, vehicles: i
         targets = {s: (st.position_ned_m[1], st.position_ned_m[0]) for s, st in snapshot.items()}
         sink.on_tick(t, snapshot, setpoints, signals, targets_xy_m=targets)
     sink.close()
-    return sink.overhead()
+    return sink.overhead("wall"), sink.overhead("cpu")
