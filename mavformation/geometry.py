@@ -85,10 +85,15 @@ def signed_area(vertices: FloatArray) -> float:
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
 
+_HULL_CROSS_EPS = 1e-12  # m²: twice the area of a triangle this flat is far below any modelled size
+
+
 def convex_hull(points: ArrayLike) -> FloatArray:
     """Convex hull vertices (k, 2), counter-clockwise, collinear points dropped (monotone chain).
 
-    Degenerate inputs give k = 1 (all points equal) or k = 2 (all collinear).
+    Degenerate inputs give k = 1 (all points equal) or k = 2 (all collinear). "Collinear" means a turn
+    whose cross product is <= _HULL_CROSS_EPS (m²): a hull vertex that far off the line would make a
+    sliver that `Polygon` rightly refuses, since its own cross products can round to exactly zero.
     """
     pts = np.unique(as_points(points), axis=0)  # sorted by x, then y
     if pts.shape[0] <= 2:
@@ -97,7 +102,7 @@ def convex_hull(points: ArrayLike) -> FloatArray:
     def chain(seq: FloatArray) -> list[FloatArray]:
         out: list[FloatArray] = []
         for p in seq:
-            while len(out) >= 2 and float(_cross(out[-2], out[-1], p)) <= 0.0:
+            while len(out) >= 2 and float(_cross(out[-2], out[-1], p)) <= _HULL_CROSS_EPS:
                 out.pop()
             out.append(p)
         return out

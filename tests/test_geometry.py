@@ -185,3 +185,12 @@ def test_segments_touch_matches_the_distance(a1, b1, a2, b2) -> None:  # type: i
     # small integer coordinates: many exact touches, collinear overlaps and degenerate segments
     touch = bool(segments_touch(a1, b1, a2, b2))
     assert touch == (float(segment_segment_distance(a1, b1, a2, b2)) < 1e-9)
+
+
+def test_convex_hull_drops_a_sliver_vertex_polygon_would_refuse() -> None:
+    # found by the property test above: a third point 1.5e-281 m off the line made a "triangle" whose
+    # own cross products round to zero, so Polygon(convex_hull(p)) raised
+    hull = convex_hull(np.array([[0.0, 0.0], [1.0, 1.0], [1.46529728e-281, 0.0]]))
+    assert hull.shape[0] == 2
+    np.testing.assert_array_equal(convex_hull(np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1e-3]])),
+                                  [[0.0, 0.0], [1.0, 0.0], [0.0, 1e-3]])  # a thin real triangle stays
