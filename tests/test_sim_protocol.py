@@ -365,7 +365,8 @@ def test_impairment_is_per_vehicle_and_per_direction() -> None:
             v0.wait(lambda m: m.get_type() == "HEARTBEAT")  # vehicle 0 still talks ...
             v0.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0))
             assert not _of(v0.poll(1.0), "COMMAND_ACK")  # ... but hears nothing
-            assert v1.poll(1.0) == []  # vehicle 1 is mute
+            # vehicle 1 is mute: nothing queued on its socket during that second, nothing arriving now
+            assert v1.poll(0.2) == []
         finally:
             v0.close()
             v1.close()
