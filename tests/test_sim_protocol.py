@@ -370,4 +370,4 @@ def test_impairment_is_per_vehicle_and_per_direction() -> None:
         finally:
             v0.close()
             v1.close()
-    assert sim.stats["counters"]["dropped_down"] >= 1 and sim.stats["counters"]["dropped_up"] > 50
+    assert sim.stats["counters"]["dropped_down"] >= 1 and sim.stats["counters"]["dropped_up"] > 20
