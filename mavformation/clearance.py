@@ -278,23 +278,6 @@ class ScalarObstacles:
         return True
 
 
-def convex_hull_xy(points: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
-    """Monotone-chain convex hull of a few points in plain floats: CCW, collinear points dropped."""
-    pts = sorted(set(points))
-    if len(pts) <= 2:
-        return pts
-
-    def chain(seq: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
-        out: list[tuple[float, float]] = []
-        for p in seq:
-            while len(out) >= 2 and _orient(*out[-2], *out[-1], *p) <= 0.0:
-                out.pop()
-            out.append(p)
-        return out
-
-    return chain(pts)[:-1] + chain(pts[::-1])[:-1]
-
-
 class DistanceGrid:
     """Exact distance to the raw obstacle union at the nodes of a regular grid, capped at cap_m.
 

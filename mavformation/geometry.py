@@ -9,6 +9,7 @@ with no boundary discretisation (a circle is a true circle, not a 64-gon).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -95,20 +96,28 @@ def convex_hull(points: ArrayLike) -> FloatArray:
     whose cross product is <= _HULL_CROSS_EPS (m²): a hull vertex that far off the line would make a
     sliver that `Polygon` rightly refuses, since its own cross products can round to exactly zero.
     """
-    pts = np.unique(as_points(points), axis=0)  # sorted by x, then y
-    if pts.shape[0] <= 2:
-        return np.asarray(pts.copy())
+    pts = [(float(x), float(y)) for x, y in as_points(points).tolist()]
+    return np.array(convex_hull_xy(pts, _HULL_CROSS_EPS), dtype=np.float64).reshape(-1, 2)
 
-    def chain(seq: FloatArray) -> list[FloatArray]:
-        out: list[FloatArray] = []
-        for p in seq:
-            while len(out) >= 2 and float(_cross(out[-2], out[-1], p)) <= _HULL_CROSS_EPS:
+
+def convex_hull_xy(points: Sequence[tuple[float, float]], eps_m2: float = 0.0) -> list[tuple[float, float]]:
+    """The monotone chain in plain floats (cheap for the few points of a hot-loop hull): CCW; a turn whose
+    cross product is <= eps_m2 counts as collinear and is dropped (0: only exactly collinear points, so the
+    hull of a certificate contains every input point)."""
+    pts = sorted(set(points))
+    if len(pts) <= 2:
+        return pts
+
+    def chain(seq: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
+        out: list[tuple[float, float]] = []
+        for px, py in seq:
+            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (py - out[-2][1])
+                                     - (out[-1][1] - out[-2][1]) * (px - out[-2][0])) <= eps_m2:
                 out.pop()
-            out.append(p)
+            out.append((px, py))
         return out
 
-    lower, upper = chain(pts), chain(pts[::-1])
-    return np.array(lower[:-1] + upper[:-1], dtype=np.float64)
+    return chain(pts)[:-1] + chain(pts[::-1])[:-1]
 
 
 def _ring_edges(vertices: FloatArray) -> tuple[FloatArray, FloatArray]:

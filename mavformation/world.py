@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from mavformation.clearance import DistanceGrid, ScalarObstacles, convex_hull_xy
+from mavformation.clearance import DistanceGrid, ScalarObstacles
 from mavformation.errors import GeometryError
 from mavformation.geometry import (
     BBox,
@@ -28,6 +28,7 @@ from mavformation.geometry import (
     as_points,
     closest_on_segment,
     convex_hull,
+    convex_hull_xy,
     ring_contains,
 )
 
