@@ -256,3 +256,31 @@ def test_replay_connect_streams_to_a_listening_rerun(third_party, tmp_path: Path
         t, cells = read_rows(out, f"/world/uav/{s}/pos", "Points2D:positions")
         np.testing.assert_allclose(t, np.array(rows)[:, 0] / 1000.0, atol=1e-9)
         np.testing.assert_allclose([c[0] for c in cells], np.array(rows)[:, [2, 1]], rtol=1e-6, atol=1e-4)
+
+
+def test_vehicles_booted_at_different_times_share_the_time_timeline(tmp_path: Path) -> None:
+    """Real vehicles power up minutes apart: replay lines their boot clocks up by receive time."""
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from mavformation.telemetry.tlog import TlogWriter
+
+    booted_ms = {1: 0, 2: -123_456, 3: -200}  # booted 123 s and 0.2 s before vehicle 1
+    mavs = {s: mavlink2.MAVLink(None, srcSystem=s, srcComponent=1) for s in booted_ms}
+    with TlogWriter(tmp_path / "fleet.tlog") as writer:
+        for k in range(30):
+            for s, mav in mavs.items():
+                frames = [mav.local_position_ned_encode(50 * k - booted_ms[s], k, s, -5, 0, 0, 0)]
+                if k == 10 and s == 2:
+                    frames.append(mav.statustext_encode(6, b"hello"))
+                for msg in frames:
+                    writer.write(bytes(msg.pack(mav)), timestamp_us=1_700_000_000_000_000 + 50_000 * k)
+                    mav.seq = (mav.seq + 1) % 256
+    out = tmp_path / "fleet.rrd"
+    assert main(["replay", str(tmp_path / "fleet.tlog"), "--rerun", "save", str(out)]) == 0
+    t1, _ = read_rows(out, "/world/uav/1/pos", "Points2D:positions")
+    t2, _ = read_rows(out, "/world/uav/2/pos", "Points2D:positions")
+    t3, _ = read_rows(out, "/world/uav/3/pos", "Points2D:positions")
+    np.testing.assert_allclose(t2, t1, atol=1e-3)  # shifted by 123.456 s onto vehicle 1's clock
+    np.testing.assert_allclose(t3, t1 + 0.2, atol=1e-9)  # 0.2 s apart: left as reported
+    t_ev, texts = read_rows(out, "/events", "TextLog:text")
+    assert t_ev[[row == ["uav2: hello"] for row in texts].index(True)] == pytest.approx(0.5, abs=1e-3)

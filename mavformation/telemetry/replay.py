@@ -8,8 +8,9 @@ tlog has them) and COMMAND_ACK, and link loss from MAVLink sequence
 gaps; then writes the same entities as the live sink with `send_columns` (RERUN.md §3, §6.3).
 
 Timelines: `time` is the vehicle clock (time_boot_ms; messages without one are mapped through the
-sender's receive-time -> boot-time relation, which follows a sped-up sim), `tlog_time` the receive
-wall clock shared by all vehicles.
+sender's receive-time -> boot-time relation, which follows a sped-up sim; vehicles that booted at
+different moments are lined up on the lowest sysid's clock), `tlog_time` the receive wall clock
+shared by all vehicles.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ FloatArray = NDArray[np.float64]
 MAV_TYPE_GCS = 6
 _ARMED_FLAG = 128
 _POSITION_IGNORED = 0b111  # POSITION_TARGET_TYPEMASK_{X,Y,Z}_IGNORE
+BOOT_SKEW_S = 1.0  # boot clocks further apart than this are aligned (see _align_boot_clocks)
 _SEVERITY_LEVEL = ("CRITICAL", "CRITICAL", "CRITICAL", "ERROR", "WARN", "INFO", "INFO", "DEBUG")
 
 
@@ -119,7 +121,28 @@ def load_tlog(path: str | Path) -> TlogContents:
         elif kind == "COMMAND_ACK":
             text = f"ack {command_name(msg.command)} {result_name(msg.result)}"
             out.events.append((t, sysid, text, "INFO"))
+    _align_boot_clocks(out)
     return out
+
+
+def _align_boot_clocks(contents: TlogContents) -> None:
+    """Put every vehicle's time_boot on the lowest sysid's clock when they disagree by > BOOT_SKEW_S.
+
+    Real vehicles are powered up at different moments, so their boot clocks differ by minutes and the
+    `time` timeline would show them at unrelated instants; the receive times say how to line them up.
+    Vehicles that booted together (a simulator) are left exactly as they reported.
+    """
+    if len(contents.positions) < 2:
+        return
+    ref = min(contents.positions)
+    rows = contents.positions[ref]
+    ref_clock = _Clock(np.asarray(rows.tlog_s), rows.array()[:, 0], 0.0)
+    for sysid, rows in contents.positions.items():
+        data = rows.array()
+        shift = float(np.median(ref_clock(np.asarray(rows.tlog_s)) - data[:, 0]))
+        if sysid != ref and abs(shift) > BOOT_SKEW_S:
+            log.info("sysid %d: boot clock shifted by %+.3f s onto sysid %d's", sysid, shift, ref)
+            rows.values = [(boot + shift, *rest) for boot, *rest in rows.values]
 
 
 class _Clock:
