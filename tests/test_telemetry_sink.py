@@ -399,3 +399,23 @@ def test_live_targets_fail_at_once_with_a_clear_error(tmp_path: Path) -> None:
             open_rerun(RerunTarget("spawn", str(port)), recording_id="s")
     finally:
         os.environ.update(env_display)
+
+
+def test_a_vehicle_booted_long_before_the_others_is_recorded_on_the_fleet_clock(tmp_path: Path) -> None:
+    path = tmp_path / "skew.rrd"
+    rec = open_rerun(RerunTarget("save", str(path)), recording_id="skew")
+    assert rec is not None
+    sink = RerunSink(rec)
+    booted_s = {1: 0.0, 2: 300.0, 3: 2.0}  # vehicle 2 was powered up 5 minutes earlier, 3 just before
+    for k in range(1, 20):
+        snapshot = {s: VehicleState(s, 0.05 * k + b, np.array([k, s, -10.0]), np.zeros(3), True,
+                                    FlightMode.OFFBOARD, LandedState.IN_AIR, True, 0.0)
+                    for s, b in booted_s.items()}
+        sink.on_tick(0.05 * k + 0.01, snapshot, {}, {})
+    sink.close()
+    t1, _ = read_rows(path, "/world/uav/1/pos", "Points2D:positions")
+    t2, _ = read_rows(path, "/world/uav/2/pos", "Points2D:positions")
+    t3, _ = read_rows(path, "/world/uav/3/pos", "Points2D:positions")
+    np.testing.assert_allclose(t1, 0.05 * np.arange(1, 20), atol=1e-9)  # its own stamps
+    np.testing.assert_allclose(t2, t1 + 0.01, atol=1e-9)  # on the fleet clock, spacing kept
+    np.testing.assert_allclose(t3, t1 + 2.0, atol=1e-9)  # within BOOT_SKEW_S: as reported

@@ -28,6 +28,10 @@ APP_ID = "mavformation"
 TIME = "time"  # duration timeline: vehicle (sim) clock, seconds
 STATION = "station"  # sequence timeline: tape station index (offline profile)
 STATION_M = 0.01  # one station step in metres of arc length
+# Vehicles whose boot clocks differ by more than this (real vehicles powered up apart) are put on the
+# fleet's clock: positions are stamped with the vehicle's own time plus a constant per-vehicle shift.
+# Large enough that telemetry lag at a sim speed-up of 20 is never mistaken for a boot skew.
+BOOT_SKEW_S = 5.0
 
 WORLD = "world"
 OBSTACLES = "world/obstacles"

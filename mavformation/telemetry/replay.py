@@ -35,7 +35,6 @@ FloatArray = NDArray[np.float64]
 MAV_TYPE_GCS = 6
 _ARMED_FLAG = 128
 _POSITION_IGNORED = 0b111  # POSITION_TARGET_TYPEMASK_{X,Y,Z}_IGNORE
-BOOT_SKEW_S = 1.0  # boot clocks further apart than this are aligned (see _align_boot_clocks)
 _SEVERITY_LEVEL = ("CRITICAL", "CRITICAL", "CRITICAL", "ERROR", "WARN", "INFO", "INFO", "DEBUG")
 
 
@@ -126,7 +125,8 @@ def load_tlog(path: str | Path) -> TlogContents:
 
 
 def _align_boot_clocks(contents: TlogContents) -> None:
-    """Put every vehicle's time_boot on the lowest sysid's clock when they disagree by > BOOT_SKEW_S.
+    """Put every vehicle's time_boot on the lowest sysid's clock when they disagree by > BOOT_SKEW_S
+    (as the live sink does with the fleet clock).
 
     Real vehicles are powered up at different moments, so their boot clocks differ by minutes and the
     `time` timeline would show them at unrelated instants; the receive times say how to line them up.
@@ -140,7 +140,7 @@ def _align_boot_clocks(contents: TlogContents) -> None:
     for sysid, rows in contents.positions.items():
         data = rows.array()
         shift = float(np.median(ref_clock(np.asarray(rows.tlog_s)) - data[:, 0]))
-        if sysid != ref and abs(shift) > BOOT_SKEW_S:
+        if sysid != ref and abs(shift) > layout.BOOT_SKEW_S:
             log.info("sysid %d: boot clock shifted by %+.3f s onto sysid %d's", sysid, shift, ref)
             rows.values = [(boot + shift, *rest) for boot, *rest in rows.values]
 

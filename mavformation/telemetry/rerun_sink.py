@@ -6,7 +6,8 @@ whatever its row count, so this is several times cheaper than per-frame logging;
 staggered (a few entities per tick, round robin) so no tick pays for all of them. Memory stays bounded
 on long flights and the viewer lags by at most `flush_every_ticks` ticks. Positions are
 stamped with each vehicle's own message time (`VehicleState.time_s`), so a tlog replay of the same
-flight reproduces `/world/uav/{sysid}/pos` value for value. No wall-clock `log_time` is recorded.
+flight reproduces `/world/uav/{sysid}/pos` value for value (a vehicle whose boot clock is far off the
+fleet's is shifted onto it by a constant, as replay does). No wall-clock `log_time` is recorded.
 """
 
 from __future__ import annotations
@@ -113,6 +114,7 @@ class RerunSink:
         self._edges: list[tuple[int, int]] = []
         self._bounds: tuple[float, float, float, float] | None = None
         self._last_pos_time: dict[int, float] = {}
+        self._shifts: dict[int, float] = {}
         self._last_mode: dict[int, tuple[str, bool, bool]] = {}
         self._closed = False
         self.link_loss = link_loss
@@ -166,11 +168,11 @@ class RerunSink:
             self._vehicle_changes(t, sysid, state)
             if self._last_pos_time.get(sysid) != state.time_s:  # a stale vehicle is not re-logged
                 self._last_pos_time[sysid] = state.time_s
+                stamp = state.time_s + self._clock_shift(sysid, t, state.time_s)
                 for part in ("pos", "trail"):
-                    self._buffer(layout.vehicle_path(sysid, part), "points").add(
-                        state.time_s, 1, positions=xy)
+                    self._buffer(layout.vehicle_path(sysid, part), "points").add(stamp, 1, positions=xy)
                 self._buffer(layout.vehicle_path(sysid, "vel"), "arrows").add(
-                    state.time_s, 1, origins=xy, vectors=_ned_to_xy(state.velocity_ned_m_s))
+                    stamp, 1, origins=xy, vectors=_ned_to_xy(state.velocity_ned_m_s))
         for sysid, sp in setpoints.items():
             if sp.position_ned_m is not None:
                 self._buffer(layout.vehicle_path(sysid, "setpoint"), "points").add(
@@ -189,6 +191,20 @@ class RerunSink:
                 t, len(ids), positions=flat, class_ids=ids)
         self._add_signals(t, {**self.link_loss.signals(), **signals} if self.link_loss else signals)
         self._flush_some()
+
+    def _clock_shift(self, sysid: int, tick_s: float, sample_s: float) -> float:
+        """0, or for a vehicle whose boot clock is more than BOOT_SKEW_S off the fleet's at its first
+        sample, the constant that puts it on the fleet clock (fixed then, so its spacing is kept)."""
+        shift = self._shifts.get(sysid)
+        if shift is None:
+            skew = tick_s - sample_s
+            if not np.isfinite(skew):  # no stamped sample yet: decide on the first real one
+                return 0.0
+            shift = self._shifts[sysid] = skew if abs(skew) > layout.BOOT_SKEW_S else 0.0
+            if shift:
+                log.info("sysid %d: boot clock %+.3f s off the fleet's; recording it on the fleet clock",
+                         sysid, shift)
+        return shift
 
     def _flush_some(self) -> None:
         count = len(self._flush_order)
