@@ -37,11 +37,6 @@ log = logging.getLogger(__name__)
 HOST = "127.0.0.1"
 AUTOPILOT_EVERY = 1  # autopilot state machines run every physics step (50 Hz sim)
 RESYNC_WALL_S = 0.5  # a backlog longer than this (wall) is dropped: sim time falls behind instead
-# at a speed-up the loop wakes at most every this many wall seconds and runs the steps due since, and
-# a link's frames of those steps leave in one datagram: at 20x that halves the wakeups and the
-# datagrams (sendto here, recv on the ground) at the cost of <= 2 ms wall of arrival bunching
-TICK_WALL_S = 0.002
-DATAGRAM_MAX_BYTES = 1400  # one Ethernet MTU of MAVLink frames per datagram
 
 
 @dataclass(frozen=True, slots=True)
@@ -282,8 +277,7 @@ class SimServer:
                 link.send(data)
 
     # -- the loop ------------------------------------------------------------------------------------
-    def _physics_step(self, datagrams: dict[int, list[bytes]]) -> None:
-        """One physics step; telemetry frames due are appended to ``datagrams`` per link row."""
+    def _physics_step(self) -> None:
         dt = self.config.physics_dt_s
         self.fleet.step(dt)
         self._clock.sim_s += dt
@@ -293,19 +287,11 @@ class SimServer:
             for ap in self.autopilots:
                 ap.step(now)
                 self._flush(ap)
+        datagrams: dict[int, list[bytes]] = {}
         for row, frame in self.telemetry.due(now):
             datagrams.setdefault(row, []).append(frame)
-
-    def _send_datagrams(self, datagrams: dict[int, list[bytes]]) -> None:
-        """Frames due together share a datagram per link, as PX4 packs them, up to about one MTU."""
-        for row, frames in datagrams.items():
-            start, size = 0, 0
-            for end, frame in enumerate(frames):
-                if size + len(frame) > DATAGRAM_MAX_BYTES and end > start:
-                    self._send(row, b"".join(frames[start:end]))
-                    start, size = end, 0
-                size += len(frame)
-            self._send(row, b"".join(frames[start:]))
+        for row, frames in datagrams.items():  # frames due together share one datagram, as PX4 does
+            self._send(row, b"".join(frames))
 
     async def run(self, stop: asyncio.Event) -> None:
         """Run until ``stop`` is set."""
@@ -314,23 +300,19 @@ class SimServer:
         k = clock.speedup
         dt = self.config.physics_dt_s
         max_steps = max(1, math.ceil(0.02 * k / dt))  # at most 20 ms of wall time worth of steps at once
-        tick_steps = max(1, math.floor(TICK_WALL_S * k / dt + 1e-9))  # steps per wakeup when on time
         clock.wall0 = loop.time() - clock.sim_s / k
         clock.samples = [(loop.time(), clock.sim_s)]
         while not stop.is_set():
             target = (loop.time() - clock.wall0) * k
             steps = min(int((target - clock.sim_s) / dt), max_steps)
-            datagrams: dict[int, list[bytes]] = {}
             for _ in range(steps):
-                self._physics_step(datagrams)
+                self._physics_step()
                 self._release_delayed()
-            self._send_datagrams(datagrams)
             if (loop.time() - clock.wall0) * k - clock.sim_s > max(4 * max_steps * dt, RESYNC_WALL_S * k):
                 clock.wall0 = loop.time() - clock.sim_s / k  # fall behind instead of catching up in a burst
             self._note_rate(loop.time())
-            # sleep until the next tick's steps are due (asyncio.sleep(0) still serves the sockets)
-            wake = clock.wall0 + (clock.sim_s + tick_steps * dt) / k
-            await asyncio.sleep(max(wake - loop.time(), 0.0))
+            # sleep until the next physics step is due (asyncio.sleep(0) still serves the sockets)
+            await asyncio.sleep(max(clock.wall0 + (clock.sim_s + dt) / k - loop.time(), 0.0))
 
     def _note_rate(self, wall: float) -> None:
         clock = self._clock
