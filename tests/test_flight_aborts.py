@@ -2,8 +2,8 @@
 simulator's side by an independent pymavlink GCS listener), Ctrl-C (task cancellation), a vehicle seen
 leaving OFFBOARD (a second GCS switches it, over `fly --connect` to a separately started simulator), the
 control-loop timeout, and a pure-APF plan that stalls in the U-trap (reported with its stall point,
-vehicles left holding). Refused and unanswered commands are covered against scripted peers and the real
-sim in tests/test_bridge_*.py."""
+vehicles left holding), and a refused command (a vehicle left in LAND refuses to arm). Unanswered
+commands are covered against scripted peers in tests/test_bridge_link.py."""
 
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ from mavformation.runtime.simproc import Outage, SimOptions, SimProcess, free_po
 pytestmark = pytest.mark.integration
 SPEEDUP = 4.0
 SYSIDS = set(range(1, 8))
-PX4_OFFBOARD_MAIN, PX4_AUTO_MAIN, PX4_AUTO_LOITER_SUB = 6, 4, 3
+PX4_OFFBOARD_MAIN, PX4_AUTO_MAIN, PX4_AUTO_LOITER_SUB, PX4_AUTO_LAND_SUB = 6, 4, 3, 6
 
 
 def _external(speedup: float) -> dict[str, object]:
@@ -119,23 +119,31 @@ def test_pure_apf_stalls_in_the_u_trap_and_holds(tmp_path: Path, capsys: pytest.
     assert all(tlog.last_mode[s] == "LOITER" for s in SYSIDS)
 
 
-def _pilot_takes_over(gcs_port: int, gcs_bind: tuple[str, int], sysid: int, done: list[str]) -> None:
-    """A second GCS (pymavlink) on the sim's GCS link: once `sysid` flies OFFBOARD, switch it to HOLD."""
+def _second_gcs(gcs_port: int, gcs_bind: tuple[str, int], sysid: int, *, when_main: int | None,
+                mode: tuple[int, int], done: list[str]) -> None:
+    """A second GCS (pymavlink) on the sim's GCS link, as a safety pilot's: once `sysid` has been in PX4
+    main mode `when_main` (None: at once) for 1 s, request `mode` (main, sub) from it until `done`."""
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", dialect="common", source_system=250)
     try:
         end = time.monotonic() + 120.0
-        offboard_since = None
-        while time.monotonic() < end and not done:
+        since = time.monotonic() - 1.0 if when_main is None else None
+        sent = False
+        while time.monotonic() < end and "flight over" not in done:
             msg = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
             if msg is not None and msg.get_srcSystem() == sysid and msg.get_srcComponent() == 1:
-                offboard = (msg.custom_mode >> 16) & 0xFF == PX4_OFFBOARD_MAIN
-                offboard_since = (offboard_since or time.monotonic()) if offboard else None
-            if offboard_since is not None and time.monotonic() - offboard_since > 1.0:
+                main_mode, sub_mode = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
+                if sent and (main_mode, sub_mode) == mode:
+                    done.append("switched")
+                    return
+                if when_main is not None:
+                    since = (since or time.monotonic()) if main_mode == when_main else None
+            if since is not None and time.monotonic() - since > 1.0:
                 conn.last_address = gcs_bind  # udpin answers its last sender: aim at this vehicle's link
                 conn.mav.command_long_send(sysid, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0,
                                            mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                           PX4_AUTO_MAIN, PX4_AUTO_LOITER_SUB, 0, 0, 0, 0)
-                done.append("sent")
+                                           mode[0], mode[1], 0, 0, 0, 0)
+                sent = True
+                since = time.monotonic() - 0.5  # resend every 0.5 s until the HEARTBEAT shows it
     finally:
         conn.close()
 
@@ -157,7 +165,9 @@ def test_connect_to_an_external_simulator_and_a_pilot_takeover_is_a_failsafe_abo
         ready = json.loads(sim.stdout.readline())
         host, port = ready["vehicles"][2]["gcs"]["bind"].rsplit(":", 1)
         done: list[str] = []
-        pilot = threading.Thread(target=_pilot_takes_over, args=(gcs_port, (host, int(port)), 3, done))
+        pilot = threading.Thread(target=_second_gcs, args=(gcs_port, (host, int(port)), 3),
+                                 kwargs={"when_main": PX4_OFFBOARD_MAIN,
+                                         "mode": (PX4_AUTO_MAIN, PX4_AUTO_LOITER_SUB), "done": done})
         pilot.start()
         try:
             code = main(["fly", str(mission), "--connect", f"udpin://127.0.0.1:{{{base}+i}}",
@@ -184,3 +194,34 @@ def test_control_loop_timeout_aborts_and_holds(tmp_path: Path) -> None:
     assert str(summary["reason"]).startswith("aborted: timeout: control loop exceeded 2 s"), summary["reason"]
     assert summary["safe_state"] == "all HOLD"
     assert [v["mode"] for v in summary["vehicles"]] == ["HOLD"] * 7
+
+
+def test_a_refused_command_aborts_and_holds_the_fleet(tmp_path: Path) -> None:
+    """A vehicle left in LAND on the ground (by another GCS) refuses to arm, as PX4 does: the take-off
+    fails naming it, and every vehicle - the six that took off included - ends holding."""
+    mission = short_mission(tmp_path)
+    gcs_port = free_port_block(1)
+
+    async def scenario() -> dict[str, object]:
+        sim = await SimProcess.start(mission, 7, SimOptions(speedup=SPEEDUP, gcs_port=gcs_port),
+                                     log_path=tmp_path / "sim.log")
+        try:
+            host, port = sim.ready["vehicles"][2]["gcs"]["bind"].rsplit(":", 1)
+            done: list[str] = []
+            await asyncio.to_thread(_second_gcs, gcs_port, (host, int(port)), 3, when_main=None,
+                                    mode=(PX4_AUTO_MAIN, PX4_AUTO_LAND_SUB), done=done)
+            assert done == ["switched"]
+            request = FlyRequest(mission_path=mission, connect=",".join(sim.endpoints), flavour="px4",
+                                 out=tmp_path / "run", rerun=("off",), flight=_external(SPEEDUP))
+            return (await fly_mission(request)).summary
+        finally:
+            await sim.stop()
+
+    summary = asyncio.run(asyncio.wait_for(scenario(), 120.0))
+    assert not summary["success"]
+    reason = str(summary["reason"])
+    assert reason.startswith("command refused: takeoff(10.0 m) failed on 1 of 7 vehicles: #2 sysid 3"), reason
+    assert "MAV_CMD_COMPONENT_ARM_DISARM on sysid 3: TEMPORARILY_REJECTED" in reason, reason  # PX4's answer
+    assert summary["phase"] == "takeoff"
+    assert summary["safe_state"] == "all HOLD", summary["safe_state"]
+    assert [v["mode"] for v in summary["vehicles"]] == ["HOLD"] * 7  # type: ignore[index, union-attr]
