@@ -9,13 +9,19 @@ from __future__ import annotations
 
 import argparse
 import logging
-import time
 from pathlib import Path
 from typing import Any
 
 from mavformation.errors import MavformationError
 from mavformation.telemetry.replay import FormationContext, load_tlog, replay
-from mavformation.telemetry.targets import RerunTarget, add_rerun_argument, finish, open_rerun, parse_target
+from mavformation.telemetry.targets import (
+    RerunTarget,
+    add_rerun_argument,
+    finish,
+    open_rerun,
+    parse_target,
+    serve_until_interrupted,
+)
 
 log = logging.getLogger(__name__)
 
@@ -70,17 +76,8 @@ def run(args: argparse.Namespace) -> int:
               + ", ".join(f"{k} {v}" for k, v in counts.items())
               + (f" -> {target.arg}" if target.mode == "save" else f" -> {target.mode}"))
         if target.mode == "serve":
-            _serve_until_interrupted()
+            print("serving the recording; press Ctrl-C to stop", flush=True)
+            serve_until_interrupted()
     finally:
         finish(rec)
     return 0
-
-
-def _serve_until_interrupted() -> None:
-    """The served recording lives in this process: keep it up until Ctrl-C."""
-    try:
-        print("serving the recording; press Ctrl-C to stop", flush=True)
-        while True:
-            time.sleep(3600.0)
-    except KeyboardInterrupt:
-        return

@@ -17,6 +17,7 @@ import socket
 import subprocess
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
@@ -131,6 +132,16 @@ def spawn_viewer(port: int = DEFAULT_VIEWER_PORT, timeout_s: float = SPAWN_TIMEO
     viewer.terminate()
     raise MavformationError(f"--rerun spawn: the viewer did not listen on 127.0.0.1:{port} "
                             f"within {timeout_s:.0f} s")
+
+
+def serve_until_interrupted(sleep: Callable[[float], None] = time.sleep) -> None:
+    """A `serve` recording lives in the process that logged it: keep the process (and so the server)
+    up until Ctrl-C, for the commands that end right after logging (replay, plan, fly)."""
+    try:
+        while True:
+            sleep(3600.0)
+    except KeyboardInterrupt:
+        return
 
 
 def finish(rec: rr.RecordingStream) -> None:
