@@ -1,10 +1,10 @@
-"""Telemetry: per-link stream schedules (SET_MESSAGE_INTERVAL) and the messages built from vehicle state.
+"""Telemetry: per-link stream schedules (SET_MESSAGE_INTERVAL) and the framing of what is due.
 
 Each link (a row) has a next-due time and an interval per stream; a schedule check is one vectorized
 comparison per substep. The three high-rate streams (LOCAL_POSITION_NED, GLOBAL_POSITION_INT, ATTITUDE)
 are framed in batches from the fleet arrays (`wire.BatchPacker`); the rest are pymavlink messages built
-per vehicle. Default rates are PX4 SITL-like (MAVLINK.md §2.2, §4): 50 Hz positions on both links.
-time_boot_ms and SYSTEM_TIME are on sim time.
+per vehicle (`messages`). Default rates are PX4 SITL-like (MAVLINK.md §2.2, §4): 50 Hz positions on
+both links. time_boot_ms and SYSTEM_TIME are on sim time.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import numpy.typing as npt
 
 from .dynamics import PointMassFleet
 from .geo import GeoOrigin
+from .messages import autopilot_version, stream_message
 from .wire import BatchPacker, frame_message, mavlink
 
 if TYPE_CHECKING:
@@ -60,29 +61,6 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "HOME_POSITION": 0.5,
     "EXTENDED_SYS_STATE": 5.0,
 }
-SENSORS = (
-    M.MAV_SYS_STATUS_SENSOR_3D_GYRO
-    | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-    | M.MAV_SYS_STATUS_SENSOR_3D_MAG
-    | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-    | M.MAV_SYS_STATUS_SENSOR_GPS
-    | M.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
-    | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-    | M.MAV_SYS_STATUS_AHRS
-    | M.MAV_SYS_STATUS_SENSOR_BATTERY
-)
-PREARM = M.MAV_SYS_STATUS_PREARM_CHECK
-CAPABILITIES = (
-    M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
-    | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-    | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-    | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
-    | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
-)
 STAGGER_S = 1.0  # vehicles' 1 Hz streams spread over the steps of a second, not all in one step
 BATCHED = frozenset({"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ATTITUDE"})
 
@@ -269,7 +247,7 @@ class Telemetry:
     def build(self, vehicle: int, msgid: int) -> Any | None:
         """One message for REQUEST_MESSAGE (None if we do not produce that message)."""
         if msgid == ID["AUTOPILOT_VERSION"]:
-            return self.autopilot_version(vehicle)
+            return autopilot_version(self.autopilots[vehicle])
         if msgid == ID["GPS_GLOBAL_ORIGIN"]:
             o = self.origin
             return M.MAVLink_gps_global_origin_message(
@@ -278,177 +256,6 @@ class Telemetry:
         name = STREAM_OF_ID.get(msgid)
         return None if name is None else self.build_stream(vehicle, name, self._now)
 
-    def autopilot_version(self, vehicle: int) -> Any:
-        ap = self.autopilots[vehicle]
-        caps = CAPABILITIES | ap.flavour.capabilities_extra
-        return M.MAVLink_autopilot_version_message(
-            caps,
-            0x010F00FF,
-            0x010F00FF,
-            0,
-            0,
-            b"\0" * 8,
-            b"\0" * 8,
-            b"\0" * 8,
-            0x26AC,
-            0x11,
-            0x5349_4D00 + ap.sysid,
-            b"\0" * 18,
-        )
-
     def build_stream(self, vehicle: int, name: str, now_s: float) -> Any:
-        ap = self.autopilots[vehicle]
-        f = self.fleet
-        p, v = f.position_ned_m[vehicle], f.velocity_ned_m_s[vehicle]
-        boot_ms = int(now_s * 1000.0) & 0xFFFFFFFF
-        if name == "HEARTBEAT":
-            base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | ap.mode.base_flags
-            if ap.armed:
-                base |= M.MAV_MODE_FLAG_SAFETY_ARMED
-            status = M.MAV_STATE_ACTIVE if ap.armed else M.MAV_STATE_STANDBY
-            return M.MAVLink_heartbeat_message(
-                M.MAV_TYPE_QUADROTOR, ap.flavour.autopilot, base, ap.mode.custom_mode, status, 3
-            )
-        if name == "SYS_STATUS":
-            volts, frac = self._battery(vehicle)
-            # GEOFENCE healthy though absent: MAVProxy reads a missing health bit as "fence breach"
-            health = SENSORS | M.MAV_SYS_STATUS_GEOFENCE | (PREARM if frac > 0.07 else 0)
-            return M.MAVLink_sys_status_message(
-                SENSORS | PREARM,
-                SENSORS | PREARM,
-                health,
-                200,
-                round(volts * 1000),
-                1000 if ap.armed else 50,
-                round(frac * 100),
-                0,
-                0,
-                0,
-                0,
-                0,
-                0,
-                0,
-                0,
-                0,
-            )
-        if name == "SYSTEM_TIME":
-            return M.MAVLink_system_time_message(int((self.unix_epoch_s + now_s) * 1e6), boot_ms)
-        if name in BATCHED:
-            lat, lon = self.origin.to_global(p[:1], p[1:2])
-            if name == "LOCAL_POSITION_NED":
-                return M.MAVLink_local_position_ned_message(boot_ms, *map(float, p), *map(float, v))
-            if name == "ATTITUDE":
-                roll, pitch = f.attitude(np.array([vehicle]))
-                return M.MAVLink_attitude_message(
-                    boot_ms,
-                    float(roll[0]),
-                    float(pitch[0]),
-                    f.yaw_rad[vehicle],
-                    0.0,
-                    0.0,
-                    f.yaw_rate_rad_s[vehicle],
-                )
-            return M.MAVLink_global_position_int_message(
-                boot_ms,
-                round(lat[0] * 1e7),
-                round(lon[0] * 1e7),
-                round((self.origin.alt_m - p[2]) * 1000),
-                round((ap.home_ned_m[2] - p[2]) * 1000),
-                round(v[0] * 100),
-                round(v[1] * 100),
-                round(v[2] * 100),
-                round(math.degrees(f.yaw_rad[vehicle]) % 360.0 * 100) % 36000,
-            )
-        if name == "GPS_RAW_INT":
-            lat, lon = self.origin.to_global(p[:1], p[1:2])
-            speed = math.hypot(v[0], v[1])
-            cog = round(math.degrees(math.atan2(v[1], v[0])) % 360.0 * 100) % 36000 if speed > 0.2 else 65535
-            return M.MAVLink_gps_raw_int_message(
-                int(now_s * 1e6),
-                3,
-                round(lat[0] * 1e7),
-                round(lon[0] * 1e7),
-                round((self.origin.alt_m - p[2]) * 1000),
-                90,
-                130,
-                round(speed * 100),
-                cog,
-                12,
-                0,
-                500,
-                800,
-                150,
-                0,
-                0,
-            )
-        if name == "ATTITUDE_QUATERNION":
-            roll, pitch = f.attitude(np.array([vehicle]))
-            q = _quaternion(float(roll[0]), float(pitch[0]), float(f.yaw_rad[vehicle]))
-            return M.MAVLink_attitude_quaternion_message(
-                boot_ms, *q, 0.0, 0.0, f.yaw_rate_rad_s[vehicle], [0.0, 0.0, 0.0, 0.0]
-            )
-        if name == "MISSION_CURRENT":
-            return ap.mission_current_message()
-        if name == "VFR_HUD":
-            heading = round(math.degrees(f.yaw_rad[vehicle]) % 360.0) % 360
-            return M.MAVLink_vfr_hud_message(
-                math.hypot(v[0], v[1]),
-                math.hypot(v[0], v[1]),
-                heading,
-                50 if ap.armed else 0,
-                self.origin.alt_m - p[2],
-                -v[2],
-            )
-        if name == "BATTERY_STATUS":
-            volts, frac = self._battery(vehicle)
-            cell_mv = round(volts * 1000 / 4)
-            return M.MAVLink_battery_status_message(
-                0,
-                M.MAV_BATTERY_FUNCTION_ALL,
-                M.MAV_BATTERY_TYPE_LIPO,
-                32767,
-                [cell_mv] * 4 + [65535] * 6,
-                1000 if ap.armed else 50,
-                -1,
-                -1,
-                round(frac * 100),
-                0,
-                M.MAV_BATTERY_CHARGE_STATE_OK,
-                [0] * 4,
-                0,
-                0,
-            )
-        if name == "HOME_POSITION":
-            h = ap.home_ned_m
-            return M.MAVLink_home_position_message(
-                round(ap.home_lat_deg * 1e7),
-                round(ap.home_lon_deg * 1e7),
-                round(ap.home_alt_m * 1000),
-                float(h[0]),
-                float(h[1]),
-                float(h[2]),
-                [1.0, 0.0, 0.0, 0.0],
-                0.0,
-                0.0,
-                0.0,
-                int(now_s * 1e6),
-            )
-        if name == "EXTENDED_SYS_STATE":
-            return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, ap.landed_state())
-        raise KeyError(name)
-
-    def _battery(self, vehicle: int) -> tuple[float, float]:
-        frac = float(self.fleet.battery_fraction[vehicle])
-        return 4 * (3.5 + 0.7 * frac), frac
-
-
-def _quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
+        """One stream's message for one vehicle at ``now_s`` (the builders live in ``messages``)."""
+        return stream_message(self, vehicle, name, now_s)
