@@ -114,13 +114,14 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
     flight_fields.update(request.flight)
     options = FlightOptions(altitude_m=mission.vehicles.altitude_m, rate_hz=mission.control.rate_hz,
                             cruise_speed_m_s=mission.motion.cruise_speed_m_s, **flight_fields)
-    # the live separation and clearance (a few ms per call) on the sink ticks, so they never add to the
-    # ticks in between (the summary's numbers cover every tick, computed at the end)
+    # the live separation on the sink ticks and the live clearance (World.distance, ~3 ms) on every 4th
+    # of them (at 20x: 5 per ground second, the progress line's redraw rate), so neither adds to the
+    # ticks in between; the summary's numbers cover every tick, computed once at the end
     recorder = FlightRecorder(world=mission.world, graph=prepared.graph,
                               vehicle_radius_m=mission.formation.vehicle_radius_m,
                               rate_hz=mission.control.rate_hz,
                               live_separation_every=options.sink_every_ticks,
-                              live_clearance_every=max(10, options.sink_every_ticks))
+                              live_clearance_every=max(10, 4 * options.sink_every_ticks))
     sink, rrd = _open_sinks(run_dir, request.rerun, mission.name)
     outcome: FlightOutcome | None = None
     sim: SimProcess | None = None
