@@ -27,7 +27,8 @@ Every-tick calls (synchronous, never await, safe inside the control step):
 - `fleet.send_setpoints([Setpoint(sysid, position_ned_m, velocity_ned_m_s, acceleration_ned_m_s2,
   yaw_rad)])` -> one SET_POSITION_TARGET_LOCAL_NED per vehicle, target ids set, type_mask from the
   groups given (pos+vel+acc, no yaw = 0x0C00). Convert from the planar core frame with
-  `mavformation.frames.enu_to_ned`.
+  `mavformation.frames.enu_to_ned`. `fleet.send_targets(pos, vel, acc)` does the same from (N, 3)
+  arrays in formation order without `Setpoint` objects (the control loop's fast path).
 - `fleet.vehicle_time_s()` -> the vehicles' clock (seconds, monotonic, follows a sim at speed-up K);
   `fleet.vehicle_clock_rate()` -> K; `await fleet.sleep_vehicle_s(dt)` sleeps vehicle seconds (LinkError
   if every vehicle's clock stops). The clock never runs more than 3 sample intervals past the newest stamp.
