@@ -67,6 +67,17 @@ def test_discovery_maps_sysids_to_formation_indices_regardless_of_endpoint_order
             assert sp.target_system == p.codec.src_system and sp.x == p.codec.src_system
         with pytest.raises(ValueError, match="sysid 9 is not in this fleet"):
             fleet.send_setpoints([Setpoint(9, [0, 0, 0])])
+        # the array fast path: row i to formation index i, position+velocity+acceleration (0x0C00)
+        pos = np.array([[10.0, 0.0, -5.0], [20.0, 0.0, -5.0], [30.0, 0.0, -5.0]])
+        assert fleet.send_targets(pos, np.ones((3, 3)), np.zeros((3, 3))) == 3
+        await asyncio.sleep(0.2)
+        for p in peers:
+            sp = p.of_type("SET_POSITION_TARGET_LOCAL_NED")[-1]
+            assert (sp.x, sp.vx, sp.type_mask) == (10.0 * p.codec.src_system, 1.0, 0x0C00)
+        with pytest.raises(ValueError, match="non-finite setpoint"):
+            fleet.send_targets(np.full((3, 3), np.nan), np.zeros((3, 3)), np.zeros((3, 3)))
+        with pytest.raises(ValueError, match=r"expected 3 arrays of shape \(3, 3\)"):
+            fleet.send_targets(np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 3)))
         await _stop(fleet, peers, beats)
 
     run(main())
