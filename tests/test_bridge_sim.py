@@ -9,8 +9,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-import random
-import socket
 import sys
 from collections.abc import AsyncIterator, Sequence
 from pathlib import Path
@@ -19,6 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 from bridge_peer import run
+from mavformation_sim.ports import free_udp_base
 
 from mavformation.bridge import CommandFailedError, Direction, Fleet, FleetCommandError, LinkOptions
 from mavformation.frames import enu_to_ned, ned_to_enu
@@ -27,25 +26,6 @@ from mavformation.telemetry.tlog import TlogWriter
 
 pytestmark = pytest.mark.integration
 NO_EXTRA_LINKS = ["--bind-port", "0", "--gcs-port", "0", "--tcp-port", "-1"]
-
-
-def _free_udp_block(count: int) -> int:
-    """A base port with `count` consecutive free UDP ports on loopback (checked by binding them)."""
-    for _ in range(200):
-        base = random.randint(20000, 60000)
-        socks: list[socket.socket] = []
-        try:
-            for i in range(count):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + i))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no block of free UDP ports found")
 
 
 @contextlib.asynccontextmanager
@@ -83,7 +63,7 @@ async def _track(fleet: Fleet, targets_ned: np.ndarray, duration_s: float, rate_
 
 def test_px4_fleet_discovers_takes_off_enters_offboard_tracks_and_lands(tmp_path: Path) -> None:
     async def main() -> None:
-        base = _free_udp_block(3)
+        base = free_udp_base(3)
         frames: list[tuple[int, str, bytes]] = []
         writer = TlogWriter(tmp_path / "flight.tlog")
 
@@ -244,9 +224,9 @@ def test_lossy_delayed_links_still_fly_thanks_to_retries_and_confirmation() -> N
 
 def test_every_vehicle_on_one_gcs_port_like_px4_sitl_14550() -> None:
     async def main() -> None:
-        gcs = _free_udp_block(1)
+        gcs = free_udp_base(1)
         args = ["--count", "3", "--speedup", "2", "--bind-port", "0", "--gcs-port", str(gcs),
-                "--gcs-bind-port", "0", "--tcp-port", "-1", "--base-port", str(_free_udp_block(3))]
+                "--gcs-bind-port", "0", "--tcp-port", "-1", "--base-port", str(free_udp_base(3))]
         async with simulator(args), await Fleet.open(f"udpin://127.0.0.1:{gcs}", [2, 3, 1]) as fleet:
             await fleet.wait_healthy(10.0)
             assert fleet.sysids == (2, 3, 1)
