@@ -41,8 +41,9 @@ class MissionManeuver:
 
 
 def plan_maneuver(mission: Mission, clock: Callable[[], float], *, shape_mode: ShapeMode | None = None,
-                  seed: int | None = None, max_replans: int = 3) -> MissionManeuver:
-    """Plan `mission` (its planner seed unless `seed`) and build its maneuver in `shape_mode`."""
+                  seed: int | None = None, max_replans: int = 3, trace: bool = False) -> MissionManeuver:
+    """Plan `mission` (its planner seed unless `seed`) and build its maneuver in `shape_mode`; `trace`
+    keeps the planner's trees in `planned.result` (for the recording; the RNG draws are the same)."""
     formation = mission.formation if shape_mode is None else dataclasses.replace(mission.formation,
                                                                                  shape_mode=shape_mode)
     graph = build_graph(build_shape(formation), formation.laplacian)
@@ -52,7 +53,8 @@ def plan_maneuver(mission: Mission, clock: Callable[[], float], *, shape_mode: S
     while True:
         space = mission.world.with_obstacles(extra).free_space(rho_m)
         rng = np.random.default_rng(mission.planner.seed if seed is None else seed)
-        planned = plan_tape(space, mission.start_xy_m, mission.goal_xy_m, mission.planner, rng, clock)
+        planned = plan_tape(space, mission.start_xy_m, mission.goal_xy_m, mission.planner, rng, clock,
+                            trace=trace)
         if planned.tape is None or not planned.result.succeeded:
             return MissionManeuver(formation, graph, planned, None, replans, extra, "planner_fail")
         result = build_maneuver(mission.world, planned.tape, graph.shape, formation, mission.motion)

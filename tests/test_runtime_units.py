@@ -1,5 +1,5 @@
 """The runtime's pieces that need no vehicles: the assembly move, the recorder's numbers, the run
-directory and table, free ports, and the simulator process failing to start."""
+directory and table, free ports, the simulator process failing to start, and the flight's traced plan."""
 
 from __future__ import annotations
 
@@ -25,8 +25,10 @@ from mavformation.formation.stress import build_graph
 from mavformation.geometry import Circle
 from mavformation.mission import load_mission
 from mavformation.runtime.assembly import Assembly
+from mavformation.runtime.prepare import prepare_flight
 from mavformation.runtime.simproc import SimOptions, SimProcess, free_port_block
 from mavformation.runtime.summary import FlightRecorder, format_table, run_directory
+from mavformation.scenario import plan_maneuver
 from mavformation.world import Bounds, World
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
@@ -82,6 +84,17 @@ def test_run_directories_are_unique_and_the_table_has_every_row(tmp_path: Path) 
     table = format_table([{"mission": "u_trap", "success": True, "min_clearance_m": 0.5},
                           {"mission": "apf", "success": False, "reason": "stalled"}]).splitlines()
     assert len(table) == 4 and "yes" in table[2] and "NO" in table[3] and "stalled" in table[3]
+
+
+def test_the_flight_plan_keeps_both_trees_and_tracing_does_not_change_the_path() -> None:
+    mission = load_mission(MISSIONS / "u_trap.toml")
+    prepared = prepare_flight(mission, clock=time.perf_counter)
+    untraced = plan_maneuver(mission, time.perf_counter)
+    assert len(prepared.plan.trees) == 2 and not untraced.planned.result.trees
+    assert all(tree.edges_xy_m().shape[0] > 10 for tree in prepared.plan.trees)
+    assert prepared.planned.tape is not None and untraced.planned.tape is not None
+    np.testing.assert_array_equal(prepared.plan.path_xy_m, untraced.planned.result.path_xy_m)
+    np.testing.assert_array_equal(prepared.planned.tape.xy_m, untraced.planned.tape.xy_m)
 
 
 def test_free_port_block_is_bindable() -> None:

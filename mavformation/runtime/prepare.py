@@ -85,7 +85,8 @@ def prepare_flight(mission: Mission, clock: Callable[[], float]) -> Prepared:
     """Plan and deform `mission`; FormationError if no certified maneuver exists after the re-plans,
     StabilityError if the configured control loop is unstable."""
     t0 = clock()
-    planned_maneuver = plan_maneuver(mission, clock, max_replans=MAX_REPLANS)
+    # traced: flight.rrd shows both RRT trees; tracing draws the same samples, so the path is the same
+    planned_maneuver = plan_maneuver(mission, clock, max_replans=MAX_REPLANS, trace=True)
     planned, maneuver = planned_maneuver.planned, planned_maneuver.maneuver
     failure: str | None = None
     if planned_maneuver.reason == "planner_fail":
