@@ -1,6 +1,6 @@
 """End to end: the U-trap and the stair corridor flown by `fly_mission` against the simulator subprocess
 over real loopback UDP, judged by the summary's numbers from telemetry and by the tlog read back with
-pymavlink."""
+pymavlink; the U-trap also saves flight.rrd (the `fly` default), read back with rerun's RrdReader."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from flight_cases import MISSIONS, SAFE_PX4_MODES, flight_positions, fly, read_tlog
+from test_telemetry_replay import entity_paths, read_rows
 
 from mavformation.bridge.codec import GCS_SYSID
 from mavformation.mission import load_mission
@@ -17,11 +18,11 @@ from mavformation.mission import load_mission
 pytestmark = pytest.mark.integration
 
 
-@pytest.mark.parametrize("name", ["u_trap", "stair_corridor"])
-def test_mission_flies_safely_end_to_end(tmp_path: Path, name: str) -> None:
+@pytest.mark.parametrize(("name", "rerun"), [("u_trap", None), ("stair_corridor", ("off",))])
+def test_mission_flies_safely_end_to_end(tmp_path: Path, name: str, rerun: tuple[str, ...] | None) -> None:
     path = MISSIONS / f"{name}.toml"
     mission = load_mission(path)
-    result = fly(tmp_path, path)
+    result = fly(tmp_path, path, rerun=rerun)
     summary = result.summary
     assert summary["success"], summary["outcome"]
     assert summary["reason"] == "goal reached"
@@ -36,6 +37,12 @@ def test_mission_flies_safely_end_to_end(tmp_path: Path, name: str) -> None:
     for key in ("mission", "success", "reason", "sim_duration_s", "wall_s", "min_clearance_m",
                 "min_separation_m", "max_dpf_m", "mean_dpf_m", "vehicles"):
         assert on_disk[key] == summary[key]
+    # what the sinks cost the control loop, on both clocks, one entry per sink tick
+    overhead = on_disk["telemetry_overhead_ms"]
+    for clock in ("wall", "cpu"):
+        cost = overhead[clock]
+        assert cost["ticks"] > 100 and cost["vehicles"] == mission.formation.count
+        assert 0.0 <= cost["median_ms"] <= cost["p99_ms"] <= cost["max_ms"] and cost["mean_ms"] > 0.0
 
     tlog = read_tlog(result.run_dir / "flight.tlog")
     sysids = [mission.vehicles.sysid_of(i) for i in range(mission.formation.count)]
@@ -48,3 +55,18 @@ def test_mission_flies_safely_end_to_end(tmp_path: Path, name: str) -> None:
     # the clearance claim holds for every airborne position pymavlink reads back
     for xy in flight_positions(tlog):
         assert float(np.min(mission.world.distance(xy))) > mission.formation.vehicle_radius_m
+    if rerun is None:
+        _check_recording(result.run_dir / "flight.rrd", mission.formation.count)
+    else:
+        assert summary["files"]["rrd"] is None and not (result.run_dir / "flight.rrd").exists()
+
+
+def _check_recording(rrd: Path, count: int) -> None:
+    """flight.rrd has both RRT trees of the flown plan and each vehicle's link loss (unimpaired: ~0)."""
+    paths = entity_paths(rrd)
+    assert {"/world/plan/tree_start", "/world/plan/tree_goal", "/world/plan/tape",
+            "/metrics/link/loss"} <= paths
+    _, loss = read_rows(rrd, "/metrics/link/loss", "Scalars:scalars")
+    rows = np.array(loss, dtype=np.float64)
+    assert rows.shape[0] > 100 and rows.shape[1] == count
+    assert np.all(np.isfinite(rows[-1])) and float(np.nanmax(rows)) < 0.05

@@ -2,9 +2,11 @@
 
 Rows: each mission with its default settings (random_dense: map 0) at `--speedup`; the same missions
 with `--loss` / `--delay-ms` impairment on every link, each way (default 10 % and 30 ms); the U-trap at
-`--fast-speedup` (default 20) for the achieved real-time factor and the control-loop jitter. Every run
-leaves its run directory under `--runs` (default runs/bench-flights-<timestamp>/). Numbers are from
-the vehicles' telemetry (summary.json), never asserted here.
+`--fast-speedup` (default 20) for the achieved real-time factor and the control-loop jitter. The plain
+mission rows save flight.rrd as `fly` does by default, so their "logging ms/tick" (what the sinks cost
+the control loop per tick, wall and thread-CPU clock) includes Rerun; the other rows log only the run
+directory. Every run leaves its run directory under `--runs` (default runs/bench-flights-<timestamp>/).
+Numbers are from the vehicles' telemetry (summary.json), never asserted here.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ class Case:
     label: str
     mission: str
     sim: SimOptions
+    rerun: tuple[str, ...] | None = ("off",)  # None = save flight.rrd (the `fly` default)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,7 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def cases(args: argparse.Namespace) -> list[Case]:
-    out = [Case(m, m, SimOptions(speedup=args.speedup)) for m in args.missions]
+    out = [Case(m, m, SimOptions(speedup=args.speedup), rerun=None) for m in args.missions]
     if not args.no_impaired:
         tag = f"+{args.loss * 100:g}%/{args.delay_ms:g}ms"
         impaired = SimOptions(speedup=args.speedup, loss=args.loss, delay_ms=args.delay_ms)
@@ -83,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
     for k, case in enumerate(cases(args)):
         out = root / f"{k:02d}-{case.label.replace(' ', '_').replace('/', '-').replace('%', 'pc')}"
         request = FlyRequest(mission_path=args.missions_dir / f"{case.mission}.toml", sim=case.sim, out=out,
-                             rerun=("off",))
+                             rerun=case.rerun)
         print(f"[{k + 1}] {case.label} (speed-up {case.sim.speedup:g}) ...", file=sys.stderr, flush=True)
         summary = asyncio.run(fly_mission(request)).summary
         summary["label"] = case.label
@@ -96,13 +99,14 @@ def run(args: argparse.Namespace) -> int:
     print()
     # the speed-up target: wall <= sim duration / K + start-up (planning, sim start, connect, health)
     print("speed-up  achieved rtf  wall s  sim s/K + start-up s  loop period (vehicle ms) mean/p99/max"
-          "  jitter p99  overruns  label")
+          "  jitter p99  overruns  logging ms/tick mean/p99 (wall; cpu)  label")
     for s in summaries:
         period = s["loop"]["period_vehicle_ms"]
         print(f"{s['requested_speedup']:8g}  {_num(s['real_time_factor'], '.2f'):>12}  {s['wall_s']:6.2f}  "
               f"{_budget(s):>20}  "
               f"{_num(period['mean'], '.1f')}/{_num(period['p99'], '.1f')}/{_num(period['max'], '.1f'):<22}"
-              f"  {_num(s['loop_jitter_ms'], '.1f'):>10}  {s['loop']['overruns']:8d}  {s['label']}")
+              f"  {_num(s['loop_jitter_ms'], '.1f'):>10}  {s['loop']['overruns']:8d}  {_logging(s):<37}"
+              f"  {s['label']}")
     if args.json is not None:
         args.json.write_text(json.dumps(summaries, indent=2) + "\n", encoding="utf-8")
     print(f"run directories under {root}")
@@ -114,6 +118,14 @@ def _budget(summary: dict[str, Any]) -> str:
     if duration is None or startup is None:
         return "-"
     return f"{duration / summary['requested_speedup']:.2f} + {startup:.2f}"
+
+
+def _logging(summary: dict[str, Any]) -> str:
+    """The sinks' per-tick cost on both clocks, with the recording they wrote ("+rrd" = incl. Rerun)."""
+    cost = summary["telemetry_overhead_ms"]
+    wall, cpu = cost["wall"], cost["cpu"]
+    rrd = "+rrd" if summary["files"]["rrd"] else "csv"
+    return f"{wall['mean_ms']:.2f}/{wall['p99_ms']:.2f}; {cpu['mean_ms']:.2f}/{cpu['p99_ms']:.2f} {rrd}"
 
 
 def _num(value: Any, fmt: str) -> str:

@@ -4,9 +4,10 @@
 benchmark and the tests call. It loads the mission (with command-line overrides), prepares the plan and
 the maneuver before any socket opens, creates the run directory (`runs/<mission>-<timestamp>/` or
 `--out`), opens the sinks (`flight.tlog` through the bridge's frame tap, `flight.rrd` through the Rerun
-sink, `scene.json`/`timeseries.csv` through the run-directory sink), starts the built-in simulator unless
-endpoints were given, flies, and writes `summary.json`. The simulator is stopped and every file closed
-on every exit path.
+sink, compacted on close, with each vehicle's link loss from a second frame tap, `scene.json`/
+`timeseries.csv` through the run-directory sink; all timed for `telemetry_overhead_ms`), starts the
+built-in simulator unless endpoints were given, flies, and writes `summary.json`. The simulator is
+stopped and every file closed on every exit path.
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ from mavformation.runtime.flight import FlightOptions, FlightOutcome, Progress, 
 from mavformation.runtime.prepare import Prepared, prepare_flight
 from mavformation.runtime.simproc import SimOptions, SimProcess
 from mavformation.runtime.summary import FlightRecorder, run_directory, write_summary
+from mavformation.telemetry.linkloss import LinkLossMeter
+from mavformation.telemetry.overhead import TimedSink
 from mavformation.telemetry.rundir import RunDirectorySink
 from mavformation.telemetry.sink import FanoutSink, TelemetrySink
 from mavformation.telemetry.tlog import TlogWriter
@@ -122,7 +125,7 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
                               rate_hz=mission.control.rate_hz,
                               live_separation_every=options.sink_every_ticks,
                               live_clearance_every=max(10, 4 * options.sink_every_ticks))
-    sink, rrd = _open_sinks(run_dir, request.rerun, mission.name)
+    sink, rrd, meter = _open_sinks(run_dir, request.rerun, mission.name)
     outcome: FlightOutcome | None = None
     sim: SimProcess | None = None
     tlog: TlogWriter | None = None
@@ -138,7 +141,7 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
                 endpoints, flavour = request.connect, request.flavour
             tlog = TlogWriter(run_dir / TLOG_FILE)
             outcome = await run_flight(prepared, endpoints, sysids, options=options, recorder=recorder,
-                                       sink=sink, flavour=flavour, tap=tlog.tap, progress=progress)
+                                       sink=sink, flavour=flavour, tap=_taps(tlog, meter), progress=progress)
     finally:
         if sim is not None:
             await sim.stop()
@@ -147,6 +150,7 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
         sink.close()
     summary = _summary(mission, request, prepared, recorder, outcome=outcome, sim=sim,
                        wall_s=time.monotonic() - wall0)
+    summary["telemetry_overhead_ms"] = sink.as_dict()
     summary["files"] = {"run_dir": str(run_dir), "tlog": str(run_dir / TLOG_FILE) if tlog else None,
                         "rrd": str(rrd) if rrd else None, "tlog_records": tlog.records if tlog else 0}
     write_summary(run_dir / SUMMARY_FILE, summary)
@@ -157,8 +161,10 @@ def _run_name(mission: Mission) -> str:
     return mission.name if mission.map_index is None else f"{mission.name}-map{mission.map_index}"
 
 
-def _open_sinks(run_dir: Path, rerun: tuple[str, ...] | None, name: str) -> tuple[TelemetrySink, Path | None]:
-    """The run-directory sink plus the Rerun sink (saving flight.rrd unless `--rerun off`)."""
+def _open_sinks(run_dir: Path, rerun: tuple[str, ...] | None, name: str
+                ) -> tuple[TimedSink, Path | None, LinkLossMeter | None]:
+    """The run-directory sink plus the Rerun sink (saving flight.rrd unless `--rerun off`), timed as the
+    control loop sees them; the link-loss meter the Rerun sink reads (None without one)."""
     sinks: list[TelemetrySink] = [RunDirectorySink(run_dir)]
     # imported here: rerun is only loaded when a recording is wanted
     from mavformation.telemetry.rerun_sink import RerunSink  # noqa: PLC0415
@@ -169,10 +175,24 @@ def _open_sinks(run_dir: Path, rerun: tuple[str, ...] | None, name: str) -> tupl
     rec = open_rerun(target, recording_id=f"{name}-{run_dir.name}",
                      also_save=None if target.mode in ("save", "off") else rrd)
     saved: Path | None = None
+    meter: LinkLossMeter | None = None
     if rec is not None:
-        sinks.append(RerunSink(rec))
         saved = Path(str(target.arg)) if target.mode == "save" else rrd
-    return FanoutSink(sinks), saved
+        meter = LinkLossMeter()
+        sinks.append(RerunSink(rec, compact_path=saved, link_loss=meter))
+    return TimedSink(FanoutSink(sinks)), saved, meter
+
+
+def _taps(tlog: TlogWriter, meter: LinkLossMeter | None) -> Callable[[int, str, bytes], None]:
+    """The bridge's frame tap: every frame to the tlog and, when recording, to the link-loss meter."""
+    if meter is None:
+        return tlog.tap
+
+    def tap(timestamp_us: int, direction: str, frame: bytes) -> None:
+        tlog.tap(timestamp_us, direction, frame)
+        meter.tap(timestamp_us, direction, frame)
+
+    return tap
 
 
 def _describe(sink: TelemetrySink, mission: Mission, prepared: Prepared, sysids: list[int]) -> None:
