@@ -120,3 +120,37 @@ def test_outputs_into_a_missing_folder_fail_before_any_work(tmp_path: Path,
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and all("does not exist" in line for line in err)
     assert "--out" in err[0] and "--markdown" in err[1]
+
+
+def test_plan_serve_keeps_the_recording_up_until_interrupted() -> None:
+    """`--rerun serve`: the recording lives in this process, so plan must not exit (and drop it) until
+    Ctrl-C; it listens on loopback only."""
+    import queue
+    import signal
+    import socket
+    import threading
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = int(s.getsockname()[1])
+    argv = [sys.executable, "-m", "mavformation.cli", "plan", "missions/u_trap.toml", "--no-maneuver",
+            "--rerun", "serve", str(port)]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: queue.Queue[str] = queue.Queue()
+    assert proc.stdout is not None
+    stdout = proc.stdout
+    threading.Thread(target=lambda: [lines.put(line) for line in stdout], daemon=True).start()
+    try:
+        seen: list[str] = []
+        while not any("press Ctrl-C to stop" in line for line in seen):
+            seen.append(lines.get(timeout=60.0))  # queue.Empty: plan printed nothing more
+        listening = {row.split()[1] for row in Path("/proc/net/tcp").read_text().splitlines()[1:]
+                     if row.split()[3] == "0A"}
+        assert f"0100007F:{port:04X}" in listening and f"00000000:{port:04X}" not in listening
+        assert proc.poll() is None
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

@@ -123,4 +123,9 @@ def run(args: argparse.Namespace) -> int:
     print(format_table([summary]))
     print(summary["outcome"])
     print(f"run directory: {result.run_dir}")
+    if result.serving is not None:
+        from mavformation.telemetry.targets import serve_then_finish  # noqa: PLC0415 - loads rerun
+
+        print("serving the recording; press Ctrl-C to stop", flush=True)
+        serve_then_finish(result.serving)
     return 0 if summary["success"] else 1

@@ -105,13 +105,19 @@ def _record(tokens: list[str], mission: Mission, out: PlannedTape, maneuver: Man
     """Send the plan to the `--rerun` target through the flight's own sink (same entities, same look)."""
     # imported here: rerun loads only when a recording is asked for
     from mavformation.telemetry.rerun_sink import RerunSink  # noqa: PLC0415
-    from mavformation.telemetry.targets import RerunTarget, open_rerun, parse_target  # noqa: PLC0415
+    from mavformation.telemetry.targets import (  # noqa: PLC0415
+        RerunTarget,
+        open_rerun,
+        parse_target,
+        serve_then_finish,
+    )
 
     target = parse_target(tokens, RerunTarget("off"))
     rec = open_rerun(target, recording_id=recording_id)
     if rec is None:
         return
-    sink = RerunSink(rec)
+    serving = target.mode == "serve"
+    sink = RerunSink(rec, keep_open=serving)
     try:
         sink.on_world(mission.world, mission.start_xy_m, mission.goal_xy_m,
                       inflation_m=mission.planner_inflation_m)
@@ -122,6 +128,9 @@ def _record(tokens: list[str], mission: Mission, out: PlannedTape, maneuver: Man
     finally:
         sink.close()
     print(f"rerun        {target.mode}" + (f" {target.arg}" if target.arg else ""))
+    if serving:
+        print("serving the recording; press Ctrl-C to stop", flush=True)
+        serve_then_finish(rec)
 
 
 def _summary(out: PlannedTape, *, title: str, setup_s: float, optimal_m: float, rho_m: float) -> str:

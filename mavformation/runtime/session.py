@@ -90,9 +90,13 @@ class FlyRequest:
 
 @dataclass(frozen=True, slots=True)
 class FlyResult:
+    """`serving`: the recording stream of a `--rerun serve` flight, still up; the caller serves it
+    (`telemetry.targets.serve_then_finish`) once the summary is out."""
+
     summary: dict[str, Any]
     run_dir: Path
     outcome: FlightOutcome | None
+    serving: Any = None
 
 
 async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] | None = None) -> FlyResult:
@@ -125,7 +129,7 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
                               rate_hz=mission.control.rate_hz,
                               live_separation_every=options.sink_every_ticks,
                               live_clearance_every=max(10, 4 * options.sink_every_ticks))
-    sink, rrd, meter = _open_sinks(run_dir, request.rerun, mission.name)
+    sink, rrd, meter, serving = _open_sinks(run_dir, request.rerun, mission.name)
     outcome: FlightOutcome | None = None
     sim: SimProcess | None = None
     tlog: TlogWriter | None = None
@@ -154,7 +158,7 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
     summary["files"] = {"run_dir": str(run_dir), "tlog": str(run_dir / TLOG_FILE) if tlog else None,
                         "rrd": str(rrd) if rrd else None, "tlog_records": tlog.records if tlog else 0}
     write_summary(run_dir / SUMMARY_FILE, summary)
-    return FlyResult(summary=summary, run_dir=run_dir, outcome=outcome)
+    return FlyResult(summary=summary, run_dir=run_dir, outcome=outcome, serving=serving)
 
 
 def _run_name(mission: Mission) -> str:
@@ -162,9 +166,10 @@ def _run_name(mission: Mission) -> str:
 
 
 def _open_sinks(run_dir: Path, rerun: tuple[str, ...] | None, name: str
-                ) -> tuple[TimedSink, Path | None, LinkLossMeter | None]:
+                ) -> tuple[TimedSink, Path | None, LinkLossMeter | None, Any]:
     """The run-directory sink plus the Rerun sink (saving flight.rrd unless `--rerun off`), timed as the
-    control loop sees them; the link-loss meter the Rerun sink reads (None without one)."""
+    control loop sees them; the link-loss meter the Rerun sink reads (None without one); the stream
+    left open for a `serve` target (else None)."""
     sinks: list[TelemetrySink] = [RunDirectorySink(run_dir)]
     # imported here: rerun is only loaded when a recording is wanted
     from mavformation.telemetry.rerun_sink import RerunSink  # noqa: PLC0415
@@ -176,11 +181,12 @@ def _open_sinks(run_dir: Path, rerun: tuple[str, ...] | None, name: str
                      also_save=None if target.mode in ("save", "off") else rrd)
     saved: Path | None = None
     meter: LinkLossMeter | None = None
+    keep_open = rec is not None and target.mode == "serve"
     if rec is not None:
         saved = Path(str(target.arg)) if target.mode == "save" else rrd
         meter = LinkLossMeter()
-        sinks.append(RerunSink(rec, compact_path=saved, link_loss=meter))
-    return TimedSink(FanoutSink(sinks)), saved, meter
+        sinks.append(RerunSink(rec, compact_path=saved, link_loss=meter, keep_open=keep_open))
+    return TimedSink(FanoutSink(sinks)), saved, meter, rec if keep_open else None
 
 
 def _taps(tlog: TlogWriter, meter: LinkLossMeter | None) -> Callable[[int, str, bytes], None]:

@@ -96,16 +96,20 @@ class RerunSink:
     """A `TelemetrySink` writing to `rec` (which it owns and disconnects on `close`)."""
 
     def __init__(self, rec: rr.RecordingStream, *, flush_every_ticks: int = 20, trail_s: float = 10.0,
-                 compact_path: str | Path | None = None, link_loss: LinkLossMeter | None = None) -> None:
+                 compact_path: str | Path | None = None, link_loss: LinkLossMeter | None = None,
+                 keep_open: bool = False) -> None:
         """`compact_path`: the .rrd this stream saves to; compacted on `close` (see `compact_rrd`).
         `link_loss`: a meter tapping the vehicles' frames; its per-vehicle loss is logged every tick
-        (a `link_loss/<sysid>` signal given to `on_tick` takes precedence)."""
+        (a `link_loss/<sysid>` signal given to `on_tick` takes precedence).
+        `keep_open`: `close` only flushes and leaves the stream connected, for a `serve` target whose
+        server lives as long as the stream; the caller serves it and then calls `targets.finish`."""
         if flush_every_ticks < 1:
             raise ValueError(f"flush_every_ticks: must be >= 1 (got {flush_every_ticks})")
         self.rec = rec
         self.flush_every_ticks = flush_every_ticks
         self.trail_s = trail_s
         self.compact_path = None if compact_path is None else Path(compact_path)
+        self.keep_open = keep_open
         self._buffers: dict[str, ColumnBuffer] = {}
         self._flush_order: list[str] = []
         self._flush_cursor = 0
@@ -258,6 +262,8 @@ class RerunSink:
             return
         self._closed = True
         self.flush()
+        if self.keep_open:
+            return
         finish(self.rec)
         if self.compact_path is not None and self.compact_path.is_file():
             before, after = compact_rrd(self.compact_path)

@@ -144,6 +144,13 @@ def serve_until_interrupted(sleep: Callable[[float], None] = time.sleep) -> None
         return
 
 
+def serve_then_finish(rec: rr.RecordingStream) -> None:
+    """For a `serve` target: keep serving until Ctrl-C, then close. Call it outside any event loop
+    (asyncio's own SIGINT handler would swallow the first Ctrl-C)."""
+    serve_until_interrupted()
+    finish(rec)
+
+
 def finish(rec: rr.RecordingStream) -> None:
     """Deliver what is buffered (at most FLUSH_TIMEOUT_S: a live viewer may be gone) and close the sinks."""
     try:
