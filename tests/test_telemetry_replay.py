@@ -231,9 +231,10 @@ def test_replay_serve_listens_on_loopback_until_interrupted(third_party) -> None
 def test_replay_connect_streams_to_a_listening_rerun(third_party, tmp_path: Path) -> None:  # type: ignore
     """`--rerun connect URL`: the recording goes to a running Rerun (here `rerun --save`, which writes
     what it receives to a file), complete and with the tlog's values."""
-    import select
+    import queue
     import signal
     import subprocess
+    import threading
 
     from mavformation.telemetry.targets import rerun_cli
 
@@ -244,9 +245,12 @@ def test_replay_connect_streams_to_a_listening_rerun(third_party, tmp_path: Path
                             env={**os.environ, "RERUN_ANALYTICS": "0"})
     try:
         assert proc.stderr is not None
-        deadline = time.monotonic() + 20.0
-        while "Listening for gRPC connections" not in proc.stderr.readline():
-            assert time.monotonic() < deadline and select.select([proc.stderr], [], [], 20.0)[0]
+        stderr = proc.stderr
+        # a reader thread, not select(): readline() buffers several lines, which select() cannot see
+        lines: queue.Queue[str] = queue.Queue()
+        threading.Thread(target=lambda: [lines.put(line) for line in stderr], daemon=True).start()
+        while "Listening for gRPC connections" not in lines.get(timeout=20.0):
+            pass
         url = f"rerun+http://127.0.0.1:{port}/proxy"
         assert main(["replay", str(tlog), "--rerun", "connect", url]) == 0
     finally:
