@@ -6,9 +6,10 @@ the plain PARAM_REQUEST_LIST download follows without MAVProxy's ~12 s FTP timeo
 
 from __future__ import annotations
 
-import select
+import queue
 import shutil
 import subprocess
+import threading
 import time
 from pathlib import Path
 
@@ -21,16 +22,21 @@ pytestmark = pytest.mark.integration
 
 
 def _read_until(proc: subprocess.Popen[str], marker: str, timeout_s: float) -> str:
-    """MAVProxy's output up to and including the first line containing ``marker`` (or the deadline)."""
+    """MAVProxy's output up to and including the first line containing ``marker`` (or the deadline).
+
+    Lines come through a reader thread: select() on the pipe cannot see lines that readline() has
+    already pulled into its buffer, so a marker arriving in the same chunk as earlier lines would be
+    missed until the deadline."""
     assert proc.stdout is not None
+    stdout = proc.stdout
+    queued: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=lambda: [queued.put(line) for line in stdout], daemon=True).start()
     lines: list[str] = []
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        readable, _, _ = select.select([proc.stdout], [], [], 0.2)
-        if not readable:
-            continue
-        line = proc.stdout.readline()
-        if not line:
+    while (left := deadline - time.monotonic()) > 0:
+        try:
+            line = queued.get(timeout=left)
+        except queue.Empty:
             break
         lines.append(line)
         if marker in line:
