@@ -134,7 +134,8 @@ class Flavour:
         return ParamStore(self.param_specs(sysid), self.encoding)
 
 
-def _as_int(value: float) -> int:
+def as_int(value: float) -> int:
+    """A float command parameter as an integer; NaN/inf (MAVSDK sends NaN for unused ones) become 0."""
     return int(value) if math.isfinite(value) else 0
 
 
@@ -186,7 +187,7 @@ class PX4(Flavour):
     capabilities_extra = mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
 
     def from_set_mode(self, main: float, sub: float) -> ModeDef | None:
-        main_i, sub_i = _as_int(main) & 0xFF, _as_int(sub) & 0xFF
+        main_i, sub_i = as_int(main) & 0xFF, as_int(sub) & 0xFF
         if main_i == 4 and sub_i == 0:
             sub_i = 4  # PX4 treats AUTO without a sub mode as MISSION
         if main_i != 4:
@@ -325,7 +326,7 @@ class ArduPilot(Flavour):
     capabilities_extra = mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
 
     def from_set_mode(self, main: float, sub: float) -> ModeDef | None:
-        return self.from_custom(_as_int(main))
+        return self.from_custom(as_int(main))
 
     def param_specs(self, sysid: int) -> list[ParamSpec]:
         f = FLOAT_TYPE

@@ -9,16 +9,15 @@ is built here as a pymavlink message, one vehicle at a time, on sim time.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any, Protocol
+from collections.abc import Sequence
+from typing import Any, Protocol
 
 import numpy as np
 
 from .dynamics import PointMassFleet
 from .geo import GeoOrigin
+from .vehicle import VehicleState
 from .wire import mavlink
-
-if TYPE_CHECKING:
-    from .autopilot import Autopilot
 
 M = mavlink
 
@@ -52,11 +51,11 @@ class VehicleSource(Protocol):
 
     fleet: PointMassFleet
     origin: GeoOrigin
-    autopilots: list[Autopilot]
+    autopilots: Sequence[VehicleState]
     unix_epoch_s: float
 
 
-def autopilot_version(ap: Autopilot) -> Any:
+def autopilot_version(ap: VehicleState) -> Any:
     """AUTOPILOT_VERSION: the capabilities MAVSDK checks (MISSION_INT above all) and a per-vehicle uid."""
     caps = CAPABILITIES | ap.flavour.capabilities_extra
     return M.MAVLink_autopilot_version_message(

@@ -10,7 +10,8 @@ both links. time_boot_ms and SYSTEM_TIME are on sim time.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -18,10 +19,8 @@ import numpy.typing as npt
 from .dynamics import PointMassFleet
 from .geo import GeoOrigin
 from .messages import autopilot_version, stream_message
+from .vehicle import VehicleState
 from .wire import BatchPacker, frame_message, mavlink
-
-if TYPE_CHECKING:
-    from .autopilot import Autopilot
 
 M = mavlink
 # the periodic streams, in schedule-column order
@@ -74,7 +73,7 @@ class Telemetry:
         self.fleet = fleet
         self.origin = origin
         self.unix_epoch_s = unix_epoch_s
-        self.autopilots: list[Autopilot] = []
+        self.autopilots: Sequence[VehicleState] = []
         self.link_vehicle: list[int] = []
         self.link_sysid = np.zeros(0, dtype=np.int64)
         self.seq = np.zeros(0, dtype=np.int64)  # MAVLink sequence number per link (row)
