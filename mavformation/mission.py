@@ -33,7 +33,7 @@ from mavformation.errors import FormationError, GeometryError, MissionError
 from mavformation.formation.shape import build_shape
 from mavformation.formation.stress import build_graph
 from mavformation.geometry import Circle, Obstacle, Polygon, rectangle
-from mavformation.scenarios import RandomMapSpec, generate_random_map
+from mavformation.random_maps import RandomMapSpec, generate_random_map
 from mavformation.world import Bounds, FreeSpace, World
 
 FloatArray = NDArray[np.float64]

@@ -1,10 +1,11 @@
 """Autopilot flavours: what differs on the wire between PX4 and ArduPilot, as one strategy object each.
 
-The autopilot state machine (`autopilot.py`) is written once in terms of *behaviours* (hold, takeoff,
-mission, return, land, external setpoints, manual with centred sticks); a flavour supplies the mode
-table and its HEARTBEAT packing, DO_SET_MODE decoding, the parameter set and encoding, which setpoint
-frames are accepted, the takeoff-altitude convention, the refusal result code and the mission item-0
-convention. Values follow MAVLINK.md §2, §4 and §5.
+The autopilot state machine (`autopilot.py` and its concern modules `modes`, `arming`, `commands`,
+`failsafes`) is written once in terms of *behaviours* (hold, takeoff, mission, return, land, external
+setpoints, manual with centred sticks); a flavour supplies the mode table and its HEARTBEAT packing,
+DO_SET_MODE decoding, the parameter set and encoding, which setpoint frames are accepted, the
+takeoff-altitude convention, the refusal result code and the mission item-0 convention.
+Values follow MAVLINK.md §2, §4 and §5.
 """
 
 from __future__ import annotations

@@ -12,8 +12,8 @@ import pytest
 from mavformation.bench.formation import MISSIONS as BENCH_MISSIONS
 from mavformation.bench.formation import count_dips
 from mavformation.formation.metrics import min_separation_m
+from mavformation.maneuver_pipeline import plan_maneuver
 from mavformation.mission import load_mission
-from mavformation.scenario import plan_maneuver
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 # junctions of the stair corridor: one per pair of consecutive steps (§6.3); the other maps squeeze at

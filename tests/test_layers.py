@@ -13,7 +13,7 @@ SIM = ROOT / "sim"
 
 PURE_CORE = (
     "arrays",
-    "geometry", "world", "clearance", "scenarios", "planning", "formation",
+    "geometry", "world", "clearance", "random_maps", "planning", "formation",
     "tape", "state", "errors", "frames", "config",
 )
 IO_MODULES = {

@@ -25,7 +25,7 @@ from mavformation.config import (
 from mavformation.errors import MissionError
 from mavformation.geometry import Circle, Polygon, obstacle_distance
 from mavformation.mission import Mission, load_mission, parse_mission
-from mavformation.scenarios import RandomMapSpec, feasible, generate_random_map
+from mavformation.random_maps import RandomMapSpec, feasible, generate_random_map
 from mavformation.world import Bounds, World
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"

@@ -23,12 +23,12 @@ from mavformation.formation.metrics import min_separation_m
 from mavformation.formation.shape import build_shape
 from mavformation.formation.stress import build_graph
 from mavformation.geometry import Circle
+from mavformation.maneuver_pipeline import plan_maneuver
 from mavformation.mission import load_mission
 from mavformation.runtime.assembly import Assembly
 from mavformation.runtime.prepare import prepare_flight
 from mavformation.runtime.simproc import SimOptions, SimProcess, free_port_block
 from mavformation.runtime.summary import FlightRecorder, format_table, run_directory
-from mavformation.scenario import plan_maneuver
 from mavformation.world import Bounds, World
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"

@@ -26,9 +26,9 @@ from mavformation.bench.ideal_fleet import fly_ideal
 from mavformation.config import FOLLOWER_LAWS, SHAPE_MODES
 from mavformation.formation.control import FormationController, derated_gains
 from mavformation.formation.trajectory import maneuver_summary
+from mavformation.maneuver_pipeline import plan_maneuver
 from mavformation.mission import load_mission
 from mavformation.progress import Progress
-from mavformation.scenario import plan_maneuver
 
 MISSIONS = {"u_trap": ("u_trap.toml", None), "stair_corridor": ("stair_corridor.toml", None),
             "random_dense": ("random_dense.toml", 0)}

@@ -17,11 +17,11 @@ import numpy as np
 from mavformation.config import PLANNER_NAMES
 from mavformation.errors import MavformationError
 from mavformation.formation.trajectory import Maneuver, maneuver_summary, references_to_json
+from mavformation.maneuver_pipeline import maneuver_lines, tape_maneuver
 from mavformation.mission import Mission, load_mission
 from mavformation.planning.optimal import optimal_path
 from mavformation.planning.pipeline import PlannedTape, plan_tape
 from mavformation.planning.smoothing import polyline_length
-from mavformation.scenario import maneuver_lines, tape_maneuver
 from mavformation.tape import PathTape
 
 

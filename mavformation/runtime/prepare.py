@@ -22,11 +22,11 @@ from mavformation.formation.control import FormationController
 from mavformation.formation.stress import FormationGraph
 from mavformation.formation.trajectory import Maneuver
 from mavformation.geometry import Circle
+from mavformation.maneuver_pipeline import plan_maneuver, tape_maneuver
 from mavformation.mission import Mission
 from mavformation.planning import PlanResult, PlanStatus
 from mavformation.planning.pipeline import PlannedTape
 from mavformation.planning.smoothing import raw_tape
-from mavformation.scenario import plan_maneuver, tape_maneuver
 
 FloatArray = NDArray[np.float64]
 
