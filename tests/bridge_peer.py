@@ -11,7 +11,7 @@ from collections.abc import Awaitable, Callable, Coroutine
 from typing import Any, cast
 
 from mavformation.bridge.codec import Codec
-from mavformation.bridge.link import LinkOptions
+from mavformation.bridge.link_types import LinkOptions
 from mavformation.bridge.px4 import custom_mode_of
 from mavformation.state import FlightMode
 

@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 
 from mavformation.bridge.ardupilot import ArduPilotFlavour
 from mavformation.bridge.codec import Codec, command_name, decode_frames, result_name
-from mavformation.bridge.flavour import TakeoffPlan, select_flavour, setpoint_type_mask
+from mavformation.bridge.flavour import TakeoffPlan, setpoint_type_mask
+from mavformation.bridge.flavour_registry import select_flavour
 from mavformation.bridge.px4 import PX4Flavour, bytewise_decode, bytewise_encode, custom_mode_of
 from mavformation.state import FlightMode
 

@@ -18,7 +18,8 @@ from bridge_peer import FAST, Peer, run
 from mavformation.bridge.codec import Codec, decode_frames
 from mavformation.bridge.endpoints import Endpoint, expand_endpoints
 from mavformation.bridge.errors import CommandFailedError
-from mavformation.bridge.link import LinkOptions, VehicleLink
+from mavformation.bridge.link import VehicleLink
+from mavformation.bridge.link_types import LinkOptions
 from mavformation.errors import LinkError
 from mavformation.state import FlightMode, LandedState, Setpoint
 

@@ -89,3 +89,60 @@ def test_sim_and_ground_side_share_no_code() -> None:
     for path in _modules(PACKAGE):
         bad = {m for m in _imports(path) if _top(m) == "mavformation_sim"}
         assert not bad, f"{path.relative_to(ROOT)} imports the simulator {sorted(bad)}; start it as a process"
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _internal_edges(path: Path, known: set[str]) -> set[str]:
+    """Modules of `known` that `path` imports anywhere (TYPE_CHECKING and function-level imports too);
+    `from pkg import name` counts as an import of `pkg.name` when that is a module."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    own = _module_name(path).split(".")
+    package = own if path.name == "__init__.py" else own[:-1]
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package[: len(package) - (node.level - 1)]
+                base = ".".join([*anchor, node.module] if node.module else anchor)
+            for alias in node.names:
+                found.add(f"{base}.{alias.name}" if f"{base}.{alias.name}" in known else base)
+    return {name for name in found if name in known}
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle of `graph` (as a path that returns to its start), or None."""
+    state: dict[str, int] = {}  # 1 = on the current path, 2 = finished
+    path: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        path.append(node)
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == 1:
+                return [*path[path.index(nxt):], nxt]
+            if nxt not in state and (found := visit(nxt)) is not None:
+                return found
+        path.pop()
+        state[node] = 2
+        return None
+
+    for start in sorted(graph):
+        if start not in state and (found := visit(start)) is not None:
+            return found
+    return None
+
+
+@pytest.mark.parametrize("root", [PACKAGE, SIM], ids=lambda p: p.name)
+def test_imports_have_no_cycles(root: Path) -> None:
+    files = {_module_name(path): path for path in _modules(root)}
+    known = set(files)
+    graph = {name: _internal_edges(path, known) - {name} for name, path in files.items()}
+    cycle = _cycle(graph)
+    assert cycle is None, "import cycle: " + " -> ".join(cycle or [])

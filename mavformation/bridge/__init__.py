@@ -67,9 +67,11 @@ os.environ.setdefault("MAVLINK20", "1")  # before any pymavlink import: mavutil 
 from mavformation.bridge.codec import Codec, CodecStats, decode_frames
 from mavformation.bridge.endpoints import Endpoint, expand_endpoints
 from mavformation.bridge.errors import CommandFailedError
-from mavformation.bridge.flavour import Flavour, select_flavour
+from mavformation.bridge.flavour import Flavour
+from mavformation.bridge.flavour_registry import select_flavour
 from mavformation.bridge.fleet import Fleet, FleetCommandError
-from mavformation.bridge.link import Direction, LinkOptions, Tap, VehicleLink
+from mavformation.bridge.link import Direction, Tap, VehicleLink
+from mavformation.bridge.link_types import LinkOptions
 from mavformation.bridge.operations import ParamValue
 
 __all__ = [

@@ -3,21 +3,18 @@
 A `Flavour` turns flavour-neutral intentions (a `FlightMode`, a takeoff altitude, a parameter value)
 into the exact numbers one autopilot family expects, and decodes its HEARTBEAT modes back. The links
 never branch on the autopilot; they ask their flavour. `px4.py` and `ardupilot.py` hold the two
-strategies (skybrush's `ext/mavlink/autopilots/` shape); `select_flavour` picks one from
-HEARTBEAT.autopilot or from the user's override.
+strategies (skybrush's `ext/mavlink/autopilots/` shape) and import this module, never the other way;
+`flavour_registry.select_flavour` picks one from HEARTBEAT.autopilot or from the user's override.
 """
 
 from __future__ import annotations
 
-import logging
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Protocol
 
 from mavformation.state import FlightMode
-
-logger = logging.getLogger(__name__)
 
 MAV_AUTOPILOT_GENERIC = 0
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
@@ -129,31 +126,3 @@ def takeoff_altitude_m(altitude_m: float) -> float:
 def nan7() -> tuple[float, float, float, float, float, float, float]:
     n = math.nan
     return (n, n, n, n, n, n, n)
-
-
-def select_flavour(requested: str | Flavour, heartbeat_autopilot: int | None) -> Flavour:
-    """The strategy for a link: `requested` = "auto" | "px4" | "ardupilot" | a Flavour instance.
-
-    "auto" uses HEARTBEAT.autopilot: 12 -> PX4, 3 -> ArduPilot; anything else (GENERIC from a MAVSDK
-    server emulation, for instance) falls back to PX4's encoding, which those emulators use.
-    """
-    from mavformation.bridge.ardupilot import ArduPilotFlavour  # noqa: PLC0415 - both import this module
-    from mavformation.bridge.px4 import PX4Flavour  # noqa: PLC0415
-
-    if not isinstance(requested, str):
-        return requested
-    key = requested.strip().lower()
-    if key == "px4":
-        return PX4Flavour()
-    if key == "ardupilot":
-        return ArduPilotFlavour()
-    if key != "auto":
-        raise ValueError(f"flavour: expected 'auto', 'px4' or 'ardupilot', got {requested!r}")
-    if heartbeat_autopilot is None:
-        raise ValueError("flavour 'auto' needs a HEARTBEAT first")
-    if heartbeat_autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
-        return ArduPilotFlavour()
-    if heartbeat_autopilot != MAV_AUTOPILOT_PX4:
-        logger.warning("HEARTBEAT autopilot=%d is neither PX4 nor ArduPilot; using PX4 encoding",
-                       heartbeat_autopilot)
-    return PX4Flavour()

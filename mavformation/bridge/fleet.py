@@ -22,7 +22,8 @@ from numpy.typing import NDArray
 from mavformation.bridge.codec import message_name
 from mavformation.bridge.endpoints import Endpoint, expand_endpoints
 from mavformation.bridge.flavour import Flavour
-from mavformation.bridge.link import LinkOptions, Tap, VehicleLink
+from mavformation.bridge.link import Tap, VehicleLink
+from mavformation.bridge.link_types import LinkOptions
 from mavformation.bridge.shared import SharedUdpEndpoint
 from mavformation.errors import CommandError, LinkError
 from mavformation.state import FlightMode, LandedState, Setpoint, VehicleState

@@ -22,9 +22,11 @@ from typing import Literal
 import numpy as np
 
 from mavformation.bridge.clock import VehicleClock
-from mavformation.bridge.codec import AUTOPILOT_COMPID, GCS_COMPID, GCS_SYSID, Codec, Message
+from mavformation.bridge.codec import AUTOPILOT_COMPID, Codec, Message
 from mavformation.bridge.endpoints import Endpoint
-from mavformation.bridge.flavour import Flavour, select_flavour
+from mavformation.bridge.flavour import Flavour
+from mavformation.bridge.flavour_registry import select_flavour
+from mavformation.bridge.link_types import LinkOptions, Waiter
 from mavformation.bridge.operations import VehicleOperations
 from mavformation.bridge.shared import SharedUdpEndpoint, UdpView
 from mavformation.bridge.telemetry import VehicleTelemetry
@@ -39,37 +41,6 @@ Tap = Callable[[int, Direction, bytes], None]
 """Raw-frame observer: (wall-clock µs since the epoch, "in" | "out", one MAVLink frame)."""
 
 MAV_TYPE_GCS = 6
-
-
-@dataclass(frozen=True, slots=True)
-class LinkOptions:
-    """Timing and identity of a vehicle link (all times on the ground's monotonic clock)."""
-
-    gcs_sysid: int = GCS_SYSID
-    gcs_compid: int = GCS_COMPID
-    heartbeat_period_s: float = 1.0
-    stale_timeout_s: float = 3.0  # vehicle seconds without HEARTBEAT (MAVSDK's disconnect threshold)
-    stale_floor_wall_s: float = 0.3  # ... but never less than this on the ground clock (scheduling jitter)
-    command_timeout_s: float = 0.5  # per send; MAVSDK resends every 0.5 s
-    # 6 sends (MAVSDK: 4): at 10 % loss each way a command then fails ~5e-5 of the time instead of
-    # ~1e-3, which matters over the ~10 commands per vehicle of a flight; PX4 dedups retries
-    command_attempts: int = 6
-    in_progress_timeout_s: float = 5.0
-    confirm_timeout_s: float = 3.0  # HEARTBEAT confirmation of a mode change / arming
-    statustext_keep: int = 100
-
-    def __post_init__(self) -> None:
-        for name in ("heartbeat_period_s", "stale_timeout_s", "command_timeout_s", "confirm_timeout_s"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"LinkOptions.{name} must be > 0, got {getattr(self, name)!r}")
-        if self.command_attempts < 1:
-            raise ValueError(f"LinkOptions.command_attempts must be >= 1, got {self.command_attempts}")
-
-
-@dataclass(slots=True)
-class _Waiter:
-    predicate: Callable[[Message], bool]
-    future: asyncio.Future[Message]
 
 
 @dataclass(slots=True)
@@ -119,7 +90,7 @@ class VehicleLink(VehicleOperations):
         self.statustexts: deque[tuple[int, str]] = deque(maxlen=self.options.statustext_keep)
         self._heartbeat = _Heartbeat()
         self._taps: list[Tap] = []
-        self._waiters: list[_Waiter] = []
+        self._waiters: list[Waiter] = []
         self._command_locks: dict[int, asyncio.Lock] = {}
         self._transport: UdpTransport | TcpTransport | UdpView | None = None
         self._tasks: list[asyncio.Task[None]] = []
@@ -375,12 +346,12 @@ class VehicleLink(VehicleOperations):
         return self._send(frame)
 
     # ------------------------------------------------------------------ waiting
-    def _register(self, predicate: Callable[[Message], bool]) -> _Waiter:
-        waiter = _Waiter(predicate, asyncio.get_running_loop().create_future())
+    def _register(self, predicate: Callable[[Message], bool]) -> Waiter:
+        waiter = Waiter(predicate, asyncio.get_running_loop().create_future())
         self._waiters.append(waiter)
         return waiter
 
-    def _unregister(self, waiter: _Waiter) -> None:
+    def _unregister(self, waiter: Waiter) -> None:
         with contextlib.suppress(ValueError):
             self._waiters.remove(waiter)
         if not waiter.future.done():

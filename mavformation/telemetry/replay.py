@@ -71,7 +71,7 @@ class TlogContents:
 
 
 def _mode_name(autopilot: int, base_mode: int, custom_mode: int) -> str:
-    from mavformation.bridge.flavour import select_flavour  # noqa: PLC0415 - bridge loaded on use
+    from mavformation.bridge.flavour_registry import select_flavour  # noqa: PLC0415 - bridge loaded on use
 
     return str(select_flavour("auto", autopilot).decode_mode(base_mode, custom_mode).value)
 
