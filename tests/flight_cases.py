@@ -19,7 +19,8 @@ from mavformation.runtime.simproc import SimOptions
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
-MISSIONS = Path(__file__).resolve().parent.parent / "missions"
+from tests.support import MISSIONS
+
 SPEEDUP = 4.0  # the bench flies every mission at 4x with max δpf ~0.3 m: margin for a loaded CI box
 # The modes a vehicle may be left in after a flight that did not land: holding or landing.
 SAFE_PX4_MODES = frozenset({"LOITER", "POSCTL", "LAND", "RTL"})

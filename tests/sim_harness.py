@@ -1,10 +1,12 @@
-"""Sim test harness: the simulator as a real subprocess on free loopback ports, stopped with SIGTERM."""
+"""The one way the tests start the simulator: `python -m mavformation_sim` as a real subprocess on
+free loopback ports, its ready line read with a timeout, stopped with a signal (SIGTERM unless told),
+its stats line and stderr kept. ``conftest.py`` wraps it in fixtures (one per test or one per module)."""
 
 from __future__ import annotations
 
 import contextlib
 import json
-import select
+import signal
 import subprocess
 import sys
 import tempfile
@@ -12,17 +14,20 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-from mavformation_sim.ports import free_udp_base, loopback_argv
+from mavformation_sim.ports import loopback_argv
 
-__all__ = ["SimProcess", "free_udp_base", "loopback_sim", "running_sim"]
+from tests.support import LineReader, free_udp_block
+
+__all__ = ["SimProcess", "loopback_sim", "running_sim"]
 
 
 @dataclass
 class SimProcess:
-    """A running sim: its ready line (endpoints) and, after exit, its stats line."""
+    """A running sim: its ready line (endpoints) and, after exit, its stats line, stderr and exit code."""
 
     proc: subprocess.Popen[str]
     ready: dict[str, Any]
+    reader: LineReader
     stats: dict[str, Any] = field(default_factory=dict)
     stderr: str = ""
     returncode: int | None = None
@@ -30,51 +35,55 @@ class SimProcess:
     gcs_port: int = 0
 
 
-def _readline(proc: subprocess.Popen[str], timeout_s: float) -> str:
-    assert proc.stdout is not None
-    ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
-    if not ready:
-        raise TimeoutError("the simulator printed nothing")
-    return proc.stdout.readline()
-
-
 @contextlib.contextmanager
-def running_sim(*args: str, startup_timeout_s: float = 20.0) -> Iterator[SimProcess]:
-    """Start `python -m mavformation_sim ARGS`, wait for its ready line, stop it with SIGTERM afterwards."""
+def running_sim(
+    *args: str, startup_timeout_s: float = 60.0, stop_signal: int = signal.SIGTERM
+) -> Iterator[SimProcess]:
+    """Start `python -m mavformation_sim ARGS`, wait for its ready line, stop it with ``stop_signal``.
+
+    The startup timeout only catches a sim that never starts (a loaded box takes seconds to import)."""
     with tempfile.TemporaryFile("w+") as err:
         proc = subprocess.Popen(
             [sys.executable, "-m", "mavformation_sim", *args], stdout=subprocess.PIPE, stderr=err, text=True
         )
+        reader = LineReader(proc.stdout)
         sim: SimProcess | None = None
         try:
-            line = _readline(proc, startup_timeout_s)
-            if not line:
-                proc.wait(5)
+            try:
+                line = reader.line(startup_timeout_s)
+            except (EOFError, TimeoutError) as problem:
+                proc.kill()
+                proc.wait(10)
                 err.seek(0)
-                raise RuntimeError(f"simulator exited with {proc.returncode}: {err.read()}")
-            sim = SimProcess(proc, json.loads(line))
+                detail = f"{problem}, exit {proc.returncode}"
+                raise RuntimeError(f"simulator did not start ({detail}): {err.read()}") from problem
+            ready = json.loads(line)
+            assert ready["event"] == "ready", ready
+            sim = SimProcess(proc, ready, reader)
             yield sim
         finally:
-            proc.terminate()
+            if proc.poll() is None:
+                proc.send_signal(stop_signal)
             try:
-                out, _ = proc.communicate(timeout=10)
+                proc.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 proc.kill()
-                out, _ = proc.communicate()
+                proc.wait()
             err.seek(0)
             if sim is not None:
                 sim.returncode = proc.returncode
                 sim.stderr = err.read()
-                lines = [json.loads(x) for x in out.splitlines() if x.startswith("{")]
+                lines = [json.loads(x) for x in reader.rest(10).splitlines() if x.startswith("{")]
                 sim.stats = next((x for x in lines if x.get("event") == "stats"), {})
 
 
 @contextlib.contextmanager
-def loopback_sim(count: int, *args: str, gcs: bool = False) -> Iterator[SimProcess]:
+def loopback_sim(count: int, *args: str, gcs: bool = False, **options: Any) -> Iterator[SimProcess]:
     """``count`` vehicles whose offboard links send to a free block base..base+count-1 (``sim.base``);
-    with ``gcs`` their shared GCS link sends to ``sim.gcs_port`` = base + count, else it is off."""
-    base = free_udp_base(count + 1 if gcs else count)
+    with ``gcs`` their shared GCS link sends to ``sim.gcs_port`` = base + count, else it is off.
+    ``options`` go to ``running_sim``."""
+    base = free_udp_block(count + 1 if gcs else count)
     gcs_port = base + count if gcs else 0
-    with running_sim(*loopback_argv(count, base, gcs_port=gcs_port), *args) as sim:
+    with running_sim(*loopback_argv(count, base, gcs_port=gcs_port), *args, **options) as sim:
         sim.base, sim.gcs_port = base, gcs_port
         yield sim

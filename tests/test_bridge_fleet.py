@@ -8,7 +8,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from bridge_peer import FAST, Peer, run
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -17,6 +16,7 @@ from mavformation.bridge.errors import CommandFailedError
 from mavformation.bridge.fleet import Fleet, FleetCommandError
 from mavformation.errors import LinkError
 from mavformation.state import FlightMode, Setpoint
+from tests.bridge_peer import FAST, Peer, run
 
 
 def _honest(p: Peer, msg: Any) -> None:

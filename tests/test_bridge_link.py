@@ -13,7 +13,6 @@ import struct
 from typing import Any
 
 import pytest
-from bridge_peer import FAST, Peer, run
 
 from mavformation.bridge.codec import Codec, decode_frames
 from mavformation.bridge.endpoints import Endpoint, expand_endpoints
@@ -22,6 +21,7 @@ from mavformation.bridge.link import VehicleLink
 from mavformation.bridge.link_types import LinkOptions
 from mavformation.errors import LinkError
 from mavformation.state import FlightMode, LandedState, Setpoint
+from tests.bridge_peer import FAST, Peer, run
 
 
 async def _pair(

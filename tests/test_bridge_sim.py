@@ -16,13 +16,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-from bridge_peer import run
 from mavformation_sim.ports import free_udp_base
 
 from mavformation.bridge import CommandFailedError, Direction, Fleet, FleetCommandError, LinkOptions
 from mavformation.frames import enu_to_ned, ned_to_enu
 from mavformation.state import FlightMode, LandedState, Setpoint
 from mavformation.telemetry.tlog import TlogWriter
+from tests.bridge_peer import run
 
 pytestmark = pytest.mark.integration
 NO_EXTRA_LINKS = ["--bind-port", "0", "--gcs-port", "0", "--tcp-port", "-1"]

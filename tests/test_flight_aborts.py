@@ -19,13 +19,14 @@ import time
 from pathlib import Path
 
 import pytest
-from flight_cases import MISSIONS, SAFE_PX4_MODES, fly, listen_modes, read_tlog, short_mission
 from pymavlink import mavutil
 
 from mavformation.cli import main
 from mavformation.runtime.flight import Progress
 from mavformation.runtime.session import FlyRequest, fly_mission
 from mavformation.runtime.simproc import Outage, SimOptions, SimProcess, free_port_block
+from tests.flight_cases import SAFE_PX4_MODES, fly, listen_modes, read_tlog, short_mission
+from tests.support import MISSIONS
 
 pytestmark = pytest.mark.integration
 SPEEDUP = 4.0

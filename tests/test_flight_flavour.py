@@ -6,9 +6,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from flight_cases import fly, read_tlog, short_mission
 
 from mavformation.runtime.simproc import SimOptions
+from tests.flight_cases import fly, read_tlog, short_mission
 
 pytestmark = pytest.mark.integration
 

@@ -9,11 +9,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from flight_cases import MISSIONS, SAFE_PX4_MODES, flight_positions, fly, read_tlog
-from test_telemetry_replay import entity_paths, read_rows
 
 from mavformation.bridge.codec import GCS_SYSID
 from mavformation.mission import load_mission
+from tests.flight_cases import SAFE_PX4_MODES, flight_positions, fly, read_tlog
+from tests.support import MISSIONS
+from tests.telemetry_cases import entity_paths, read_rows
 
 pytestmark = pytest.mark.integration
 

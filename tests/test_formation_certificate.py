@@ -7,7 +7,6 @@ random worlds (Hypothesis) with overlapping, enclosing and enclosed obstacles.
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,8 +23,8 @@ from mavformation.planning.pipeline import plan_tape
 from mavformation.world import Bounds, World
 from tests.formation_cases import design_config
 from tests.strategies import points, worlds
+from tests.support import MISSIONS
 
-MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 OFFSETS = build_shape(design_config()).positions_m - build_shape(design_config()).reference_m
 
 

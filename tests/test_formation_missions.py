@@ -4,7 +4,6 @@ separation, and s⊥ dips at the narrow places that recover to the nominal width
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,8 +13,8 @@ from mavformation.bench.formation import count_dips
 from mavformation.formation.metrics import min_separation_m
 from mavformation.maneuver_pipeline import plan_maneuver
 from mavformation.mission import load_mission
+from tests.support import MISSIONS
 
-MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 # junctions of the stair corridor: one per pair of consecutive steps (§6.3); the other maps squeeze at
 # trap mouths and obstacle gaps, at least once
 EXPECTED_DIPS = {"u_trap": None, "stair_corridor": 5, "random_dense": None}

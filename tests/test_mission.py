@@ -27,8 +27,8 @@ from mavformation.geometry import Circle, Polygon, obstacle_distance
 from mavformation.mission import Mission, load_mission, parse_mission
 from mavformation.random_maps import RandomMapSpec, feasible, generate_random_map
 from mavformation.world import Bounds, World
+from tests.support import MISSIONS
 
-MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 # ρ_infl of the §4.3 design in corridor mode: s⊥ floor 0.40 (d_sep 1.5 m + 0.10 m pair margin over the
 # 4 m lateral pairs) x h_lat 2 m + r_safe 0.80 m
 RHO_M = 1.60

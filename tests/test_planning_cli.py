@@ -13,8 +13,7 @@ from rerun.chunk import RrdReader
 
 from mavformation.cli import main
 from mavformation.tape import PathTape
-
-MISSIONS = Path(__file__).resolve().parents[1] / "missions"
+from tests.support import MISSIONS, LineReader, free_tcp_port, tcp_listeners
 
 
 def test_plan_prints_a_summary_and_writes_the_tape(tmp_path: Path,
@@ -125,28 +124,15 @@ def test_outputs_into_a_missing_folder_fail_before_any_work(tmp_path: Path,
 def test_plan_serve_keeps_the_recording_up_until_interrupted() -> None:
     """`--rerun serve`: the recording lives in this process, so plan must not exit (and drop it) until
     Ctrl-C; it listens on loopback only."""
-    import queue
     import signal
-    import socket
-    import threading
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = int(s.getsockname()[1])
-    argv = [sys.executable, "-m", "mavformation.cli", "plan", "missions/u_trap.toml", "--no-maneuver",
+    port = free_tcp_port()
+    argv = [sys.executable, "-m", "mavformation.cli", "plan", str(MISSIONS / "u_trap.toml"), "--no-maneuver",
             "--rerun", "serve", str(port)]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines: queue.Queue[str] = queue.Queue()
-    assert proc.stdout is not None
-    stdout = proc.stdout
-    threading.Thread(target=lambda: [lines.put(line) for line in stdout], daemon=True).start()
     try:
-        seen: list[str] = []
-        while not any("press Ctrl-C to stop" in line for line in seen):
-            seen.append(lines.get(timeout=60.0))  # queue.Empty: plan printed nothing more
-        listening = {row.split()[1] for row in Path("/proc/net/tcp").read_text().splitlines()[1:]
-                     if row.split()[3] == "0A"}
-        assert f"0100007F:{port:04X}" in listening and f"00000000:{port:04X}" not in listening
+        LineReader(proc.stdout).until("press Ctrl-C to stop", timeout_s=120.0)
+        assert tcp_listeners(port) == {"127.0.0.1"}
         assert proc.poll() is None
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=20) == 0

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,8 +14,7 @@ from mavformation.mission import Mission, load_mission
 from mavformation.planning import PlanResult, PlanStatus, plan, repulsion_field
 from mavformation.planning.optimal import optimal_path
 from mavformation.world import Bounds, FreeSpace, World
-
-MISSIONS = Path(__file__).resolve().parents[1] / "missions"
+from tests.support import MISSIONS
 
 
 def manual_clock() -> float:

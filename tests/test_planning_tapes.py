@@ -12,7 +12,6 @@ interpolated points and 1e-9 m on the stored ones.
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,8 +23,8 @@ from mavformation.planning.optimal import optimal_path
 from mavformation.planning.pipeline import plan_tape
 from mavformation.tape import PathTape
 from mavformation.world import FreeSpace
+from tests.support import MISSIONS
 
-MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 PLANNERS: tuple[PlannerName, ...] = ("bi-rrt", "bi-apf-rrt")
 SEEDS = range(20)
 

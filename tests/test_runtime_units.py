@@ -30,8 +30,8 @@ from mavformation.runtime.prepare import prepare_flight
 from mavformation.runtime.simproc import SimOptions, SimProcess, free_port_block
 from mavformation.runtime.summary import FlightRecorder, format_table, run_directory
 from mavformation.world import Bounds, World
+from tests.support import MISSIONS
 
-MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 FORMATION = load_mission(MISSIONS / "u_trap.toml").formation
 OFFSETS = FORMATION.positions_m - np.array([1.0, 0.0])  # box centre of the §4.3 design
 

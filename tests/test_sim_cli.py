@@ -15,8 +15,7 @@ from mavformation_sim.cli import build_parser, config_from_args, spawn_from_miss
 from mavformation_sim.ports import free_udp_base, loopback_argv
 
 from tests.sim_harness import loopback_sim
-
-MISSIONS = Path(__file__).resolve().parents[1] / "missions"
+from tests.support import MISSIONS
 
 
 def test_spawn_from_mission_puts_the_formation_at_the_start() -> None:

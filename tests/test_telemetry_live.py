@@ -19,7 +19,6 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
-from test_telemetry_replay import entity_paths, read_rows
 
 from mavformation.bridge.fleet import Fleet
 from mavformation.cli import main
@@ -29,6 +28,7 @@ from mavformation.telemetry.rerun_sink import RerunSink
 from mavformation.telemetry.targets import RerunTarget, open_rerun
 from mavformation.telemetry.tlog import TlogWriter
 from tests.sim_harness import free_udp_base, running_sim
+from tests.telemetry_cases import entity_paths, read_rows
 
 pytestmark = pytest.mark.integration
 

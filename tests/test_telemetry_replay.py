@@ -4,94 +4,22 @@ loopback TCP link) replays without error, and the recording holds exactly the tl
 from __future__ import annotations
 
 import os
-import socket
-import time
 from pathlib import Path
 
 import numpy as np
-import pyarrow as pa
 import pytest
 import rerun as rr
-from rerun.chunk import RrdReader
 
 os.environ.setdefault("MAVLINK20", "1")
 os.environ.setdefault("RERUN_ANALYTICS", "0")
-from pymavlink import mavutil
 
 from mavformation.cli import main
 from mavformation.config import FormationConfig, nominal_reference_point
 from mavformation.formation.shape import build_shape
 from mavformation.formation.stress import build_graph
 from mavformation.telemetry.replay import FormationContext, load_tlog, replay
-
-PX4_OFFBOARD = 6 << 16  # PX4 custom_mode: main mode in bits 16..23
-PX4_POSCTL = 3 << 16
-NOMINAL = np.array([[4, 0], [2, 2], [2, -2], [0, 2], [0, -2], [-2, 2], [-2, -2]], dtype=float)
-EDGES = ((0, 1), (0, 2), (0, 3), (0, 4), (1, 3), (2, 4), (2, 5), (3, 4), (3, 5), (1, 6), (4, 6), (5, 6))
-
-
-def _free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _affine_positions(k: int) -> np.ndarray:
-    """(7, 2) core-frame positions at step k: the nominal shape squeezed laterally and rotated."""
-    theta, s_perp = 0.02 * k, 1.0 - 0.01 * k
-    rot = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
-    body = (NOMINAL - np.array([1.0, 0.0])) * np.array([1.0, s_perp])
-    return np.array([10.0 + 0.5 * k, 50.0]) + body @ rot.T
-
-
-def write_third_party_tlog(path: Path, steps: int = 40, sysids: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7)
-                           ) -> dict[int, list[tuple[int, float, float, float]]]:
-    """Vehicles talk over TCP to a pymavlink GCS that logs with `setup_logfile` (MAVProxy's format).
-
-    Returns what was sent: sysid -> [(time_boot_ms, north, east, down)].
-    """
-    port = _free_tcp_port()
-    gcs = mavutil.mavlink_connection(f"tcpin:127.0.0.1:{port}", dialect="common")
-    gcs.setup_logfile(str(path))
-    peer = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=1, source_component=1,
-                                      dialect="common")
-    sent: dict[int, list[tuple[int, float, float, float]]] = {s: [] for s in sysids}
-    expected = got = 0
-    for k in range(steps):
-        xy = _affine_positions(k)
-        for i, s in enumerate(sysids):
-            peer.mav.srcSystem = s
-            if k % 10 == 0:
-                mode = PX4_POSCTL if k == 0 else PX4_OFFBOARD
-                peer.mav.heartbeat_send(2, 12, 1 | (128 if k else 0), mode, 4)  # quadrotor, PX4
-                expected += 1
-            north, east, down = float(xy[i, 1]), float(xy[i, 0]), -10.0
-            peer.mav.local_position_ned_send(50 * k, north, east, down, 0.5, 0.0, 0.0)
-            sent[s].append((50 * k, north, east, down))
-            expected += 1
-        peer.mav.srcSystem = 245  # a GCS commanding vehicle 1
-        peer.mav.set_position_target_local_ned_send(50 * k, 1, 1, 1, 0b110111111000,
-                                                    float(xy[0, 1]), float(xy[0, 0]), -10.0,
-                                                    0, 0, 0, 0, 0, 0, 0, 0)
-        expected += 1
-        if k == 20:
-            peer.mav.srcSystem = 3
-            peer.mav.statustext_send(4, b"low battery")
-            peer.mav.command_ack_send(400, 0)
-            peer.mav.srcSystem = 245
-            peer.mav.command_long_send(3, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
-            expected += 3
-        # receive this step before sending the next, so receive times are spread like a live link's
-        deadline = time.monotonic() + 10.0
-        while got < expected and time.monotonic() < deadline:
-            if gcs.recv_match(blocking=True, timeout=0.5) is not None:
-                got += 1
-        time.sleep(0.003)
-    gcs.logfile.close()
-    peer.close()
-    gcs.close()
-    assert got == expected, f"loopback delivered {got} of {expected} messages"
-    return sent
+from tests.support import LineReader, free_tcp_port, tcp_listeners
+from tests.telemetry_cases import EDGES, NOMINAL, entity_paths, read_rows, write_third_party_tlog
 
 
 @pytest.fixture(scope="module")
@@ -99,27 +27,6 @@ def third_party(tmp_path_factory: pytest.TempPathFactory
                 ) -> tuple[Path, dict[int, list[tuple[int, float, float, float]]]]:
     path = tmp_path_factory.mktemp("tlog") / "mavutil.tlog"
     return path, write_third_party_tlog(path)
-
-
-def read_rows(path: Path, entity: str, column: str, index: str = "time") -> tuple[np.ndarray, list]:  # type: ignore[type-arg]
-    """Every temporal row of `entity` (chunk by chunk, so rows sharing a time are all kept; the
-    dataframe reader keeps only the last one per index value), sorted stably by `index`."""
-    times: list[float] = []
-    values: list = []  # type: ignore[type-arg]
-    for chunk in RrdReader(str(path)).stream().to_chunks():
-        if chunk.entity_path != entity or chunk.is_static:
-            continue
-        batch = chunk.to_record_batch()
-        if column not in batch.schema.names:
-            continue
-        times += list(batch.column(batch.schema.names.index(index)).cast(pa.int64()).to_numpy() / 1e9)
-        values += batch.column(batch.schema.names.index(column)).to_pylist()
-    order = np.argsort(np.array(times), kind="stable")
-    return np.array(times)[order], [values[k] for k in order]
-
-
-def entity_paths(path: Path) -> set[str]:
-    return set(RrdReader(str(path)).stream().collect().schema().entity_paths())
 
 
 def test_replay_cli_reproduces_positions_setpoints_and_events(third_party, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
@@ -209,16 +116,14 @@ def test_replay_serve_listens_on_loopback_until_interrupted(third_party) -> None
     import sys
 
     tlog, _ = third_party
-    port = _free_tcp_port()
+    port = free_tcp_port()
     argv = [sys.executable, "-m", "mavformation.cli", "replay", str(tlog), "--rerun", "serve", str(port)]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        assert proc.stdout is not None
-        lines = [proc.stdout.readline() for _ in range(3)]  # the server URL, the counts, the prompt
+        reader = LineReader(proc.stdout)
+        lines = [reader.line(timeout_s=120.0) for _ in range(3)]  # the server URL, the counts, the prompt
         assert "press Ctrl-C to stop" in lines[-1], lines
-        listening = {row.split()[1] for row in Path("/proc/net/tcp").read_text().splitlines()[1:]
-                     if row.split()[3] == "0A"}
-        assert f"0100007F:{port:04X}" in listening and f"00000000:{port:04X}" not in listening
+        assert tcp_listeners(port) == {"127.0.0.1"}
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=20) == 0
     finally:
@@ -231,26 +136,18 @@ def test_replay_serve_listens_on_loopback_until_interrupted(third_party) -> None
 def test_replay_connect_streams_to_a_listening_rerun(third_party, tmp_path: Path) -> None:  # type: ignore
     """`--rerun connect URL`: the recording goes to a running Rerun (here `rerun --save`, which writes
     what it receives to a file), complete and with the tlog's values."""
-    import queue
     import signal
     import subprocess
-    import threading
 
     from mavformation.telemetry.targets import rerun_cli
 
     tlog, sent = third_party
-    port, out = _free_tcp_port(), tmp_path / "received.rrd"
+    port, out = free_tcp_port(), tmp_path / "received.rrd"
     argv = [str(rerun_cli()), "--save", str(out), "--bind", "127.0.0.1", "--port", str(port)]
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "RERUN_ANALYTICS": "0"})
     try:
-        assert proc.stderr is not None
-        stderr = proc.stderr
-        # a reader thread, not select(): readline() buffers several lines, which select() cannot see
-        lines: queue.Queue[str] = queue.Queue()
-        threading.Thread(target=lambda: [lines.put(line) for line in stderr], daemon=True).start()
-        while "Listening for gRPC connections" not in lines.get(timeout=20.0):
-            pass
+        LineReader(proc.stderr).until("Listening for gRPC connections", timeout_s=60.0)
         url = f"rerun+http://127.0.0.1:{port}/proxy"
         assert main(["replay", str(tlog), "--rerun", "connect", url]) == 0
     finally:

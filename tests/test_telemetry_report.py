@@ -9,17 +9,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_telemetry_replay import write_third_party_tlog
-from test_telemetry_sink import SYSIDS, _fly
 
 from mavformation.cli import main
 from mavformation.telemetry.rundir import RunDirectorySink, read_scene, read_timeseries
+from tests.telemetry_cases import SYSIDS, scripted_flight, write_third_party_tlog
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 def test_run_directory_sink_writes_what_the_flight_logged(tmp_path: Path) -> None:
-    flown = _fly(RunDirectorySink(tmp_path), ticks=30)
+    flown = scripted_flight(RunDirectorySink(tmp_path), ticks=30)
     scene = read_scene(tmp_path / "scene.json")
     assert scene["bounds"] == [0.0, 100.0, 0.0, 100.0]
     assert scene["circles"] == [[50.0, 50.0, 5.0]] and len(scene["polygons"]) == 1
@@ -37,7 +36,7 @@ def test_run_directory_sink_writes_what_the_flight_logged(tmp_path: Path) -> Non
 
 
 def test_report_from_the_run_directory_files(tmp_path: Path) -> None:
-    _fly(RunDirectorySink(tmp_path), ticks=30)
+    scripted_flight(RunDirectorySink(tmp_path), ticks=30)
     (tmp_path / "summary.json").write_text(json.dumps({"success": True, "reason": "goal"}))
     assert main(["report", str(tmp_path)]) == 0
     for name in ("map.png", "signals.png"):
@@ -85,7 +84,7 @@ def test_report_without_matplotlib_says_how_to_install_it(tmp_path: Path) -> Non
     import subprocess
     import sys
 
-    _fly(RunDirectorySink(tmp_path), ticks=5)
+    scripted_flight(RunDirectorySink(tmp_path), ticks=5)
     code = ("import sys; sys.modules['matplotlib'] = None\n"  # makes `import matplotlib` fail
             "from mavformation.cli import main; sys.exit(main(['report', sys.argv[1]]))")
     done = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True,

@@ -10,71 +10,26 @@ import numpy as np
 import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
-from test_telemetry_replay import entity_paths, read_rows
+
+from tests.telemetry_cases import (
+    SYSIDS,
+    entity_paths,
+    read_rows,
+    scripted_flight,
+)
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mavformation.geometry import Circle, Polygon
-from mavformation.planning.problem import PlanResult, PlanStatus, TreeTrace
-from mavformation.state import FlightMode, LandedState, Setpoint, VehicleState
-from mavformation.tape import PathTape
+from mavformation.state import FlightMode, LandedState, VehicleState
 from mavformation.telemetry.replay import load_tlog, replay
 from mavformation.telemetry.rerun_sink import RerunSink
 from mavformation.telemetry.sink import FanoutSink, TelemetrySink
 from mavformation.telemetry.targets import RerunTarget, open_rerun
 from mavformation.telemetry.tlog import TlogWriter
-from mavformation.world import Bounds, World
+from tests.support import free_tcp_port, tcp_listeners
 
-SYSIDS = (1, 2, 3, 4)
 T0_US = 1_765_000_000_000_000
-
-
-def _world() -> World:
-    return World(Bounds(0.0, 100.0, 0.0, 100.0),
-                 (Circle(np.array([50.0, 50.0]), 5.0),
-                  Polygon(np.array([[20.0, 20.0], [30.0, 20.0], [30.0, 30.0], [20.0, 30.0]]))))
-
-
-def _state(sysid: int, k: int, *, stale: bool = False,
-           mode: FlightMode = FlightMode.OFFBOARD) -> VehicleState:
-    j = k - 1 if stale else k
-    return VehicleState(sysid=sysid, time_s=0.05 * j,
-                        position_ned_m=[50.0 + 0.1 * j, 10.0 * sysid + 0.2 * j, -10],
-                        velocity_ned_m_s=[2.0, 4.0, 0.0], armed=k >= 2, mode=mode,
-                        landed_state=LandedState.IN_AIR, link_ok=True, age_s=0.01 * sysid)
-
-
-def _fly(sink: TelemetrySink, ticks: int = 60) -> list[dict[int, VehicleState]]:
-    """A scripted flight: vehicle 4 misses an update on every 5th tick; vehicle 2 switches mode at 30."""
-    plan = PlanResult(status=PlanStatus.EXACT,
-                      path_xy_m=np.array([[8.0, 50.0], [40.0, 70.0], [94.0, 50.0]]),
-                      iterations=3, nodes=4, collision_checks=9, connect_steps=1, elapsed_s=0.01,
-                      planner="bi-apf-rrt",
-                      trees=(TreeTrace(np.array([[8.0, 50.0], [10.0, 52.0]]), np.array([-1, 0])),
-                             TreeTrace(np.array([[94.0, 50.0], [90.0, 50.0]]), np.array([-1, 0]))))
-    s = np.linspace(0.0, 10.0, 11)
-    tape = PathTape(s_m=s, xy_m=np.c_[s, np.full(11, 50.0)], heading_rad=np.zeros(11),
-                    curvature_1_m=np.zeros(11), clearance_m=np.full(11, 5.0), certificate="hull")
-    sink.on_world(_world(), (8.0, 50.0), (94.0, 50.0), inflation_m=1.55)
-    sink.on_formation(SYSIDS, (1, 2, 3), ((1, 2), (2, 3), (3, 1), (1, 4)))
-    sink.on_plan(plan, tape, pruned_xy_m=[[8.0, 50.0], [94.0, 50.0]],
-                 footprint_xy_m=[[[0, 45], [10, 45], [10, 55], [0, 55]]])
-    flown = []
-    for k in range(ticks):
-        snapshot = {sid: _state(sid, k, stale=(sid == 4 and k % 5 == 4),
-                                mode=FlightMode.HOLD if sid == 2 and k >= 30 else FlightMode.OFFBOARD)
-                    for sid in SYSIDS}
-        setpoints = {sid: Setpoint(sid, st.position_ned_m + np.array([1.0, 0.0, 0.0]))
-                     for sid, st in snapshot.items()}
-        signals = {"dpf_actual": 0.01 * k, "dpf_cmd": 0.02 * k, "s_perp": 1.0 - 0.005 * k,
-                   "theta_rad": 0.01 * k, "min_separation_m": 1.5, "link_loss/3": 0.25, "sigma_m": 0.1 * k}
-        sink.on_tick(0.05 * k, snapshot, setpoints, signals,
-                     targets_xy_m={sid: (k, sid) for sid in SYSIDS})
-        flown.append(snapshot)
-    sink.on_event(1.0, None, "replan requested", level="WARN")
-    sink.close()
-    return flown
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +37,8 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict[int,
     path = tmp_path_factory.mktemp("live") / "flight.rrd"
     rec = open_rerun(RerunTarget("save", str(path)), recording_id="test-live")
     assert rec is not None
-    return path, _fly(RerunSink(rec, flush_every_ticks=7, compact_path=path))  # the tests read it compacted
+    # the tests read it compacted
+    return path, scripted_flight(RerunSink(rec, flush_every_ticks=7, compact_path=path))
 
 
 def test_live_recording_has_the_scene_and_no_wall_clock(live) -> None:  # type: ignore[no-untyped-def]
@@ -167,25 +123,18 @@ def test_fanout_forwards_to_every_sink_and_closes_all(tmp_path: Path) -> None:
         sinks.append(RerunSink(rec))
     fan = FanoutSink(sinks)
     assert isinstance(fan, TelemetrySink) and isinstance(sinks[0], TelemetrySink)
-    _fly(fan, ticks=5)
+    scripted_flight(fan, ticks=5)
     for p in paths:
         t, _ = read_rows(p, "/world/uav/1/pos", "Points2D:positions")
         assert len(t) == 5
 
 
 def test_serve_binds_loopback_only(tmp_path: Path) -> None:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_tcp_port()
     rec = open_rerun(RerunTarget("serve", str(port)), recording_id="serve")
     assert rec is not None
     try:
-        listening = [line.split() for line in Path("/proc/net/tcp").read_text().splitlines()[1:]]
-        local = {row[1] for row in listening if row[3] == "0A"}  # state LISTEN
-        assert f"0100007F:{port:04X}" in local  # 127.0.0.1
-        assert f"00000000:{port:04X}" not in local
+        assert tcp_listeners(port) == {"127.0.0.1"}  # not 0.0.0.0
     finally:
         rec.disconnect()
 
@@ -264,7 +213,7 @@ def test_compaction_keeps_every_row_and_shrinks_the_file(tmp_path: Path) -> None
     path = tmp_path / "many_chunks.rrd"
     rec = open_rerun(RerunTarget("save", str(path)), recording_id="compact")
     assert rec is not None
-    _fly(RerunSink(rec, flush_every_ticks=1))
+    scripted_flight(RerunSink(rec, flush_every_ticks=1))
     original = tmp_path / "original.rrd"
     shutil.copy(path, original)
     before, after = compact_rrd(path)
@@ -281,13 +230,12 @@ def test_compaction_keeps_every_row_and_shrinks_the_file(tmp_path: Path) -> None
 def test_replay_recomputes_the_live_signals_at_the_control_ticks(tmp_path: Path) -> None:
     """Live: each tick logs δpf and separation of the snapshot it used, then sends setpoints. Replay of
     the tlog (telemetry + the ground station's own setpoints) recomputes the same values per tick."""
-    from test_telemetry_replay import EDGES, NOMINAL, _affine_positions
-
     from mavformation.config import FormationConfig, nominal_reference_point
     from mavformation.formation.shape import build_shape
     from mavformation.formation.stress import build_graph
     from mavformation.telemetry.replay import FormationContext
     from mavformation.telemetry.signals import compute_signals
+    from tests.telemetry_cases import EDGES, NOMINAL, affine_positions
 
     sysids = tuple(range(1, 8))
     config = FormationConfig(positions_m=NOMINAL, leaders=(0, 1, 2), edges=EDGES)
@@ -307,7 +255,7 @@ def test_replay_recomputes_the_live_signals_at_the_control_ticks(tmp_path: Path)
             mav.seq = (mav.seq + 1) % 256
 
         for k in range(30):
-            xy = _affine_positions(k) + rng.normal(0.0, 0.05, (7, 2))  # flown: the target plus noise
+            xy = affine_positions(k) + rng.normal(0.0, 0.05, (7, 2))  # flown: the target plus noise
             flown.append(xy)
             stamp = T0_US + 50_000 * k
             for i, s in enumerate(sysids):
@@ -318,7 +266,7 @@ def test_replay_recomputes_the_live_signals_at_the_control_ticks(tmp_path: Path)
                         for i, s in enumerate(sysids)}
             values = compute_signals(xy[None], graph=graph)
             sink.on_tick(0.05 * k, snapshot, {}, {n: float(v[0]) for n, v in values.items()})
-            target = _affine_positions(k)
+            target = affine_positions(k)
             for i, s in enumerate(sysids):  # the ground station's setpoints, a few µs apart
                 send(245, mavs[245].set_position_target_local_ned_encode(
                     50 * k, s, 1, 1, 0b110111111000, target[i, 1], target[i, 0], -10, 0, 0, 0, 0, 0, 0, 0, 0),
@@ -341,7 +289,7 @@ def test_replay_recomputes_the_live_signals_at_the_control_ticks(tmp_path: Path)
     _, sep_rep = read_rows(replayed, "/metrics/separation", "Scalars:scalars")
     np.testing.assert_allclose(np.array(sep_rep), np.array(sep_live), atol=1e-5)  # float32 on the wire
     # the commanded variant uses the leaders' setpoints of the same tick
-    expected_cmd = [compute_signals(xy[None], graph=graph, leader_setpoints_m=_affine_positions(k)[None, :3])
+    expected_cmd = [compute_signals(xy[None], graph=graph, leader_setpoints_m=affine_positions(k)[None, :3])
                     ["dpf_cmd"][0] for k, xy in enumerate(flown)]
     np.testing.assert_allclose([r[1] for r in dpf_rep], expected_cmd, atol=1e-4)  # float32 setpoints
 
@@ -363,7 +311,7 @@ def test_timed_sink_counts_ticks_events_and_close_on_both_clocks(tmp_path: Path)
 
     sink = TimedSink(RunDirectorySink(tmp_path), wall_clock=wall, cpu_clock=thread)
     assert isinstance(sink, TelemetrySink)
-    _fly(sink, ticks=12)  # one event, after the last tick, then close
+    scripted_flight(sink, ticks=12)  # one event, after the last tick, then close
     wall_cost, cpu_cost = sink.overhead("wall"), sink.overhead("cpu")
     assert wall_cost.ticks == 12 and wall_cost.vehicles == len(SYSIDS)
     assert wall_cost.mean_ms == pytest.approx(1.0) and wall_cost.max_ms == pytest.approx(1.0)
@@ -382,13 +330,9 @@ def test_timed_sink_counts_ticks_events_and_close_on_both_clocks(tmp_path: Path)
 def test_live_targets_fail_at_once_with_a_clear_error(tmp_path: Path) -> None:
     """connect: nothing listening -> error before the flight; spawn: a viewer that cannot open a window
     (no display here) -> error naming the alternatives, and no stream is left half-open."""
-    import socket
-
     from mavformation.errors import MavformationError
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_tcp_port()
     with pytest.raises(MavformationError, match="nothing listens at rerun"):
         open_rerun(RerunTarget("connect", f"rerun+http://127.0.0.1:{port}/proxy"), recording_id="c")
     with pytest.raises(MavformationError, match="expected rerun"):
