@@ -13,17 +13,16 @@ from __future__ import annotations
 
 import socket
 import subprocess
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from tests.sim_harness import SimProcess, loopback_sim
+from tests.sim_harness import SimProcess, StartSim, loopback_sim
 
 UNIT_TIMEOUT_S = 120.0  # a test that starts no process: only a hang takes this long, even under load
-StartSim = Callable[..., SimProcess]
 
 
 def _starter(stack: ExitStack) -> StartSim:

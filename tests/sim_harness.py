@@ -9,8 +9,7 @@ import json
 import signal
 import subprocess
 import sys
-import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -18,16 +17,18 @@ from mavformation_sim.ports import loopback_argv
 
 from tests.support import LineReader, free_udp_block
 
-__all__ = ["SimProcess", "loopback_sim", "running_sim"]
+__all__ = ["SimProcess", "StartSim", "loopback_sim", "running_sim"]
 
 
 @dataclass
 class SimProcess:
-    """A running sim: its ready line (endpoints) and, after exit, its stats line, stderr and exit code."""
+    """A running sim: its ready line (endpoints), readers of its stdout and stderr, and after exit its
+    stats line, whole stderr and exit code."""
 
     proc: subprocess.Popen[str]
     ready: dict[str, Any]
-    reader: LineReader
+    output: LineReader
+    log: LineReader  # stderr: warnings such as "CPU cannot keep up" arrive here while it runs
     stats: dict[str, Any] = field(default_factory=dict)
     stderr: str = ""
     returncode: int | None = None
@@ -42,39 +43,38 @@ def running_sim(
     """Start `python -m mavformation_sim ARGS`, wait for its ready line, stop it with ``stop_signal``.
 
     The startup timeout only catches a sim that never starts (a loaded box takes seconds to import)."""
-    with tempfile.TemporaryFile("w+") as err:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "mavformation_sim", *args], stdout=subprocess.PIPE, stderr=err, text=True
-        )
-        reader = LineReader(proc.stdout)
-        sim: SimProcess | None = None
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mavformation_sim", *args],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    output, log = LineReader(proc.stdout), LineReader(proc.stderr)
+    sim: SimProcess | None = None
+    try:
         try:
-            try:
-                line = reader.line(startup_timeout_s)
-            except (EOFError, TimeoutError) as problem:
-                proc.kill()
-                proc.wait(10)
-                err.seek(0)
-                detail = f"{problem}, exit {proc.returncode}"
-                raise RuntimeError(f"simulator did not start ({detail}): {err.read()}") from problem
-            ready = json.loads(line)
-            assert ready["event"] == "ready", ready
-            sim = SimProcess(proc, ready, reader)
-            yield sim
-        finally:
-            if proc.poll() is None:
-                proc.send_signal(stop_signal)
-            try:
-                proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-            err.seek(0)
-            if sim is not None:
-                sim.returncode = proc.returncode
-                sim.stderr = err.read()
-                lines = [json.loads(x) for x in reader.rest(10).splitlines() if x.startswith("{")]
-                sim.stats = next((x for x in lines if x.get("event") == "stats"), {})
+            line = output.line(startup_timeout_s)
+        except (EOFError, TimeoutError) as problem:
+            proc.kill()
+            proc.wait(10)
+            detail = f"{problem}, exit {proc.returncode}"
+            raise RuntimeError(f"simulator did not start ({detail}): {log.rest(10)}") from problem
+        ready = json.loads(line)
+        assert ready["event"] == "ready", ready
+        sim = SimProcess(proc, ready, output, log)
+        yield sim
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(stop_signal)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        if sim is not None:
+            sim.returncode = proc.returncode
+            log.rest(10)
+            sim.stderr = "".join(log.seen)
+            lines = [json.loads(x) for x in output.rest(10).splitlines() if x.startswith("{")]
+            sim.stats = next((x for x in lines if x.get("event") == "stats"), {})
 
 
 @contextlib.contextmanager
@@ -87,3 +87,7 @@ def loopback_sim(count: int, *args: str, gcs: bool = False, **options: Any) -> I
     with running_sim(*loopback_argv(count, base, gcs_port=gcs_port), *args, **options) as sim:
         sim.base, sim.gcs_port = base, gcs_port
         yield sim
+
+
+StartSim = Callable[..., SimProcess]
+"""The ``sim`` / ``module_sim`` fixtures: ``start(count, *args, gcs=False, **running_sim_options)``."""

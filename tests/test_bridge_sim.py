@@ -7,50 +7,21 @@ API and stops it. The simulator runs at a speed-up so the vehicle clock is exerc
 from __future__ import annotations
 
 import asyncio
-import contextlib
-import json
-import sys
-from collections.abc import AsyncIterator, Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
-from mavformation_sim.ports import free_udp_base
 
 from mavformation.bridge import CommandFailedError, Direction, Fleet, FleetCommandError, LinkOptions
 from mavformation.frames import enu_to_ned, ned_to_enu
 from mavformation.state import FlightMode, LandedState, Setpoint
 from mavformation.telemetry.tlog import TlogWriter
 from tests.bridge_peer import run
+from tests.sim_harness import running_sim
+from tests.support import free_udp_block
 
 pytestmark = pytest.mark.integration
 NO_EXTRA_LINKS = ["--bind-port", "0", "--gcs-port", "0", "--tcp-port", "-1"]
-
-
-@contextlib.asynccontextmanager
-async def simulator(args: Sequence[str]) -> AsyncIterator[dict[str, Any]]:
-    """The sim's "ready" line; after the block, its "stats" line (printed on SIGTERM) is under "stats"."""
-    proc = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "mavformation_sim", *args,
-        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.DEVNULL,
-    )
-    assert proc.stdout is not None
-    ready: dict[str, Any] = {}
-    try:
-        line = await asyncio.wait_for(proc.stdout.readline(), 20.0)
-        ready.update(json.loads(line))
-        assert ready["event"] == "ready", ready
-        yield ready
-    finally:
-        if proc.returncode is None:
-            proc.terminate()
-        rest = await asyncio.wait_for(proc.stdout.read(), 10.0)
-        await asyncio.wait_for(proc.wait(), 10.0)
-        for text in rest.decode().splitlines():
-            event = json.loads(text)
-            if event.get("event") == "stats":
-                ready["stats"] = event
 
 
 async def _track(fleet: Fleet, targets_ned: np.ndarray, duration_s: float, rate_hz: float = 20.0) -> None:
@@ -63,7 +34,7 @@ async def _track(fleet: Fleet, targets_ned: np.ndarray, duration_s: float, rate_
 
 def test_px4_fleet_discovers_takes_off_enters_offboard_tracks_and_lands(tmp_path: Path) -> None:
     async def main() -> None:
-        base = free_udp_base(3)
+        base = free_udp_block(3)
         frames: list[tuple[int, str, bytes]] = []
         writer = TlogWriter(tmp_path / "flight.tlog")
 
@@ -72,8 +43,8 @@ def test_px4_fleet_discovers_takes_off_enters_offboard_tracks_and_lands(tmp_path
             writer.tap(t, d, f)
 
         args = ["--count", "3", "--speedup", "4", "--base-port", str(base), *NO_EXTRA_LINKS]
-        async with simulator(args) as ready:
-            assert [v["sysid"] for v in ready["vehicles"]] == [1, 2, 3]
+        with running_sim(*args) as sim:
+            assert [v["sysid"] for v in sim.ready["vehicles"]] == [1, 2, 3]
             fleet = await Fleet.open(
                 f"udpin://127.0.0.1:{{{base}+i}}", [3, 1, 2],  # formation order differs from port order
                 message_rates_hz={32: 50.0}, tap=tap,
@@ -146,8 +117,8 @@ def test_outage_makes_one_link_stale_and_commands_to_it_fail() -> None:
     async def main() -> None:
         # vehicle 0 (the fleet clock's reference) falls silent from sim time 8 s on
         args = ["--count", "2", "--speedup", "4", "--outage", "0:8:900", *NO_EXTRA_LINKS]
-        async with simulator(args) as ready:
-            urls = [f"udpout://{v['offboard']['bind']}" for v in ready["vehicles"]]
+        with running_sim(*args) as sim:
+            urls = [f"udpout://{v['offboard']['bind']}" for v in sim.ready["vehicles"]]
             options = LinkOptions(stale_timeout_s=2.5, command_timeout_s=0.3)  # vehicle s; HEARTBEAT is 1 Hz
             async with await Fleet.open(urls, [1, 2], options=options) as fleet:
                 await fleet.wait_healthy(10.0)
@@ -177,8 +148,8 @@ def test_ardupilot_flavour_over_tcp_is_detected_and_flies_guided() -> None:
     async def main() -> None:
         args = ["--count", "1", "--flavour", "ardupilot", "--speedup", "4", "--bind-port", "0",
                 "--gcs-port", "0", "--tcp-port", "0"]
-        async with simulator(args) as ready:
-            tcp = ready["vehicles"][0]["tcp"]
+        with running_sim(*args) as sim:
+            tcp = sim.ready["vehicles"][0]["tcp"]
             async with await Fleet.open([f"tcpout://{tcp}"], [1]) as fleet:
                 await fleet.wait_healthy(10.0)
                 link = fleet.link(0)
@@ -202,8 +173,8 @@ def test_lossy_delayed_links_still_fly_thanks_to_retries_and_confirmation() -> N
     async def main() -> None:
         args = ["--count", "2", "--speedup", "4", "--loss", "0.1", "--delay-ms", "30", "--jitter-ms", "10",
                 "--seed", "3", *NO_EXTRA_LINKS]
-        async with simulator(args) as ready:
-            urls = [f"udpout://{v['offboard']['bind']}" for v in ready["vehicles"]]
+        with running_sim(*args) as sim:
+            urls = [f"udpout://{v['offboard']['bind']}" for v in sim.ready["vehicles"]]
             async with await Fleet.open(urls, [1, 2], message_rates_hz={32: 50.0}) as fleet:
                 await fleet.wait_healthy(10.0)
                 await fleet.takeoff(3.0, timeout_s=30.0)
@@ -216,7 +187,7 @@ def test_lossy_delayed_links_still_fly_thanks_to_retries_and_confirmation() -> N
                 assert np.abs(final - target_ned).max() < 0.5
                 await fleet.land(wait=True, timeout_s=60.0)
                 assert all(fleet.link(i).codec.stats.bad_crc == 0 for i in range(2))
-        counters = ready["stats"]["counters"]  # the impairment really dropped datagrams both ways
+        counters = sim.stats["counters"]  # the impairment really dropped datagrams both ways
         assert counters["dropped_up"] > 0 and counters["dropped_down"] > 0
 
     run(main(), timeout_s=60.0)
@@ -224,17 +195,18 @@ def test_lossy_delayed_links_still_fly_thanks_to_retries_and_confirmation() -> N
 
 def test_every_vehicle_on_one_gcs_port_like_px4_sitl_14550() -> None:
     async def main() -> None:
-        gcs = free_udp_base(1)
+        gcs = free_udp_block(1)
         args = ["--count", "3", "--speedup", "2", "--bind-port", "0", "--gcs-port", str(gcs),
-                "--gcs-bind-port", "0", "--tcp-port", "-1", "--base-port", str(free_udp_base(3))]
-        async with simulator(args), await Fleet.open(f"udpin://127.0.0.1:{gcs}", [2, 3, 1]) as fleet:
-            await fleet.wait_healthy(10.0)
-            assert fleet.sysids == (2, 3, 1)
-            for i, sysid in enumerate(fleet.sysids):
-                assert (await fleet.link(i).get_param("MAV_SYS_ID")).value == sysid
-            await fleet.set_mode(FlightMode.POSITION, indices=[1])  # sysid 3 only
-            await fleet.link(0).wait_for(lambda: False, 1.0)  # a few more HEARTBEATs of everyone
-            assert [fleet.link(i).mode for i in range(3)] == [FlightMode.HOLD, FlightMode.POSITION,
-                                                               FlightMode.HOLD]
+                "--gcs-bind-port", "0", "--tcp-port", "-1", "--base-port", str(free_udp_block(3))]
+        with running_sim(*args):
+            async with await Fleet.open(f"udpin://127.0.0.1:{gcs}", [2, 3, 1]) as fleet:
+                await fleet.wait_healthy(10.0)
+                assert fleet.sysids == (2, 3, 1)
+                for i, sysid in enumerate(fleet.sysids):
+                    assert (await fleet.link(i).get_param("MAV_SYS_ID")).value == sysid
+                await fleet.set_mode(FlightMode.POSITION, indices=[1])  # sysid 3 only
+                await fleet.link(0).wait_for(lambda: False, 1.0)  # a few more HEARTBEATs of everyone
+                assert [fleet.link(i).mode for i in range(3)] == [FlightMode.HOLD, FlightMode.POSITION,
+                                                                   FlightMode.HOLD]
 
     run(main(), timeout_s=40.0)

@@ -12,8 +12,6 @@ import json
 import math
 import os
 import signal
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -24,9 +22,10 @@ from pymavlink import mavutil
 from mavformation.cli import main
 from mavformation.runtime.flight import Progress
 from mavformation.runtime.session import FlyRequest, fly_mission
-from mavformation.runtime.simproc import Outage, SimOptions, SimProcess, free_port_block
+from mavformation.runtime.simproc import Outage, SimOptions, SimProcess
 from tests.flight_cases import SAFE_PX4_MODES, fly, listen_modes, read_tlog, short_mission
-from tests.support import MISSIONS
+from tests.sim_harness import running_sim
+from tests.support import MISSIONS, free_udp_block
 
 pytestmark = pytest.mark.integration
 SPEEDUP = 4.0
@@ -41,7 +40,7 @@ def _external(speedup: float) -> dict[str, object]:
 
 def test_cut_link_aborts_and_every_vehicle_ends_holding_or_landing(tmp_path: Path) -> None:
     mission = MISSIONS / "stair_corridor.toml"
-    gcs_port = free_port_block(1)
+    gcs_port = free_udp_block(1)
     # vehicle index 3 (sysid 4, a follower) goes silent in both directions mid-maneuver for 20 sim s
     options = SimOptions(speedup=SPEEDUP, outages=(Outage(3, 30.0, 50.0),), gcs_port=gcs_port)
 
@@ -155,16 +154,11 @@ def test_connect_to_an_external_simulator_and_a_pilot_takeover_is_a_failsafe_abo
     `python -m mavformation_sim`; mid-flight a second GCS switches one vehicle to HOLD (what a safety
     pilot or a failsafe does): the flight sees the mode, aborts, and holds every other vehicle."""
     mission = short_mission(tmp_path)
-    base, gcs_port = free_port_block(7), free_port_block(1)
-    sim = subprocess.Popen([sys.executable, "-m", "mavformation_sim", "--spawn-from", str(mission),
-                            "--speedup", "2", "--base-port", str(base), "--bind-port", "0",
-                            "--gcs-port", str(gcs_port), "--gcs-bind-port", "0", "--tcp-port", "-1",
-                            "--parent-pid", str(os.getpid())],
-                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    try:
-        assert sim.stdout is not None
-        ready = json.loads(sim.stdout.readline())
-        host, port = ready["vehicles"][2]["gcs"]["bind"].rsplit(":", 1)
+    base, gcs_port = free_udp_block(7), free_udp_block(1)
+    with running_sim("--spawn-from", str(mission), "--speedup", "2", "--base-port", str(base),
+                     "--bind-port", "0", "--gcs-port", str(gcs_port), "--gcs-bind-port", "0",
+                     "--tcp-port", "-1", "--parent-pid", str(os.getpid()), stop_signal=signal.SIGINT) as sim:
+        host, port = sim.ready["vehicles"][2]["gcs"]["bind"].rsplit(":", 1)
         done: list[str] = []
         pilot = threading.Thread(target=_second_gcs, args=(gcs_port, (host, int(port)), 3),
                                  kwargs={"when_main": PX4_OFFBOARD_MAIN,
@@ -176,9 +170,6 @@ def test_connect_to_an_external_simulator_and_a_pilot_takeover_is_a_failsafe_abo
         finally:
             done.append("flight over")
             pilot.join()
-    finally:
-        sim.send_signal(signal.SIGINT)
-        sim.wait(30)
     assert code == 1
     out = capsys.readouterr().out
     assert "flight FAILED in" in out and "failsafe: sysid 3 left OFFBOARD (mode HOLD)" in out
@@ -201,7 +192,7 @@ def test_a_refused_command_aborts_and_holds_the_fleet(tmp_path: Path) -> None:
     """A vehicle left in LAND on the ground (by another GCS) refuses to arm, as PX4 does: the take-off
     fails naming it, and every vehicle - the six that took off included - ends holding."""
     mission = short_mission(tmp_path)
-    gcs_port = free_port_block(1)
+    gcs_port = free_udp_block(1)
 
     async def scenario() -> dict[str, object]:
         sim = await SimProcess.start(mission, 7, SimOptions(speedup=SPEEDUP, gcs_port=gcs_port),

@@ -30,7 +30,7 @@ from mavformation.runtime.prepare import prepare_flight
 from mavformation.runtime.simproc import SimOptions, SimProcess, free_port_block
 from mavformation.runtime.summary import FlightRecorder, format_table, run_directory
 from mavformation.world import Bounds, World
-from tests.support import MISSIONS
+from tests.support import MISSIONS, LineReader
 
 FORMATION = load_mission(MISSIONS / "u_trap.toml").formation
 OFFSETS = FORMATION.positions_m - np.array([1.0, 0.0])  # box centre of the §4.3 design
@@ -146,8 +146,7 @@ def test_the_simulator_exits_when_the_ground_process_is_killed(tmp_path: Path) -
                               stdout=subprocess.PIPE, text=True)
     sim_pid = None
     try:
-        assert ground.stdout is not None
-        sim_pid = int(ground.stdout.readline())
+        sim_pid = int(LineReader(ground.stdout).line(timeout_s=120.0))
         assert not _gone(sim_pid)
         ground.kill()
         ground.wait()

@@ -2,20 +2,17 @@
 
 from __future__ import annotations
 
-import json
 import signal
-import subprocess
-import sys
+import socket
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from mavformation_sim.cli import build_parser, config_from_args, spawn_from_mission
-from mavformation_sim.ports import free_udp_base, loopback_argv
 
 from tests.sim_harness import loopback_sim
-from tests.support import MISSIONS
+from tests.support import MISSIONS, free_udp_block
 
 
 def test_spawn_from_mission_puts_the_formation_at_the_start() -> None:
@@ -54,19 +51,12 @@ def test_mismatched_count_and_bad_mission(tmp_path: Path) -> None:
 
 
 def test_ready_line_then_clean_sigint_shutdown() -> None:
-    base = free_udp_base(2)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "mavformation_sim", *loopback_argv(2, base)], stdout=subprocess.PIPE, text=True
-    )
-    assert proc.stdout is not None
-    ready = json.loads(proc.stdout.readline())
-    assert ready["event"] == "ready" and ready["count"] == 2
-    assert ready["vehicles"][1]["mavsdk_url"] == f"udpin://127.0.0.1:{base + 1}"
-    proc.send_signal(signal.SIGINT)
-    out, _ = proc.communicate(timeout=10)
-    assert proc.returncode == 0
-    stats = json.loads(out.strip().splitlines()[-1])
-    assert stats["event"] == "stats" and stats["sim_time_s"] >= 0.0
+    with loopback_sim(2, stop_signal=signal.SIGINT) as sim:
+        ready = sim.ready
+        assert ready["event"] == "ready" and ready["count"] == 2
+        assert ready["vehicles"][1]["mavsdk_url"] == f"udpin://127.0.0.1:{sim.base + 1}"
+    assert sim.returncode == 0
+    assert sim.stats["event"] == "stats" and sim.stats["sim_time_s"] >= 0.0
 
 
 def test_clean_sigterm_shutdown_with_stats() -> None:
@@ -77,17 +67,30 @@ def test_clean_sigterm_shutdown_with_stats() -> None:
 
 
 def test_lag_is_reported_when_the_cpu_cannot_keep_up() -> None:
-    # 4 vehicles at 1000x real time (50 000 physics steps a second) is beyond any CPU in pure Python:
-    # sim time must fall behind, visibly
-    with loopback_sim(4, "--speedup", "1000") as sim:
-        time.sleep(2.5)  # the achieved rate is measured over whole wall seconds
+    """A sim that loses wall time (here: frozen with SIGSTOP, as a starved CPU would) falls behind
+    instead of catching up in a burst, keeps running, and reports the achieved real-time factor.
+
+    Nothing here depends on how fast the machine is: load only lowers the achieved factor further."""
+    frozen_s = 2.0
+    started = time.monotonic()
+    with loopback_sim(1) as sim, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs:
+        gcs.bind(("127.0.0.1", sim.base))
+        gcs.settimeout(60.0)  # a hang guard: telemetry flows within a second
+        gcs.recv(65536)  # telemetry is sent from the physics loop: the sim clock is running
+        sim.proc.send_signal(signal.SIGSTOP)
+        time.sleep(frozen_s)
+        sim.proc.send_signal(signal.SIGCONT)
+        sim.log.until("CPU cannot keep up", timeout_s=60.0)  # due ~1 s after SIGCONT; a hang guard
         assert sim.proc.poll() is None
-    assert sim.stats["real_time_factor"] < 1000.0
+    wall_s = time.monotonic() - started
     assert "CPU cannot keep up: achieved real-time factor" in sim.stderr
+    assert sim.stats["real_time_factor"] < 1.0
+    # the frozen wall time is lost, except for the short backlog the loop may still run (0.5 s)
+    assert sim.stats["sim_time_s"] < wall_s - frozen_s + 0.5 + 0.1
 
 
 def test_home_flag_and_ardupilot_tcp_ports_at_5760_plus_10i() -> None:
-    tcp_base = free_udp_base(11)  # below the ephemeral range, so also free for TCP in practice
+    tcp_base = free_udp_block(11)  # below the ephemeral range, so also free for TCP in practice
     with loopback_sim(
         2, "--flavour", "ardupilot", "--home", "40.5,-3.25,650", "--tcp-port", str(tcp_base)
     ) as sim:

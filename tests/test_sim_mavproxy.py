@@ -6,42 +6,17 @@ the plain PARAM_REQUEST_LIST download follows without MAVProxy's ~12 s FTP timeo
 
 from __future__ import annotations
 
-import queue
 import shutil
 import subprocess
-import threading
-import time
 from pathlib import Path
 
 import pytest
 from mavformation_sim.flavour import PX4
 
 from tests.sim_harness import loopback_sim
+from tests.support import LineReader
 
 pytestmark = pytest.mark.integration
-
-
-def _read_until(proc: subprocess.Popen[str], marker: str, timeout_s: float) -> str:
-    """MAVProxy's output up to and including the first line containing ``marker`` (or the deadline).
-
-    Lines come through a reader thread: select() on the pipe cannot see lines that readline() has
-    already pulled into its buffer, so a marker arriving in the same chunk as earlier lines would be
-    missed until the deadline."""
-    assert proc.stdout is not None
-    stdout = proc.stdout
-    queued: queue.Queue[str] = queue.Queue()
-    threading.Thread(target=lambda: [queued.put(line) for line in stdout], daemon=True).start()
-    lines: list[str] = []
-    deadline = time.monotonic() + timeout_s
-    while (left := deadline - time.monotonic()) > 0:
-        try:
-            line = queued.get(timeout=left)
-        except queue.Empty:
-            break
-        lines.append(line)
-        if marker in line:
-            break
-    return "".join(lines)
 
 
 def test_mavproxy_connects_and_reads_px4_modes_and_params(tmp_path: Path) -> None:
@@ -65,10 +40,10 @@ def test_mavproxy_connects_and_reads_px4_modes_and_params(tmp_path: Path) -> Non
         ) as proxy,
     ):
         try:
-            out = _read_until(proxy, expected, timeout_s=30.0)
+            out = LineReader(proxy.stdout).until(expected, timeout_s=120.0)  # a hang guard only
         finally:
             proxy.terminate()
-            proxy.communicate(timeout=10)
+            proxy.wait(timeout=10)
     assert "Detected vehicle 1:1" in out
     assert "Mode LOITER" in out  # PX4 AUTO_LOITER decoded from the packed custom_mode
     assert expected in out

@@ -17,7 +17,7 @@ from typing import Any
 import pytest
 from mavformation_sim.wire import mavlink
 
-from tests.sim_harness import loopback_sim
+from tests.sim_harness import StartSim, loopback_sim
 
 pytestmark = pytest.mark.integration
 M = mavlink
@@ -106,12 +106,13 @@ def _rate_hz(msgs: list[Any]) -> float:
 
 
 @pytest.fixture(scope="module")
-def px4() -> Any:
-    with loopback_sim(2, gcs=True) as sim:
-        links = [Gcs(sim.base), Gcs(sim.base + 1), Gcs(sim.gcs_port)]
-        yield sim, links
-        for link in links:
-            link.close()
+def px4(module_sim: StartSim) -> Any:
+    """One PX4 sim (2 vehicles, GCS link on) for the read-only protocol tests of this module."""
+    sim = module_sim(2, gcs=True)
+    links = [Gcs(sim.base), Gcs(sim.base + 1), Gcs(sim.gcs_port)]
+    yield sim, links
+    for link in links:
+        link.close()
 
 
 def test_identity_heartbeat_and_both_links(px4: Any) -> None:

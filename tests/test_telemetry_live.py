@@ -27,7 +27,8 @@ from mavformation.telemetry.linkloss import LinkLossMeter
 from mavformation.telemetry.rerun_sink import RerunSink
 from mavformation.telemetry.targets import RerunTarget, open_rerun
 from mavformation.telemetry.tlog import TlogWriter
-from tests.sim_harness import free_udp_base, running_sim
+from tests.sim_harness import running_sim
+from tests.support import free_udp_block
 from tests.telemetry_cases import entity_paths, read_rows
 
 pytestmark = pytest.mark.integration
@@ -80,7 +81,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
     tmp = tmp_path_factory.mktemp("live")
     exe = shutil.which("mavproxy.py")
     assert exe is not None, "MAVProxy is part of the test extra (pip install -e .[test])"
-    base, gcs = free_udp_base(len(SYSIDS)), free_udp_base(1)
+    base, gcs = free_udp_block(len(SYSIDS)), free_udp_block(1)
     with running_sim("--count", str(len(SYSIDS)), "--speedup", "4", "--base-port", str(base),
                      "--bind-port", "0", "--gcs-port", str(gcs), "--tcp-port", "-1",
                      "--impair", f"0:up:{LOSS_UP_1}:0", "--seed", "5"):
