@@ -42,6 +42,7 @@ async def _stop(fleet: Fleet | None, peers: list[Peer], beats: list[asyncio.Task
         p.transport.close()
 
 
+@pytest.mark.integration
 def test_discovery_maps_sysids_to_formation_indices_regardless_of_endpoint_order() -> None:
     async def main() -> None:
         peers, beats = await _peers([3, 1, 2])
@@ -83,6 +84,7 @@ def test_discovery_maps_sysids_to_formation_indices_regardless_of_endpoint_order
     run(main())
 
 
+@pytest.mark.integration
 def test_missing_and_unexpected_vehicles_are_named() -> None:
     async def main() -> None:
         peers, beats = await _peers([1, 5])
@@ -96,6 +98,7 @@ def test_missing_and_unexpected_vehicles_are_named() -> None:
     run(main())
 
 
+@pytest.mark.integration
 def test_batched_mode_change_reports_every_failing_vehicle() -> None:
     async def main() -> None:
         peers, beats = await _peers([1, 2, 3])
@@ -117,6 +120,7 @@ def test_batched_mode_change_reports_every_failing_vehicle() -> None:
     run(main())
 
 
+@pytest.mark.integration
 def test_fleet_clock_follows_a_sped_up_vehicle_and_survives_a_stale_reference() -> None:
     async def main() -> None:
         peers, beats = await _peers([1, 2])
@@ -184,6 +188,7 @@ def test_vehicle_clock_running_sums_equal_a_direct_fit_of_the_window(rate: float
     assert clock.estimate(at) == pytest.approx(max(line, float(v_w[-1])), abs=1e-6)
 
 
+@pytest.mark.integration
 def test_one_udpin_port_shared_by_several_vehicles_is_demultiplexed_by_sysid() -> None:
     async def main() -> None:
         probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -209,6 +214,7 @@ def test_one_udpin_port_shared_by_several_vehicles_is_demultiplexed_by_sysid() -
     run(main())
 
 
+@pytest.mark.integration
 def test_ardupilot_links_request_their_streams_at_connect_and_user_rates_win() -> None:
     async def main() -> None:
         peers = [await Peer.start(sysid=1, autopilot=3), await Peer.start(sysid=2, autopilot=12)]

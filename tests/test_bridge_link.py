@@ -43,6 +43,7 @@ async def _teardown(peer: Peer, link: VehicleLink, beat: asyncio.Task[None]) -> 
     peer.transport.close()
 
 
+@pytest.mark.integration
 def test_udpin_discovers_the_sender_and_answers_it() -> None:
     async def main() -> None:
         link = VehicleLink("udpin://127.0.0.1:0", options=FAST)
@@ -74,6 +75,7 @@ def test_udpin_discovers_the_sender_and_answers_it() -> None:
     run(main())
 
 
+@pytest.mark.integration
 def test_other_components_and_gcs_heartbeats_are_not_vehicles() -> None:
     async def main() -> None:
         link = VehicleLink("udpin://127.0.0.1:0", options=FAST)
@@ -97,6 +99,7 @@ def test_other_components_and_gcs_heartbeats_are_not_vehicles() -> None:
     run(main())
 
 
+@pytest.mark.integration
 def test_command_is_retried_until_acked_with_counting_confirmation() -> None:
     async def main() -> None:
         peer, link, beat = await _pair()
@@ -117,6 +120,7 @@ def test_command_is_retried_until_acked_with_counting_confirmation() -> None:
     run(main())
 
 
+@pytest.mark.integration
 def test_unanswered_command_raises_naming_command_vehicle_and_tries() -> None:
     async def main() -> None:
         peer, link, beat = await _pair()
@@ -131,6 +135,7 @@ def test_unanswered_command_raises_naming_command_vehicle_and_tries() -> None:
     run(main())
 
 
+@pytest.mark.integration
 def test_refusal_is_a_command_error_with_the_result() -> None:
     async def main() -> None:
         peer, link, beat = await _pair()
@@ -145,6 +150,7 @@ def test_refusal_is_a_command_error_with_the_result() -> None:
     run(main())
 
 
+@pytest.mark.integration
 def test_in_progress_stops_resending_and_waits_for_the_final_ack() -> None:
     async def main() -> None:
         peer, link, beat = await _pair()
@@ -162,6 +168,7 @@ def test_in_progress_stops_resending_and_waits_for_the_final_ack() -> None:
     run(main())
 
 
+@pytest.mark.integration
 def test_mode_change_needs_heartbeat_confirmation() -> None:
     async def main() -> None:
         peer, link, beat = await _pair()
@@ -183,6 +190,7 @@ def test_mode_change_needs_heartbeat_confirmation() -> None:
     run(main())
 
 
+@pytest.mark.integration
 def test_arm_is_confirmed_and_takeoff_px4_uses_the_param_then_nan_takeoff() -> None:
     async def main() -> None:
         peer, link, beat = await _pair()
@@ -210,6 +218,7 @@ def test_arm_is_confirmed_and_takeoff_px4_uses_the_param_then_nan_takeoff() -> N
     run(main())
 
 
+@pytest.mark.integration
 def test_params_get_and_set_bytewise_and_c_cast() -> None:
     async def main() -> None:
         for autopilot, wire_of_7 in ((12, struct.unpack("<f", struct.pack("<i", 7))[0]), (3, 7.0)):
@@ -244,6 +253,7 @@ def test_params_get_and_set_bytewise_and_c_cast() -> None:
     run(main())
 
 
+@pytest.mark.integration
 def test_setpoints_carry_type_mask_and_targets_and_the_tap_sees_both_ways() -> None:
     async def main() -> None:
         peer, link, beat = await _pair()
@@ -268,6 +278,7 @@ def test_setpoints_carry_type_mask_and_targets_and_the_tap_sees_both_ways() -> N
     run(main())
 
 
+@pytest.mark.integration
 def test_silent_vehicle_goes_stale_and_comes_back() -> None:
     async def main() -> None:
         peer, link, beat = await _pair()
@@ -284,6 +295,7 @@ def test_silent_vehicle_goes_stale_and_comes_back() -> None:
     run(main())
 
 
+@pytest.mark.integration
 def test_tcp_link_parses_a_stream() -> None:
     async def main() -> None:
         vehicle = Codec(2, 1)
@@ -335,6 +347,7 @@ def test_endpoint_parsing_and_templates() -> None:
         Endpoint.parse("serial://127.0.0.1:5")
 
 
+@pytest.mark.integration
 def test_no_heartbeat_is_a_link_error_naming_the_endpoint() -> None:
     async def main() -> None:
         link = VehicleLink("udpin://127.0.0.1:0", options=FAST)
@@ -346,6 +359,7 @@ def test_no_heartbeat_is_a_link_error_naming_the_endpoint() -> None:
     run(main())
 
 
+@pytest.mark.integration
 def test_staleness_and_gcs_heartbeat_follow_the_vehicle_clock() -> None:
     async def main() -> None:
         # default options: stale after 3 vehicle seconds; the peer's clock runs 20x real time
@@ -368,6 +382,7 @@ def test_staleness_and_gcs_heartbeat_follow_the_vehicle_clock() -> None:
     run(main())
 
 
+@pytest.mark.integration
 def test_tcp_link_reconnects_after_the_peer_drops_the_connection() -> None:
     async def main() -> None:
         vehicle = Codec(1, 1)

@@ -11,6 +11,7 @@ import asyncio
 import json
 
 import mavsdk
+import pytest
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action_server import ActionServerAsync
 from mavsdk.asyncio.plugins.mavlink_direct_server import MavlinkDirectServerAsync
@@ -19,6 +20,8 @@ from mavsdk.asyncio.plugins.param_server import ParamServerAsync
 from mavformation.bridge import VehicleLink
 from mavformation.state import Setpoint
 from tests.bridge_peer import run
+
+pytestmark = pytest.mark.integration
 
 
 def test_link_against_a_mavsdk_server_autopilot() -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -22,8 +23,13 @@ IO_MODULES = {
 }
 
 
+@functools.cache
+def _tree(path: Path) -> ast.Module:
+    return ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+
+
 def _imports(path: Path) -> set[str]:
-    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    tree = _tree(path)
     found: set[str] = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -99,7 +105,7 @@ def _module_name(path: Path) -> str:
 def _internal_edges(path: Path, known: set[str]) -> set[str]:
     """Modules of `known` that `path` imports anywhere (TYPE_CHECKING and function-level imports too);
     `from pkg import name` counts as an import of `pkg.name` when that is a module."""
-    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    tree = _tree(path)
     own = _module_name(path).split(".")
     package = own if path.name == "__init__.py" else own[:-1]
     found: set[str] = set()

@@ -81,6 +81,7 @@ def test_plan_records_the_map_trees_paths_and_maneuver_to_rerun(tmp_path: Path,
     assert {"/world/plan/footprint", "/profile/scale", "/profile/rotation_deg"} <= paths  # the maneuver
 
 
+@pytest.mark.integration
 def test_plan_without_rerun_does_not_load_rerun(tmp_path: Path) -> None:
     code = ("import sys; from mavformation.cli import main; "
             f"rc = main(['plan', {str(MISSIONS / 'u_trap.toml')!r}, '--no-maneuver']); "
@@ -121,6 +122,7 @@ def test_outputs_into_a_missing_folder_fail_before_any_work(tmp_path: Path,
     assert "--out" in err[0] and "--markdown" in err[1]
 
 
+@pytest.mark.integration
 def test_plan_serve_keeps_the_recording_up_until_interrupted() -> None:
     """`--rerun serve`: the recording lives in this process, so plan must not exit (and drop it) until
     Ctrl-C; it listens on loopback only."""

@@ -97,6 +97,7 @@ def test_the_flight_plan_keeps_both_trees_and_tracing_does_not_change_the_path()
     np.testing.assert_array_equal(prepared.planned.tape.xy_m, untraced.planned.tape.xy_m)
 
 
+@pytest.mark.integration
 def test_free_port_block_is_bindable() -> None:
     base = free_port_block(7)
     socks = []
@@ -110,6 +111,7 @@ def test_free_port_block_is_bindable() -> None:
             s.close()
 
 
+@pytest.mark.integration
 def test_a_simulator_that_cannot_start_is_a_link_error_with_its_stderr(tmp_path: Path) -> None:
     async def start() -> None:
         await SimProcess.start(tmp_path / "missing.toml", 7, SimOptions(), log_path=tmp_path / "sim.log",
@@ -140,6 +142,7 @@ def _gone(pid: int) -> bool:
     return state in {"Z", "X"}  # exited (a zombie waits for its new parent to reap it)
 
 
+@pytest.mark.integration
 def test_the_simulator_exits_when_the_ground_process_is_killed(tmp_path: Path) -> None:
     """SIGKILL of `fly` cannot stop the sim it started (own session); the sim's --parent-pid watchdog does."""
     ground = subprocess.Popen([sys.executable, "-c", _GROUND, str(MISSIONS / "u_trap.toml")],

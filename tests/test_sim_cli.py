@@ -50,6 +50,7 @@ def test_mismatched_count_and_bad_mission(tmp_path: Path) -> None:
         spawn_from_mission(bad, None)
 
 
+@pytest.mark.integration
 def test_ready_line_then_clean_sigint_shutdown() -> None:
     with loopback_sim(2, stop_signal=signal.SIGINT) as sim:
         ready = sim.ready
@@ -59,6 +60,7 @@ def test_ready_line_then_clean_sigint_shutdown() -> None:
     assert sim.stats["event"] == "stats" and sim.stats["sim_time_s"] >= 0.0
 
 
+@pytest.mark.integration
 def test_clean_sigterm_shutdown_with_stats() -> None:
     with loopback_sim(1) as sim:
         assert sim.ready["vehicles"][0]["offboard"]["remote"] == f"127.0.0.1:{sim.base}"
@@ -66,6 +68,7 @@ def test_clean_sigterm_shutdown_with_stats() -> None:
     assert sim.returncode == 0 and sim.stats["event"] == "stats"
 
 
+@pytest.mark.integration
 def test_lag_is_reported_when_the_cpu_cannot_keep_up() -> None:
     """A sim that loses wall time (here: frozen with SIGSTOP, as a starved CPU would) falls behind
     instead of catching up in a burst, keeps running, and reports the achieved real-time factor.
@@ -89,6 +92,7 @@ def test_lag_is_reported_when_the_cpu_cannot_keep_up() -> None:
     assert sim.stats["sim_time_s"] < wall_s - frozen_s + 0.5 + 0.1
 
 
+@pytest.mark.integration
 def test_home_flag_and_ardupilot_tcp_ports_at_5760_plus_10i() -> None:
     tcp_base = free_udp_block(11)  # below the ephemeral range, so also free for TCP in practice
     with loopback_sim(

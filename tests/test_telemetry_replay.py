@@ -29,6 +29,7 @@ def third_party(tmp_path_factory: pytest.TempPathFactory
     return path, write_third_party_tlog(path)
 
 
+@pytest.mark.integration
 def test_replay_cli_reproduces_positions_setpoints_and_events(third_party, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     tlog, sent = third_party
     out = tmp_path / "replay.rrd"
@@ -53,6 +54,7 @@ def test_replay_cli_reproduces_positions_setpoints_and_events(third_party, tmp_p
     assert "uav1: mode offboard" in flat and "uav1: armed" in flat and "uav2: mode position" in flat
 
 
+@pytest.mark.integration
 def test_replay_with_formation_recomputes_dpf_and_shape(third_party, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     tlog, sent = third_party
     config = FormationConfig(positions_m=NOMINAL, leaders=(0, 1, 2), edges=EDGES)
@@ -95,6 +97,7 @@ def test_load_tlog_counts_sequence_gaps_as_loss(tmp_path: Path) -> None:
     assert lost.sum() == 9  # 19 gaps after the first message, every other one skips a seq
 
 
+@pytest.mark.integration
 def test_replay_with_a_mission_adds_world_formation_and_signals(third_party, tmp_path: Path) -> None:  # type: ignore
     tlog, _ = third_party
     mission = Path(__file__).resolve().parents[1] / "missions" / "u_trap.toml"
@@ -110,6 +113,7 @@ def test_replay_with_a_mission_adds_world_formation_and_signals(third_party, tmp
     assert all(np.isfinite(row[0]) and row[0] >= 0.0 for row in clearance)
 
 
+@pytest.mark.integration
 def test_replay_serve_listens_on_loopback_until_interrupted(third_party) -> None:  # type: ignore
     import signal
     import subprocess
@@ -132,6 +136,7 @@ def test_replay_serve_listens_on_loopback_until_interrupted(third_party) -> None
             proc.wait()
 
 
+@pytest.mark.integration
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")  # `rerun --save` streams, writes no footer
 def test_replay_connect_streams_to_a_listening_rerun(third_party, tmp_path: Path) -> None:  # type: ignore
     """`--rerun connect URL`: the recording goes to a running Rerun (here `rerun --save`, which writes

@@ -46,6 +46,7 @@ def test_report_from_the_run_directory_files(tmp_path: Path) -> None:
     assert "| success | True |" in text and "4 vehicles" in text
 
 
+@pytest.mark.integration
 def test_report_from_a_tlog_alone(tmp_path: Path, tmp_path_factory: pytest.TempPathFactory) -> None:
     source = tmp_path_factory.mktemp("src") / "mavutil.tlog"
     write_third_party_tlog(source, steps=20, sysids=(1, 2, 3))
@@ -63,6 +64,7 @@ def test_report_names_a_run_directory_without_data(tmp_path: Path,
     assert "has neither timeseries.csv nor flight.tlog" in capsys.readouterr().err
 
 
+@pytest.mark.integration
 def test_report_from_a_tlog_with_the_mission_has_the_world_and_dpf(tmp_path: Path) -> None:
     write_third_party_tlog(tmp_path / "flight.tlog", steps=20)  # the 7 vehicles of the mission
     mission = Path(__file__).resolve().parents[1] / "missions" / "u_trap.toml"
@@ -80,6 +82,7 @@ def test_report_from_a_tlog_with_the_mission_has_the_world_and_dpf(tmp_path: Pat
     assert len(scene["edges"]) == 12 and scene["inflation_m"] > 0.0
 
 
+@pytest.mark.integration
 def test_report_without_matplotlib_says_how_to_install_it(tmp_path: Path) -> None:
     import subprocess
     import sys

@@ -41,6 +41,7 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict[int,
     return path, scripted_flight(RerunSink(rec, flush_every_ticks=7, compact_path=path))
 
 
+@pytest.mark.integration
 def test_live_recording_has_the_scene_and_no_wall_clock(live) -> None:  # type: ignore[no-untyped-def]
     path, _ = live
     paths = entity_paths(path)
@@ -58,6 +59,7 @@ def test_live_recording_has_the_scene_and_no_wall_clock(live) -> None:  # type: 
     assert RrdReader(str(path)).blueprints()  # a default blueprint is embedded
 
 
+@pytest.mark.integration
 def test_live_positions_setpoints_and_signals_equal_what_was_logged(live) -> None:  # type: ignore[no-untyped-def]
     path, flown = live
     for sid in SYSIDS:
@@ -85,6 +87,7 @@ def test_live_positions_setpoints_and_signals_equal_what_was_logged(live) -> Non
     assert "uav2: mode hold" in flat and "uav1: armed" in flat and "fleet: replan requested" in flat
 
 
+@pytest.mark.integration
 def test_replay_of_the_flight_tlog_matches_the_live_tracks(live, tmp_path: Path) -> None:  # type: ignore
     path, flown = live
     tlog = tmp_path / "flight.tlog"
@@ -129,6 +132,7 @@ def test_fanout_forwards_to_every_sink_and_closes_all(tmp_path: Path) -> None:
         assert len(t) == 5
 
 
+@pytest.mark.integration
 def test_serve_binds_loopback_only(tmp_path: Path) -> None:
     port = free_tcp_port()
     rec = open_rerun(RerunTarget("serve", str(port)), recording_id="serve")
@@ -205,6 +209,7 @@ def test_blueprint_names_are_ascii_and_every_vehicle_has_a_trail_range() -> None
     assert set(maps[0].visualizer_overrides) == {f"/world/uav/{s}/trail" for s in SYSIDS}
 
 
+@pytest.mark.integration
 def test_compaction_keeps_every_row_and_shrinks_the_file(tmp_path: Path) -> None:
     import shutil
 
@@ -327,6 +332,7 @@ def test_timed_sink_counts_ticks_events_and_close_on_both_clocks(tmp_path: Path)
                                       "p99_ms": 0.75, "max_ms": 0.75, "close_ms": 0.0}
 
 
+@pytest.mark.integration
 def test_live_targets_fail_at_once_with_a_clear_error(tmp_path: Path) -> None:
     """connect: nothing listening -> error before the flight; spawn: a viewer that cannot open a window
     (no display here) -> error naming the alternatives, and no stream is left half-open."""

@@ -116,6 +116,7 @@ def test_statustext_round_trip(tmp_path_factory: pytest.TempPathFactory,
         assert status.text == text
 
 
+@pytest.mark.integration
 def test_mavlogdump_reads_our_tlog(tmp_path: Path) -> None:
     import shutil
     import subprocess
