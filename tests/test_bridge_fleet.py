@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import socket
 from typing import Any
 
 import numpy as np
@@ -17,6 +16,7 @@ from mavformation.bridge.fleet import Fleet, FleetCommandError
 from mavformation.errors import LinkError
 from mavformation.state import FlightMode, Setpoint
 from tests.bridge_peer import FAST, Peer, run
+from tests.support import free_udp_block
 
 
 def _honest(p: Peer, msg: Any) -> None:
@@ -191,10 +191,7 @@ def test_vehicle_clock_running_sums_equal_a_direct_fit_of_the_window(rate: float
 @pytest.mark.integration
 def test_one_udpin_port_shared_by_several_vehicles_is_demultiplexed_by_sysid() -> None:
     async def main() -> None:
-        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-        probe.close()
+        port = free_udp_block(1)
         peers, beats = await _peers([2, 1, 9])  # sysid 9 is not in the fleet and must be ignored
         for p in peers:
             p.remote = ("127.0.0.1", port)
