@@ -2,7 +2,6 @@
 
 - ``sim`` / ``module_sim``: start the simulator (``sim_harness.loopback_sim``) for one test, or once for
   every test of a module that does not change its state; each is stopped when its scope ends.
-- ``run_dir``: a flight's run directory inside the test's tmp_path.
 - Time limits: every test has pytest-timeout's default (pyproject); tests not marked ``integration``
   start no process and so get a shorter one unless they carry their own ``timeout`` mark.
 - Under ``-m "not integration"``, opening a network socket or starting a process fails the test with
@@ -15,7 +14,6 @@ import socket
 import subprocess
 from collections.abc import Iterator
 from contextlib import ExitStack
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -44,12 +42,6 @@ def module_sim() -> Iterator[StartSim]:
     """Like ``sim``, but the simulator is shared by every test of the module (stopped after the last)."""
     with ExitStack() as stack:
         yield _starter(stack)
-
-
-@pytest.fixture
-def run_dir(tmp_path: Path) -> Path:
-    """Where a flight writes its run directory (never the repository's runs/)."""
-    return tmp_path / "run"
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

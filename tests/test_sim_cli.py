@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from mavformation_sim.cli import build_parser, config_from_args, spawn_from_mission
 
-from tests.sim_harness import loopback_sim
+from tests.sim_harness import StartSim, loopback_sim
 from tests.support import MISSIONS, free_udp_block
 
 
@@ -93,12 +93,9 @@ def test_lag_is_reported_when_the_cpu_cannot_keep_up() -> None:
 
 
 @pytest.mark.integration
-def test_home_flag_and_ardupilot_tcp_ports_at_5760_plus_10i() -> None:
+def test_home_flag_and_ardupilot_tcp_ports_at_5760_plus_10i(sim: StartSim) -> None:
     tcp_base = free_udp_block(11)  # below the ephemeral range, so also free for TCP in practice
-    with loopback_sim(
-        2, "--flavour", "ardupilot", "--home", "40.5,-3.25,650", "--tcp-port", str(tcp_base)
-    ) as sim:
-        ready = sim.ready
+    ready = sim(2, "--flavour", "ardupilot", "--home", "40.5,-3.25,650", "--tcp-port", str(tcp_base)).ready
     assert ready["origin"] == {"lat_deg": 40.5, "lon_deg": -3.25, "alt_m": 650.0}
     assert [v["tcp"] for v in ready["vehicles"]] == [f"127.0.0.1:{tcp_base}", f"127.0.0.1:{tcp_base + 10}"]
     assert [v["sysid"] for v in ready["vehicles"]] == [1, 2] and ready["flavour"] == "ardupilot"

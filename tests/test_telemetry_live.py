@@ -12,6 +12,7 @@ import asyncio
 import os
 import shutil
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -76,6 +77,16 @@ async def _fly(base: int, tlog: Path, rrd: Path) -> None:
     sink.close()
 
 
+def _wait_until_logging(proxy: subprocess.Popen[bytes], tlog: Path, timeout_s: float = 120.0) -> None:
+    """Until MAVProxy has written its first frames: on a loaded box its start-up alone can outlast the
+    whole flight. The timeout only catches a MAVProxy that never starts."""
+    deadline = time.monotonic() + timeout_s
+    while not (tlog.exists() and tlog.stat().st_size > 0):
+        assert proxy.poll() is None, f"MAVProxy exited with {proxy.returncode} before logging"
+        assert time.monotonic() < deadline, f"MAVProxy wrote nothing to {tlog} in {timeout_s:g} s"
+        time.sleep(0.1)
+
+
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
     tmp = tmp_path_factory.mktemp("live")
@@ -90,6 +101,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
                                   "--state-basedir", str(tmp)],
                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
+            _wait_until_logging(proxy, tmp / "mavproxy.tlog")
             asyncio.run(_fly(base, tmp / "flight.tlog", tmp / "live.rrd"))
         finally:
             proxy.terminate()
