@@ -106,8 +106,10 @@ class FormationConfig:
     """
 
     positions_m: FloatArray
-    leaders: tuple[int, ...]
-    edges: tuple[tuple[int, int], ...]
+    # empty = chosen by `formation.design.complete_design` (the mission reader does it): the three
+    # vehicles spanning the largest triangle, and a generated graph that admits the stress
+    leaders: tuple[int, ...] = ()
+    edges: tuple[tuple[int, int], ...] = ()
     vehicle_radius_m: float = 0.30  # r_a
     tracking_margin_m: float = 0.30  # m_track
     clearance_margin_m: float = 0.20  # m_s
@@ -132,8 +134,6 @@ class FormationConfig:
         pos.setflags(write=False)
         object.__setattr__(self, "positions_m", pos)
         n = pos.shape[0]
-        if len(self.leaders) == 0:
-            raise ValueError(f"{own}.leaders: at least one leader is required (got [])")
         for i in (*self.leaders, *(v for e in self.edges for v in e)):
             if not 0 <= i < n:
                 raise ValueError(f"{own}: vehicle index {i + 1} out of range 1..{n}")

@@ -18,8 +18,7 @@ import numpy as np
 
 from mavformation.config import FormationConfig, ShapeMode, planner_inflation_m
 from mavformation.formation.maneuver import ReplanRequest, build_maneuver
-from mavformation.formation.shape import build_shape
-from mavformation.formation.stress import FormationGraph, build_graph
+from mavformation.formation.stress import FormationGraph
 from mavformation.formation.trajectory import Maneuver, maneuver_summary
 from mavformation.geometry import Circle
 from mavformation.mission import Mission
@@ -46,7 +45,7 @@ def plan_maneuver(mission: Mission, clock: Callable[[], float], *, shape_mode: S
     keeps the planner's trees in `planned.result` (for the recording; the RNG draws are the same)."""
     formation = mission.formation if shape_mode is None else dataclasses.replace(mission.formation,
                                                                                  shape_mode=shape_mode)
-    graph = build_graph(build_shape(formation), formation.laplacian)
+    graph = dataclasses.replace(mission, formation=formation).formation_graph()
     rho_m = planner_inflation_m(formation)
     extra: tuple[Circle, ...] = ()
     replans = 0
@@ -69,7 +68,7 @@ def plan_maneuver(mission: Mission, clock: Callable[[], float], *, shape_mode: S
 def tape_maneuver(mission: Mission, tape: PathTape) -> Maneuver | ReplanRequest:
     """The mission's maneuver along an already planned tape (no re-planning)."""
     formation = mission.formation
-    return build_maneuver(mission.world, tape, build_shape(formation), formation, mission.motion)
+    return build_maneuver(mission.world, tape, mission.formation_graph().shape, formation, mission.motion)
 
 
 def maneuver_lines(result: Maneuver | ReplanRequest, build_s: float | None = None) -> list[str]:

@@ -30,8 +30,10 @@ from mavformation.config import (
     planner_inflation_m,
 )
 from mavformation.errors import FormationError, GeometryError, MissionError
+from mavformation.formation.design import complete_design
 from mavformation.formation.shape import build_shape
-from mavformation.formation.stress import build_graph
+from mavformation.formation.stress import FormationGraph, build_graph
+from mavformation.formation.stress_select import ProgressFn
 from mavformation.geometry import Circle, Obstacle, Polygon, rectangle
 from mavformation.random_maps import RandomMapSpec, generate_random_map
 from mavformation.world import Bounds, FreeSpace, World
@@ -64,12 +66,22 @@ class Mission:
     control: ControlConfig
     vehicles: VehiclesConfig
     map_index: int | None = None
+    graph: FormationGraph | None = None  # the formation's weights, computed once when the file is read
 
     def __post_init__(self) -> None:
         for name in ("start_xy_m", "goal_xy_m"):
             arr = np.array(getattr(self, name), dtype=np.float64).reshape(2)
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
+
+    def formation_graph(self) -> FormationGraph:
+        """The weights of `formation`: the ones computed at load unless the formation was replaced since."""
+        f, g = self.formation, self.graph
+        if (g is not None and g.kind == f.laplacian and g.shape.leaders == f.leaders
+                and set(g.shape.edges) == {(min(a, b), max(a, b)) for a, b in f.edges}
+                and np.array_equal(g.shape.positions_m, f.positions_m)):
+            return g
+        return build_graph(build_shape(f), f.laplacian)
 
     @property
     def planner_inflation_m(self) -> float:
@@ -192,7 +204,8 @@ class _Reader:
             raise self.fail(key_path, problem or str(exc)) from exc
 
 
-def _formation(reader: _Reader, raw: object) -> FormationConfig:
+def _formation(reader: _Reader, raw: object, progress: ProgressFn | None
+               ) -> tuple[FormationConfig, FormationGraph]:
     def leaders(value: object, path: str) -> tuple[int, ...]:
         items = reader.array(value, path)
         return tuple(reader.integer(v, f"{path}[{k}]") - 1 for k, v in enumerate(items))
@@ -215,15 +228,17 @@ def _formation(reader: _Reader, raw: object) -> FormationConfig:
         FormationConfig, raw, "formation",
         {"positions": ("positions_m", reader.points), "leaders": ("leaders", leaders),
          "edges": ("edges", edges)})
-    # the design checks of the formation layer (leaders spanning the plane, degrees, a PSD stress of the
-    # right rank, Ω_ff ≻ 0), ~1 ms: a mission that could never fly fails when it is read, naming its file
+    # leaders and edges left out are chosen/generated; then the design checks of the formation layer
+    # (leaders spanning the plane, degrees, a PSD stress of the right rank, Ω_ff ≻ 0): a mission that
+    # could never fly fails when it is read, naming its file (1 ms for 7 vehicles, ~1 s for 100)
     try:
-        build_graph(build_shape(result), result.laplacian)
+        result = complete_design(result)
+        graph = build_graph(build_shape(result), result.laplacian, progress)
     except FormationError as exc:
         head, _, problem = str(exc).partition(": ")
         key_path = head if head.startswith("formation") and problem else "formation"
         raise reader.fail(key_path, problem or str(exc)) from exc
-    return result
+    return result, graph
 
 
 def _obstacle(reader: _Reader, raw: object, path: str) -> Obstacle:
@@ -301,8 +316,10 @@ def _check_endpoint(reader: _Reader, world: World, xy: FloatArray, key: str, rho
                                f"(distance {float(d[0]):.2f} m)", xy.tolist())
 
 
-def parse_mission(data: Mapping[str, Any], source: str, map_index: int | None = None) -> Mission:
-    """Validate raw TOML data (already decoded) into a Mission; `source` names it in errors."""
+def parse_mission(data: Mapping[str, Any], source: str, map_index: int | None = None,
+                  progress: ProgressFn | None = None) -> Mission:
+    """Validate raw TOML data (already decoded) into a Mission; `source` names it in errors; `progress`
+    receives the formation engine's progress lines (large formations take seconds)."""
     reader = _Reader(source)
     top = reader.table(data, "", _TOP_KEYS)
     version = reader.require(top, "schema_version", "")
@@ -314,7 +331,7 @@ def parse_mission(data: Mapping[str, Any], source: str, map_index: int | None = 
     start = np.array(reader.numbers(reader.require(top, "start", ""), "start", 2))
     goal = np.array(reader.numbers(reader.require(top, "goal", ""), "goal", 2))
     planner: PlannerConfig = reader.settings(PlannerConfig, top.get("planner"), "planner")
-    formation = _formation(reader, top.get("formation"))
+    formation, graph = _formation(reader, top.get("formation"), progress)
     motion: MotionConfig = reader.settings(MotionConfig, top.get("motion"), "motion")
     control: ControlConfig = reader.settings(ControlConfig, top.get("control"), "control")
     vehicles: VehiclesConfig = reader.settings(VehiclesConfig, top.get("vehicles"), "vehicles")
@@ -330,10 +347,11 @@ def parse_mission(data: Mapping[str, Any], source: str, map_index: int | None = 
     _check_endpoint(reader, world, start, "start", rho)
     _check_endpoint(reader, world, goal, "goal", rho)
     return Mission(name, description, source, world, start, goal, planner, formation, motion, control,
-                   vehicles, index)
+                   vehicles, index, graph)
 
 
-def load_mission(path: str | Path, *, map_index: int | None = None) -> Mission:
+def load_mission(path: str | Path, *, map_index: int | None = None,
+                 progress: ProgressFn | None = None) -> Mission:
     """Read and validate a mission file; `map_index` selects a map of a random-map mission (default 0)."""
     source = str(path)
     try:
@@ -343,4 +361,4 @@ def load_mission(path: str | Path, *, map_index: int | None = None) -> Mission:
         raise MissionError(source, "", f"cannot read the file ({exc.strerror})") from exc
     except tomllib.TOMLDecodeError as exc:
         raise MissionError(source, "", f"not valid TOML: {exc}") from exc
-    return parse_mission(data, source, map_index)
+    return parse_mission(data, source, map_index, progress)

@@ -92,7 +92,7 @@ def test_bad_designs_are_rejected_with_a_clear_message(changes: dict[str, object
 def test_indefinite_stress_is_rejected() -> None:
     positions = np.array([[1, -2], [4, -3], [0, -1], [-2, 2], [1, 2], [-3, -1]], dtype=float)
     edges = ((3, 4), (2, 3), (2, 5), (1, 5), (0, 1), (2, 4), (1, 4), (0, 3), (0, 5), (1, 2))
-    with pytest.raises(FormationError, match="not positive semidefinite with rank N-d-1"):
+    with pytest.raises(FormationError, match="is positive semidefinite with rank N-d-1"):
         build_graph(build_shape(design_config(positions_m=positions, edges=edges)))
 
 

@@ -305,9 +305,15 @@ def test_start_and_goal_must_be_free() -> None:
     bad(edit("goal", [150.0, 50.0]), "goal")
 
 
-def test_no_leaders() -> None:
-    err = bad(edit("formation.leaders", []), "formation.leaders")
-    assert "leader" in err.problem
+def test_leaders_and_edges_left_out_are_chosen_and_generated() -> None:
+    data = raw()
+    del data["formation"]["leaders"], data["formation"]["edges"]
+    m = parse_mission(data, "test.toml")
+    f = m.formation
+    assert f.leaders == (0, 5, 6)  # the widest triangle of the §4.3 shape: the nose and the two tails
+    assert len(f.edges) >= 2 * f.count - 2 and min(m.formation_graph().shape.degrees) >= 3
+    assert m.graph is m.formation_graph()  # computed once, when the file was read
+    np.testing.assert_allclose(m.graph.gain @ f.positions_m[[0, 5, 6]], f.positions_m[1:5], atol=1e-9)
 
 
 def test_schema_version() -> None:
@@ -326,7 +332,6 @@ def test_schema_version() -> None:
     ("world.bounds", "world.bounds"),
     ("formation", "formation"),
     ("formation.positions", "formation.positions"),
-    ("formation.edges", "formation.edges"),
     ("world.obstacles.0.kind", "world.obstacles[0].kind"),
     ("world.obstacles.0.center", "world.obstacles[0].center"),
     ("world.obstacles.0.size_m", "world.obstacles[0].size_m"),

@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 from mavformation.arrays import frozen_array
 from mavformation.config import FormationConfig, nominal_reference_point
 from mavformation.errors import FormationError
+from mavformation.formation.design import low_degree_suggestion
 
 FloatArray = NDArray[np.float64]
 
@@ -103,7 +104,8 @@ def build_shape(config: FormationConfig) -> FormationShape:
     """Validate the nominal configuration and graph of `config` (§4.1.1 assumptions a and the degree rule).
 
     Raises FormationError for: fewer than d+1 leaders, leaders that do not affinely span the plane
-    (collinear), duplicate positions, self-loops/duplicate edges, and any vertex of degree < d+1.
+    (collinear), duplicate positions, self-loops/duplicate edges, and, when there are followers, no
+    edges or any vertex of degree < d+1 (naming the edges that would fix it). Leaders only is allowed.
     The stress conditions (existence, PSD, rank, Ω_ff ≻ 0) are checked by `stress.build_graph`.
     """
     pos = np.asarray(config.positions_m, dtype=np.float64)
@@ -114,8 +116,6 @@ def build_shape(config: FormationConfig) -> FormationShape:
             f"formation.leaders: need at least {DIMENSION + 1} leaders to fix an affine image in 2-D "
             f"(got {len(leaders)}: {[i + 1 for i in leaders]})"
         )
-    if len(leaders) >= n:
-        raise FormationError("formation.leaders: every vehicle is a leader; at least one follower is needed")
     diff = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
     for i, j in zip(*np.triu_indices(n, k=1), strict=True):
         if diff[i, j] < _SAME_POINT_M:
@@ -131,10 +131,14 @@ def build_shape(config: FormationConfig) -> FormationShape:
     followers = tuple(i for i in range(n) if i not in leaders)
     shape = FormationShape(positions_m=pos, leaders=leaders, followers=followers, edges=edges,
                            reference_m=nominal_reference_point(config))
-    low = [(i + 1, d) for i, d in enumerate(shape.degrees) if d < DIMENSION + 1]
-    if low:
+    if not followers:  # leaders only (N = 3 is the smallest fleet): no follower law, no stress needed
+        return shape
+    if not edges:
+        raise FormationError("formation.edges: no edges for the followers; give them, or omit the key in "
+                             "the mission file to generate a graph")
+    suggestion = low_degree_suggestion(pos, edges)
+    if suggestion is not None:
         raise FormationError(
-            f"formation.edges: every vehicle needs degree >= {DIMENSION + 1} for a PSD stress; "
-            f"too few edges at (vehicle, degree) {low}"
+            f"formation.edges: every vehicle needs degree >= {DIMENSION + 1} for a PSD stress; {suggestion}"
         )
     return shape

@@ -12,20 +12,25 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import null_space
-from scipy.optimize import minimize
 
 from mavformation.arrays import frozen_array
 from mavformation.config import LaplacianKind
 from mavformation.errors import FormationError
+from mavformation.formation.design import moving_vertices, suggest_edges
 from mavformation.formation.shape import DIMENSION, FormationShape
+from mavformation.formation.stress_select import (
+    ProgressFn,
+    StressSelection,
+    equilibrium_matrix,
+    select_stress,
+)
 
 FloatArray = NDArray[np.float64]
 
-# Relative eigenvalue tolerance for PSD and rank decisions (Ω is normalised to λ_min(Ω_ff) = 1).
-_EIG_TOL = 1e-8
-# Accept an SDP-free selection whose trace-normalised λ_min exceeds this (§4.1.2 step 2).
-_MIN_SELECTED_LAMBDA = 1e-6
+# Relative eigenvalue tolerance for the PSD and rank checks of the selected stress (relative to λ_max).
+_EIG_TOL = 1e-9
+
+__all__ = ["FormationGraph", "build_graph", "equilibrium_matrix", "stress_matrix_of"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,79 +80,49 @@ class FormationGraph:
         return out
 
 
-def equilibrium_matrix(positions_m: FloatArray, edges: tuple[tuple[int, int], ...]) -> FloatArray:
-    """E (N·d × m): E ω = 0 ⇔ Σ_j ω_ij (r_j - r_i) = 0 at every vertex (§4.1.2 step 1)."""
-    n = positions_m.shape[0]
-    E = np.zeros((n * DIMENSION, len(edges)))
-    for k, (i, j) in enumerate(edges):
-        delta = positions_m[j] - positions_m[i]
-        E[i * DIMENSION:(i + 1) * DIMENSION, k] -= delta
-        E[j * DIMENSION:(j + 1) * DIMENSION, k] += delta
-    return E
-
-
 def stress_matrix_of(weights: FloatArray, incidence: FloatArray) -> FloatArray:
     """Ω = Hᵀ diag(ω) H."""
     return np.asarray(incidence.T @ (weights[:, None] * incidence), dtype=np.float64)
 
 
-def _select_weights(basis: FloatArray, incidence: FloatArray, positions_m: FloatArray) -> FloatArray:
-    """Pick ω in the stress space maximising λ_min of Ω on the complement of span{1, r} (§4.1.2 step 2).
-
-    For q = 1 only the sign is chosen. For q ≥ 2 the concave problem max λ_min(Σ x_k M_k) subject to
-    tr(Σ x_k M_k) = 1 is solved with SLSQP from deterministic starts (the basis directions and the
-    minimum-norm feasible point); concavity makes any local optimum global.
-    """
-    n = positions_m.shape[0]
-    Q = null_space(np.hstack([positions_m, np.ones((n, 1))]).T)
-    mats = [Q.T @ stress_matrix_of(basis[:, k], incidence) @ Q for k in range(basis.shape[1])]
-    traces = np.array([np.trace(m) for m in mats])
-    if basis.shape[1] == 1:
-        return np.asarray(basis[:, 0] * (1.0 if traces[0] >= 0.0 else -1.0), dtype=np.float64)
-
-    def neg_lambda_min(x: FloatArray) -> float:
-        return -float(np.linalg.eigvalsh(np.tensordot(x, np.asarray(mats), axes=1))[0])
-
-    starts = [traces / float(traces @ traces)]
-    starts += [np.eye(len(mats))[k] / traces[k] for k in range(len(mats)) if abs(traces[k]) > 1e-9]
-    best_x, best_val = starts[0], neg_lambda_min(starts[0])
-    constraint = {"type": "eq", "fun": lambda x: float(traces @ x) - 1.0}
-    for x0 in starts:
-        res = minimize(neg_lambda_min, x0, method="SLSQP", constraints=[constraint],
-                       options={"maxiter": 300, "ftol": 1e-12})
-        if abs(float(traces @ res.x) - 1.0) < 1e-6 and float(res.fun) < best_val:
-            best_x, best_val = res.x, float(res.fun)
-    if -best_val <= _MIN_SELECTED_LAMBDA:
-        raise FormationError(
-            f"formation: the {basis.shape[1]}-dimensional stress space contains no positive semidefinite "
-            f"stress of rank N-d-1 (best trace-normalised λ_min = {-best_val:.3g}); change the graph"
-        )
-    return np.asarray(basis @ best_x, dtype=np.float64)
+def _infeasible_message(shape: FormationShape, selection: StressSelection,
+                        progress: ProgressFn | None) -> str:
+    """Why no admissible stress exists on `shape.edges`, and which edges would make one exist."""
+    needed = shape.count - DIMENSION - 1
+    if selection.stress_dimension == 0:
+        head = (f"formation.edges: no equilibrium stress exists for these {len(shape.edges)} edges (the "
+                f"equilibrium matrix has full column rank); the graph is too sparse for this shape")
+    else:
+        assert selection.certificate is not None
+        moving = ", ".join(str(i + 1) for i in moving_vertices(selection.certificate))
+        head = (f"formation.edges: no equilibrium stress of these {len(shape.edges)} edges is positive "
+                f"semidefinite with rank N-d-1 = {needed} (stress space of dimension "
+                f"{selection.stress_dimension}, best λ_min/mean <= {selection.lambda_min:.2g}); the graph is "
+                f"not universally rigid for this shape: vehicles {moving} can move non-affinely")
+    assert selection.certificate is not None
+    extra = suggest_edges(shape.positions_m, shape.edges, selection.certificate, progress)
+    pairs = ", ".join(f"[{a + 1}, {b + 1}]" for a, b in extra)
+    return (f"{head}. Adding the {len(extra)} edge(s) {pairs} makes one exist "
+            f"(or omit formation.edges to generate a graph)")
 
 
-def _stress_graph(shape: FormationShape) -> FormationGraph:
+def _stress_graph(shape: FormationShape, progress: ProgressFn | None) -> FormationGraph:
     n = shape.count
-    E = equilibrium_matrix(shape.positions_m, shape.edges)
-    basis = null_space(E)
-    if basis.shape[1] == 0:
-        raise FormationError(
-            f"formation.edges: no equilibrium stress exists for these {len(shape.edges)} edges "
-            f"(equilibrium matrix has full column rank {np.linalg.matrix_rank(E)}); add edges"
-        )
-    incidence = shape.incidence
-    omega = stress_matrix_of(_select_weights(basis, incidence, shape.positions_m), incidence)
+    f = list(shape.followers)
+    selection = select_stress(shape.positions_m, shape.edges, progress=progress)
+    if selection.weights is None:
+        raise FormationError(_infeasible_message(shape, selection, progress))
+    omega = stress_matrix_of(selection.weights, shape.incidence)
     eig = np.linalg.eigvalsh(omega)
     top = max(float(np.max(np.abs(eig))), 1e-300)
     rank = int(np.sum(eig > _EIG_TOL * top))
     needed = n - DIMENSION - 1
-    if eig[0] < -_EIG_TOL * top or rank != needed:
+    if eig[0] < -_EIG_TOL * top or rank != needed:  # the selection's certificate failed to verify
         raise FormationError(
-            f"formation.edges: the equilibrium stress is not positive semidefinite with rank N-d-1 "
-            f"= {needed} "
-            f"(eigenvalues {np.round(eig / top, 6).tolist()} relative, rank {rank}); the graph is not "
-            f"universally rigid for this shape"
+            f"formation.edges: the selected stress is not positive semidefinite with rank N-d-1 = {needed} "
+            f"(eigenvalues {np.round(eig / top, 6).tolist()} relative, rank {rank}); the shape is too close "
+            f"to degenerate"
         )
-    f = list(shape.followers)
     eig_ff = np.linalg.eigvalsh(omega[np.ix_(f, f)])
     if eig_ff[0] <= _EIG_TOL * top:
         raise FormationError(
@@ -223,10 +198,19 @@ def _directed_graph(shape: FormationShape) -> FormationGraph:
                           damping=stabilising_diagonal(l_ff), gain=gain)
 
 
-def build_graph(shape: FormationShape, kind: LaplacianKind = "stress") -> FormationGraph:
-    """Weights for `shape`: the normalised PSD stress matrix (default) or the directed barycentric variant."""
+def build_graph(shape: FormationShape, kind: LaplacianKind = "stress",
+                progress: ProgressFn | None = None) -> FormationGraph:
+    """Weights for `shape`: the normalised PSD stress matrix (default) or the directed barycentric variant.
+
+    `progress` receives a line per step of the stress selection (the CLI shows them past one second).
+    With every vehicle a leader there is nothing to weigh: the maneuver gives every target (L = 0).
+    """
+    if not shape.followers and kind in ("stress", "directed_barycentric"):
+        n = shape.count
+        return FormationGraph(shape=shape, kind=kind, laplacian=np.zeros((n, n)), damping=np.ones(0),
+                              gain=np.zeros((0, len(shape.leaders))))
     if kind == "stress":
-        return _stress_graph(shape)
+        return _stress_graph(shape, progress)
     if kind == "directed_barycentric":
         return _directed_graph(shape)
     raise FormationError(f"formation.laplacian: unknown kind {kind!r} (stress | directed_barycentric)")
