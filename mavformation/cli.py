@@ -9,8 +9,15 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
 from collections.abc import Sequence
+
+# One BLAS thread: the work here is many small dense products (≤ a few hundred rows: stress selection,
+# control ticks), where a second OpenBLAS thread gains nothing on two cores and, when the machine is
+# busy, spin-waits: the stress selection of 50 vehicles took 5–10 s instead of 0.2 s. It must be set
+# before numpy loads; a user's own setting wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from mavformation import __version__
 from mavformation.errors import MavformationError

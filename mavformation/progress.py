@@ -56,3 +56,39 @@ class Progress:
             bar = "#" * filled + "." * (_WIDTH - filled)
             return f"{self.label} [{bar}] {self.done}/{self.total} {elapsed:6.1f} s"
         return f"{self.label} {self.done} {elapsed:6.1f} s"
+
+
+class StatusLine:
+    """A progress callback for the pure core: quiet for the first `after_s`, then its latest line on
+    stderr (redrawn in place on a terminal, else at most one line per `every_s`); `close()` ends it."""
+
+    def __init__(self, after_s: float = 1.0, every_s: float = 1.0, stream: TextIO | None = None) -> None:
+        self._stream = sys.stderr if stream is None else stream
+        self._tty = bool(getattr(self._stream, "isatty", lambda: False)())
+        self._after_s, self._every_s = after_s, every_s
+        self._t0 = time.perf_counter()
+        self._last = float("-inf")
+        self._drawn = False
+
+    def __call__(self, line: str) -> None:
+        now = time.perf_counter()
+        elapsed = now - self._t0
+        if elapsed < self._after_s or now - self._last < (_REDRAW_S if self._tty else self._every_s):
+            return
+        self._last = now
+        text = f"{line}  [{elapsed:.1f} s]"
+        self._stream.write(f"\r{text}\x1b[K" if self._tty else text + "\n")
+        self._stream.flush()
+        self._drawn = True
+
+    def close(self) -> None:
+        if self._drawn and self._tty:
+            self._stream.write("\n")
+            self._stream.flush()
+        self._drawn = False
+
+    def __enter__(self) -> StatusLine:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

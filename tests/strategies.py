@@ -87,3 +87,19 @@ def planning_problems(draw: st.DrawFn) -> tuple[World, float, np.ndarray, np.nda
     start = np.array([-draw(corner), -draw(corner)])
     goal = np.array([draw(corner), draw(corner)])
     return world, rho, start, goal
+
+
+@st.composite
+def formation_points(draw: st.DrawFn, min_count: int = 4, max_count: int = 30) -> np.ndarray:
+    """(N, 2) formation positions in a 40 x 40 m square, every pair >= 1 m apart (as d_sep keeps them),
+    spanning the plane."""
+    from hypothesis import assume
+
+    n = draw(st.integers(min_value=min_count, max_value=max_count))
+    xy = st.floats(min_value=0.0, max_value=40.0, allow_nan=False, allow_infinity=False)
+    pts = np.array([[draw(xy), draw(xy)] for _ in range(n)])
+    dist = np.linalg.norm(pts[:, None] - pts[None], axis=-1) + np.eye(n) * 1e9
+    assume(float(dist.min()) >= 1.0)
+    lifted = np.hstack([pts, np.ones((n, 1))])
+    assume(np.linalg.svd(lifted, compute_uv=False)[-1] > 1.0)  # well away from collinear
+    return pts

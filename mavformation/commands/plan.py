@@ -22,6 +22,7 @@ from mavformation.mission import Mission, load_mission
 from mavformation.planning.optimal import optimal_path
 from mavformation.planning.pipeline import PlannedTape, plan_tape
 from mavformation.planning.smoothing import polyline_length
+from mavformation.progress import StatusLine
 from mavformation.tape import PathTape
 
 
@@ -66,7 +67,8 @@ def tape_record(tape: PathTape) -> dict[str, Any]:
 def run(args: argparse.Namespace) -> int:
     if args.out is not None and not args.out.parent.is_dir():  # fail before planning, not after
         raise MavformationError(f"--out {args.out}: the folder {args.out.parent} does not exist")
-    mission = load_mission(args.mission, map_index=args.map_index)
+    with StatusLine() as status:
+        mission = load_mission(args.mission, map_index=args.map_index, progress=status)
     config = mission.planner
     if args.planner is not None:
         config = dataclasses.replace(config, algorithm=args.planner)

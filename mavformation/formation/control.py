@@ -132,6 +132,8 @@ def closed_loop_spectral_radius(graph: FormationGraph, law: FollowerLaw, *, kp: 
     """
     mats = _law_matrices(graph, law)
     n = mats.own.size
+    if n == 0:  # leaders only: no follower loop to destabilise
+        return 0.0
     n_sub = _substeps(loop_dt_s, integration_dt_s)
     h = loop_dt_s / n_sub
     dim = n * (3 + 2 * delay_ticks)

@@ -33,6 +33,7 @@ _NEAR = 8  # a new vertex looks for its triangle among its 8 nearest placed vert
 _FLAT = 1e-3  # a triangle with twice-area < 1e-3 · (longest side)² counts as collinear
 _W_BARY = 0.5  # cost weights: Σ|a| (conditioning) and the degrees of the triangle's vertices
 _W_DEGREE = 1.0
+_TRIM_UP_TO = 12  # suggestions of at most this many edges are made minimal (one test per edge)
 
 
 @dataclass(frozen=True, slots=True)
@@ -198,7 +199,8 @@ def suggest_edges(positions_m: FloatArray, edges: tuple[Edge, ...], certificate:
 
     Candidates are the generated graph's edges that `edges` lacks (their union always admits one: the
     generated stress, zero on the extra edges), ranked by how far the infeasibility certificate pulls
-    their ends apart; the top 1, 2, 4, ... are tried until the stress exists.
+    their ends apart; the top 1, 2, 4, ... are tried until the stress exists, and a short list is then
+    trimmed to the edges it cannot do without.
     """
     have = set(edges)
     pool = [e for e in generate_graph(positions_m).edges if e not in have]
@@ -206,13 +208,19 @@ def suggest_edges(positions_m: FloatArray, edges: tuple[Edge, ...], certificate:
         return ()
     stretch = np.array([certificate[a, a] + certificate[b, b] - 2.0 * certificate[a, b] for a, b in pool])
     ranked = [pool[i] for i in np.argsort(-stretch, kind="stable")]
+
+    def admits(extra: list[Edge]) -> bool:
+        return select_stress(positions_m, (*edges, *extra), optimise=False, progress=progress).feasible
+
     count = 1
-    while count < len(ranked):
-        trial = ranked[:count]
-        if select_stress(positions_m, (*edges, *trial), optimise=False, progress=progress).feasible:
-            return tuple(trial)
+    while count < len(ranked) and not admits(ranked[:count]):
         count *= 2
-    return tuple(ranked)
+    chosen = ranked[:count]
+    if len(chosen) <= _TRIM_UP_TO:  # a short list is worth making minimal: drop what is not needed
+        for edge in reversed(list(chosen)):
+            if len(chosen) > 1 and admits([e for e in chosen if e != edge]):
+                chosen = [e for e in chosen if e != edge]
+    return tuple(chosen)
 
 
 def moving_vertices(certificate: FloatArray) -> tuple[int, ...]:

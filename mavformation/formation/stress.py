@@ -27,8 +27,9 @@ from mavformation.formation.stress_select import (
 
 FloatArray = NDArray[np.float64]
 
-# Relative eigenvalue tolerance for the PSD and rank checks of the selected stress (relative to λ_max).
-_EIG_TOL = 1e-9
+# Tolerance of the PSD and rank checks of the selected stress, relative to λ_max: round-off only (the
+# selection already guarantees λ_min >= 1e-9 of the mean eigenvalue on the complement of span{1, r}).
+_EIG_TOL = 1e-11
 
 __all__ = ["FormationGraph", "build_graph", "equilibrium_matrix", "stress_matrix_of"]
 

@@ -34,9 +34,9 @@ ProgressFn = Callable[[str], None]
 
 DIMENSION = 2
 # A stress is accepted when its smallest eigenvalue on the complement is at least this fraction of the
-# mean eigenvalue (well above round-off, ~1e-13 of the largest, and below what generated graphs of
-# 200 vehicles reach, ~1e-5).
-MIN_RELATIVE_LAMBDA = 1e-7
+# mean eigenvalue: well above round-off (~1e-13 of the largest), below what valid but slack designs reach
+# (a ring of 60 vehicles: 6e-8; a 10 x 20 grid: 1e-4). Graphs with no such stress stop near 1e-10.
+MIN_RELATIVE_LAMBDA = 1e-9
 _GAP_REL = 1e-2  # stop when the optimum is known to within 1 % of the current λ_min
 _GROWTH = 8.0  # barrier weight factor per outer iteration
 _MAX_NEWTON = 400
@@ -92,21 +92,24 @@ class _Barrier:
         self.D = directions  # (m, p)
         self.eye = np.eye(edge_vectors.shape[1])
 
-    def matrix(self, z: FloatArray, t: float) -> FloatArray:
-        omega = self.omega0 + self.D @ z
-        return np.asarray(self.G.T @ (omega[:, None] * self.G) - t * self.eye, dtype=np.float64)
+    def matrix(self, z: FloatArray) -> FloatArray:
+        """X(ω0 + D z) (X is linear in z: a line search only adds multiples of X(D step))."""
+        return self.stress_part(self.omega0 + self.D @ z)
 
-    def value(self, z: FloatArray, t: float) -> float:
-        """log det(X − tI), −inf outside the cone."""
+    def stress_part(self, omega: FloatArray) -> FloatArray:
+        return np.asarray(self.G.T @ (omega[:, None] * self.G), dtype=np.float64)
+
+    def logdet(self, X: FloatArray) -> float:
+        """log det X, −inf outside the cone."""
         try:
-            factor = cho_factor(self.matrix(z, t), lower=True, check_finite=False)
+            factor = cho_factor(X, lower=True, check_finite=False)
         except LinAlgError:
             return -np.inf
         return float(2.0 * np.sum(np.log(np.diag(factor[0]))))
 
-    def newton(self, z: FloatArray, t: float, s: float) -> tuple[FloatArray, float, FloatArray]:
-        """(Newton step on (z, t) for s·t + log det, decrement², Z = (X − tI)⁻¹) at a feasible point."""
-        factor = cho_factor(self.matrix(z, t), lower=True, check_finite=False)
+    def newton(self, X: FloatArray, t: float, s: float) -> tuple[FloatArray, float, FloatArray]:
+        """(Newton step on (z, t) for s·t + log det(X − tI), decrement², Z = (X − tI)⁻¹) at X ≻ tI."""
+        factor = cho_factor(X - t * self.eye, lower=True, check_finite=False)
         Z = cho_solve(factor, self.eye, check_finite=False)
         A = self.G @ Z  # rows Z g_e
         grad_omega = np.einsum("ij,ij->i", A, self.G)  # g_eᵀ Z g_e
@@ -146,26 +149,29 @@ def select_stress(positions_m: FloatArray, edges: tuple[tuple[int, int], ...], *
     omega0 = basis @ (trace_dir * (0.5 * k / float(trace_dir @ trace_dir)))
     directions = basis @ null_space(trace_dir[None, :])
     barrier = _Barrier(G, omega0, directions)
-    eig, vec = np.linalg.eigh(barrier.matrix(np.zeros(directions.shape[1]), 0.0))
+    eig, vec = np.linalg.eigh(barrier.matrix(np.zeros(directions.shape[1])))
     if directions.shape[1] == 0:  # q = 1: the stress is fixed up to scale, and the trace fixes its sign
         if eig[0] >= MIN_RELATIVE_LAMBDA:
             return StressSelection(omega0, float(eig[0]), None, q, 0)
         return infeasible(float(eig[0]), np.outer(vec[:, 0], vec[:, 0]), 0)
     z, t = np.zeros(directions.shape[1]), float(eig[0]) - 1.0
+    X = barrier.matrix(z)
+    eye = barrier.eye
     s = float(np.sum(1.0 / (eig - t)))  # makes the start (near-)centred in t
     steps = 0
     while steps < _MAX_NEWTON:
         for _ in range(50):
-            step, decrement, Z = barrier.newton(z, t, s)
+            step, decrement, Z = barrier.newton(X, t, s)
             steps += 1
-            start = s * t + barrier.value(z, t)
+            dX, dt = barrier.stress_part(directions @ step[:-1]), float(step[-1])
+            start = s * t + barrier.logdet(X - t * eye)
             alpha = 1.0
             while alpha > 1e-12:
-                trial_z, trial_t = z + alpha * step[:-1], t + alpha * step[-1]
-                if s * trial_t + barrier.value(trial_z, trial_t) >= start + 0.25 * alpha * decrement:
+                value = s * (t + alpha * dt) + barrier.logdet(X + alpha * dX - (t + alpha * dt) * eye)
+                if value >= start + 0.25 * alpha * decrement:
                     break
                 alpha *= 0.5
-            z, t = trial_z, trial_t
+            z, t, X = z + alpha * step[:-1], t + alpha * dt, X + alpha * dX
             if progress is not None:
                 progress(f"stress selection: Newton step {steps}, λ_min {t:.3g} (bound {t + k / s:.3g})")
             if decrement < _CENTRED or (not optimise and t >= MIN_RELATIVE_LAMBDA) or steps >= _MAX_NEWTON:
@@ -178,4 +184,4 @@ def select_stress(positions_m: FloatArray, edges: tuple[tuple[int, int], ...], *
     if t < MIN_RELATIVE_LAMBDA:  # out of steps without a verdict: report the best bound we have
         return infeasible(t + k / s, Z / float(np.trace(Z)), steps)
     omega = omega0 + directions @ z
-    return StressSelection(omega, float(np.linalg.eigvalsh(barrier.matrix(z, 0.0))[0]), None, q, steps)
+    return StressSelection(omega, float(np.linalg.eigvalsh(barrier.matrix(z))[0]), None, q, steps)

@@ -25,6 +25,7 @@ from mavformation.config import FollowerLaw, PlannerName, ShapeMode
 from mavformation.errors import MissionError
 from mavformation.formation.trajectory import maneuver_summary
 from mavformation.mission import Mission, load_mission
+from mavformation.progress import StatusLine
 from mavformation.runtime.flight import FlightOptions, FlightOutcome, Progress, run_flight
 from mavformation.runtime.prepare import Prepared, prepare_flight
 from mavformation.runtime.simproc import SimOptions, SimProcess
@@ -103,7 +104,9 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
     """Plan, fly and record one mission; the summary is also written to `run_dir/summary.json`."""
     wall0 = time.monotonic()
     try:
-        mission = request.overrides.apply(load_mission(request.mission_path, map_index=request.map_index))
+        with StatusLine() as status:
+            loaded = load_mission(request.mission_path, map_index=request.map_index, progress=status)
+        mission = request.overrides.apply(loaded)
     except ValueError as exc:  # a command-line override that the settings refuse
         raise MissionError(str(request.mission_path), "command line", str(exc)) from exc
     prepared = prepare_flight(mission, clock=time.perf_counter)
