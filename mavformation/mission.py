@@ -41,6 +41,7 @@ from mavformation.world import Bounds, FreeSpace, World
 FloatArray = NDArray[np.float64]
 Converter = Callable[[object, str], Any]
 SCHEMA_VERSION = 1
+MAX_SYSID = 254  # MAVLink system ids are one byte; 0 is broadcast and 255 the GCS by convention
 
 _TOP_KEYS = ("schema_version", "name", "description", "start", "goal", "world", "planner", "formation",
              "motion", "control", "vehicles")
@@ -228,6 +229,10 @@ def _formation(reader: _Reader, raw: object, progress: ProgressFn | None
         FormationConfig, raw, "formation",
         {"positions": ("positions_m", reader.points), "leaders": ("leaders", leaders),
          "edges": ("edges", edges)})
+    if result.count > MAX_SYSID:  # before any stress work: 300 vehicles would take a minute to refuse
+        raise reader.fail("formation.positions", f"{result.count} vehicles, but one MAVLink network has "
+                          f"system ids 1..{MAX_SYSID}: fly at most {MAX_SYSID} per mission (see "
+                          f"missions/README.md, 'More than 254 vehicles')")
     # leaders and edges left out are chosen/generated; then the design checks of the formation layer
     # (leaders spanning the plane, degrees, a PSD stress of the right rank, Ω_ff ≻ 0): a mission that
     # could never fly fails when it is read, naming its file (1 ms for 7 vehicles, ~1 s for 100)

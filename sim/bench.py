@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .ports import free_udp_base, loopback_argv
+from .ports import MAX_VEHICLES, free_udp_base, loopback_argv
 
 LPN_ID = 32
 SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # Linux
@@ -195,6 +195,10 @@ def _cases(text: str, speedup: float, extra: str) -> list[tuple[int, float]]:
     for item in (x for x in extra.split(",") if x.strip()):
         n, _, k = item.partition("@")
         cases.append((int(n), float(k)))
+    too_many = [n for n, _ in cases if n > MAX_VEHICLES]
+    if too_many:
+        raise SystemExit(f"--vehicles {too_many[0]}: one simulator is one MAVLink network, whose system ids are "
+                         f"1..{MAX_VEHICLES}; benchmark at most {MAX_VEHICLES} vehicles per simulator")
     return cases
 
 

@@ -24,6 +24,7 @@ import numpy as np
 
 from .geo import GeoOrigin
 from .link import Impairment
+from .ports import MAX_VEHICLES
 from .server import SimConfig, SimServer
 
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
@@ -176,6 +177,11 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
     if args.home is not None:
         origin = GeoOrigin(*args.home)
     count = len(spawn)
+    if count > MAX_VEHICLES:
+        raise SystemExit(
+            f"{count} vehicles: one simulator is one MAVLink network, whose system ids are 1..{MAX_VEHICLES}; "
+            f"for more, start several simulators on separate --base-port ranges (see docs)"
+        )
     if args.gcs_port and args.base_port <= args.gcs_port < args.base_port + count:
         raise SystemExit(
             f"offboard ports {args.base_port}..{args.base_port + count - 1} overlap the GCS port "

@@ -15,6 +15,9 @@ HOST = "127.0.0.1"
 PORT_RANGE = (20000, 32700)
 
 
+# MAVLink system ids are one byte, 0 = broadcast and 255 = the GCS convention: 1..254 per network.
+MAX_VEHICLES = 254
+
 def free_udp_base(count: int, *, rng: random.Random | None = None, tries: int = 200) -> int:
     """A base port P such that P..P+count-1 are all free for UDP on loopback right now."""
     if not 0 < count < PORT_RANGE[1] - PORT_RANGE[0]:

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from mavformation.bench.formation_scale import run_scaling
 from mavformation.bench.ideal_fleet import fly_ideal
 from mavformation.config import FOLLOWER_LAWS, SHAPE_MODES
 from mavformation.formation.control import FormationController, derated_gains
@@ -47,6 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--loss", type=float, default=0.0, help="probability of losing each message")
     parser.add_argument("--seed", type=int, default=0, help="seed of the loss process")
     parser.add_argument("--json", type=Path, help="write one JSON record per run to this file")
+    parser.add_argument("--vehicles", default=None,
+                        help="instead: fleet sizes (e.g. 7,20,50,100,200) flown as swarm_50-like lattices "
+                             "with generated graphs; prints load time, control-step cost and peak δpf per N")
 
 
 def count_dips(s_perp: np.ndarray) -> int:
@@ -61,6 +65,8 @@ def _fmt(value: float, digits: int = 3) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.vehicles is not None:
+        return run_scaling(args)
     names = list(MISSIONS) if args.mission == "all" else [args.mission]
     modes = list(SHAPE_MODES) if args.shape_mode == "all" else [args.shape_mode]
     laws = list(FOLLOWER_LAWS) if args.law == "all" else [args.law]

@@ -131,12 +131,14 @@ def _extremes(world: World, track: list[FloatArray], max_lead: float, goal_error
         return math.inf, math.inf, max_lead, goal_error, math.inf
     positions = np.stack(track)  # (T, N, 2)
     clearance = vehicle_clearance_m(world, positions.reshape(-1, 2))
-    diff = positions[:, :, None, :] - positions[:, None, :, :]
-    dist = np.hypot(diff[..., 0], diff[..., 1])
     iu = np.triu_indices(positions.shape[1], k=1)
+    # exact, over all pairs and ticks, in chunks of ~4 M distances (one (T, N, N) array is 1.7 GB at 200)
+    chunk = max(1, 4_000_000 // max(1, iu[0].size))
+    separation = min(float(np.min(np.hypot(*(block[:, iu[0]] - block[:, iu[1]]).transpose(2, 0, 1))))
+                     for block in (positions[k:k + chunk] for k in range(0, positions.shape[0], chunk)))
     # the hull test is ~0.5 ms, so it is sampled; it never exceeds the vehicles' own clearance
     hull = min(footprint_clearance_m(world, p) for p in positions[::HULL_EVERY_TICKS])
-    return clearance, float(np.min(dist[:, iu[0], iu[1]])), max_lead, goal_error, hull
+    return clearance, separation, max_lead, goal_error, hull
 
 
 def _delivered(count: int, loss: float, rng: np.random.Generator | None) -> NDArray[np.bool_]:
