@@ -16,7 +16,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mavformation.formation.control import FormationController, tracking_acceleration
-from mavformation.formation.metrics import footprint_clearance_m, formation_error_m, vehicle_clearance_m
+from mavformation.formation.metrics import (
+    footprint_clearance_m,
+    formation_error_m,
+    min_separation_over_m,
+    vehicle_clearance_m,
+)
 from mavformation.world import World
 
 FloatArray = NDArray[np.float64]
@@ -131,11 +136,7 @@ def _extremes(world: World, track: list[FloatArray], max_lead: float, goal_error
         return math.inf, math.inf, max_lead, goal_error, math.inf
     positions = np.stack(track)  # (T, N, 2)
     clearance = vehicle_clearance_m(world, positions.reshape(-1, 2))
-    iu = np.triu_indices(positions.shape[1], k=1)
-    # exact, over all pairs and ticks, in chunks of ~4 M distances (one (T, N, N) array is 1.7 GB at 200)
-    chunk = max(1, 4_000_000 // max(1, iu[0].size))
-    separation = min(float(np.min(np.hypot(*(block[:, iu[0]] - block[:, iu[1]]).transpose(2, 0, 1))))
-                     for block in (positions[k:k + chunk] for k in range(0, positions.shape[0], chunk)))
+    separation = min_separation_over_m(positions)
     # the hull test is ~0.5 ms, so it is sampled; it never exceeds the vehicles' own clearance
     hull = min(footprint_clearance_m(world, p) for p in positions[::HULL_EVERY_TICKS])
     return clearance, separation, max_lead, goal_error, hull

@@ -37,6 +37,20 @@ def min_separation_m(positions_m: FloatArray) -> float:
     return float(np.min(dist[np.triu_indices(p.shape[0], k=1)]))
 
 
+def min_separation_over_m(track_m: FloatArray, max_distances: int = 4_000_000) -> float:
+    """Smallest distance between any two vehicles over a (T, N, 2) track, exact, in chunks of ticks so
+    memory stays ~`max_distances` floats (one (T, N, N) array is 1.7 GB for 200 vehicles and 2700 ticks)."""
+    track = np.asarray(track_m, dtype=np.float64)
+    i, j = np.triu_indices(track.shape[1], k=1)
+    step = max(1, max_distances // max(1, i.size))
+    best = np.inf
+    for k in range(0, track.shape[0], step):
+        block = track[k:k + step]
+        gap = np.hypot(block[:, i, 0] - block[:, j, 0], block[:, i, 1] - block[:, j, 1])
+        best = min(best, float(np.min(gap)))
+    return best
+
+
 def vehicle_clearance_m(world: World, positions_m: FloatArray) -> float:
     """Smallest distance of any vehicle centre to the raw obstacles (subtract r_a for the disk)."""
     return float(np.min(world.distance(positions_m)))

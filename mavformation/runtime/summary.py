@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from mavformation.formation.metrics import formation_error_m, min_separation_m
+from mavformation.formation.metrics import formation_error_m, min_separation_m, min_separation_over_m
 from mavformation.formation.stress import FormationGraph
 from mavformation.world import World
 
@@ -132,9 +132,7 @@ class FlightRecorder:
     def min_separation_m(self) -> float | None:
         """Smallest centre distance between any two vehicles over every recorded tick."""
         if self._separation_m is None and self.positions_xy_m:
-            p = np.stack(self.positions_xy_m)  # (ticks, N, 2)
-            i, j = np.triu_indices(p.shape[1], k=1)
-            self._separation_m = float(np.min(np.linalg.norm(p[:, i] - p[:, j], axis=-1)))
+            self._separation_m = min_separation_over_m(np.stack(self.positions_xy_m))  # exact, chunked
         return self._separation_m
 
     def clearance_by_vehicle_m(self) -> FloatArray | None:
