@@ -33,6 +33,7 @@ from tests.support import MISSIONS
 # 4 m lateral pairs) x h_lat 2 m + r_safe 0.80 m
 RHO_M = 1.60
 SHIPPED = sorted(MISSIONS.glob("*.toml"))
+PAPER = [p for p in SHIPPED if p.stem != "swarm_50"]  # the three §6 scenarios with the §4.3 design
 
 
 def raw(name: str = "u_trap") -> dict[str, Any]:
@@ -40,7 +41,7 @@ def raw(name: str = "u_trap") -> dict[str, Any]:
         return tomllib.load(f)
 
 
-@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
+@pytest.mark.parametrize("path", PAPER, ids=lambda p: p.name)
 def test_every_shipped_mission_loads_with_the_paper_formation(path: Path) -> None:
     m = load_mission(path)
     assert isinstance(m, Mission) and m.source == str(path)
@@ -303,6 +304,21 @@ def test_start_and_goal_must_be_free() -> None:
     err = bad(edit("goal", [99.0, 50.0]), "goal")  # outside [1.60, 98.40]^2
     assert "outside the workspace" in err.problem
     bad(edit("goal", [150.0, 50.0]), "goal")
+
+
+def test_more_agents_than_system_ids_are_refused_before_any_stress_work() -> None:
+    data = raw()
+    data["formation"]["positions"] = [[2.0 * (k % 20), 2.0 * (k // 20)] for k in range(255)]
+    del data["formation"]["leaders"], data["formation"]["edges"]
+    err = bad(data, "formation.positions")
+    assert "255 vehicles" in err.problem and "1..254" in err.problem
+
+
+def test_swarm_50_generates_its_design() -> None:
+    m = load_mission(MISSIONS / "swarm_50.toml")
+    assert m.formation.count == 50 and m.formation.leaders == (0, 9, 40)
+    assert m.graph is not None and min(m.graph.shape.degrees) >= 3 and max(m.graph.shape.degrees) <= 12
+    assert len(m.formation.edges) < 3 * 50 - 6
 
 
 def test_leaders_and_edges_left_out_are_chosen_and_generated() -> None:

@@ -32,11 +32,21 @@ def test_spawn_from_mission_puts_the_formation_at_the_start() -> None:
         (["--count", "20"], "overlap the GCS port"),
         (["--count", "2", "--outage", "5:1:2"], "does not exist"),
         (["--count", "2", "--loss", "1.5"], "loss probability"),
+        (["--count", "300"], r"system ids are 1\.\.254; for more, start several simulators"),
     ],
 )
 def test_bad_arguments_name_the_problem(argv: list[str], message: str) -> None:
     with pytest.raises(SystemExit, match=message):
         config_from_args(build_parser().parse_args(argv))
+
+
+def test_more_vehicles_than_system_ids_is_a_clear_error() -> None:
+    """One sim is one MAVLink network: `--count 300` and `bench --vehicles 300` say so (no struct.error)."""
+    for module, argv in (("mavformation_sim", ["--count", "300"]),
+                         ("mavformation_sim.bench", ["--vehicles", "300", "--extra", ""])):
+        done = subprocess.run([sys.executable, "-m", module, *argv], capture_output=True, text=True,
+                              timeout=60, check=False)
+        assert done.returncode != 0 and "1..254" in done.stderr and "Traceback" not in done.stderr
 
 
 def test_mismatched_count_and_bad_mission(tmp_path: Path) -> None:
