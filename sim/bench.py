@@ -197,8 +197,8 @@ def _cases(text: str, speedup: float, extra: str) -> list[tuple[int, float]]:
         cases.append((int(n), float(k)))
     too_many = [n for n, _ in cases if n > MAX_VEHICLES]
     if too_many:
-        raise SystemExit(f"--vehicles {too_many[0]}: one simulator is one MAVLink network, whose system ids are "
-                         f"1..{MAX_VEHICLES}; benchmark at most {MAX_VEHICLES} vehicles per simulator")
+        raise SystemExit(f"--vehicles {too_many[0]}: one simulator is one MAVLink network, whose system ids "
+                         f"are 1..{MAX_VEHICLES}; benchmark at most {MAX_VEHICLES} vehicles per simulator")
     return cases
 
 

@@ -179,8 +179,9 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
     count = len(spawn)
     if count > MAX_VEHICLES:
         raise SystemExit(
-            f"{count} vehicles: one simulator is one MAVLink network, whose system ids are 1..{MAX_VEHICLES}; "
-            f"for more, start several simulators on separate --base-port ranges (see docs)"
+            f"{count} vehicles: one simulator is one MAVLink network, whose system ids are "
+            f"1..{MAX_VEHICLES}; for more, start several simulators on separate --base-port ranges (see "
+            f"missions/README.md, 'More than 254 vehicles')"
         )
     if args.gcs_port and args.base_port <= args.gcs_port < args.base_port + count:
         raise SystemExit(
