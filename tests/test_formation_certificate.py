@@ -100,3 +100,16 @@ def test_scales_above_one_are_refused() -> None:
     certifier = FootprintCertifier(world, np.zeros((1, 2)), OFFSETS, 0.8, 1.5)
     with pytest.raises(ValueError, match="scales must lie in"):
         certifier.clearance(np.arange(1), np.zeros(1), np.full(1, 1.2), np.ones(1))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(min_value=2, max_value=60), st.integers(min_value=0, max_value=2**31 - 1))
+def test_pairwise_separation_equals_the_full_pair_table(count: int, seed: int) -> None:
+    """The pruned pair set gives exactly the brute-force minimum over all N(N-1)/2 pairs, per station."""
+    rng = np.random.default_rng(seed)
+    offsets = rng.uniform(-15.0, 15.0, (count, 2))
+    s_par, s_perp = rng.uniform(0.05, 1.0, 25), rng.uniform(0.05, 1.0, 25)
+    i, j = np.triu_indices(count, k=1)
+    d = offsets[i] - offsets[j]
+    full = np.hypot(s_par[:, None] * d[None, :, 0], s_perp[:, None] * d[None, :, 1]).min(axis=1)
+    np.testing.assert_array_equal(pairwise_separation(offsets, s_par, s_perp), full)
