@@ -83,8 +83,26 @@ def generate_graph(positions_m: FloatArray) -> GeneratedGraph:
     dist = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
     spacing = float(np.median(np.sort(dist, axis=1)[:, 1]))
     seed = _seed_triangle(pos, dist)
-    triangles: list[tuple[int, int, int]] = [seed]
-    by_vertex: dict[int, list[int]] = {u: [0] for u in seed}
+    # triangle table, grown by 3 rows per vertex: vertices, whether it spans, and the inverse of
+    # [[x], [y], [1]] of its corners (barycentric coordinates of any point in one product)
+    capacity = 1 + 3 * (n - 3)
+    tri_vertices = np.zeros((capacity, 3), dtype=np.intp)
+    tri_spans = np.zeros(capacity, dtype=bool)
+    tri_inverse = np.zeros((capacity, 3, 3))
+    count = 0
+    by_vertex: dict[int, list[int]] = {}
+
+    def add_triangle(tri: tuple[int, int, int]) -> None:
+        nonlocal count
+        tri_vertices[count] = tri
+        tri_spans[count] = _spans(pos, dist, tri)
+        if tri_spans[count]:
+            tri_inverse[count] = np.linalg.inv(np.vstack([pos[list(tri)].T, np.ones(3)]))
+        for u in tri:
+            by_vertex.setdefault(u, []).append(count)
+        count += 1
+
+    add_triangle(seed)
     degree = np.zeros(n, dtype=int)
     degree[list(seed)] = 2
     placed = np.zeros(n, dtype=bool)
@@ -97,23 +115,23 @@ def generate_graph(positions_m: FloatArray) -> GeneratedGraph:
         v = int(np.argmin(np.where(placed, np.inf, key)))
         near = [int(u) for u in np.argsort(np.where(placed, dist[v], np.inf), kind="stable")[:_NEAR]
                 if placed[u]]
-        local = sorted({t for u in near for t in by_vertex[u] if set(triangles[t]) <= set(near)})
-        best: tuple[float, tuple[int, int, int], FloatArray] | None = None
-        for pool in (local, range(len(triangles))):
-            for t in pool:
-                tri = triangles[t]
-                if not _spans(pos, dist, tri):
-                    continue
-                p = pos[list(tri)]
-                bary = np.linalg.solve(np.vstack([p.T, np.ones(3)]), np.append(pos[v], 1.0))
-                cost = (sum(dist[v, u] for u in tri) / spacing + _W_BARY * float(np.abs(bary).sum())
-                        + _W_DEGREE * float(degree[list(tri)].sum()) / 3.0)
-                if best is None or cost < best[0]:
-                    best = (cost, tri, bary)
-            if best is not None:
-                break
+        local = sorted({t for u in near for t in by_vertex[u] if set(tri_vertices[t].tolist()) <= set(near)})
+        target = np.append(pos[v], 1.0)
+        best: tuple[tuple[int, int, int], FloatArray] | None = None
+        for candidates in (np.array(local, dtype=np.intp), np.arange(count)):
+            pool = candidates[tri_spans[candidates]]
+            if pool.size == 0:
+                continue
+            bary = tri_inverse[pool] @ target  # (P, 3)
+            corners = tri_vertices[pool]
+            cost = (dist[v, corners].sum(axis=1) / spacing + _W_BARY * np.abs(bary).sum(axis=1)
+                    + _W_DEGREE * degree[corners].sum(axis=1) / 3.0)
+            pick = int(np.argmin(cost))  # the first of equal costs: deterministic
+            a, b, c = (int(u) for u in corners[pick])
+            best = ((a, b, c), bary[pick])
+            break
         assert best is not None  # the seed triangle always spans
-        _, tri, bary = best
+        tri, bary = best
         w = np.zeros(n)
         w[v], w[list(tri)] = 1.0, -bary
         dependencies.append(w)
@@ -121,14 +139,12 @@ def generate_graph(positions_m: FloatArray) -> GeneratedGraph:
         degree[v] = 3
         j, k, l_ = tri
         for new in ((v, j, k), (v, k, l_), (v, j, l_)):
-            triangles.append(new)
-            for u in new:
-                by_vertex.setdefault(u, []).append(len(triangles) - 1)
+            add_triangle(new)
         placed[v] = True
         gap = np.minimum(gap, dist[:, v])
     W = np.array(dependencies)
     omega_full = -(W.T @ W)  # Ω₀ = Wᵀ W, so ω_ij = −Ω₀_ij
-    return _prune(omega_full, triangles)
+    return _prune(omega_full, [(int(a), int(b), int(c)) for a, b, c in tri_vertices[:count]])
 
 
 def _prune(omega_full: FloatArray, triangles: list[tuple[int, int, int]]) -> GeneratedGraph:
