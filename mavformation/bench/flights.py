@@ -1,11 +1,12 @@
 """Fly every shipped mission over MAVLink against the built-in simulator and print the summary rows.
 
-Rows: each mission with its default settings (random_dense: map 0) at `--speedup`; the same missions
-with `--loss` / `--delay-ms` impairment on every link, each way (default 10 % and 30 ms); the U-trap at
-`--fast-speedup` (default 20) for the achieved real-time factor and the control-loop jitter. The plain
-mission rows save flight.rrd as `fly` does by default, so their "logging ms/tick" (what the sinks cost
-the control loop per tick, wall and thread-CPU clock) includes Rerun; the other rows log only the run
-directory. Every run leaves its run directory under `--runs` (default runs/bench-flights-<timestamp>/).
+Rows: each mission with its default settings (random_dense: map 0; swarm_50: 50 vehicles) at
+`--speedup`; the three paper missions with `--loss` / `--delay-ms` impairment on every link, each way
+(default 10 % and 30 ms); the U-trap at `--fast-speedup` (default 20) for the achieved real-time factor
+and the control-loop jitter. The plain mission rows save flight.rrd as `fly` does by default, so their
+"logging ms/tick" (what the sinks cost the control loop per tick, wall and thread-CPU clock) includes
+Rerun; the other rows log only the run directory. Every run leaves its run directory under `--runs`
+(default runs/bench-flights-<timestamp>/).
 Numbers are from the vehicles' telemetry (summary.json), never asserted here.
 """
 
@@ -28,7 +29,8 @@ from mavformation.runtime.summary import format_table
 log = logging.getLogger(__name__)
 
 MISSIONS_DIR = Path(__file__).resolve().parent.parent.parent / "missions"
-MISSIONS = ("u_trap", "stair_corridor", "random_dense")
+MISSIONS = ("u_trap", "stair_corridor", "random_dense", "swarm_50")
+IMPAIRED = ("u_trap", "stair_corridor", "random_dense")  # swarm_50 gets its plain row only
 TARGET_MAX_DPF_M = 1.0
 
 
@@ -58,7 +60,7 @@ def cases(args: argparse.Namespace) -> list[Case]:
     if not args.no_impaired:
         tag = f"+{args.loss * 100:g}%/{args.delay_ms:g}ms"
         impaired = SimOptions(speedup=args.speedup, loss=args.loss, delay_ms=args.delay_ms)
-        out += [Case(f"{m} {tag}", m, impaired) for m in args.missions]
+        out += [Case(f"{m} {tag}", m, impaired) for m in args.missions if m in IMPAIRED]
     if not args.no_fast:
         out.append(Case(f"u_trap x{args.fast_speedup:g}", "u_trap", SimOptions(speedup=args.fast_speedup)))
     return out
