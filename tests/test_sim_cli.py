@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import signal
 import socket
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -40,6 +42,7 @@ def test_bad_arguments_name_the_problem(argv: list[str], message: str) -> None:
         config_from_args(build_parser().parse_args(argv))
 
 
+@pytest.mark.integration
 def test_more_vehicles_than_system_ids_is_a_clear_error() -> None:
     """One sim is one MAVLink network: `--count 300` and `bench --vehicles 300` say so (no struct.error)."""
     for module, argv in (("mavformation_sim", ["--count", "300"]),

@@ -29,9 +29,9 @@ from mavformation.formation.shape import build_shape
 from mavformation.formation.stress import build_graph
 from mavformation.formation.trajectory import maneuver_summary
 from mavformation.geometry import Circle, Obstacle, Polygon
+from mavformation.maneuver_pipeline import plan_maneuver
 from mavformation.mission import Mission, load_mission
 from mavformation.progress import StatusLine
-from mavformation.scenario import plan_maneuver
 from mavformation.world import Bounds, World
 
 FloatArray = NDArray[np.float64]
