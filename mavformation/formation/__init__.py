@@ -1,7 +1,10 @@
 """formation layer of mavformation (see DESIGN.md §2): the affine formation engine, pure and I/O-free.
 
+    design.complete_design(FormationConfig) -> FormationConfig     leaders chosen, graph generated if absent
     shape.build_shape(FormationConfig) -> FormationShape           validated positions, leaders, graph
-    stress.build_graph(shape, kind) -> FormationGraph              Ω (or L^s with D), G = -L_ff⁻¹ L_fl
+    stress.build_graph(shape, kind, progress) -> FormationGraph    Ω (or L^s with D), G = -L_ff⁻¹ L_fl
+    stress_select.select_stress(positions, edges)                  max-λ_min stress (barrier SDP) or a
+                                                                   certificate that none exists
     maneuver.build_maneuver(world, tape, shape, config, motion)    -> Maneuver | ReplanRequest
     certificate.FootprintCertifier(world, centers, offsets, ...)   exact §5.3.5 footprint test, batched
                                                                    over stations (clearance/passes/repair)
