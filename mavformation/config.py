@@ -29,6 +29,9 @@ FOLLOWER_LAWS: tuple[FollowerLaw, ...] = ("consensus", "feedforward", "target")
 SHAPE_MODES: tuple[ShapeMode, ...] = ("corridor", "paper")
 
 
+MIN_OFFBOARD_RATE_HZ = 2.0  # PX4: setpoints must stream faster than 2 Hz before and during OFFBOARD
+
+
 def _positive(owner: str, **values: float) -> None:
     for name, value in values.items():
         if not (math.isfinite(value) and value > 0.0):
@@ -225,6 +228,9 @@ class ControlConfig:
         _positive("control", rate_hz=self.rate_hz, integration_dt_s=self.integration_dt_s,
                   leader_kp=self.leader_kp, leader_kv=self.leader_kv, follower_kp=self.follower_kp,
                   follower_kv=self.follower_kv)
+        if self.rate_hz <= MIN_OFFBOARD_RATE_HZ:  # PX4 leaves OFFBOARD below it (MAVLINK.md §2.7)
+            raise ValueError(f"control.rate_hz: must be > {MIN_OFFBOARD_RATE_HZ:g} Hz, the offboard "
+                             f"setpoint minimum (got {self.rate_hz!r})")
 
 
 @dataclass(frozen=True, slots=True)

@@ -3,12 +3,21 @@
 stdout carries machine-readable JSON lines only (flushed): first ``{"event": "ready", ...}`` with every
 vehicle's endpoints once all sockets are bound, then on SIGINT/SIGTERM ``{"event": "stats", ...}`` with the
 counters of malformed/ignored input and the achieved real-time factor. Logs go to stderr.
+
+``--lockstep``: the pacing channel. stdin carries grants, one sim time in seconds per line ("you may run
+to sim time T"); sim time waits at the latest grant and each stop is reported on stdout as
+``{"event": "at", "sim_time_s": T}``. Without ``--lockstep`` the sim runs free at its speed-up.
+
+The ground went away — stdin closed (``--lockstep``) or the ``--parent-pid`` process gone — the sim
+lands every airborne vehicle (disarms the armed ones on the ground), keeps simulating at its speed-up until
+all are disarmed (at most ``LAND_TIMEOUT_S`` sim seconds), then exits as on SIGTERM.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import logging
 import math
@@ -30,6 +39,7 @@ from .server import SimConfig, SimServer
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 SPAWN_SPACING_M = 3.0
 _PARENT_POLL_S = 0.5  # wall seconds between --parent-pid checks
+LAND_TIMEOUT_S = 180.0  # sim seconds to land and disarm once the ground went away (10 m at 1 m/s: ~15 s)
 
 
 def _floats(text: str, n: int, what: str) -> list[float]:
@@ -118,8 +128,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--parent-pid",
         type=int,
         default=None,
-        help="exit (as on SIGTERM) once this process is no longer our parent, e.g. a ground station "
-        "that was SIGKILLed: the sim then never outlives the process that started it",
+        help="once this process is no longer our parent (a ground station that was SIGKILLed), land "
+        "every airborne vehicle, then exit: the sim never outlives the process that started it",
+    )
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="read grants (sim seconds, one per line) from stdin and never run past the latest one; "
+        "report each stop as {\"event\": \"at\"} on stdout; stdin closed = the ground is gone",
     )
     p.add_argument("--log-level", default="WARNING")
     return p
@@ -236,17 +252,67 @@ def _emit(obj: object) -> None:
         logging.getLogger(__name__).info("stdout closed; not printing %s", type(obj).__name__)
 
 
-async def _watch_parent(pid: int, stop: asyncio.Event) -> None:
+async def _watch_parent(pid: int, gone: asyncio.Event) -> None:
     # a dead parent reparents us (to init or a subreaper), so getppid() changes; polling is the portable way
     while os.getppid() == pid:
         await asyncio.sleep(_PARENT_POLL_S)
-    logging.getLogger(__name__).warning("parent process %d is gone: stopping", pid)
+    logging.getLogger(__name__).warning("parent process %d is gone", pid)
+    gone.set()
+
+
+class _GrantReader:
+    """stdin in lockstep: one sim time per line to ``server.grant``; EOF sets ``gone``."""
+
+    def __init__(self, server: SimServer, gone: asyncio.Event) -> None:
+        self._server = server
+        self._gone = gone
+        self._buffer = b""
+        self._fd = sys.stdin.fileno()
+        os.set_blocking(self._fd, False)
+        asyncio.get_running_loop().add_reader(self._fd, self._readable)
+
+    def _readable(self) -> None:
+        try:
+            data = os.read(self._fd, 65536)
+        except BlockingIOError:
+            return
+        except OSError:
+            data = b""
+        if not data:
+            self.close()
+            logging.getLogger(__name__).warning("the lockstep channel (stdin) closed")
+            self._gone.set()
+            return
+        *lines, self._buffer = (self._buffer + data).split(b"\n")
+        for line in lines:
+            try:
+                self._server.grant(float(line))
+            except ValueError:
+                self._server.grant(math.nan)  # counted as bad_grant
+
+    def close(self) -> None:
+        with contextlib.suppress(ValueError, OSError):
+            asyncio.get_running_loop().remove_reader(self._fd)
+
+
+async def _land_then_stop(server: SimServer, gone: asyncio.Event, stop: asyncio.Event) -> None:
+    """When the ground is gone: land everything, wait (bounded, sim time) until all disarmed, stop."""
+    await gone.wait()
+    log = logging.getLogger(__name__)
+    server.release_lockstep()
+    log.warning("the ground station is gone: %s", "; ".join(server.land_all()))
+    start = server.sim_time_s
+    while not server.all_disarmed() and server.sim_time_s - start < LAND_TIMEOUT_S:
+        await asyncio.sleep(0.05)
+    if not server.all_disarmed():
+        log.warning("vehicles still armed after %.0f sim s of landing; exiting anyway", LAND_TIMEOUT_S)
     stop.set()
 
 
-async def _serve(config: SimConfig, parent_pid: int | None = None) -> None:
+async def _serve(config: SimConfig, parent_pid: int | None = None, lockstep: bool = False) -> None:
     server = SimServer(config)
     stop = asyncio.Event()
+    gone = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
@@ -256,12 +322,20 @@ async def _serve(config: SimConfig, parent_pid: int | None = None) -> None:
         await server.close()
         raise SystemExit(f"mavformation-sim: {exc}") from exc
     _emit(server.endpoints())
-    watchdog = None if parent_pid is None else asyncio.create_task(_watch_parent(parent_pid, stop))
+    tasks = [asyncio.create_task(_land_then_stop(server, gone, stop))]
+    if parent_pid is not None:
+        tasks.append(asyncio.create_task(_watch_parent(parent_pid, gone)))
+    reader = None
+    if lockstep:
+        server.enable_lockstep(lambda t: _emit({"event": "at", "sim_time_s": t}))
+        reader = _GrantReader(server, gone)
     try:
         await server.run(stop)
     finally:
-        if watchdog is not None:
-            watchdog.cancel()
+        if reader is not None:
+            reader.close()
+        for task in tasks:
+            task.cancel()
         _emit(server.stats())
         await server.close()
 
@@ -274,5 +348,5 @@ def main(argv: Sequence[str] | None = None) -> int:
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
     )
     config = config_from_args(args)
-    asyncio.run(_serve(config, args.parent_pid))
+    asyncio.run(_serve(config, args.parent_pid, args.lockstep))
     return 0

@@ -1,6 +1,7 @@
 """What the autopilot does on its own when something is lost: the offboard-signal failsafe
 (COM_OF_LOSS_T / COM_OBL_RC_ACT), ArduPilot's GUIDED velocity timeout, the GCS data-link failsafe
-(NAV_DLL_ACT / FS_GCS_ENABLE) and the auto-disarm timers on the ground.
+(NAV_DLL_ACT / FS_GCS_ENABLE), the auto-disarm timers on the ground, and — a simulator's own rule, not an
+autopilot's — landing when the ground station that started the simulator is gone (`ground_lost`).
 
 ``Autopilot.step`` runs each check once per step; each is a function of the vehicle state and the sim
 clock, so a new safety check (a fence, a battery action) is one more function here and one call there.
@@ -62,6 +63,18 @@ def check_gcs_link(v: VehicleState, now_s: float) -> None:
         disarm(v, True)  # terminate / disarm
         return
     switch_to(v, v.role(role), now_s)
+
+
+def ground_lost(v: VehicleState, now_s: float) -> str:
+    """The process that flew the simulator died: LAND if airborne, disarm if armed on the ground."""
+    if not v.armed:
+        return "disarmed"
+    if not v.in_air() and v.guidance.activity != "takeoff":
+        disarm(v, False)
+        return "disarmed on the ground"
+    v.statustext(M.MAV_SEVERITY_CRITICAL, "Ground station lost: landing")
+    switch_to(v, v.role("land"), now_s)
+    return "LAND"
 
 
 def auto_disarm(v: VehicleState, now_s: float) -> None:

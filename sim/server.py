@@ -9,11 +9,19 @@ Time: sim time = K × wall time (``speedup`` K). Physics runs in fixed steps of 
 seconds; each wall tick runs as many steps as sim time has advanced, capped, so when the CPU cannot keep
 up sim time falls behind instead of the steps growing: the achieved real-time factor is measured and
 logged, and reported in ``stats()``. Telemetry frames carry the sim time of the step they describe.
+
+Lockstep (``enable_lockstep``): sim time also never passes the latest *grant* ("you may run to sim time
+T", ``grant``), so a ground station that is late stops the vehicles' clock instead of letting them fly on
+without it, as PX4 and ArduPilot SITL wait for their physics simulators. The last step before a grant is
+shortened to land on it exactly; each time the sim stops at a grant it calls ``on_blocked(T)`` once. The
+grants arrive outside MAVLink (the CLI reads them from stdin), so nothing on the vehicles' links changes.
+``release_lockstep`` returns to free running (the ground went away).
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import functools
 import heapq
 import itertools
@@ -21,11 +29,13 @@ import logging
 import math
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from . import failsafes
 from .autopilot import Autopilot
 from .dynamics import PointMassFleet
 from .flavour import flavour_named
@@ -37,6 +47,8 @@ log = logging.getLogger(__name__)
 HOST = "127.0.0.1"
 AUTOPILOT_EVERY = 1  # autopilot state machines run every physics step (50 Hz sim)
 RESYNC_WALL_S = 0.5  # a backlog longer than this (wall) is dropped: sim time falls behind instead
+_GRANT_EPS_S = 1e-9  # a step shorter than this to the grant counts as having reached it
+_GRANT_POLL_S = 0.25  # while blocked at a grant, wake this often (wall) to notice a stop
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,6 +99,20 @@ class _Clock:
     samples: list[tuple[float, float]] = field(default_factory=list)
 
 
+@dataclass(slots=True)
+class _Lockstep:
+    """Grants received, where the sim stopped, and how long it waited for the ground (wall seconds)."""
+
+    on: bool = False
+    granted_s: float = 0.0
+    acked_s: float = -math.inf  # the grant last reported through on_blocked
+    grants: int = 0
+    waits: int = 0
+    wait_wall_s: float = 0.0
+    on_blocked: Callable[[float], None] | None = None
+    event: asyncio.Event = field(default_factory=asyncio.Event)
+
+
 class SimServer:
     """Create with a config, ``await start()``, then ``await run(stop_event)``."""
 
@@ -121,6 +147,7 @@ class SimServer:
         self._tie = itertools.count()
         self._tcp_servers: list[asyncio.base_events.Server] = []
         self._clock = _Clock(config.speedup, 0.0)
+        self._lockstep = _Lockstep()
         self._steps = 0
         self._loop: asyncio.AbstractEventLoop | None = None
 
@@ -277,10 +304,10 @@ class SimServer:
                 link.send(data)
 
     # -- the loop ------------------------------------------------------------------------------------
-    def _physics_step(self) -> None:
-        dt = self.config.physics_dt_s
+    def _physics_step(self, dt: float, end_s: float) -> None:
+        """Advance by `dt` to sim time `end_s` (given exactly, so a step ending on a grant lands on it)."""
         self.fleet.step(dt)
-        self._clock.sim_s += dt
+        self._clock.sim_s = end_s
         self._steps += 1
         now = self._clock.sim_s
         if self._steps % AUTOPILOT_EVERY == 0:
@@ -304,15 +331,76 @@ class SimServer:
         clock.samples = [(loop.time(), clock.sim_s)]
         while not stop.is_set():
             target = (loop.time() - clock.wall0) * k
-            steps = min(int((target - clock.sim_s) / dt), max_steps)
-            for _ in range(steps):
-                self._physics_step()
+            limit = self._lockstep.granted_s if self._lockstep.on else math.inf
+            for _ in range(max_steps):
+                step = min(dt, limit - clock.sim_s)
+                end = limit if step < dt else clock.sim_s + dt
+                if step <= _GRANT_EPS_S or end > target + _GRANT_EPS_S:
+                    break
+                self._physics_step(step, end)
                 self._release_delayed()
             if (loop.time() - clock.wall0) * k - clock.sim_s > max(4 * max_steps * dt, RESYNC_WALL_S * k):
                 clock.wall0 = loop.time() - clock.sim_s / k  # fall behind instead of catching up in a burst
             self._note_rate(loop.time())
+            if self._lockstep.on and limit - clock.sim_s <= _GRANT_EPS_S:
+                await self._wait_for_grant(limit)
+                continue
             # sleep until the next physics step is due (asyncio.sleep(0) still serves the sockets)
-            await asyncio.sleep(max(clock.wall0 + (clock.sim_s + dt) / k - loop.time(), 0.0))
+            next_s = min(clock.sim_s + dt, limit)
+            await asyncio.sleep(max(clock.wall0 + next_s / k - loop.time(), 0.0))
+
+    # -- lockstep ------------------------------------------------------------------------------------
+    def enable_lockstep(self, on_blocked: Callable[[float], None]) -> None:
+        """From now on sim time waits for grants (the first one: run to 0, i.e. wait)."""
+        ls = self._lockstep
+        ls.on, ls.granted_s, ls.on_blocked = True, self._clock.sim_s, on_blocked
+
+    def grant(self, until_s: float) -> None:
+        """The ground allows sim time up to `until_s` (grants only move forward; a stale one is ignored)."""
+        ls = self._lockstep
+        if not math.isfinite(until_s):
+            self.counters["bad_grant"] += 1
+            return
+        ls.grants += 1
+        if until_s > ls.granted_s:
+            ls.granted_s = until_s
+            ls.event.set()
+
+    def release_lockstep(self) -> None:
+        """Run free again (at the speed-up) without waiting for grants."""
+        self._lockstep.on = False
+        self._lockstep.event.set()
+
+    @property
+    def lockstep(self) -> bool:
+        return self._lockstep.on
+
+    async def _wait_for_grant(self, limit: float) -> None:
+        ls, clock = self._lockstep, self._clock
+        clock.sim_s = max(clock.sim_s, limit)  # within _GRANT_EPS_S: report the grant itself
+        if ls.acked_s != limit:
+            ls.acked_s = limit
+            ls.waits += 1
+            if ls.on_blocked is not None:
+                ls.on_blocked(limit)
+        ls.event.clear()
+        loop = asyncio.get_running_loop()
+        waited = loop.time()
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(ls.event.wait(), _GRANT_POLL_S)
+        ls.wait_wall_s += loop.time() - waited
+
+    # -- landing everything (the ground went away) ---------------------------------------------------
+    def land_all(self) -> list[str]:
+        """Every airborne vehicle to LAND, every armed one on the ground disarmed; what each one did."""
+        now = self._clock.sim_s
+        done = [f"sysid {ap.sysid}: {failsafes.ground_lost(ap, now)}" for ap in self.autopilots]
+        for ap in self.autopilots:
+            self._flush(ap)
+        return done
+
+    def all_disarmed(self) -> bool:
+        return not any(ap.armed for ap in self.autopilots)
 
     def _note_rate(self, wall: float) -> None:
         clock = self._clock
@@ -323,9 +411,13 @@ class SimServer:
         rtf = self.real_time_factor()
         if rtf is not None and rtf < 0.97 * clock.speedup and wall - clock.lag_log_wall > 5.0:
             clock.lag_log_wall = wall
-            log.warning(
-                "CPU cannot keep up: achieved real-time factor %.2f of requested %.2f", rtf, clock.speedup
-            )
+            if self._lockstep.on:
+                log.info("lockstep: the ground paces the sim at real-time factor %.2f of requested %.2f",
+                         rtf, clock.speedup)
+            else:
+                log.warning(
+                    "CPU cannot keep up: achieved real-time factor %.2f of requested %.2f", rtf, clock.speedup
+                )
 
     def real_time_factor(self) -> float | None:
         """Sim seconds per wall second over the last ~10 s (None before the first second)."""
@@ -348,11 +440,13 @@ class SimServer:
             total["send_errors"] += link.send_errors
         total["dropped_up"] = sum(p[0].dropped for p in self.paths)
         total["dropped_down"] = sum(p[1].dropped for p in self.paths)
+        ls = self._lockstep
         return {
             "event": "stats",
             "sim_time_s": round(self._clock.sim_s, 3),
             "real_time_factor": self.real_time_factor(),
             "counters": dict(sorted(total.items())),
+            "lockstep": {"grants": ls.grants, "waits": ls.waits, "wait_wall_s": round(ls.wait_wall_s, 3)},
         }
 
     async def close(self) -> None:

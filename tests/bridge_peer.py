@@ -15,7 +15,8 @@ from mavformation.bridge.link_types import LinkOptions
 from mavformation.bridge.px4 import custom_mode_of
 from mavformation.state import FlightMode
 
-FAST = LinkOptions(command_timeout_s=0.15, confirm_timeout_s=0.6, stale_timeout_s=0.6, heartbeat_period_s=0.1)
+FAST = LinkOptions(command_timeout_s=0.15, command_deadline_s=1.0, refusal_grace_s=0.3, stale_timeout_s=0.6,
+                   heartbeat_period_s=0.1)
 Reply = Callable[["Peer", Any], Awaitable[None] | None]
 
 

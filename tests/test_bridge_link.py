@@ -127,9 +127,11 @@ def test_unanswered_command_raises_naming_command_vehicle_and_tries() -> None:
         with pytest.raises(CommandFailedError) as info:
             await link.command_long(400, [1, 0, 0, 0, 0, 0, 0])
         assert info.value.result is None and info.value.sysid == 1 and info.value.command == 400
-        assert "MAV_CMD_COMPONENT_ARM_DISARM on sysid 1: no answer" in str(info.value)
-        assert "after 6 sends" in str(info.value)
-        assert len(peer.of_type("COMMAND_LONG")) == 6
+        sends = len(peer.of_type("COMMAND_LONG"))
+        # resent with backoff (0.15 s, then 1.5x longer each time) until the 1 s deadline of FAST
+        assert sends == 4
+        assert f"MAV_CMD_COMPONENT_ARM_DISARM on sysid 1: no answer (after {sends} sends in 1.0 s)" \
+            in str(info.value)
         await _teardown(peer, link, beat)
 
     run(main())
@@ -204,6 +206,8 @@ def test_arm_is_confirmed_and_takeoff_px4_uses_the_param_then_nan_takeoff() -> N
         def on_command(p: Peer, msg: Any) -> None:
             if msg.command == 400:
                 p.base_mode = 1 | (128 if msg.param1 == 1 else 0)
+            if msg.command == 22:
+                p.position_ned_m = (1.0, 2.0, -3.5)  # climbing: what confirms a take-off here
             p.ack(msg.command, 0)
 
         peer.handlers["PARAM_SET"] = on_param_set

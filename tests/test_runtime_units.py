@@ -1,4 +1,4 @@
-"""The runtime's pieces that need no vehicles: the assembly move, the recorder's numbers, the run
+"""The runtime's pieces that need no vehicles: the assembly move, the recorder's δpf, the run
 directory and table, free ports, the simulator process failing to start, and the flight's traced plan."""
 
 from __future__ import annotations
@@ -53,27 +53,28 @@ def test_assembly_never_squeezes_below_its_end_shape(theta: float, s_par: float,
         np.testing.assert_allclose(commands.velocity_m_s, 0.0, atol=1e-2)
 
 
-def test_recorder_computes_clearance_separation_and_dpf_from_the_positions() -> None:
+def test_recorder_computes_dpf_from_fresh_ticks_only() -> None:
     world = World(Bounds(0.0, 50.0, 0.0, 50.0), (Circle(np.array([20.0, 16.0]), 1.0),))
     graph = build_graph(build_shape(FORMATION))
     recorder = FlightRecorder(world=world, graph=graph, vehicle_radius_m=0.3, rate_hz=20.0,
                               dpf_settle_s=1.0)
     nominal = OFFSETS + np.array([10.0, 10.0])
-    closest = math.inf
     for k in range(40):
         t = k / 20.0
         positions = nominal + np.array([0.25 * k, 0.0])
         if k == 30:
             positions[4, 1] += 0.5  # a follower off its place (δpf 0.5 m)
-        closest = min(closest, float(np.min(np.hypot(positions[:, 0] - 20.0, positions[:, 1] - 16.0))))
-        recorder.record(t, t, positions)
+        if k == 35:
+            positions[2, 1] += 3.0  # a stale tick: the formation holds, its positions are not judged
+        recorder.record(t, t, positions, fresh=k != 35)
     numbers = recorder.numbers()
-    # vehicle disk (r_a 0.3) to the circle's edge, from the recorded positions
-    assert numbers["min_clearance_m"] == pytest.approx(closest - 1.0 - 0.3, abs=1e-4)
-    assert numbers["min_separation_m"] == pytest.approx(2.0, abs=1e-4)
     assert numbers["max_dpf_m"] == pytest.approx(0.5, abs=1e-3)
-    assert recorder.loop_stats()["ticks"] == 40
-    assert recorder.loop_stats()["period_vehicle_ms"]["mean"] == pytest.approx(50.0)
+    assert numbers["max_dpf_all_m"] == pytest.approx(0.5, abs=1e-3)
+    stats = recorder.loop_stats()
+    assert stats["ticks"] == 40 and stats["stale_ticks"] == 1
+    assert stats["period_vehicle_ms"]["mean"] == pytest.approx(50.0)
+    recorder.note_overrun(0.03)
+    assert recorder.loop_stats()["overruns"] == 1 and recorder.loop_stats()["overrun_s"] == 0.03
 
 
 def test_run_directories_are_unique_and_the_table_has_every_row(tmp_path: Path) -> None:

@@ -3,7 +3,12 @@
 Formation index i (0..N-1) is the position of a sysid in the mission's `expected_sysids`; links are
 matched to indices by the sysid their vehicle announces, so the endpoint order does not matter.
 Batched operations run on all (or some) vehicles concurrently and, if any fails, raise one
-`FleetCommandError` listing every failure after every vehicle was tried.
+`FleetCommandError` listing every failure after every vehicle was tried. The safety commands (`hold`,
+`land`, `set_mode`) take a ground-time `deadline_s` and a `silent_s`: a vehicle nothing has been heard
+from for `silent_s` ground seconds is reported unreachable instead of being waited for.
+
+The vehicles' clock (`vehicle_time_s`) is extrapolated from their telemetry, unless `use_clock` gave the
+fleet a better source — a lockstep simulator's confirmed time, which is the vehicles' clock exactly.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import math
 import statistics
 import time
 from collections.abc import Awaitable, Callable, Iterable, Mapping, Sequence
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,10 +31,12 @@ from mavformation.bridge.flavour import Flavour
 from mavformation.bridge.link import Tap, VehicleLink
 from mavformation.bridge.link_types import LinkOptions
 from mavformation.bridge.shared import SharedUdpEndpoint
+from mavformation.bridge.telemetry import PositionTrack
 from mavformation.errors import CommandError, LinkError
 from mavformation.state import FlightMode, LandedState, Setpoint, VehicleState
 
 FloatArray = NDArray[np.float64]
+T = TypeVar("T")
 
 logger = logging.getLogger(__name__)
 
@@ -68,6 +76,7 @@ class Fleet:
         self._clock_ref: int | None = None
         self._clock_offset_s = 0.0
         self._clock_last_s = -math.inf
+        self._clock_source: Callable[[], float | None] | None = None
 
     # ------------------------------------------------------------------ lifecycle
     @classmethod
@@ -170,6 +179,22 @@ class Fleet:
             out[i] = state
         return out
 
+    def last_heard_s(self) -> float:
+        """Ground time of the latest HEARTBEAT or position from any vehicle (-inf: none yet)."""
+        return max(link.last_heard_s for link in self._links)
+
+    def record_tracks(self) -> None:
+        """From now on keep every position sample of every vehicle (`tracks`)."""
+        for link in self._links:
+            if link.telemetry.track is None:
+                link.telemetry.track = PositionTrack()
+
+    def tracks(self) -> list[FloatArray]:
+        """Per formation index, the (K, 5) position samples recorded since `record_tracks` (see
+        `PositionTrack.samples`); empty arrays when not recording."""
+        return [link.telemetry.track.samples() if link.telemetry.track is not None else np.zeros((0, 5))
+                for link in self._links]
+
     def unhealthy(self) -> list[int]:
         """Formation indices whose heartbeat is stale or whose LOCAL_POSITION_NED stopped."""
         return [i for i, link in enumerate(self._links) if not link.healthy]
@@ -194,6 +219,9 @@ class Fleet:
         continues the same timeline (offset so the value never jumps back). A sim at speed-up K makes
         this advance K seconds per wall second. ValueError before any vehicle sent a stamped message.
         """
+        if self._clock_source is not None and (source := self._clock_source()) is not None:
+            self._clock_last_s = max(source, self._clock_last_s)
+            return self._clock_last_s
         candidates = [i for i, link in enumerate(self._links) if link.vehicle_clock.has_samples]
         if not candidates:
             raise ValueError("Fleet.vehicle_time_s: no vehicle has sent time_boot_ms yet")
@@ -208,6 +236,11 @@ class Fleet:
         value = max(estimate + self._clock_offset_s, self._clock_last_s)
         self._clock_last_s = value
         return value
+
+    def use_clock(self, source: Callable[[], float | None] | None) -> None:
+        """Read the vehicles' clock from `source` (None while it has no value yet) instead of extrapolating
+        telemetry; `None` goes back to telemetry. The value never moves backwards."""
+        self._clock_source = source
 
     def vehicle_clock_rate(self) -> float:
         """Median vehicle seconds per ground second over the fleet (the sim's speed-up factor)."""
@@ -301,8 +334,29 @@ class Fleet:
             succeeded = [i for i in chosen if i not in failures]
             raise FleetCommandError(operation, failures, succeeded, self.sysids)
 
-    async def set_mode(self, mode: FlightMode, indices: Sequence[int] | None = None) -> None:
-        await self._each(f"set_mode({mode.name})", lambda link: link.set_mode(mode), indices)
+    async def set_mode(self, mode: FlightMode, indices: Sequence[int] | None = None, *,
+                       deadline_s: float | None = None, silent_s: float | None = None) -> None:
+        await self._each(f"set_mode({mode.name})", lambda link: self._unless_silent(
+            link, link.set_mode(mode, deadline_s=deadline_s), silent_s), indices)
+
+    async def _unless_silent(self, link: VehicleLink, work: Awaitable[T], silent_s: float | None) -> T:
+        """`work`, given up (LinkError "unreachable") once nothing was heard from `link` for `silent_s`."""
+        if silent_s is None:
+            return await work
+        task = asyncio.ensure_future(work)
+        try:
+            while True:
+                done, _ = await asyncio.wait({task}, timeout=0.05)
+                if done:
+                    return task.result()
+                quiet = self._clock() - link.last_heard_s
+                if quiet > silent_s:
+                    raise LinkError(f"{link.name}: unreachable (nothing heard for {quiet:.1f} s)")
+        finally:
+            if not task.done():
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await task
 
     async def arm(self, indices: Sequence[int] | None = None) -> None:
         await self._each("arm", lambda link: link.arm(), indices)
@@ -310,8 +364,10 @@ class Fleet:
     async def disarm(self, indices: Sequence[int] | None = None, *, force: bool = False) -> None:
         await self._each("disarm", lambda link: link.disarm(force=force), indices)
 
-    async def hold(self, indices: Sequence[int] | None = None) -> None:
-        await self._each("hold", lambda link: link.hold(), indices)
+    async def hold(self, indices: Sequence[int] | None = None, *, deadline_s: float | None = None,
+                   silent_s: float | None = None) -> None:
+        await self._each("hold", lambda link: self._unless_silent(
+            link, link.hold(deadline_s=deadline_s), silent_s), indices)
 
     async def takeoff(self, altitude_m: float, *, timeout_s: float = 60.0, tolerance_m: float = 0.3,
                       indices: Sequence[int] | None = None) -> None:
@@ -337,11 +393,13 @@ class Fleet:
         await self._each(f"takeoff({altitude_m} m)", one, indices)
 
     async def land(self, *, wait: bool = False, timeout_s: float = 60.0,
-                   indices: Sequence[int] | None = None) -> None:
-        """Land every vehicle where it is; with `wait`, until each reports ON_GROUND or disarms."""
+                   indices: Sequence[int] | None = None, deadline_s: float | None = None,
+                   silent_s: float | None = None) -> None:
+        """Land every vehicle where it is; with `wait`, until each reports ON_GROUND or disarms
+        (`timeout_s` vehicle seconds); `deadline_s`/`silent_s` bound the LAND command itself."""
 
         async def one(link: VehicleLink) -> None:
-            await link.land()
+            await self._unless_silent(link, link.land(deadline_s=deadline_s), silent_s)
             if not wait:
                 return
 

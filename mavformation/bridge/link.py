@@ -239,6 +239,11 @@ class VehicleLink(VehicleOperations):
         return max(opts.stale_timeout_s / max(self.vehicle_clock.rate(), 1e-3), opts.stale_floor_wall_s)
 
     @property
+    def last_heard_s(self) -> float:
+        """Ground time of the latest HEARTBEAT or LOCAL_POSITION_NED from the vehicle (-inf: never)."""
+        return max(self._heartbeat.ground_s, self.telemetry.local_ground_s)
+
+    @property
     def armed(self) -> bool:
         return self._heartbeat.armed
 

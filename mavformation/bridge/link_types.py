@@ -23,20 +23,25 @@ class LinkOptions:
     heartbeat_period_s: float = 1.0
     stale_timeout_s: float = 3.0  # vehicle seconds without HEARTBEAT (MAVSDK's disconnect threshold)
     stale_floor_wall_s: float = 0.3  # ... but never less than this on the ground clock (scheduling jitter)
-    command_timeout_s: float = 0.5  # per send; MAVSDK resends every 0.5 s
-    # 6 sends (MAVSDK: 4): at 10 % loss each way a command then fails ~5e-5 of the time instead of
-    # ~1e-3, which matters over the ~10 commands per vehicle of a flight; PX4 dedups retries
-    command_attempts: int = 6
-    in_progress_timeout_s: float = 5.0
-    confirm_timeout_s: float = 3.0  # HEARTBEAT confirmation of a mode change / arming
+    # Commands and parameter exchanges (operations.py): resent after command_timeout_s vehicle seconds
+    # (MAVSDK: 0.5 s), each wait command_backoff times longer, at most command_max_interval_s, until the
+    # effect is observed or command_deadline_s ground seconds passed. At 30 % loss each way a command and
+    # its confirmation both get through with p ~ 0.5 per send: 10 s of resends fail ~1e-5 of the time.
+    command_timeout_s: float = 0.5
+    command_backoff: float = 1.5
+    command_max_interval_s: float = 2.0
+    command_deadline_s: float = 10.0
+    in_progress_timeout_s: float = 5.0  # ground seconds an IN_PROGRESS ACK holds the resends
+    refusal_grace_s: float = 1.5  # vehicle s: a refused retry is success if the state shows it by then
     statustext_keep: int = 100
 
     def __post_init__(self) -> None:
-        for name in ("heartbeat_period_s", "stale_timeout_s", "command_timeout_s", "confirm_timeout_s"):
+        for name in ("heartbeat_period_s", "stale_timeout_s", "command_timeout_s", "command_max_interval_s",
+                     "command_deadline_s", "refusal_grace_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"LinkOptions.{name} must be > 0, got {getattr(self, name)!r}")
-        if self.command_attempts < 1:
-            raise ValueError(f"LinkOptions.command_attempts must be >= 1, got {self.command_attempts}")
+        if not self.command_backoff >= 1.0:
+            raise ValueError(f"LinkOptions.command_backoff must be >= 1, got {self.command_backoff!r}")
 
 
 @dataclass(slots=True)

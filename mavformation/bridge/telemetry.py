@@ -8,7 +8,8 @@ geodetic work (frames.py converts).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from array import array
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -48,6 +49,24 @@ class HomePosition:
 
 
 @dataclass(slots=True)
+class PositionTrack:
+    """Every LOCAL_POSITION_NED received, in arrival order: what a safety verdict may use (a position
+    is only ever a reported one). Compact (40 bytes a sample) and O(1) to append on the receive path."""
+
+    _data: array[float] = field(default_factory=lambda: array("d"))
+
+    def append(self, vehicle_s: float, ground_s: float, north_m: float, east_m: float, down_m: float) -> None:
+        self._data.extend((vehicle_s, ground_s, north_m, east_m, down_m))
+
+    def __len__(self) -> int:
+        return len(self._data) // 5
+
+    def samples(self) -> FloatArray:
+        """(K, 5) columns: vehicle time (time_boot, s), ground arrival time (s), north, east, down (m)."""
+        return np.frombuffer(self._data, dtype=np.float64).reshape(-1, 5).copy()
+
+
+@dataclass(slots=True)
 class VehicleTelemetry:
     """Mutable latest values; `update` returns the message's time_boot_ms if it is a clock sample.
 
@@ -62,6 +81,7 @@ class VehicleTelemetry:
     local_count: int = 0
     landed_state: LandedState = LandedState.UNKNOWN
     home: HomePosition | None = None
+    track: PositionTrack | None = None  # every position sample, when someone asked for it
     _global_msg: Message | None = None
 
     @property
@@ -87,6 +107,8 @@ class VehicleTelemetry:
             self.local_time_ms = int(msg.time_boot_ms)
             self.local_ground_s = ground_s
             self.local_count += 1
+            if self.track is not None:
+                self.track.append(self.local_time_ms / 1000.0, ground_s, msg.x, msg.y, msg.z)
             return self.local_time_ms
         if kind == "EXTENDED_SYS_STATE":
             try:

@@ -4,7 +4,9 @@ By default the built-in simulator is started (spawned from the mission, on free 
 stopped afterwards; `--connect` flies external vehicles instead (PX4 / ArduPilot SITL or hardware).
 Every run writes a run directory (`runs/<mission>-<timestamp>/` or `--out DIR`) with `flight.tlog`,
 `flight.rrd`, `summary.json`, `scene.json`, `timeseries.csv` (and `sim.log` for the built-in sim).
-Exit code 0 when the formation reached the goal safely, 1 when the flight failed or was aborted.
+Exit code 0 when the formation reached the goal safely (separation and clearance from telemetry), 1 when
+the flight failed, was aborted or breached a safety limit, 2 for bad input. Ctrl-C, SIGTERM and SIGHUP
+abort the flight: every vehicle is switched to HOLD and the results are written.
 """
 
 from __future__ import annotations
@@ -18,8 +20,9 @@ from typing import Any, Literal, TextIO
 
 from mavformation.config import FOLLOWER_LAWS, PLANNER_NAMES, SHAPE_MODES
 from mavformation.errors import MavformationError
+from mavformation.runtime.abort import AbortSwitch, signal_handlers
 from mavformation.runtime.flight import Progress
-from mavformation.runtime.session import FlyRequest, Overrides, fly_mission
+from mavformation.runtime.session import FlyRequest, FlyResult, Overrides, fly_mission
 from mavformation.runtime.simproc import Outage, SimOptions
 from mavformation.runtime.summary import format_table
 from mavformation.telemetry.targets import add_rerun_argument
@@ -49,7 +52,14 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--map", type=int, dest="map_index", help="map index of a random-map mission")
     parser.add_argument("--shape-mode", choices=SHAPE_MODES, help="override formation.shape_mode")
     parser.add_argument("--follower-law", choices=FOLLOWER_LAWS, help="override control.follower_law")
-    parser.add_argument("--rate-hz", type=float, help="override control.rate_hz (loop and setpoint rate)")
+    parser.add_argument("--rate-hz", type=float, help="override control.rate_hz (loop, setpoints; > 2)")
+    parser.add_argument("--offboard-loss-timeout", type=float, metavar="S",
+                        help="PX4 COM_OF_LOSS_T to set before OFFBOARD; the stale window is kept 0.5 s "
+                             "under it (default: the built-in sim gets 5.5 s, external vehicles keep theirs)")
+    parser.add_argument("--silence-timeout", type=float, default=3.0, metavar="S",
+                        help="abort when no vehicle was heard from for S ground seconds (default 3)")
+    parser.add_argument("--free-run", action="store_true",
+                        help="built-in sim: no lockstep (it runs at --speedup even when the ground is late)")
     parser.add_argument("--out", type=Path, help="run directory (default runs/<mission>-<timestamp>)")
     add_rerun_argument(parser, "default: save RUN_DIR/flight.rrd")
     parser.set_defaults(handler=run)
@@ -70,12 +80,15 @@ def request_from_args(args: argparse.Namespace) -> FlyRequest:
     wanted = args.sim_flavour or args.flavour
     sim_flavour: Literal["px4", "ardupilot"] = "ardupilot" if wanted == "ardupilot" else "px4"
     sim = SimOptions(speedup=args.speedup, flavour=sim_flavour, loss=args.loss, delay_ms=args.delay_ms,
-                     outages=tuple(args.outage))
+                     outages=tuple(args.outage), lockstep=not args.free_run)
     overrides = Overrides(planner=args.planner, seed=args.seed, shape_mode=args.shape_mode,
                           follower_law=args.follower_law, rate_hz=args.rate_hz)
+    flight: dict[str, object] = {"silence_abort_wall_s": args.silence_timeout}
+    if args.offboard_loss_timeout is not None:
+        flight["offboard_loss_timeout_s"] = args.offboard_loss_timeout
     return FlyRequest(mission_path=args.mission, map_index=args.map_index, overrides=overrides,
                       connect=args.connect, flavour=args.flavour, sim=sim, out=args.out,
-                      rerun=tuple(args.rerun) if args.rerun else None)
+                      rerun=tuple(args.rerun) if args.rerun else None, flight=flight)
 
 
 class ProgressLine:
@@ -109,6 +122,13 @@ class ProgressLine:
             self.stream.flush()
 
 
+async def _fly(request: FlyRequest, line: ProgressLine) -> FlyResult:
+    """The flight with Ctrl-C, SIGTERM and SIGHUP routed into its abort path."""
+    abort = AbortSwitch()
+    with signal_handlers(abort):
+        return await fly_mission(request, line, abort=abort)
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         request = request_from_args(args)
@@ -116,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
         raise MavformationError(f"fly: {exc}") from exc
     line = ProgressLine()
     try:
-        result = asyncio.run(fly_mission(request, line))
+        result = asyncio.run(_fly(request, line))
     finally:
         line.close()
     summary = result.summary

@@ -1,60 +1,59 @@
-"""The flight: open the fleet, take off, enter OFFBOARD, run the fixed-rate formation loop, end safely.
+"""The flight: open the fleet, take off, enter OFFBOARD, run the formation loop, end safely, judge it.
 
 Sequence (DESIGN.md §4). The plan and the maneuver are computed before this runs (`prepare.py`), so no
 socket is open while planning. Then: `Fleet.open` (GCS heartbeat, discovery by sysid) -> wait healthy
--> take off every vehicle to the mission altitude -> stream hold setpoints for >= 1 s and switch to
-OFFBOARD (PX4) / GUIDED (ArduPilot) -> the control loop -> at the goal: hold, then land.
+-> take off every vehicle to the mission altitude -> read / set the vehicles' lost-link failsafes and
+derive the stale window from them (`failsafe.py`) -> stream hold setpoints for `prime_s` and switch to
+OFFBOARD (PX4) / GUIDED (ArduPilot) while still streaming -> the control loop (`control_loop.py`) -> at
+the goal: LAND (`safe.py`). With the built-in simulator the fleet's clock is the simulator's own in
+lockstep (`lockstep.py`, `pacing.py`): it can never run ahead of the ground by more than one tick.
 
-The control loop runs at `rate_hz` on the VEHICLES' clock (`Fleet.vehicle_time_s`), so a sim at any
-speed-up is followed. Each tick: snapshot (no await) -> pure control step -> one setpoint per vehicle
-(core frame -> LOCAL_NED at the mission altitude) -> recorder and sinks. Phases: `assemble` (an affine
-move from the take-off shape to the maneuver's first station, `assembly.py`), `maneuver` (leaders
-track their affine targets, followers run the configured law on their neighbours' telemetry), `goal`
-(hold at the last station for `goal_hold_s`; `end_of_tape` when the plan did not reach the goal).
+Ground-time watchdogs: every await is bounded on the ground's clock (discovery, health, take-off,
+failsafe setup, OFFBOARD entry, the loop, make-safe, landing), and a silence watchdog aborts the flight
+when no vehicle has been heard from for `silence_abort_wall_s` ground seconds — whatever the vehicles'
+clock says (a dead simulator, a dead radio, a frozen network).
 
-Stale-vehicle policy: a vehicle whose position telemetry is older than `stale_after_s` vehicle seconds
-(1 s; and older than `stale_after_floor_wall_s` ground seconds) makes the whole formation HOLD: progress
-along the tape is paused and every vehicle gets its current station target with zero velocity,
-setpoints keep streaming. If it comes back within `stale_abort_s` vehicle seconds (5 s; at least
-`stale_abort_floor_wall_s` ground seconds) still in OFFBOARD, the maneuver resumes where it paused;
-otherwise the flight aborts. (The ground-time floors keep a ground-side hiccup, which a sim at
-speed-up K stretches K-fold in vehicle time, from passing for a lost vehicle.)
+Abort paths — Ctrl-C, SIGTERM, SIGHUP (`abort.py`), the silence watchdog, the simulator exiting, a stale
+vehicle beyond the window, a vehicle seen outside OFFBOARD or disarmed (a failsafe), a refused or
+unconfirmed command, a link error, a ground-time bound, the loop timeout T = 3 L_tape / v_ref + 60 s, an
+unexpected exception — all end in the same `finally`: every vehicle in the air is switched to HOLD (LAND
+if it refuses), and the outcome is one line naming the cause and what each vehicle was left doing.
 
-Abort paths — Ctrl-C (task cancellation), a stale vehicle beyond the timeout, a vehicle seen outside
-OFFBOARD or disarmed (a failsafe), a refused or unacknowledged command, a link error, the loop timeout
-T = 3 L_tape / v_ref + 60 s — all end in the same `finally`: every vehicle in the air is switched to
-HOLD, a vehicle that refuses HOLD is told to LAND, and the outcome is one line naming the cause and
-the state each vehicle was left in. A planner that stalled (pure APF) flies its truncated path, holds
-there and reports the failure with the stall point.
+The verdict (`verdict.py`): `success` is goal reached AND separation >= d_sep AND clearance > 0, both
+from every position the vehicles reported, time-aligned; a breach fails the flight with a reason that
+names the pair or vehicle, the vehicle time, the depth and the phase it happened in.
 """
 
 from __future__ import annotations
 
 import asyncio
-import dataclasses
+import contextlib
 import logging
 import math
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
-from typing import Any
+from collections.abc import Awaitable, Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, TypeVar
 
-import numpy as np
-from numpy.typing import NDArray
-
-from mavformation.bridge import Fleet, FleetCommandError, Tap
-from mavformation.errors import CommandError, FlightAbortedError, LinkError
-from mavformation.formation.control import Commands, ControllerState, FormationController
-from mavformation.formation.metrics import formation_error_m, shape_signals
-from mavformation.frames import enu_to_ned, ned_to_enu, planar_to_ned
-from mavformation.runtime.assembly import Assembly
+from mavformation.bridge import Fleet, Tap
+from mavformation.errors import CommandError, LinkError
+from mavformation.frames import enu_to_ned
+from mavformation.runtime.abort import AbortSwitch
+from mavformation.runtime.control_loop import AbortError, ControlLoop, LoopSettings, Progress, positions
+from mavformation.runtime.failsafe import FailsafeTiming, configure_failsafes
+from mavformation.runtime.lockstep import Lockstep
+from mavformation.runtime.pacing import FreePacing, LockstepPacing, Pacing, stream_setpoints
 from mavformation.runtime.prepare import Prepared
+from mavformation.runtime.safe import MakeSafe, SafeSettings
 from mavformation.runtime.summary import FlightRecorder
-from mavformation.state import FlightMode, LandedState, Setpoint, VehicleState
+from mavformation.runtime.verdict import Verdict, judge
+from mavformation.state import FlightMode, LandedState
 from mavformation.telemetry.sink import TelemetrySink
 
-FloatArray = NDArray[np.float64]
+__all__ = ["STALE_ABORT_S", "FlightOptions", "FlightOutcome", "Progress", "run_flight"]
+
 log = logging.getLogger(__name__)
+T = TypeVar("T")
 
 # Telemetry the flight asks for (message id -> Hz): positions a little faster than the loop, the rest
 # (which the loop does not read; kept for the log) slowed down, because at a sim speed-up K every
@@ -73,21 +72,22 @@ _SLOW_STREAMS_HZ = {
 }
 
 
+STALE_AFTER_S = 1.0
+STALE_ABORT_S = 5.0
+
+
 @dataclass(frozen=True, slots=True)
 class FlightOptions:
-    """Runtime settings of one flight. Times are vehicle seconds unless named `_wall_s`."""
+    """Runtime settings of one flight. Times are vehicle seconds unless named `_wall_s` (ground)."""
 
     altitude_m: float
     rate_hz: float
     cruise_speed_m_s: float
-    stale_after_s: float = 1.0
-    stale_abort_s: float = 5.0
-    # ground-time floors of the two stale thresholds: at a sim speed-up K a ground hiccup of h seconds
-    # looks like K h vehicle seconds of silence, which is the ground's problem, not the vehicle's
-    stale_after_floor_wall_s: float = 0.3
-    stale_abort_floor_wall_s: float = 1.5
-    # PX4 COM_OF_LOSS_T to set before OFFBOARD (None = keep the vehicle's; see session.py)
+    stale_after_s: float = STALE_AFTER_S  # a position older than this holds the formation ...
+    stale_abort_s: float = STALE_ABORT_S  # ... older than this aborts (kept below the vehicles' failsafes)
+    # PX4 COM_OF_LOSS_T to set before OFFBOARD (None = read the vehicle's and fit the window under it)
     offboard_loss_timeout_s: float | None = None
+    silence_abort_wall_s: float = 3.0  # nothing heard from any vehicle this long: abort
     goal_hold_s: float = 2.0
     land_at_goal: bool = True
     wait_landed: bool = True  # after a successful flight, wait until every vehicle is on the ground
@@ -96,35 +96,29 @@ class FlightOptions:
     land_timeout_s: float = 120.0
     discovery_timeout_wall_s: float = 15.0
     healthy_timeout_wall_s: float = 15.0
+    phase_timeout_wall_s: float = 180.0  # take-off, failsafe setup, OFFBOARD entry, landing wait
+    safe_deadline_wall_s: float = 8.0  # make-safe: one HOLD / LAND, retried, per vehicle
+    unreachable_after_wall_s: float = 1.5  # make-safe gives up a vehicle not heard from this long
+    overrun_tolerance: float = 0.25  # a tick later than (1 + this) periods slows the reference
     timeout_s: float | None = None  # control loop; None = 3 L_tape / v_ref + 60 s (ALGORITHMS.md §6.1)
     sink_every_ticks: int = 1  # on_tick to the sinks every k-th tick (the tlog keeps every message)
 
     def __post_init__(self) -> None:
-        for name in ("altitude_m", "rate_hz", "cruise_speed_m_s", "stale_after_s", "stale_abort_s"):
+        for name in ("altitude_m", "rate_hz", "cruise_speed_m_s", "stale_after_s", "stale_abort_s",
+                     "silence_abort_wall_s", "safe_deadline_wall_s", "unreachable_after_wall_s",
+                     "phase_timeout_wall_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"FlightOptions.{name}: must be > 0 (got {getattr(self, name)!r})")
         if self.rate_hz <= 2.0:
             raise ValueError(f"FlightOptions.rate_hz: must be > 2 Hz for PX4 offboard (got {self.rate_hz})")
+        if self.offboard_loss_timeout_s is not None and not self.offboard_loss_timeout_s > 0:
+            raise ValueError(f"FlightOptions.offboard_loss_timeout_s: must be > 0 "
+                             f"(got {self.offboard_loss_timeout_s!r})")
 
     def loop_timeout_s(self, tape_length_m: float) -> float:
         if self.timeout_s is not None:
             return self.timeout_s
         return 3.0 * tape_length_m / self.cruise_speed_m_s + 60.0
-
-
-@dataclass(frozen=True, slots=True)
-class Progress:
-    """A live view of the flight for the progress line (called every tick; the caller throttles)."""
-
-    phase: str
-    vehicle_time_s: float
-    sigma_m: float
-    length_m: float
-    dpf_m: float
-    clearance_m: float
-    separation_m: float
-    stale_sysids: tuple[int, ...]
-    clock_rate: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -141,94 +135,98 @@ class FlightOutcome:
     vehicles: tuple[dict[str, Any], ...]
     events: tuple[str, ...] = ()
     connect_wall_s: float | None = None  # ground seconds from the start until the fleet was healthy
+    verdict: Verdict | None = None
+    failsafe: FailsafeTiming | None = None
+    reference_lag_s: float = 0.0
 
     def line(self) -> str:
         verdict = "flight succeeded" if self.success else f"flight FAILED in {self.phase}"
         return f"{verdict}: {self.reason}; vehicles: {self.safe_state}"
 
 
-class _AbortError(FlightAbortedError):
-    """Raised inside the loop; caught by `run_flight`, which makes the fleet safe."""
-
-
-@dataclass(slots=True)
-class _Loop:
-    """Mutable state of the control loop between ticks."""
-
-    phase: str = "assemble"
-    state: ControllerState | None = None
-    assembly: Assembly | None = None
-    assembly_elapsed_s: float = 0.0
-    previous_tick_s: float | None = None
-    accelerations_m_s2: FloatArray | None = None
-    stale_since_s: dict[int, float] = field(default_factory=dict)
-    holding: bool = False
-    goal_since_s: float | None = None
-
-
 async def run_flight(prepared: Prepared, endpoints: str | Sequence[str], sysids: Sequence[int], *,
                      options: FlightOptions, recorder: FlightRecorder, sink: TelemetrySink,
                      flavour: str = "auto", tap: Tap | None = None,
                      progress: Callable[[Progress], None] | None = None,
-                     wall_clock: Callable[[], float] = time.monotonic) -> FlightOutcome:
-    """Fly `prepared` with the vehicles at `endpoints` (formation index i = position of sysids[i])."""
-    flight = _Flight(prepared, options, recorder, sink=sink, progress=progress, wall_clock=wall_clock)
+                     wall_clock: Callable[[], float] = time.monotonic, lockstep: Lockstep | None = None,
+                     abort: AbortSwitch | None = None) -> FlightOutcome:
+    """Fly `prepared` with the vehicles at `endpoints` (formation index i = position of sysids[i]).
+
+    `lockstep`: the built-in simulator's pacing channel (None = vehicles on their own clock). `abort`:
+    the switch signals and watchdogs trigger (default: a new one bound to the current task).
+    """
+    if abort is None:
+        abort = AbortSwitch()
+        abort.bind()
+    flight = _Flight(prepared, options, recorder, sink=sink, progress=progress, wall_clock=wall_clock,
+                     lockstep=lockstep, abort=abort)
     return await flight.run(endpoints, sysids, flavour, tap)
 
 
 class _Flight:
     def __init__(self, prepared: Prepared, options: FlightOptions, recorder: FlightRecorder, *,
                  sink: TelemetrySink, progress: Callable[[Progress], None] | None,
-                 wall_clock: Callable[[], float]) -> None:
+                 wall_clock: Callable[[], float], lockstep: Lockstep | None, abort: AbortSwitch) -> None:
         self.prepared = prepared
         self.options = options
         self.recorder = recorder
         self.sink = sink
         self.progress = progress
         self.wall_clock = wall_clock
+        self.lockstep = lockstep
+        self.abort = abort
         self.fleet: Fleet | None = None
+        self.pacing: Pacing | None = None
         self.airborne = False
         self.phase = "connect"
+        self.phases: list[tuple[float, str]] = []  # (vehicle time, phase entered)
         self.events: list[str] = []
-        self.last_snapshot: dict[int, VehicleState] = {}
-        self._last_targets_ned: tuple[FloatArray, FloatArray, FloatArray] | None = None  # pos, vel, acc
-        self._live_clearance_m = math.nan  # the recorder's live signals, refreshed every few ticks
-        self._live_separation_m = math.nan
-        self._rate = 1.0  # the vehicles' clock rate, sampled once per tick
+        self.timing: FailsafeTiming | None = None
+        self.loop: ControlLoop | None = None
+
+    def _set_phase(self, phase: str) -> None:
+        self.phase = phase
+        t = self.fleet.vehicle_time_s() if self.fleet is not None else -math.inf
+        self.phases.append((t, phase))
+
+    async def _bounded(self, work: Awaitable[T], wall_s: float, what: str) -> T:
+        try:
+            return await asyncio.wait_for(work, wall_s)
+        except TimeoutError:
+            raise AbortError(f"timeout: {what} took more than {wall_s:g} s of ground time") from None
 
     # ------------------------------------------------------------------ outline
     async def run(self, endpoints: str | Sequence[str], sysids: Sequence[int], flavour: str,
                   tap: Tap | None) -> FlightOutcome:
+        opts = self.options
         wall0 = self.wall_clock()
         t_first: float | None = None
         connect_wall: float | None = None
-        success, reason, goal = False, "", False
+        success, reason = False, ""
+        watchdog: asyncio.Task[None] | None = None
         try:
-            rates = {LOCAL_POSITION_NED: 1.25 * self.options.rate_hz, **_SLOW_STREAMS_HZ}
-            self.fleet = await Fleet.open(endpoints, sysids, flavour=flavour, tap=tap,
-                                          discovery_timeout_s=self.options.discovery_timeout_wall_s,
-                                          message_rates_hz=rates)
-            fleet = self.fleet
-            await fleet.wait_healthy(self.options.healthy_timeout_wall_s)
+            rates = {LOCAL_POSITION_NED: 1.25 * opts.rate_hz, **_SLOW_STREAMS_HZ}
+            self.fleet = fleet = await self._bounded(
+                Fleet.open(endpoints, sysids, flavour=flavour, tap=tap,
+                           discovery_timeout_s=opts.discovery_timeout_wall_s, message_rates_hz=rates),
+                opts.discovery_timeout_wall_s + 60.0, "connecting")
+            fleet.record_tracks()
+            if self.lockstep is not None:
+                fleet.use_clock(self.lockstep.time_s)
+                self.pacing = LockstepPacing(fleet, self.lockstep, stall_wall_s=opts.silence_abort_wall_s)
+            else:
+                self.pacing = FreePacing(fleet, 1.0 / opts.rate_hz, self.wall_clock)
+            watchdog = asyncio.create_task(self._watch_silence(fleet), name="silence watchdog")
+            await fleet.wait_healthy(opts.healthy_timeout_wall_s)
             t_first = fleet.vehicle_time_s()  # sim_duration_s counts from here
             connect_wall = self.wall_clock() - wall0
             self._event(None, f"fleet healthy: sysids {list(fleet.sysids)}")
             if self.prepared.controller is None:
-                raise _AbortError(self.prepared.failure or "nothing to fly")
-            self.phase = "takeoff"
-            self.airborne = True  # from the first arm on, every exit must make the fleet safe
-            await fleet.takeoff(self.options.altitude_m, timeout_s=self.options.takeoff_timeout_s)
-            self._event(None, f"all vehicles at {self.options.altitude_m:g} m")
-            self.phase = "offboard"
-            await self._set_offboard_loss_timeout(fleet)
-            hold = self._hold_here(fleet)
-            await fleet.enter_offboard(lambda: hold, prime_s=self.options.prime_s,
-                                       rate_hz=self.options.rate_hz)
-            self._event(None, "OFFBOARD on every vehicle")
-            goal = await self._loop(fleet, self.prepared.controller)
-            success = goal and self.prepared.failure is None
+                raise AbortError(self.prepared.failure or "nothing to fly")
+            await self._fly(fleet)
+            success = self.prepared.failure is None
             reason = "goal reached" if success else (self.prepared.failure or "maneuver ended early")
-        except _AbortError as exc:
+        except AbortError as exc:
             reason = f"aborted: {exc}"
         except CommandError as exc:  # FleetCommandError included
             reason = f"command refused: {exc}"
@@ -237,256 +235,126 @@ class _Flight:
         except asyncio.CancelledError:
             task = asyncio.current_task()
             if task is not None:
-                task.uncancel()  # the flight converts Ctrl-C into an outcome after making the fleet safe
-            reason = "interrupted (Ctrl-C)"
+                task.uncancel()  # the flight converts the cancellation into an outcome after making safe
+            reason = self.abort.reason_for_cancel()
+        except Exception as exc:  # a bug: still make the fleet safe and leave the results
+            log.exception("the flight failed unexpectedly")
+            reason = f"internal error: {type(exc).__name__}: {exc}"
         finally:
-            # also on an unexpected error (which then propagates): make safe, then close the links
-            try:
-                safe_state = await self._finish(land=success and self.options.land_at_goal)
-            finally:
-                done = self.fleet
-                rate = done.vehicle_clock_rate() if done is not None else 1.0
-                duration = None
-                if done is not None and t_first is not None:
-                    duration = done.vehicle_time_s() - t_first
-                if done is not None:
-                    await done.close()
+            self.abort.disarm()  # from here on a signal is noted, it cannot cut the make-safe short
+            if watchdog is not None:
+                watchdog.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await watchdog
+        safe_state = await self._finish(land=success and opts.land_at_goal)
+        done = self.fleet
+        duration = None
+        if done is not None and t_first is not None:
+            duration = done.vehicle_time_s() - t_first
+        rate = done.vehicle_clock_rate() if done is not None else 1.0
+        verdict = self._judge()
+        if verdict is not None and not verdict.safe:
+            success = False
+            breach = "; ".join(f"{b.reason()} (in {self._phase_at(b.time_s)})" for b in verdict.breaches)
+            reason = breach if reason in ("goal reached", "") else f"{reason}; {breach}"
+        rows = self._vehicle_rows(verdict)
+        if done is not None:
+            await done.close()
         self._event(None, reason)
+        for late in self.abort.noted:
+            self._event(None, f"{late} (after the flight had ended)")
         return FlightOutcome(success=success, reason=reason, phase=self.phase, safe_state=safe_state,
                              sim_duration_s=duration, flight_wall_s=self.wall_clock() - wall0,
-                             clock_rate=rate, vehicles=self._vehicle_rows(), events=tuple(self.events),
-                             connect_wall_s=connect_wall)
+                             clock_rate=rate, vehicles=rows, events=tuple(self.events),
+                             connect_wall_s=connect_wall, verdict=verdict, failsafe=self.timing,
+                             reference_lag_s=self.loop.reference_lag_s if self.loop is not None else 0.0)
+
+    async def _fly(self, fleet: Fleet) -> None:
+        """Take-off, failsafe timing, OFFBOARD entry and the control loop (the airborne part)."""
+        opts, pacing = self.options, self.pacing
+        assert pacing is not None and self.prepared.controller is not None
+        self._set_phase("takeoff")
+        self.airborne = True  # from the first arm on, every exit must make the fleet safe
+        await self._bounded(fleet.takeoff(opts.altitude_m, timeout_s=opts.takeoff_timeout_s),
+                            opts.phase_timeout_wall_s, "the take-off")
+        self._event(None, f"all vehicles at {opts.altitude_m:g} m")
+        self._set_phase("offboard")
+        self.timing = await self._bounded(
+            configure_failsafes(fleet, stale_after_s=opts.stale_after_s, stale_abort_s=opts.stale_abort_s,
+                                offboard_loss_timeout_s=opts.offboard_loss_timeout_s),
+            opts.phase_timeout_wall_s, "the failsafe setup")
+        self._event(None, f"failsafe timing: {self.timing.describe()}")
+        xy, _ = positions(fleet.snapshot())
+        hold = enu_to_ned(xy, opts.altitude_m)
+        zeros = hold * 0.0
+
+        async def offboard() -> None:
+            await fleet.set_mode(FlightMode.OFFBOARD)
+
+        await self._bounded(stream_setpoints(pacing, lambda: fleet.send_targets(hold, zeros, zeros),
+                                             prime_s=opts.prime_s, then=offboard),
+                            opts.phase_timeout_wall_s, "entering OFFBOARD")
+        self._event(None, "OFFBOARD on every vehicle")
+        controller = self.prepared.controller
+        settings = LoopSettings(altitude_m=opts.altitude_m, rate_hz=opts.rate_hz,
+                                cruise_speed_m_s=opts.cruise_speed_m_s, goal_hold_s=opts.goal_hold_s,
+                                timeout_s=opts.loop_timeout_s(controller.maneuver.length_m),
+                                sink_every_ticks=opts.sink_every_ticks,
+                                overrun_tolerance=opts.overrun_tolerance)
+        self.loop = ControlLoop(fleet, controller, pacing, settings=settings, timing=self.timing,
+                                recorder=self.recorder, sink=self.sink,
+                                shared_clock=self.lockstep is not None,
+                                plan_failed=self.prepared.failure is not None, event=self._event,
+                                set_phase=self._set_phase, progress=self.progress,
+                                wall_clock=self.wall_clock)
+        # the loop's own timeout is in vehicle seconds; twice that on the ground clock only catches a hang
+        await self._bounded(self.loop.run(), 2.0 * settings.timeout_s + 60.0, "the control loop")
+
+    async def _watch_silence(self, fleet: Fleet) -> None:
+        """Abort when no vehicle has been heard from for `silence_abort_wall_s` ground seconds."""
+        limit = self.options.silence_abort_wall_s
+        while True:
+            await asyncio.sleep(min(0.1, limit / 4.0))
+            quiet = self.wall_clock() - fleet.last_heard_s()
+            if quiet > limit:
+                t = fleet.vehicle_time_s()
+                self.abort.trigger(f"aborted: no telemetry from any vehicle for {quiet:.1f} s of ground time "
+                                   f"(> {limit:g} s; the vehicles' clock stopped at {t:.2f} s)")
+                return
 
     async def _finish(self, *, land: bool) -> str:
-        """Leave every vehicle safe: LAND after success, else HOLD (LAND for a vehicle refusing HOLD)."""
-        fleet = self.fleet
+        """Leave every vehicle safe: LAND after success, else HOLD (bounded, see safe.py)."""
+        fleet, opts = self.fleet, self.options
         if fleet is None:
             return "not connected"
         if not self.airborne:
-            self.last_snapshot = fleet.snapshot()
             return "on the ground (never armed)"
-        if land:
-            try:
-                await fleet.land(wait=self.options.wait_landed, timeout_s=self.options.land_timeout_s)
-                self.last_snapshot = fleet.snapshot()
-                return "all landed" if self.options.wait_landed else "all LAND"
-            except FleetCommandError as exc:  # the ones that refused LAND are held instead
-                log.warning("landing: %s", exc)
-                landed = f"{_names(fleet, exc.succeeded)} LAND; " if exc.succeeded else ""
-                return landed + await self._make_safe(fleet, sorted(exc.failures))
-            except LinkError as exc:
-                log.warning("landing: %s", exc)
-        return await self._make_safe(fleet)
-
-    async def _make_safe(self, fleet: Fleet, indices: Sequence[int] | None = None) -> str:
-        chosen = list(range(len(fleet))) if indices is None else list(indices)
-        refused: dict[int, Exception] = {}
+        settings = SafeSettings(altitude_m=opts.altitude_m, deadline_wall_s=opts.safe_deadline_wall_s,
+                                unreachable_after_wall_s=opts.unreachable_after_wall_s,
+                                wait_landed=opts.wait_landed, land_timeout_s=opts.land_timeout_s,
+                                land_timeout_wall_s=opts.phase_timeout_wall_s)
+        safe = MakeSafe(fleet, self.pacing, settings)
         try:
-            await fleet.hold(chosen)
-        except FleetCommandError as exc:
-            refused = dict(exc.failures)
-        unreachable: list[int] = []
-        landing: list[int] = []
-        if refused:
-            try:
-                await fleet.land(indices=sorted(refused))
-                landing = sorted(refused)
-            except FleetCommandError as exc:
-                unreachable = sorted(exc.failures)
-                landing = [i for i in refused if i not in exc.failures]
-        self.last_snapshot = fleet.snapshot()
-        holding = [i for i in chosen if i not in refused]
-        parts = []
-        if holding:
-            parts.append(f"{_names(fleet, holding)} HOLD")
-        if landing:
-            parts.append(f"{_names(fleet, landing)} LAND")
-        if unreachable:
-            parts.append(f"{_names(fleet, unreachable)} unreachable (left to its own failsafe: "
-                         f"{', '.join(fleet.link(i).mode.name for i in unreachable)} when last heard)")
-        return "; ".join(parts)
+            return await (safe.land() if land else safe.hold())
+        except Exception as exc:  # never let the make-safe's own failure hide the outcome
+            log.exception("make safe failed")
+            return f"unknown (make safe failed: {type(exc).__name__}: {exc})"
 
-    # ------------------------------------------------------------------ the control loop
-    async def _loop(self, fleet: Fleet, controller: FormationController) -> bool:
-        """Run the formation until the goal hold is over (True) or the tape ended short (False)."""
-        opts = self.options
-        maneuver = controller.maneuver
-        dt = 1.0 / opts.rate_hz
-        n = len(fleet)
-        t0 = fleet.vehicle_time_s()
-        deadline = t0 + opts.loop_timeout_s(maneuver.length_m)
-        xy, _ = self._positions(fleet.snapshot())
-        loop = _Loop(state=controller.initial_state(), accelerations_m_s2=np.zeros((n, 2)))
-        loop.assembly = Assembly.to_maneuver(maneuver, xy, opts.cruise_speed_m_s)
-        if loop.assembly.fit_residual_m > 1.0:
-            log.warning("the vehicles are up to %.1f m away from the nominal shape: the assembly starts "
-                        "with a jump", loop.assembly.fit_residual_m)
-        self.phase = "assemble"
-        next_t = t0
-        while True:
-            await self._sleep_until(fleet, next_t)
-            now = fleet.vehicle_time_s()
-            if now >= next_t:  # else the vehicles' clock stalled: tick anyway, keep streaming
-                if now - next_t > dt:
-                    self.recorder.note_overrun()
-                    next_t = now
-                next_t += dt
-            snapshot = fleet.snapshot()
-            self.last_snapshot = snapshot
-            xy, vel = self._positions(snapshot)  # once per tick: the control step and the recorder share it
-            commands = self._tick(fleet, controller, loop, snapshot, now, xy=xy, vel=vel)
-            if now > deadline:
-                raise _AbortError(f"timeout: control loop exceeded {deadline - t0:.0f} s "
-                             f"(σ = {self._sigma(loop):.1f} of {maneuver.length_m:.1f} m)")
-            self._send(fleet, commands)
-            self._record(fleet, controller, loop, snapshot=snapshot, xy=xy, commands=commands, now=now)
-            loop.previous_tick_s = now
-            held = now - loop.goal_since_s if loop.goal_since_s is not None else -math.inf
-            if held >= opts.goal_hold_s:
-                return self.prepared.failure is None
+    # ------------------------------------------------------------------ results
+    def _judge(self) -> Verdict | None:
+        fleet = self.fleet
+        if fleet is None:
+            return None
+        r = self.recorder
+        return judge(fleet.tracks(), fleet.sysids, r.world, vehicle_radius_m=r.vehicle_radius_m,
+                     separation_m=r.separation_m, shared_clock=self.lockstep is not None)
 
-    def _tick(self, fleet: Fleet, controller: FormationController, loop: _Loop,
-              snapshot: dict[int, VehicleState], now: float, *, xy: FloatArray, vel: FloatArray) -> Commands:
-        """One control decision from the snapshot; _AbortError on a failsafe or a lost vehicle."""
-        opts = self.options
-        maneuver = controller.maneuver
-        rate = self._rate = fleet.vehicle_clock_rate()
-        # position age is the sharper signal (tens of Hz against the 1 Hz HEARTBEAT behind link_ok)
-        stale = [i for i, s in snapshot.items()
-                 if s.age_s > opts.stale_after_floor_wall_s and s.age_s * rate > opts.stale_after_s]
-        for i, s in snapshot.items():
-            if i in stale:
-                continue
-            if not s.armed or s.mode is not FlightMode.OFFBOARD:
-                state = "disarmed" if not s.armed else f"mode {s.mode.name}"
-                raise _AbortError(f"failsafe: sysid {s.sysid} left OFFBOARD ({state})")
-        for i in stale:
-            if i not in loop.stale_since_s:
-                loop.stale_since_s[i] = now
-                self._event(snapshot[i].sysid, "link stale: the formation holds", level="WARN")
-        for i in [i for i in loop.stale_since_s if i not in stale]:
-            del loop.stale_since_s[i]
-            self._event(snapshot[i].sysid, "link back: the formation resumes")
-        if loop.stale_since_s:
-            worst = max(loop.stale_since_s, key=lambda i: now - loop.stale_since_s[i])
-            silent = now - loop.stale_since_s[worst]
-            if silent > max(opts.stale_abort_s, opts.stale_abort_floor_wall_s * rate):
-                raise _AbortError(f"sysid {snapshot[worst].sysid} silent for {silent:.1f} s "
-                             f"(> {opts.stale_abort_s:g} s stale timeout)")
-            loop.holding = True
-            return self._hold_commands(maneuver, loop)
-        dt_tick = 0.0 if loop.previous_tick_s is None else now - loop.previous_tick_s
-        resumed, loop.holding = loop.holding, False
-        if loop.phase == "assemble":
-            assert loop.assembly is not None
-            if not resumed:
-                loop.assembly_elapsed_s += dt_tick
-            if not loop.assembly.done(loop.assembly_elapsed_s):
-                return loop.assembly.commands(loop.assembly_elapsed_s)
-            loop.phase = self.phase = "maneuver"
-            self.recorder.start_maneuver(now)
-            self._event(None, "assembled: maneuver starts")
-        assert loop.state is not None and loop.accelerations_m_s2 is not None
-        if resumed and loop.state.last_t_s is not None:
-            # a hold paused the progress clock: continue as if the previous tick had just happened
-            loop.state = dataclasses.replace(loop.state, last_t_s=loop.previous_tick_s)
-        loop.state, commands = controller.step(loop.state, now, xy, vel, loop.accelerations_m_s2)
-        loop.accelerations_m_s2 = np.array(commands.acceleration_m_s2)
-        if loop.phase == "maneuver" and controller.finished(loop.state):
-            loop.phase = self.phase = "end_of_tape" if self.prepared.failure else "goal"
-            loop.goal_since_s = now
-            ended = "end of the tape: holding" if self.prepared.failure else "goal reached: holding"
-            self._event(None, ended)
-        return commands
-
-    async def _set_offboard_loss_timeout(self, fleet: Fleet) -> None:
-        timeout = self.options.offboard_loss_timeout_s
-        px4 = [i for i in range(len(fleet)) if (f := fleet.link(i).flavour) is not None and f.name == "px4"]
-        if timeout is None or not px4:
-            return
-        results = await asyncio.gather(*(fleet.link(i).set_param("COM_OF_LOSS_T", timeout) for i in px4),
-                                       return_exceptions=True)
-        for i, result in zip(px4, results, strict=True):
-            if isinstance(result, Exception):
-                raise CommandError(f"sysid {fleet.sysids[i]}: PARAM_SET COM_OF_LOSS_T failed: {result}")
-        self._event(None, f"COM_OF_LOSS_T = {timeout:g} s on every vehicle")
-
-    def _hold_commands(self, maneuver: Any, loop: _Loop) -> Commands:
-        if loop.phase == "assemble":
-            assert loop.assembly is not None
-            pos = loop.assembly.targets_at(loop.assembly_elapsed_s)
-        else:
-            pos = maneuver.targets_at(self._sigma(loop))
-        zeros = np.zeros_like(pos)
-        if loop.accelerations_m_s2 is not None:
-            loop.accelerations_m_s2 = zeros
-        return Commands(position_m=pos, velocity_m_s=zeros, acceleration_m_s2=zeros)
-
-    # ------------------------------------------------------------------ helpers
-    @staticmethod
-    def _sigma(loop: _Loop) -> float:
-        return 0.0 if loop.state is None else loop.state.progress.sigma_m
-
-    @staticmethod
-    def _positions(snapshot: dict[int, VehicleState]) -> tuple[FloatArray, FloatArray]:
-        order = sorted(snapshot)
-        xy, _ = ned_to_enu(np.stack([snapshot[i].position_ned_m for i in order]))
-        vel, _ = ned_to_enu(np.stack([snapshot[i].velocity_ned_m_s for i in order]))
-        return xy, vel
-
-    def _hold_here(self, fleet: Fleet) -> list[Setpoint]:
-        snapshot = fleet.snapshot()
-        xy, _ = self._positions(snapshot)
-        ned = enu_to_ned(xy, self.options.altitude_m)
-        return [Setpoint(fleet.sysids[i], ned[i], np.zeros(3), None) for i in range(len(fleet))]
-
-    def _send(self, fleet: Fleet, commands: Commands) -> None:
-        # arrays straight to the wire: Setpoint objects are built only for the (decimated) sinks
-        targets = (enu_to_ned(commands.position_m, self.options.altitude_m),
-                   planar_to_ned(commands.velocity_m_s), planar_to_ned(commands.acceleration_m_s2))
-        fleet.send_targets(*targets)
-        self._last_targets_ned = targets
-
-    def _last_setpoints(self, fleet: Fleet) -> dict[int, Setpoint]:
-        if self._last_targets_ned is None:
-            return {}
-        pos, vel, acc = self._last_targets_ned
-        return {sysid: Setpoint(sysid, pos[i], vel[i], acc[i]) for i, sysid in enumerate(fleet.sysids)}
-
-    def _record(self, fleet: Fleet, controller: FormationController, loop: _Loop, *,
-                snapshot: dict[int, VehicleState], xy: FloatArray, commands: Commands, now: float) -> None:
-        signals = self.recorder.record(now, self.wall_clock(), xy)
-        self._live_clearance_m = signals.get("clearance_closest_m", self._live_clearance_m)
-        self._live_separation_m = signals.get("min_separation_m", self._live_separation_m)
-        maneuver = controller.maneuver
-        sigma = self._sigma(loop) if loop.phase != "assemble" else 0.0
-        if (self.recorder.ticks - 1) % self.options.sink_every_ticks == 0:
-            shape = shape_signals(maneuver, sigma)
-            leaders = list(controller.graph.shape.leaders)
-            signals.update(sigma_m=sigma, s_par=shape.s_par, s_perp=shape.s_perp, sc=shape.sc,
-                           theta_rad=shape.theta_rad,
-                           dpf_cmd=formation_error_m(controller.graph, xy, commands.position_m[leaders]))
-            self.sink.on_tick(now, {s.sysid: s for s in snapshot.values()},
-                              self._last_setpoints(fleet), signals,
-                              targets_xy_m=dict(zip(fleet.sysids, commands.position_m, strict=True)))
-        if self.progress is not None:
-            stale = tuple(snapshot[i].sysid for i in loop.stale_since_s)
-            self.progress(Progress(phase="hold" if loop.holding else loop.phase, vehicle_time_s=now,
-                                   sigma_m=sigma, length_m=maneuver.length_m, dpf_m=signals["dpf_actual"],
-                                   clearance_m=self._live_clearance_m,
-                                   separation_m=self._live_separation_m, stale_sysids=stale,
-                                   clock_rate=self._rate))
-
-    async def _sleep_until(self, fleet: Fleet, t_vehicle_s: float) -> None:
-        """Sleep until the vehicles' clock reaches `t_vehicle_s`, but at most 1.5 nominal periods of
-        ground time: when the vehicles' clock estimate stalls (a simulator that fell behind its
-        extrapolation), the stream must go on or PX4 leaves OFFBOARD (COM_OF_LOSS_T)."""
-        wall_limit = self.wall_clock() + 1.5 / (self.options.rate_hz * max(self._rate, 1.0))
-        while (left := t_vehicle_s - fleet.vehicle_time_s()) > 0.0:
-            wall_left = wall_limit - self.wall_clock()
-            if wall_left <= 0.0:
-                return
-            await asyncio.sleep(min(left / max(self._rate, 1e-3), wall_left))
+    def _phase_at(self, t_s: float) -> str:
+        current = "connect"
+        for t, phase in self.phases:
+            if t <= t_s:
+                current = phase
+        return current
 
     def _event(self, sysid: int | None, text: str, *, level: str = "INFO") -> None:
         fleet = self.fleet
@@ -496,28 +364,22 @@ class _Flight:
         log.log(logging.WARNING if level == "WARN" else logging.INFO, "%s: %s", who, text)
         self.sink.on_event(t, sysid, text, level=level)
 
-    def _vehicle_rows(self) -> tuple[dict[str, Any], ...]:
+    def _vehicle_rows(self, verdict: Verdict | None) -> tuple[dict[str, Any], ...]:
         fleet = self.fleet
         if fleet is None:
             return ()
-        clearance = self.recorder.clearance_by_vehicle_m()
+        clearance = verdict.clearance_by_vehicle_m if verdict is not None else (None,) * len(fleet)
         rows = []
         for i in range(len(fleet)):
             link = fleet.link(i)
-            s = self.last_snapshot.get(i) or link.state()
+            s = link.state()
             assert s is not None
+            clear = clearance[i]
             rows.append({
                 "index": i, "sysid": s.sysid, "mode": link.mode.name, "armed": link.armed,
                 "landed_state": LandedState(s.landed_state).name, "link_ok": link.link_ok,
                 "position_ned_m": [round(float(v), 3) for v in s.position_ned_m],
-                "min_clearance_m": None if clearance is None else round(float(clearance[i]), 4),
+                "min_clearance_m": None if clear is None else round(clear, 4),
                 "frames_in": link.codec.stats.frames_in, "frames_out": link.codec.stats.frames_out,
             })
         return tuple(rows)
-
-
-def _names(fleet: Fleet, indices: Sequence[int]) -> str:
-    ids = [str(fleet.sysids[i]) for i in indices]
-    if len(ids) == len(fleet):
-        return "all"
-    return ("sysid " if len(ids) == 1 else "sysids ") + ",".join(ids)

@@ -6,12 +6,23 @@ the maneuver before any socket opens, creates the run directory (`runs/<mission>
 `--out`), opens the sinks (`flight.tlog` through the bridge's frame tap, `flight.rrd` through the Rerun
 sink, compacted on close, with each vehicle's link loss from a second frame tap, `scene.json`/
 `timeseries.csv` through the run-directory sink; all timed for `telemetry_overhead_ms`), starts the
-built-in simulator unless endpoints were given, flies, and writes `summary.json`. The simulator is
-stopped and every file closed on every exit path.
+built-in simulator unless endpoints were given, flies, and writes `summary.json`.
+
+Results on every path: Ctrl-C / SIGTERM / SIGHUP (through the `AbortSwitch`, `abort.py`), the simulator
+dying (watched: the flight aborts at once), link loss, a failsafe, a timeout, a safety breach and an
+unexpected exception all end with the simulator stopped, the tlog flushed and closed, the Rerun sink
+closed (a failure there is recorded, never allowed to skip the summary) and `summary.json` written.
+
+The built-in simulator runs in lockstep (`SimOptions.lockstep`, default): the flight paces it, so its
+vehicles wait for a late ground instead of flying on; `offboard_loss_timeout_s` (PX4 COM_OF_LOSS_T) is
+set to the stale window plus the failsafe margin, so an outage shorter than the window resumes and a
+longer one is the ground's controlled abort before the vehicle's failsafe (failsafe.py).
 """
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import dataclasses
 import logging
 import math
@@ -22,11 +33,13 @@ from pathlib import Path
 from typing import Any
 
 from mavformation.config import FollowerLaw, PlannerName, ShapeMode
-from mavformation.errors import MissionError
+from mavformation.errors import MavformationError, MissionError
 from mavformation.formation.trajectory import maneuver_summary
 from mavformation.mission import Mission, load_mission
 from mavformation.progress import StatusLine
-from mavformation.runtime.flight import FlightOptions, FlightOutcome, Progress, run_flight
+from mavformation.runtime.abort import AbortSwitch
+from mavformation.runtime.failsafe import FAILSAFE_MARGIN_S
+from mavformation.runtime.flight import STALE_ABORT_S, FlightOptions, FlightOutcome, Progress, run_flight
 from mavformation.runtime.prepare import Prepared, prepare_flight
 from mavformation.runtime.simproc import SimOptions, SimProcess
 from mavformation.runtime.summary import FlightRecorder, run_directory, write_summary
@@ -100,68 +113,129 @@ class FlyResult:
     serving: Any = None
 
 
-async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] | None = None) -> FlyResult:
-    """Plan, fly and record one mission; the summary is also written to `run_dir/summary.json`."""
+async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] | None = None, *,
+                      abort: AbortSwitch | None = None) -> FlyResult:
+    """Plan, fly and record one mission; the summary is also written to `run_dir/summary.json`.
+
+    `abort`: what signals and watchdogs trigger (default: a new switch bound to this task). Bad input
+    raises MissionError before any file is written; every later failure is in the summary.
+    """
     wall0 = time.monotonic()
+    if abort is None:
+        abort = AbortSwitch()
+    abort.bind()
     try:
         with StatusLine() as status:
             loaded = load_mission(request.mission_path, map_index=request.map_index, progress=status)
         mission = request.overrides.apply(loaded)
+        options = _flight_options(mission, request)
     except ValueError as exc:  # a command-line override that the settings refuse
         raise MissionError(str(request.mission_path), "command line", str(exc)) from exc
     prepared = prepare_flight(mission, clock=time.perf_counter)
-    run_dir = run_directory(_run_name(mission), request.out, root=request.runs_root)
     sysids = [mission.vehicles.sysid_of(i) for i in range(mission.formation.count)]
-    # sinks see at most ~rate_hz calls per ground second; the tlog keeps every message
-    flight_fields: dict[str, Any] = {}
-    if request.connect is None and request.sim.speedup > 1.0:
-        k = request.sim.speedup
-        # The sim's clock runs K times faster than the ground's, so a ground hiccup of h s is K h s
-        # without setpoints for the vehicle: scale PX4's offboard-loss timeout (1 s) to stay 1 s of
-        # ground time, and give the sinks at most ~rate_hz calls per ground second (the tlog keeps
-        # every message).
-        flight_fields.update(offboard_loss_timeout_s=k * 1.0, sink_every_ticks=math.ceil(k))
-    flight_fields.update(request.flight)
-    options = FlightOptions(altitude_m=mission.vehicles.altitude_m, rate_hz=mission.control.rate_hz,
-                            cruise_speed_m_s=mission.motion.cruise_speed_m_s, **flight_fields)
+    run_dir = run_directory(_run_name(mission), request.out, root=request.runs_root)
     # the live separation on the sink ticks and the live clearance (World.distance, ~3 ms) on every 4th
     # of them (at 20x: 5 per ground second, the progress line's redraw rate), so neither adds to the
-    # ticks in between; the summary's numbers cover every tick, computed once at the end
+    # ticks in between; the summary's safety numbers come from every reported position (verdict.py)
     recorder = FlightRecorder(world=mission.world, graph=prepared.graph,
                               vehicle_radius_m=mission.formation.vehicle_radius_m,
-                              rate_hz=mission.control.rate_hz,
+                              rate_hz=mission.control.rate_hz, separation_m=mission.formation.separation_m,
                               live_separation_every=options.sink_every_ticks,
                               live_clearance_every=max(10, 4 * options.sink_every_ticks))
     sink, rrd, meter, serving = _open_sinks(run_dir, request.rerun, mission.name)
     outcome: FlightOutcome | None = None
     sim: SimProcess | None = None
     tlog: TlogWriter | None = None
+    failure: str | None = None  # why there is no outcome (the flight never started)
+    raised: BaseException | None = None
+    closing: list[str] = []
     try:
         _describe(sink, mission, prepared, sysids)
         if prepared.controller is not None:
             if request.connect is None:
                 sim = await SimProcess.start(request.mission_path, mission.formation.count, request.sim,
-                                             log_path=run_dir / SIM_LOG_FILE)
+                                             log_path=run_dir / SIM_LOG_FILE, period_s=1.0 / options.rate_hz)
                 endpoints: str | list[str] = sim.endpoints
                 flavour = request.sim.flavour if request.flavour == "auto" else request.flavour
             else:
                 endpoints, flavour = request.connect, request.flavour
             tlog = TlogWriter(run_dir / TLOG_FILE)
-            outcome = await run_flight(prepared, endpoints, sysids, options=options, recorder=recorder,
-                                       sink=sink, flavour=flavour, tap=_taps(tlog, meter), progress=progress)
+            watcher = asyncio.create_task(_watch_simulator(sim, abort)) if sim is not None else None
+            try:
+                outcome = await run_flight(prepared, endpoints, sysids, options=options, recorder=recorder,
+                                           sink=sink, flavour=flavour, tap=_taps(tlog, meter),
+                                           progress=progress, lockstep=sim.lockstep if sim else None,
+                                           abort=abort)
+            finally:
+                if watcher is not None:
+                    watcher.cancel()
+                    with contextlib.suppress(asyncio.CancelledError):
+                        await watcher
+    except asyncio.CancelledError:  # before the flight started (it turns its own into an outcome)
+        task = asyncio.current_task()
+        if task is not None:
+            task.uncancel()
+        failure = f"{abort.reason_for_cancel()} before the flight started"
+    except MavformationError as exc:  # e.g. the simulator did not start: summary first, then the error
+        failure, raised = f"{type(exc).__name__}: {exc}", exc
+    except Exception as exc:
+        log.exception("fly: unexpected error")
+        failure, raised = f"internal error: {type(exc).__name__}: {exc}", exc
     finally:
-        if sim is not None:
-            await sim.stop()
-        if tlog is not None:
-            tlog.close()
-        sink.close()
+        abort.disarm()
+        closing = await _close_all(sim, tlog, sink)
     summary = _summary(mission, request, prepared, recorder, outcome=outcome, sim=sim,
-                       wall_s=time.monotonic() - wall0)
+                       wall_s=time.monotonic() - wall0, failure=failure)
     summary["telemetry_overhead_ms"] = sink.as_dict()
     summary["files"] = {"run_dir": str(run_dir), "tlog": str(run_dir / TLOG_FILE) if tlog else None,
-                        "rrd": str(rrd) if rrd else None, "tlog_records": tlog.records if tlog else 0}
+                        "rrd": str(rrd) if rrd else None, "tlog_records": tlog.records if tlog else 0,
+                        "problems": closing}
     write_summary(run_dir / SUMMARY_FILE, summary)
+    if raised is not None:
+        raise raised
     return FlyResult(summary=summary, run_dir=run_dir, outcome=outcome, serving=serving)
+
+
+def _flight_options(mission: Mission, request: FlyRequest) -> FlightOptions:
+    """The flight's settings: the mission's, what the built-in simulator needs, then the request's."""
+    fields: dict[str, Any] = {}
+    if request.connect is None:
+        # the built-in sim's COM_OF_LOSS_T sits just above the stale window (failsafe.py)
+        stale_abort = float(request.flight.get("stale_abort_s", STALE_ABORT_S))
+        fields["offboard_loss_timeout_s"] = stale_abort + FAILSAFE_MARGIN_S
+        # at a speed-up K the sinks get at most ~rate_hz calls per ground second (the tlog keeps all)
+        fields["sink_every_ticks"] = max(1, math.ceil(request.sim.speedup))
+    fields.update(request.flight)
+    return FlightOptions(altitude_m=mission.vehicles.altitude_m, rate_hz=mission.control.rate_hz,
+                         cruise_speed_m_s=mission.motion.cruise_speed_m_s, **fields)
+
+
+async def _watch_simulator(sim: SimProcess, abort: AbortSwitch) -> None:
+    """The flight aborts the moment its simulator exits (killed, crashed)."""
+    code = await sim.exited()
+    how = "was killed by signal " + str(-code) if code is not None and code < 0 else f"exit code {code}"
+    abort.trigger(f"aborted: the simulator exited ({how})")
+
+
+async def _close_all(sim: SimProcess | None, tlog: TlogWriter | None, sink: TimedSink) -> list[str]:
+    """Stop the simulator, flush and close the tlog and the sinks — each one even if another fails;
+    what went wrong, for the summary."""
+    problems: list[str] = []
+    steps: list[tuple[str, Callable[[], Any]]] = []
+    if sim is not None:
+        steps.append(("stopping the simulator", sim.stop))
+    if tlog is not None:
+        steps.append(("closing the tlog", tlog.close))
+    steps.append(("closing the recording", sink.close))
+    for what, step in steps:
+        try:
+            result = step()
+            if asyncio.iscoroutine(result):
+                await result
+        except Exception as exc:
+            log.exception("%s failed", what)
+            problems.append(f"{what}: {type(exc).__name__}: {exc}")
+    return problems
 
 
 def _run_name(mission: Mission) -> str:
@@ -217,7 +291,8 @@ def _describe(sink: TelemetrySink, mission: Mission, prepared: Prepared, sysids:
 
 
 def _summary(mission: Mission, request: FlyRequest, prepared: Prepared, recorder: FlightRecorder, *,
-             outcome: FlightOutcome | None, sim: SimProcess | None, wall_s: float) -> dict[str, Any]:
+             outcome: FlightOutcome | None, sim: SimProcess | None, wall_s: float,
+             failure: str | None = None) -> dict[str, Any]:
     loop = recorder.loop_stats()
     flight_wall = outcome.flight_wall_s if outcome else None
     duration = outcome.sim_duration_s if outcome else None
@@ -227,14 +302,21 @@ def _summary(mission: Mission, request: FlyRequest, prepared: Prepared, recorder
     flown_wall = flight_wall - connect_wall if flight_wall is not None and connect_wall is not None else None
     rtf = duration / flown_wall if duration and flown_wall else None
     startup = wall_s - flown_wall if flown_wall is not None else None
-    reason = outcome.reason if outcome else (prepared.failure or "nothing to fly")
+    reason = outcome.reason if outcome else (failure or prepared.failure or "nothing to fly")
+    verdict = outcome.verdict if outcome else None
+    lockstep = sim.lockstep if sim is not None else None
     summary: dict[str, Any] = {
         "mission": _run_name(mission),
         "success": bool(outcome and outcome.success),
         "reason": reason,
         "sim_duration_s": None if duration is None else round(duration, 3),
         "wall_s": round(wall_s, 3),
+        "min_clearance_m": None if verdict is None or verdict.min_clearance_m is None
+        else round(verdict.min_clearance_m, 4),
+        "min_separation_m": None if verdict is None or verdict.min_separation_m is None
+        else round(verdict.min_separation_m, 4),
         **recorder.numbers(),
+        "safety": verdict.as_dict() if verdict is not None else None,
         "vehicles": list(outcome.vehicles) if outcome else [],
         "outcome": outcome.line() if outcome else f"flight not started: {reason}",
         "phase": outcome.phase if outcome else "plan",
@@ -243,8 +325,13 @@ def _summary(mission: Mission, request: FlyRequest, prepared: Prepared, recorder
         "real_time_factor": None if rtf is None else round(rtf, 3),
         "startup_wall_s": None if startup is None else round(startup, 3),
         "requested_speedup": request.sim.speedup if request.connect is None else None,
+        "achieved_speedup": None if rtf is None or request.connect is not None else round(rtf, 3),
+        "lockstep": None if lockstep is None else lockstep.stats().as_dict(),
         "sim_real_time_factor": sim.real_time_factor if sim else None,
         "sim_counters": (sim.stats or {}).get("counters") if sim else None,
+        "sim_lockstep": (sim.stats or {}).get("lockstep") if sim else None,
+        "failsafe": outcome.failsafe.as_dict() if outcome and outcome.failsafe else None,
+        "reference_lag_s": round(outcome.reference_lag_s, 3) if outcome else 0.0,
         "loop": loop,
         "loop_jitter_ms": loop["jitter_vehicle_ms"]["p99"],
         "planner": prepared.stats.as_dict(),
@@ -257,7 +344,8 @@ def _summary(mission: Mission, request: FlyRequest, prepared: Prepared, recorder
                      "rate_hz": mission.control.rate_hz, "planner": mission.planner.algorithm,
                      "seed": mission.planner.seed, "altitude_m": mission.vehicles.altitude_m,
                      "flavour": request.flavour if request.connect else request.sim.flavour,
-                     "connect": request.connect, "loss": request.sim.loss, "delay_ms": request.sim.delay_ms},
+                     "connect": request.connect, "loss": request.sim.loss, "delay_ms": request.sim.delay_ms,
+                     "lockstep": request.connect is None and request.sim.lockstep},
         "events": list(outcome.events) if outcome else [],
     }
     return summary

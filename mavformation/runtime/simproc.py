@@ -7,6 +7,11 @@ consecutive ports found free just before the start (the PX4 scheme "vehicle i se
 sim binds OS-chosen ports, so parallel runs never collide. `stop` sends SIGINT, waits, then kills, and
 reads the sim's final `stats` line (achieved real-time factor, drop counters). The runtime and the sim
 share no code: this module only speaks the sim's command line and its JSON lines.
+
+With `SimOptions.lockstep` (the default) the sim runs `--lockstep`: its stdin is the pacing channel held
+by `SimProcess.lockstep` (`lockstep.py`), its `at` lines are routed there by a reader task, and a closed
+stdin (this process died, even by SIGKILL) makes the sim land its vehicles before it exits. `exited()`
+completes when the process is gone, so a flight can abort at once when its simulator dies.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ from types import TracebackType
 from typing import Any, Literal
 
 from mavformation.errors import LinkError
+from mavformation.runtime.lockstep import Lockstep
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +61,7 @@ class SimOptions:
 
     loss: datagram loss probability in each direction of every link; delay_ms: one-way delay (sim ms).
     gcs_port: where each vehicle's GCS link sends (0 = no GCS link), e.g. for an independent listener.
+    lockstep: pace the sim from this process (`lockstep.py`); False = free-running at `speedup`.
     """
 
     speedup: float = 1.0
@@ -65,6 +72,7 @@ class SimOptions:
     outages: tuple[Outage, ...] = ()
     gcs_port: int = 0
     seed: int = 0
+    lockstep: bool = True
 
     def __post_init__(self) -> None:
         if not self.speedup > 0.0:
@@ -115,19 +123,25 @@ class SimProcess:
     base_port: int
     log_path: Path | None
     stats: dict[str, Any] | None = None
+    lockstep: Lockstep | None = None
     _log_file: Any = field(default=None, repr=False)
+    _events: dict[str, asyncio.Future[dict[str, Any]]] = field(default_factory=dict, repr=False)
+    _reader: asyncio.Task[None] | None = field(default=None, repr=False)
 
     @classmethod
     async def start(cls, mission_path: str | Path, count: int, options: SimOptions, *,
-                    log_path: Path | None = None, ready_timeout_s: float = READY_TIMEOUT_S) -> SimProcess:
+                    log_path: Path | None = None, ready_timeout_s: float = READY_TIMEOUT_S,
+                    period_s: float = 0.05) -> SimProcess:
         """Start the sim spawned from `mission_path` (`count` vehicles); LinkError (with the tail of its
-        stderr) if it does not become ready."""
+        stderr) if it does not become ready. `period_s`: the lockstep grant step (the control period)."""
         base = free_port_block(count)
         args = [sys.executable, "-m", "mavformation_sim", "--spawn-from", str(mission_path),
                 "--speedup", f"{options.speedup:g}", "--flavour", options.flavour,
                 "--base-port", str(base), "--bind-port", "0", "--gcs-port", str(options.gcs_port),
                 "--gcs-bind-port", "0", "--tcp-port", "-1", "--seed", str(options.seed),
                 "--parent-pid", str(os.getpid())]
+        if options.lockstep:
+            args.append("--lockstep")
         if options.loss:
             args += ["--loss", f"{options.loss:g}"]
         if options.delay_ms:
@@ -139,13 +153,19 @@ class SimProcess:
         log.info("starting the simulator: %s", " ".join(args))
         # A session of its own: a terminal's Ctrl-C reaches only the ground process, which first makes
         # the fleet safe over MAVLink and then stops the sim itself (`stop`). If the ground process is
-        # killed outright (SIGKILL), `--parent-pid` makes the sim notice and exit instead of orphaning.
-        process = await asyncio.create_subprocess_exec(*args, stdin=asyncio.subprocess.DEVNULL,
-                                                       stdout=asyncio.subprocess.PIPE, stderr=stderr,
-                                                       start_new_session=True)
+        # killed outright (SIGKILL), the closed lockstep stdin (or `--parent-pid`) makes the sim land its
+        # vehicles and exit instead of orphaning them in the air.
+        stdin = asyncio.subprocess.PIPE if options.lockstep else asyncio.subprocess.DEVNULL
+        process = await asyncio.create_subprocess_exec(*args, stdin=stdin, stdout=asyncio.subprocess.PIPE,
+                                                       stderr=stderr, start_new_session=True)
         sim = cls(process, {}, base, log_path, _log_file=log_file)
+        if options.lockstep:
+            sim.lockstep = Lockstep(sim._send_grant, period_s)
+        loop = asyncio.get_running_loop()
+        sim._events = {name: loop.create_future() for name in ("ready", "stats", "exit")}
+        sim._reader = asyncio.create_task(sim._read_stdout(), name="simulator stdout")
         try:
-            sim.ready = await asyncio.wait_for(sim._read_event("ready"), ready_timeout_s)
+            sim.ready = await asyncio.wait_for(asyncio.shield(sim._events["ready"]), ready_timeout_s)
         except BaseException as exc:
             await sim.stop()
             if isinstance(exc, TimeoutError | EOFError):
@@ -154,19 +174,47 @@ class SimProcess:
             raise
         return sim
 
-    async def _read_event(self, event: str) -> dict[str, Any]:
+    def _send_grant(self, until_s: float) -> None:
+        stdin = self.process.stdin
+        if stdin is None or stdin.is_closing():
+            raise BrokenPipeError("the simulator's stdin is closed")
+        stdin.write(f"{until_s!r}\n".encode())
+
+    async def _read_stdout(self) -> None:
+        """Route the sim's JSON lines: ready / stats to their futures, `at` to the lockstep."""
         assert self.process.stdout is not None
-        while True:
-            line = await self.process.stdout.readline()
-            if not line:
-                raise EOFError("simulator stdout closed")
-            try:
-                data = json.loads(line)
-            except json.JSONDecodeError:
-                log.debug("sim stdout: %r", line)
-                continue
-            if isinstance(data, dict) and data.get("event") == event:
-                return data
+        try:
+            while line := await self.process.stdout.readline():
+                try:
+                    data = json.loads(line)
+                except json.JSONDecodeError:
+                    log.debug("sim stdout: %r", line)
+                    continue
+                if not isinstance(data, dict):
+                    continue
+                event = data.get("event")
+                if event == "at" and self.lockstep is not None:
+                    self.lockstep.on_stop(float(data["sim_time_s"]))
+                elif event in ("ready", "stats") and not self._events[event].done():
+                    self._events[event].set_result(data)
+        finally:
+            if self.lockstep is not None:
+                self.lockstep.close()
+            for name, future in self._events.items():
+                if future.done():
+                    continue
+                if name == "exit":
+                    future.set_result({})
+                else:
+                    future.set_exception(EOFError("simulator stdout closed"))
+                    future.exception()  # retrieved: nobody may be waiting for it any more
+
+    async def exited(self) -> int | None:
+        """Completes when the simulator's stdout closed (it exited); its exit code."""
+        await asyncio.shield(self._events["exit"])
+        with contextlib.suppress(TimeoutError):
+            return await asyncio.wait_for(self.process.wait(), STOP_TIMEOUT_S)
+        return None
 
     def _stderr_tail(self) -> str:
         if self.log_path is None or not self.log_path.exists():
@@ -204,13 +252,23 @@ class SimProcess:
             try:
                 if self.stats is None and self.ready:
                     with contextlib.suppress(EOFError):
-                        self.stats = await asyncio.wait_for(self._read_event("stats"), STOP_TIMEOUT_S)
+                        self.stats = await asyncio.wait_for(asyncio.shield(self._events["stats"]),
+                                                            STOP_TIMEOUT_S)
                 await asyncio.wait_for(proc.wait(), STOP_TIMEOUT_S)
             except TimeoutError:
                 log.warning("the simulator did not stop on SIGINT; killing it")
                 with contextlib.suppress(ProcessLookupError):
                     proc.kill()
                 await proc.wait()
+        elif self.stats is None and self._events.get("stats") is not None and self._events["stats"].done():
+            with contextlib.suppress(EOFError):
+                self.stats = self._events["stats"].result()
+        if self._reader is not None:
+            with contextlib.suppress(TimeoutError, asyncio.CancelledError):
+                await asyncio.wait_for(self._reader, STOP_TIMEOUT_S)
+            self._reader = None
+        if proc.stdin is not None and not proc.stdin.is_closing():
+            proc.stdin.close()
         if self._log_file is not None:
             self._log_file.close()
             self._log_file = None

@@ -1,13 +1,15 @@
 """What a flight measured, from the vehicles' TELEMETRY: the run directory, summary.json and the table.
 
 `FlightRecorder` is fed once per control tick with the positions the vehicles reported (never the
-plan): clearance is `World.distance(vehicle xy) - r_a` over the mission's raw obstacles (a vehicle disk
-touching an obstacle gives a value <= 0), separation the smallest centre distance, δpf the formation
-error with the actual leader positions: `max_dpf_m`/`mean_dpf_m` count from `dpf_settle_s` after the
-formation maneuver started (`start_maneuver`; the first tick if it is never called), the issue's "after
-the first 10 s"; `max_dpf_all_m` is the peak over every tick, assembly included, so nothing is hidden.
-It also keeps the loop's period statistics (vehicle and ground seconds). `run_directory` makes
-`runs/<mission>-<timestamp>/`; `write_summary` writes summary.json.
+plan): δpf is the formation error with the actual leader positions, from ticks where every vehicle's
+position is fresh (a held formation waiting for a stale vehicle does not count): `max_dpf_m`/`mean_dpf_m`
+count from `dpf_settle_s` after the formation maneuver started (`start_maneuver`; the first tick if it
+is never called), the issue's "after the first 10 s"; `max_dpf_all_m` is the peak over every fresh tick,
+assembly included, so nothing is hidden. It also keeps the loop's period statistics (vehicle and ground
+seconds) and overruns, and the live clearance / separation signals for the sinks. The safety numbers of
+the summary (separation, clearance) are not the recorder's: they come from every reported position,
+time-aligned, in `verdict.py`. `run_directory` makes `runs/<mission>-<timestamp>/`; `write_summary`
+writes summary.json.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from mavformation.formation.metrics import formation_error_m, min_separation_m, min_separation_over_m
+from mavformation.formation.metrics import formation_error_m, min_separation_m
 from mavformation.formation.stress import FormationGraph
 from mavformation.world import World
 
@@ -55,48 +57,49 @@ def _stats(values: list[float], scale: float = 1.0) -> dict[str, float | None]:
 
 @dataclass(slots=True)
 class FlightRecorder:
-    """Accumulates the safety and formation numbers of one flight, tick by tick.
+    """Accumulates the formation numbers and the loop statistics of one flight, tick by tick.
 
-    Per tick it keeps the telemetry positions and computes δpf (cheap); the exact clearance and the
-    separation of every stored tick are computed in vectorized calls by `numbers()` (and, for the live
-    signals only, every `live_separation_every` / `live_clearance_every` ticks: the sink cadence), so
-    the control loop does not pay for them.
+    The live clearance and separation (for the sinks only) are computed every `live_clearance_every` /
+    `live_separation_every` ticks, so the control loop does not pay for them on the ticks in between.
     """
 
     world: World
     graph: FormationGraph
     vehicle_radius_m: float
     rate_hz: float
+    separation_m: float = 0.0  # d_sep, for the verdict (verdict.py)
     dpf_settle_s: float = DPF_SETTLE_S
     live_separation_every: int = 1
     live_clearance_every: int = 10
     ticks: int = 0
     overruns: int = 0
+    overrun_s: float = 0.0
+    stale_ticks: int = 0
     dpf_values: list[float] = field(default_factory=list)
     periods_vehicle_s: list[float] = field(default_factory=list)
     periods_wall_s: list[float] = field(default_factory=list)
-    positions_xy_m: list[FloatArray] = field(default_factory=list)
-    max_dpf_all_m: float = 0.0
+    max_dpf_all_m: float | None = None
     _maneuver_start_s: float | None = None
     _last: tuple[float, float] | None = None
-    _clearance: FloatArray | None = None  # (ticks, N) cache of numbers()
-    _separation_m: float | None = None  # cache of numbers()
 
-    def record(self, vehicle_s: float, wall_s: float, positions_xy_m: FloatArray) -> dict[str, float]:
-        """One tick's telemetry positions (N, 2, core frame); returns this tick's signals."""
-        if self._maneuver_start_s is None and not self.positions_xy_m:
+    def record(self, vehicle_s: float, wall_s: float, positions_xy_m: FloatArray, *,
+               fresh: bool = True) -> dict[str, float]:
+        """One tick's telemetry positions (N, 2, core frame); returns this tick's signals. `fresh`: every
+        vehicle's position is current (False while the formation holds for a stale one)."""
+        if self._maneuver_start_s is None and self._last is None:
             self._maneuver_start_s = vehicle_s  # until start_maneuver says otherwise
         if self._last is not None:
             self.periods_vehicle_s.append(vehicle_s - self._last[0])
             self.periods_wall_s.append(wall_s - self._last[1])
         self._last = (vehicle_s, wall_s)
-        p = np.array(positions_xy_m, dtype=np.float64)
-        self.positions_xy_m.append(p)
-        self._clearance = self._separation_m = None
+        p = np.asarray(positions_xy_m, dtype=np.float64)
         dpf = formation_error_m(self.graph, p)
-        self.max_dpf_all_m = max(self.max_dpf_all_m, dpf)
-        if self._maneuver_start_s is not None and vehicle_s - self._maneuver_start_s >= self.dpf_settle_s:
-            self.dpf_values.append(dpf)
+        if fresh:
+            self.max_dpf_all_m = dpf if self.max_dpf_all_m is None else max(self.max_dpf_all_m, dpf)
+            if self._maneuver_start_s is not None and vehicle_s - self._maneuver_start_s >= self.dpf_settle_s:
+                self.dpf_values.append(dpf)
+        else:
+            self.stale_ticks += 1
         signals = {"dpf_actual": dpf}
         if self.ticks % self.live_separation_every == 0:
             signals["min_separation_m"] = min_separation_m(p)
@@ -114,47 +117,25 @@ class FlightRecorder:
         self._maneuver_start_s = vehicle_s
         self.dpf_values.clear()
 
-    def note_overrun(self) -> None:
-        """The loop was more than one period late and skipped ahead."""
+    def note_overrun(self, lateness_s: float) -> None:
+        """A tick started `lateness_s` vehicle seconds after its period (the reference was slowed)."""
         self.overruns += 1
-
-    def clearance_m(self) -> FloatArray:
-        """(ticks, N) exact clearance World.distance(p) - r_a of every recorded vehicle position."""
-        if self._clearance is None:
-            if not self.positions_xy_m:
-                self._clearance = np.zeros((0, 0))
-            else:
-                stacked = np.stack(self.positions_xy_m)
-                flat = self.world.distance(stacked.reshape(-1, 2)) - self.vehicle_radius_m
-                self._clearance = np.asarray(flat, dtype=np.float64).reshape(stacked.shape[:2])
-        return self._clearance
-
-    def min_separation_m(self) -> float | None:
-        """Smallest centre distance between any two vehicles over every recorded tick."""
-        if self._separation_m is None and self.positions_xy_m:
-            self._separation_m = min_separation_over_m(np.stack(self.positions_xy_m))  # exact, chunked
-        return self._separation_m
-
-    def clearance_by_vehicle_m(self) -> FloatArray | None:
-        clearance = self.clearance_m()
-        return None if clearance.size == 0 else np.asarray(clearance.min(axis=0), dtype=np.float64)
+        self.overrun_s += lateness_s
 
     def loop_stats(self) -> dict[str, Any]:
         nominal_ms = 1000.0 / self.rate_hz
         jitter = [abs(p * 1000.0 - nominal_ms) for p in self.periods_vehicle_s]
         return {"rate_hz": self.rate_hz, "ticks": self.ticks, "overruns": self.overruns,
+                "overrun_s": round(self.overrun_s, 3), "stale_ticks": self.stale_ticks,
                 "period_vehicle_ms": _stats(self.periods_vehicle_s, 1000.0),
                 "period_wall_ms": _stats(self.periods_wall_s, 1000.0),
                 "jitter_vehicle_ms": _stats(jitter)}
 
     def numbers(self) -> dict[str, Any]:
-        clearance = self.clearance_m()
         return {
-            "min_clearance_m": round(float(clearance.min()), 4) if clearance.size else None,
-            "min_separation_m": None if (sep := self.min_separation_m()) is None else round(sep, 4),
             "max_dpf_m": round(max(self.dpf_values), 4) if self.dpf_values else None,
             "mean_dpf_m": round(float(np.mean(self.dpf_values)), 4) if self.dpf_values else None,
-            "max_dpf_all_m": round(self.max_dpf_all_m, 4) if self.positions_xy_m else None,
+            "max_dpf_all_m": None if self.max_dpf_all_m is None else round(self.max_dpf_all_m, 4),
         }
 
 

@@ -1,0 +1,293 @@
+"""The fixed-rate formation loop: snapshot -> stale policy -> pure control step -> setpoints -> sinks.
+
+Ticks follow the vehicles' clock through a `Pacing` (pacing.py): with the built-in simulator in
+lockstep they fall exactly on `t0 + k / rate_hz` vehicle seconds; with external vehicles the loop
+sleeps on the telemetry clock. Phases: `assemble` (an affine move from the take-off shape to the
+maneuver's first station, `assembly.py`), `maneuver`, `goal` (hold at the last station for
+`goal_hold_s`; `end_of_tape` when the plan did not reach the goal).
+
+Reference time. The maneuver's progress clock advances by the tick's period — but a tick that starts
+more than `overrun_tolerance` periods late (external vehicles are real time: a late ground cannot stop
+them) advances it by one nominal period only, so the targets slow down instead of jumping ahead; every
+such overrun is counted and its lateness summed (`reference_lag_s`). In lockstep no tick is ever late.
+
+Stale-vehicle policy (thresholds from `failsafe.FailsafeTiming`, in vehicle seconds of position age
+`now - stamp`, the stamp on the fleet's clock): a vehicle whose latest position is older than
+`hold_after_s` makes the whole formation HOLD — progress pauses, every vehicle gets its current station
+target with zero velocity, setpoints keep streaming; if it comes back still in OFFBOARD the maneuver
+resumes where it paused; once it is older than `abort_after_s` the flight aborts. A vehicle seen out of
+OFFBOARD or disarmed (a failsafe, a pilot) aborts at once. The positions of a stale tick do not count
+toward δpf.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mavformation.bridge import Fleet
+from mavformation.errors import FlightAbortedError
+from mavformation.formation.control import Commands, ControllerState, FormationController
+from mavformation.formation.metrics import formation_error_m, shape_signals
+from mavformation.frames import enu_to_ned, ned_to_enu, planar_to_ned
+from mavformation.runtime.assembly import Assembly
+from mavformation.runtime.failsafe import FailsafeTiming
+from mavformation.runtime.pacing import Pacing
+from mavformation.runtime.summary import FlightRecorder
+from mavformation.state import FlightMode, Setpoint, VehicleState
+from mavformation.telemetry.sink import TelemetrySink
+
+FloatArray = NDArray[np.float64]
+log = logging.getLogger(__name__)
+
+
+class AbortError(FlightAbortedError):
+    """Raised inside the flight; caught by `run_flight`, which makes the fleet safe."""
+
+
+@dataclass(frozen=True, slots=True)
+class Progress:
+    """A live view of the flight for the progress line (called every tick; the caller throttles)."""
+
+    phase: str
+    vehicle_time_s: float
+    sigma_m: float
+    length_m: float
+    dpf_m: float
+    clearance_m: float
+    separation_m: float
+    stale_sysids: tuple[int, ...]
+    clock_rate: float
+
+
+@dataclass(slots=True)
+class LoopSettings:
+    """What the loop needs of the flight options."""
+
+    altitude_m: float
+    rate_hz: float
+    cruise_speed_m_s: float
+    goal_hold_s: float
+    timeout_s: float  # vehicle seconds
+    sink_every_ticks: int
+    overrun_tolerance: float
+
+
+@dataclass(slots=True)
+class _State:
+    """Mutable state of the control loop between ticks."""
+
+    phase: str = "assemble"
+    controller: ControllerState | None = None
+    assembly: Assembly | None = None
+    assembly_elapsed_s: float = 0.0
+    reference_s: float = 0.0  # the progress clock's time: vehicle time minus pauses and overruns
+    previous_tick_s: float | None = None
+    accelerations_m_s2: FloatArray | None = None
+    stale_since_s: dict[int, float] = field(default_factory=dict)
+    holding: bool = False
+    goal_since_s: float | None = None
+
+
+class ControlLoop:
+    """One run of the formation loop over an OFFBOARD fleet; `run()` -> True at the goal."""
+
+    def __init__(self, fleet: Fleet, controller: FormationController, pacing: Pacing, *,
+                 settings: LoopSettings, timing: FailsafeTiming, recorder: FlightRecorder,
+                 sink: TelemetrySink, shared_clock: bool, plan_failed: bool,
+                 event: Callable[..., None], set_phase: Callable[[str], None],
+                 progress: Callable[[Progress], None] | None = None,
+                 wall_clock: Callable[[], float] = time.monotonic) -> None:
+        self.fleet = fleet
+        self.controller = controller
+        self.pacing = pacing
+        self.settings = settings
+        self.timing = timing
+        self.recorder = recorder
+        self.sink = sink
+        self.plan_failed = plan_failed
+        self.event = event
+        self.set_phase = set_phase
+        self.progress = progress
+        self.wall_clock = wall_clock
+        self.last_snapshot: dict[int, VehicleState] = {}
+        self.reference_lag_s = 0.0
+        self._offsets_s = np.zeros(len(fleet))
+        if not shared_clock:  # each vehicle's clock against the fleet's, for the positions' ages
+            now = fleet.vehicle_time_s()
+            own = [fleet.link(i).vehicle_time_s() for i in range(len(fleet))]
+            self._offsets_s = np.array([0.0 if t is None else t - now for t in own])
+        self._last_targets_ned: tuple[FloatArray, FloatArray, FloatArray] | None = None
+        self._live_clearance_m = math.nan
+        self._live_separation_m = math.nan
+        self._rate = 1.0
+
+    # ------------------------------------------------------------------ the loop
+    async def run(self) -> bool:
+        """Run until the goal hold is over (True) or the tape ended short of the goal (False)."""
+        s = self.settings
+        fleet, maneuver, period = self.fleet, self.controller.maneuver, 1.0 / s.rate_hz
+        with self.pacing.ticking():
+            t0 = self.pacing.now()
+            deadline = t0 + s.timeout_s
+            xy, _ = positions(fleet.snapshot())
+            state = _State(controller=self.controller.initial_state(),
+                           accelerations_m_s2=np.zeros((len(fleet), 2)))
+            state.assembly = Assembly.to_maneuver(maneuver, xy, s.cruise_speed_m_s)
+            if state.assembly.fit_residual_m > 1.0:
+                log.warning("the vehicles are up to %.1f m away from the nominal shape: the assembly starts "
+                            "with a jump", state.assembly.fit_residual_m)
+            self.set_phase("assemble")
+            next_t = t0
+            while True:
+                await self.pacing.until(next_t)
+                now = self.pacing.now()
+                if now >= next_t:  # FreePacing: else the vehicles' clock stalled; tick anyway, keep streaming
+                    if now - next_t > period:
+                        next_t = now
+                    next_t += period
+                snapshot = fleet.snapshot()
+                self.last_snapshot = snapshot
+                xy, vel = positions(snapshot)
+                commands = self._tick(state, snapshot, now, xy=xy, vel=vel)
+                if now > deadline:
+                    raise AbortError(f"timeout: control loop exceeded {deadline - t0:.0f} s "
+                                     f"(σ = {_sigma(state):.1f} of {maneuver.length_m:.1f} m)")
+                self._send(commands)
+                self.pacing.done(now)
+                self._record(state, snapshot=snapshot, xy=xy, commands=commands, now=now)
+                state.previous_tick_s = now
+                held = now - state.goal_since_s if state.goal_since_s is not None else -math.inf
+                if held >= s.goal_hold_s:
+                    return not self.plan_failed
+
+    def _reference_step(self, state: _State, now: float) -> float:
+        """How far the progress clock moves this tick (one period at most after an overrun)."""
+        if state.previous_tick_s is None:
+            return 0.0
+        period = 1.0 / self.settings.rate_hz
+        elapsed = now - state.previous_tick_s
+        if elapsed > period * (1.0 + self.settings.overrun_tolerance):
+            self.recorder.note_overrun(elapsed - period)
+            self.reference_lag_s += elapsed - period
+            return period
+        return elapsed
+
+    def _tick(self, state: _State, snapshot: dict[int, VehicleState], now: float, *,
+              xy: FloatArray, vel: FloatArray) -> Commands:
+        """One control decision from the snapshot; AbortError on a failsafe or a lost vehicle."""
+        controller, timing = self.controller, self.timing
+        self._rate = self.fleet.vehicle_clock_rate()
+        step = self._reference_step(state, now)
+        stamps = np.array([snapshot[i].time_s for i in sorted(snapshot)])
+        ages = now - (stamps - self._offsets_s)  # NaN (no position yet) is stale: it is not a position
+        stale = [i for i in sorted(snapshot) if not ages[i] <= timing.hold_after_s]
+        for i, s in snapshot.items():
+            if i not in stale and (not s.armed or s.mode is not FlightMode.OFFBOARD):
+                what = "disarmed" if not s.armed else f"mode {s.mode.name}"
+                raise AbortError(f"failsafe: sysid {s.sysid} left OFFBOARD ({what})")
+        for i in stale:
+            if i not in state.stale_since_s:
+                state.stale_since_s[i] = now
+                self.event(snapshot[i].sysid, "link stale: the formation holds", level="WARN")
+        for i in [i for i in state.stale_since_s if i not in stale]:
+            del state.stale_since_s[i]
+            self.event(snapshot[i].sysid, "link back: the formation resumes")
+        if stale:
+            worst = max(stale, key=lambda i: float(np.nan_to_num(ages[i], nan=math.inf)))
+            if not ages[worst] <= timing.abort_after_s:
+                age = "never reported a position" if math.isnan(ages[worst]) else \
+                    f"silent for {ages[worst]:.1f} s"
+                raise AbortError(f"sysid {snapshot[worst].sysid} {age} (> {timing.abort_after_s:g} s stale "
+                                 f"window; {timing.limited_by})")
+            state.holding = True
+            return self._hold_commands(state)
+        state.holding = False
+        state.reference_s += step
+        if state.phase == "assemble":
+            assert state.assembly is not None
+            state.assembly_elapsed_s += step
+            if not state.assembly.done(state.assembly_elapsed_s):
+                return state.assembly.commands(state.assembly_elapsed_s)
+            state.phase = "maneuver"
+            self.set_phase("maneuver")
+            self.recorder.start_maneuver(now)
+            self.event(None, "assembled: maneuver starts")
+        assert state.controller is not None and state.accelerations_m_s2 is not None
+        if state.controller.last_t_s is None:  # the first maneuver tick: progress starts from here
+            state.controller = dataclasses.replace(state.controller, last_t_s=state.reference_s)
+        state.controller, commands = controller.step(state.controller, state.reference_s, xy, vel,
+                                                     state.accelerations_m_s2)
+        state.accelerations_m_s2 = np.array(commands.acceleration_m_s2)
+        if state.phase == "maneuver" and controller.finished(state.controller):
+            state.phase = "end_of_tape" if self.plan_failed else "goal"
+            self.set_phase(state.phase)
+            state.goal_since_s = now
+            self.event(None, "end of the tape: holding" if self.plan_failed else "goal reached: holding")
+        return commands
+
+    def _hold_commands(self, state: _State) -> Commands:
+        if state.phase == "assemble":
+            assert state.assembly is not None
+            pos = state.assembly.targets_at(state.assembly_elapsed_s)
+        else:
+            pos = self.controller.maneuver.targets_at(_sigma(state))
+        zeros = np.zeros_like(pos)
+        state.accelerations_m_s2 = zeros
+        return Commands(position_m=pos, velocity_m_s=zeros, acceleration_m_s2=zeros)
+
+    # ------------------------------------------------------------------ out
+    def _send(self, commands: Commands) -> None:
+        # arrays straight to the wire: Setpoint objects are built only for the (decimated) sinks
+        targets = (enu_to_ned(commands.position_m, self.settings.altitude_m),
+                   planar_to_ned(commands.velocity_m_s), planar_to_ned(commands.acceleration_m_s2))
+        self.fleet.send_targets(*targets)
+        self._last_targets_ned = targets
+
+    def _last_setpoints(self) -> dict[int, Setpoint]:
+        if self._last_targets_ned is None:
+            return {}
+        pos, vel, acc = self._last_targets_ned
+        return {sysid: Setpoint(sysid, pos[i], vel[i], acc[i]) for i, sysid in enumerate(self.fleet.sysids)}
+
+    def _record(self, state: _State, *, snapshot: dict[int, VehicleState], xy: FloatArray,
+                commands: Commands, now: float) -> None:
+        signals = self.recorder.record(now, self.wall_clock(), xy, fresh=not state.holding)
+        self._live_clearance_m = signals.get("clearance_closest_m", self._live_clearance_m)
+        self._live_separation_m = signals.get("min_separation_m", self._live_separation_m)
+        maneuver, graph = self.controller.maneuver, self.controller.graph
+        sigma = _sigma(state) if state.phase != "assemble" else 0.0
+        if (self.recorder.ticks - 1) % self.settings.sink_every_ticks == 0:
+            shape = shape_signals(maneuver, sigma)
+            leaders = list(graph.shape.leaders)
+            signals.update(sigma_m=sigma, s_par=shape.s_par, s_perp=shape.s_perp, sc=shape.sc,
+                           theta_rad=shape.theta_rad,
+                           dpf_cmd=formation_error_m(graph, xy, commands.position_m[leaders]))
+            self.sink.on_tick(now, {s.sysid: s for s in snapshot.values()}, self._last_setpoints(), signals,
+                              targets_xy_m=dict(zip(self.fleet.sysids, commands.position_m, strict=True)))
+        if self.progress is not None:
+            stale = tuple(snapshot[i].sysid for i in state.stale_since_s)
+            self.progress(Progress(phase="hold" if state.holding else state.phase, vehicle_time_s=now,
+                                   sigma_m=sigma, length_m=maneuver.length_m, dpf_m=signals["dpf_actual"],
+                                   clearance_m=self._live_clearance_m, separation_m=self._live_separation_m,
+                                   stale_sysids=stale, clock_rate=self._rate))
+
+
+def _sigma(state: _State) -> float:
+    return 0.0 if state.controller is None else state.controller.progress.sigma_m
+
+
+def positions(snapshot: dict[int, VehicleState]) -> tuple[FloatArray, FloatArray]:
+    """(N, 2) core-frame positions and velocities of a snapshot, in formation order."""
+    order = sorted(snapshot)
+    xy, _ = ned_to_enu(np.stack([snapshot[i].position_ned_m for i in order]))
+    vel, _ = ned_to_enu(np.stack([snapshot[i].velocity_ned_m_s for i in order]))
+    return xy, vel
+
