@@ -40,6 +40,7 @@ DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 SPAWN_SPACING_M = 3.0
 _PARENT_POLL_S = 0.5  # wall seconds between --parent-pid checks
 LAND_TIMEOUT_S = 180.0  # sim seconds to land and disarm once the ground went away (10 m at 1 m/s: ~15 s)
+DISARMED_LINGER_S = 2.0  # sim seconds of HEARTBEATs (1 Hz) after the last disarm, before exiting
 
 
 def _floats(text: str, n: int, what: str) -> list[float]:
@@ -306,6 +307,10 @@ async def _land_then_stop(server: SimServer, gone: asyncio.Event, stop: asyncio.
         await asyncio.sleep(0.05)
     if not server.all_disarmed():
         log.warning("vehicles still armed after %.0f sim s of landing; exiting anyway", LAND_TIMEOUT_S)
+    else:  # a little longer, so that whoever listens hears the disarmed HEARTBEATs
+        landed = server.sim_time_s
+        while server.sim_time_s - landed < DISARMED_LINGER_S:
+            await asyncio.sleep(0.05)
     stop.set()
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mavformation.geometry import Circle
-from mavformation.runtime.verdict import MAX_GAP_S, clock_offsets, judge
+from mavformation.runtime.verdict import MAX_GAP_S, align, clock_offsets, judge
 from mavformation.world import Bounds, World
 
 WORLD = World(Bounds(0.0, 100.0, 0.0, 100.0), (Circle(np.array([50.0, 80.0]), 2.0),))
@@ -26,7 +26,7 @@ def test_pairs_are_compared_at_the_same_vehicle_time_not_at_their_last_reports()
     t_b = t_a + 0.02
     a = _track(t_a, 10.0 + 2.0 * t_a, np.full_like(t_a, 20.0))
     b = _track(t_b, 10.0 + 2.0 * t_b, np.full_like(t_b, 24.0))
-    verdict = judge([a, b], [1, 2], WORLD, vehicle_radius_m=0.3, separation_m=1.5)
+    verdict = judge(align([a, b]), [1, 2], WORLD, vehicle_radius_m=0.3, separation_m=1.5)
     # comparing latest reports would mix positions 0.02 s apart (0.04 m along track): interpolated = 4 m
     assert verdict.min_separation_m == pytest.approx(4.0, abs=1e-9)
     assert verdict.safe and verdict.unobserved == ()
@@ -42,7 +42,7 @@ def test_a_silent_vehicles_last_position_is_not_a_position() -> None:
     heard = (t < 5.0) | (t > 12.0)
     b = _track(t[heard], 10.0 + 2.0 * t[heard], np.full(heard.sum(), 23.0))
     c = _track(t, np.full_like(t, 20.0), 23.0 + 2.0 * (t - 8.0))
-    verdict = judge([a, b, c], [1, 2, 3], WORLD, vehicle_radius_m=0.3, separation_m=1.5)
+    verdict = judge(align([a, b, c]), [1, 2, 3], WORLD, vehicle_radius_m=0.3, separation_m=1.5)
     # the real closest pair: vehicles 1 and 3 at t = 5.75 s, 1.5·√2 m apart
     assert verdict.min_separation_m == pytest.approx(1.5 * np.sqrt(2.0), abs=1e-3)  # on the 25 Hz grid
     assert verdict.separation_at is not None and verdict.separation_at[1:] == (1, 3)
@@ -56,7 +56,7 @@ def test_a_separation_breach_names_the_pair_the_time_and_the_depth() -> None:
     a = _track(t, 10.0 + 2.0 * t, np.full_like(t, 20.0))
     gap = 3.0 - 2.0 * np.clip(1.0 - np.abs(t - 6.0), 0.0, 1.0)  # closes to 1.0 m at t = 6 s
     b = _track(t, 10.0 + 2.0 * t, 20.0 + gap)
-    verdict = judge([a, b], [4, 7], WORLD, vehicle_radius_m=0.3, separation_m=1.5)
+    verdict = judge(align([a, b]), [4, 7], WORLD, vehicle_radius_m=0.3, separation_m=1.5)
     assert not verdict.safe
     (breach,) = verdict.breaches
     assert breach.kind == "separation" and breach.sysids == (4, 7)
@@ -70,7 +70,7 @@ def test_a_clearance_breach_reports_the_depth_into_the_obstacle() -> None:
     # straight at the circle (50, 80) r 2: the centre reaches 1.5 m from its middle at t = 2 s, then back
     y = 80.0 - 1.5 - 3.0 * np.abs(t - 2.0)
     a = _track(t, np.full_like(t, 50.0), y)
-    verdict = judge([a], [3], WORLD, vehicle_radius_m=0.3, separation_m=1.5)
+    verdict = judge(align([a]), [3], WORLD, vehicle_radius_m=0.3, separation_m=1.5)
     (breach,) = verdict.breaches
     assert breach.kind == "clearance" and breach.sysids == (3,)
     assert breach.depth_m == pytest.approx(0.8, abs=1e-9)  # 0.5 m inside the circle + the 0.3 m disk
@@ -84,7 +84,7 @@ def test_gaps_longer_than_the_interpolation_limit_are_not_bridged() -> None:
     a = _track(t, np.zeros_like(t) + 10.0, np.zeros_like(t) + 10.0)
     # vehicle 2 reported only inside vehicle 1's gap: no common observed time, no separation claim
     b = _track(np.array([0.3, 0.34]), np.array([10.5, 10.5]), np.array([10.0, 10.0]))
-    verdict = judge([a, b], [1, 2], WORLD, vehicle_radius_m=0.3, separation_m=1.5)
+    verdict = judge(align([a, b]), [1, 2], WORLD, vehicle_radius_m=0.3, separation_m=1.5)
     assert verdict.min_separation_m is None and verdict.safe
 
 
@@ -94,8 +94,8 @@ def test_clocks_of_vehicles_booted_apart_are_lined_up_by_arrival_time() -> None:
     b = _track(t, 10.0 + 2.0 * t, np.full_like(t, 22.0), boot_s=37.25)  # powered up 37.25 s earlier
     offsets = clock_offsets([(a[:, 0], a[:, 1]), (b[:, 0], b[:, 1])])
     assert offsets[1] == pytest.approx(37.25, abs=1e-6)
-    verdict = judge([a, b], [1, 2], WORLD, vehicle_radius_m=0.3, separation_m=1.5)
+    verdict = judge(align([a, b]), [1, 2], WORLD, vehicle_radius_m=0.3, separation_m=1.5)
     assert verdict.min_separation_m == pytest.approx(2.0, abs=1e-6)
     # the built-in simulator's one clock is taken as it is
-    shared = judge([a, b], [1, 2], WORLD, vehicle_radius_m=0.3, separation_m=1.5, shared_clock=True)
+    shared = judge(align([a, b], shared_clock=True), [1, 2], WORLD, vehicle_radius_m=0.3, separation_m=1.5)
     assert shared.min_separation_m is None or shared.min_separation_m > 2.0

@@ -18,6 +18,10 @@ target with zero velocity, setpoints keep streaming; if it comes back still in O
 resumes where it paused; once it is older than `abort_after_s` the flight aborts. A vehicle seen out of
 OFFBOARD or disarmed (a failsafe, a pilot) aborts at once. The positions of a stale tick do not count
 toward δpf.
+
+Telemetry age. Every report's age is known from its stamp; positions are brought to the age the control
+law assumes (`control.measurement_delay_ticks`) along their reported velocities before the control step,
+so link delay and loss do not add phase lag the stability check did not account for.
 """
 
 from __future__ import annotations
@@ -223,8 +227,13 @@ class ControlLoop:
         assert state.controller is not None and state.accelerations_m_s2 is not None
         if state.controller.last_t_s is None:  # the first maneuver tick: progress starts from here
             state.controller = dataclasses.replace(state.controller, last_t_s=state.reference_s)
-        state.controller, commands = controller.step(state.controller, state.reference_s, xy, vel,
-                                                     state.accelerations_m_s2)
+        # The control law assumes telemetry `measurement_delay_ticks` old; the real age of each report is
+        # known (its stamp), so bring every position to that assumed age along its reported velocity: a
+        # delayed or lossy link then looks to the law like the one its stability was checked for.
+        assumed = controller.control.measurement_delay_ticks / self.settings.rate_hz
+        shift = np.clip(ages - assumed, -assumed, timing.hold_after_s)
+        state.controller, commands = controller.step(state.controller, state.reference_s,
+                                                     xy + vel * shift[:, None], vel, state.accelerations_m_s2)
         state.accelerations_m_s2 = np.array(commands.acceleration_m_s2)
         if state.phase == "maneuver" and controller.finished(state.controller):
             state.phase = "end_of_tape" if self.plan_failed else "goal"

@@ -46,7 +46,7 @@ from mavformation.runtime.pacing import FreePacing, LockstepPacing, Pacing, stre
 from mavformation.runtime.prepare import Prepared
 from mavformation.runtime.safe import MakeSafe, SafeSettings
 from mavformation.runtime.summary import FlightRecorder
-from mavformation.runtime.verdict import Verdict, judge
+from mavformation.runtime.verdict import Verdict, align, judge
 from mavformation.state import FlightMode, LandedState
 from mavformation.telemetry.sink import TelemetrySink
 
@@ -136,6 +136,7 @@ class FlightOutcome:
     events: tuple[str, ...] = ()
     connect_wall_s: float | None = None  # ground seconds from the start until the fleet was healthy
     verdict: Verdict | None = None
+    formation: dict[str, Any] | None = None  # δpf numbers from time-aligned telemetry
     failsafe: FailsafeTiming | None = None
     reference_lag_s: float = 0.0
 
@@ -246,27 +247,29 @@ class _Flight:
                 watchdog.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
                     await watchdog
+        self._event(None, reason)  # when it happened: before the make-safe
         safe_state = await self._finish(land=success and opts.land_at_goal)
         done = self.fleet
         duration = None
         if done is not None and t_first is not None:
             duration = done.vehicle_time_s() - t_first
         rate = done.vehicle_clock_rate() if done is not None else 1.0
-        verdict = self._judge()
+        verdict, formation = self._judge()
         if verdict is not None and not verdict.safe:
             success = False
             breach = "; ".join(f"{b.reason()} (in {self._phase_at(b.time_s)})" for b in verdict.breaches)
+            self._event(None, f"safety verdict: {breach}", level="WARN")
             reason = breach if reason in ("goal reached", "") else f"{reason}; {breach}"
         rows = self._vehicle_rows(verdict)
         if done is not None:
             await done.close()
-        self._event(None, reason)
         for late in self.abort.noted:
             self._event(None, f"{late} (after the flight had ended)")
         return FlightOutcome(success=success, reason=reason, phase=self.phase, safe_state=safe_state,
                              sim_duration_s=duration, flight_wall_s=self.wall_clock() - wall0,
                              clock_rate=rate, vehicles=rows, events=tuple(self.events),
-                             connect_wall_s=connect_wall, verdict=verdict, failsafe=self.timing,
+                             connect_wall_s=connect_wall, verdict=verdict, formation=formation,
+                             failsafe=self.timing,
                              reference_lag_s=self.loop.reference_lag_s if self.loop is not None else 0.0)
 
     async def _fly(self, fleet: Fleet) -> None:
@@ -341,13 +344,16 @@ class _Flight:
             return f"unknown (make safe failed: {type(exc).__name__}: {exc})"
 
     # ------------------------------------------------------------------ results
-    def _judge(self) -> Verdict | None:
+    def _judge(self) -> tuple[Verdict | None, dict[str, Any] | None]:
+        """The safety verdict and the δpf numbers, both from every reported position, time-aligned."""
         fleet = self.fleet
         if fleet is None:
-            return None
+            return None, None
         r = self.recorder
-        return judge(fleet.tracks(), fleet.sysids, r.world, vehicle_radius_m=r.vehicle_radius_m,
-                     separation_m=r.separation_m, shared_clock=self.lockstep is not None)
+        aligned = align(fleet.tracks(), shared_clock=self.lockstep is not None)
+        verdict = judge(aligned, fleet.sysids, r.world, vehicle_radius_m=r.vehicle_radius_m,
+                        separation_m=r.separation_m)
+        return verdict, r.aligned_numbers(*aligned.fully_observed())
 
     def _phase_at(self, t_s: float) -> str:
         current = "connect"

@@ -143,8 +143,9 @@ class MakeSafe:
         if landing:
             parts.append(f"{names(fleet, landing)} LAND")
         if unreachable:
+            modes = ", ".join(dict.fromkeys(fleet.link(i).mode.name for i in unreachable))
             parts.append(f"{names(fleet, unreachable)} unreachable (left to its own failsafe: "
-                         f"{', '.join(fleet.link(i).mode.name for i in unreachable)} when last heard)")
+                         f"{modes} when last heard)")
         disarmed = [i for i in range(len(fleet)) if not fleet.link(i).armed and i not in unreachable]
         if disarmed and not landed:
             parts.append(f"{names(fleet, disarmed)} disarmed")

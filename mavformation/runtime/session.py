@@ -315,7 +315,8 @@ def _summary(mission: Mission, request: FlyRequest, prepared: Prepared, recorder
         else round(verdict.min_clearance_m, 4),
         "min_separation_m": None if verdict is None or verdict.min_separation_m is None
         else round(verdict.min_separation_m, 4),
-        **recorder.numbers(),
+        **(outcome.formation if outcome and outcome.formation else recorder.numbers()),
+        "dpf_ticks": recorder.numbers(),  # the same from the ticks' snapshots (reports of mixed ages)
         "safety": verdict.as_dict() if verdict is not None else None,
         "vehicles": list(outcome.vehicles) if outcome else [],
         "outcome": outcome.line() if outcome else f"flight not started: {reason}",

@@ -80,6 +80,7 @@ class FlightRecorder:
     periods_wall_s: list[float] = field(default_factory=list)
     max_dpf_all_m: float | None = None
     _maneuver_start_s: float | None = None
+    _first_s: float | None = None
     _last: tuple[float, float] | None = None
 
     def record(self, vehicle_s: float, wall_s: float, positions_xy_m: FloatArray, *,
@@ -88,6 +89,8 @@ class FlightRecorder:
         vehicle's position is current (False while the formation holds for a stale one)."""
         if self._maneuver_start_s is None and self._last is None:
             self._maneuver_start_s = vehicle_s  # until start_maneuver says otherwise
+        if self._first_s is None:
+            self._first_s = vehicle_s
         if self._last is not None:
             self.periods_vehicle_s.append(vehicle_s - self._last[0])
             self.periods_wall_s.append(wall_s - self._last[1])
@@ -131,7 +134,23 @@ class FlightRecorder:
                 "period_wall_ms": _stats(self.periods_wall_s, 1000.0),
                 "jitter_vehicle_ms": _stats(jitter)}
 
+    def aligned_numbers(self, times_s: FloatArray, positions_xy_m: FloatArray) -> dict[str, Any]:
+        """δpf over positions taken at the same vehicle times (`verdict.Aligned.fully_observed`), in the
+        recorder's windows: from `dpf_settle_s` after the maneuver started, and over the whole loop."""
+        if self._first_s is None or self._last is None:
+            return self.numbers()
+        start, end = self._first_s, self._last[0]
+        maneuver = self._maneuver_start_s if self._maneuver_start_s is not None else start
+        settled = maneuver + self.dpf_settle_s
+        dpf = np.array([formation_error_m(self.graph, p) for p in positions_xy_m])
+        loop = dpf[(times_s >= start) & (times_s <= end)]
+        after = dpf[(times_s >= settled) & (times_s <= end)]
+        return {"max_dpf_m": round(float(after.max()), 4) if after.size else None,
+                "mean_dpf_m": round(float(after.mean()), 4) if after.size else None,
+                "max_dpf_all_m": round(float(loop.max()), 4) if loop.size else None}
+
     def numbers(self) -> dict[str, Any]:
+        """δpf of the ticks' snapshots (reports of slightly different ages; the live signal)."""
         return {
             "max_dpf_m": round(max(self.dpf_values), 4) if self.dpf_values else None,
             "mean_dpf_m": round(float(np.mean(self.dpf_values)), 4) if self.dpf_values else None,

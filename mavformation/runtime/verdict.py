@@ -14,8 +14,10 @@ speaks again — its last report is not repeated, extrapolated or used.
   booted apart: each one's offset to the first vehicle's clock is estimated from arrival times (the
   median over the flight of its stamp minus the first vehicle's stamp interpolated at the same arrival).
 
-`judge` returns a `Verdict`; `Verdict.breaches` name the pair or vehicle, the vehicle time and the depth,
-and the flight is a success only if there are none (runtime/flight.py).
+`align` puts the tracks on that grid (the flight's δpf is measured on it too: formation error of
+positions taken at the same instant, not of reports of different ages); `judge` returns a `Verdict`;
+`Verdict.breaches` name the pair or vehicle, the vehicle time and the depth, and the flight is a success
+only if there are none (runtime/flight.py).
 """
 
 from __future__ import annotations
@@ -131,11 +133,30 @@ def _gaps(sysid: int, t: FloatArray, start_s: float, end_s: float, max_gap_s: fl
     return [(sysid, float(edges[k]), float(edges[k + 1])) for k in wide]
 
 
-def judge(tracks: Sequence[FloatArray], sysids: Sequence[int], world: World, *, vehicle_radius_m: float,
-          separation_m: float, window_s: tuple[float, float] | None = None, shared_clock: bool = False,
-          max_gap_s: float = MAX_GAP_S) -> Verdict:
-    """The verdict over `tracks` (per formation index, `Fleet.tracks` rows), limited to `window_s`
-    (vehicle seconds on vehicle 0's clock; None = everything recorded)."""
+@dataclass(frozen=True, slots=True)
+class Aligned:
+    """Every vehicle's reported track on one vehicle-time grid.
+
+    samples: per vehicle, its own (times, (K, 2) xy) inside the window, on vehicle 0's clock.
+    grid: (G,) every sample time; positions: (G, N, 2), NaN where that vehicle is unobserved.
+    """
+
+    samples: tuple[tuple[FloatArray, FloatArray], ...]
+    grid: FloatArray
+    positions: FloatArray
+    window_s: tuple[float, float]
+
+    def fully_observed(self) -> tuple[FloatArray, FloatArray]:
+        """(times, (T, N, 2) positions) of the grid points where every vehicle is observed."""
+        keep = np.all(np.isfinite(self.positions[..., 0]), axis=1) if self.positions.size else \
+            np.zeros(self.grid.size, dtype=bool)
+        return self.grid[keep], self.positions[keep]
+
+
+def align(tracks: Sequence[FloatArray], *, window_s: tuple[float, float] | None = None,
+          shared_clock: bool = False, max_gap_s: float = MAX_GAP_S) -> Aligned:
+    """`tracks` (per formation index, `Fleet.tracks` rows) on one grid, limited to `window_s` (vehicle
+    seconds on vehicle 0's clock; None = everything recorded)."""
     cleaned = [_clean(track) for track in tracks]
     offsets = np.zeros(len(cleaned)) if shared_clock else clock_offsets([(t, g) for t, g, _ in cleaned])
     aligned = [(t - off, xy) for (t, _, xy), off in zip(cleaned, offsets, strict=True)]
@@ -143,12 +164,21 @@ def judge(tracks: Sequence[FloatArray], sysids: Sequence[int], world: World, *, 
     if window_s is None:
         window_s = (float(all_t.min()), float(all_t.max())) if all_t.size else (0.0, 0.0)
     start, end = window_s
-    aligned = [(t[(t >= start) & (t <= end)], xy[(t >= start) & (t <= end)]) for t, xy in aligned]
+    inside = tuple((t[(t >= start) & (t <= end)], xy[(t >= start) & (t <= end)]) for t, xy in aligned)
+    grid = np.unique(np.concatenate([t for t, _ in inside])) if inside else np.zeros(0)
+    positions = np.stack([_on_grid(t, xy, grid, max_gap_s) for t, xy in inside], axis=1) \
+        if inside else np.zeros((0, 0, 2))
+    return Aligned(samples=inside, grid=grid, positions=positions, window_s=window_s)
+
+
+def judge(aligned: Aligned, sysids: Sequence[int], world: World, *, vehicle_radius_m: float,
+          separation_m: float, max_gap_s: float = MAX_GAP_S) -> Verdict:
+    """The verdict over the aligned tracks (see the module docstring)."""
     breaches: list[Breach] = []
     # clearance: every sample as reported
     per_vehicle: list[float | None] = []
     worst_clear: tuple[float, float, int] | None = None  # (clearance, t, sysid)
-    for (t, xy), sysid in zip(aligned, sysids, strict=True):
+    for (t, xy), sysid in zip(aligned.samples, sysids, strict=True):
         if t.size == 0:
             per_vehicle.append(None)
             continue
@@ -160,12 +190,10 @@ def judge(tracks: Sequence[FloatArray], sysids: Sequence[int], world: World, *, 
     if worst_clear is not None and worst_clear[0] <= 0.0:
         breaches.append(Breach("clearance", (worst_clear[2],), worst_clear[1], worst_clear[0], 0.0))
     # separation: pairs at the same vehicle time
-    grid = np.unique(np.concatenate([t for t, _ in aligned])) if aligned else np.zeros(0)
-    positions = np.stack([_on_grid(t, xy, grid, max_gap_s) for t, xy in aligned], axis=1) \
-        if aligned else np.zeros((0, 0, 2))
     worst_sep: tuple[float, float, int, int] | None = None
-    if len(aligned) >= 2 and grid.size:
-        i, j = np.triu_indices(len(aligned), k=1)
+    grid, positions = aligned.grid, aligned.positions
+    if len(aligned.samples) >= 2 and grid.size:
+        i, j = np.triu_indices(len(aligned.samples), k=1)
         d = np.linalg.norm(positions[:, i] - positions[:, j], axis=-1)  # NaN where either is unobserved
         if np.any(np.isfinite(d)):
             flat = int(np.nanargmin(d))
@@ -173,7 +201,8 @@ def judge(tracks: Sequence[FloatArray], sysids: Sequence[int], world: World, *, 
             worst_sep = (float(d[g, pair]), float(grid[g]), sysids[int(i[pair])], sysids[int(j[pair])])
     if worst_sep is not None and worst_sep[0] < separation_m:
         breaches.append(Breach("separation", worst_sep[2:], worst_sep[1], worst_sep[0], separation_m))
-    unobserved = [gap for (t, _), sysid in zip(aligned, sysids, strict=True)
+    start, end = aligned.window_s
+    unobserved = [gap for (t, _), sysid in zip(aligned.samples, sysids, strict=True)
                   for gap in _gaps(sysid, t, start, end, max_gap_s)]
     return Verdict(
         min_separation_m=None if worst_sep is None else worst_sep[0],
@@ -181,4 +210,4 @@ def judge(tracks: Sequence[FloatArray], sysids: Sequence[int], world: World, *, 
         min_clearance_m=None if worst_clear is None else worst_clear[0],
         clearance_at=None if worst_clear is None else (round(worst_clear[1], 3), worst_clear[2]),
         clearance_by_vehicle_m=tuple(per_vehicle), breaches=tuple(breaches), unobserved=tuple(unobserved),
-        samples=int(sum(t.size for t, _ in aligned)))
+        samples=int(sum(t.size for t, _ in aligned.samples)))
