@@ -20,7 +20,8 @@ import pytest
 from pymavlink import mavutil
 
 from mavformation.cli import main
-from mavformation.runtime.flight import Progress
+from mavformation.runtime.failsafe import FAILSAFE_MARGIN_S
+from mavformation.runtime.flight import STALE_ABORT_S, Progress
 from mavformation.runtime.session import FlyRequest, fly_mission
 from mavformation.runtime.simproc import Outage, SimOptions, SimProcess
 from tests.flight_cases import SAFE_PX4_MODES, fly, listen_modes, read_tlog, short_mission
@@ -35,7 +36,8 @@ PX4_OFFBOARD_MAIN, PX4_AUTO_MAIN, PX4_AUTO_LOITER_SUB, PX4_AUTO_LAND_SUB = 6, 4,
 
 def _external(speedup: float) -> dict[str, object]:
     """What the session sets for its own sim at a speed-up, for a sim the test started itself."""
-    return {"offboard_loss_timeout_s": speedup, "sink_every_ticks": math.ceil(speedup), "wait_landed": False}
+    return {"offboard_loss_timeout_s": STALE_ABORT_S + FAILSAFE_MARGIN_S,
+            "sink_every_ticks": math.ceil(speedup), "wait_landed": False}
 
 
 def test_cut_link_aborts_and_every_vehicle_ends_holding_or_landing(tmp_path: Path) -> None:
@@ -50,8 +52,12 @@ def test_cut_link_aborts_and_every_vehicle_ends_holding_or_landing(tmp_path: Pat
             request = FlyRequest(mission_path=mission, connect=",".join(sim.endpoints), flavour="px4",
                                  out=tmp_path / "run", rerun=("off",), flight=_external(SPEEDUP))
             result = await fly_mission(request)
-            # the outage is over by now: every vehicle, as the simulator itself reports it
-            modes = await asyncio.to_thread(listen_modes, gcs_port, SYSIDS, 4.0)
+            # every vehicle as the simulator itself reports it, once the outage is over (sim time 50 s)
+            modes: dict[int, tuple[str, bool]] = {}
+            for _ in range(15):
+                modes.update(await asyncio.to_thread(listen_modes, gcs_port, SYSIDS, 4.0))
+                if set(modes) == SYSIDS:
+                    break
         finally:
             await sim.stop()
         return result.summary, modes
@@ -215,5 +221,5 @@ def test_a_refused_command_aborts_and_holds_the_fleet(tmp_path: Path) -> None:
     assert reason.startswith("command refused: takeoff(10.0 m) failed on 1 of 7 vehicles: #2 sysid 3"), reason
     assert "MAV_CMD_COMPONENT_ARM_DISARM on sysid 3: TEMPORARILY_REJECTED" in reason, reason  # PX4's answer
     assert summary["phase"] == "takeoff"
-    assert summary["safe_state"] == "all HOLD", summary["safe_state"]
+    assert summary["safe_state"] == "all HOLD; sysid 3 disarmed", summary["safe_state"]  # it never armed
     assert [v["mode"] for v in summary["vehicles"]] == ["HOLD"] * 7  # type: ignore[index, union-attr]

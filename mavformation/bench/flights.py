@@ -2,22 +2,32 @@
 
 Rows: each mission with its default settings (random_dense: map 0; swarm_50: 50 vehicles) at
 `--speedup`; the three paper missions with `--loss` / `--delay-ms` impairment on every link, each way
-(default 10 % and 30 ms); the U-trap at `--fast-speedup` (default 20) for the achieved real-time factor
-and the control-loop jitter. The plain mission rows save flight.rrd as `fly` does by default, so their
-"logging ms/tick" (what the sinks cost the control loop per tick, wall and thread-CPU clock) includes
-Rerun; the other rows log only the run directory. Every run leaves its run directory under `--runs`
-(default runs/bench-flights-<timestamp>/).
-Numbers are from the vehicles' telemetry (summary.json), never asserted here.
+(default 30 % and 50 ms); the U-trap at
+`--fast-speedup` (default 20) on an otherwise idle machine; and the U-trap at that speed-up with every
+core busy (`os.cpu_count()` busy-loop processes that the bench starts, each bounded to `--busy-max-s`
+seconds and stopped after the row). The simulator runs in lockstep with the flight, so a busy machine
+lowers the achieved speed-up (printed next to the requested one) instead of the flight's safety. The
+plain mission rows save flight.rrd as `fly` does by default, so their "logging ms/tick" (what the sinks
+cost the control loop per tick, wall and thread-CPU clock) includes Rerun; the other rows log only the
+run directory. Every run leaves its run directory under `--runs` (default runs/bench-flights-<timestamp>/).
+
+The verdict of a row is the flight's own (`success`: goal reached, separation >= d_sep and clearance
+> 0 from time-aligned telemetry) plus the δpf target (peak <= 1.0 m); the busy row also needs an
+achieved speed-up >= 5. Numbers are from the vehicles' telemetry (summary.json), never asserted here.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import logging
+import os
+import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +42,11 @@ MISSIONS_DIR = Path(__file__).resolve().parent.parent.parent / "missions"
 MISSIONS = ("u_trap", "stair_corridor", "random_dense", "swarm_50")
 IMPAIRED = ("u_trap", "stair_corridor", "random_dense")  # swarm_50 gets its plain row only
 TARGET_MAX_DPF_M = 1.0
+TARGET_BUSY_SPEEDUP = 5.0
+_BUSY_LOOP = ("import sys, time\n"
+              "end = time.monotonic() + float(sys.argv[1])\n"
+              "while time.monotonic() < end:\n"
+              "    pass\n")
 
 
 @dataclass(frozen=True, slots=True)
@@ -40,16 +55,20 @@ class Case:
     mission: str
     sim: SimOptions
     rerun: tuple[str, ...] | None = ("off",)  # None = save flight.rrd (the `fly` default)
+    busy: bool = False  # every core busy with a bounded busy loop during the flight
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--speedup", type=float, default=4.0, help="sim speed-up of the mission rows (4)")
-    parser.add_argument("--loss", type=float, default=0.10, help="impaired rows: loss each way (0.10)")
-    parser.add_argument("--delay-ms", type=float, default=30.0, help="impaired rows: delay each way (30)")
-    parser.add_argument("--fast-speedup", type=float, default=20.0, help="the U-trap speed-up row (20)")
+    parser.add_argument("--loss", type=float, default=0.30, help="impaired rows: loss each way (0.30)")
+    parser.add_argument("--delay-ms", type=float, default=50.0, help="impaired rows: delay each way (50)")
+    parser.add_argument("--fast-speedup", type=float, default=20.0, help="the U-trap speed-up rows (20)")
     parser.add_argument("--missions", nargs="+", choices=MISSIONS, default=list(MISSIONS))
     parser.add_argument("--no-impaired", action="store_true", help="skip the impaired rows")
-    parser.add_argument("--no-fast", action="store_true", help="skip the fast speed-up row")
+    parser.add_argument("--no-fast", action="store_true", help="skip the idle fast speed-up row")
+    parser.add_argument("--no-busy", action="store_true", help="skip the busy-cores fast speed-up row")
+    parser.add_argument("--busy-max-s", type=float, default=600.0,
+                        help="upper bound of each busy-loop process's life, seconds (600)")
     parser.add_argument("--missions-dir", type=Path, default=MISSIONS_DIR)
     parser.add_argument("--runs", type=Path, default=None, help="parent of the run directories")
     parser.add_argument("--json", type=Path, default=None, help="write every summary to this JSON file")
@@ -61,23 +80,42 @@ def cases(args: argparse.Namespace) -> list[Case]:
         tag = f"+{args.loss * 100:g}%/{args.delay_ms:g}ms"
         impaired = SimOptions(speedup=args.speedup, loss=args.loss, delay_ms=args.delay_ms)
         out += [Case(f"{m} {tag}", m, impaired) for m in args.missions if m in IMPAIRED]
+    fast = SimOptions(speedup=args.fast_speedup)
     if not args.no_fast:
-        out.append(Case(f"u_trap x{args.fast_speedup:g}", "u_trap", SimOptions(speedup=args.fast_speedup)))
+        out.append(Case(f"u_trap x{args.fast_speedup:g}", "u_trap", fast))
+    if not args.no_busy:
+        out.append(Case(f"u_trap x{args.fast_speedup:g} busy", "u_trap", fast, busy=True))
     return out
 
 
-def verdict(summary: dict[str, Any], separation_m: float) -> str:
-    """The issue's targets for one row: safe (clearance > 0, separation >= d_sep, δpf <= 1 m) and done."""
+@contextlib.contextmanager
+def busy_cores(enabled: bool, max_s: float) -> Iterator[int]:
+    """One busy-loop process per core while inside (each ends by itself after `max_s` at the latest)."""
+    procs: list[subprocess.Popen[bytes]] = []
+    if enabled:
+        procs = [subprocess.Popen([sys.executable, "-c", _BUSY_LOOP, f"{max_s:g}"],
+                                  stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL)
+                 for _ in range(os.cpu_count() or 1)]
+    try:
+        yield len(procs)
+    finally:
+        for proc in procs:
+            proc.kill()
+        for proc in procs:
+            proc.wait()
+
+
+def verdict(summary: dict[str, Any], *, busy: bool = False) -> str:
+    """The row's targets: the flight's own success (goal, separation, clearance), δpf, busy speed-up."""
     problems = []
     if not summary["success"]:
         problems.append("failed")
-    clearance, separation, dpf = summary["min_clearance_m"], summary["min_separation_m"], summary["max_dpf_m"]
-    if clearance is None or clearance <= 0.0:
-        problems.append("clearance")
-    if separation is None or separation < separation_m:
-        problems.append("separation")
+    dpf = summary["max_dpf_m"]
     if dpf is None or dpf > TARGET_MAX_DPF_M:
         problems.append("dpf")
+    achieved = summary.get("achieved_speedup")
+    if busy and (achieved is None or achieved < TARGET_BUSY_SPEEDUP):
+        problems.append(f"speed-up < {TARGET_BUSY_SPEEDUP:g}")
     return "PASS" if not problems else "MISS " + ",".join(problems)
 
 
@@ -89,10 +127,14 @@ def run(args: argparse.Namespace) -> int:
         out = root / f"{k:02d}-{case.label.replace(' ', '_').replace('/', '-').replace('%', 'pc')}"
         request = FlyRequest(mission_path=args.missions_dir / f"{case.mission}.toml", sim=case.sim, out=out,
                              rerun=case.rerun)
-        print(f"[{k + 1}] {case.label} (speed-up {case.sim.speedup:g}) ...", file=sys.stderr, flush=True)
-        summary = asyncio.run(fly_mission(request)).summary
+        with busy_cores(case.busy, args.busy_max_s) as busy:
+            extra = f", {busy} busy-loop processes" if busy else ""
+            print(f"[{k + 1}] {case.label} (speed-up {case.sim.speedup:g}{extra}) ...", file=sys.stderr,
+                  flush=True)
+            summary = asyncio.run(fly_mission(request)).summary
         summary["label"] = case.label
-        summary["verdict"] = verdict(summary, summary["separation_required_m"])
+        summary["busy_processes"] = busy
+        summary["verdict"] = verdict(summary, busy=case.busy)
         summaries.append(summary)
         reason = f"{summary['verdict']}: {summary['reason']}"
         rows.append({**summary, "mission": case.label, "reason": reason})
@@ -100,15 +142,15 @@ def run(args: argparse.Namespace) -> int:
     print(format_table(rows))
     print()
     # the speed-up target: wall <= sim duration / K + start-up (planning, sim start, connect, health)
-    print("speed-up  achieved rtf  wall s  sim s/K + start-up s  loop period (vehicle ms) mean/p99/max"
-          "  jitter p99  overruns  logging ms/tick mean/p99 (wall; cpu)  label")
+    print("requested  achieved  wall s  sim s/K + start-up s  loop period (vehicle ms) mean/p99/max"
+          "  overruns  sim waited s  logging ms/tick mean/p99 (wall; cpu)  label")
     for s in summaries:
         period = s["loop"]["period_vehicle_ms"]
-        print(f"{s['requested_speedup']:8g}  {_num(s['real_time_factor'], '.2f'):>12}  {s['wall_s']:6.2f}  "
+        waited = (s.get("sim_lockstep") or {}).get("wait_wall_s")
+        print(f"{s['requested_speedup']:9g}  {_num(s['achieved_speedup'], '.2f'):>8}  {s['wall_s']:6.2f}  "
               f"{_budget(s):>20}  "
               f"{_num(period['mean'], '.1f')}/{_num(period['p99'], '.1f')}/{_num(period['max'], '.1f'):<22}"
-              f"  {_num(s['loop_jitter_ms'], '.1f'):>10}  {s['loop']['overruns']:8d}  {_logging(s):<37}"
-              f"  {s['label']}")
+              f"  {s['loop']['overruns']:8d}  {_num(waited, '.2f'):>12}  {_logging(s):<37}  {s['label']}")
     if args.json is not None:
         args.json.write_text(json.dumps(summaries, indent=2) + "\n", encoding="utf-8")
     print(f"run directories under {root}")

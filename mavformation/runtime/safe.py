@@ -70,6 +70,8 @@ class MakeSafe:
             return
         try:
             await stream_setpoints(self.pacing, self._send_hold, then=work)
+        except FleetCommandError:
+            raise  # the command's own failure, for the caller
         except LinkError as exc:  # the stream's clock died (the simulator is gone): commands only
             log.warning("make safe: no setpoint stream (%s)", exc)
             await work()
