@@ -16,6 +16,11 @@ without it, as PX4 and ArduPilot SITL wait for their physics simulators. The las
 shortened to land on it exactly; each time the sim stops at a grant it calls ``on_blocked(T)`` once. The
 grants arrive outside MAVLink (the CLI reads them from stdin), so nothing on the vehicles' links changes.
 ``release_lockstep`` returns to free running (the ground went away).
+
+In lockstep the I/O is batched per burst, which is what keeps a busy machine's scheduler out of the loop:
+while the sim waits at a grant its UDP sockets are not read (what arrives waits in the kernel and is read
+right after the next grant, at the same sim time), and what it sends during a burst goes out in one go
+before it reports the stop — so the ground wakes once per tick instead of once per datagram.
 """
 
 from __future__ import annotations
@@ -111,6 +116,7 @@ class _Lockstep:
     wait_wall_s: float = 0.0
     on_blocked: Callable[[float], None] | None = None
     event: asyncio.Event = field(default_factory=asyncio.Event)
+    outgoing: list[tuple[Link, bytes]] = field(default_factory=list)  # sends held until the burst ends
 
 
 class SimServer:
@@ -289,7 +295,20 @@ class SimServer:
                 self._delayed, (self._clock.sim_s + delay, next(self._tie), False, row, frame, None)
             )
             return
-        link.send(frame)
+        self._transmit(link, frame)
+
+    def _transmit(self, link: Link, frame: bytes) -> None:
+        if self._lockstep.on:
+            self._lockstep.outgoing.append((link, frame))
+        else:
+            link.send(frame)
+
+    def _flush_outgoing(self) -> None:
+        out = self._lockstep.outgoing
+        for link, frame in out:
+            if not link.closed:
+                link.send(frame)
+        out.clear()
 
     def _release_delayed(self) -> None:
         now = self._clock.sim_s
@@ -301,7 +320,7 @@ class SimServer:
             if incoming:
                 self._process(link, data, addr)
             else:
-                link.send(data)
+                self._transmit(link, data)
 
     # -- the loop ------------------------------------------------------------------------------------
     def _physics_step(self, dt: float, end_s: float) -> None:
@@ -342,6 +361,7 @@ class SimServer:
             if (loop.time() - clock.wall0) * k - clock.sim_s > max(4 * max_steps * dt, RESYNC_WALL_S * k):
                 clock.wall0 = loop.time() - clock.sim_s / k  # fall behind instead of catching up in a burst
             self._note_rate(loop.time())
+            self._flush_outgoing()
             if self._lockstep.on and limit - clock.sim_s <= _GRANT_EPS_S:
                 await self._wait_for_grant(limit)
                 continue
@@ -369,6 +389,7 @@ class SimServer:
     def release_lockstep(self) -> None:
         """Run free again (at the speed-up) without waiting for grants."""
         self._lockstep.on = False
+        self._flush_outgoing()
         self._lockstep.event.set()
 
     @property
@@ -386,8 +407,17 @@ class SimServer:
         ls.event.clear()
         loop = asyncio.get_running_loop()
         waited = loop.time()
-        with contextlib.suppress(TimeoutError):
-            await asyncio.wait_for(ls.event.wait(), _GRANT_POLL_S)
+        udp = [link for link in self.links if isinstance(link, UdpLink) and not link.closed]
+        for link in udp:  # what arrives now is read after the grant, at this same sim time
+            loop.remove_reader(link.sock.fileno())
+        try:
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(ls.event.wait(), _GRANT_POLL_S)
+        finally:
+            for link in udp:
+                if not link.closed:
+                    self._on_readable(link)
+                    loop.add_reader(link.sock.fileno(), self._on_readable, link)
         ls.wait_wall_s += loop.time() - waited
 
     # -- landing everything (the ground went away) ---------------------------------------------------
