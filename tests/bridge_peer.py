@@ -7,6 +7,7 @@ answer late, refuse, go silent) - behaviour no healthy autopilot produces when a
 from __future__ import annotations
 
 import asyncio
+import random
 from collections.abc import Awaitable, Callable, Coroutine
 from typing import Any, cast
 
@@ -25,9 +26,18 @@ def run(coro: Coroutine[Any, Any, None], timeout_s: float = 20.0) -> None:
 
 
 class Peer(asyncio.DatagramProtocol):
-    """A scripted vehicle (sysid/compid 1 by default) on a loopback UDP socket."""
+    """A scripted vehicle (sysid/compid 1 by default) on a loopback UDP socket.
 
-    def __init__(self, sysid: int = 1, autopilot: int = 12) -> None:
+    `loss` / `delay_s` impair both directions (seeded by `seed`): each datagram is dropped with
+    probability `loss`, the others delivered `delay_s` later.
+    """
+
+    def __init__(self, sysid: int = 1, autopilot: int = 12, *, loss: float = 0.0, delay_s: float = 0.0,
+                 seed: int = 0) -> None:
+        self.loss = loss
+        self.delay_s = delay_s
+        self.rng = random.Random(seed * 1000 + sysid)
+        self.dropped = 0
         self.codec = Codec(sysid, 1)
         self.autopilot = autopilot
         self.base_mode = 1
@@ -56,8 +66,23 @@ class Peer(asyncio.DatagramProtocol):
         assert self.transport is not None
         return int(self.transport.get_extra_info("sockname")[1])
 
+    def _impaired(self) -> bool:
+        """True if this datagram is lost."""
+        if self.loss and self.rng.random() < self.loss:
+            self.dropped += 1
+            return True
+        return False
+
     def datagram_received(self, data: bytes, addr: tuple[str | Any, int]) -> None:
         self.remote = (str(addr[0]), int(addr[1]))
+        if self._impaired():
+            return
+        if self.delay_s:
+            asyncio.get_running_loop().call_later(self.delay_s, self._handle, data)
+        else:
+            self._handle(data)
+
+    def _handle(self, data: bytes) -> None:
         for msg in self.codec.parse_datagram(data):
             self.received.append(msg)
             handler = self.handlers.get(msg.get_type())
@@ -68,7 +93,14 @@ class Peer(asyncio.DatagramProtocol):
 
     def send(self, msg: Any) -> None:
         assert self.transport is not None and self.remote is not None
-        self.transport.sendto(self.codec.encode(msg), self.remote)
+        frame, remote, transport = self.codec.encode(msg), self.remote, self.transport
+        if self._impaired():
+            return
+        if self.delay_s:
+            asyncio.get_running_loop().call_later(
+                self.delay_s, lambda: None if transport.is_closing() else transport.sendto(frame, remote))
+        else:
+            transport.sendto(frame, remote)
 
     def heartbeat(self) -> None:
         self.send(self.codec.mav.heartbeat_encode(2, self.autopilot, self.base_mode, self.custom_mode, 3))

@@ -239,8 +239,11 @@ class Fleet:
 
     def use_clock(self, source: Callable[[], float | None] | None) -> None:
         """Read the vehicles' clock from `source` (None while it has no value yet) instead of extrapolating
-        telemetry; `None` goes back to telemetry. The value never moves backwards."""
+        telemetry, and judge every link's staleness on it; `None` goes back to telemetry. The value
+        never moves backwards. Only for a clock all vehicles share (a simulator's)."""
         self._clock_source = source
+        for link in self._links:
+            link.use_clock(source)
 
     def vehicle_clock_rate(self) -> float:
         """Median vehicle seconds per ground second over the fleet (the sim's speed-up factor)."""

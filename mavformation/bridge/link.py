@@ -46,6 +46,7 @@ MAV_TYPE_GCS = 6
 @dataclass(slots=True)
 class _Heartbeat:
     ground_s: float = -math.inf
+    vehicle_s: float | None = None  # the clock source's time at arrival (with `use_clock`)
     autopilot: int | None = None
     base_mode: int = 0
     custom_mode: int = 0
@@ -97,6 +98,7 @@ class VehicleLink(VehicleOperations):
         self._opened_s = clock()
         self._was_ok = False
         self._other_sysids: set[int] = set()
+        self._time_source: Callable[[], float | None] | None = None
 
     # ------------------------------------------------------------------ lifecycle
     async def open(self) -> None:
@@ -188,6 +190,7 @@ class VehicleLink(VehicleOperations):
             assert self.flavour is not None  # set on discovery
             hb = self._heartbeat
             hb.ground_s, hb.autopilot, hb.system_status = now, msg.autopilot, msg.system_status
+            hb.vehicle_s = self._time_source() if self._time_source is not None else None
             hb.base_mode, hb.custom_mode = msg.base_mode, msg.custom_mode
             hb.mode = self.flavour.decode_mode(msg.base_mode, msg.custom_mode)
         elif kind == "STATUSTEXT":
@@ -225,6 +228,17 @@ class VehicleLink(VehicleOperations):
     def discovered(self) -> bool:
         return self.sysid is not None
 
+    def use_clock(self, source: Callable[[], float | None] | None) -> None:
+        """Judge staleness on this clock of the vehicles (`Fleet.use_clock`: a lockstep simulator's
+        confirmed time) instead of ground time scaled by the observed rate; None = back to that."""
+        self._time_source = source
+
+    def _vehicle_age_s(self, stamp_s: float | None) -> float | None:
+        """Vehicle seconds since `stamp_s` on the clock source, None without one (or without a stamp)."""
+        if self._time_source is None or stamp_s is None or (now := self._time_source()) is None:
+            return None
+        return now - stamp_s
+
     @property
     def link_ok(self) -> bool:
         """A HEARTBEAT from the vehicle arrived within `stale_timeout_s` of vehicle time.
@@ -232,6 +246,9 @@ class VehicleLink(VehicleOperations):
         Measured on the vehicle's clock (ground age × observed clock rate) so that a sim at speed-up K,
         which also beats K times faster, is judged like a real vehicle; floored at `stale_floor_wall_s`.
         """
+        age = self._vehicle_age_s(self._heartbeat.vehicle_s)
+        if age is not None:
+            return age < self.options.stale_timeout_s
         return self._clock() - self._heartbeat.ground_s < self._stale_wall_s()
 
     def _stale_wall_s(self) -> float:
@@ -258,8 +275,12 @@ class VehicleLink(VehicleOperations):
     @property
     def healthy(self) -> bool:
         """Discovered, heartbeat fresh, and LOCAL_POSITION_NED arriving."""
-        age = self._clock() - self.telemetry.local_ground_s
-        return self.discovered and self.link_ok and age < self._stale_wall_s()
+        tel = self.telemetry
+        stamp = tel.local_time_ms / 1000.0 if tel.local_time_ms is not None else None
+        age = self._vehicle_age_s(stamp)
+        fresh = age < self.options.stale_timeout_s if age is not None else \
+            self._clock() - tel.local_ground_s < self._stale_wall_s()
+        return self.discovered and self.link_ok and fresh
 
     def vehicle_time_s(self) -> float | None:
         """This vehicle's clock now (extrapolated from time_boot_ms), None before any stamped message."""

@@ -58,6 +58,9 @@ def register(subparsers: Any) -> None:
                              "under it (default: the built-in sim gets 5.5 s, external vehicles keep theirs)")
     parser.add_argument("--silence-timeout", type=float, default=3.0, metavar="S",
                         help="abort when no vehicle was heard from for S ground seconds (default 3)")
+    parser.add_argument("--gcs-port", type=int, default=0, metavar="PORT",
+                        help="built-in sim: every vehicle's GCS link also sends to this UDP port, e.g. 14550 "
+                             "for QGroundControl watching the flight (default: no GCS link)")
     parser.add_argument("--free-run", action="store_true",
                         help="built-in sim: no lockstep (it runs at --speedup even when the ground is late)")
     parser.add_argument("--out", type=Path, help="run directory (default runs/<mission>-<timestamp>)")
@@ -80,7 +83,7 @@ def request_from_args(args: argparse.Namespace) -> FlyRequest:
     wanted = args.sim_flavour or args.flavour
     sim_flavour: Literal["px4", "ardupilot"] = "ardupilot" if wanted == "ardupilot" else "px4"
     sim = SimOptions(speedup=args.speedup, flavour=sim_flavour, loss=args.loss, delay_ms=args.delay_ms,
-                     outages=tuple(args.outage), lockstep=not args.free_run)
+                     outages=tuple(args.outage), gcs_port=args.gcs_port, lockstep=not args.free_run)
     overrides = Overrides(planner=args.planner, seed=args.seed, shape_mode=args.shape_mode,
                           follower_law=args.follower_law, rate_hz=args.rate_hz)
     flight: dict[str, object] = {"silence_abort_wall_s": args.silence_timeout}

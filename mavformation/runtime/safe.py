@@ -100,7 +100,7 @@ class MakeSafe:
         unreachable = await self._each("land", sorted(refused)) if refused else {}
         holding = [i for i in chosen if i not in refused]
         landing = [i for i in refused if i not in unreachable]
-        return self._clause(holding=holding, landing=landing, unreachable=sorted(unreachable))
+        return self._clause([("HOLD", holding), ("LAND", landing)], sorted(unreachable))
 
     async def land(self) -> str:
         """LAND everyone (and wait for touch-down if asked); HOLD whoever refuses LAND."""
@@ -109,12 +109,9 @@ class MakeSafe:
         unreachable = await self._each("hold", sorted(refused)) if refused else {}
         landing = [i for i in chosen if i not in refused]
         holding = [i for i in refused if i not in unreachable]
-        if landing and self.settings.wait_landed:
-            landing_note = await self._wait_landed(landing)
-            if landing_note:
-                return self._clause(holding=holding, landing=[], unreachable=sorted(unreachable),
-                                    landed=landing_note)
-        return self._clause(holding=holding, landing=landing, unreachable=sorted(unreachable))
+        landed = await self._wait_landed(landing) if landing and self.settings.wait_landed else ""
+        groups = [("HOLD", holding)] if landed else [("LAND", landing), ("HOLD", holding)]
+        return self._clause(groups, sorted(unreachable), landed=landed)
 
     async def _wait_landed(self, indices: list[int]) -> str:
         """Wait (bounded) until `indices` are on the ground or disarmed; 'all landed' or who is not."""
@@ -134,16 +131,12 @@ class MakeSafe:
             return f"{names(fleet, indices)} landed" if len(indices) < len(fleet) else "all landed"
         return f"{names(fleet, up)} still {fleet.link(up[0]).telemetry.landed_state.name} after LAND"
 
-    def _clause(self, *, holding: list[int], landing: list[int], unreachable: list[int],
+    def _clause(self, groups: list[tuple[str, list[int]]], unreachable: list[int], *,
                 landed: str = "") -> str:
+        """'sysids 1,2 HOLD; sysid 3 LAND; ...' in the order given, then unreachable and disarmed ones."""
         fleet = self.fleet
-        parts = []
-        if landed:
-            parts.append(landed)
-        if holding:
-            parts.append(f"{names(fleet, holding)} HOLD")
-        if landing:
-            parts.append(f"{names(fleet, landing)} LAND")
+        parts = [landed] if landed else []
+        parts += [f"{names(fleet, indices)} {what}" for what, indices in groups if indices]
         if unreachable:
             modes = ", ".join(dict.fromkeys(fleet.link(i).mode.name for i in unreachable))
             parts.append(f"{names(fleet, unreachable)} unreachable (left to its own failsafe: "

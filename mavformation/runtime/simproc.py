@@ -81,6 +81,8 @@ class SimOptions:
             raise ValueError(f"loss must lie in [0, 1) (got {self.loss!r})")
         if self.delay_ms < 0.0 or self.jitter_ms < 0.0:
             raise ValueError(f"delay_ms and jitter_ms must be >= 0 (got {self.delay_ms}, {self.jitter_ms})")
+        if not 0 <= self.gcs_port <= 65535:
+            raise ValueError(f"gcs_port must be a UDP port 0..65535 (got {self.gcs_port})")
 
 
 def _block_free(base: int, count: int, kind: int) -> bool:
