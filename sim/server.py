@@ -477,6 +477,7 @@ class SimServer:
             "real_time_factor": self.real_time_factor(),
             "counters": dict(sorted(total.items())),
             "lockstep": {"grants": ls.grants, "waits": ls.waits, "wait_wall_s": round(ls.wait_wall_s, 3)},
+            "cpu_s": round(time.process_time(), 3),  # this process's CPU time so far
         }
 
     async def close(self) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import os
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -97,3 +98,43 @@ def flight_positions(contents: TlogContents, min_altitude_m: float = 1.0) -> Ite
     for ned in contents.positions.values():
         airborne = ned[-ned[:, 2] > min_altitude_m]
         yield np.stack([airborne[:, 1], airborne[:, 0]], axis=1)
+
+
+class GcsListener:
+    """A pymavlink ground station on `port` (the sim's GCS link), in a thread: every autopilot HEARTBEAT
+    as (monotonic s, sysid, mode string, armed), until `close`."""
+
+    def __init__(self, port: int) -> None:
+        self.port = port
+        self.heartbeats: list[tuple[float, int, str, bool]] = []
+        self._conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="common")
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            msg = self._conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
+            if msg is None or msg.get_srcComponent() != 1:
+                continue
+            armed = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            mode = mavutil.mode_string_v10(msg)
+            self.heartbeats.append((time.monotonic(), msg.get_srcSystem(), mode, armed))
+
+    def last(self) -> dict[int, tuple[str, bool]]:
+        """sysid -> (mode, armed) of its latest HEARTBEAT."""
+        return {sysid: (mode, armed) for _, sysid, mode, armed in self.heartbeats}
+
+    def wait(self, condition: Any, timeout_s: float) -> bool:
+        """Until `condition(self)` holds (polled every 0.1 s); False after `timeout_s` (a hang guard)."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if condition(self):
+                return True
+            time.sleep(0.1)
+        return bool(condition(self))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(5.0)
+        self._conn.close()

@@ -143,14 +143,15 @@ def run(args: argparse.Namespace) -> int:
     print()
     # the speed-up target: wall <= sim duration / K + start-up (planning, sim start, connect, health)
     print("requested  achieved  wall s  sim s/K + start-up s  loop period (vehicle ms) mean/p99/max"
-          "  overruns  sim waited s  logging ms/tick mean/p99 (wall; cpu)  label")
+          "  overruns  sim waited s  cpu ms/tick ground+sim  logging ms/tick mean/p99 (wall; cpu)  label")
     for s in summaries:
         period = s["loop"]["period_vehicle_ms"]
         waited = (s.get("sim_lockstep") or {}).get("wait_wall_s")
         print(f"{s['requested_speedup']:9g}  {_num(s['achieved_speedup'], '.2f'):>8}  {s['wall_s']:6.2f}  "
               f"{_budget(s):>20}  "
               f"{_num(period['mean'], '.1f')}/{_num(period['p99'], '.1f')}/{_num(period['max'], '.1f'):<22}"
-              f"  {s['loop']['overruns']:8d}  {_num(waited, '.2f'):>12}  {_logging(s):<37}  {s['label']}")
+              f"  {s['loop']['overruns']:8d}  {_num(waited, '.2f'):>12}  {_cpu(s):>22}  {_logging(s):<37}"
+              f"  {s['label']}")
     if args.json is not None:
         args.json.write_text(json.dumps(summaries, indent=2) + "\n", encoding="utf-8")
     print(f"run directories under {root}")
@@ -162,6 +163,15 @@ def _budget(summary: dict[str, Any]) -> str:
     if duration is None or startup is None:
         return "-"
     return f"{duration / summary['requested_speedup']:.2f} + {startup:.2f}"
+
+
+def _cpu(summary: dict[str, Any]) -> str:
+    """CPU milliseconds per control tick of the ground (flight only) and the simulator (whole run)."""
+    cpu, ticks = summary.get("cpu_s") or {}, summary["loop"]["ticks"]
+    ground, sim = cpu.get("ground_flight"), cpu.get("simulator")
+    if not ticks or ground is None or sim is None:
+        return "-"
+    return f"{1000 * ground / ticks:.2f}+{1000 * sim / ticks:.2f}"
 
 
 def _logging(summary: dict[str, Any]) -> str:

@@ -147,6 +147,7 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
     sim: SimProcess | None = None
     tlog: TlogWriter | None = None
     failure: str | None = None  # why there is no outcome (the flight never started)
+    flight_cpu_s: float | None = None  # this process's CPU time during the flight
     raised: BaseException | None = None
     closing: list[str] = []
     try:
@@ -161,12 +162,14 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
                 endpoints, flavour = request.connect, request.flavour
             tlog = TlogWriter(run_dir / TLOG_FILE)
             watcher = asyncio.create_task(_watch_simulator(sim, abort)) if sim is not None else None
+            cpu0 = time.process_time()
             try:
                 outcome = await run_flight(prepared, endpoints, sysids, options=options, recorder=recorder,
                                            sink=sink, flavour=flavour, tap=_taps(tlog, meter),
                                            progress=progress, lockstep=sim.lockstep if sim else None,
                                            abort=abort)
             finally:
+                flight_cpu_s = time.process_time() - cpu0
                 if watcher is not None:
                     watcher.cancel()
                     with contextlib.suppress(asyncio.CancelledError):
@@ -187,6 +190,8 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
     summary = _summary(mission, request, prepared, recorder, outcome=outcome, sim=sim,
                        wall_s=time.monotonic() - wall0, failure=failure)
     summary["telemetry_overhead_ms"] = sink.as_dict()
+    summary["cpu_s"] = {"ground_flight": None if flight_cpu_s is None else round(flight_cpu_s, 3),
+                        "simulator": (sim.stats or {}).get("cpu_s") if sim is not None else None}
     summary["files"] = {"run_dir": str(run_dir), "tlog": str(run_dir / TLOG_FILE) if tlog else None,
                         "rrd": str(rrd) if rrd else None, "tlog_records": tlog.records if tlog else 0,
                         "problems": closing}
