@@ -30,6 +30,7 @@ import dataclasses
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -50,6 +51,7 @@ from mavformation.telemetry.sink import TelemetrySink
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
+_MAX_UPLINK_S = 0.5
 
 
 class AbortError(FlightAbortedError):
@@ -124,6 +126,8 @@ class ControlLoop:
         self.last_snapshot: dict[int, VehicleState] = {}
         self.reference_lag_s = 0.0
         self._offsets_s = np.zeros(len(fleet))
+        self._shared_clock = shared_clock
+        self._youngest: deque[float] = deque(maxlen=max(1, round(settings.rate_hz)))  # ~1 s of ticks
         if not shared_clock:  # each vehicle's clock against the fleet's, for the positions' ages
             now = fleet.vehicle_time_s()
             own = [fleet.link(i).vehicle_time_s() for i in range(len(fleet))]
@@ -231,7 +235,7 @@ class ControlLoop:
         # known (its stamp), so bring every position to that assumed age along its reported velocity: a
         # delayed or lossy link then looks to the law like the one its stability was checked for.
         assumed = controller.control.measurement_delay_ticks / self.settings.rate_hz
-        shift = np.clip(ages - assumed, -assumed, timing.hold_after_s)
+        shift = np.clip(ages - assumed + self._uplink_s(ages), -assumed, timing.hold_after_s)
         state.controller, commands = controller.step(state.controller, state.reference_s,
                                                      xy + vel * shift[:, None], vel, state.accelerations_m_s2)
         state.accelerations_m_s2 = np.array(commands.acceleration_m_s2)
@@ -241,6 +245,16 @@ class ControlLoop:
             state.goal_since_s = now
             self.event(None, "end of the tape: holding" if self.plan_failed else "goal reached: holding")
         return commands
+
+    def _uplink_s(self, ages: FloatArray) -> float:
+        """The link's one-way delay, estimated as the youngest report's age over the last second (a
+        report cannot be younger than the trip), and assumed for the way back too: setpoints land that
+        much later, so the law is fed positions that much further ahead. 0 for vehicles on their own
+        clocks, whose ages cannot see the trip (their clocks are fitted to arrival times)."""
+        if not self._shared_clock:
+            return 0.0
+        self._youngest.append(float(np.nanmin(ages)))
+        return float(np.clip(min(self._youngest), 0.0, _MAX_UPLINK_S))
 
     def _hold_commands(self, state: _State) -> Commands:
         if state.phase == "assemble":
