@@ -32,7 +32,11 @@ Every-tick calls (synchronous, never await, safe inside the control step):
 - `fleet.vehicle_time_s()` -> the vehicles' clock (seconds, monotonic, follows a sim at speed-up K);
   `fleet.vehicle_clock_rate()` -> K; `await fleet.sleep_vehicle_s(dt)` sleeps vehicle seconds (LinkError
   if every vehicle's clock stops). The clock never runs more than 3 sample intervals past the newest stamp.
-- `fleet.unhealthy() -> [index]`.
+  `fleet.use_clock(source)` replaces it by a better one all vehicles share (a lockstep simulator's
+  confirmed time): links then judge staleness on it too.
+- `fleet.unhealthy() -> [index]`; `fleet.last_heard_s()` (ground time of the latest message from any
+  vehicle: the flight's silence watchdog); `fleet.record_tracks()` then `fleet.tracks()` -> per vehicle
+  every LOCAL_POSITION_NED received (vehicle s, ground s, N, E, D): what a safety verdict may use.
 
 Flight phases (awaitable; each runs on all vehicles concurrently, or on `indices=[...]`, and raises
 one `FleetCommandError` with `.failures {index: exception}` and `.succeeded` after all were tried):
@@ -43,9 +47,17 @@ one `FleetCommandError` with `.failures {index: exception}` and `.succeeded` aft
   time), then OFFBOARD / GUIDED confirmed by HEARTBEAT. Your loop must stream right after it returns.
 - `await fleet.set_mode(FlightMode.X)`, `fleet.hold()`, `fleet.land(wait=False)`, `fleet.arm()`,
   `fleet.disarm()`. Mode changes are confirmed by HEARTBEAT (DO_SET_MODE ACCEPTED is not enough).
+  `set_mode` / `hold` / `land` take `deadline_s` (ground seconds per vehicle) and `silent_s` (a vehicle
+  not heard from that long is given up as unreachable instead of waited for).
 
-Single-vehicle level (`VehicleLink`): `command_long(cmd, 7 params)` with retries every 0.5 s (6 sends)
-and IN_PROGRESS handling; `set_mode`, `arm`, `takeoff`, `land`, `hold`, `get_param`, `set_param`,
+Every command and parameter exchange is resent with backoff (`command_timeout_s` = 0.5 vehicle s, then
+x`command_backoff` 1.5, at most `command_max_interval_s` 2 s) until its effect is observed or
+`command_deadline_s` (10 ground s) passed; a lost ACK with the state changed is success, a refused retry
+after the change is success (`operations.py`).
+
+Single-vehicle level (`VehicleLink`): `command_long(cmd, 7 params)` confirmed by its ACK (with
+IN_PROGRESS handling), `command_confirmed(cmd, params, predicate)` confirmed by the observed state;
+`set_mode`, `arm`, `takeoff`, `land`, `hold`, `get_param`, `set_param`,
 `set_message_interval`, `request_message`, `send_setpoint`, `state()`, `healthy`, `link_ok`, `mode`,
 `armed`, `telemetry.global_position` / `telemetry.home`, `statustexts`, `codec.stats`,
 `await link.wait_for(predicate, timeout_s) -> bool` (re-checked on every message and every 0.1 s).

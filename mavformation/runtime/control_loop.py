@@ -232,12 +232,14 @@ class ControlLoop:
         if state.controller.last_t_s is None:  # the first maneuver tick: progress starts from here
             state.controller = dataclasses.replace(state.controller, last_t_s=state.reference_s)
         # The control law assumes telemetry `measurement_delay_ticks` old; the real age of each report is
-        # known (its stamp), so bring every position to that assumed age along its reported velocity: a
-        # delayed or lossy link then looks to the law like the one its stability was checked for.
+        # known (its stamp), so bring every report to that assumed age along its reported velocity: a
+        # delayed or lossy link then looks to the law like the one its stability was checked for. (Not
+        # with the last commanded accelerations too: where the reference asks more than a vehicle can
+        # do, that over-predicts - measured worse at 30 % loss + 50 ms.)
         assumed = controller.control.measurement_delay_ticks / self.settings.rate_hz
-        shift = np.clip(ages - assumed + self._uplink_s(ages), -assumed, timing.hold_after_s)
-        state.controller, commands = controller.step(state.controller, state.reference_s,
-                                                     xy + vel * shift[:, None], vel, state.accelerations_m_s2)
+        shift = np.clip(ages - assumed + self._uplink_s(ages), -assumed, timing.hold_after_s)[:, None]
+        state.controller, commands = controller.step(state.controller, state.reference_s, xy + vel * shift,
+                                                     vel, state.accelerations_m_s2)
         state.accelerations_m_s2 = np.array(commands.acceleration_m_s2)
         if state.phase == "maneuver" and controller.finished(state.controller):
             state.phase = "end_of_tape" if self.plan_failed else "goal"
