@@ -19,7 +19,6 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from flight_cases import MISSIONS, GcsListener, fly, read_tlog, short_mission
 from pymavlink import mavutil
 
 from mavformation.bench.flights import busy_cores
@@ -27,7 +26,9 @@ from mavformation.mission import load_mission
 from mavformation.runtime.failsafe import FAILSAFE_MARGIN_S
 from mavformation.runtime.flight import STALE_ABORT_S
 from mavformation.runtime.session import FlyRequest, fly_mission
-from mavformation.runtime.simproc import Outage, SimOptions, SimProcess, free_port_block
+from mavformation.runtime.simproc import Outage, SimOptions, SimProcess
+from tests.flight_cases import GcsListener, fly, read_tlog, short_mission
+from tests.support import MISSIONS, free_udp_block
 
 pytestmark = pytest.mark.integration
 SYSIDS = set(range(1, 8))
@@ -95,7 +96,7 @@ def test_a_20x_flight_with_every_core_busy_still_ends_safe(tmp_path: Path) -> No
 
 def test_the_simulator_killed_mid_flight_is_an_abort_with_a_summary(tmp_path: Path) -> None:
     mission = short_mission(tmp_path)
-    gcs = GcsListener(free_port_block(1))
+    gcs = GcsListener(free_udp_block(1))
     fly_proc = _fly_cli(tmp_path, mission, "--speedup", "4", "--gcs-port", str(gcs.port))
     try:
         sim = _simulator_of(fly_proc.pid)
@@ -121,7 +122,7 @@ def test_the_simulator_killed_mid_flight_is_an_abort_with_a_summary(tmp_path: Pa
 
 def test_sigterm_to_fly_leaves_every_vehicle_holding_and_writes_the_results(tmp_path: Path) -> None:
     mission = short_mission(tmp_path)
-    gcs = GcsListener(free_port_block(1))
+    gcs = GcsListener(free_udp_block(1))
     fly_proc = _fly_cli(tmp_path, mission, "--speedup", "4", "--gcs-port", str(gcs.port))
     try:
         sim = _simulator_of(fly_proc.pid)
@@ -146,7 +147,7 @@ def test_sigterm_to_fly_leaves_every_vehicle_holding_and_writes_the_results(tmp_
 
 def test_fly_sigkilled_makes_the_simulator_land_its_vehicles_and_exit(tmp_path: Path) -> None:
     mission = short_mission(tmp_path)
-    gcs = GcsListener(free_port_block(1))
+    gcs = GcsListener(free_udp_block(1))
     fly_proc = _fly_cli(tmp_path, mission, "--speedup", "4", "--gcs-port", str(gcs.port))
     try:
         sim = _simulator_of(fly_proc.pid)
@@ -238,7 +239,7 @@ def _force_disarm(gcs_port: int, bind: tuple[str, int], sysid: int, done: list[s
 
 def test_a_vehicle_disarmed_in_flight_is_a_failsafe_abort(tmp_path: Path) -> None:
     mission = short_mission(tmp_path)
-    gcs_port = free_port_block(1)
+    gcs_port = free_udp_block(1)
 
     async def scenario() -> dict[str, Any]:
         sim = await SimProcess.start(mission, 7, SimOptions(speedup=4.0, gcs_port=gcs_port),

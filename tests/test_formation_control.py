@@ -116,7 +116,7 @@ def test_derating_picks_the_most_stable_gains_and_keeps_k_p_for_consensus() -> N
                 assert rho <= other + 1e-12
     assert chosen == {"consensus": (1.0, 1.0), "feedforward": (0.25, 1.0)}
     with pytest.raises(StabilityError, match="spectral radius"):
-        derated_gains(GRAPH, ControlConfig(rate_hz=2.0), "consensus")  # 0.5 s ticks: nothing is stable
+        derated_gains(GRAPH, ControlConfig(rate_hz=2.5), "consensus")  # 0.4 s ticks: nothing is stable
 
 
 def test_every_law_flies_the_passage_with_its_derated_gains_target_best() -> None:

@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from bridge_peer import FAST, Peer, run
 
 from mavformation.bridge import Codec, Fleet, LinkOptions
 from mavformation.bridge.px4 import custom_mode_of
@@ -34,8 +33,10 @@ from mavformation.state import FlightMode
 from mavformation.telemetry.overhead import TimedSink
 from mavformation.telemetry.sink import TelemetrySink
 from mavformation.telemetry.tlog import TlogWriter
+from tests.bridge_peer import FAST, Peer, run
+from tests.support import MISSIONS
 
-MISSIONS = Path(__file__).resolve().parent.parent / "missions"
+pytestmark = pytest.mark.integration  # scripted peers on loopback sockets, signals to this process
 ARMED = 1 | 128
 PX4_INT = 6  # MAV_PARAM_TYPE_INT32, bytewise on PX4
 

@@ -33,6 +33,7 @@ from mavformation.world import World
 FloatArray = NDArray[np.float64]
 
 MAX_GAP_S = 0.5
+_MAX_DISTANCES = 4_000_000  # pair distances per block of grid times
 
 
 @dataclass(frozen=True, slots=True)
@@ -194,11 +195,16 @@ def judge(aligned: Aligned, sysids: Sequence[int], world: World, *, vehicle_radi
     grid, positions = aligned.grid, aligned.positions
     if len(aligned.samples) >= 2 and grid.size:
         i, j = np.triu_indices(len(aligned.samples), k=1)
-        d = np.linalg.norm(positions[:, i] - positions[:, j], axis=-1)  # NaN where either is unobserved
-        if np.any(np.isfinite(d)):
-            flat = int(np.nanargmin(d))
-            g, pair = divmod(flat, d.shape[1])
-            worst_sep = (float(d[g, pair]), float(grid[g]), sysids[int(i[pair])], sysids[int(j[pair])])
+        step = max(1, _MAX_DISTANCES // i.size)  # blocks of grid times: bounded memory at 100+ vehicles
+        for first in range(0, grid.size, step):
+            block = positions[first:first + step]
+            d = np.hypot(block[:, i, 0] - block[:, j, 0], block[:, i, 1] - block[:, j, 1])  # NaN: unobserved
+            if not np.any(np.isfinite(d)):
+                continue
+            g, pair = divmod(int(np.nanargmin(d)), d.shape[1])
+            if worst_sep is None or d[g, pair] < worst_sep[0]:
+                worst_sep = (float(d[g, pair]), float(grid[first + g]), sysids[int(i[pair])],
+                             sysids[int(j[pair])])
     if worst_sep is not None and worst_sep[0] < separation_m:
         breaches.append(Breach("separation", worst_sep[2:], worst_sep[1], worst_sep[0], separation_m))
     start, end = aligned.window_s
