@@ -15,11 +15,12 @@ from tests.support import MISSIONS
 pytestmark = pytest.mark.integration
 
 
+@pytest.mark.timeout(960)
 def test_swarm_50_flies_through_the_clutter_keeping_separation(tmp_path: Path) -> None:
     path = MISSIONS / "swarm_50.toml"
     mission = load_mission(path)
-    # real time: 50 vehicles at a speed-up would ask more of a shared two-core box than it has
-    result = fly(tmp_path, path, speedup=1.0, timeout_s=900.0)
+    # in lockstep a speed-up is only an upper bound: 50 vehicles run as fast as this box can keep up
+    result = fly(tmp_path, path, speedup=4.0, timeout_s=900.0)
     summary = result.summary
     assert summary["success"], summary["outcome"]
     assert summary["min_separation_m"] >= mission.formation.separation_m

@@ -1,6 +1,6 @@
 """The safety verdict from reported positions: pairs compared at the same vehicle time, a silent vehicle's
 last position never used, breaches named with the pair, the time and the depth, clocks of vehicles that
-booted apart lined up from arrival times."""
+booted apart lined up from arrival times; and the reference slowed (not jumping) after a late tick."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from mavformation.geometry import Circle
+from mavformation.runtime.control_loop import reference_step
 from mavformation.runtime.verdict import MAX_GAP_S, align, clock_offsets, judge
 from mavformation.world import Bounds, World
 
@@ -99,3 +100,10 @@ def test_clocks_of_vehicles_booted_apart_are_lined_up_by_arrival_time() -> None:
     # the built-in simulator's one clock is taken as it is
     shared = judge(align([a, b], shared_clock=True), [1, 2], WORLD, vehicle_radius_m=0.3, separation_m=1.5)
     assert shared.min_separation_m is None or shared.min_separation_m > 2.0
+
+
+def test_a_late_tick_slows_the_reference_instead_of_letting_the_targets_jump() -> None:
+    assert reference_step(0.050, 0.05, 0.25) == (0.050, 0.0)  # on time
+    assert reference_step(0.062, 0.05, 0.25) == (0.062, 0.0)  # jitter within a quarter period
+    step, late = reference_step(0.350, 0.05, 0.25)  # the ground stalled for 0.3 s
+    assert step == 0.05 and late == pytest.approx(0.3)

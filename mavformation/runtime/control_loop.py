@@ -180,13 +180,12 @@ class ControlLoop:
         """How far the progress clock moves this tick (one period at most after an overrun)."""
         if state.previous_tick_s is None:
             return 0.0
-        period = 1.0 / self.settings.rate_hz
-        elapsed = now - state.previous_tick_s
-        if elapsed > period * (1.0 + self.settings.overrun_tolerance):
-            self.recorder.note_overrun(elapsed - period)
-            self.reference_lag_s += elapsed - period
-            return period
-        return elapsed
+        step, lateness = reference_step(now - state.previous_tick_s, 1.0 / self.settings.rate_hz,
+                                        self.settings.overrun_tolerance)
+        if lateness > 0.0:
+            self.recorder.note_overrun(lateness)
+            self.reference_lag_s += lateness
+        return step
 
     def _tick(self, state: _State, snapshot: dict[int, VehicleState], now: float, *,
               xy: FloatArray, vel: FloatArray) -> Commands:
@@ -303,6 +302,15 @@ class ControlLoop:
                                    sigma_m=sigma, length_m=maneuver.length_m, dpf_m=signals["dpf_actual"],
                                    clearance_m=self._live_clearance_m, separation_m=self._live_separation_m,
                                    stale_sysids=stale, clock_rate=self._rate))
+
+
+def reference_step(elapsed_s: float, period_s: float, tolerance: float) -> tuple[float, float]:
+    """(progress step, lateness dropped) of a tick `elapsed_s` after the previous one: the elapsed time,
+    or one period when the tick is more than `tolerance` periods late (an overrun, whose lateness the
+    reference does not make up: the targets slow down instead of jumping ahead)."""
+    if elapsed_s > period_s * (1.0 + tolerance):
+        return period_s, elapsed_s - period_s
+    return elapsed_s, 0.0
 
 
 def _sigma(state: _State) -> float:
