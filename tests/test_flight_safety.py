@@ -15,6 +15,8 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +44,21 @@ def _fly_cli(tmp_path: Path, mission: Path, *args: str) -> subprocess.Popen[byte
     return subprocess.Popen([sys.executable, "-m", "mavformation.cli", "fly", str(mission), "--out",
                              str(tmp_path / "run"), "--rerun", "save", str(tmp_path / "flight.rrd"), *args],
                             stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT)
+
+
+@contextmanager
+def _flying_offboard(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[bytes], int, GcsListener]]:
+    """`fly` (its own process) on the short mission with a GCS listener on the simulator's GCS link;
+    yields (fly, the simulator's pid, the listener) once every vehicle is seen flying OFFBOARD."""
+    gcs = GcsListener(free_udp_block(1))
+    fly_proc = _fly_cli(tmp_path, short_mission(tmp_path), "--speedup", "4", "--gcs-port", str(gcs.port))
+    try:
+        sim = _simulator_of(fly_proc.pid)
+        assert gcs.wait(_all_offboard, HANG_S), gcs.last()
+        yield fly_proc, sim, gcs
+    finally:
+        fly_proc.kill()
+        gcs.close()
 
 
 def _simulator_of(pid: int) -> int:
@@ -95,19 +112,11 @@ def test_a_20x_flight_with_every_core_busy_still_ends_safe(tmp_path: Path) -> No
 
 
 def test_the_simulator_killed_mid_flight_is_an_abort_with_a_summary(tmp_path: Path) -> None:
-    mission = short_mission(tmp_path)
-    gcs = GcsListener(free_udp_block(1))
-    fly_proc = _fly_cli(tmp_path, mission, "--speedup", "4", "--gcs-port", str(gcs.port))
-    try:
-        sim = _simulator_of(fly_proc.pid)
-        assert gcs.wait(_all_offboard, HANG_S), gcs.last()
+    with _flying_offboard(tmp_path) as (fly_proc, sim, _gcs):
         killed = time.monotonic()
         os.kill(sim, signal.SIGKILL)
         code = fly_proc.wait(HANG_S)
         took = time.monotonic() - killed
-    finally:
-        fly_proc.kill()
-        gcs.close()
     assert code == 1
     # the ground's own bounds: the silence watchdog (3 s) or the simulator's exit, then make-safe gives
     # every vehicle up after 1.5 s of silence (twice: HOLD, then LAND) - the issue's "within 10 s"
@@ -121,18 +130,10 @@ def test_the_simulator_killed_mid_flight_is_an_abort_with_a_summary(tmp_path: Pa
 
 
 def test_sigterm_to_fly_leaves_every_vehicle_holding_and_writes_the_results(tmp_path: Path) -> None:
-    mission = short_mission(tmp_path)
-    gcs = GcsListener(free_udp_block(1))
-    fly_proc = _fly_cli(tmp_path, mission, "--speedup", "4", "--gcs-port", str(gcs.port))
-    try:
-        sim = _simulator_of(fly_proc.pid)
-        assert gcs.wait(_all_offboard, HANG_S), gcs.last()
+    with _flying_offboard(tmp_path) as (fly_proc, sim, gcs):
         fly_proc.send_signal(signal.SIGTERM)
         code = fly_proc.wait(HANG_S)
         assert gcs.wait(lambda _g: _gone(sim), 30.0)  # fly stopped its simulator on the way out
-    finally:
-        fly_proc.kill()
-        gcs.close()
     assert code == 1
     # what the simulator itself said last, on its own GCS link: every vehicle holding, still armed
     assert gcs.last() == {sysid: ("LOITER", True) for sysid in SYSIDS}
@@ -146,19 +147,11 @@ def test_sigterm_to_fly_leaves_every_vehicle_holding_and_writes_the_results(tmp_
 
 
 def test_fly_sigkilled_makes_the_simulator_land_its_vehicles_and_exit(tmp_path: Path) -> None:
-    mission = short_mission(tmp_path)
-    gcs = GcsListener(free_udp_block(1))
-    fly_proc = _fly_cli(tmp_path, mission, "--speedup", "4", "--gcs-port", str(gcs.port))
-    try:
-        sim = _simulator_of(fly_proc.pid)
-        assert gcs.wait(_all_offboard, HANG_S), gcs.last()
+    with _flying_offboard(tmp_path) as (fly_proc, sim, gcs):
         killed = time.monotonic()
         fly_proc.kill()
         fly_proc.wait(HANG_S)
         assert gcs.wait(lambda _g: _gone(sim), HANG_S), "the simulator outlived fly"
-    finally:
-        fly_proc.kill()
-        gcs.close()
     after = [(sysid, mode, armed) for t, sysid, mode, armed in gcs.heartbeats if t > killed]
     for sysid in SYSIDS:
         seen = [(mode, armed) for s, mode, armed in after if s == sysid]
