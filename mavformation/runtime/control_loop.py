@@ -22,6 +22,11 @@ toward δpf.
 Telemetry age. Every report's age is known from its stamp; positions are brought to the age the control
 law assumes (`control.measurement_delay_ticks`) along their reported velocities before the control step,
 so link delay and loss do not add phase lag the stability check did not account for.
+
+Feed-forward limit. An autopilot holds a setpoint's acceleration feed-forward until the next setpoint
+arrives; on a lossy link (30 % loss: three ticks in a row lost ~3 % of the time) a large one acts for
+several ticks and drives the vehicle off. So the acceleration sent is capped (`max_feedforward_m_s2`,
+twice the mission's planned acceleration limit); the position and velocity targets are not touched.
 """
 
 from __future__ import annotations
@@ -84,6 +89,7 @@ class LoopSettings:
     timeout_s: float  # vehicle seconds
     sink_every_ticks: int
     overrun_tolerance: float
+    max_feedforward_m_s2: float = math.inf  # acceleration feed-forward limit of every setpoint
 
 
 @dataclass(slots=True)
@@ -270,8 +276,11 @@ class ControlLoop:
     # ------------------------------------------------------------------ out
     def _send(self, commands: Commands) -> None:
         # arrays straight to the wire: Setpoint objects are built only for the (decimated) sinks
+        acc = commands.acceleration_m_s2
+        norm = np.hypot(acc[:, 0], acc[:, 1])[:, None]
+        acc = acc * np.minimum(1.0, self.settings.max_feedforward_m_s2 / np.maximum(norm, 1e-9))
         targets = (enu_to_ned(commands.position_m, self.settings.altitude_m),
-                   planar_to_ned(commands.velocity_m_s), planar_to_ned(commands.acceleration_m_s2))
+                   planar_to_ned(commands.velocity_m_s), planar_to_ned(acc))
         self.fleet.send_targets(*targets)
         self._last_targets_ned = targets
 

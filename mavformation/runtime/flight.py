@@ -100,13 +100,14 @@ class FlightOptions:
     safe_deadline_wall_s: float = 8.0  # make-safe: one HOLD / LAND, retried, per vehicle
     unreachable_after_wall_s: float = 1.5  # make-safe gives up a vehicle not heard from this long
     overrun_tolerance: float = 0.25  # a tick later than (1 + this) periods slows the reference
+    max_feedforward_m_s2: float = math.inf  # cap of the setpoints' acceleration (session: 2x the mission's)
     timeout_s: float | None = None  # control loop; None = 3 L_tape / v_ref + 60 s (ALGORITHMS.md §6.1)
     sink_every_ticks: int = 1  # on_tick to the sinks every k-th tick (the tlog keeps every message)
 
     def __post_init__(self) -> None:
         for name in ("altitude_m", "rate_hz", "cruise_speed_m_s", "stale_after_s", "stale_abort_s",
                      "silence_abort_wall_s", "safe_deadline_wall_s", "unreachable_after_wall_s",
-                     "phase_timeout_wall_s"):
+                     "phase_timeout_wall_s", "max_feedforward_m_s2"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"FlightOptions.{name}: must be > 0 (got {getattr(self, name)!r})")
         if self.rate_hz <= 2.0:
@@ -303,7 +304,8 @@ class _Flight:
                                 cruise_speed_m_s=opts.cruise_speed_m_s, goal_hold_s=opts.goal_hold_s,
                                 timeout_s=opts.loop_timeout_s(controller.maneuver.length_m),
                                 sink_every_ticks=opts.sink_every_ticks,
-                                overrun_tolerance=opts.overrun_tolerance)
+                                overrun_tolerance=opts.overrun_tolerance,
+                                max_feedforward_m_s2=opts.max_feedforward_m_s2)
         self.loop = ControlLoop(fleet, controller, pacing, settings=settings, timing=self.timing,
                                 recorder=self.recorder, sink=self.sink,
                                 shared_clock=self.lockstep is not None,

@@ -55,6 +55,7 @@ TLOG_FILE = "flight.tlog"
 RRD_FILE = "flight.rrd"
 SUMMARY_FILE = "summary.json"
 SIM_LOG_FILE = "sim.log"
+FEEDFORWARD_HEADROOM = 2.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -203,7 +204,10 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
 
 def _flight_options(mission: Mission, request: FlyRequest) -> FlightOptions:
     """The flight's settings: the mission's, what the built-in simulator needs, then the request's."""
-    fields: dict[str, Any] = {}
+    motion = mission.motion
+    # setpoints' acceleration feed-forward: at most twice what the mission plans (control_loop.py)
+    fields: dict[str, Any] = {"max_feedforward_m_s2": FEEDFORWARD_HEADROOM * max(
+        motion.max_accel_m_s2, motion.max_lateral_accel_m_s2)}
     if request.connect is None:
         # the built-in sim's COM_OF_LOSS_T sits just above the stale window (failsafe.py)
         stale_abort = float(request.flight.get("stale_abort_s", STALE_ABORT_S))
