@@ -124,7 +124,8 @@ def _ring_edges(vertices: FloatArray) -> tuple[FloatArray, FloatArray]:
     return vertices, np.roll(vertices, -1, axis=0)
 
 
-def _chunks(n_rows: int, n_cols: int) -> list[slice]:
+def row_chunks(n_rows: int, n_cols: int) -> list[slice]:
+    """Row slices of an (n_rows x n_cols) evaluation that bound its temporaries to a few MB each."""
     step = max(1, _CHUNK_ELEMENTS // max(1, n_cols))
     return [slice(i, min(i + step, n_rows)) for i in range(0, n_rows, step)]
 
@@ -136,7 +137,7 @@ def ring_contains(points: FloatArray, edge_a: FloatArray, edge_b: FloatArray) ->
     the boundary distance.
     """
     out = np.zeros(points.shape[0], dtype=bool)
-    for sl in _chunks(points.shape[0], edge_a.shape[0]):
+    for sl in row_chunks(points.shape[0], edge_a.shape[0]):
         px, py = points[sl, 0:1], points[sl, 1:2]
         ay, by = edge_a[None, :, 1], edge_b[None, :, 1]
         straddle = (ay > py) != (by > py)
@@ -151,7 +152,7 @@ def _nearest_on_edges(points: FloatArray, edge_a: FloatArray, edge_b: FloatArray
     """Distance (N,) to the nearest of E edges and that nearest point (N, 2)."""
     dist = np.empty(points.shape[0])
     near = np.empty((points.shape[0], 2))
-    for sl in _chunks(points.shape[0], edge_a.shape[0]):
+    for sl in row_chunks(points.shape[0], edge_a.shape[0]):
         p = points[sl, None, :]
         q = closest_on_segment(p, edge_a[None], edge_b[None])
         d = np.hypot(p[..., 0] - q[..., 0], p[..., 1] - q[..., 1])
@@ -166,7 +167,7 @@ def segments_to_edges_distance(a: FloatArray, b: FloatArray, edge_a: FloatArray,
                                ) -> FloatArray:
     """Distance (N,) from each segment [a_i, b_i] to the nearest of E edges (0 on contact)."""
     out = np.empty(a.shape[0])
-    for sl in _chunks(a.shape[0], edge_a.shape[0]):
+    for sl in row_chunks(a.shape[0], edge_a.shape[0]):
         d = segment_segment_distance(a[sl, None, :], b[sl, None, :], edge_a[None], edge_b[None])
         out[sl] = d.min(axis=1)
     return out

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
 
 from mavformation.clearance import DistanceGrid, ScalarObstacles
 from mavformation.errors import GeometryError
@@ -30,6 +31,7 @@ from mavformation.geometry import (
     convex_hull,
     convex_hull_xy,
     ring_contains,
+    row_chunks,
 )
 
 IntArray = NDArray[np.int64]
@@ -146,8 +148,40 @@ class World:
         return np.asarray(sd.min(axis=0)) if sd.shape[0] else np.full(p.shape[0], np.inf)
 
     def distance(self, points: ArrayLike) -> FloatArray:
-        """Exact distance to the union of the raw obstacles (0 inside; +inf with no obstacles)."""
-        return np.asarray(np.maximum(self.signed_distance(points), 0.0))
+        """Exact distance to the union of the raw obstacles (0 inside; +inf with no obstacles).
+
+        Culled by bounding boxes: each point first takes the obstacle whose box is nearest, then an
+        obstacle is evaluated only at the points where its box gap (a lower bound on its distance) beats
+        the best so far. The same numbers as the minimum over every obstacle, for a fraction of the work
+        when there are many obstacles.
+        """
+        p = as_points(points)
+        out = np.full(p.shape[0], np.inf)
+        if not self.obstacles:
+            return out
+        for sl in row_chunks(p.shape[0], len(self.obstacles)):
+            out[sl] = self._culled_distance(p[sl])
+        return out
+
+    def _culled_distance(self, p: FloatArray) -> FloatArray:
+        gap = self.box_gaps(p)  # (M, N)
+        first = np.argmin(gap, axis=0)
+        best = np.empty(p.shape[0])
+        for k in np.unique(first).tolist():
+            rows = np.flatnonzero(first == k)
+            best[rows] = np.maximum(self.obstacles[k].signed_distance(p[rows]), 0.0)
+        for k, o in enumerate(self.obstacles):
+            rows = np.flatnonzero((gap[k] < best) & (first != k))
+            if rows.size:
+                best[rows] = np.minimum(best[rows], np.maximum(o.signed_distance(p[rows]), 0.0))
+        return best
+
+    def box_gaps(self, points: FloatArray) -> FloatArray:
+        """(M, N) distance from each point to each obstacle's bounding box (0 inside the box)."""
+        boxes, px, py = self._bboxes, points[None, :, 0], points[None, :, 1]
+        gx = np.maximum(np.maximum(boxes[:, 0:1] - px, px - boxes[:, 2:3]), 0.0)
+        gy = np.maximum(np.maximum(boxes[:, 1:2] - py, py - boxes[:, 3:4]), 0.0)
+        return np.asarray(np.hypot(gx, gy))
 
     def nearest(self, points: ArrayLike) -> tuple[FloatArray, FloatArray, IntArray]:
         """(distance (N,), nearest boundary point (N, 2), obstacle index (N,)); index -1 with no obstacles."""
@@ -189,10 +223,15 @@ class World:
             ty = np.where(u[:, 1] > 0.0, (b.ymax - o[:, 1]) / u[:, 1],
                           np.where(u[:, 1] < 0.0, (b.ymin - o[:, 1]) / u[:, 1], np.inf))
         best = np.minimum(np.minimum(tx, ty), float(max_m))
-        for obs in self.obstacles:
-            hits = (_ray_hits_circle(o, u, obs) if isinstance(obs, Circle)
-                    else _ray_hits_edges(o, u, *obs.edges))
-            best = np.minimum(best, hits)
+        # a ray can only meet an obstacle whose box lies within max_m of its origin
+        near = self.box_gaps(o) <= float(max_m) if self.obstacles else np.zeros((0, o.shape[0]), dtype=bool)
+        for obs, rows in zip(self.obstacles, near, strict=True):
+            idx = np.flatnonzero(rows)
+            if not idx.size:
+                continue
+            hits = (_ray_hits_circle(o[idx], u[idx], obs) if isinstance(obs, Circle)
+                    else _ray_hits_edges(o[idx], u[idx], *obs.edges))
+            best[idx] = np.minimum(best[idx], hits)
         blocked = ~self.bounds.contains(o) | (self.distance(o) <= 0.0)
         return np.asarray(np.where(blocked, 0.0, np.maximum(best, 0.0)))
 
@@ -272,6 +311,8 @@ class FreeSpace:
     _tau: float = field(init=False, repr=False)
     # the grid's (values, x0, y0, h, 1/h, nx), unpacked at once in the hot loop
     _grid_params: tuple[list[float], float, float, float, float, int] = field(init=False, repr=False)
+    # labels of the cells not proven blocked, 8-connected (computed on first use by `proven_disconnected`)
+    _components: list[IntArray] = field(init=False, repr=False, default_factory=list)
 
     def __post_init__(self) -> None:
         rho = float(self.rho_m)
@@ -362,6 +403,42 @@ class FreeSpace:
         """Grid lower bound on clearance (may be negative near the boundary), vectorized."""
         return np.asarray(self.grid.lower_bounds(as_points(points)) - self.rho_m)
 
+    def proven_disconnected(self, a: ArrayLike, b: ArrayLike) -> bool:
+        """True only if no free path joins the free points a and b; False means "not proven" (sample).
+
+        The proof is a flood fill over the grid's cells (squares of side h centred on the nodes). A cell
+        is *proven blocked* when it lies outside the shrunk bounds or when its node's exact distance d(n)
+        satisfies d(n) + h/√2 < rho: by the 1-Lipschitz bound every point of the cell is then closer than
+        rho to an obstacle. Every free point lies in a cell that is not proven blocked, and a continuous
+        path passes from a closed cell only into one sharing an edge or a corner, so a free path from a to
+        b stays inside one 8-connected component of the unblocked cells. Different components: no path.
+        The cells are conservative (an unblocked cell need not be free), so the same component proves
+        nothing. The labelling is computed once per free space (a few ms on a 400 x 400 grid).
+        """
+        if not self._components:
+            self._components.append(self._unblocked_components())
+        labels = self._components[0]
+        g = self.grid
+
+        def cell(p: FloatArray) -> int:
+            i = min(max(math.floor((p[0] - g.x0) * g.inv_h + 0.5), 0), g.nx - 1)
+            j = min(max(math.floor((p[1] - g.y0) * g.inv_h + 0.5), 0), g.ny - 1)
+            return int(labels[j, i])
+
+        la, lb = cell(as_points(a)[0]), cell(as_points(b)[0])
+        return 0 not in (la, lb) and la != lb
+
+    def _unblocked_components(self) -> IntArray:
+        g, b, half = self.grid, self.bounds, 0.5 * self.grid.h
+        xs = g.x0 + g.h * np.arange(g.nx)
+        ys = g.y0 + g.h * np.arange(g.ny)
+        # the cell [x - h/2, x + h/2] x [y - h/2, y + h/2] meets the shrunk box
+        in_box = (((xs + half >= b.xmin) & (xs - half <= b.xmax))[None, :]
+                  & ((ys + half >= b.ymin) & (ys - half <= b.ymax))[:, None])
+        blocked = ~in_box | (g.array + math.sqrt(2.0) * half < self.rho_m)
+        labels, _ = ndimage.label(~blocked, structure=np.ones((3, 3), dtype=bool))
+        return np.asarray(labels, dtype=np.int64)
+
     # ---- scalar hot path (pure Python floats) ----------------------------------------------------
     def clearance_xy(self, x: float, y: float) -> float:
         """EXACT min(clearance_cap_m, max(0, distance to raw obstacles - rho)) at (x, y)."""
@@ -401,8 +478,8 @@ class FreeSpace:
 
         At a point p with lower bound lb(p) >= rho + stride, the disk of radius lb(p) - rho around p
         is free, so the trace jumps that far along the segment. A point whose upper bound is < rho is
-        blocked. Only the rest of a segment that grazes the inflated boundary (within ~h of it) goes
-        to the exact segment-obstacle test.
+        blocked. Only where the segment grazes the inflated boundary (within ~h of it) does a piece of
+        it, up to clearance_cap_m long, go to the exact segment-obstacle test; tracing resumes after it.
         """
         self.stats.checks += 1
         b = self.bounds
@@ -460,5 +537,12 @@ class FreeSpace:
                 j = int((qy - y0) * inv_h + 0.5)
                 if values[j * nx + i] + math.hypot(qx - (x0 + i * h), qy - (y0 + j * h)) < rho:
                     return False
+            # exact test of the next piece only, then trace on: a long segment that grazes one boundary
+            # (a tangent, a wall follower) would otherwise scan every obstacle along its whole length
             self.stats.exact_fallbacks += 1
-            return self.scalar.segment_clear(px, py, bx, by, rho)
+            t_end = t + self.clearance_cap_m
+            if t_end >= length:
+                return self.scalar.segment_clear(px, py, bx, by, rho)
+            if not self.scalar.segment_clear(px, py, ax + ux * t_end, ay + uy * t_end, rho):
+                return False
+            t = t_end

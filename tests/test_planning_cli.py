@@ -142,3 +142,38 @@ def test_plan_serve_keeps_the_recording_up_until_interrupted() -> None:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_plan_with_start_equal_to_goal_is_a_clean_result(tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    same = tmp_path / "same.toml"
+    same.write_text((MISSIONS / "u_trap.toml").read_text(encoding="utf-8").replace(
+        "goal = [94.0, 50.0]", "goal = [8.0, 50.0]"), encoding="utf-8")
+    out = tmp_path / "tape.json"
+    assert main(["plan", str(same), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "status EXACT" in text and "ratio n/a" in text
+    assert "tape         none: start and goal coincide" in text
+    assert f"no tape written to {out}" in text and not out.exists()
+
+
+def test_plan_reports_a_walled_off_goal_as_unreachable(tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    # the goal of the U-trap mission shut in by a closed box of 1 m walls
+    text = (MISSIONS / "u_trap.toml").read_text(encoding="utf-8")
+    box = "".join(f'\n[[world.obstacles]]\nkind = "rectangle"\ncenter = [{x}, {y}]\nsize_m = [{w}, {h}]\n'
+                  for x, y, w, h in ((94.0, 44.5, 12.0, 1.0), (94.0, 55.5, 12.0, 1.0),
+                                     (88.5, 50.0, 1.0, 12.0), (99.5, 50.0, 1.0, 12.0)))
+    head, sep, rest = text.partition("[planner]")
+    walled = tmp_path / "walled.toml"
+    walled.write_text(head + box + "\n" + sep + rest, encoding="utf-8")
+    assert main(["plan", str(walled), "--no-maneuver"]) == 1
+    out = capsys.readouterr().out
+    assert "status UNREACHABLE" in out and "0 iterations" in out and "walled off" in out
+
+
+def test_bench_planners_runs_the_generated_clutter_map(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bench", "planners", "--family", "clutter", "--obstacles", "60", "--seeds", "1",
+                 "--no-ompl"]) == 0
+    rows = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("clutter")]
+    assert len(rows) == 2 and all(" 1/1 " in ln for ln in rows)

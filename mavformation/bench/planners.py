@@ -3,13 +3,16 @@
 dense:          BI-RRT vs BI-APF-RRT on the 20 random maps; map k uses default_rng([k, planner_id]) with
                 BI-RRT = 0, BI-APF-RRT = 1 (§6.4).
 u_trap, stair_corridor: pure APF, BI-RRT and BI-APF-RRT with planner seeds 0..N-1 on the fixed map.
+clutter:        the scale case, not part of `all`: one seeded map of `--obstacles` (500) obstacles drawn by
+                the same generator as the random maps, over a square region grown to keep their density.
 
 Times (time.perf_counter, ms): setup = free-space construction + the gridded APF field, once per map;
 plan = the planner call alone (§1.2.6); post = shortcut + tightening + certified smoothing + tape;
 total = plan + post; with --repeat R each time is the fastest of R identical runs. Lengths: raw (tree
 path), pruned, tape; optimal = the visibility-graph reference of `planning/optimal.py` (a feasible path,
-<= ~0.1% above the true optimum). `--json` writes one record per run; `--markdown` writes the table (with
-the paper's Table 1 and the command that produced it) for a README or a closing note. An
+<= ~0.1% above the true optimum), opt = the time it took. `--json` writes one record per run;
+`--markdown` writes the table (with the paper's Table 1 and the command that produced it) for a README or a
+closing note. An
 `ompl-rrtconnect` row (OMPL's RRTConnect through the same collision model, see `ompl_rrtconnect.py`)
 runs on every family when the optional `ompl` package is installed (`--no-ompl` skips it).
 """
@@ -21,6 +24,7 @@ import dataclasses
 import json
 import math
 import time
+import tomllib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, cast
@@ -32,7 +36,7 @@ from mavformation.bench.ompl_rrtconnect import OmplRrtConnect
 from mavformation.bench.ompl_rrtconnect import available as ompl_available
 from mavformation.config import PlannerConfig, PlannerName
 from mavformation.errors import MavformationError
-from mavformation.mission import Mission, load_mission
+from mavformation.mission import Mission, load_mission, parse_mission
 from mavformation.planning import RepulsionField, repulsion_field
 from mavformation.planning.optimal import optimal_path
 from mavformation.planning.pipeline import PlannedTape, plan_tape, tape_of
@@ -41,12 +45,17 @@ from mavformation.progress import Progress
 from mavformation.world import FreeSpace
 
 FAMILIES = {"dense": "random_dense.toml", "u_trap": "u_trap.toml", "stair_corridor": "stair_corridor.toml"}
+CLUTTER = "clutter"
+CLUTTER_OBSTACLES = 500
 PLANNER_IDS: dict[PlannerName, int] = {"bi-rrt": 0, "bi-apf-rrt": 1}
 PAPER_TABLE1 = {"bi-rrt": (680.0, 956, 174.0), "bi-apf-rrt": (460.0, 711, 150.0)}  # ms, iterations, m
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--family", choices=(*FAMILIES, "all"), default="all")
+    parser.add_argument("--family", choices=(*FAMILIES, CLUTTER, "all"), default="all",
+                        help="all = the paper's three families; clutter = one large generated map (scale)")
+    parser.add_argument("--obstacles", type=int, default=CLUTTER_OBSTACLES,
+                        help=f"obstacles of the clutter map (default {CLUTTER_OBSTACLES})")
     parser.add_argument("--seeds", type=int, default=20, help="maps (dense) or planner seeds per family")
     parser.add_argument("--json", type=Path, help="write one JSON record per run to this file")
     parser.add_argument("--markdown", type=Path,
@@ -63,9 +72,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="folder holding the scenario files")
 
 
-def _cases(family: str, folder: Path, n: int,
-           ompl: bool) -> Iterator[tuple[int | None, Mission, list[tuple[str, int]]]]:
+def clutter_mission(folder: Path, count: int = CLUTTER_OBSTACLES) -> Mission:
+    """A seeded world of `count` obstacles: random_dense.toml's generator and settings (the §6.4
+    distributions, gaps and keep-outs) over a square region scaled to its density of 18 per 100 x 100 m,
+    start and goal on opposite corners. The same count always gives the same map."""
+    if count < 1:
+        raise MavformationError(f"--obstacles {count}: must be >= 1")
+    source = folder / FAMILIES["dense"]
+    with source.open("rb") as f:
+        data = tomllib.load(f)
+    side = round(100.0 * math.sqrt(count / 18.0), 1)
+    data["name"] = f"clutter_{count}"
+    data["world"]["bounds"] = [-10.0, side + 10.0, -10.0, side + 10.0]
+    data["world"]["random"].update(count=count, region=[0.0, side, 0.0, side], maps=1)
+    data["goal"] = [side, side]
+    return parse_mission(data, f"{source} (scaled to {count} obstacles)")
+
+
+def _cases(family: str, folder: Path, n: int, ompl: bool,
+           obstacles: int = CLUTTER_OBSTACLES) -> Iterator[tuple[int | None, Mission, list[tuple[str, int]]]]:
     """(map index, mission, [(planner, seed)]) per map of a family."""
+    if family == CLUTTER:
+        planners = ("bi-rrt", "bi-apf-rrt", *([OMPL_NAME] if ompl else []))
+        yield None, clutter_mission(folder, obstacles), [(p, s) for p in planners for s in range(n)]
+        return
     path = folder / FAMILIES[family]
     if family == "dense":
         for k in range(n):
@@ -84,15 +114,17 @@ def _rng(family: str, planner: PlannerName, seed: int) -> np.random.Generator:
 
 
 def run_family(family: str, folder: Path, n: int, progress: Progress, *, overrides: dict[str, Any],
-               repeat: int, ompl: OmplRrtConnect | None = None) -> list[dict[str, Any]]:
+               repeat: int, ompl: OmplRrtConnect | None = None,
+               obstacles: int = CLUTTER_OBSTACLES) -> list[dict[str, Any]]:
     records: list[dict[str, Any]] = []
-    for map_index, mission, runs in _cases(family, folder, n, ompl is not None):
+    for map_index, mission, runs in _cases(family, folder, n, ompl is not None, obstacles):
         t0 = time.perf_counter()
         space = mission.free_space()
         field = repulsion_field(space, mission.planner)
         setup_ms = 1e3 * (time.perf_counter() - t0)
-        optimal_m = optimal_path(space, mission.start_xy_m, mission.goal_xy_m).length_m
-        case = _Case(family, map_index, mission, space, field, setup_ms, optimal_m)
+        optimum = optimal_path(space, mission.start_xy_m, mission.goal_xy_m, clock=time.perf_counter)
+        case = _Case(family, map_index, mission, space, field, setup_ms, optimum.length_m,
+                     1e3 * optimum.elapsed_s)
         for planner, seed in runs:
             # the OMPL row is post-processed like an RRT planner's path (algorithm only selects that)
             algorithm = cast(PlannerName, "bi-rrt" if planner == OMPL_NAME else planner)
@@ -112,6 +144,7 @@ class _Case:
     field: RepulsionField
     setup_ms: float
     optimal_m: float
+    optimal_ms: float
 
 
 def _plan(case: _Case, config: PlannerConfig, seed: int, planner: str,
@@ -149,6 +182,7 @@ def _run(case: _Case, config: PlannerConfig, seed: int, repeat: int, *, planner:
         "connect_steps": r.connect_steps, "length_raw_m": r.length_m,
         "length_pruned_m": polyline_length(out.pruned_xy_m) if out.pruned_xy_m.shape[0] > 1 else None,
         "length_tape_m": tape.length_m if tape is not None else None, "optimal_m": case.optimal_m,
+        "optimal_ms": case.optimal_ms, "obstacles": len(case.mission.world.obstacles),
         "min_clearance_m": float(tape.clearance_m.min()) if tape is not None else None,
         "inflation_m": space.rho_m, "certificate": tape.certificate if tape is not None else None,
         "repair_rounds": out.repair_rounds,
@@ -169,11 +203,11 @@ def _ratio(rows: list[dict[str, Any]]) -> tuple[float, float]:
 # (header, unit, record key, format, over successful runs only)
 _COLUMNS = (("setup", "ms", "setup_ms", "8.1f", False), ("plan", "ms", "plan_ms", "7.2f", True),
             ("prune", "ms", "prune_ms", "7.2f", True), ("smooth", "ms", "smooth_ms", "7.2f", True),
-            ("tape", "ms", "tape_ms", "7.2f", True), ("p+p+s", "ms", "plan_prune_smooth_ms", "7.2f", True),
-            ("total", "ms", "total_ms", "7.2f", True), ("iter", "", "iterations", "6.0f", False),
+            ("tape", "ms", "tape_ms", "8.2f", True), ("p+p+s", "ms", "plan_prune_smooth_ms", "8.2f", True),
+            ("total", "ms", "total_ms", "8.2f", True), ("iter", "", "iterations", "6.0f", False),
             ("nodes", "", "nodes", "6.0f", False), ("L_raw", "m", "length_raw_m", "7.1f", True),
             ("L_prun", "m", "length_pruned_m", "7.1f", True), ("L_tape", "m", "length_tape_m", "7.1f", True),
-            ("L_opt", "m", "optimal_m", "7.1f", False))
+            ("L_opt", "m", "optimal_m", "7.1f", False), ("opt", "ms", "optimal_ms", "8.1f", False))
 
 
 def _groups(records: list[dict[str, Any]]) -> dict[tuple[str, str], list[dict[str, Any]]]:
@@ -283,7 +317,7 @@ def run(args: argparse.Namespace) -> int:
     families = list(FAMILIES) if args.family == "all" else [args.family]
     ompl = OmplRrtConnect(seed=1) if args.ompl and ompl_available() else None
     extra = 1 if ompl is not None else 0
-    total = sum(args.seeds * ((len(PLANNER_IDS) if f == "dense" else 3) + extra) for f in families)
+    total = sum(args.seeds * ((len(PLANNER_IDS) if f in ("dense", CLUTTER) else 3) + extra) for f in families)
     overrides: dict[str, Any] = {}
     if args.connect_mode is not None:
         overrides["connect_mode"] = args.connect_mode
@@ -293,7 +327,7 @@ def run(args: argparse.Namespace) -> int:
     with Progress(total, "bench planners") as progress:
         for family in families:
             records.extend(run_family(family, args.missions, args.seeds, progress, overrides=overrides,
-                                      repeat=args.repeat, ompl=ompl))
+                                      repeat=args.repeat, ompl=ompl, obstacles=args.obstacles))
     if overrides:
         print(f"planner overrides for the RRT planners: {overrides}")
     if args.repeat > 1:
@@ -312,6 +346,8 @@ def run(args: argparse.Namespace) -> int:
 def _argv_of(args: argparse.Namespace) -> list[str]:
     """The options that change the numbers, as they would be typed (for the markdown's caption)."""
     out = [f"--family {args.family}", f"--seeds {args.seeds}"]
+    if args.family == CLUTTER:
+        out.append(f"--obstacles {args.obstacles}")
     if args.repeat > 1:
         out.append(f"--repeat {args.repeat}")
     if args.connect_mode is not None:

@@ -19,11 +19,15 @@ from mavformation.errors import MavformationError
 from mavformation.formation.trajectory import Maneuver, maneuver_summary, references_to_json
 from mavformation.maneuver_pipeline import maneuver_lines, tape_maneuver
 from mavformation.mission import Mission, load_mission
-from mavformation.planning.optimal import optimal_path
+from mavformation.planning.optimal import OptimalPath, optimal_path
 from mavformation.planning.pipeline import PlannedTape, plan_tape
+from mavformation.planning.problem import PlanStatus
 from mavformation.planning.smoothing import polyline_length
 from mavformation.progress import StatusLine
 from mavformation.tape import PathTape
+
+# the optimal-length reference is a yardstick, never worth more than this on a huge world
+OPTIMAL_BUDGET_S = 10.0
 
 
 def register(subparsers: Any) -> None:
@@ -78,15 +82,18 @@ def run(args: argparse.Namespace) -> int:
     setup_s = time.perf_counter() - t0
     out = plan_tape(space, mission.start_xy_m, mission.goal_xy_m, config, np.random.default_rng(seed),
                     time.perf_counter, raw=args.raw, trace=bool(args.rerun))
-    optimum = optimal_path(space, mission.start_xy_m, mission.goal_xy_m)
+    optimum = optimal_path(space, mission.start_xy_m, mission.goal_xy_m, clock=time.perf_counter,
+                           time_limit_s=OPTIMAL_BUDGET_S)
     where = mission.name + ("" if mission.map_index is None else f" (map {mission.map_index})")
     title = (f"mission      {where}\n"
              f"planner      {config.algorithm}  seed {seed}  status {out.result.status.value.upper()}")
-    print(_summary(out, title=title, setup_s=setup_s, optimal_m=optimum.length_m, rho_m=space.rho_m))
+    print(_summary(out, title=title, setup_s=setup_s, optimum=optimum, rho_m=space.rho_m))
     t1 = time.perf_counter()
     maneuver = tape_maneuver(mission, out.tape) if out.tape is not None and args.maneuver else None
     if maneuver is not None:
         print("\n".join(maneuver_lines(maneuver, time.perf_counter() - t1)))
+    if args.out is not None and out.tape is None:
+        print(f"no tape written to {args.out}: {_no_tape_reason(out)}")
     if args.out is not None and out.tape is not None:
         record = {"mission": mission.name, "map": mission.map_index, "planner": config.algorithm,
                   "seed": seed, "status": out.result.status.value, "inflation_m": space.rho_m,
@@ -109,6 +116,7 @@ def _record(tokens: list[str], mission: Mission, out: PlannedTape, maneuver: Man
     from mavformation.telemetry.rerun_sink import RerunSink  # noqa: PLC0415
     from mavformation.telemetry.targets import (  # noqa: PLC0415
         RerunTarget,
+        finish,
         open_rerun,
         parse_target,
         serve_then_finish,
@@ -131,25 +139,47 @@ def _record(tokens: list[str], mission: Mission, out: PlannedTape, maneuver: Man
         sink.close()
     print(f"rerun        {target.mode}" + (f" {target.arg}" if target.arg else ""))
     if serving:
-        print("serving the recording; press Ctrl-C to stop", flush=True)
-        serve_then_finish(rec)
+        try:
+            print("serving the recording; press Ctrl-C to stop", flush=True)
+            serve_then_finish(rec)
+        except KeyboardInterrupt:  # Ctrl-C between the announcement and the serving loop
+            finish(rec)
 
 
-def _summary(out: PlannedTape, *, title: str, setup_s: float, optimal_m: float, rho_m: float) -> str:
+def _metres(value: float) -> str:
+    return f"{value:.2f} m" if math.isfinite(value) else "n/a"
+
+
+def _no_tape_reason(out: PlannedTape) -> str:
+    if out.result.succeeded:
+        return "start and goal coincide, there is nothing to fly"
+    return f"the planner ended {out.result.status.value}"
+
+
+def _summary(out: PlannedTape, *, title: str, setup_s: float, optimum: OptimalPath, rho_m: float) -> str:
     r = out.result
+    optimal_ms = "skipped" if optimum.skipped else f"{1e3 * optimum.elapsed_s:.1f} ms"
     lines = [title,
-             f"time         free space {1e3 * setup_s:.1f} ms  APF field {1e3 * r.setup_s:.1f} ms"
-             f"  plan {1e3 * r.elapsed_s:.2f} ms  post {1e3 * out.postproc_s:.2f} ms",
+             f"time         free space {1e3 * setup_s:.1f} ms  setup {1e3 * r.setup_s:.1f} ms"
+             f"  plan {1e3 * r.elapsed_s:.2f} ms  post {1e3 * out.postproc_s:.2f} ms  optimal {optimal_ms}",
              f"search       {r.iterations} iterations  {r.nodes} nodes  {r.collision_checks} checks"
              f"  {r.connect_steps} connect steps"]
     if r.stall_xy_m is not None:
         x, y = r.stall_xy_m
         lines.append(f"stalled at   ({x:.2f}, {y:.2f}) after {r.iterations} steps")
+    if r.status is PlanStatus.UNREACHABLE:
+        lines.append("unreachable  the goal is walled off from the start (proven on the distance grid)")
     pruned = polyline_length(out.pruned_xy_m) if out.pruned_xy_m.shape[0] > 1 else math.nan
     tape_m = out.tape.length_m if out.tape is not None else math.nan
-    ratio = f"{tape_m / optimal_m:.4f}" if r.succeeded and math.isfinite(optimal_m) else "n/a"
-    lines.append(f"length       raw {r.length_m:.2f} m  pruned {pruned:.2f} m  tape {tape_m:.2f} m"
-                 f"  optimal {optimal_m:.2f} m  ratio {ratio}")
+    optimal_m = optimum.length_m
+    comparable = out.tape is not None and math.isfinite(optimal_m) and optimal_m > 0.0
+    ratio = f"{tape_m / optimal_m:.4f}" if comparable else "n/a"
+    optimal = (f"optimal skipped (over {OPTIMAL_BUDGET_S:g} s)" if optimum.skipped
+               else f"optimal {optimal_m:.2f} m")
+    lines.append(f"length       raw {r.length_m:.2f} m  pruned {_metres(pruned)}  tape {_metres(tape_m)}"
+                 f"  {optimal}  ratio {ratio}")
+    if out.tape is None and r.succeeded:
+        lines.append(f"tape         none: {_no_tape_reason(out)}")
     if out.tape is not None:
         t = out.tape
         kappa = float(np.max(np.abs(t.curvature_1_m)))

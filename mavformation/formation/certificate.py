@@ -78,6 +78,33 @@ def _pairs_of(row_of: IntArray, pairs: tuple[IntArray, NDArray[Any], NDArray[Any
     return rows[use], (first[use], second[use])
 
 
+def _near_edges(centers: FloatArray, limit: FloatArray, polygons: tuple[Polygon, ...]
+                ) -> tuple[IntArray, IntArray]:
+    """(station, edge) index pairs with edge distance <= limit[station], edges numbered across polygons
+    in order, sorted by station. A polygon's stations are pre-selected by its bounding box (a lower bound
+    on every edge's distance), so only nearby (station, polygon) pairs are evaluated exactly."""
+    ks: list[IntArray] = []
+    es: list[IntArray] = []
+    offset = 0
+    for poly in polygons:
+        a, b = poly.edges
+        x0, y0, x1, y1 = poly.bbox
+        gap = np.hypot(np.maximum(np.maximum(x0 - centers[:, 0], centers[:, 0] - x1), 0.0),
+                       np.maximum(np.maximum(y0 - centers[:, 1], centers[:, 1] - y1), 0.0))
+        cand = np.flatnonzero(gap <= limit)
+        if cand.size:
+            d = point_segment_distance(centers[cand, None, :], a[None], b[None])  # (c, E_j)
+            kk, ee = np.nonzero(d <= limit[cand, None])
+            ks.append(cand[kk])
+            es.append(ee + offset)
+        offset += a.shape[0]
+    if not ks:
+        return np.zeros(0, np.intp), np.zeros(0, np.intp)
+    k, e = np.concatenate(ks), np.concatenate(es)
+    order = np.lexsort((e, k))
+    return np.asarray(k[order], dtype=np.intp), np.asarray(e[order], dtype=np.intp)
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class FootprintCertifier:
     """Certificate of the formation footprint at the stations `centers_m` (K, 2) of one tape.
@@ -124,8 +151,7 @@ class FootprintCertifier:
             ea = np.concatenate([p.edges[0] for p in polygons])
             eb = np.concatenate([p.edges[1] for p in polygons])
             owner = np.concatenate([np.full(p.edges[0].shape[0], j) for j, p in enumerate(polygons)])
-            gap = point_segment_distance(centers[:, None, :], ea[None], eb[None])  # (K, E)
-            ks, es = np.nonzero(gap <= limit[:, None])
+            ks, es = _near_edges(centers, limit, polygons)
             edge_pairs = (ks, ea[es], eb[es])
             station_owner = np.unique(np.stack([ks, owner[es]], axis=1), axis=0).reshape(-1, 2)
             first = np.array([p.vertices_xy_m[0] for p in polygons])

@@ -1,30 +1,38 @@
-"""The optimal-length reference: a visibility-graph shortest path in the planner's inflated world.
+"""The optimal-length reference: a shortest path through the planner's inflated world, by lazy A*.
 
-Exactly what it computes: the shortest start -> goal path through a graph whose nodes are the vertices of
-*circumscribed* polygons of the inflated obstacles' rounded parts — around each circle a regular polygon
-at radius (r + ρ)/cos(Δ/2), around each convex polygon corner the tangent polygon of its ρ-arc, with
-angular pieces Δ <= π/24 — pushed outward by 1 µm, plus start and goal. Nodes are kept only if exactly
-free; an edge joins two nodes only if it locally supports both nodes' obstacles (the reduced visibility
-graph's tangency rule) and the segment is exactly free (`FreeSpace.segment_free_xy`).
+What it computes: the shortest start -> goal path in the *tangent visibility graph* of circumscribed
+polygons of the inflated obstacles' rounded parts. Around each circle a regular polygon at radius
+(r + ρ)/cos(Δ/2), around each convex polygon corner the tangent polygon of its ρ-arc, with angular pieces
+Δ <= π/24, all pushed outward by 1 µm; plus start and goal. A node is kept only if it is exactly free. An
+edge joins two nodes only if the line through them supports both nodes' rings locally (both ring
+neighbours on one side: the bitangent rule of the reduced visibility graph, which keeps every edge a
+shortest path can use) and the segment is exactly free (`FreeSpace.segment_free_xy`).
+
+How, so that it scales to hundreds of obstacles: the graph is never built. A* with the Euclidean distance
+to the goal (admissible and consistent) pops candidate edges in order of f = g + |uv| + h(v); the
+bitangent rule is evaluated for one node against all others in one numpy pass when that node is expanded,
+and a segment is collision-checked only when its edge is popped (lazy A*: an edge found blocked is
+dropped, the node waits for its next-best parent). With a consistent heuristic this returns the same
+shortest path as Dijkstra over the full graph, checking a small fraction of its edges. An optional time
+budget on an injected clock stops the search and reports the reference as skipped.
 
 So the result is a real collision-free path: its length is an UPPER bound on the true optimum L*.
-Tightness: in the reduced visibility graph of the circumscribed polygons the shortest path is exact for
-those polygons, and a circumscribed polygon's detour over the arc it replaces is at most a factor
-1/cos(Δ/2) − 1 <= 0.09% of that arc. One caveat: at reflex polygon corners the tangency rule uses the ring
-neighbours across the corner, which could drop an edge the optimum needs; that can only make L longer,
-never infeasible. Checked against the closed-form optimum around a circle (tests): within 0.1%. Ratios
-"tape / optimal" against L are therefore at worst ~0.1% optimistic (up to that caveat).
+Tightness: the circumscribed polygon replaces an arc of angle Δ by two tangent pieces, longer by the
+factor tan(Δ/2)/(Δ/2) <= 1.0015, and only the wrapped arcs of a path pay it. One caveat: at reflex polygon
+corners the tangency rule uses the ring neighbours across the corner, which could drop an edge the
+optimum needs; that can only make L longer, never infeasible. Checked against the closed-form optimum
+around a circle (tests): within 0.1%.
 """
 
 from __future__ import annotations
 
+import heapq
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from mavformation.geometry import Circle, Polygon
 from mavformation.world import FreeSpace
@@ -33,19 +41,26 @@ FloatArray = NDArray[np.float64]
 
 _MAX_PIECE_RAD = math.pi / 24.0
 _PUSH_OUT = 1e-6  # relative and absolute outward push of every node, so it is strictly free
+_CLOCK_EVERY = 64  # expansions between two reads of the clock
 
 
 @dataclass(frozen=True, slots=True)
 class OptimalPath:
-    """length_m: the reference length (see module docstring); path_xy_m (K, 2); nodes/edges: graph size.
+    """length_m: the reference length (see module docstring); path_xy_m (K, 2).
 
-    length_m is math.inf (and path empty) when start and goal are not connected in the graph.
+    nodes: graph nodes (free ring vertices + start + goal); edges_checked: segments collision-checked;
+    expanded: nodes A* expanded; elapsed_s: time on the injected clock (0 without one). length_m is
+    math.inf (path empty) when start and goal are not connected in the graph, and math.nan (path empty,
+    `skipped` True) when the time budget ran out first.
     """
 
     length_m: float
     path_xy_m: FloatArray
     nodes: int
-    edges: int
+    edges_checked: int
+    expanded: int = 0
+    elapsed_s: float = 0.0
+    skipped: bool = False
 
 
 def _arc_nodes(center: FloatArray, radius: float, a0: float, sweep: float) -> FloatArray:
@@ -87,47 +102,98 @@ def _obstacle_rings(space: FreeSpace) -> list[FloatArray]:
     return rings
 
 
-def optimal_path(space: FreeSpace, start: FloatArray, goal: FloatArray) -> OptimalPath:
-    """The visibility-graph reference path from start to goal in `space` (see the module docstring)."""
+class _Graph:
+    """Free nodes with, per node, the offsets (ax, ay), (bx, by) to its two ring neighbours.
+
+    Start and goal have zero offsets: every line through them passes the one-side test (no ring there).
+    Coordinates are kept as separate contiguous arrays: the bitangent test runs once per expansion over
+    every node, and strided (N, 2) columns would make it several times slower.
+    """
+
+    __slots__ = ("ax", "ay", "bx", "by", "points", "x", "y")
+
+    def __init__(self, space: FreeSpace, start: FloatArray, goal: FloatArray) -> None:
+        pts, prev, nxt = [start[None, :], goal[None, :]], [np.array([start, goal])], [np.array([start, goal])]
+        keep = [np.ones(2, dtype=bool)]
+        obstacles = space.world.obstacles
+        boxes = np.array([o.bbox for o in obstacles], dtype=np.float64).reshape(-1, 4)
+        for ring in _obstacle_rings(space):
+            pts.append(ring)
+            prev.append(np.roll(ring, 1, axis=0))
+            nxt.append(np.roll(ring, -1, axis=0))
+            # exact freeness, tested only against the obstacles whose box comes within rho of the ring's
+            # (nodes sit 1 µm outside their own inflated boundary, where the distance grid cannot decide)
+            lo, hi = ring.min(axis=0), ring.max(axis=0)
+            gap = np.hypot(np.maximum(0.0, np.maximum(boxes[:, 0] - hi[0], lo[0] - boxes[:, 2])),
+                           np.maximum(0.0, np.maximum(boxes[:, 1] - hi[1], lo[1] - boxes[:, 3])))
+            ok = space.bounds.contains(ring)
+            for k in np.flatnonzero(gap < space.rho_m).tolist():
+                ok &= np.maximum(obstacles[k].signed_distance(ring), 0.0) >= space.rho_m
+            keep.append(ok)
+        mask = np.concatenate(keep)
+        p, pp, pn = np.concatenate(pts)[mask], np.concatenate(prev)[mask], np.concatenate(nxt)[mask]
+        pp, pn = pp - p, pn - p
+        self.points = p
+        self.x, self.y = p[:, 0].copy(), p[:, 1].copy()
+        self.ax, self.ay = pp[:, 0].copy(), pp[:, 1].copy()
+        self.bx, self.by = pn[:, 0].copy(), pn[:, 1].copy()
+
+    def tangent_neighbours(self, u: int) -> NDArray[np.int64]:
+        """Nodes v whose line uv supports the rings at both u and v (both neighbours on one side)."""
+        dx, dy = self.x - self.x[u], self.y - self.y[u]
+        ok = (dx * self.ay - dy * self.ax) * (dx * self.by - dy * self.bx) >= 0.0
+        ok &= (dx * self.ay[u] - dy * self.ax[u]) * (dx * self.by[u] - dy * self.bx[u]) >= 0.0
+        ok[u] = False
+        return np.flatnonzero(ok)
+
+
+def optimal_path(space: FreeSpace, start: FloatArray, goal: FloatArray, *,
+                 clock: Callable[[], float] | None = None, time_limit_s: float | None = None) -> OptimalPath:
+    """The reference path from start to goal in `space` (see the module docstring).
+
+    With `time_limit_s` (seconds on `clock`), a search that outlasts the budget returns a skipped result.
+    """
+    tick = clock if clock is not None else _no_clock
+    t0 = tick()
     s = np.asarray(start, dtype=np.float64).reshape(2)
     g = np.asarray(goal, dtype=np.float64).reshape(2)
     if space.segment_free_xy(float(s[0]), float(s[1]), float(g[0]), float(g[1])):
-        return OptimalPath(float(np.hypot(*(g - s))), np.stack([s, g]), 2, 1)
-    rings = _obstacle_rings(space)
-    pts = [s[None, :], g[None, :]]
-    prev = [np.full((2, 2), np.nan)]  # tangency neighbours; NaN = no constraint (start, goal)
-    nxt = [np.full((2, 2), np.nan)]
-    for ring in rings:
-        pts.append(ring)
-        prev.append(np.roll(ring, 1, axis=0))
-        nxt.append(np.roll(ring, -1, axis=0))
-    p, pp, pn = np.concatenate(pts), np.concatenate(prev), np.concatenate(nxt)
-    keep = np.asarray(space.point_free(p))
-    keep[:2] = True
-    p, pp, pn = p[keep], pp[keep], pn[keep]
+        return OptimalPath(float(np.hypot(*(g - s))), np.stack([s, g]), 2, 1, elapsed_s=tick() - t0)
+    graph = _Graph(space, s, g)
+    p = graph.points
     n = p.shape[0]
-    i, j = np.triu_indices(n, k=1)
-    d = p[j] - p[i]
-    ok = _supports(d, p[i], pp[i], pn[i]) & _supports(-d, p[j], pp[j], pn[j])
-    i, j = i[ok], j[ok]
-    free = np.fromiter((space.segment_free_xy(float(p[a, 0]), float(p[a, 1]), float(p[b, 0]), float(p[b, 1]))
-                        for a, b in zip(i.tolist(), j.tolist(), strict=True)), dtype=bool, count=i.size)
-    i, j = i[free], j[free]
-    w = np.hypot(*(p[j] - p[i]).T)
-    graph = coo_matrix((np.concatenate([w, w]), (np.concatenate([i, j]), np.concatenate([j, i]))),
-                       shape=(n, n)).tocsr()
-    dist, pred = dijkstra(graph, indices=0, return_predecessors=True)
-    if not math.isfinite(float(dist[1])):
-        return OptimalPath(math.inf, np.zeros((0, 2)), n, int(i.size))
+    h = np.hypot(p[:, 0] - g[0], p[:, 1] - g[1])
+    xs, ys = p[:, 0].tolist(), p[:, 1].tolist()
+    cost = np.full(n, math.inf)  # settled path lengths (inf = open)
+    parent = np.full(n, -1, dtype=np.int64)
+    queue: list[tuple[float, float, int, int]] = [(float(h[0]), 0.0, 0, -1)]  # (f, g, node, parent)
+    checked = expanded = 0
+    while queue:
+        _, g_v, v, u = heapq.heappop(queue)
+        if math.isfinite(cost[v]):
+            continue
+        if u >= 0:
+            checked += 1
+            if not space.segment_free_xy(xs[u], ys[u], xs[v], ys[v]):
+                continue  # lazy: this edge is blocked; v waits for its next-best parent
+        cost[v], parent[v] = g_v, u
+        if v == 1:
+            break
+        expanded += 1
+        if time_limit_s is not None and expanded % _CLOCK_EVERY == 0 and tick() - t0 > time_limit_s:
+            return OptimalPath(math.nan, np.zeros((0, 2)), n, checked, expanded, tick() - t0, skipped=True)
+        w = graph.tangent_neighbours(v)
+        w = w[np.isinf(cost[w])]
+        g_w = g_v + np.hypot(p[w, 0] - xs[v], p[w, 1] - ys[v])
+        for f_k, g_k, k in zip((g_w + h[w]).tolist(), g_w.tolist(), w.tolist(), strict=True):
+            heapq.heappush(queue, (f_k, g_k, k, v))
+    if not math.isfinite(cost[1]):
+        return OptimalPath(math.inf, np.zeros((0, 2)), n, checked, expanded, tick() - t0)
     order = [1]
     while order[-1] != 0:
-        order.append(int(pred[order[-1]]))
-    return OptimalPath(float(dist[1]), p[order[::-1]], n, int(i.size))
+        order.append(int(parent[order[-1]]))
+    return OptimalPath(float(cost[1]), p[order[::-1]], n, checked, expanded, tick() - t0)
 
 
-def _supports(d: FloatArray, q: FloatArray, prev: FloatArray, nxt: FloatArray) -> NDArray[np.bool_]:
-    """The line through q along d has both ring neighbours of q on one side (or q is unconstrained)."""
-    c1 = d[:, 0] * (prev[:, 1] - q[:, 1]) - d[:, 1] * (prev[:, 0] - q[:, 0])
-    c2 = d[:, 0] * (nxt[:, 1] - q[:, 1]) - d[:, 1] * (nxt[:, 0] - q[:, 0])
-    free_end = np.isnan(prev[:, 0])
-    return np.asarray(free_end | (c1 * c2 >= 0.0))
+def _no_clock() -> float:
+    return 0.0

@@ -30,6 +30,8 @@ class PlanStatus(Enum):
     TIMEOUT        the iteration cap or the time limit was reached without a solution.
     INVALID_START  the start is not in the free space.
     INVALID_GOAL   the goal is not in the free space.
+    UNREACHABLE    no free path can exist: start and goal lie in different components of the distance
+                   grid's unblocked cells (`FreeSpace.proven_disconnected`), decided before any sampling.
     STALLED        pure APF stuck in a local minimum; `path` is the truncated trajectory, `stall_xy_m`
                    where it stopped.
     BLOCKED        pure APF: the next step is invalid even after halving the step 5 times.
@@ -40,6 +42,7 @@ class PlanStatus(Enum):
     TIMEOUT = "timeout"
     INVALID_START = "invalid_start"
     INVALID_GOAL = "invalid_goal"
+    UNREACHABLE = "unreachable"
     STALLED = "stalled"
     BLOCKED = "blocked"
 
