@@ -1,4 +1,4 @@
-"""Validated settings of the pure core, with the defaults of ALGORITHMS.md §6.1.
+"""Validated settings of the pure core, with the defaults of docs/algorithms.md §8.1.
 
 `mission.py` builds these from a TOML file (which names the file and key of every bad value); the
 planner, the formation engine and the runtime take them as arguments. Each dataclass checks its own
@@ -43,7 +43,7 @@ def _in_unit(owner: str, **values: float) -> None:
 
 @dataclass(frozen=True, slots=True)
 class PlannerConfig:
-    """Centroid planner settings (§1, §2). Lengths in metres; `bi-rrt` ignores goal_bias and the APF terms."""
+    """Centroid planner settings (§2, §3). Lengths in metres; `bi-rrt` ignores goal_bias and the APF terms."""
 
     algorithm: PlannerName = "bi-apf-rrt"
     step_m: float = 2.0
@@ -100,7 +100,7 @@ class PlannerConfig:
 
 @dataclass(frozen=True, slots=True)
 class FormationConfig:
-    """Nominal formation design (§4.3) and deformation limits (§5). Indices are 0-based here.
+    """Nominal formation design (§4.4) and deformation limits (§5). Indices are 0-based here.
 
     positions_m: (N, 2) nominal positions in the body frame (x forward, y left).
     """
@@ -163,7 +163,7 @@ class FormationConfig:
     def pair_distance_m(self) -> float:
         """The certified pairwise target distance d_sep + separation margin (1.60 m by default).
 
-        Certifying exactly d_sep leaves nothing for tracking error: the binding pairs of §4.3 then fly
+        Certifying exactly d_sep leaves nothing for tracking error: the binding pairs of §4.4 then fly
         below d_sep (1.48 m measured on ideal vehicles in random_dense).
         """
         return self.separation_m + self.separation_margin_m
@@ -171,19 +171,19 @@ class FormationConfig:
     @property
     def s_perp_floor(self) -> float:
         """Effective smallest lateral scale: max(s_perp_min, the s⊥ keeping every pair >= pair_distance_m
-        at s∥ = 1). 0.40 for the §4.3 design (pairs 2-3, 4-5, 6-7 are 4 m apart across the path)."""
+        at s∥ = 1). 0.40 for the §4.4 design (pairs 2-3, 4-5, 6-7 are 4 m apart across the path)."""
         return scale_floors(self.positions_m, self.pair_distance_m, self.s_par_min, self.s_perp_min)[1]
 
     @property
     def s_par_floor(self) -> float:
         """Effective smallest longitudinal scale: max(s_par_min, the s∥ keeping every pair >=
-        pair_distance_m at s⊥ = s_perp_floor). 0.80 for the §4.3 design (pairs 2 m apart along it)."""
+        pair_distance_m at s⊥ = s_perp_floor). 0.80 for the §4.4 design (pairs 2 m apart along it)."""
         return scale_floors(self.positions_m, self.pair_distance_m, self.s_par_min, self.s_perp_min)[0]
 
 
 @dataclass(frozen=True, slots=True)
 class MotionConfig:
-    """Speed-profile limits along the tape (§2.4)."""
+    """Speed-profile limits along the tape (§5.5)."""
 
     cruise_speed_m_s: float = 1.5  # v_ref
     max_accel_m_s2: float = 1.0
@@ -200,11 +200,11 @@ class MotionConfig:
 
 @dataclass(frozen=True, slots=True)
 class ControlConfig:
-    """Formation control loop (§3, §4.1.3). Gains in s^-2 (k_p) and s^-1 (k_v)."""
+    """Formation control loop (§6.1, §6.2). Gains in s^-2 (k_p) and s^-1 (k_v)."""
 
     follower_law: FollowerLaw = "target"
     rate_hz: float = 20.0  # control loop and setpoint stream rate
-    integration_dt_s: float = 0.01  # inner step of the formation laws (<= 0.02 s, §4.1.5)
+    integration_dt_s: float = 0.01  # inner step of the formation laws (<= 0.02 s, §6.3)
     leader_kp: float = 1.0
     leader_kv: float = 2.0
     follower_kp: float = 1.0
@@ -262,7 +262,7 @@ class VehiclesConfig:
 def scale_floors(positions_m: FloatArray, pair_distance_m: float, s_par_min: float, s_perp_min: float
                  ) -> tuple[float, float]:
     """(s∥ floor, s⊥ floor): the smallest scales with min_{i<j} ‖diag(s∥, s⊥)(r_i - r_j)‖ >= pair distance
-    (§4.3, computed in closed form per pair), never below the user's hard floors.
+    (§4.4, computed in closed form per pair), never below the user's hard floors.
 
     The lateral floor is taken at s∥ = 1, the longitudinal one at that lateral floor, so every scale pair
     in [s∥ floor, 1] x [s⊥ floor, 1] keeps the distance (it grows with both scales). ValueError if the
@@ -291,17 +291,17 @@ def scale_floors(positions_m: FloatArray, pair_distance_m: float, s_par_min: flo
 
 
 def nominal_reference_point(formation: FormationConfig) -> FloatArray:
-    """r_c: the centre of the nominal bounding box, so the footprint is centred on the path (§5.3.1)."""
+    """r_c: the centre of the nominal bounding box, so the footprint is centred on the path (§5.1)."""
     pos = formation.positions_m
     return np.asarray((pos.min(axis=0) + pos.max(axis=0)) / 2.0, dtype=np.float64)
 
 
 def planner_inflation_m(formation: FormationConfig) -> float:
-    """ρ_infl of §0: obstacle inflation for the centroid planner.
+    """ρ_infl of §1: obstacle inflation for the centroid planner.
 
     Corridor mode: s⊥,floor · h_lat + r_safe, where h_lat is the largest lateral offset from r_c and
     s⊥,floor the effective lateral floor the maneuver may squeeze to (`FormationConfig.s_perp_floor`,
-    which includes the separation margin): 0.40 · 2 + 0.80 = 1.60 m for the §4.3 design, so a laterally
+    which includes the separation margin): 0.40 · 2 + 0.80 = 1.60 m for the §4.4 design, so a laterally
     squeezed formation always fits normal to the path. Paper mode (uniform scaling): r_safe.
     """
     if formation.shape_mode == "paper":

@@ -2,7 +2,7 @@
 
 Core frame: x east, y north, metres. Every function is vectorized over rows of (N, 2) arrays; the
 shapes are value types, validated on construction (a bad shape raises GeometryError). This replaces
-shapely for the planner's world model (ALGORITHMS.md §0): distances are exact up to floating point,
+shapely for the planner's world model (docs/algorithms.md §1): distances are exact up to floating point,
 with no boundary discretisation (a circle is a true circle, not a 64-gon).
 """
 

@@ -3,7 +3,7 @@
 This is the one place that composes `planning` and `formation` (which never import each other): when
 the corridor certificate cannot fit the formation at some stations, the maneuver builder returns a
 `ReplanRequest`; its extra obstacles (3 m disks at the bad stations) are added to the planner's world and
-the tape is planned again, at most `max_replans` times (ALGORITHMS.md §5.3.5). The certificate itself is
+the tape is planned again, at most `max_replans` times (docs/algorithms.md §5.4). The certificate itself is
 always checked against the mission's real obstacles.
 """
 

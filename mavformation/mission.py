@@ -86,7 +86,7 @@ class Mission:
 
     @property
     def planner_inflation_m(self) -> float:
-        """ρ_infl (§0) for this mission's formation."""
+        """ρ_infl (docs/algorithms.md §1) for this mission's formation."""
         return planner_inflation_m(self.formation)
 
     def free_space(self) -> FreeSpace:

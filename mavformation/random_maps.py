@@ -1,4 +1,4 @@
-"""The random obstacle maps of ALGORITHMS.md §6.4 (Scenario C, the paper's Table 1), reproducibly.
+"""The random obstacle maps of docs/algorithms.md §8.4 (Scenario C, the paper's Table 1), reproducibly.
 
 Map k is drawn from `np.random.default_rng(seed_base + k + attempt_stride * attempt)`, attempt = 0, 1, ...
 Each attempt adds candidates until `count` are placed; the RNG call order for one candidate is fixed:
@@ -37,7 +37,7 @@ _REGION = Bounds(0.0, 100.0, 0.0, 100.0)
 
 @dataclass(frozen=True, slots=True)
 class RandomMapSpec:
-    """Generator settings; the defaults are §6.4's. Lengths in metres."""
+    """Generator settings; the defaults are §8.4's. Lengths in metres."""
 
     count: int = 18
     seed_base: int = 1000
@@ -134,7 +134,7 @@ def feasible(world: World, start_xy_m: FloatArray, goal_xy_m: FloatArray, *, rho
 
 def generate_random_map(spec: RandomMapSpec, map_index: int, *, bounds: Bounds, start_xy_m: FloatArray,
                         goal_xy_m: FloatArray, rho_m: float) -> RandomMap:
-    """Map `map_index` of the scenario (§6.4). GeometryError if no attempt yields a feasible map."""
+    """Map `map_index` of the scenario (§8.4). GeometryError if no attempt yields a feasible map."""
     if not 0 <= map_index < spec.maps:
         raise GeometryError(f"random map index {map_index} out of range 0..{spec.maps - 1}")
     anchors = np.array([start_xy_m, goal_xy_m], dtype=np.float64)

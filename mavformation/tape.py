@@ -1,7 +1,7 @@
 """The path tape: the certified centroid reference both the planner and the formation share.
 
 Planning produces it (smoothing.py), formation consumes it (maneuver.py); living here keeps the two
-packages independent of each other (DESIGN.md §2).
+packages independent of each other (docs/architecture.md §1).
 """
 
 from __future__ import annotations

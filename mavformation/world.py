@@ -1,6 +1,6 @@
 """The world model: a rectangular workspace with obstacles, and the planner's configuration space.
 
-`World` answers exact distance questions about the raw obstacles (ALGORITHMS.md §0, §5.3.2, §5.3.5).
+`World` answers exact distance questions about the raw obstacles (docs/algorithms.md §1, §5.2, §5.4).
 `FreeSpace` is the centroid planner's configuration space for one inflation radius rho: a point is free
 when it lies in the bounds shrunk by rho and its distance to every raw obstacle is >= rho (the exact
 Minkowski sum with a disk, without polygonising the disk). It adds the fast paths of the RRT hot loop

@@ -5,7 +5,7 @@ The autopilot state machine (`autopilot.py` and its concern modules `modes`, `ar
 setpoints, manual with centred sticks); a flavour supplies the mode table and its HEARTBEAT packing,
 DO_SET_MODE decoding, the parameter set and encoding, which setpoint frames are accepted, the
 takeoff-altitude convention, the refusal result code and the mission item-0 convention.
-Values follow MAVLINK.md §2, §4 and §5.
+Values follow docs/mavlink.md §2.
 """
 
 from __future__ import annotations

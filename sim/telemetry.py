@@ -3,7 +3,7 @@
 Each link (a row) has a next-due time and an interval per stream; a schedule check is one vectorized
 comparison per substep. The three high-rate streams (LOCAL_POSITION_NED, GLOBAL_POSITION_INT, ATTITUDE)
 are framed in batches from the fleet arrays (`wire.BatchPacker`); the rest are pymavlink messages built
-per vehicle (`messages`). Default rates are PX4 SITL-like (MAVLINK.md §2.2, §4): 50 Hz positions on
+per vehicle (`messages`). Default rates are PX4 SITL-like (docs/mavlink.md §2.3): 50 Hz positions on
 both links. time_boot_ms and SYSTEM_TIME are on sim time.
 """
 

@@ -82,7 +82,7 @@ def listen_modes(port: int, sysids: set[int], duration_s: float = 3.0) -> dict[i
 def short_mission(tmp_path: Path) -> Path:
     """A 30 m flight past one pillar with the shipped 7-vehicle formation (the U-trap's settings)."""
     text = (MISSIONS / "u_trap.toml").read_text(encoding="utf-8")
-    settings = text[text.index("# §1 and §6.1"):]
+    settings = text[text.index("# §2 and §8.1"):]  # the settings tables (docs/algorithms.md §8.1)
     head = "\n".join([
         "schema_version = 1", 'name = "short_open"', 'description = "a short flight past one pillar"',
         "start = [8.0, 20.0]", "goal = [38.0, 20.0]", "", "[world]", "bounds = [0.0, 50.0, 0.0, 40.0]", "",

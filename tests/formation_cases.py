@@ -9,7 +9,7 @@ from mavformation.geometry import rectangle
 from mavformation.tape import PathTape
 from mavformation.world import Bounds, World
 
-# ALGORITHMS.md §4.3: Zhao's benchmark scaled by 2 m; leaders 1..3 (0-based 0..2).
+# docs/algorithms.md §4.4: Zhao's benchmark scaled by 2 m; leaders 1..3 (0-based 0..2).
 DESIGN_POSITIONS_M = 2.0 * np.array([[2, 0], [1, 1], [1, -1], [0, 1], [0, -1], [-1, 1], [-1, -1]],
                                     dtype=float)
 DESIGN_EDGES = tuple((i - 1, j - 1) for i, j in ((1, 2), (1, 3), (1, 4), (1, 5), (2, 4), (3, 5), (3, 6),

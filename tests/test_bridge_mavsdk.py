@@ -1,6 +1,6 @@
 """The bridge against an independent MAVLink peer: an autopilot emulated with MAVSDK 4 server plugins.
 
-MAVLINK.md §7: this peer announces autopilot GENERIC (so the link falls back to PX4 encoding), answers
+docs/mavlink.md §3: this peer announces autopilot GENERIC (so the link falls back to PX4 encoding), answers
 params and arming through MAVSDK's own server code, and hands us the setpoints it received as MAVSDK
 decoded them - a second opinion on our framing, ids and type_mask.
 """

@@ -1,4 +1,4 @@
-"""Control laws and their discrete stability check (ALGORITHMS.md §3, §4.1.3–§4.1.5)."""
+"""Control laws and their discrete stability check (docs/algorithms.md §6.1–§6.3)."""
 
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ def _passage_maneuver() -> Maneuver:
 
 MANEUVER = _passage_maneuver()
 
-# §4.1.5: (dt, law, k_p, k_v) -> spectral radius of the semi-implicit Euler loop, no telemetry delay.
+# §6.3: (dt, law, k_p, k_v) -> spectral radius of the semi-implicit Euler loop, no telemetry delay.
 TABLE = [
     (0.100, "feedforward", 1.0, 2.0, 1.144), (0.100, "consensus", 1.0, 2.0, 7.52),
     (0.100, "consensus", 0.25, 0.5, 1.093),

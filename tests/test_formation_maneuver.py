@@ -180,7 +180,7 @@ def test_a_wall_at_the_tape_end_is_repaired_by_longitudinal_compression() -> Non
 
 
 def test_pair_margin_sets_the_scale_floors_and_the_planner_inflation() -> None:
-    # §4.3: the 4 m lateral pairs (2-3, 4-5, 6-7) bind s⊥, the 2 m longitudinal pairs bind s∥
+    # docs/algorithms.md §4.4: the 4 m lateral pairs (2-3, 4-5, 6-7) bind s⊥, the 2 m longitudinal ones s∥
     assert CONFIG.pair_distance_m == pytest.approx(1.6)
     assert (CONFIG.s_par_floor, CONFIG.s_perp_floor) == pytest.approx((0.80, 0.40))
     assert planner_inflation_m(CONFIG) == pytest.approx(0.40 * 2.0 + 0.80)

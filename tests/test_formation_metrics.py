@@ -1,4 +1,4 @@
-"""Formation metrics (ALGORITHMS.md §4.1.4, §5.3.7): δpf actual and commanded, separation, clearances."""
+"""Formation metrics (docs/algorithms.md §7): δpf actual and commanded, separation, clearances."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Corridor-mode targets on the three shipped missions (ALGORITHMS.md §6.2–§6.4): certified footprint,
+"""Corridor-mode targets on the three shipped missions (docs/algorithms.md §8.2–§8.4): certified footprint,
 separation, and s⊥ dips at the narrow places that recover to the nominal width in between."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from mavformation.maneuver_pipeline import plan_maneuver
 from mavformation.mission import load_mission
 from tests.support import MISSIONS
 
-# junctions of the stair corridor: one per pair of consecutive steps (§6.3); the other maps squeeze at
+# junctions of the stair corridor: one per pair of consecutive steps (§8.3); the other maps squeeze at
 # trap mouths and obstacle gaps, at least once
 EXPECTED_DIPS = {"u_trap": None, "stair_corridor": 5, "random_dense": None}
 

@@ -1,4 +1,4 @@
-"""Formation shape validation and the stress matrix (ALGORITHMS.md §4.1, §4.2, §4.3)."""
+"""Formation shape validation and the stress matrix (docs/algorithms.md §4.1, §4.3, §4.4)."""
 
 from __future__ import annotations
 

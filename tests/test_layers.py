@@ -1,4 +1,4 @@
-"""The layer rules of DESIGN.md §2, enforced over the source's import statements."""
+"""The layer rules of docs/architecture.md §1, enforced over the source's import statements."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""mission.py and the shipped missions: strict parsing (every error case) and the §6 scenario geometry."""
+"""mission.py and the shipped missions: strict parsing (every error case) and the scenario geometry
+(docs/algorithms.md §8)."""
 
 from __future__ import annotations
 
@@ -29,7 +30,7 @@ from mavformation.random_maps import RandomMapSpec, feasible, generate_random_ma
 from mavformation.world import Bounds, World
 from tests.support import MISSIONS
 
-# ρ_infl of the §4.3 design in corridor mode: s⊥ floor 0.40 (d_sep 1.5 m + 0.10 m pair margin over the
+# ρ_infl of the §4.4 design in corridor mode: s⊥ floor 0.40 (d_sep 1.5 m + 0.10 m pair margin over the
 # 4 m lateral pairs) x h_lat 2 m + r_safe 0.80 m
 RHO_M = 1.60
 SHIPPED = sorted(MISSIONS.glob("*.toml"))

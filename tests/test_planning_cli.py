@@ -40,7 +40,7 @@ def test_plan_reports_the_apf_stall_and_exits_nonzero(capsys: pytest.CaptureFixt
     assert "status STALLED" in text
     line = next(ln for ln in text.splitlines() if ln.startswith("stalled at"))
     x, y = (float(v) for v in line.split("(")[1].split(")")[0].split(","))
-    assert abs(x - 34.6) < 0.3 and abs(y - 50.0) < 0.01  # ALGORITHMS.md §6.2
+    assert abs(x - 34.6) < 0.3 and abs(y - 50.0) < 0.01  # docs/algorithms.md §8.2
 
 
 def test_plan_with_a_bad_mission_prints_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -49,7 +49,7 @@ def test_pure_apf_stalls_in_the_first_u_trap_and_says_where(u_trap: tuple[Missio
     result = _plan(mission, space, "apf", 0)
     assert result.status is PlanStatus.STALLED
     assert result.stall_xy_m is not None
-    # ALGORITHMS.md §6.2: stalls at ≈ (34.6, 50), 1.85 m from the inflated back wall, after ≈ 230 steps
+    # docs/algorithms.md §8.2: stalls at ≈ (34.6, 50), 1.85 m from the inflated back wall, after ≈ 230 steps
     assert np.hypot(*(result.stall_xy_m - [34.6, 50.0])) < 0.3
     assert 200 <= result.iterations <= 260
     np.testing.assert_array_equal(result.path_xy_m[-1], result.stall_xy_m)

@@ -61,7 +61,7 @@ def test_every_tape_of_every_family_and_seed_is_collision_free(name: str, map_in
     planner_ids = {"bi-rrt": 0, "bi-apf-rrt": 1}
     for planner in PLANNERS:
         config = dataclasses.replace(mission.planner, algorithm=planner)
-        # the random maps run once per map with the §6.4 seeds; the fixed maps with seeds 0..19
+        # random maps: once per map with the seeds of docs/algorithms.md §8.4; fixed maps: seeds 0..19
         seeds = [np.random.default_rng([map_index, planner_ids[planner]])] if map_index is not None else [
             np.random.default_rng(s) for s in SEEDS]
         for k, rng in enumerate(seeds):

@@ -33,7 +33,7 @@ from mavformation.world import Bounds, World
 from tests.support import MISSIONS, LineReader
 
 FORMATION = load_mission(MISSIONS / "u_trap.toml").formation
-OFFSETS = FORMATION.positions_m - np.array([1.0, 0.0])  # box centre of the §4.3 design
+OFFSETS = FORMATION.positions_m - np.array([1.0, 0.0])  # box centre of the docs/algorithms.md §4.4 design
 
 
 @settings(max_examples=60, deadline=None)

@@ -21,7 +21,7 @@ pytestmark = pytest.mark.integration
 
 def test_mavproxy_connects_and_reads_px4_modes_and_params(tmp_path: Path) -> None:
     exe = shutil.which("mavproxy.py")
-    assert exe is not None, "MAVProxy is part of the test extra (pip install -e .[test])"
+    assert exe is not None, "install MAVProxy for the tests: pip install --no-deps \"MAVProxy>=1.8\" (see README)"
     expected = f"Received {len(PX4().param_specs(1))} parameters"
     with (
         loopback_sim(1) as sim,

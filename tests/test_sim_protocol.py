@@ -1,6 +1,6 @@
 """The simulator on the wire: a plain pymavlink client over real loopback UDP (and TCP for ArduPilot).
 
-Covers MAVLINK.md §2 items that are about the wire rather than the state machine: identity, MAVLink 2,
+Covers docs/mavlink.md §2 items that are about the wire rather than the state machine: identity, MAVLink 2,
 both PX4 links, connect-time answers, stream rates per link (SET_MESSAGE_INTERVAL), TIMESYNC/PING,
 reply-to-sender, the ArduPilot flavour over TCP, impairment (loss, delay), outages, and malformed input.
 """

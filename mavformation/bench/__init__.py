@@ -1,1 +1,1 @@
-"""bench layer of mavformation (see DESIGN.md §2)."""
+"""bench layer of mavformation (see docs/architecture.md §1)."""

@@ -152,7 +152,8 @@ def run(args: argparse.Namespace) -> int:
               f"{_fmt(r['min_footprint_clearance_m']):>7s} "
               f"{_fmt(r['min_separation_m'], 2):>6s} {r['duration_s']:6.1f}  {r['reason']}")
     if any(r["shape_mode"] == "paper" for r in records):
-        print("\npaper = the paper-faithful baseline (§5.2: uniform scale, planner inflated by r_safe only); "
+        print("\npaper = the paper-faithful baseline (docs/algorithms.md §5.6: uniform scale, planner "
+              "inflated by r_safe only); "
               "its footprint is NOT\ncertified, so its collisions are expected: they are what corridor "
               "mode's certificate removes. Its scale floor keeps d_sep, so it cannot\nsqueeze through gaps "
               "narrower than 0.8 x the nominal width (the stair junctions need 0.61): uniform scaling "

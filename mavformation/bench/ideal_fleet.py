@@ -53,7 +53,7 @@ def fly_ideal(controller: FormationController, world: World, *, vehicle_radius_m
     """Fly `controller`'s maneuver from rest on its start targets.
 
     The flight ends `settle_s` after the maneuver once every vehicle is within `goal_radius_m` of its
-    final target, or at the time limit 3·T + 60 s (§6.1), which makes it a timeout.
+    final target, or at the time limit 3·T + 60 s (docs/algorithms.md §8.1), which makes it a timeout.
     """
     if loss > 0.0 and rng is None:
         raise ValueError("fly_ideal: loss > 0 needs an rng")

@@ -1,13 +1,13 @@
-"""Planner benchmark: the paper's Table 1 protocol plus the U-trap and the stair corridor (§6.2–6.4).
+"""Planner benchmark: the paper's Table 1 protocol, the U-trap and the stair corridor (docs/algorithms.md §8).
 
 dense:          BI-RRT vs BI-APF-RRT on the 20 random maps; map k uses default_rng([k, planner_id]) with
-                BI-RRT = 0, BI-APF-RRT = 1 (§6.4).
+                BI-RRT = 0, BI-APF-RRT = 1 (§8.4).
 u_trap, stair_corridor: pure APF, BI-RRT and BI-APF-RRT with planner seeds 0..N-1 on the fixed map.
 clutter:        the scale case, not part of `all`: one seeded map of `--obstacles` (500) obstacles drawn by
                 the same generator as the random maps, over a square region grown to keep their density.
 
 Times (time.perf_counter, ms): setup = free-space construction + the gridded APF field, once per map;
-plan = the planner call alone (§1.2.6); post = shortcut + tightening + certified smoothing + tape;
+plan = the planner call alone (§2.4); post = shortcut + tightening + certified smoothing + tape;
 total = plan + post; with --repeat R each time is the fastest of R identical runs. Lengths: raw (tree
 path), pruned, tape; optimal = the visibility-graph reference of `planning/optimal.py` (a feasible path,
 <= ~0.1% above the true optimum), opt = the time it took. `--json` writes one record per run;
@@ -61,7 +61,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--markdown", type=Path,
                         help="write the table (and the paper's Table 1 beside it) as markdown to this file")
     parser.add_argument("--connect-mode", choices=("greedy", "single", "threshold"),
-                        help="override planner.connect_mode (the §6.4 sensitivity study uses threshold)")
+                        help="override planner.connect_mode (the §8.4 sensitivity study uses threshold)")
     parser.add_argument("--repeat", type=int, default=1,
                         help="run each case R times and report the fastest time of each stage (same seed,"
                              " same result; damps the noise of a shared machine)")
@@ -73,7 +73,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def clutter_mission(folder: Path, count: int = CLUTTER_OBSTACLES) -> Mission:
-    """A seeded world of `count` obstacles: random_dense.toml's generator and settings (the §6.4
+    """A seeded world of `count` obstacles: random_dense.toml's generator and settings (the §8.4
     distributions, gaps and keep-outs) over a square region scaled to its density of 18 per 100 x 100 m,
     start and goal on opposite corners. The same count always gives the same map."""
     if count < 1:

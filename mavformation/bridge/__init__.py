@@ -1,4 +1,4 @@
-"""The bridge: the only ground-side code that speaks MAVLink (DESIGN.md §2). Setpoints out, states in.
+"""The bridge: the only ground-side code speaking MAVLink (docs/architecture.md §1). Setpoints out, states in.
 
 API guide (for the flight runtime)
 ==================================

@@ -2,7 +2,7 @@
 
 HEARTBEAT.custom_mode is the Copter mode number itself; DO_SET_MODE takes it in param2. Setpoints only
 steer in GUIDED, and there is no "stream before entering" rule. Takeoff is GUIDED + arm + NAV_TAKEOFF
-with param7 = altitude above home (MAVLINK.md §5). Integer params are C-cast into the float field.
+with param7 = altitude above home (docs/mavlink.md §2.4). Integer params are C-cast into the float field.
 """
 
 from __future__ import annotations

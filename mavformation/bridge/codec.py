@@ -22,7 +22,7 @@ logger = logging.getLogger(__name__)
 
 Message = Any  # a pymavlink MAVLink_message (the dialect module is untyped for mypy)
 
-GCS_SYSID = 245  # MAVSDK's ground-station identity (MAVLINK.md §6); 255 is the other common choice
+GCS_SYSID = 245  # MAVSDK's ground-station identity (docs/mavlink.md §3); 255 is the other common choice
 GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
 AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
 

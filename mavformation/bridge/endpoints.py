@@ -1,6 +1,6 @@
 """Connection URLs of vehicle links, and templates that expand to one URL per vehicle.
 
-Schemes (MAVSDK's spelling, MAVLINK.md §1): `udpin://HOST:PORT` (we listen and answer whoever sent),
+Schemes (MAVSDK's spelling, docs/mavlink.md §1): `udpin://HOST:PORT` (we listen and answer whoever sent),
 `udpout://HOST:PORT` (we send first, to a fixed remote), `tcpout://HOST:PORT` (TCP client, e.g.
 ArduPilot SITL SERIAL0 on 5760 + 10 i). A template holds `{expr}` fields in the integer `i`, such as
 `udpin://0.0.0.0:{14540+i}` or `tcpout://127.0.0.1:{5760+10*i}`.

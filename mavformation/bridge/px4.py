@@ -1,9 +1,10 @@
 """PX4 flavour: packed custom modes, OFFBOARD, MIS_TAKEOFF_ALT takeoff, bytewise integer params.
 
 HEARTBEAT.custom_mode = (main << 16) | (sub << 24); DO_SET_MODE takes main and sub as SEPARATE params
-(a packed word in param2 is truncated by PX4 and silently ignored - MAVLINK.md §3 pitfall 8).
-NAV_TAKEOFF with all-NaN params climbs to MIS_TAKEOFF_ALT (a finite param7 would be AMSL, pitfall 13),
-so the altitude goes through the parameter. INT32 params travel bytewise inside the float field.
+(a packed word in param2 is truncated by PX4 and silently ignored - docs/mavlink.md §2.2).
+NAV_TAKEOFF with all-NaN params climbs to MIS_TAKEOFF_ALT (a finite param7 would be AMSL,
+docs/mavlink.md §2.4), so the altitude goes through the parameter. INT32 params travel bytewise inside
+the float field.
 """
 
 from __future__ import annotations

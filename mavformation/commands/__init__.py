@@ -1,1 +1,1 @@
-"""commands layer of mavformation (see DESIGN.md §2)."""
+"""commands layer of mavformation (see docs/architecture.md §1)."""

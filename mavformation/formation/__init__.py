@@ -1,4 +1,4 @@
-"""formation layer of mavformation (see DESIGN.md §2): the affine formation engine, pure and I/O-free.
+"""formation layer of mavformation (docs/architecture.md §1): the affine formation engine, pure and I/O-free.
 
     design.complete_design(FormationConfig) -> FormationConfig     leaders chosen, graph generated if absent
     shape.build_shape(FormationConfig) -> FormationShape           validated positions, leaders, graph
@@ -6,8 +6,8 @@
     stress_select.select_stress(positions, edges)                  max-λ_min stress (barrier SDP) or a
                                                                    certificate that none exists
     maneuver.build_maneuver(world, tape, shape, config, motion)    -> Maneuver | ReplanRequest
-    certificate.FootprintCertifier(world, centers, offsets, ...)   exact §5.3.5 footprint test, batched
-                                                                   over stations (clearance/passes/repair)
+    certificate.FootprintCertifier(world, centers, offsets, ...)   exact footprint test (docs/algorithms.md
+                                                                   §5.4), batched over stations
     trajectory.Maneuver                                            references(σ, σ̇, σ̈), reference_at_time,
                                                                    progress/advance (σ̇ = v(σ) g(e_L))
     control.FormationController(graph, maneuver, control)          stability-checked; per tick:

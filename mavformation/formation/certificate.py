@@ -1,4 +1,4 @@
-"""Exact footprint certificate of ALGORITHMS.md §5.3.5, evaluated for many tape stations at once.
+"""Exact footprint certificate of docs/algorithms.md §5.4, evaluated for many tape stations at once.
 
 The footprint at station k is the convex hull of the targets c_k + R(θ_k) diag(s∥, s⊥) b_i, buffered by
 r_safe. It is certified when the hull keeps >= r_safe from every raw obstacle, the targets stay in the
@@ -40,7 +40,7 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 BoolArray = NDArray[np.bool_]
 
-BISECTION_STEPS = 8  # §5.3.5 repair: scale resolution (1 - floor) / 2^8
+BISECTION_STEPS = 8  # §5.4 repair: scale resolution (1 - floor) / 2^8
 
 
 def pairwise_separation(offsets_m: FloatArray, s_par: FloatArray, s_perp: FloatArray) -> FloatArray:
@@ -215,7 +215,7 @@ class FootprintCertifier:
 
     def repair(self, stations: IntArray, theta: FloatArray, s_par: FloatArray, s_perp: FloatArray, *,
                s_par_min: float, s_perp_min: float) -> tuple[FloatArray, FloatArray, BoolArray]:
-        """Largest passing (s∥, s⊥) per station and whether one exists (§5.3.5).
+        """Largest passing (s∥, s⊥) per station and whether one exists (§5.4).
 
         Bisect s⊥ in [s⊥,min, s⊥] where s⊥,min passes; elsewhere bisect s∥ in [s∥,min, s∥] at s⊥,min;
         a station failing at (s∥,min, s⊥,min) is infeasible (its returned scales are the floors).

@@ -9,12 +9,12 @@ setpoints (position, velocity, acceleration) for an autopilot that tracks them w
 a = a_sp + k_p (p_sp - p) + k_v (v_sp - v) (`tracking_acceleration`).
 
 * Leaders: (p_l*, v_l*, a_l*) of the maneuver at the progress clock; the autopilot's tracking loop is
-  the leader law u_l = a_l* - k_pl (p_l - p_l*) - k_vl (v_l - v_l*) (§3).
+  the leader law u_l = a_l* - k_pl (p_l - p_l*) - k_vl (v_l - v_l*) (§6.1).
 * `target`: followers get (G p̂_l, G v̂_l, G â_l) from the leaders' telemetry, predicted over the
   telemetry age. No stress feedback is closed over the link.
 * `consensus` (eq. 10 with D) and `feedforward` (Zhao's law, neighbours' previous-tick accelerations):
   acceleration laws on the neighbours' telemetry; each follower integrates its own reference model
-  (p_ref, v_ref) at `integration_dt_s` and streams (p_ref, v_ref, u) (§3).
+  (p_ref, v_ref) at `integration_dt_s` and streams (p_ref, v_ref, u) (§6.1).
 `closed_loop_spectral_radius` models exactly that discrete loop (semi-implicit Euler, telemetry delayed
 by `measurement_delay_ticks`), and `FormationController` refuses an unstable configuration.
 """
@@ -126,7 +126,7 @@ def closed_loop_spectral_radius(graph: FormationGraph, law: FollowerLaw, *, kp: 
     State: follower p, v, previous-tick accelerations, and `delay_ticks` past (p, v) samples. Within a
     tick the law runs at `integration_dt_s` (semi-implicit Euler) on the follower's own fresh state and
     the neighbours' telemetry from `delay_ticks` ago; leaders are exogenous. With one substep and no
-    delay, `discretisation="semi_implicit"` is the reference model of ALGORITHMS.md §4.1.5 (its table);
+    delay, `discretisation="semi_implicit"` is the reference model of docs/algorithms.md §6.3 (its table);
     `"setpoint"` (what `FormationController` does) ends each tick on the position an autopilot reaches by
     propagating the streamed (p, v, mean a), and reports the tick's mean acceleration to the neighbours.
     """

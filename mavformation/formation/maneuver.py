@@ -1,14 +1,14 @@
 """Build the offline maneuver along a path tape: shape profiles, footprint certificate, speed profile.
 
-Two shape modes (ALGORITHMS.md §5):
-* `corridor` (default, §5.3): A = R(ψ) diag(s∥, s⊥) about the box centre; the lateral scale comes from
+Two shape modes (docs/algorithms.md §5):
+* `corridor` (default, §5.1): A = R(ψ) diag(s∥, s⊥) about the box centre; the lateral scale comes from
   the free width on each side (rays), is slope-limited and eroded-then-averaged, and every station's
   footprint (convex hull of the targets, buffered by r_safe) is certified against the raw obstacles
   and the bounds, with bisection repair. Stations that cannot be repaired produce a `ReplanRequest`.
   Pairs are certified at d_sep + separation_margin_m (`FormationConfig.pair_distance_m`), not at d_sep:
   the margin is the pairs' tracking allowance, as m_track is the obstacles'. The scales never go below
-  the effective floors `s_perp_floor` / `s_par_floor` that keep that distance (0.40 / 0.80 for §4.3).
-* `paper` (§5.2, corrected eq. 5–8): the paper-faithful baseline. Uniform scale clip(d/kd_max, floor, 1)
+  the effective floors `s_perp_floor` / `s_par_floor` that keep that distance (0.40 / 0.80 for §4.4).
+* `paper` (§5.6, corrected eq. 5–8): the paper-faithful baseline. Uniform scale clip(d/kd_max, floor, 1)
   from the tape point's obstacle distance (floor: `paper_scale_floor`, which keeps d_sep) and θ from the
   look-ahead chord, about the leader centroid, absolute (no drift). Its footprint is measured, NOT
   certified or repaired: it may touch obstacles, which is the point of the comparison.
@@ -33,9 +33,9 @@ from mavformation.world import World
 
 FloatArray = NDArray[np.float64]
 
-RAY_CAP_M = 20.0  # W_cap of §5.3.2
-REPLAN_RADIUS_M = 3.0  # O_extra = disk of 3 m at an infeasible station (§5.3.5)
-LOOKAHEAD_M = 1.0  # L_a of the paper mode (§5.2)
+RAY_CAP_M = 20.0  # W_cap of §5.2
+REPLAN_RADIUS_M = 3.0  # O_extra = disk of 3 m at an infeasible station (§5.4)
+LOOKAHEAD_M = 1.0  # L_a of the paper mode (§5.6)
 _MAX_REPAIR_ROUNDS = 30
 
 
@@ -52,7 +52,7 @@ class ReplanRequest:
 
 
 def lateral_free_width(world: World, tape: PathTape) -> tuple[FloatArray, FloatArray]:
-    """(w_L, w_R): free distance from each tape point along ±normal to an obstacle or the bounds (§5.3.2)."""
+    """(w_L, w_R): free distance from each tape point along ±normal to an obstacle or the bounds (§5.2)."""
     normal = np.stack([-np.sin(tape.heading_rad), np.cos(tape.heading_rad)], axis=1)
     left = world.ray_distance(tape.xy_m, normal, RAY_CAP_M)
     right = world.ray_distance(tape.xy_m, -normal, RAY_CAP_M)
@@ -61,7 +61,7 @@ def lateral_free_width(world: World, tape: PathTape) -> tuple[FloatArray, FloatA
 
 def required_lateral_scale(tape: PathTape, *, width_left_m: FloatArray, width_right_m: FloatArray,
                            offsets_m: FloatArray, s_par: FloatArray, safety_radius_m: float) -> FloatArray:
-    """s⊥,req(σ) = min(1, (w(σ_i) - r_safe)/|y_i|) over agents at stations σ_i = σ + s∥ x_i (§5.3.3)."""
+    """s⊥,req(σ) = min(1, (w(σ_i) - r_safe)/|y_i|) over agents at stations σ_i = σ + s∥ x_i (§5.2)."""
     req = np.ones(tape.s_m.shape)
     for x_i, y_i in offsets_m:
         if abs(y_i) < 1e-9:
@@ -135,9 +135,9 @@ def _corridor_profiles(world: World, tape: PathTape, offsets_m: FloatArray, conf
 def paper_scale_floor(shape: FormationShape, config: FormationConfig) -> float:
     """Smallest uniform scale of the paper mode: max(sc_min, the scale keeping every pair >= d_sep + margin).
 
-    The spec's sc_min = 0.375 is the *lateral* separation limit of §4.3 (the 4 m pairs); a uniform scale
+    The spec's sc_min = 0.375 is the *lateral* separation limit of §4.4 (the 4 m pairs); a uniform scale
     also shrinks the 2 m pairs, which at 0.375 would be 0.75 m apart, half of d_sep. The separation floor
-    (0.80 for §4.3, the same pair distance corridor mode certifies) wins, so the paper-faithful mode
+    (0.80 for §4.4, the same pair distance corridor mode certifies) wins, so the paper-faithful mode
     keeps the vehicles apart even though its obstacle clearance is not certified.
     """
     return max(config.sc_min, config.pair_distance_m / shape.min_separation_m())

@@ -1,4 +1,4 @@
-"""Formation metrics of ALGORITHMS.md §4.1.4 and §5.3.7: δpf, separation, clearance, shape signals.
+"""Formation metrics of docs/algorithms.md §7: δpf, separation, clearance, shape signals.
 
 All inputs are (N, 2) core-frame positions in vehicle order; nothing here has side effects, so the
 runtime, the telemetry sink and the benchmarks compute the same numbers.
@@ -20,7 +20,7 @@ FloatArray = NDArray[np.float64]
 
 def formation_error_m(graph: FormationGraph, positions_m: FloatArray,
                       leader_positions_m: FloatArray | None = None) -> float:
-    """δpf = ‖p_f - G p_l‖ over the stacked follower vector (§4.1.4).
+    """δpf = ‖p_f - G p_l‖ over the stacked follower vector (§7).
 
     With `leader_positions_m` None the actual leader positions are used (dpf_actual, Zhao); pass the
     commanded leader targets (N_l, 2) for the paper's eq. (11) variant (dpf_cmd).
@@ -63,7 +63,7 @@ def footprint_clearance_m(world: World, positions_m: FloatArray) -> float:
 
 @dataclass(frozen=True, slots=True)
 class ShapeSignals:
-    """θ (rad), s∥, s⊥ and sc = sqrt(s∥ s⊥) of the commanded shape at a tape station (§5.3.7)."""
+    """θ (rad), s∥, s⊥ and sc = sqrt(s∥ s⊥) of the commanded shape at a tape station (§7)."""
 
     theta_rad: float
     s_par: float

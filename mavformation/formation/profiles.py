@@ -1,7 +1,7 @@
 """One-dimensional profiles along the tape: safe smoothing of shape scales and the speed profile.
 
 Shape scales must never exceed what the geometry allows, so every smoother here returns a profile that is
-pointwise <= its input (ALGORITHMS.md §5.3.4). The speed profile imposes the rate limits of §2.4.
+pointwise <= its input (docs/algorithms.md §5.3). The speed profile imposes the rate limits of §5.5.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ def erode_then_average(values: FloatArray, window_m: float, spacing_m: float) ->
 
 def safe_scale_profile(required: FloatArray, lower: float, motion: MotionConfig, spacing_m: float,
                        window_m: float = 2.0) -> FloatArray:
-    """§5.3.4: slope limit k_s = ṡ_max / v_ref, erode-then-average, clip to [lower, 1]."""
+    """§5.3: slope limit k_s = ṡ_max / v_ref, erode-then-average, clip to [lower, 1]."""
     slope = motion.max_scale_rate_1_s / motion.cruise_speed_m_s
     enveloped = lipschitz_envelope(np.clip(required, lower, 1.0), slope, spacing_m)
     return np.clip(erode_then_average(enveloped, window_m, spacing_m), lower, 1.0)
@@ -45,7 +45,7 @@ def safe_scale_profile(required: FloatArray, lower: float, motion: MotionConfig,
 
 def speed_profile(sigma_m: FloatArray, curvature_1_m: FloatArray, rotation_rate_per_m: FloatArray,
                   scale_rate_per_m: FloatArray, motion: MotionConfig) -> FloatArray:
-    """§2.4 speed v(σ): per-sample caps, then forward/backward acceleration passes, v = 0 at both ends.
+    """§5.5 speed v(σ): per-sample caps, then forward/backward acceleration passes, v = 0 at both ends.
 
     rotation_rate_per_m is |dθ/dσ| (the tape curvature when θ = ψ); scale_rate_per_m is
     max(|ds⊥/dσ|, |ds∥/dσ|).

@@ -1,7 +1,7 @@
 """The nominal formation: positions, leaders and graph, validated before any stress is computed.
 
-`FormationShape` is the combinatorial and geometric half of a formation design (ALGORITHMS.md §4.1.1,
-§4.3); `stress.py` adds the weights. Every check that can be decided without a stress lives here and
+`FormationShape` is the combinatorial and geometric half of a formation design (docs/algorithms.md §4.1,
+§4.4); `stress.py` adds the weights. Every check that can be decided without a stress lives here and
 raises `FormationError` naming the vehicles (1-based, as in the mission file) and the numbers.
 """
 
@@ -101,7 +101,7 @@ def _normalised_edges(config: FormationConfig) -> tuple[tuple[int, int], ...]:
 
 
 def build_shape(config: FormationConfig) -> FormationShape:
-    """Validate the nominal configuration and graph of `config` (§4.1.1 assumptions a and the degree rule).
+    """Validate the nominal configuration and graph of `config` (§4.1 assumptions a and the degree rule).
 
     Raises FormationError for: fewer than d+1 leaders, leaders that do not affinely span the plane
     (collinear), duplicate positions, self-loops/duplicate edges, and, when there are followers, no

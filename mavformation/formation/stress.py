@@ -3,7 +3,7 @@
 `build_graph(shape, kind)` returns a `FormationGraph`, the one object the control laws and the metrics
 need: the weight matrix L (Ω for `kind="stress"`, L^s for `"directed_barycentric"`), the stabilising
 diagonal D (identity for a PSD stress), and G = -L_ff⁻¹ L_fl, which maps leader positions to follower
-targets (ALGORITHMS.md §4.1.1, §4.1.2, §4.2).
+targets (docs/algorithms.md §4.1, §4.2, §4.3).
 """
 
 from __future__ import annotations
@@ -161,7 +161,7 @@ def barycentric_laplacian(shape: FormationShape) -> FloatArray:
 
 
 def stabilising_diagonal(l_ff: FloatArray, max_halvings: int = 60) -> FloatArray:
-    """Diagonal d with D L_ff positive stable (Fisher–Fuller / Ballantine, §4.2); ones if L_ff is."""
+    """Diagonal d with D L_ff positive stable (Fisher–Fuller / Ballantine, §4.3); ones if L_ff is."""
     n = l_ff.shape[0]
     if float(np.min(np.linalg.eigvals(l_ff).real)) > 1e-9:
         return np.ones(n)

@@ -2,8 +2,8 @@
 
 `Maneuver` stores, at every tape station σ_k, the affine map A(σ) = R(θ) diag(s∥, s⊥) about the tape
 point c(σ), the speed v(σ) and the arrival time t(σ). References for every vehicle follow from
-p_i*(σ) = c(σ) + A(σ) b_i with the chain rule of §5.3.6. Time along the maneuver is a *progress clock* τ:
-dτ/dt = g(e_L), so σ̇ = v(σ) g(e_L) (§3) and the formation pauses when the leaders lag.
+p_i*(σ) = c(σ) + A(σ) b_i with the chain rule of docs/algorithms.md §5.5. Time along the maneuver is a
+*progress clock* τ: dτ/dt = g(e_L), so σ̇ = v(σ) g(e_L) (§6.1) and the formation pauses when the leaders lag.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from mavformation.config import ShapeMode
 
 FloatArray = NDArray[np.float64]
 
-# g(e_L) = clip(1 - (e_L - e0)/(e1 - e0), 0, 1) (§3).
+# g(e_L) = clip(1 - (e_L - e0)/(e1 - e0), 0, 1) (§6.1).
 PAUSE_START_M = 0.3
 PAUSE_FULL_M = 1.0
 
@@ -91,7 +91,7 @@ class Maneuver:
             got = getattr(self, name).shape[0]
             if got != k:
                 raise ValueError(f"Maneuver.{name}: expected {k} stations, got {got}")
-        # Target arrays and their σ-derivatives (central differences on the certified profile, §5.3.6).
+        # Target arrays and their σ-derivatives (central differences on the certified profile, §5.5).
         targets = station_targets(self.center_m, self.theta_rad, self.s_par, self.s_perp, self.offsets_m)
         d1 = np.gradient(targets, self.sigma_m, axis=0)
         d2 = np.gradient(d1, self.sigma_m, axis=0)
@@ -106,7 +106,7 @@ class Maneuver:
 
     @property
     def certified(self) -> bool:
-        """Whether the footprint was certified (corridor mode); paper mode only measures it (§5.2)."""
+        """Whether the footprint was certified (corridor mode); paper mode only measures it (§5.6)."""
         return self.shape_mode == "corridor"
 
     @property
@@ -145,7 +145,7 @@ class Maneuver:
         return np.asarray(center + self.offsets_m @ A.T, dtype=np.float64)
 
     def reference(self, sigma_m: float, sigma_dot_m_s: float, sigma_ddot_m_s2: float) -> Reference:
-        """ṗ* = p*' σ̇ and p̈* = p*'' σ̇² + p*' σ̈ (§5.3.6)."""
+        """ṗ* = p*' σ̇ and p̈* = p*'' σ̇² + p*' σ̈ (§5.5)."""
         d1 = self._interp(self._d1, sigma_m)
         d2 = self._interp(self._d2, sigma_m)
         return Reference(position_m=self.targets_at(sigma_m), velocity_m_s=d1 * sigma_dot_m_s,

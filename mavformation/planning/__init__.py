@@ -1,4 +1,4 @@
-"""Centroid path planning (ALGORITHMS.md §1–§2): BI-APF-RRT, its baselines, smoothing into a path tape.
+"""Centroid path planning (docs/algorithms.md §2–§3): BI-APF-RRT, its baselines, smoothing into a path tape.
 
 `plan()` is the one entry point for the three planners; `postprocess()` (smoothing.py) turns a planned
 path into the certified `PathTape`. Everything here is pure: the free space, the random generator and the

@@ -1,9 +1,9 @@
-"""The classic APF force model of ALGORITHMS.md §1.1, shared by pure APF (baseline A) and BI-APF-RRT.
+"""The classic APF force model of docs/algorithms.md §2.1, shared by pure APF (baseline A) and BI-APF-RRT.
 
 Attraction is quadratic within d* of the target and conic beyond (bounded magnitude k_att·d*); repulsion
 is Khatib's FIRAS term summed over the inflated obstacles within ρ0. Distances to the *inflated*
 obstacles are the raw distances minus ρ_infl; the push direction is from each obstacle's nearest point
-to q (unchanged by the inflation). Map bounds are not force sources (§6.4).
+to q (unchanged by the inflation). Map bounds are not force sources (§8.4).
 
 Two evaluators of the static repulsion, both returning (F_rep,x, F_rep,y, ρ) with ρ the clearance to the
 nearest inflated obstacle:
@@ -31,7 +31,7 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True, slots=True)
 class ApfGains:
-    """k_att, d* (m), k_rep (m^3), ρ0 (m) of §1.1."""
+    """k_att, d* (m), k_rep (m^3), ρ0 (m) of §2.1."""
 
     k_att: float
     attraction_cap_m: float

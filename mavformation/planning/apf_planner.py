@@ -1,4 +1,4 @@
-"""Baseline A: pure APF gradient following of the §1.1 field, with stall detection (ALGORITHMS.md §1.4).
+"""Baseline A: pure APF gradient following of the §2.1 field, with stall detection (docs/algorithms.md §2.6).
 
 p_{k+1} = p_k + η F(p_k)/|F(p_k)| with η = 0.2 m, no perturbation. An invalid step is retried with η
 halved (at most 5 times) before the planner reports BLOCKED. It reports STALLED when the net displacement

@@ -1,7 +1,7 @@
-"""BI-APF-RRT, the proposed planner (ALGORITHMS.md §1.2): goal-biased bidirectional RRT whose extension
+"""BI-APF-RRT, the proposed planner (docs/algorithms.md §2.2): goal-biased bidirectional RRT whose extension
 direction blends the sample direction with the APF force, perturbed randomly near obstacles.
 
-Only sampling (§1.2.2) and extension (§1.2.3) live here; the tree core is `rrt.py`.
+Only sampling and extension (§2.2) live here; the tree core is `rrt.py`.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ NAME = "bi-apf-rrt"
 
 def apf_extender(search: Search, sample: Sampler, repulsion: RepulsionField,
                  config: PlannerConfig) -> Extender:
-    """§1.2.3 steps 1–7: forces at q_near, perturbation when clearance < ε, weighted unit-vector blend,
+    """§2.2 steps 1–7: forces at q_near, perturbation when clearance < ε, weighted unit-vector blend,
     fixed step s, one plain-RRT fallback step, else TRAPPED."""
     step = search.step_m
     gains = ApfGains.from_config(config)

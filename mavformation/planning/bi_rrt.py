@@ -1,4 +1,4 @@
-"""Baseline B: BI-RRT, i.e. RRT-Connect without a potential field (ALGORITHMS.md §1.3).
+"""Baseline B: BI-RRT, i.e. RRT-Connect without a potential field (docs/algorithms.md §2.5).
 
 No goal bias ("blind global random sampling"), the plain step toward the sample (or the sample itself
 when it is closer than s), no fallback; CONNECT, alternation, direction correction, budget and counters

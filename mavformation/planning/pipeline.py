@@ -1,8 +1,9 @@
 """Plan and post-process in one call: the planner result, the path tape and the timings of both stages.
 
-The §1.2.6 split is kept: `result.elapsed_s` is the planner alone, `postproc_s` is pruning, smoothing
-and resampling. Pure APF's truncated trajectory becomes a resampled-only tape (§1.4), so a stalled
-formation can still be flown up to the trap; `raw=True` is the paper-faithful baseline-B variant (§2.5).
+The timing split of docs/algorithms.md §2.4 is kept: `result.elapsed_s` is the planner alone,
+`postproc_s` is pruning, smoothing and resampling. Pure APF's truncated trajectory becomes a
+resampled-only tape (§2.6), so a stalled formation can still be flown up to the trap; `raw=True` is the
+paper-faithful baseline-B variant (§3.4).
 """
 
 from __future__ import annotations

@@ -1,7 +1,8 @@
 """Planner outcomes as values: the status vocabulary and the frozen result of one planner call.
 
-A planner that finds no path is an expected outcome (a `PlanStatus`), not an exception (DESIGN.md §3).
-Counters follow ALGORITHMS.md §1.2.6: `iterations` are main-loop passes (samples drawn, TRAPPED passes
+A planner that finds no path is an expected outcome (a `PlanStatus`), not an exception
+(docs/architecture.md §2).
+Counters follow docs/algorithms.md §2.4: `iterations` are main-loop passes (samples drawn, TRAPPED passes
 included, connect sub-steps excluded, the direct start-goal shortcut counts 0); `nodes` counts both trees
 including their roots; `collision_checks` counts point and segment validity queries made by the planner;
 `connect_steps` counts the straight steps taken by CONNECT.
@@ -77,7 +78,7 @@ class PlanResult:
     status:            see PlanStatus; `succeeded` is True only for EXACT.
     path_xy_m:         (K, 2) start -> goal waypoints (K >= 2 on success; the truncated trajectory for
                        STALLED/BLOCKED; (0, 2) when nothing was found).
-    iterations, nodes, collision_checks, connect_steps: counters of §1.2.6.
+    iterations, nodes, collision_checks, connect_steps: counters of §2.4.
     elapsed_s:         time around the planner call on the injected clock (setup excluded).
     setup_s:           one-off per-free-space preparation done inside this call (the gridded APF field of
                        BI-APF-RRT when the caller did not pass one); excluded from elapsed_s.

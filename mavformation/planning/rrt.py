@@ -1,6 +1,6 @@
-"""The one bidirectional tree core shared by BI-APF-RRT and BI-RRT (ALGORITHMS.md §1.2.1, §1.2.4–1.2.6).
+"""The one bidirectional tree core shared by BI-APF-RRT and BI-RRT (docs/algorithms.md §2.2, §2.3–§2.4).
 
-Both planners differ only in how they sample and how they extend a tree (§1.3); everything else — the
+Both planners differ only in how they sample and how they extend a tree (§2.5); everything else — the
 growable node arrays, brute-force nearest neighbour, the CONNECT rule, tree alternation, path direction
 correction, the budget and the counters — lives here once. Points are Python `complex` numbers (x + iy)
 in the hot loop: scalar complex arithmetic is several times cheaper than numpy on 2-vectors, and a
@@ -50,7 +50,7 @@ class UniformStream:
 
 
 class Tree:
-    """A growable tree of complex points; parent[root] = -1; `target` is the attraction target (§1.2.1)."""
+    """A growable tree of complex points; parent[root] = -1; `target` is the attraction target (§2.2)."""
 
     __slots__ = ("n", "parent", "target", "z")
 
@@ -113,7 +113,7 @@ class Search:
         return self._segment_free(a.real, a.imag, b.real, b.imag)
 
     def connect(self, tree: Tree, q: complex) -> int | None:
-        """CONNECT of §1.2.4: tree steps straight toward q. Returns q's index in `tree` when REACHED."""
+        """CONNECT of §2.3: tree steps straight toward q. Returns q's index in `tree` when REACHED."""
         i = tree.nearest(q)
         qb = tree.point(i)
         step = self.step_m
@@ -139,7 +139,7 @@ Sampler = Callable[[Tree], complex]
 
 
 def nearest_distinct(tree: Tree, q_rand: complex, sample: Sampler) -> tuple[int, complex, complex, float]:
-    """Step 1 of §1.2.3 (and §1.3): (index, q_near, q_rand, |q_rand − q_near|) with a distance >= 1e-9;
+    """Step 1 of §2.2 (and §2.5): (index, q_near, q_rand, |q_rand − q_near|) with a distance >= 1e-9;
     a sample that coincides with a node is redrawn within the same iteration."""
     i = tree.nearest(q_rand)
     q_near = tree.point(i)
@@ -158,7 +158,7 @@ Extender = Callable[[Tree, complex], complex | None]  # q_rand -> q_new (already
 def bidirectional_search(search: Search, start: complex, goal: complex, *, sample: Sampler,
                          extend: Extender, max_iterations: int, time_limit_s: float,
                          clock: Callable[[], float], planner: str, trace: bool) -> PlanResult:
-    """The main loop of §1.2.5 (start and goal are already known to be valid points).
+    """The main loop of §2.3 (start and goal are already known to be valid points).
 
     Returns EXACT with a start -> goal path, or TIMEOUT when the iteration cap or the time limit is hit.
     """
@@ -201,7 +201,7 @@ def _result(status: PlanStatus, path: list[complex], iterations: int, nodes: int
 
 
 def uniform_sampler(search: Search, bounds: tuple[float, float, float, float], goal_bias: float) -> Sampler:
-    """§1.2.2: the tree's target with probability goal_bias, else uniform in (xmin, xmax, ymin, ymax)."""
+    """§2.2: the tree's target with probability goal_bias, else uniform in (xmin, xmax, ymin, ymax)."""
     xmin, xmax, ymin, ymax = bounds
     u = search.uniform
     wx, wy = xmax - xmin, ymax - ymin

@@ -1,7 +1,7 @@
-"""Path post-processing (ALGORITHMS.md §2): shortcut, certified cubic B-spline, the path tape.
+"""Path post-processing (docs/algorithms.md §3): shortcut, certified cubic B-spline, the path tape.
 
 Pipeline (`postprocess`):
-1. `shortcut`: the greedy shortcut of §2.1 (farthest visible point by galloping search, exact checks).
+1. `shortcut`: the greedy shortcut of §3.1 (farthest visible point by galloping search, exact checks).
 2. `tighten` (beyond the spec, for the length targets): a few rounds of "densify the polyline, shortcut
    again" (with a galloping search for the farthest visible point). Each round pulls the corners toward
    the taut string of the same homotopy class; every accepted segment is exactly checked, so validity is
@@ -15,8 +15,8 @@ Pipeline (`postprocess`):
    (certificate 'polyline').
    `interp` fits an interpolating spline through the waypoints (paper-literal) and checks it by sampling.
 4. `curve_tape` / `polyline_tape`: resampling at uniform arc length (spacing L / ceil(L / Δs) <= Δs),
-   heading and curvature from the spline derivatives, clearance to the RAW obstacles (§2.3).
-`raw_tape` is the paper-faithful baseline-B / baseline-A variant (§2.5): the raw polyline, resampled only.
+   heading and curvature from the spline derivatives, clearance to the RAW obstacles (§3.3).
+`raw_tape` is the paper-faithful baseline-B / baseline-A variant (§3.4): the raw polyline, resampled only.
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def polyline_length(points: ArrayLike) -> float:
 # ---- pruning ---------------------------------------------------------------------------------------
 
 def shortcut(path: ArrayLike, space: FreeSpace) -> FloatArray:
-    """§2.1 greedy shortcut: from each kept point jump to the farthest point still visible.
+    """§3.1 greedy shortcut: from each kept point jump to the farthest point still visible.
 
     The farthest visible index is found by galloping (i+2, i+4, i+8, ...) and bisection with exact scalar
     checks, O(log n) per kept point instead of the spec's O(n) scan from the end; when visibility along
@@ -205,7 +205,7 @@ def _at_least_four(c: FloatArray) -> FloatArray:
 
 def certified_bspline(polyline: FloatArray, space: FreeSpace,
                       control_spacing_m: float) -> tuple[BSpline, int, bool]:
-    """§2.2 approx mode: (clamped cubic B-spline, repair rounds used, hull certificate holds)."""
+    """§3.2 approx mode: (clamped cubic B-spline, repair rounds used, hull certificate holds)."""
     c = _at_least_four(_densify(polyline, control_spacing_m))
     known: dict[bytes, bool] = {}  # repair leaves most windows untouched: test each distinct one once
 
@@ -238,7 +238,7 @@ def _sampled_free(curve: BSpline, space: FreeSpace, length_m: float) -> bool:
 
 
 def interp_spline(polyline: FloatArray, space: FreeSpace, spacing_m: float) -> BSpline | None:
-    """§2.2 interp mode: interpolating cubic through the waypoints, refit with midpoints where it clips.
+    """§3.2 interp mode: interpolating cubic through the waypoints, refit with midpoints where it clips.
 
     The waypoints are densified to `spacing_m` first: through a few far-apart corners an interpolating
     cubic overshoots by metres (found by the property test: a 14 % longer tape); through points every
@@ -308,7 +308,7 @@ def _uniform_s(length_m: float, spacing_m: float) -> FloatArray:
 
 
 def curve_tape(curve: BSpline, space: FreeSpace, spacing_m: float, certificate: Certificate) -> PathTape:
-    """§2.3: arc-length resampling of a parametric curve on [0, 1] with derivative heading/curvature."""
+    """§3.3: arc-length resampling of a parametric curve on [0, 1] with derivative heading/curvature."""
     approx_len = polyline_length(np.asarray(curve(np.linspace(0.0, 1.0, 200))))
     u = np.linspace(0.0, 1.0, max(2000, math.ceil(50 * approx_len)))
     xy = np.asarray(curve(u))
@@ -390,7 +390,7 @@ def _arc(t1: FloatArray, t2: FloatArray, v: FloatArray, r: float, half: float) -
 
 def _smooth(pruned: FloatArray, space: FreeSpace,
             config: PlannerConfig) -> tuple[Certificate, BSpline | None, FloatArray, int]:
-    """(certificate, curve or None, polyline used when no curve, repair rounds) per §2.2."""
+    """(certificate, curve or None, polyline used when no curve, repair rounds) per §3.2."""
     if config.smoothing == "none":
         return "polyline", None, pruned, 0
     if config.smoothing == "approx":
@@ -408,7 +408,7 @@ def _smooth(pruned: FloatArray, space: FreeSpace,
 
 def postprocess(path: ArrayLike, space: FreeSpace, config: PlannerConfig,
                 clock: Callable[[], float] | None = None) -> Smoothed:
-    """§2.1–2.3 for a planned (valid) path: prune, smooth with a certificate, resample into a tape.
+    """§3.1–§3.3 for a planned (valid) path: prune, smooth with a certificate, resample into a tape.
 
     With a `clock`, the three stage times are recorded in the result (else they are 0). A path of zero
     length (start == goal) has no tape: ValueError.
@@ -433,6 +433,6 @@ def _no_clock() -> float:
 
 
 def raw_tape(path: ArrayLike, space: FreeSpace, config: PlannerConfig) -> PathTape:
-    """§2.5 paper-faithful variant: the raw polyline, resampled only (no pruning, no smoothing)."""
+    """§3.4 paper-faithful variant: the raw polyline, resampled only (no pruning, no smoothing)."""
     return polyline_tape(np.asarray(path, dtype=np.float64).reshape(-1, 2), space,
                          config.tape_spacing_m, "polyline")

@@ -1,1 +1,1 @@
-"""runtime layer of mavformation (see DESIGN.md §2)."""
+"""runtime layer of mavformation (see docs/architecture.md §1)."""

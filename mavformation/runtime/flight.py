@@ -1,9 +1,10 @@
 """The flight: open the fleet, take off, enter OFFBOARD, run the fixed-rate formation loop, end safely.
 
-Sequence (DESIGN.md §4). The plan and the maneuver are computed before this runs (`prepare.py`), so no
-socket is open while planning. Then: `Fleet.open` (GCS heartbeat, discovery by sysid) -> wait healthy
--> take off every vehicle to the mission altitude -> stream hold setpoints for >= 1 s and switch to
-OFFBOARD (PX4) / GUIDED (ArduPilot) -> the control loop -> at the goal: hold, then land.
+Sequence (docs/architecture.md §5). The plan and the maneuver are computed before this runs
+(`prepare.py`), so no socket is open while planning. Then: `Fleet.open` (GCS heartbeat, discovery by
+sysid) -> wait healthy -> take off every vehicle to the mission altitude -> stream hold setpoints for
+>= 1 s and switch to OFFBOARD (PX4) / GUIDED (ArduPilot) -> the control loop -> at the goal: hold, then
+land.
 
 The control loop runs at `rate_hz` on the VEHICLES' clock (`Fleet.vehicle_time_s`), so a sim at any
 speed-up is followed. Each tick: snapshot (no await) -> pure control step -> one setpoint per vehicle
@@ -96,7 +97,7 @@ class FlightOptions:
     land_timeout_s: float = 120.0
     discovery_timeout_wall_s: float = 15.0
     healthy_timeout_wall_s: float = 15.0
-    timeout_s: float | None = None  # control loop; None = 3 L_tape / v_ref + 60 s (ALGORITHMS.md §6.1)
+    timeout_s: float | None = None  # control loop; None = 3 L_tape / v_ref + 60 s (docs/algorithms.md §8.1)
     sink_every_ticks: int = 1  # on_tick to the sinks every k-th tick (the tlog keeps every message)
 
     def __post_init__(self) -> None:

@@ -1,6 +1,6 @@
 """One `mavformation fly` run: mission -> plan -> run directory, sinks, simulator -> flight -> summary.
 
-`fly_mission(request)` is the composition root of a flight (DESIGN.md §2) and what the CLI, the
+`fly_mission(request)` is the composition root of a flight (docs/architecture.md §1) and what the CLI, the
 benchmark and the tests call. It loads the mission (with command-line overrides), prepares the plan and
 the maneuver before any socket opens, creates the run directory (`runs/<mission>-<timestamp>/` or
 `--out`), opens the sinks (`flight.tlog` through the bridge's frame tap, `flight.rrd` through the Rerun

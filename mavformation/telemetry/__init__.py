@@ -1,4 +1,4 @@
-"""telemetry layer of mavformation (DESIGN.md §2): sinks that record a flight; algorithms never log.
+"""telemetry layer (docs/architecture.md §1): sinks that record a flight; algorithms never log.
 
     sink.py        TelemetrySink protocol (what the runtime calls), FanoutSink, SIGNAL_NAMES
     rerun_sink.py  RerunSink: one explicit RecordingStream, batched columnar logging

@@ -2,7 +2,7 @@
 
 The live sink and the tlog replay write the same paths, so a replayed recording can be compared with
 the live one entity by entity. Map entities are in the core frame (x east, y north); `/world` carries
-the y-flip that makes Rerun's y-down 2-D view north-up (RERUN.md §6.2).
+the y-flip that makes Rerun's y-down 2-D view north-up.
 
     /                                  AnnotationContext: class id = sysid -> "uavN" + colour
     /world                             Transform3D(scale=[1, -1, 1]) (static)
@@ -102,7 +102,7 @@ def make_blueprint(sysids: Sequence[int] = (), *, trail_s: float = 10.0,
     """North-up map beside stacked time series (the paper's Fig. 7/9/13/14/16).
 
     Trails come from the position history through a per-entity visible time range on
-    `/world/uav/{sysid}/trail`, not from re-logged strips (RERUN.md §3).
+    `/world/uav/{sysid}/trail`, not from re-logged strips.
     """
     trail_range = rrb.VisibleTimeRanges(rrb.VisibleTimeRange(
         TIME, start=rrb.TimeRangeBoundary.cursor_relative(seconds=-trail_s),

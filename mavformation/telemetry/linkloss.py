@@ -1,7 +1,7 @@
 """Link loss per vehicle from MAVLink sequence numbers, live (a bridge frame tap) and in tlog replay.
 
 Every MAVLink sender increments an 8-bit sequence number per frame, so a gap between consecutive
-frames of one (sysid, compid) counts the frames lost on the way (RERUN.md §6.3; mavlogdump and
+frames of one (sysid, compid) counts the frames lost on the way (mavlogdump and
 MAVProxy's "link" statistics use the same estimate). The loss of a vehicle is the fraction of its
 frames lost in the last `window_s` seconds of receive time, the same window replay uses.
 """

@@ -4,7 +4,7 @@
 (`on_tick`, `on_event`) and the final `close`, on the wall and the thread-CPU clock; the runtime puts
 `as_dict()` into summary.json and `mavformation bench flights` prints it. `measure_sink_overhead`
 feeds a synthetic N-vehicle flight through any sink (`mavformation bench telemetry`). Numbers are
-printed, never asserted (RULES.md).
+printed, never asserted in a test (a wall-clock threshold flakes under load).
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ vehicles: a vehicle is any sysid that sends LOCAL_POSITION_NED or a non-GCS HEAR
 vehicle tracks (LOCAL_POSITION_NED), setpoints (SET_POSITION_TARGET_LOCAL_NED, by target system),
 modes and arming (HEARTBEAT changes), STATUSTEXT, commands (COMMAND_LONG/INT, as a ground station's own
 tlog has them) and COMMAND_ACK, and link loss from MAVLink sequence
-gaps; then writes the same entities as the live sink with `send_columns` (RERUN.md §3, §6.3).
+gaps; then writes the same entities as the live sink with `send_columns`.
 
 Timelines: `time` is the vehicle clock (time_boot_ms; messages without one are mapped through the
 sender's receive-time -> boot-time relation, which follows a sped-up sim; vehicles that booted at

@@ -32,7 +32,7 @@ from mavformation.telemetry.scene import inflated_outline
 
 FloatArray = NDArray[np.float64]
 SNAPSHOTS = 6
-SETTLE_S = 10.0  # ALGORITHMS.md §6.5: statistics also over the non-initial phase t > 10 s
+SETTLE_S = 10.0  # docs/algorithms.md §7: statistics also over the non-initial phase t > 10 s
 
 
 def _pyplot() -> Any:

@@ -67,7 +67,7 @@ def _pairs(values: list[Any]) -> NDArray[np.float64]:
 
 
 # Component columns built directly (descriptor + batch): half the cost of `Archetype.columns()`,
-# which matters because a flush happens on every tick (RERUN.md §3 measured the archetype path).
+# which matters because a flush happens on every tick (measured on the archetype path).
 _COMPONENTS: dict[str, dict[str, tuple[Any, Callable[[list[Any]], Any]]]] = {
     "points": {
         "positions": (rr.Points2D.descriptor_positions(), lambda v: rr.components.Position2DBatch(_pairs(v))),

@@ -74,7 +74,7 @@ def log_world(rec: rr.RecordingStream, world: Any, start_xy_m: ArrayLike, goal_x
     rec.log("world/bounds", rr.LineStrips2D([closed(box)], radii=0.15, class_ids=layout.BOUNDS_CLASS,
                                             show_labels=False), static=True)
     circles, polygons = split_obstacles(world)
-    # Ellipses2D labels ignore the parent flip (RERUN.md §7.5): no labels on them
+    # Ellipses2D labels ignore the parent flip (they would be drawn mirrored): no labels on them
     if circles:
         centers = np.array([c for c, _ in circles])
         radii = np.array([r for _, r in circles])
@@ -133,7 +133,7 @@ def log_plan(rec: rr.RecordingStream, plan: Any, tape: PathTape | None, *,
 
 
 def footprint_outlines(maneuver: Any, spacing_m: float = FOOTPRINT_SPACING_M) -> list[FloatArray]:
-    """The certified footprint F(σ) = hull{p_i*(σ)} ⊕ disk(r_safe) (ALGORITHMS.md §5.3.5) every
+    """The certified footprint F(σ) = hull{p_i*(σ)} ⊕ disk(r_safe) (docs/algorithms.md §5.4) every
     `spacing_m` of arc length, from `maneuver.station_targets_m` (K, N, 2) and `.safety_radius_m`."""
     sigma = np.asarray(maneuver.sigma_m, dtype=np.float64)
     targets = np.asarray(maneuver.station_targets_m, dtype=np.float64)

@@ -1,7 +1,7 @@
 """The telemetry sink seam: what a flight tells its recorders, and a fan-out to several of them.
 
 The flight runtime is the only caller. Algorithms never log; they return values that the runtime hands
-to a sink (DESIGN.md §2). A sink must never block the control loop: `on_tick` is called at the loop
+to a sink (docs/architecture.md §1). A sink must never block the control loop: `on_tick` is called at the loop
 rate (20 Hz) and implementations buffer and write in batches.
 
 Frames: vehicle states and setpoints are MAVLink LOCAL_NED (as in `state.py`); world, plan, tape and

@@ -104,7 +104,7 @@ def spawn_viewer(port: int = DEFAULT_VIEWER_PORT, timeout_s: float = SPAWN_TIMEO
     """Start the native viewer on 127.0.0.1:`port` (or reuse one already there); its gRPC URL.
 
     Started by hand rather than with `rr.spawn`, which listens on 0.0.0.0 and lets the viewer write
-    into our stdout (RERUN.md §7.9, §7.10). The viewer outlives this process (it is the user's window,
+    into our stdout. The viewer outlives this process (it is the user's window,
     in its own session); one that exits at start-up (no display) raises a clear error.
     """
     url = f"rerun+http://127.0.0.1:{port}/proxy"

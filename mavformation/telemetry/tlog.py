@@ -4,7 +4,7 @@ A record is an 8-byte big-endian timestamp in microseconds since the Unix epoch 
 MAVLink v1 (0xFE) or v2 (0xFD) frame. pymavlink clears the two low bits of the timestamp and MAVProxy
 stores its link number there, so both are kept as written. The framing (how long a record is) lives
 here; turning a frame into a message goes through the bridge's codec, the only pymavlink user on the
-ground side (DESIGN.md §2).
+ground side (docs/architecture.md §1).
 """
 
 from __future__ import annotations
