@@ -112,19 +112,26 @@ def run_command(
 
 
 def takeoff(v: VehicleState, alt: float) -> int:
-    """NAV_TAKEOFF to ``alt`` (AMSL; the flavour decides what an unusable value means)."""
+    """NAV_TAKEOFF with param7 = ``alt``: the flavour decides what it means and what an unusable value
+    does (PX4 raises it to its minimum and says so, ArduPilot refuses a takeoff downwards)."""
     if not v.armed:
         return v.refuse("Takeoff denied: disarmed")
     allowed = v.flavour.takeoff_modes
     if allowed is not None and v.mode.name not in allowed:
         return v.refuse(f"Takeoff denied in {v.mode.name}")
-    target = v.flavour.takeoff_alt_amsl_m(alt, v.home_alt_m, v.tuning)
     if v.guidance.activity == "takeoff":
         return int(M.MAV_RESULT_ACCEPTED)  # a retry of the running takeoff
+    current_alt_m = v.origin.alt_m - float(v.fleet.position_ned_m[v.index, 2])
+    target = v.flavour.takeoff_target(alt, current_alt_m=current_alt_m, home_alt_m=v.home_alt_m,
+                                      tuning=v.tuning)
+    if target.altitude_amsl_m is None:
+        return v.refuse(target.note or "Takeoff denied")
+    if target.note is not None:
+        v.statustext(target.severity, target.note)
     mode = v.flavour.role("takeoff")
     if mode is not None:
         v.mode = mode
-    v.guidance.takeoff(target)
+    v.guidance.takeoff(target.altitude_amsl_m)
     return int(M.MAV_RESULT_ACCEPTED)
 
 

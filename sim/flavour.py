@@ -51,6 +51,15 @@ class ModeDef:
 
 
 @dataclass(frozen=True, slots=True)
+class TakeoffTarget:
+    """A NAV_TAKEOFF decision: the target altitude AMSL (None = refused) and a STATUSTEXT to send, if any."""
+
+    altitude_amsl_m: float | None
+    note: str | None = None
+    severity: int = mavlink.MAV_SEVERITY_INFO
+
+
+@dataclass(frozen=True, slots=True)
 class Tuning:
     """Limits and timers the dynamics and state machine use, derived from the parameters (SI units)."""
 
@@ -128,7 +137,9 @@ class Flavour:
     def tuning(self, params: ParamStore) -> Tuning:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def takeoff_alt_amsl_m(self, param7: float, home_alt_m: float, tuning: Tuning) -> float:
+    def takeoff_target(self, param7: float, *, current_alt_m: float, home_alt_m: float,
+                       tuning: Tuning) -> TakeoffTarget:
+        """Where NAV_TAKEOFF's param7 sends the vehicle (altitudes AMSL, metres), or why it refuses."""
         raise NotImplementedError  # pragma: no cover - abstract
 
     def new_params(self, sysid: int) -> ParamStore:
@@ -280,9 +291,17 @@ class PX4(Flavour):
             battery_min_fraction=p("SIM_BAT_MIN_PCT") / 100.0,
         )
 
-    def takeoff_alt_amsl_m(self, param7: float, home_alt_m: float, tuning: Tuning) -> float:
-        # PX4: param7 is AMSL; NaN means MIS_TAKEOFF_ALT above home
-        return param7 if not math.isnan(param7) else home_alt_m + tuning.takeoff_alt_m
+    def takeoff_target(self, param7: float, *, current_alt_m: float, home_alt_m: float,
+                       tuning: Tuning) -> TakeoffTarget:
+        # PX4's navigator takeoff: param7 is AMSL, never below MIS_TAKEOFF_ALT above the vehicle; NaN
+        # means that minimum (said as info), a lower param7 is raised to it (said as critical)
+        minimum = current_alt_m + tuning.takeoff_alt_m
+        note = f"Using minimum takeoff altitude: {tuning.takeoff_alt_m:.2f} m"
+        if math.isnan(param7):
+            return TakeoffTarget(minimum, note, mavlink.MAV_SEVERITY_INFO)
+        if param7 < minimum - 0.1:  # PX4 does not complain about less than 10 cm
+            return TakeoffTarget(minimum, note, mavlink.MAV_SEVERITY_CRITICAL)
+        return TakeoffTarget(max(param7, minimum))
 
 
 class ArduPilot(Flavour):
@@ -397,10 +416,14 @@ class ArduPilot(Flavour):
             battery_min_fraction=p("SIM_BATT_MIN_PCT") / 100.0,
         )
 
-    def takeoff_alt_amsl_m(self, param7: float, home_alt_m: float, tuning: Tuning) -> float:
-        # ArduPilot: param7 is metres above home
-        relative = param7 if not math.isnan(param7) and param7 > 0.0 else tuning.takeoff_alt_m
-        return home_alt_m + relative
+    def takeoff_target(self, param7: float, *, current_alt_m: float, home_alt_m: float,
+                       tuning: Tuning) -> TakeoffTarget:
+        # ArduCopter: param7 is metres above home and must lie above the vehicle ("can't take off
+        # downwards": MAV_RESULT_FAILED); a NaN param7 takes the default takeoff altitude
+        relative = tuning.takeoff_alt_m if math.isnan(param7) else param7
+        if relative <= current_alt_m - home_alt_m:
+            return TakeoffTarget(None, f"Takeoff denied: {relative:g} m is not above the vehicle")
+        return TakeoffTarget(home_alt_m + relative)
 
 
 def flavour_named(name: str) -> Flavour:

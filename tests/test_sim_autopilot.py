@@ -533,3 +533,37 @@ def test_ftp_requests_are_refused_at_once() -> None:
     reset = struct.pack("<HBBBBBBI", 7, 0, 2, 0, 0, 0, 0, 0)
     ack = rig.send(M.MAVLink_file_transfer_protocol_message(0, 1, 1, list(reset.ljust(251, b"\0"))))
     assert struct.unpack_from("<HBB", bytes(ack[0].payload)) == (8, 0, 128)
+
+
+@pytest.mark.parametrize(("param7", "climb_m", "severity"), [
+    (NAN, 2.5, M.MAV_SEVERITY_INFO),  # no altitude: MIS_TAKEOFF_ALT above the vehicle, said as info
+    (5.0, 2.5, M.MAV_SEVERITY_CRITICAL),  # 5 m AMSL, far below home: raised to the minimum, said loudly
+    (ORIGIN.alt_m + 8.0, 8.0, None),  # a usable AMSL altitude is flown as given
+])
+def test_px4_takeoff_altitude_is_amsl_and_never_below_mis_takeoff_alt(param7: float, climb_m: float,
+                                                                       severity: int | None) -> None:
+    rig = Rig()
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+    assert rig.command(M.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, param7) == ACCEPTED
+    notes = [m for m in rig.seen if m.get_type() == "STATUSTEXT" and "takeoff altitude" in m.text]
+    if severity is None:
+        assert not notes
+    else:
+        assert [(m.severity, m.text) for m in notes] == [(severity, "Using minimum takeoff altitude: 2.50 m")]
+    rig.run(climb_m / 1.5 + 4.0)
+    assert rig.aps[0].mode.name == "AUTO_LOITER"
+    assert -rig.fleet.position_ned_m[0, 2] == pytest.approx(climb_m, abs=0.3)
+
+
+def test_ardupilot_refuses_a_takeoff_that_is_not_above_the_vehicle() -> None:
+    rig = Rig("ardupilot")
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, 1, 4) == ACCEPTED  # GUIDED
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+    for below in (0.0, -2.0):  # param7 is relative to home: 0 m is where it stands
+        assert rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, below) == M.MAV_RESULT_FAILED
+    assert any("not above the vehicle" in t for t in rig.texts())
+    rig.run(2.0)
+    assert rig.fleet.position_ned_m[0, 2] == pytest.approx(0.0, abs=0.05)  # still on the ground
+    assert rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == ACCEPTED
+    rig.run(6.0)
+    assert rig.fleet.position_ned_m[0, 2] == pytest.approx(-5.0, abs=0.3)
