@@ -226,6 +226,10 @@ class Circle:
         d = point_segment_distance(self.center_xy_m, pa, pb) - self.radius_m
         return np.asarray(np.maximum(d, 0.0))
 
+    def distance_and_nearest(self, points: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """(distance (N,), 0 inside; nearest boundary point (N, 2)) in one pass."""
+        return np.asarray(np.maximum(self.signed_distance(points), 0.0)), self.nearest_points(points)
+
 
 def segments_touch(a1: FloatArray, b1: FloatArray, a2: FloatArray, b2: FloatArray) -> BoolArray:
     """True where two segments share at least one point (crossing, touching or collinear overlap)."""
@@ -326,6 +330,12 @@ class Polygon:
     def nearest_points(self, points: ArrayLike) -> FloatArray:
         _, near = _nearest_on_edges(as_points(points), self._edge_a, self._edge_b)
         return near
+
+    def distance_and_nearest(self, points: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """(distance (N,), 0 inside; nearest boundary point (N, 2)) with one pass over the edges."""
+        p = as_points(points)
+        dist, near = _nearest_on_edges(p, self._edge_a, self._edge_b)
+        return np.asarray(np.where(ring_contains(p, self._edge_a, self._edge_b), 0.0, dist)), near
 
     def segment_distance(self, a: ArrayLike, b: ArrayLike) -> FloatArray:
         pa, pb = as_points(a, "a"), as_points(b, "b")

@@ -92,22 +92,21 @@ def _draw(rng: np.random.Generator, region: Bounds) -> Obstacle | None:
         return None  # a degenerate hull (all angles nearly equal): counts as a rejection
 
 
-def _acceptable(cand: Obstacle, placed: list[Obstacle], spec: RandomMapSpec, anchors: FloatArray) -> bool:
+def _acceptable(cand: Obstacle, placed: list[Obstacle], boxes: FloatArray, spec: RandomMapSpec,
+                anchors: FloatArray) -> bool:
+    """`boxes` (len(placed), 4): the placed obstacles' bounding boxes."""
     x0, y0, x1, y1 = cand.bbox
     r = spec.region
     if x0 < r.xmin or y0 < r.ymin or x1 > r.xmax or y1 > r.ymax:
         return False
     if np.any(cand.signed_distance(anchors) < spec.keepout_m):
         return False
-    return all(_bbox_gap(cand.bbox, other.bbox) >= spec.gap_m or obstacle_distance(cand, other) >= spec.gap_m
-               for other in placed)
-
-
-def _bbox_gap(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> float:
-    # a lower bound on the distance between two shapes: the gap between their bounding boxes
-    gx = max(0.0, b[0] - a[2], a[0] - b[2])
-    gy = max(0.0, b[1] - a[3], a[1] - b[3])
-    return math.hypot(gx, gy)
+    # the bounding-box gap is a lower bound on the distance: only the obstacles it cannot clear are
+    # measured exactly (one numpy pass instead of a Python loop over every placed obstacle)
+    gx = np.maximum(np.maximum(boxes[:, 0] - x1, x0 - boxes[:, 2]), 0.0)
+    gy = np.maximum(np.maximum(boxes[:, 1] - y1, y0 - boxes[:, 3]), 0.0)
+    near = np.flatnonzero(np.hypot(gx, gy) < spec.gap_m)
+    return all(obstacle_distance(cand, placed[k]) >= spec.gap_m for k in near.tolist())
 
 
 def feasible(world: World, start_xy_m: FloatArray, goal_xy_m: FloatArray, *, rho_m: float, grid_m: float
@@ -142,11 +141,13 @@ def generate_random_map(spec: RandomMapSpec, map_index: int, *, bounds: Bounds, 
         seed = spec.seed_base + map_index + spec.attempt_stride * attempt
         rng = np.random.default_rng(seed)
         placed: list[Obstacle] = []
+        boxes = np.zeros((0, 4))
         rejected = 0
         while len(placed) < spec.count and rejected < spec.max_rejections:
             cand = _draw(rng, spec.region)
-            if cand is not None and _acceptable(cand, placed, spec, anchors):
+            if cand is not None and _acceptable(cand, placed, boxes, spec, anchors):
                 placed.append(cand)
+                boxes = np.vstack([boxes, cand.bbox])
             else:
                 rejected += 1
         if len(placed) < spec.count:

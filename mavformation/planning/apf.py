@@ -123,8 +123,8 @@ class GriddedRepulsion:
                 continue
             gx, gy = np.meshgrid(x0 + h * np.arange(i0, i1 + 1), y0 + h * np.arange(j0, j1 + 1))
             pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
-            d = np.maximum(obstacle.signed_distance(pts), 0.0)
-            away = pts - obstacle.nearest_points(pts)
+            d, near = obstacle.distance_and_nearest(pts)
+            away = pts - near
             rho = d - rho_infl
             # grid nodes inside the inflation band keep a large outward push (ρ floored at one cell), so
             # interpolation next to the boundary does not dilute the repulsion; raw-interior nodes push 0
