@@ -243,3 +243,17 @@ def test_scalar_queries_next_to_and_deep_inside_huge_polygons() -> None:
         assert sorted(near) == [i for i in range(2) if dists[k, i] < 5.0]
         for i, d in near.items():
             assert d == pytest.approx(dists[k, i], abs=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(worlds(max_obstacles=6), st.integers(0, 2**31 - 1))
+def test_culled_distance_equals_the_minimum_over_every_obstacle(world: World, seed: int) -> None:
+    pts = np.random.default_rng(seed).uniform(-30.0, 30.0, size=(400, 2))
+    brute = np.full(pts.shape[0], np.inf)
+    for o in world.obstacles:
+        brute = np.minimum(brute, np.maximum(o.signed_distance(pts), 0.0))
+    np.testing.assert_array_equal(world.distance(pts), brute)
+    for o in world.obstacles:  # one pass for distance and nearest point, the same numbers as two
+        d, near = o.distance_and_nearest(pts)
+        np.testing.assert_array_equal(d, np.maximum(o.signed_distance(pts), 0.0))
+        np.testing.assert_array_equal(near, o.nearest_points(pts))
