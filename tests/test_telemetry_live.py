@@ -91,7 +91,7 @@ def _wait_until_logging(proxy: subprocess.Popen[bytes], tlog: Path, timeout_s: f
 def flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
     tmp = tmp_path_factory.mktemp("live")
     exe = shutil.which("mavproxy.py")
-    assert exe is not None, "MAVProxy is part of the test extra (pip install -e .[test])"
+    assert exe is not None, "the tests need MAVProxy: pip install --no-deps \"MAVProxy>=1.8\" (README)"
     base, gcs = free_udp_block(len(SYSIDS)), free_udp_block(1)
     with running_sim("--count", str(len(SYSIDS)), "--speedup", "4", "--base-port", str(base),
                      "--bind-port", "0", "--gcs-port", str(gcs), "--tcp-port", "-1",
