@@ -16,7 +16,8 @@ OUTSIDE = re.compile(r"\.\./shared|shared/spec|shared/DESIGN|/work/|\bspec/ALGOR
 # lowercase names such as report.md are files the program writes, not references
 MD_NAME = re.compile(r"(?<![\w/.-])((?:[\w-]+/)+[\w-]+\.md|[A-Z][\w-]*\.md)\b|\]\(((?:[\w.-]+/)*[\w-]+\.md)")
 SECTION_REF = re.compile(r"((?:[\w-]+/)*[\w-]+\.md) (§\d+(?:\.\d+)*(?:(?:, |–| and )§\d+(?:\.\d+)*)*)")
-BARE_SECTION = re.compile(r"(?<!\.md )(?<!–)(?<!, )(?<! and )§(\d+(?:\.\d+)*)")
+# a bare § continues a named reference (", §3", "–§3", " and §3") or cites a book ("*Title*, §11.6")
+BARE_SECTION = re.compile(r"(?<!\.md )(?<!–)(?<!, )(?<! and )(?<!\*, )(?<!\*,\n)§(\d+(?:\.\d+)*)")
 NUMBER = re.compile(r"§(\d+(?:\.\d+)*)")
 ALGORITHMS = "docs/algorithms.md"
 

@@ -1,6 +1,6 @@
 """Choosing the equilibrium stress: the SDP of Zhao's design condition, solved by a barrier method.
 
-Zhao's condition (ALGORITHMS.md §4.1.1 b) asks for a stress ω of the graph (E ω = 0) whose matrix
+Zhao's condition (docs/algorithms.md §4.1) asks for a stress ω of the graph (E ω = 0) whose matrix
 Ω = Hᵀ diag(ω) H is positive semidefinite of rank N − d − 1. With Q an orthonormal basis of the
 complement of span{1, r} (N × k, k = N − d − 1) and g_e = Qᵀ h_e for each edge, the matrix restricted to
 that complement is X(ω) = Σ_e ω_e g_e g_eᵀ, so the condition is X(ω) ≻ 0. We solve
@@ -66,7 +66,7 @@ class StressSelection:
 
 
 def equilibrium_matrix(positions_m: FloatArray, edges: tuple[tuple[int, int], ...]) -> FloatArray:
-    """E (N·d × m): E ω = 0 ⇔ Σ_j ω_ij (r_j - r_i) = 0 at every vertex (§4.1.2 step 1)."""
+    """E (N·d × m): E ω = 0 ⇔ Σ_j ω_ij (r_j - r_i) = 0 at every vertex (§4.2)."""
     n = positions_m.shape[0]
     E = np.zeros((n * DIMENSION, len(edges)))
     for k, (i, j) in enumerate(edges):
