@@ -50,7 +50,8 @@ def test_live_recording_has_the_scene_and_no_wall_clock(live) -> None:  # type: 
                 "/world/start_goal", "/world/plan/tree_start", "/world/plan/tree_goal", "/world/plan/raw",
                 "/world/plan/pruned", "/world/plan/tape", "/world/plan/footprint",
                 "/world/formation/edges", "/world/formation/targets",
-                "/metrics/dpf", "/metrics/scale", "/metrics/rotation_deg", "/metrics/separation",
+                "/metrics/dpf", "/metrics/dpf_cmd", "/metrics/scale", "/metrics/rotation_deg",
+                "/metrics/separation", "/metrics/link_worst",
                 "/metrics/link/age", "/metrics/link/loss", "/metrics/other/sigma_m", "/events"}
     expected |= {f"/world/uav/{s}/{p}" for s in SYSIDS for p in ("pos", "trail", "vel", "setpoint")}
     assert expected <= paths
@@ -73,7 +74,9 @@ def test_live_positions_setpoints_and_signals_equal_what_was_logged(live) -> Non
         ned10 = flown[10][sid].position_ned_m
         np.testing.assert_allclose(sp[10][0], [ned10[1], ned10[0] + 1.0], atol=1e-4)
     t, dpf = read_rows(path, "/metrics/dpf", "Scalars:scalars")
-    np.testing.assert_allclose(np.array(dpf), np.c_[0.01 * np.arange(60), 0.02 * np.arange(60)], atol=1e-12)
+    np.testing.assert_allclose(np.array(dpf)[:, 0], 0.01 * np.arange(60), atol=1e-12)
+    _, dpf_cmd = read_rows(path, "/metrics/dpf_cmd", "Scalars:scalars")
+    np.testing.assert_allclose(np.array(dpf_cmd)[:, 0], 0.02 * np.arange(60), atol=1e-12)
     _, scale = read_rows(path, "/metrics/scale", "Scalars:scalars")
     assert scale[10][0] == pytest.approx(0.95) and np.isnan(scale[10][1])  # s_par not given
     _, rot = read_rows(path, "/metrics/rotation_deg", "Scalars:scalars")
@@ -296,7 +299,8 @@ def test_replay_recomputes_the_live_signals_at_the_control_ticks(tmp_path: Path)
     # the commanded variant uses the leaders' setpoints of the same tick
     expected_cmd = [compute_signals(xy[None], graph=graph, leader_setpoints_m=affine_positions(k)[None, :3])
                     ["dpf_cmd"][0] for k, xy in enumerate(flown)]
-    np.testing.assert_allclose([r[1] for r in dpf_rep], expected_cmd, atol=1e-4)  # float32 setpoints
+    _, cmd_rep = read_rows(replayed, "/metrics/dpf_cmd", "Scalars:scalars")
+    np.testing.assert_allclose([r[0] for r in cmd_rep], expected_cmd, atol=1e-4)  # float32 setpoints
 
 
 def test_timed_sink_counts_ticks_events_and_close_on_both_clocks(tmp_path: Path) -> None:

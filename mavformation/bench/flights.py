@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     print()
     # the speed-up target: wall <= sim duration / K + start-up (planning, sim start, connect, health)
     print("speed-up  achieved rtf  wall s  sim s/K + start-up s  loop period (vehicle ms) mean/p99/max"
-          "  jitter p99  overruns  logging ms/tick mean/p99 (wall; cpu)  label")
+          "  jitter p99  overruns  logging ms per sink call mean/p99, per control tick (wall; cpu)  label")
     for s in summaries:
         period = s["loop"]["period_vehicle_ms"]
         print(f"{s['requested_speedup']:8g}  {_num(s['real_time_factor'], '.2f'):>12}  {s['wall_s']:6.2f}  "
@@ -123,11 +123,14 @@ def _budget(summary: dict[str, Any]) -> str:
 
 
 def _logging(summary: dict[str, Any]) -> str:
-    """The sinks' per-tick cost on both clocks, with the recording they wrote ("+rrd" = incl. Rerun)."""
+    """The sinks' cost on both clocks, per sink call (mean/p99) and per control tick (everything the
+    sinks cost over the control ticks, taps included), with the recording ("+rrd" = incl. Rerun)."""
     cost = summary["telemetry_overhead_ms"]
-    wall, cpu = cost["wall"], cost["cpu"]
+    wall, cpu, tick = cost["wall"], cost["cpu"], cost.get("per_control_tick_ms", {})
     rrd = "+rrd" if summary["files"]["rrd"] else "csv"
-    return f"{wall['mean_ms']:.2f}/{wall['p99_ms']:.2f}; {cpu['mean_ms']:.2f}/{cpu['p99_ms']:.2f} {rrd}"
+    per_tick = f" tick {tick['wall']:.3f}; {tick['cpu']:.3f}" if tick else ""
+    return (f"call {wall['mean_ms']:.2f}/{wall['p99_ms']:.2f}; {cpu['mean_ms']:.2f}/{cpu['p99_ms']:.2f}"
+            f"{per_tick} {rrd}")
 
 
 def _num(value: Any, fmt: str) -> str:

@@ -470,6 +470,8 @@ class _Flight:
             self.sink.on_tick(now, {s.sysid: s for s in snapshot.values()},
                               self._last_setpoints(fleet), signals,
                               targets_xy_m=dict(zip(fleet.sysids, commands.position_m, strict=True)))
+        else:  # the ticks in between: their signals only, so every tick's δpf is recorded
+            self.sink.on_signals(now, signals)
         if self.progress is not None:
             stale = tuple(snapshot[i].sysid for i in loop.stale_since_s)
             self.progress(Progress(phase="hold" if loop.holding else loop.phase, vehicle_time_s=now,

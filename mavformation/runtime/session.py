@@ -4,7 +4,8 @@
 benchmark and the tests call. It loads the mission (with command-line overrides), prepares the plan and
 the maneuver before any socket opens, creates the run directory (`runs/<mission>-<timestamp>/` or
 `--out`), opens the sinks (`flight.tlog` through the bridge's frame tap, `flight.rrd` through the Rerun
-sink, compacted on close, with each vehicle's link loss from a second frame tap, `scene.json`/
+sink, compacted on close, with every received position and each vehicle's link loss from a second
+frame tap, `scene.json`/
 `timeseries.csv` through the run-directory sink; all timed for `telemetry_overhead_ms`), starts the
 built-in simulator unless endpoints were given, flies, and writes `summary.json`. The simulator is
 stopped and every file closed on every exit path.
@@ -30,7 +31,6 @@ from mavformation.runtime.flight import FlightOptions, FlightOutcome, Progress, 
 from mavformation.runtime.prepare import Prepared, prepare_flight
 from mavformation.runtime.simproc import SimOptions, SimProcess
 from mavformation.runtime.summary import FlightRecorder, run_directory, write_summary
-from mavformation.telemetry.linkloss import LinkLossMeter
 from mavformation.telemetry.overhead import TimedSink
 from mavformation.telemetry.rundir import RunDirectorySink
 from mavformation.telemetry.sink import FanoutSink, TelemetrySink
@@ -42,6 +42,7 @@ TLOG_FILE = "flight.tlog"
 RRD_FILE = "flight.rrd"
 SUMMARY_FILE = "summary.json"
 SIM_LOG_FILE = "sim.log"
+FrameTap = Callable[[int, str, bytes], None]  # a bridge frame tap (timestamp_us, "in"|"out", frame)
 
 
 @dataclass(frozen=True, slots=True)
@@ -132,7 +133,7 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
                               rate_hz=mission.control.rate_hz,
                               live_separation_every=options.sink_every_ticks,
                               live_clearance_every=max(10, 4 * options.sink_every_ticks))
-    sink, rrd, meter, serving = _open_sinks(run_dir, request.rerun, mission.name)
+    sink, rrd, rerun_tap, serving = _open_sinks(run_dir, request.rerun, mission.name)
     outcome: FlightOutcome | None = None
     sim: SimProcess | None = None
     tlog: TlogWriter | None = None
@@ -148,7 +149,8 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
                 endpoints, flavour = request.connect, request.flavour
             tlog = TlogWriter(run_dir / TLOG_FILE)
             outcome = await run_flight(prepared, endpoints, sysids, options=options, recorder=recorder,
-                                       sink=sink, flavour=flavour, tap=_taps(tlog, meter), progress=progress)
+                                       sink=sink, flavour=flavour, tap=_taps(tlog, rerun_tap),
+                                       progress=progress)
     finally:
         if sim is not None:
             await sim.stop()
@@ -169,10 +171,11 @@ def _run_name(mission: Mission) -> str:
 
 
 def _open_sinks(run_dir: Path, rerun: tuple[str, ...] | None, name: str
-                ) -> tuple[TimedSink, Path | None, LinkLossMeter | None, Any]:
+                ) -> tuple[TimedSink, Path | None, FrameTap | None, Any]:
     """The run-directory sink plus the Rerun sink (saving flight.rrd unless `--rerun off`), timed as the
-    control loop sees them; the link-loss meter the Rerun sink reads (None without one); the stream
-    left open for a `serve` target (else None)."""
+    control loop sees them; the Rerun sink's frame tap (every received position and the link loss;
+    None without a recording), timed with the sinks; the stream left open for a `serve` target (else
+    None)."""
     sinks: list[TelemetrySink] = [RunDirectorySink(run_dir)]
     # imported here: rerun is only loaded when a recording is wanted
     from mavformation.telemetry.rerun_sink import RerunSink  # noqa: PLC0415
@@ -183,23 +186,25 @@ def _open_sinks(run_dir: Path, rerun: tuple[str, ...] | None, name: str
     rec = open_rerun(target, recording_id=f"{name}-{run_dir.name}",
                      also_save=None if target.mode in ("save", "off") else rrd)
     saved: Path | None = None
-    meter: LinkLossMeter | None = None
+    recorder: RerunSink | None = None
     keep_open = rec is not None and target.mode == "serve"
     if rec is not None:
         saved = Path(str(target.arg)) if target.mode == "save" else rrd
-        meter = LinkLossMeter()
-        sinks.append(RerunSink(rec, compact_path=saved, link_loss=meter, keep_open=keep_open))
-    return TimedSink(FanoutSink(sinks)), saved, meter, rec if keep_open else None
+        recorder = RerunSink(rec, compact_path=saved, keep_open=keep_open)
+        sinks.append(recorder)
+    timed = TimedSink(FanoutSink(sinks))
+    tap = timed.timed_tap(recorder.tap) if recorder is not None else None
+    return timed, saved, tap, rec if keep_open else None
 
 
-def _taps(tlog: TlogWriter, meter: LinkLossMeter | None) -> Callable[[int, str, bytes], None]:
-    """The bridge's frame tap: every frame to the tlog and, when recording, to the link-loss meter."""
-    if meter is None:
+def _taps(tlog: TlogWriter, rerun_tap: FrameTap | None) -> FrameTap:
+    """The bridge's frame tap: every frame to the tlog and, when recording, to the Rerun sink."""
+    if rerun_tap is None:
         return tlog.tap
 
     def tap(timestamp_us: int, direction: str, frame: bytes) -> None:
         tlog.tap(timestamp_us, direction, frame)
-        meter.tap(timestamp_us, direction, frame)
+        rerun_tap(timestamp_us, direction, frame)
 
     return tap
 

@@ -11,8 +11,9 @@ the y-flip that makes Rerun's y-down 2-D view north-up.
     /world/plan/{tree_start,tree_goal,raw,pruned,smoothed,tape,footprint}
     /world/uav/{sysid}/{pos,trail,vel,setpoint}
     /world/formation/{edges,targets}
-    /metrics/{dpf,scale,rotation_deg,clearance,separation}   Scalars (+ static SeriesLines)
-    /metrics/link/{age,loss}               one series per vehicle, in formation order
+    /metrics/{dpf,dpf_cmd,scale,rotation_deg,clearance,separation}   Scalars (+ static SeriesLines)
+    /metrics/link/{age,loss}           one series per vehicle, in formation order
+    /metrics/link_worst                the oldest position and the worst loss over the fleet
     /profile/{scale,rotation_deg}      offline shape profile on the `station` timeline
     /events                            TextLog
 """
@@ -41,17 +42,23 @@ FORMATION = "world/formation"
 EVENTS = "events"
 LINK_AGE = "metrics/link/age"  # Scalars, one value per vehicle in formation order (NaN = unknown)
 LINK_LOSS = "metrics/link/loss"
+LINK_WORST = "metrics/link_worst"  # Scalars [max age, max loss]: readable at any fleet size
+LEGEND_MAX_VEHICLES = 10  # per-vehicle legends beyond this many entries are cut by the panel: hidden
 
 # Vector-valued time series: entity -> series names (one Scalars entity each; cheaper than one per name)
+# δpf actual and commanded are separate entities: the actual one is recorded at every control tick
+# (`on_signals`), the commanded one only at the sink cadence, and a NaN-padded vector would break its line.
 SERIES: dict[str, tuple[str, ...]] = {
-    "metrics/dpf": ("dpf_actual", "dpf_cmd"),
+    "metrics/dpf": ("dpf_actual",),
+    "metrics/dpf_cmd": ("dpf_cmd",),
     "metrics/scale": ("s_perp", "s_par", "sc"),
     "metrics/rotation_deg": ("theta_deg",),
     "metrics/clearance": ("clearance_centroid_m", "clearance_closest_m"),
     "metrics/separation": ("min_separation_m",),
 }
 SERIES_COLORS: dict[str, tuple[tuple[int, int, int], ...]] = {
-    "metrics/dpf": ((230, 80, 80), (240, 190, 60)),
+    "metrics/dpf": ((230, 80, 80),),
+    "metrics/dpf_cmd": ((240, 190, 60),),
     "metrics/scale": ((80, 160, 255), (120, 220, 120), (230, 230, 230)),
     "metrics/rotation_deg": ((200, 140, 255),),
     "metrics/clearance": ((80, 220, 200), (240, 130, 60)),
@@ -98,11 +105,14 @@ def annotation_context(sysids: Sequence[int], leaders: Sequence[int]) -> rr.Anno
 # Names shown by the viewer stay ASCII: its bundled font lacks some math glyphs (⊥, ∥) and the native
 # viewer aborts on a missing glyph (observed with rerun 0.41 headless).
 def make_blueprint(sysids: Sequence[int] = (), *, trail_s: float = 10.0,
-                   bounds: tuple[float, float, float, float] | None = None) -> rrb.Blueprint:
+                   bounds: tuple[float, float, float, float] | None = None, theta_deg: float = 0.0,
+                   live: bool = False) -> rrb.Blueprint:
     """North-up map beside stacked time series (the paper's Fig. 7/9/13/14/16).
 
     Trails come from the position history through a per-entity visible time range on
-    `/world/uav/{sysid}/trail`, not from re-logged strips.
+    `/world/uav/{sysid}/trail`, not from re-logged strips. `bounds` frames the map;
+    `theta_deg` (the largest planned |θ|) sets the rotation axis, which otherwise collapses to one
+    "0" tick for a formation that never turns; `live` makes the time cursor follow the newest data.
     """
     trail_range = rrb.VisibleTimeRanges(rrb.VisibleTimeRange(
         TIME, start=rrb.TimeRangeBoundary.cursor_relative(seconds=-trail_s),
@@ -115,25 +125,31 @@ def make_blueprint(sysids: Sequence[int] = (), *, trail_s: float = 10.0,
         # the view frame is after the y-flip: screen y = -north
         visual_bounds = rrb.VisualBounds2D(x_range=[xmin - pad, xmax + pad],
                                            y_range=[-ymax - pad, -ymin + pad])
+    theta_span = max(5.0, 1.25 * abs(theta_deg))
     map_view = rrb.Spatial2DView(name="Map (north up)", origin="/", contents=["+ /world/**"],
                                  visual_bounds=visual_bounds, background=[24, 26, 32],
                                  overrides=overrides)  # type: ignore[arg-type]
     series = rrb.Vertical(
-        rrb.TimeSeriesView(name="dpf [m] (actual, commanded)", origin="/metrics/dpf"),
+        rrb.TimeSeriesView(name="dpf [m] (actual, commanded)", origin="/metrics",
+                           contents=["+ /metrics/dpf/**", "+ /metrics/dpf_cmd/**"]),
         rrb.TimeSeriesView(name="scale (s_perp, s_par, sc)", origin="/metrics/scale",
                            axis_y=rrb.ScalarAxis(range=(0.0, 1.1))),
-        rrb.TimeSeriesView(name="rotation theta [deg]", origin="/metrics/rotation_deg"),
+        rrb.TimeSeriesView(name="rotation theta [deg]", origin="/metrics/rotation_deg",
+                           axis_y=rrb.ScalarAxis(range=(-theta_span, theta_span))),
         rrb.TimeSeriesView(name="nearest obstacle / separation [m]", origin="/metrics",
                            contents=["+ /metrics/clearance/**", "+ /metrics/separation/**"]),
-        rrb.TimeSeriesView(name="link age [s] / loss", origin="/metrics/link"),
+        rrb.TimeSeriesView(name="link: oldest position [s] / worst loss", origin=f"/{LINK_WORST}"),
     )
+    legend = rrb.PlotLegend(visible=len(sysids) <= LEGEND_MAX_VEHICLES)
     profile = rrb.Vertical(
         rrb.TimeSeriesView(name="planned scale vs station", origin="/profile/scale"),
         rrb.TimeSeriesView(name="planned rotation vs station", origin="/profile/rotation_deg"),
+        rrb.TimeSeriesView(name="link age [s] per vehicle", origin=f"/{LINK_AGE}", plot_legend=legend),
+        rrb.TimeSeriesView(name="link loss per vehicle", origin=f"/{LINK_LOSS}", plot_legend=legend),
         rrb.TextLogView(name="events", origin=f"/{EVENTS}"),
     )
     return rrb.Blueprint(
         rrb.Horizontal(map_view, rrb.Tabs(series, profile, active_tab=0), column_shares=[3, 2]),
         rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="collapsed", timeline=TIME),
+        rrb.TimePanel(state="collapsed", timeline=TIME, play_state="following" if live else None),
         auto_views=False)

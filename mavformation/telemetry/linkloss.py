@@ -11,11 +11,9 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 
-from mavformation.telemetry.tlog import MAGIC_V1, MAGIC_V2
+from mavformation.telemetry.rawframes import header
 
 LOSS_WINDOW_S = 2.0
-# (magic, offset of seq, offset of sysid, offset of compid) in a frame
-_HEADER = {MAGIC_V1: (2, 3, 4), MAGIC_V2: (4, 5, 6)}
 
 
 @dataclass(slots=True)
@@ -47,13 +45,11 @@ class LinkLossMeter:
         self._totals: dict[int, tuple[int, int]] = {}
 
     def tap(self, timestamp_us: int, direction: str, frame: bytes) -> None:
-        if direction != "in" or len(frame) < 7:
+        head = header(frame) if direction == "in" else None
+        if head is None:
             return
-        offsets = _HEADER.get(frame[0])
-        if offsets is None:
-            return
-        seq, sysid, compid = (frame[k] for k in offsets)
-        gap = self._gaps.gap(sysid, compid, seq)
+        sysid = head.sysid
+        gap = self._gaps.gap(sysid, head.compid, head.seq)
         lost, received = self._totals.get(sysid, (0, 0))
         lost, received = lost + (gap or 0), received + 1
         self._totals[sysid] = (lost, received)

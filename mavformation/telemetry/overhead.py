@@ -75,6 +75,7 @@ class TimedSink:
         self._pending = [0.0, 0.0]  # event time since the last tick
         self._close = [0.0, 0.0]
         self._vehicles = 0
+        self._control_ticks = 0  # on_tick + on_signals calls: one per control tick
 
     def _timed(self, call: Callable[[], None], into: list[float]) -> None:
         wall, cpu = self._clocks
@@ -103,6 +104,7 @@ class TimedSink:
     def on_tick(self, vehicle_time_s: float, snapshot: Mapping[int, VehicleState],
                 setpoints: Mapping[int, Setpoint], signals: Mapping[str, float], *,
                 targets_xy_m: Mapping[int, ArrayLike] | None = None) -> None:
+        self._control_ticks += 1
         spent = self._pending
         self._pending = [0.0, 0.0]
         self._timed(lambda: self.inner.on_tick(vehicle_time_s, snapshot, setpoints, signals,
@@ -111,8 +113,19 @@ class TimedSink:
         self._ticks[1].append(spent[1])
         self._vehicles = max(self._vehicles, len(snapshot))
 
+    def on_signals(self, vehicle_time_s: float, signals: Mapping[str, float]) -> None:
+        self._control_ticks += 1
+        self._timed(lambda: self.inner.on_signals(vehicle_time_s, signals), self._pending)
+
     def on_event(self, time_s: float, sysid: int | None, text: str, *, level: str = "INFO") -> None:
         self._timed(lambda: self.inner.on_event(time_s, sysid, text, level=level), self._pending)
+
+    def timed_tap(self, tap: Callable[[int, Any, bytes], None]) -> Callable[[int, Any, bytes], None]:
+        """`tap` (a sink's bridge frame tap), its time added to the sink call that follows it."""
+        def timed(timestamp_us: int, direction: Any, frame: bytes) -> None:
+            self._timed(lambda: tap(timestamp_us, direction, frame), self._pending)
+
+        return timed
 
     def close(self) -> None:
         self._timed(self.inner.close, self._close)
@@ -123,9 +136,19 @@ class TimedSink:
         k = ("wall", "cpu").index(clock)
         return _overhead(self._ticks[k], self._vehicles, self._close[k])
 
-    def as_dict(self) -> dict[str, dict[str, float | int]]:
-        """Both clocks, for summary.json."""
-        return {"wall": self.overhead("wall").as_dict(), "cpu": self.overhead("cpu").as_dict()}
+    def per_control_tick_ms(self, clock: str = "wall") -> float:
+        """Everything the sinks cost (sink calls, the ticks in between, events, taps) divided by the
+        control ticks: what the loop pays per tick, whatever the sink cadence."""
+        k = ("wall", "cpu").index(clock)
+        total = sum(self._ticks[k]) + self._pending[k]
+        return 1e3 * total / max(self._control_ticks, 1)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Both clocks, for summary.json: per sink call (`on_tick`) and per control tick."""
+        return {"wall": self.overhead("wall").as_dict(), "cpu": self.overhead("cpu").as_dict(),
+                "control_ticks": self._control_ticks,
+                "per_control_tick_ms": {"wall": round(self.per_control_tick_ms("wall"), 4),
+                                        "cpu": round(self.per_control_tick_ms("cpu"), 4)}}
 
 
 def synthetic_flight(vehicles: int, ticks: int, rate_hz: float = 20.0

@@ -4,10 +4,16 @@
 call about every `flush_every_ticks` ticks. A `send_columns` costs about three single `log` calls
 whatever its row count, so this is several times cheaper than per-frame logging; the flushes are
 staggered (a few entities per tick, round robin) so no tick pays for all of them. Memory stays bounded
-on long flights and the viewer lags by at most `flush_every_ticks` ticks. Positions are
-stamped with each vehicle's own message time (`VehicleState.time_s`), so a tlog replay of the same
-flight reproduces `/world/uav/{sysid}/pos` value for value (a vehicle whose boot clock is far off the
-fleet's is shifted onto it by a constant, as replay does). No wall-clock `log_time` is recorded.
+on long flights and the viewer lags by at most `flush_every_ticks` ticks.
+
+Positions: with `tap` installed as a bridge frame tap, every LOCAL_POSITION_NED the ground receives is
+recorded, from the first telemetry through take-off to the last landed sample, whatever the sink
+cadence; without it, the positions of the snapshots `on_tick` is given. Either way they are stamped
+with each vehicle's own message time, so a tlog replay of the same flight reproduces
+`/world/uav/{sysid}/pos` value for value (a vehicle whose boot clock is far off the fleet's is shifted
+onto it by a constant, as replay does). `on_signals` takes the per-tick signals of the ticks the
+runtime does not give in full, so the time series hold every control tick. The blueprint is sent once,
+with the first data after the scene (`stream.py` says why once). No wall-clock `log_time` is recorded.
 """
 
 from __future__ import annotations
@@ -26,6 +32,8 @@ from mavformation.state import Setpoint, VehicleState
 from mavformation.tape import PathTape
 from mavformation.telemetry import layout, scene
 from mavformation.telemetry.linkloss import LinkLossMeter
+from mavformation.telemetry.rawframes import local_position
+from mavformation.telemetry.stream import DeferredStream
 from mavformation.telemetry.targets import compact_rrd, finish
 
 log = logging.getLogger(__name__)
@@ -88,8 +96,11 @@ _COMPONENTS: dict[str, dict[str, tuple[Any, Callable[[list[Any]], Any]]]] = {
 }
 
 
-def _ned_to_xy(ned: np.ndarray) -> list[float]:
+def _ned_to_xy(ned: Sequence[float] | NDArray[np.float64]) -> list[float]:
     return [float(ned[1]), float(ned[0])]
+
+
+TAP_FLUSH_EVERY = 50  # tapped positions between two partial flushes (take-off and landing have no ticks)
 
 
 class RerunSink:
@@ -99,8 +110,8 @@ class RerunSink:
                  compact_path: str | Path | None = None, link_loss: LinkLossMeter | None = None,
                  keep_open: bool = False) -> None:
         """`compact_path`: the .rrd this stream saves to; compacted on `close` (see `compact_rrd`).
-        `link_loss`: a meter tapping the vehicles' frames; its per-vehicle loss is logged every tick
-        (a `link_loss/<sysid>` signal given to `on_tick` takes precedence).
+        `link_loss`: the meter `tap` feeds (a new one by default); its per-vehicle loss is logged every
+        tick (a `link_loss/<sysid>` signal given to `on_tick` takes precedence).
         `keep_open`: `close` only flushes and leaves the stream connected, for a `serve` target whose
         server lives as long as the stream; the caller serves it and then calls `targets.finish`."""
         if flush_every_ticks < 1:
@@ -120,8 +131,14 @@ class RerunSink:
         self._last_pos_time: dict[int, float] = {}
         self._shifts: dict[int, float] = {}
         self._last_mode: dict[int, tuple[str, bool, bool]] = {}
+        self._tapped: set[int] = set()  # vehicles whose positions come from the frame tap
+        self._tap_count = 0
+        self._reference: tuple[int, float] | None = None  # (sysid, last sample) of the clock reference
+        self._last_t = 0.0  # newest vehicle time seen, for an event logged without a clock
+        self._theta_deg_max = 0.0
+        self._attached = False
         self._closed = False
-        self.link_loss = link_loss
+        self.link_loss = link_loss if link_loss is not None else LinkLossMeter()
         rec.set_log_time_enabled(False)
         scene.log_series_styles(rec)
 
@@ -130,7 +147,6 @@ class RerunSink:
                  inflation_m: float = 0.0) -> None:
         scene.log_world(self.rec, world, start_xy_m, goal_xy_m, inflation_m)
         self._bounds = scene.bounds_tuple(world)
-        self._send_blueprint()
 
     def on_formation(self, sysids: Sequence[int], leader_sysids: Sequence[int],
                      edges: Sequence[tuple[int, int]]) -> None:
@@ -138,7 +154,6 @@ class RerunSink:
         self._leaders = list(leader_sysids)
         self._edges = [(int(a), int(b)) for a, b in edges]
         scene.log_vehicle_styles(self.rec, self._sysids, self._leaders)
-        self._send_blueprint()
 
     def on_plan(self, plan: Any, tape: PathTape | None, *, pruned_xy_m: ArrayLike | None = None,
                 footprint_xy_m: Sequence[ArrayLike] | None = None) -> None:
@@ -146,10 +161,52 @@ class RerunSink:
 
     def on_maneuver(self, maneuver: Any) -> None:
         scene.log_maneuver(self.rec, maneuver)
+        theta = getattr(maneuver, "theta_rad", None)
+        if theta is not None and np.size(theta):
+            self._theta_deg_max = max(self._theta_deg_max, float(np.max(np.abs(np.degrees(theta)))))
 
-    def _send_blueprint(self) -> None:
-        blueprint = layout.make_blueprint(self._sysids, trail_s=self.trail_s, bounds=self._bounds)
-        self.rec.send_blueprint(blueprint, make_active=False, make_default=True)
+    def _attach(self) -> None:
+        """Send the one blueprint (the scene is known by now) and start writing."""
+        if self._attached:
+            return
+        self._attached = True
+        live = isinstance(self.rec, DeferredStream) and self.rec.live
+        blueprint = layout.make_blueprint(self._sysids, trail_s=self.trail_s, bounds=self._bounds,
+                                          theta_deg=self._theta_deg_max, live=live)
+        if isinstance(self.rec, DeferredStream):
+            self.rec.attach(blueprint)
+        else:  # a stream the caller connected itself
+            self.rec.send_blueprint(blueprint, make_active=False, make_default=True)
+
+    # ------------------------------------------------------------------ frame tap
+    def tap(self, timestamp_us: int, direction: str, frame: bytes) -> None:
+        """A bridge frame tap: link loss from every incoming frame, and every LOCAL_POSITION_NED."""
+        self.link_loss.tap(timestamp_us, direction, frame)
+        if direction != "in":
+            return
+        sample = local_position(frame)
+        if sample is None:
+            return
+        sysid = sample.sysid
+        self._tapped.add(sysid)
+        if self._reference is None or self._reference[0] == sysid:
+            self._reference = (sysid, sample.time_boot_s)
+        self._add_position(sysid, sample.time_boot_s, self._reference[1], sample.ned_m,
+                           sample.velocity_ned_m_s)
+        self._tap_count += 1
+        if self._tap_count % TAP_FLUSH_EVERY == 0:
+            self._flush_some()
+
+    def _add_position(self, sysid: int, sample_s: float, fleet_s: float,
+                      ned: Sequence[float] | NDArray[np.float64],
+                      velocity_ned: Sequence[float] | NDArray[np.float64]) -> None:
+        xy = _ned_to_xy(ned)
+        stamp = sample_s + self._clock_shift(sysid, fleet_s, sample_s)
+        self._last_t = max(self._last_t, stamp)
+        for part in ("pos", "trail"):
+            self._buffer(layout.vehicle_path(sysid, part), "points").add(stamp, 1, positions=xy)
+        self._buffer(layout.vehicle_path(sysid, "vel"), "arrows").add(
+            stamp, 1, origins=xy, vectors=_ned_to_xy(velocity_ned))
 
     # ------------------------------------------------------------------ per tick
     def _buffer(self, path: str, kind: str) -> ColumnBuffer:
@@ -165,25 +222,25 @@ class RerunSink:
         if not self._sysids and snapshot:
             self.on_formation(sorted(snapshot), (), ())
         t = float(vehicle_time_s)
+        self._last_t = max(self._last_t, t)
         positions: dict[int, list[float]] = {}
         for sysid, state in snapshot.items():
-            xy = _ned_to_xy(state.position_ned_m)
-            positions[sysid] = xy
+            positions[sysid] = _ned_to_xy(state.position_ned_m)
             self._vehicle_changes(t, sysid, state)
-            if self._last_pos_time.get(sysid) != state.time_s:  # a stale vehicle is not re-logged
-                self._last_pos_time[sysid] = state.time_s
-                stamp = state.time_s + self._clock_shift(sysid, t, state.time_s)
-                for part in ("pos", "trail"):
-                    self._buffer(layout.vehicle_path(sysid, part), "points").add(stamp, 1, positions=xy)
-                self._buffer(layout.vehicle_path(sysid, "vel"), "arrows").add(
-                    stamp, 1, origins=xy, vectors=_ned_to_xy(state.velocity_ned_m_s))
+            if sysid not in self._tapped and self._last_pos_time.get(sysid) != state.time_s:
+                self._last_pos_time[sysid] = state.time_s  # a stale vehicle is not re-logged
+                self._add_position(sysid, state.time_s, t, state.position_ned_m, state.velocity_ned_m_s)
         for sysid, sp in setpoints.items():
             if sp.position_ned_m is not None:
                 self._buffer(layout.vehicle_path(sysid, "setpoint"), "points").add(
                     t, 1, positions=_ned_to_xy(sp.position_ned_m))
+        merged = {**self.link_loss.signals(), **signals}
         if self._sysids:
             ages = [snapshot[s].age_s if s in snapshot else np.nan for s in self._sysids]
             self._buffer(layout.LINK_AGE, "scalars").add(t, len(ages), scalars=ages)
+            losses = [v for k, v in merged.items() if k.startswith("link_loss/")]
+            worst = [max(ages, default=np.nan), max(losses, default=np.nan)]
+            self._buffer(layout.LINK_WORST, "scalars").add(t, 2, scalars=worst)
         edges = [positions[a] + positions[b] for a, b in self._edges if a in positions and b in positions]
         if edges:
             self._buffer(f"{layout.FORMATION}/edges", "strips").add(
@@ -193,15 +250,21 @@ class RerunSink:
             flat = [float(v) for s in ids for v in np.asarray(targets_xy_m[s], dtype=np.float64).reshape(2)]
             self._buffer(f"{layout.FORMATION}/targets", "points").add(
                 t, len(ids), positions=flat, class_ids=ids)
-        self._add_signals(t, {**self.link_loss.signals(), **signals} if self.link_loss else signals)
+        self._add_signals(t, merged)
         self._flush_some()
 
-    def _clock_shift(self, sysid: int, tick_s: float, sample_s: float) -> float:
-        """0, or for a vehicle whose boot clock is more than BOOT_SKEW_S off the fleet's at its first
-        sample, the constant that puts it on the fleet clock (fixed then, so its spacing is kept)."""
+    def on_signals(self, vehicle_time_s: float, signals: Mapping[str, float]) -> None:
+        t = float(vehicle_time_s)
+        self._last_t = max(self._last_t, t)
+        self._add_signals(t, signals)
+
+    def _clock_shift(self, sysid: int, fleet_s: float, sample_s: float) -> float:
+        """0, or for a vehicle whose boot clock is more than BOOT_SKEW_S off the fleet's (the tick's, or
+        the first tapped vehicle's) at its first sample, the constant that puts it on the fleet clock
+        (fixed then, so its spacing is kept)."""
         shift = self._shifts.get(sysid)
         if shift is None:
-            skew = tick_s - sample_s
+            skew = fleet_s - sample_s
             if not np.isfinite(skew):  # no stamped sample yet: decide on the first real one
                 return 0.0
             shift = self._shifts[sysid] = skew if abs(skew) > layout.BOOT_SKEW_S else 0.0
@@ -211,6 +274,7 @@ class RerunSink:
         return shift
 
     def _flush_some(self) -> None:
+        self._attach()
         count = len(self._flush_order)
         for _ in range(-(-count // self.flush_every_ticks)):
             path = self._flush_order[self._flush_cursor % count]
@@ -249,11 +313,13 @@ class RerunSink:
 
     def on_event(self, time_s: float, sysid: int | None, text: str, *, level: str = "INFO") -> None:
         who = "fleet" if sysid is None else f"uav{sysid}"
-        self._buffer(layout.EVENTS, "text").add(float(time_s), 1, text=[f"{who}: {text}"], level=[level])
+        t = float(time_s) if np.isfinite(time_s) else self._last_t  # before any vehicle clock: the last
+        self._buffer(layout.EVENTS, "text").add(t, 1, text=[f"{who}: {text}"], level=[level])
 
     # ------------------------------------------------------------------ lifecycle
     def flush(self) -> None:
         """Send every buffered row now (on_tick sends each buffer about every `flush_every_ticks`)."""
+        self._attach()
         for path, buf in self._buffers.items():
             buf.send(self.rec, path)
 

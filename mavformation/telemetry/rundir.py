@@ -137,6 +137,9 @@ class RunDirectorySink:
         if self._file is not None and self._rows % self._flush_every == 0:
             self._file.flush()
 
+    def on_signals(self, vehicle_time_s: float, signals: Mapping[str, float]) -> None:
+        """timeseries.csv keeps the sink cadence (positions with the signals); the .rrd has every tick."""
+
     def on_event(self, time_s: float, sysid: int | None, text: str, *, level: str = "INFO") -> None:
         """Events are in the tlog and the .rrd."""
 

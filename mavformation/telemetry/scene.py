@@ -175,8 +175,10 @@ def log_vehicle_styles(rec: rr.RecordingStream, sysids: Sequence[int], leaders: 
     rec.log("/", layout.annotation_context(sysids, leaders), static=True)
     for s in sysids:
         lead = s in leaders
+        # no labels on the map: at full-map zoom a formation's labels pile up on each other (and at
+        # N = 50 they hide it); hovering a point names it, the link panels give the colours
         rec.log(layout.vehicle_path(s, "pos"), rr.Points2D.from_fields(
-            radii=0.55 if lead else 0.4, class_ids=s, show_labels=True, draw_order=30.0), static=True)
+            radii=0.55 if lead else 0.4, class_ids=s, show_labels=False, draw_order=30.0), static=True)
         rec.log(layout.vehicle_path(s, "trail"), rr.Points2D.from_fields(
             radii=0.08, class_ids=s, show_labels=False, draw_order=20.0), static=True)
         rec.log(layout.vehicle_path(s, "setpoint"), rr.Points2D.from_fields(
@@ -184,8 +186,10 @@ def log_vehicle_styles(rec: rr.RecordingStream, sysids: Sequence[int], leaders: 
         rec.log(layout.vehicle_path(s, "vel"), rr.Arrows2D.from_fields(
             radii=0.06, class_ids=s, show_labels=False), static=True)
     colors = [layout.vehicle_color(s) for s in sysids]
-    for path, what in ((layout.LINK_AGE, "age"), (layout.LINK_LOSS, "loss")):
-        rec.log(path, rr.SeriesLines(names=[f"{what} uav{s}" for s in sysids], colors=colors), static=True)
+    for path in (layout.LINK_AGE, layout.LINK_LOSS):  # the per-vehicle panels double as a colour legend
+        rec.log(path, rr.SeriesLines(names=[f"uav{s}" for s in sysids], colors=colors), static=True)
+    rec.log(layout.LINK_WORST, rr.SeriesLines(names=["oldest position [s]", "worst loss"],
+                                              colors=[(120, 200, 255), (255, 120, 90)]), static=True)
     rec.log(f"{layout.FORMATION}/edges", rr.LineStrips2D.from_fields(
         radii=0.05, colors=[(200, 200, 200, 150)], show_labels=False), static=True)
     rec.log(f"{layout.FORMATION}/targets", rr.Points2D.from_fields(

@@ -40,7 +40,8 @@ SIGNAL_NAMES: tuple[str, ...] = (
 @runtime_checkable
 class TelemetrySink(Protocol):
     """Receives a flight's values. Call order: on_world, on_formation, on_plan, on_maneuver (each at
-    most once, or again after a re-plan), then on_tick / on_event any number of times, then close."""
+    most once, or again after a re-plan), then on_tick / on_signals / on_event any number of times,
+    then close."""
 
     def on_world(self, world: Any, start_xy_m: ArrayLike, goal_xy_m: ArrayLike, *,
                  inflation_m: float = 0.0) -> None:
@@ -68,6 +69,11 @@ class TelemetrySink(Protocol):
                 targets_xy_m: Mapping[int, ArrayLike] | None = None) -> None:
         """One control tick: the states the controller used, the setpoints it sent, the scalar signals
         (names in the module docstring) and optionally the affine formation targets p_i* (core frame)."""
+
+    def on_signals(self, vehicle_time_s: float, signals: Mapping[str, float]) -> None:
+        """A control tick the runtime did not give in full (it calls `on_tick` every few ticks at a
+        high sim speed-up): only that tick's signals, so a recorder can keep every tick's values
+        (every peak of the summary) at a fraction of `on_tick`'s cost."""
 
     def on_event(self, time_s: float, sysid: int | None, text: str, *, level: str = "INFO") -> None:
         """A discrete event (mode or arming change, failsafe, re-plan); sysid None = the whole fleet."""
@@ -106,6 +112,10 @@ class FanoutSink:
                 targets_xy_m: Mapping[int, ArrayLike] | None = None) -> None:
         for sink in self.sinks:
             sink.on_tick(vehicle_time_s, snapshot, setpoints, signals, targets_xy_m=targets_xy_m)
+
+    def on_signals(self, vehicle_time_s: float, signals: Mapping[str, float]) -> None:
+        for sink in self.sinks:
+            sink.on_signals(vehicle_time_s, signals)
 
     def on_event(self, time_s: float, sysid: int | None, text: str, *, level: str = "INFO") -> None:
         for sink in self.sinks:

@@ -21,12 +21,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
-from urllib.parse import urlsplit
+from urllib.parse import quote, urlsplit
 
 from mavformation.errors import MavformationError
 
 if TYPE_CHECKING:
     import rerun as rr
+    import rerun.blueprint as rrb
+
+    from mavformation.telemetry.stream import DeferredStream
 
 log = logging.getLogger(__name__)
 
@@ -152,37 +155,95 @@ def serve_then_finish(rec: rr.RecordingStream) -> None:
 
 
 def finish(rec: rr.RecordingStream) -> None:
-    """Deliver what is buffered (at most FLUSH_TIMEOUT_S: a live viewer may be gone) and close the sinks."""
+    """Deliver what is buffered (at most FLUSH_TIMEOUT_S: a live viewer may be gone), close the sinks and
+    stop a `serve` target's web server. A stream never attached gets the empty blueprint first."""
+    from mavformation.telemetry.stream import DeferredStream  # noqa: PLC0415 - imports rerun
+
+    if isinstance(rec, DeferredStream) and not rec.attached:
+        from mavformation.telemetry import layout  # noqa: PLC0415 - imports rerun
+
+        rec.attach(layout.make_blueprint(live=rec.live))
     try:
         rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
     except RuntimeError as exc:  # rerun reports an unreachable viewer this way
         log.warning("rerun: the recording was not fully delivered: %s", exc)
     rec.disconnect()
+    if isinstance(rec, DeferredStream) and rec.server is not None:
+        stop_process(rec.server)
+
+
+def stop_process(process: subprocess.Popen[bytes]) -> None:
+    if process.poll() is None:
+        process.terminate()
+        try:
+            process.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+def web_viewer_url(host: str, web_port: int, grpc_port: int) -> str:
+    """The address that opens the web viewer on the recording served at `host:grpc_port`."""
+    return f"http://{host}:{web_port}/?url=" + quote(f"rerun+http://{host}:{grpc_port}/proxy", safe="")
+
+
+def serve_web(host: str, grpc_port: int, web_port: int, *, timeout_s: float = SPAWN_TIMEOUT_S
+              ) -> subprocess.Popen[bytes]:
+    """Start `rerun --serve-web` on `host`: a gRPC proxy that keeps the recording for late viewers
+    (at most SERVER_MEMORY_LIMIT) and the web viewer (HTTP). The SDK's own `serve_grpc` /
+    `serve_web_viewer` cannot bind anything but 0.0.0.0 (RERUN.md §7.10), the CLI can. Its own
+    session, so a Ctrl-C aimed at the flight leaves it serving until `finish`."""
+    for port in (grpc_port, web_port):
+        if _listening(host, port):
+            raise MavformationError(f"--rerun serve: port {port} on {host} is already in use "
+                                    "(give another: --rerun serve [HOST:]PORT, the web viewer takes PORT+1)")
+    errors = tempfile.TemporaryFile()  # noqa: SIM115 - read below, closed with the process's end
+    server = subprocess.Popen([str(rerun_cli()), "--serve-web", "--bind", host, "--port", str(grpc_port),
+                               "--web-viewer-port", str(web_port), "--server-memory-limit",
+                               SERVER_MEMORY_LIMIT], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                              stderr=errors, start_new_session=True,
+                              env=dict(os.environ, RERUN_ANALYTICS="0"))
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if server.poll() is not None:
+            errors.seek(0)
+            lines = [ln for ln in errors.read().decode(errors="replace").splitlines() if ln.strip()]
+            raise MavformationError(f"--rerun serve: rerun --serve-web exited at start-up "
+                                    f"({(lines or ['no output'])[-1][-160:]})")
+        if _listening(host, grpc_port) and _listening(host, web_port):
+            errors.close()
+            return server
+        time.sleep(0.1)
+    stop_process(server)
+    errors.close()
+    raise MavformationError(f"--rerun serve: rerun --serve-web did not listen on {host}:{grpc_port} and "
+                            f":{web_port} within {timeout_s:.0f} s")
 
 
 def open_rerun(target: RerunTarget, *, recording_id: str, also_save: str | Path | None = None,
-               application_id: str | None = None,
-               batcher: rr.ChunkBatcherConfig | None = None) -> rr.RecordingStream | None:
-    """A new recording stream connected to `target` (None for `off`).
+               application_id: str | None = None, blueprint: rrb.Blueprint | None = None,
+               batcher: rr.ChunkBatcherConfig | None = None) -> DeferredStream | None:
+    """A new recording stream for `target` (None for `off`).
 
     `recording_id` should name the flight (the same id merges streams in the viewer). `also_save`
     adds a file sink to a live target, so `fly --rerun spawn` still leaves `flight.rrd` behind.
-    `application_id` defaults to `layout.APP_ID`.
+    `application_id` defaults to `layout.APP_ID`. With `blueprint` the sinks are attached at once;
+    without, they wait for the first `attach` (the `RerunSink` attaches once it knows the vehicles
+    and the world, so a file holds exactly one blueprint, ahead of the recording: see `stream.py`).
     """
     if target.mode == "off":
         return None
     import rerun as rr  # noqa: PLC0415 - loaded only when a recording is made
 
     from mavformation.telemetry import layout  # noqa: PLC0415 - imports rerun
+    from mavformation.telemetry.stream import DeferredStream  # noqa: PLC0415 - imports rerun
 
-    rec = rr.RecordingStream(application_id or layout.APP_ID, recording_id=recording_id,
-                             batcher_config=batcher)
-    rec.set_log_time_enabled(False)
-    blueprint = layout.make_blueprint()
     sinks: list[rr.FileSink | rr.GrpcSink | rr.GrpcServerSink] = []
     files = [Path(p) for p in (target.arg if target.mode == "save" else None, also_save) if p is not None]
     for path in files:
         path.parent.mkdir(parents=True, exist_ok=True)
+    server: subprocess.Popen[bytes] | None = None
+    web_url: str | None = None
     if target.mode == "save":
         sinks.append(rr.FileSink(str(target.arg)))
     elif target.mode == "spawn":
@@ -193,13 +254,17 @@ def open_rerun(target: RerunTarget, *, recording_id: str, also_save: str | Path 
         sinks.append(rr.GrpcSink(url))
     else:
         host, port = _serve_address(target.arg)
-        # the server keeps the recording for viewers that connect late: cap it on long flights
-        server = rr.GrpcServerSink(bind_ip=host, port=port, server_memory_limit=SERVER_MEMORY_LIMIT)
-        log.warning("rerun: serving the recording at %s", server.uri)
-        sinks.append(server)
+        server = serve_web(host, port, port + 1)
+        web_url = web_viewer_url(host, port + 1, port)
+        sinks.append(rr.GrpcSink(f"rerun+http://{host}:{port}/proxy"))
+        log.warning("rerun: serving the recording at rerun+http://%s:%d/proxy; watch it in a browser at %s",
+                    host, port, web_url)
     if also_save is not None and target.mode != "save":
         sinks.append(rr.FileSink(str(also_save)))
-    rec.set_sinks(*sinks, default_blueprint=blueprint)
+    rec = DeferredStream(application_id or layout.APP_ID, recording_id=recording_id, sinks=sinks,
+                         live=target.mode != "save", batcher=batcher, server=server, web_url=web_url)
+    if blueprint is not None:
+        rec.attach(blueprint)
     return rec
 
 
