@@ -2,7 +2,7 @@
 sink and tlog (offboard links), and MAVProxy itself logging the vehicles' GCS link.
 
 Checks: the live recording's vehicle positions are exactly the LOCAL_POSITION_NED frames of the
-flight's tlog (read with pymavlink's own reader), the replay of that tlog matches the live recording on
+flight's tlog, every one of them (the sink taps the frames, as the flight runtime installs it) (read with pymavlink's own reader), the replay of that tlog matches the live recording on
 the shared entities, and the tlog MAVProxy wrote replays into the same tracks.
 """
 
@@ -24,7 +24,6 @@ from pymavlink import mavutil
 from mavformation.bridge.fleet import Fleet
 from mavformation.cli import main
 from mavformation.state import Setpoint
-from mavformation.telemetry.linkloss import LinkLossMeter
 from mavformation.telemetry.rerun_sink import RerunSink
 from mavformation.telemetry.targets import RerunTarget, open_rerun
 from mavformation.telemetry.tlog import TlogWriter
@@ -52,13 +51,12 @@ async def _fly(base: int, tlog: Path, rrd: Path) -> None:
     """Take off, enter offboard and step every vehicle 3 m east, logging each control tick."""
     rec = open_rerun(RerunTarget("save", str(rrd)), recording_id="live-sim")
     assert rec is not None
-    meter = LinkLossMeter()
-    sink = RerunSink(rec, link_loss=meter)
+    sink = RerunSink(rec)
     sink.on_formation(SYSIDS, SYSIDS[:1], ((1, 2), (2, 3)))
     with TlogWriter(tlog) as writer:
-        def tap(timestamp_us: int, direction: str, frame: bytes) -> None:
+        def tap(timestamp_us: int, direction: str, frame: bytes) -> None:  # the flight's two taps
             writer.tap(timestamp_us, direction, frame)
-            meter.tap(timestamp_us, direction, frame)
+            sink.tap(timestamp_us, direction, frame)
 
         fleet = await Fleet.open(f"udpin://127.0.0.1:{{{base}+i}}", list(SYSIDS), tap=tap)
         async with fleet:
@@ -113,7 +111,9 @@ def test_live_positions_are_the_tlogs_local_position_ned(flight: Path) -> None:
     lpn = _lpn_by_time(flight / "flight.tlog")
     for s in SYSIDS:
         t, cells = read_rows(flight / "live.rrd", f"/world/uav/{s}/pos", "Points2D:positions")
-        assert t.size >= 30  # ~4 vehicle s of ticks at 20 Hz, no repeats of a stale position
+        # every received position (the frame tap), from before take-off: more than the 4 s of ticks
+        assert sorted(round(k * 1000) for k in t) == sorted(lpn[s])
+        assert t.size >= 100 and t.min() < min(lpn[s]) / 1000 + 1e-6
         frames = [lpn[s][round(k * 1000)] for k in t]  # KeyError = a position the tlog never had
         np.testing.assert_allclose([c[0] for c in cells], [(e, n) for n, e, _, _ in frames], atol=1e-4)
         _, vel = read_rows(flight / "live.rrd", f"/world/uav/{s}/vel", "Arrows2D:vectors")

@@ -44,6 +44,7 @@ LINK_AGE = "metrics/link/age"  # Scalars, one value per vehicle in formation ord
 LINK_LOSS = "metrics/link/loss"
 LINK_WORST = "metrics/link_worst"  # Scalars [max age, max loss]: readable at any fleet size
 LEGEND_MAX_VEHICLES = 10  # per-vehicle legends beyond this many entries are cut by the panel: hidden
+MAP_BACKGROUND = (24, 26, 32)  # also how `screenshot.map_fraction` recognises a rendered map
 
 # Vector-valued time series: entity -> series names (one Scalars entity each; cheaper than one per name)
 # δpf actual and commanded are separate entities: the actual one is recorded at every control tick
@@ -127,7 +128,7 @@ def make_blueprint(sysids: Sequence[int] = (), *, trail_s: float = 10.0,
                                            y_range=[-ymax - pad, -ymin + pad])
     theta_span = max(5.0, 1.25 * abs(theta_deg))
     map_view = rrb.Spatial2DView(name="Map (north up)", origin="/", contents=["+ /world/**"],
-                                 visual_bounds=visual_bounds, background=[24, 26, 32],
+                                 visual_bounds=visual_bounds, background=list(MAP_BACKGROUND),
                                  overrides=overrides)  # type: ignore[arg-type]
     series = rrb.Vertical(
         rrb.TimeSeriesView(name="dpf [m] (actual, commanded)", origin="/metrics",

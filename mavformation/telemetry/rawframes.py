@@ -46,11 +46,17 @@ class LocalPosition(NamedTuple):
 
 
 def local_position(frame: bytes) -> LocalPosition | None:
-    """The LOCAL_POSITION_NED in `frame`, or None if it carries another message."""
-    head = header(frame)
-    if head is None or head.msgid != LOCAL_POSITION_NED_ID:
+    """The LOCAL_POSITION_NED in `frame`, or None if it carries another message (checked on the
+    message id bytes first: this runs for every received frame)."""
+    msgid_v2 = frame[7] | frame[8] << 8 | frame[9] << 16 if len(frame) >= 12 else -1
+    if frame[0] == MAGIC_V2 and msgid_v2 == LOCAL_POSITION_NED_ID:
+        start, sysid = 10, frame[5]
+    elif frame[0] == MAGIC_V1 and len(frame) >= 8 and frame[5] == LOCAL_POSITION_NED_ID:
+        start, sysid = 6, frame[3]
+    else:
         return None
-    payload = frame[head.payload_start: head.payload_start + head.payload_len]
-    payload = payload.ljust(_LOCAL_POSITION_NED.size, b"\0")
+    payload = frame[start: start + frame[1]]
+    if len(payload) < _LOCAL_POSITION_NED.size:
+        payload = payload.ljust(_LOCAL_POSITION_NED.size, b"\0")
     t_ms, x, y, z, vx, vy, vz = _LOCAL_POSITION_NED.unpack_from(payload)
-    return LocalPosition(head.sysid, t_ms * 1e-3, (x, y, z), (vx, vy, vz))
+    return LocalPosition(sysid, t_ms * 1e-3, (x, y, z), (vx, vy, vz))

@@ -35,6 +35,7 @@ from mavformation.telemetry.linkloss import LinkLossMeter
 from mavformation.telemetry.rawframes import local_position
 from mavformation.telemetry.stream import DeferredStream
 from mavformation.telemetry.targets import compact_rrd, finish
+from mavformation.telemetry.tracks import TrackBuffer
 
 log = logging.getLogger(__name__)
 
@@ -100,7 +101,7 @@ def _ned_to_xy(ned: Sequence[float] | NDArray[np.float64]) -> list[float]:
     return [float(ned[1]), float(ned[0])]
 
 
-TAP_FLUSH_EVERY = 50  # tapped positions between two partial flushes (take-off and landing have no ticks)
+TAP_SEND_EVERY_US = 250_000  # receive time between two sends of the tapped tracks that are due
 
 
 class RerunSink:
@@ -132,7 +133,9 @@ class RerunSink:
         self._shifts: dict[int, float] = {}
         self._last_mode: dict[int, tuple[str, bool, bool]] = {}
         self._tapped: set[int] = set()  # vehicles whose positions come from the frame tap
-        self._tap_count = 0
+        self._tap_tracks = TrackBuffer(period_s=1.0)  # receive-time seconds
+        self._tick_tracks = TrackBuffer(period_s=flush_every_ticks / 20.0)  # vehicle seconds
+        self._tap_sent_us = 0
         self._reference: tuple[int, float] | None = None  # (sysid, last sample) of the clock reference
         self._last_t = 0.0  # newest vehicle time seen, for an event logged without a clock
         self._theta_deg_max = 0.0
@@ -191,22 +194,18 @@ class RerunSink:
         self._tapped.add(sysid)
         if self._reference is None or self._reference[0] == sysid:
             self._reference = (sysid, sample.time_boot_s)
-        self._add_position(sysid, sample.time_boot_s, self._reference[1], sample.ned_m,
-                           sample.velocity_ned_m_s)
-        self._tap_count += 1
-        if self._tap_count % TAP_FLUSH_EVERY == 0:
-            self._flush_some()
+        stamp = self._stamp(sysid, sample.time_boot_s, self._reference[1])
+        (n, e, _), (vn, ve, _) = sample.ned_m, sample.velocity_ned_m_s
+        self._tap_tracks.add(sysid, (stamp, e, n, ve, vn))
+        if timestamp_us - self._tap_sent_us >= TAP_SEND_EVERY_US:  # also while no tick runs (take-off)
+            self._tap_sent_us = timestamp_us
+            self._attach()
+            self._tap_tracks.send_due(self.rec, timestamp_us * 1e-6)
 
-    def _add_position(self, sysid: int, sample_s: float, fleet_s: float,
-                      ned: Sequence[float] | NDArray[np.float64],
-                      velocity_ned: Sequence[float] | NDArray[np.float64]) -> None:
-        xy = _ned_to_xy(ned)
+    def _stamp(self, sysid: int, sample_s: float, fleet_s: float) -> float:
         stamp = sample_s + self._clock_shift(sysid, fleet_s, sample_s)
         self._last_t = max(self._last_t, stamp)
-        for part in ("pos", "trail"):
-            self._buffer(layout.vehicle_path(sysid, part), "points").add(stamp, 1, positions=xy)
-        self._buffer(layout.vehicle_path(sysid, "vel"), "arrows").add(
-            stamp, 1, origins=xy, vectors=_ned_to_xy(velocity_ned))
+        return stamp
 
     # ------------------------------------------------------------------ per tick
     def _buffer(self, path: str, kind: str) -> ColumnBuffer:
@@ -229,7 +228,10 @@ class RerunSink:
             self._vehicle_changes(t, sysid, state)
             if sysid not in self._tapped and self._last_pos_time.get(sysid) != state.time_s:
                 self._last_pos_time[sysid] = state.time_s  # a stale vehicle is not re-logged
-                self._add_position(sysid, state.time_s, t, state.position_ned_m, state.velocity_ned_m_s)
+                n, e, _ = state.position_ned_m
+                vn, ve, _ = state.velocity_ned_m_s
+                self._tick_tracks.add(sysid, (self._stamp(sysid, state.time_s, t), float(e), float(n),
+                                              float(ve), float(vn)))
         for sysid, sp in setpoints.items():
             if sp.position_ned_m is not None:
                 self._buffer(layout.vehicle_path(sysid, "setpoint"), "points").add(
@@ -252,6 +254,7 @@ class RerunSink:
                 t, len(ids), positions=flat, class_ids=ids)
         self._add_signals(t, merged)
         self._flush_some()
+        self._tick_tracks.send_due(self.rec, t)
 
     def on_signals(self, vehicle_time_s: float, signals: Mapping[str, float]) -> None:
         t = float(vehicle_time_s)
@@ -320,6 +323,8 @@ class RerunSink:
     def flush(self) -> None:
         """Send every buffered row now (on_tick sends each buffer about every `flush_every_ticks`)."""
         self._attach()
+        self._tap_tracks.send_all(self.rec)
+        self._tick_tracks.send_all(self.rec)
         for path, buf in self._buffers.items():
             buf.send(self.rec, path)
 

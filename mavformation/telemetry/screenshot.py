@@ -1,0 +1,100 @@
+"""Pictures of a recording as a person sees it, without a display: the native viewer, headless.
+
+`one_shot` is exactly what a person runs (`rerun --headless FILE --window-size WxH --screenshot-to
+PNG`), kept on loopback and a free port. `at_time` drives a headless viewer through
+`rerun.experimental.ViewerClient` to a chosen moment, paused (RERUN.md §4.2): the figures in
+`missions/figures/` are made this way. Both need a Vulkan driver (Debian: mesa-vulkan-drivers, the
+software lavapipe). `map_fraction` tells a rendered map from the viewer's welcome and error pages: the
+map view's background colour (`layout.MAP_BACKGROUND`) covers a large part of a rendered screen and
+none of theirs.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mavformation.errors import MavformationError
+from mavformation.telemetry import layout
+from mavformation.telemetry.targets import rerun_cli, stop_process
+
+SETTLE_S = 6.0  # start-up toasts fade and the first frames render (software rasterizer)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _env() -> dict[str, str]:
+    return dict(os.environ, RERUN_ANALYTICS="0")
+
+
+def one_shot(rrd: str | Path, png: str | Path, *, size: str = "1600x900", timeout_s: float = 120.0) -> Path:
+    """`rerun --headless RRD --screenshot-to PNG`: the viewer opens the file, renders a few frames and
+    saves them (at 2x pixel density). MavformationError if it fails or writes nothing."""
+    out = Path(png)
+    out.unlink(missing_ok=True)
+    cmd = [str(rerun_cli()), "--headless", str(Path(rrd).resolve()), "--bind", "127.0.0.1", "--port",
+           str(_free_port()), "--window-size", size, "--screenshot-to", str(out.resolve())]
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=_env(), check=False)
+    if result.returncode != 0 or not out.is_file():
+        tail = (result.stderr.strip().splitlines() or ["no output"])[-1][-300:]
+        raise MavformationError(f"rerun --headless {rrd}: no screenshot (exit {result.returncode}: {tail})")
+    return out
+
+
+def map_fraction(png: str | Path) -> float:
+    """Share of the image in the map view's background colour (0 for the welcome or error page)."""
+    from PIL import Image  # noqa: PLC0415 - matplotlib's dependency, the report extra
+
+    with Image.open(png) as image:
+        rgb = np.asarray(image.convert("RGB"), dtype=np.int16)
+    background = np.asarray(layout.MAP_BACKGROUND, dtype=np.int16)
+    return float(np.mean(np.all(np.abs(rgb - background) <= 2, axis=-1)))
+
+
+def at_time(rrd: str | Path, png: str | Path, time_s: float, *, size: str = "1600x900",
+            timeout_s: float = 120.0) -> Path:
+    """A screenshot of `rrd` paused at vehicle time `time_s` (the viewer's whole window)."""
+    from rerun.experimental import ViewerClient  # noqa: PLC0415 - loads the viewer client
+
+    out = Path(png).resolve()
+    port = _free_port()
+    viewer = subprocess.Popen([str(rerun_cli()), "--headless", "--bind", "127.0.0.1", "--port", str(port),
+                               "--window-size", size, "--hide-welcome-screen"],
+                              stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              env=_env())
+    try:
+        deadline = time.monotonic() + timeout_s
+        client = None
+        while client is None:
+            try:
+                client = ViewerClient.connect(f"rerun+http://127.0.0.1:{port}/proxy")
+            except Exception:  # not listening yet: the viewer is still starting
+                if time.monotonic() > deadline or viewer.poll() is not None:
+                    raise MavformationError(f"rerun --headless did not start for {rrd}") from None
+                time.sleep(0.5)
+        client.open(str(Path(rrd).resolve()))
+        while client.get_state().loading:
+            if time.monotonic() > deadline:
+                raise MavformationError(f"rerun --headless: {rrd} still loading after {timeout_s:.0f} s")
+            time.sleep(0.5)
+        time.sleep(SETTLE_S)
+        client.set_time(layout.TIME, duration=time_s, play_state="paused")
+        time.sleep(2.0)
+        out.unlink(missing_ok=True)
+        client.save_screenshot(str(out))
+        while not out.is_file() and time.monotonic() < deadline:
+            time.sleep(0.2)
+    finally:
+        stop_process(viewer)
+    if not out.is_file():
+        raise MavformationError(f"rerun --headless: no screenshot of {rrd} at t = {time_s:g} s")
+    return out

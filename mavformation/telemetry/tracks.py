@@ -1,0 +1,68 @@
+"""Vehicle tracks for the live sink: every position appended for a few microseconds, sent in bulk.
+
+The frame tap hands over every LOCAL_POSITION_NED (25 Hz per vehicle, x20 at a speed-up of 20), so a
+position costs one tuple append; a vehicle's rows go out as three `send_columns` (`pos`, `trail`,
+`vel`, all from the same arrays) once `max_rows` are waiting or `period_s` of receive time passed since
+its last send, whichever is first. The viewer then lags by about `period_s`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import rerun as rr
+
+from mavformation.telemetry import layout
+
+_POSITIONS = rr.Points2D.descriptor_positions()
+_ORIGINS = rr.Arrows2D.descriptor_origins()
+_VECTORS = rr.Arrows2D.descriptor_vectors()
+
+
+@dataclass(slots=True)
+class _Track:
+    rows: list[tuple[float, float, float, float, float]] = field(default_factory=list)  # t, e, n, ve, vn
+    sent_at_s: float = -np.inf
+
+
+class TrackBuffer:
+    """Rows per vehicle: time (vehicle s) and core-frame position and velocity (east, north)."""
+
+    def __init__(self, *, period_s: float = 1.0, max_rows: int = 500) -> None:
+        self.period_s = period_s
+        self.max_rows = max_rows
+        self._tracks: dict[int, _Track] = {}
+
+    def add(self, sysid: int, row: tuple[float, float, float, float, float]) -> None:
+        """`row`: (time_s, east, north, v_east, v_north)."""
+        track = self._tracks.get(sysid)
+        if track is None:
+            track = self._tracks[sysid] = _Track()
+        track.rows.append(row)
+
+    def send_due(self, rec: rr.RecordingStream, now_s: float) -> None:
+        """Send the vehicles whose rows are due at receive time `now_s` (seconds, any epoch)."""
+        for sysid, track in self._tracks.items():
+            if track.rows and (len(track.rows) >= self.max_rows or now_s - track.sent_at_s >= self.period_s):
+                self._send(rec, sysid, track)
+                track.sent_at_s = now_s
+
+    def send_all(self, rec: rr.RecordingStream) -> None:
+        for sysid, track in self._tracks.items():
+            self._send(rec, sysid, track)
+
+    @staticmethod
+    def _send(rec: rr.RecordingStream, sysid: int, track: _Track) -> None:
+        if not track.rows:
+            return
+        rows = np.asarray(track.rows, dtype=np.float64)
+        track.rows.clear()
+        index = [rr.TimeColumn(layout.TIME, duration=rows[:, 0])]
+        xy = rr.components.Position2DBatch(rows[:, 1:3])
+        for part in ("pos", "trail"):
+            rec.send_columns(layout.vehicle_path(sysid, part), indexes=index,
+                             columns=[rr.ComponentColumn(_POSITIONS, xy)])
+        rec.send_columns(layout.vehicle_path(sysid, "vel"), indexes=index,
+                         columns=[rr.ComponentColumn(_ORIGINS, xy),
+                                  rr.ComponentColumn(_VECTORS, rr.components.Vector2DBatch(rows[:, 3:5]))])
