@@ -2,8 +2,9 @@
 sink and tlog (offboard links), and MAVProxy itself logging the vehicles' GCS link.
 
 Checks: the live recording's vehicle positions are exactly the LOCAL_POSITION_NED frames of the
-flight's tlog, every one of them (the sink taps the frames, as the flight runtime installs it) (read with pymavlink's own reader), the replay of that tlog matches the live recording on
-the shared entities, and the tlog MAVProxy wrote replays into the same tracks.
+flight's tlog (read with pymavlink's own reader), every one of them (the sink taps the frames, as the
+flight runtime installs it), the replay of that tlog matches the live recording on the shared
+entities, and the tlog MAVProxy wrote replays into the same tracks.
 """
 
 from __future__ import annotations

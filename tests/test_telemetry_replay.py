@@ -36,7 +36,8 @@ def test_replay_cli_reproduces_positions_setpoints_and_events(third_party, tmp_p
     assert main(["replay", str(tlog), "--rerun", "save", str(out)]) == 0
     paths = entity_paths(out)
     for s in sent:
-        assert {f"/world/uav/{s}/pos", f"/world/uav/{s}/trail", f"/world/uav/{s}/vel"} <= paths
+        assert {f"/world/uav/{s}/pos", f"/world/uav/{s}/vel"} <= paths
+    assert "/world/trails" in paths
     assert {"/events", "/metrics/separation", "/metrics/link/age", "/world/uav/1/setpoint"} <= paths
     for s, rows in sent.items():
         t, cells = read_rows(out, f"/world/uav/{s}/pos", "Points2D:positions")
@@ -190,3 +191,80 @@ def test_vehicles_booted_at_different_times_share_the_time_timeline(tmp_path: Pa
     np.testing.assert_allclose(t3, t1 + 0.2, atol=1e-9)  # 0.2 s apart: left as reported
     t_ev, texts = read_rows(out, "/events", "TextLog:text")
     assert t_ev[[row == ["uav2: hello"] for row in texts].index(True)] == pytest.approx(0.5, abs=1e-3)
+
+
+@pytest.mark.parametrize(("content", "why"), [
+    (b"", "is empty"),
+    (bytes(np.random.default_rng(3).integers(0, 256, 4000, dtype=np.uint8)), "no MAVLink records"),
+])
+def test_replay_of_an_empty_or_garbage_file_is_an_error(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                        content: bytes, why: str) -> None:
+    bad = tmp_path / "bad.tlog"
+    bad.write_bytes(content)
+    out = tmp_path / "bad.rrd"
+    assert main(["replay", str(bad), "--rerun", "save", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and why in err[0] and str(bad) in err[0], err
+    assert not out.exists()  # no empty recording left behind
+
+
+def test_replay_of_a_tlog_without_positions_is_an_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+                                                        ) -> None:
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from mavformation.telemetry.tlog import TlogWriter
+
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    with TlogWriter(tmp_path / "beats.tlog") as writer:
+        for k in range(10):
+            writer.write(bytes(mav.heartbeat_encode(2, 12, 129, PX4_OFFBOARD, 4).pack(mav)),
+                         timestamp_us=1_700_000_000_000_000 + 100_000 * k)
+    assert main(["replay", str(tmp_path / "beats.tlog"), "--rerun", "save", str(tmp_path / "b.rrd")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no LOCAL_POSITION_NED in 10 records" in err[0], err
+
+
+def test_a_truncated_tlog_replays_what_it_has_and_warns_with_the_offset(
+        third_party, tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:  # type: ignore[no-untyped-def]
+    tlog, sent = third_party
+    data = tlog.read_bytes()
+    cut = tmp_path / "cut.tlog"
+    cut.write_bytes(data[: len(data) // 2 + 5])  # mid-record
+    out = tmp_path / "cut.rrd"
+    with caplog.at_level("WARNING"):
+        assert main(["replay", str(cut), "--rerun", "save", str(out)]) == 0
+    warned = [r.getMessage() for r in caplog.records if "truncated" in r.getMessage()]
+    assert len(warned) == 1 and f"{cut}: truncated: the record at byte " in warned[0], warned
+    offset = int(warned[0].split("at byte ")[1].split()[0])
+    assert len(data) // 2 - 100 < offset <= len(data) // 2 + 5  # the last whole record ends there
+    t, _ = read_rows(out, "/world/uav/1/pos", "Points2D:positions")
+    assert 0 < t.size < len(sent[1])
+
+
+def test_replay_with_a_mission_rebuilds_the_plan_and_without_one_fits_the_view(third_party, tmp_path: Path
+                                                                               ) -> None:  # type: ignore
+    from mavformation.telemetry.replay import fitted_bounds
+
+    tlog, sent = third_party
+    mission = Path(__file__).resolve().parents[1] / "missions" / "u_trap.toml"
+    out = tmp_path / "planned.rrd"
+    assert main(["replay", str(tlog), "--mission", str(mission), "--rerun", "save", str(out)]) == 0
+    paths = entity_paths(out)
+    assert {"/world/plan/tape", "/world/plan/footprint", "/world/plan/tree_start", "/world/plan/raw",
+            "/profile/scale", "/world/formation/targets", "/world/obstacles/polygons"} <= paths
+    assert out.with_suffix(".rbl").is_file() and not RrdReader(str(out)).blueprints()
+    # the same plan as the flight's: planning the mission again gives the same tape
+    from mavformation.mission import load_mission
+    from mavformation.runtime.prepare import prepare_flight
+
+    tape = prepare_flight(load_mission(mission), clock=time.perf_counter).planned.tape
+    assert tape is not None
+    static = [c for c in RrdReader(str(out)).stream().to_chunks() if c.entity_path == "/world/plan/tape"]
+    batch = static[0].to_record_batch()
+    logged = np.array(batch.column(batch.schema.names.index("LineStrips2D:strips")).to_pylist()[0][0])
+    np.testing.assert_allclose(logged, tape.xy_m, atol=1e-4)
+    # without a mission: the view frames every vehicle with room to spare
+    xmin, xmax, ymin, ymax = fitted_bounds(load_tlog(tlog))
+    every = np.array([(e, n) for rows in sent.values() for _, n, e, _ in rows])
+    assert xmin < every[:, 0].min() - 4 and xmax > every[:, 0].max() + 4
+    assert ymin < every[:, 1].min() - 4 and ymax > every[:, 1].max() + 4

@@ -53,11 +53,13 @@ def test_live_recording_has_the_scene_and_no_wall_clock(live) -> None:  # type: 
                 "/metrics/dpf", "/metrics/dpf_cmd", "/metrics/scale", "/metrics/rotation_deg",
                 "/metrics/separation", "/metrics/link_worst",
                 "/metrics/link/age", "/metrics/link/loss", "/metrics/other/sigma_m", "/events"}
-    expected |= {f"/world/uav/{s}/{p}" for s in SYSIDS for p in ("pos", "trail", "vel", "setpoint")}
+    expected |= {f"/world/uav/{s}/{p}" for s in SYSIDS for p in ("pos", "vel", "setpoint")}
+    expected.add("/world/trails")
     assert expected <= paths
     store = RrdReader(str(path)).stream().collect()
     assert {c.name for c in store.schema().index_columns()} == {"time"}  # no log_time, no log_tick
-    assert RrdReader(str(path)).blueprints()  # a default blueprint is embedded
+    assert not RrdReader(str(path)).blueprints()  # the finished file holds the recording only
+    assert path.with_suffix(".rbl").is_file()  # and its blueprint is beside it
 
 
 @pytest.mark.integration
@@ -194,7 +196,7 @@ def test_maneuver_profile_and_certified_footprint(tmp_path: Path) -> None:
     assert last[:, 1].max() == pytest.approx(50.0 + 0.5 * 2.0 + 0.8, abs=0.02)
 
 
-def test_blueprint_names_are_ascii_and_every_vehicle_has_a_trail_range() -> None:
+def test_blueprint_names_are_ascii_and_the_trails_have_a_time_range() -> None:
     """The native viewer aborts on a glyph its font lacks (⊥, ∥), so everything it shows is ASCII."""
     from mavformation.telemetry.layout import make_blueprint
 
@@ -209,30 +211,34 @@ def test_blueprint_names_are_ascii_and_every_vehicle_has_a_trail_range() -> None
     assert len(names) >= 8 and all(name.isascii() for name in names), names
     maps = [n for n in nodes if getattr(n, "visualizer_overrides", None)]
     assert len(maps) == 1
-    assert set(maps[0].visualizer_overrides) == {f"/world/uav/{s}/trail" for s in SYSIDS}
+    assert set(maps[0].visualizer_overrides) == {"/world/trails"}  # one, whatever the fleet size
 
 
-@pytest.mark.integration
-def test_compaction_keeps_every_row_and_shrinks_the_file(tmp_path: Path) -> None:
+def test_finishing_keeps_every_row_moves_the_blueprint_out_and_shrinks_the_file(tmp_path: Path) -> None:
     import shutil
 
-    from mavformation.telemetry.targets import compact_rrd
+    from mavformation.telemetry.stream import blueprint_path, finish_file
 
     path = tmp_path / "many_chunks.rrd"
     rec = open_rerun(RerunTarget("save", str(path)), recording_id="compact")
     assert rec is not None
-    scripted_flight(RerunSink(rec, flush_every_ticks=1))
+    sink = RerunSink(rec, flush_every_ticks=1)
+    scripted_flight(sink)
     original = tmp_path / "original.rrd"
     shutil.copy(path, original)
-    before, after = compact_rrd(path)
+    assert RrdReader(str(original)).blueprints()  # what the sink wrote: one blueprint
+    before, after = finish_file(path, sink.blueprint)
     assert before == original.stat().st_size and after < 0.8 * before
     for entity, column in (("/world/uav/4/pos", "Points2D:positions"), ("/metrics/dpf", "Scalars:scalars"),
-                           ("/events", "TextLog:text")):
+                           ("/events", "TextLog:text"), ("/world/trails", "Points2D:class_ids")):
         t0, rows0 = read_rows(original, entity, column)
         t1, rows1 = read_rows(path, entity, column)
         np.testing.assert_array_equal(t0, t1)
         assert sorted(map(str, rows0)) == sorted(map(str, rows1))
-    assert RrdReader(str(path)).blueprints()
+    finished = RrdReader(str(path))
+    assert not finished.blueprints() and finished.recordings()[0].recording_id == "compact"
+    assert blueprint_path(path).is_file()  # the layout, for `rerun FILE.rrd FILE.rbl`
+    assert RrdReader(str(blueprint_path(path))).blueprints()
 
 
 def test_replay_recomputes_the_live_signals_at_the_control_ticks(tmp_path: Path) -> None:

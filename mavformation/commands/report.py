@@ -25,7 +25,7 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    context = context_from_mission(args.mission) if args.mission is not None else None
+    context = context_from_mission(args.mission, plan=False) if args.mission is not None else None
     for path in write_report(args.run_dir, context=context):
         print(path)
     return 0

@@ -2,7 +2,11 @@
 
     sink.py        TelemetrySink protocol (what the runtime calls), FanoutSink, SIGNAL_NAMES
     rerun_sink.py  RerunSink: one explicit RecordingStream, batched columnar logging
-    targets.py     --rerun save|spawn|connect|serve|off -> open_rerun(); compact_rrd()
+    targets.py     --rerun save|spawn|connect|serve|off -> open_rerun(), finish(); the web viewer server
+    stream.py      DeferredStream (one blueprint, sinks attached once), finish_file (.rrd + .rbl)
+    tracks.py      vehicle tracks: every tapped position appended cheaply, sent in bulk
+    rawframes.py   header and LOCAL_POSITION_NED straight from raw frames (for the frame tap)
+    screenshot.py  headless viewer screenshots (one-shot, or paused at a time) and a rendered-map check
     layout.py      entity paths, colours, timelines, the default blueprint
     scene.py       static world / plan / maneuver logging shared by live and replay
     tlog.py        TlogWriter (pymavlink/MAVProxy format, bridge frame tap), iter_frames, read_tlog

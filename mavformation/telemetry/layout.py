@@ -9,7 +9,8 @@ the y-flip that makes Rerun's y-down 2-D view north-up.
     /world/bounds, /world/start_goal   static
     /world/obstacles/{circles,polygons,labels}, /world/obstacles_inflated/{circles,polygons}
     /world/plan/{tree_start,tree_goal,raw,pruned,smoothed,tape,footprint}
-    /world/uav/{sysid}/{pos,trail,vel,setpoint}
+    /world/uav/{sysid}/{pos,vel,setpoint}
+    /world/trails                      every vehicle's positions (class id = sysid), shown 10 s back
     /world/formation/{edges,targets}
     /metrics/{dpf,dpf_cmd,scale,rotation_deg,clearance,separation}   Scalars (+ static SeriesLines)
     /metrics/link/{age,loss}           one series per vehicle, in formation order
@@ -39,6 +40,7 @@ OBSTACLES = "world/obstacles"
 OBSTACLES_INFLATED = "world/obstacles_inflated"
 PLAN = "world/plan"
 FORMATION = "world/formation"
+TRAILS = "world/trails"  # one entity for all vehicles: one blueprint override whatever the fleet size
 EVENTS = "events"
 LINK_AGE = "metrics/link/age"  # Scalars, one value per vehicle in formation order (NaN = unknown)
 LINK_LOSS = "metrics/link/loss"
@@ -110,15 +112,18 @@ def make_blueprint(sysids: Sequence[int] = (), *, trail_s: float = 10.0,
                    live: bool = False) -> rrb.Blueprint:
     """North-up map beside stacked time series (the paper's Fig. 7/9/13/14/16).
 
-    Trails come from the position history through a per-entity visible time range on
-    `/world/uav/{sysid}/trail`, not from re-logged strips. `bounds` frames the map;
-    `theta_deg` (the largest planned |θ|) sets the rotation axis, which otherwise collapses to one
-    "0" tick for a formation that never turns; `live` makes the time cursor follow the newest data.
+    Trails come from the position history through a visible time range on `/world/trails`, not from
+    re-logged strips. `bounds` frames the map; `theta_deg` (the largest planned |θ|)
+    sets the rotation axis, which otherwise collapses to one "0" tick for a formation that never
+    turns; `live` makes the time cursor follow the newest data.
+
+    Kept small on purpose: the viewer streams a file's blueprint before its recording, and a screen
+    drawn in between stays on "Data source finished without loading a recording" (`stream.py`), so
+    every view and override lengthens that window; nothing in it grows with the fleet.
     """
     trail_range = rrb.VisibleTimeRanges(rrb.VisibleTimeRange(
         TIME, start=rrb.TimeRangeBoundary.cursor_relative(seconds=-trail_s),
         end=rrb.TimeRangeBoundary.cursor_relative()))
-    overrides = {f"/{vehicle_path(s, 'trail')}": trail_range for s in sysids}
     visual_bounds = None
     if bounds is not None:
         xmin, xmax, ymin, ymax = bounds
@@ -129,7 +134,7 @@ def make_blueprint(sysids: Sequence[int] = (), *, trail_s: float = 10.0,
     theta_span = max(5.0, 1.25 * abs(theta_deg))
     map_view = rrb.Spatial2DView(name="Map (north up)", origin="/", contents=["+ /world/**"],
                                  visual_bounds=visual_bounds, background=list(MAP_BACKGROUND),
-                                 overrides=overrides)  # type: ignore[arg-type]
+                                 overrides={f"/{TRAILS}": trail_range})
     series = rrb.Vertical(
         rrb.TimeSeriesView(name="dpf [m] (actual, commanded)", origin="/metrics",
                            contents=["+ /metrics/dpf/**", "+ /metrics/dpf_cmd/**"]),
@@ -141,12 +146,11 @@ def make_blueprint(sysids: Sequence[int] = (), *, trail_s: float = 10.0,
                            contents=["+ /metrics/clearance/**", "+ /metrics/separation/**"]),
         rrb.TimeSeriesView(name="link: oldest position [s] / worst loss", origin=f"/{LINK_WORST}"),
     )
-    legend = rrb.PlotLegend(visible=len(sysids) <= LEGEND_MAX_VEHICLES)
+    # per vehicle, the link ages double as the colour legend of the (label-free) map points
     profile = rrb.Vertical(
-        rrb.TimeSeriesView(name="planned scale vs station", origin="/profile/scale"),
-        rrb.TimeSeriesView(name="planned rotation vs station", origin="/profile/rotation_deg"),
-        rrb.TimeSeriesView(name="link age [s] per vehicle", origin=f"/{LINK_AGE}", plot_legend=legend),
-        rrb.TimeSeriesView(name="link loss per vehicle", origin=f"/{LINK_LOSS}", plot_legend=legend),
+        rrb.TimeSeriesView(name="planned scale and rotation [deg] vs station", origin="/profile"),
+        rrb.TimeSeriesView(name="link age [s] per vehicle", origin=f"/{LINK_AGE}",
+                           plot_legend=rrb.PlotLegend(visible=len(sysids) <= LEGEND_MAX_VEHICLES)),
         rrb.TextLogView(name="events", origin=f"/{EVENTS}"),
     )
     return rrb.Blueprint(

@@ -16,6 +16,7 @@ shared by all vehicles.
 from __future__ import annotations
 
 import logging
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,11 +24,14 @@ from typing import Any
 
 import numpy as np
 import rerun as rr
+import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
 from mavformation.telemetry import layout, scene, signals
 from mavformation.telemetry.linkloss import LOSS_WINDOW_S, SequenceGaps
+from mavformation.telemetry.stream import DeferredStream
 from mavformation.telemetry.tlog import read_tlog
+from mavformation.telemetry.tracks import send_track
 
 log = logging.getLogger(__name__)
 
@@ -176,6 +180,12 @@ class FormationContext:
     graph: Any = None  # FormationGraph (gain, shape.leaders/followers)
     offsets_m: FloatArray | None = None  # (N, 2) body offsets b_i, for the affine shape fit
     vehicle_radius_m: float = 0.0
+    # the plan, rebuilt from the mission (deterministic from mission + seed + settings): PlanResult,
+    # PathTape, pruned waypoints and the Maneuver (the footprint and the planned profile)
+    plan: Any = None
+    tape: Any = None
+    pruned_xy_m: FloatArray | None = None
+    maneuver: Any = None
 
 
 def _times(vehicle_s: FloatArray, tlog_s: FloatArray) -> list[rr.TimeColumn]:
@@ -196,10 +206,37 @@ def _zero_order_hold(t_query: FloatArray, t_rows: FloatArray, rows: FloatArray) 
     return out
 
 
-def replay(contents: TlogContents, rec: rr.RecordingStream, context: FormationContext | None = None, *,
-           rate_hz: float = 20.0) -> dict[str, int]:
-    """Write `contents` to `rec` (columnar). Returns counts of what was written, per kind."""
+def fitted_bounds(contents: TlogContents) -> tuple[float, float, float, float] | None:
+    """(xmin, xmax, ymin, ymax) around every tracked position (core frame), padded so no vehicle sits
+    on the view's edge; None without positions."""
+    if not contents.positions:
+        return None
+    xy = np.concatenate([rows.array()[:, [2, 1]] for rows in contents.positions.values()])
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    pad = 0.1 * float(np.max(hi - lo)) + 5.0
+    return float(lo[0] - pad), float(hi[0] + pad), float(lo[1] - pad), float(hi[1] + pad)
+
+
+def replay_blueprint(contents: TlogContents, context: FormationContext | None = None) -> rrb.Blueprint:
+    """The live layout for this tlog: the mission's world framed, else a view fitted to the data."""
     ctx = context or FormationContext()
+    bounds = scene.bounds_tuple(ctx.world) if ctx.world is not None else fitted_bounds(contents)
+    theta = getattr(ctx.maneuver, "theta_rad", None)
+    theta_deg = float(np.max(np.abs(np.degrees(theta)))) if theta is not None and np.size(theta) else 0.0
+    return layout.make_blueprint(list(ctx.sysids) or sorted(contents.positions), bounds=bounds,
+                                 theta_deg=theta_deg)
+
+
+def replay(contents: TlogContents, rec: rr.RecordingStream, context: FormationContext | None = None, *,
+           rate_hz: float = 20.0, blueprint: rrb.Blueprint | None = None) -> dict[str, int]:
+    """Write `contents` to `rec` (columnar), its blueprint first (`replay_blueprint` by default).
+    Returns counts of what was written, per kind."""
+    ctx = context or FormationContext()
+    bp = blueprint if blueprint is not None else replay_blueprint(contents, ctx)
+    if isinstance(rec, DeferredStream):
+        rec.attach(bp)
+    else:
+        rec.send_blueprint(bp, make_active=False, make_default=True)
     rec.set_log_time_enabled(False)
     vehicles = list(ctx.sysids) or sorted(contents.positions)
     scene.log_series_styles(rec)
@@ -207,18 +244,15 @@ def replay(contents: TlogContents, rec: rr.RecordingStream, context: FormationCo
     if ctx.world is not None:
         scene.log_world(rec, ctx.world, ctx.start_xy_m if ctx.start_xy_m is not None else np.zeros(2),
                         ctx.goal_xy_m if ctx.goal_xy_m is not None else np.zeros(2), ctx.inflation_m)
-    bounds = scene.bounds_tuple(ctx.world) if ctx.world is not None else None
-    rec.send_blueprint(layout.make_blueprint(vehicles, bounds=bounds), make_active=False, make_default=True)
+    if ctx.plan is not None:
+        scene.log_plan(rec, ctx.plan, ctx.tape, pruned_xy_m=ctx.pruned_xy_m)
+    if ctx.maneuver is not None:
+        scene.log_maneuver(rec, ctx.maneuver)
     counts = {"positions": 0, "setpoints": 0, "events": 0}
     for sysid, rows in contents.positions.items():
         data, tlog_s = rows.array(), np.asarray(rows.tlog_s)
-        index = _times(data[:, 0], tlog_s)
-        xy, vel = data[:, [2, 1]], data[:, [5, 4]]  # NED -> core frame (east, north)
-        for part in ("pos", "trail"):
-            rec.send_columns(layout.vehicle_path(sysid, part), indexes=index,
-                             columns=rr.Points2D.columns(positions=xy))
-        rec.send_columns(layout.vehicle_path(sysid, "vel"), indexes=index,
-                         columns=rr.Arrows2D.columns(origins=xy, vectors=vel))
+        send_track(rec, sysid, data[:, [0, 2, 1, 5, 4]],  # NED -> core frame (east, north)
+                   extra_index=_times(data[:, 0], tlog_s)[1:])
         counts["positions"] += len(tlog_s)
     for sysid, rows in contents.setpoints.items():
         tlog_s = np.asarray(rows.tlog_s)
@@ -332,6 +366,16 @@ def _replay_signals(contents: TlogContents, rec: rr.RecordingStream, ctx: Format
     _send_scalars(rec, layout.LINK_AGE, index, age)
     loss = np.stack([_loss(contents, s, grid) for s in vehicles], axis=1)
     _send_scalars(rec, layout.LINK_LOSS, index, loss)
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows (no vehicle known yet) stay NaN
+        _send_scalars(rec, layout.LINK_WORST, index, np.c_[np.nanmax(age, axis=1), np.nanmax(loss, axis=1)])
+    targets = samples.setpoints_xy_m  # what the controller commanded: the formation targets p_i*
+    has_target: NDArray[np.bool_] = np.asarray(np.isfinite(targets).all(axis=2))
+    if has_target.any():
+        rows = [targets[k][has_target[k]] for k in range(grid.size)]
+        ids = np.concatenate([np.asarray(samples.sysids)[has_target[k]] for k in range(grid.size)])
+        rec.send_columns(f"{layout.FORMATION}/targets", indexes=index, columns=rr.Points2D.columns(
+            positions=np.concatenate(rows), class_ids=ids).partition([len(r) for r in rows]))
     edges = [(a, b) for a, b in ctx.edges if a in received and b in received]
     if edges:
         col = {s: k for k, s in enumerate(samples.sysids)}

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 import rerun as rr
+import rerun.blueprint as rrb
 from numpy.typing import ArrayLike, NDArray
 
 from mavformation.state import Setpoint, VehicleState
@@ -33,8 +34,8 @@ from mavformation.tape import PathTape
 from mavformation.telemetry import layout, scene
 from mavformation.telemetry.linkloss import LinkLossMeter
 from mavformation.telemetry.rawframes import local_position
-from mavformation.telemetry.stream import DeferredStream
-from mavformation.telemetry.targets import compact_rrd, finish
+from mavformation.telemetry.stream import DeferredStream, finish_file
+from mavformation.telemetry.targets import finish
 from mavformation.telemetry.tracks import TrackBuffer
 
 log = logging.getLogger(__name__)
@@ -110,7 +111,8 @@ class RerunSink:
     def __init__(self, rec: rr.RecordingStream, *, flush_every_ticks: int = 20, trail_s: float = 10.0,
                  compact_path: str | Path | None = None, link_loss: LinkLossMeter | None = None,
                  keep_open: bool = False) -> None:
-        """`compact_path`: the .rrd this stream saves to; compacted on `close` (see `compact_rrd`).
+        """`compact_path`: the .rrd this stream saves to; on `close` it is compacted, its blueprint moved
+        to the `.rbl` beside it (`stream.finish_file`).
         `link_loss`: the meter `tap` feeds (a new one by default); its per-vehicle loss is logged every
         tick (a `link_loss/<sysid>` signal given to `on_tick` takes precedence).
         `keep_open`: `close` only flushes and leaves the stream connected, for a `serve` target whose
@@ -140,6 +142,7 @@ class RerunSink:
         self._last_t = 0.0  # newest vehicle time seen, for an event logged without a clock
         self._theta_deg_max = 0.0
         self._attached = False
+        self.blueprint: rrb.Blueprint | None = None  # the one sent, once the scene is known
         self._closed = False
         self.link_loss = link_loss if link_loss is not None else LinkLossMeter()
         rec.set_log_time_enabled(False)
@@ -174,8 +177,8 @@ class RerunSink:
             return
         self._attached = True
         live = isinstance(self.rec, DeferredStream) and self.rec.live
-        blueprint = layout.make_blueprint(self._sysids, trail_s=self.trail_s, bounds=self._bounds,
-                                          theta_deg=self._theta_deg_max, live=live)
+        blueprint = self.blueprint = layout.make_blueprint(
+            self._sysids, trail_s=self.trail_s, bounds=self._bounds, theta_deg=self._theta_deg_max, live=live)
         if isinstance(self.rec, DeferredStream):
             self.rec.attach(blueprint)
         else:  # a stream the caller connected itself
@@ -337,5 +340,6 @@ class RerunSink:
             return
         finish(self.rec)
         if self.compact_path is not None and self.compact_path.is_file():
-            before, after = compact_rrd(self.compact_path)
-            log.info("%s: compacted %d -> %d bytes", self.compact_path, before, after)
+            before, after = finish_file(self.compact_path, self.blueprint)
+            log.info("%s: compacted %d -> %d bytes (blueprint: .rbl beside it)", self.compact_path,
+                     before, after)

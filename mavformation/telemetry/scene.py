@@ -179,12 +179,12 @@ def log_vehicle_styles(rec: rr.RecordingStream, sysids: Sequence[int], leaders: 
         # N = 50 they hide it); hovering a point names it, the link panels give the colours
         rec.log(layout.vehicle_path(s, "pos"), rr.Points2D.from_fields(
             radii=0.55 if lead else 0.4, class_ids=s, show_labels=False, draw_order=30.0), static=True)
-        rec.log(layout.vehicle_path(s, "trail"), rr.Points2D.from_fields(
-            radii=0.08, class_ids=s, show_labels=False, draw_order=20.0), static=True)
         rec.log(layout.vehicle_path(s, "setpoint"), rr.Points2D.from_fields(
             radii=0.2, class_ids=s, show_labels=False, draw_order=25.0), static=True)
         rec.log(layout.vehicle_path(s, "vel"), rr.Arrows2D.from_fields(
             radii=0.06, class_ids=s, show_labels=False), static=True)
+    rec.log(layout.TRAILS, rr.Points2D.from_fields(radii=0.08, show_labels=False, draw_order=20.0),
+            static=True)
     colors = [layout.vehicle_color(s) for s in sysids]
     for path in (layout.LINK_AGE, layout.LINK_LOSS):  # the per-vehicle panels double as a colour legend
         rec.log(path, rr.SeriesLines(names=[f"uav{s}" for s in sysids], colors=colors), static=True)

@@ -279,22 +279,3 @@ def rerun_cli() -> Path:
     if found is None:
         raise MavformationError("rerun: the viewer/CLI binary of rerun-sdk was not found")
     return Path(found)
-
-
-def compact_rrd(path: str | Path, *, timeout_s: float = 120.0) -> tuple[int, int]:
-    """Merge the many small chunks of a live recording (`rerun rrd optimize`), in place.
-
-    Batched live logging writes one chunk per entity per flush; compaction cuts a one-minute 7-vehicle
-    file to about a third, keeping every row and the embedded blueprints. Returns (bytes before, after).
-    """
-    source = Path(path)
-    before = source.stat().st_size
-    tmp = source.with_name(source.name + ".compact")
-    env = dict(os.environ, RERUN_ANALYTICS="0")
-    result = subprocess.run([str(rerun_cli()), "rrd", "optimize", str(source), "-o", str(tmp)],
-                            capture_output=True, text=True, timeout=timeout_s, env=env, check=False)
-    if result.returncode != 0 or not tmp.is_file():
-        tmp.unlink(missing_ok=True)
-        raise MavformationError(f"rerun rrd optimize {source} failed: {result.stderr.strip()[-300:]}")
-    tmp.replace(source)
-    return before, source.stat().st_size

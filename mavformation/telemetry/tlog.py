@@ -115,28 +115,36 @@ def iter_frames(path: str | Path) -> Iterator[tuple[int, bytes]]:
     """Yield (timestamp_us, raw frame) for every record of a tlog written by any tool.
 
     Garbage between records (a truncated write, a tool that logged a partial frame) is skipped by
-    scanning forward for a plausible timestamp followed by a frame start; a truncated last record
-    ends the iteration.
+    scanning forward for a plausible timestamp followed by a frame start (warned with the byte offset
+    of the first skip); a truncated last record ends the iteration with a warning naming its offset.
     """
     data = Path(path).read_bytes()
     pos, end = 0, len(data)
     last_us: int | None = None
     skipped = 0
+    first_skip: int | None = None
     while pos + _TIMESTAMP.size + 2 <= end:
         (stamp,) = _TIMESTAMP.unpack_from(data, pos)
         length = frame_length(data[pos + 8: pos + 11])
         plausible = last_us is None or abs(stamp - last_us) <= _RESYNC_WINDOW_US
         if length is None or not plausible or pos + 8 + length > end:
-            if length is not None and plausible and pos + 8 + length > end:
-                break  # truncated tail
+            if length is not None and plausible and last_us is not None and pos + 8 + length > end:
+                log.warning("%s: truncated: the record at byte %d needs %d bytes, the file ends %d bytes "
+                            "after it; replaying the %d bytes before it", path, pos, 8 + length, end - pos,
+                            pos)
+                return
+            first_skip = pos if first_skip is None else first_skip
             pos += 1
             skipped += 1
             continue
         yield stamp, data[pos + 8: pos + 8 + length]
         last_us = stamp
         pos += 8 + length
-    if skipped:
-        log.warning("%s: skipped %d bytes that were not tlog records", path, skipped)
+    if skipped and last_us is not None:
+        log.warning("%s: skipped %d bytes that were not tlog records (the first at byte %d)",
+                    path, skipped, first_skip)
+    elif pos < end and last_us is not None:
+        log.warning("%s: truncated: %d stray bytes at byte %d after the last record", path, end - pos, pos)
 
 
 def read_tlog(path: str | Path) -> Iterator[tuple[int, Any]]:

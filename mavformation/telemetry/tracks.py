@@ -1,21 +1,24 @@
-"""Vehicle tracks for the live sink: every position appended for a few microseconds, sent in bulk.
+"""Vehicle tracks for the live sink: a position is appended in microseconds and sent in bulk.
 
 The frame tap hands over every LOCAL_POSITION_NED (25 Hz per vehicle, x20 at a speed-up of 20), so a
-position costs one tuple append; a vehicle's rows go out as three `send_columns` (`pos`, `trail`,
-`vel`, all from the same arrays) once `max_rows` are waiting or `period_s` of receive time passed since
-its last send, whichever is first. The viewer then lags by about `period_s`.
+position costs one tuple append; a vehicle's rows go out as three `send_columns` (`pos`, `vel` and
+the shared `trails`, all from the same arrays) once `max_rows` are waiting or `period_s` of receive
+time passed since its last send, whichever is first. The viewer then lags by about `period_s`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import rerun as rr
+from numpy.typing import NDArray
 
 from mavformation.telemetry import layout
 
 _POSITIONS = rr.Points2D.descriptor_positions()
+_CLASS_IDS = rr.Points2D.descriptor_class_ids()
 _ORIGINS = rr.Arrows2D.descriptor_origins()
 _VECTORS = rr.Arrows2D.descriptor_vectors()
 
@@ -58,11 +61,21 @@ class TrackBuffer:
             return
         rows = np.asarray(track.rows, dtype=np.float64)
         track.rows.clear()
-        index = [rr.TimeColumn(layout.TIME, duration=rows[:, 0])]
-        xy = rr.components.Position2DBatch(rows[:, 1:3])
-        for part in ("pos", "trail"):
-            rec.send_columns(layout.vehicle_path(sysid, part), indexes=index,
-                             columns=[rr.ComponentColumn(_POSITIONS, xy)])
-        rec.send_columns(layout.vehicle_path(sysid, "vel"), indexes=index,
-                         columns=[rr.ComponentColumn(_ORIGINS, xy),
-                                  rr.ComponentColumn(_VECTORS, rr.components.Vector2DBatch(rows[:, 3:5]))])
+        send_track(rec, sysid, rows)
+
+
+def send_track(rec: rr.RecordingStream, sysid: int, rows: NDArray[np.float64], *,
+               extra_index: Sequence[rr.TimeColumn] = ()) -> None:
+    """One vehicle's rows (K, 5: time_s, east, north, v_east, v_north) as `pos`, `vel` and its part
+    of the shared `trails` entity (the live sink and the tlog replay write tracks alike);
+    `extra_index`: more timelines of the same rows (replay's `tlog_time`)."""
+    index = [rr.TimeColumn(layout.TIME, duration=rows[:, 0]), *extra_index]
+    xy = rr.components.Position2DBatch(rows[:, 1:3])
+    rec.send_columns(layout.vehicle_path(sysid, "pos"), indexes=index,
+                     columns=[rr.ComponentColumn(_POSITIONS, xy)])
+    rec.send_columns(layout.TRAILS, indexes=index, columns=[
+        rr.ComponentColumn(_POSITIONS, xy),
+        rr.ComponentColumn(_CLASS_IDS, rr.components.ClassIdBatch(np.full(rows.shape[0], sysid)))])
+    rec.send_columns(layout.vehicle_path(sysid, "vel"), indexes=index,
+                     columns=[rr.ComponentColumn(_ORIGINS, xy),
+                              rr.ComponentColumn(_VECTORS, rr.components.Vector2DBatch(rows[:, 3:5]))])

@@ -1,0 +1,94 @@
+"""A recording opened the way a person opens it, and looked at: the native viewer's one-shot headless
+screenshot (`rerun --headless FILE --screenshot-to PNG`, software Vulkan) of a live `flight.rrd`, and
+`--rerun serve`'s web viewer in headless Debian chromium while the sink is still logging.
+
+"Rendered" means the map view's background covers a large part of the picture; the viewer's welcome
+page and its "Failed to load ... Data source finished without loading a recording" page have none.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from test_telemetry_sink import _fly
+
+from mavformation.telemetry.rerun_sink import RerunSink
+from mavformation.telemetry.screenshot import map_fraction, one_shot
+from mavformation.telemetry.targets import RerunTarget, open_rerun
+
+pytestmark = pytest.mark.integration
+
+RENDERED = 0.15  # the map's background: about half of a 1600x900 screen when rendered, 0 otherwise
+OPENS = 3  # the catalog bug failed 4 of 5 opens of a file with three blueprint stores
+
+
+def test_a_live_recording_opens_in_the_headless_viewer(tmp_path: Path) -> None:
+    path = tmp_path / "flight.rrd"
+    rec = open_rerun(RerunTarget("save", str(path)), recording_id="viewer-live")
+    assert rec is not None
+    _fly(RerunSink(rec, flush_every_ticks=7, compact_path=path))  # compacted on close, as a flight's
+    for k in range(OPENS):
+        shot = one_shot(path, tmp_path / f"shot{k}.png", size="1200x700")
+        assert map_fraction(shot) > RENDERED, f"open {k + 1}: the viewer shows no map (error or welcome page)"
+
+
+def test_the_empty_viewer_is_not_taken_for_a_map(tmp_path: Path) -> None:
+    """The check itself: a recording with no map (the welcome page's look) scores 0."""
+    import rerun as rr
+
+    path = tmp_path / "nothing.rrd"
+    rec = rr.RecordingStream("mavformation", recording_id="no-map")
+    rec.save(str(path))
+    rec.log("note", rr.TextLog("no map here"))
+    rec.disconnect()
+    assert map_fraction(one_shot(path, tmp_path / "nothing.png", size="1200x700")) < 0.01
+
+
+def _node_modules() -> Path | None:
+    """playwright-core from `.ci/run`'s npm install (or MAVFORMATION_NODE_MODULES)."""
+    candidates = [os.environ.get("MAVFORMATION_NODE_MODULES"),
+                  str(Path(__file__).resolve().parents[1] / ".ci" / "node" / "node_modules")]
+    for candidate in candidates:
+        if candidate and (Path(candidate) / "playwright-core").is_dir():
+            return Path(candidate)
+    return None
+
+
+def test_serve_shows_the_live_flight_in_a_browser(tmp_path: Path) -> None:
+    """`--rerun serve`: the printed http://127.0.0.1 URL opens the web viewer on the flight while it is
+    being logged (a child process keeps logging ticks), and the map renders in headless chromium."""
+    modules = _node_modules()
+    assert modules is not None, "playwright-core is installed by .ci/run (npm install --prefix .ci/node)"
+    assert shutil.which("chromium") and shutil.which("node"), "chromium and node are installed by .ci/run"
+    script = Path(__file__).with_name("serving_flight.py")
+    flight = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              text=True, env={**os.environ, "RERUN_ANALYTICS": "0"})
+    try:
+        assert flight.stdout is not None
+        url = ""
+        for line in flight.stdout:
+            if "watch it in a browser at " in line:
+                url = line.split("watch it in a browser at ", 1)[1].strip()
+                break
+        assert url.startswith("http://127.0.0.1:"), url
+        png = tmp_path / "web.png"
+        shot_js = Path(__file__).with_name("web_viewer_shot.mjs")
+        node = subprocess.run(["node", str(shot_js), url, str(png), "25"],
+                              capture_output=True, text=True, timeout=180,
+                              env={**os.environ, "NODE_PATH": str(modules)}, cwd=modules.parent, check=False)
+        assert node.returncode == 0, node.stderr[-2000:]
+        assert flight.poll() is None  # the flight was still being logged when the page was shot
+        assert map_fraction(png) > RENDERED, "the web viewer shows no map"
+    finally:
+        flight.send_signal(signal.SIGINT)
+        try:
+            flight.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            flight.kill()
+            flight.wait()
