@@ -25,7 +25,7 @@ from mavformation.state import FlightMode, LandedState, VehicleState
 from mavformation.telemetry.replay import load_tlog, replay
 from mavformation.telemetry.rerun_sink import RerunSink
 from mavformation.telemetry.sink import FanoutSink, TelemetrySink
-from mavformation.telemetry.targets import RerunTarget, open_rerun
+from mavformation.telemetry.targets import RerunTarget, finish, open_rerun
 from mavformation.telemetry.tlog import TlogWriter
 from tests.support import free_tcp_port, tcp_listeners
 
@@ -145,23 +145,29 @@ def test_serve_binds_loopback_only(tmp_path: Path) -> None:
     try:
         assert tcp_listeners(port) == {"127.0.0.1"}  # not 0.0.0.0
     finally:
-        rec.disconnect()
+        finish(rec)  # also stops the web viewer server
+    assert rec.server is not None and rec.server.poll() is not None
 
 
-def test_overhead_benchmark_runs_the_real_sinks(tmp_path: Path) -> None:
+def test_overhead_benchmark_runs_the_real_sinks_and_taps(tmp_path: Path) -> None:
+    from mavformation.bench.telemetry import received_frames
     from mavformation.telemetry.overhead import measure_sink_overhead
     from mavformation.telemetry.rundir import RunDirectorySink, read_timeseries
 
-    def make() -> TelemetrySink:
-        rec = open_rerun(RerunTarget("save", str(tmp_path / "bench.rrd")), recording_id="bench")
-        assert rec is not None
-        return FanoutSink([RunDirectorySink(tmp_path), RerunSink(rec)])
-
-    result, cpu = measure_sink_overhead(make, vehicles=3, ticks=25)
-    assert result.ticks == cpu.ticks == 25 and result.max_ms >= result.median_ms > 0.0
-    assert read_timeseries(tmp_path / "timeseries.csv").t_s.size == 25
+    rec = open_rerun(RerunTarget("save", str(tmp_path / "bench.rrd")), recording_id="bench")
+    assert rec is not None
+    rerun = RerunSink(rec, compact_path=tmp_path / "bench.rrd")
+    sink = FanoutSink([RunDirectorySink(tmp_path), rerun])
+    frames = received_frames(3, 40, 20.0, 4.0)
+    cost = measure_sink_overhead(lambda: sink, vehicles=3, ticks=40, speedup=4.0, tap=rerun.tap,
+                                 frames=frames)
+    assert cost.call_wall.ticks == 10 and cost.control_ticks == 40  # on_tick every 4th tick at 4x
+    assert cost.per_tick_cpu_ms > 0.0 and cost.core_share == pytest.approx(cost.per_tick_cpu_ms * 1e-3 * 80)
+    assert read_timeseries(tmp_path / "timeseries.csv").t_s.size == 10
     t, _ = read_rows(tmp_path / "bench.rrd", "/world/uav/3/pos", "Points2D:positions")
-    assert t.size == 25
+    assert t.size == sum(1 for tick in frames for _, f in tick if f[5] == 3 and f[7] == 32)  # every one
+    _, dpf = read_rows(tmp_path / "bench.rrd", "/metrics/dpf", "Scalars:scalars")
+    assert len(dpf) == 40  # every control tick's δpf (on_signals between the sink calls)
 
 
 def test_maneuver_profile_and_certified_footprint(tmp_path: Path) -> None:

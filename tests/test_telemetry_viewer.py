@@ -19,27 +19,44 @@ import pytest
 from test_telemetry_sink import _fly
 
 from mavformation.telemetry.rerun_sink import RerunSink
-from mavformation.telemetry.screenshot import map_fraction, one_shot
+from mavformation.telemetry.screenshot import error_page, map_fraction, one_shot, recording_open
+from mavformation.telemetry.stream import blueprint_path
 from mavformation.telemetry.targets import RerunTarget, open_rerun
 
 pytestmark = pytest.mark.integration
 
 RENDERED = 0.15  # the map's background: about half of a 1600x900 screen when rendered, 0 otherwise
-OPENS = 3  # the catalog bug failed 4 of 5 opens of a file with three blueprint stores
+OPENS = 3  # the catalog race failed 4 of 5 opens of a file with three blueprint stores, 3 of 6 with one
 
 
-def test_a_live_recording_opens_in_the_headless_viewer(tmp_path: Path) -> None:
-    path = tmp_path / "flight.rrd"
+@pytest.fixture(scope="module")
+def live_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("viewer") / "flight.rrd"
     rec = open_rerun(RerunTarget("save", str(path)), recording_id="viewer-live")
     assert rec is not None
-    _fly(RerunSink(rec, flush_every_ticks=7, compact_path=path))  # compacted on close, as a flight's
+    _fly(RerunSink(rec, flush_every_ticks=7, compact_path=path))  # finished on close, as a flight's
+    return path
+
+
+def test_a_live_recording_opens_with_its_layout_in_the_headless_viewer(live_file: Path,
+                                                                      tmp_path: Path) -> None:
+    """`rerun --headless flight.rrd flight.rbl --screenshot-to`: the map, every time."""
     for k in range(OPENS):
-        shot = one_shot(path, tmp_path / f"shot{k}.png", size="1200x700")
+        shot = one_shot([live_file, blueprint_path(live_file)], tmp_path / f"shot{k}.png", size="1200x700")
         assert map_fraction(shot) > RENDERED, f"open {k + 1}: the viewer shows no map (error or welcome page)"
 
 
-def test_the_empty_viewer_is_not_taken_for_a_map(tmp_path: Path) -> None:
-    """The check itself: a recording with no map (the welcome page's look) scores 0."""
+def test_a_live_recording_alone_opens_in_the_headless_viewer(live_file: Path, tmp_path: Path) -> None:
+    """`rerun --headless flight.rrd --screenshot-to` (a person with the file only, or drag-and-drop):
+    the viewer's own layout of the recording, never the error page."""
+    for k in range(OPENS):
+        shot = one_shot(live_file, tmp_path / f"alone{k}.png", size="1200x700")
+        assert not error_page(shot), f"open {k + 1}: the error page"
+        assert recording_open(shot), f"open {k + 1}: no recording open (welcome page?)"
+
+
+def test_the_checks_tell_a_page_without_the_flight(tmp_path: Path) -> None:
+    """The map check itself: a recording without the map does not pass for one."""
     import rerun as rr
 
     path = tmp_path / "nothing.rrd"
@@ -47,7 +64,8 @@ def test_the_empty_viewer_is_not_taken_for_a_map(tmp_path: Path) -> None:
     rec.save(str(path))
     rec.log("note", rr.TextLog("no map here"))
     rec.disconnect()
-    assert map_fraction(one_shot(path, tmp_path / "nothing.png", size="1200x700")) < 0.01
+    shot = one_shot(path, tmp_path / "nothing.png", size="1200x700")
+    assert map_fraction(shot) < 0.01 and recording_open(shot) and not error_page(shot)
 
 
 def _node_modules() -> Path | None:
@@ -78,7 +96,7 @@ def test_serve_shows_the_live_flight_in_a_browser(tmp_path: Path) -> None:
                 break
         assert url.startswith("http://127.0.0.1:"), url
         png = tmp_path / "web.png"
-        shot_js = Path(__file__).with_name("web_viewer_shot.mjs")
+        shot_js = Path(__file__).with_name("web_viewer_shot.cjs")
         node = subprocess.run(["node", str(shot_js), url, str(png), "25"],
                               capture_output=True, text=True, timeout=180,
                               env={**os.environ, "NODE_PATH": str(modules)}, cwd=modules.parent, check=False)

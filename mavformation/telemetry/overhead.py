@@ -172,16 +172,53 @@ def synthetic_flight(vehicles: int, ticks: int, rate_hz: float = 20.0
     return out
 
 
+FrameTap = Callable[[int, str, bytes], None]
+
+
+@dataclass(frozen=True, slots=True)
+class FlightCost:
+    """What a sink cost a synthetic flight: per sink call (`on_tick`, wall and CPU), per control
+    tick (everything, taps included, over every control tick; CPU), and the CPU share of one core at
+    the speed-up the flight was fed at."""
+
+    call_wall: Overhead
+    call_cpu: Overhead
+    per_tick_cpu_ms: float
+    per_tick_wall_ms: float
+    control_ticks: int
+    speedup: float
+    rate_hz: float
+
+    @property
+    def core_share(self) -> float:
+        """CPU seconds per ground second: control ticks arrive at rate_hz x speedup per ground second."""
+        return self.per_tick_cpu_ms * 1e-3 * self.rate_hz * self.speedup
+
+
 def measure_sink_overhead(make_sink: Callable[[], TelemetrySink], *, vehicles: int = 7, ticks: int = 1200,
-                          rate_hz: float = 20.0) -> tuple[Overhead, Overhead]:
-    """Feed `ticks` synthetic ticks (inputs built before timing) and time each `on_tick`: (wall, cpu)."""
+                          rate_hz: float = 20.0, speedup: float = 1.0, tap: FrameTap | None = None,
+                          frames: Sequence[Sequence[tuple[int, bytes]]] = ()) -> FlightCost:
+    """Feed `ticks` synthetic control ticks (inputs built before timing) as the runtime does at
+    `speedup`: `on_tick` every ceil(speedup) ticks, `on_signals` (δpf) on the others, and before
+    each tick its received `frames[k]` ((timestamp_us, frame) pairs) through `tap`."""
     flight = synthetic_flight(vehicles, ticks, rate_hz)
+    every = max(1, math.ceil(speedup))
     sink = TimedSink(make_sink())
+    timed_tap = sink.timed_tap(tap) if tap is not None else None
     sysids = list(range(1, vehicles + 1))
     edges = [(a, b) for a in sysids for b in sysids if a < b and b - a <= 2]
     sink.on_formation(sysids, sysids[:3], edges)
-    for t, snapshot, setpoints, signals in flight:
-        targets = {s: (st.position_ned_m[1], st.position_ned_m[0]) for s, st in snapshot.items()}
-        sink.on_tick(t, snapshot, setpoints, signals, targets_xy_m=targets)
+    for k, (t, snapshot, setpoints, signals) in enumerate(flight):
+        if timed_tap is not None and k < len(frames):
+            for stamp, frame in frames[k]:
+                timed_tap(stamp, "in", frame)
+        if k % every == 0:
+            targets = {s: (st.position_ned_m[1], st.position_ned_m[0]) for s, st in snapshot.items()}
+            sink.on_tick(t, snapshot, setpoints, signals, targets_xy_m=targets)
+        else:
+            sink.on_signals(t, {"dpf_actual": signals["dpf_actual"]})
     sink.close()
-    return sink.overhead("wall"), sink.overhead("cpu")
+    return FlightCost(call_wall=sink.overhead("wall"), call_cpu=sink.overhead("cpu"),
+                      per_tick_cpu_ms=sink.per_control_tick_ms("cpu"),
+                      per_tick_wall_ms=sink.per_control_tick_ms("wall"), control_ticks=ticks,
+                      speedup=speedup, rate_hz=rate_hz)

@@ -6,7 +6,7 @@ PNG`), kept on loopback and a free port. `at_time` drives a headless viewer thro
 `missions/figures/` are made this way. Both need a Vulkan driver (Debian: mesa-vulkan-drivers, the
 software lavapipe). `map_fraction` tells a rendered map from the viewer's welcome and error pages: the
 map view's background colour (`layout.MAP_BACKGROUND`) covers a large part of a rendered screen and
-none of theirs.
+none of theirs; `recording_open` and `error_page` judge a screen in the viewer's own layout.
 """
 
 from __future__ import annotations
@@ -15,14 +15,18 @@ import os
 import socket
 import subprocess
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from mavformation.errors import MavformationError
 from mavformation.telemetry import layout
 from mavformation.telemetry.targets import rerun_cli, stop_process
 
+ERROR_BANNER = (56, 10, 25)  # rerun 0.41's error banner background
+SELECTED_ROW = (24, 106, 221)  # rerun 0.41's highlight of the selected source
 SETTLE_S = 6.0  # start-up toasts fade and the first frames render (software rasterizer)
 
 
@@ -36,28 +40,49 @@ def _env() -> dict[str, str]:
     return dict(os.environ, RERUN_ANALYTICS="0")
 
 
-def one_shot(rrd: str | Path, png: str | Path, *, size: str = "1600x900", timeout_s: float = 120.0) -> Path:
-    """`rerun --headless RRD --screenshot-to PNG`: the viewer opens the file, renders a few frames and
-    saves them (at 2x pixel density). MavformationError if it fails or writes nothing."""
+def one_shot(files: str | Path | Sequence[str | Path], png: str | Path, *, size: str = "1600x900",
+             timeout_s: float = 120.0) -> Path:
+    """`rerun --headless FILES --screenshot-to PNG` (a recording, optionally its `.rbl`): the viewer
+    opens them, renders a few frames and saves them (2x pixel density). MavformationError if it fails
+    or writes nothing."""
     out = Path(png)
     out.unlink(missing_ok=True)
-    cmd = [str(rerun_cli()), "--headless", str(Path(rrd).resolve()), "--bind", "127.0.0.1", "--port",
-           str(_free_port()), "--window-size", size, "--screenshot-to", str(out.resolve())]
+    paths = [files] if isinstance(files, str | Path) else list(files)
+    cmd = [str(rerun_cli()), "--headless", *(str(Path(f).resolve()) for f in paths), "--bind", "127.0.0.1",
+           "--port", str(_free_port()), "--window-size", size, "--screenshot-to", str(out.resolve())]
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=_env(), check=False)
     if result.returncode != 0 or not out.is_file():
         tail = (result.stderr.strip().splitlines() or ["no output"])[-1][-300:]
-        raise MavformationError(f"rerun --headless {rrd}: no screenshot (exit {result.returncode}: {tail})")
+        raise MavformationError(f"rerun --headless {paths[0]}: no screenshot "
+                                f"(exit {result.returncode}: {tail})")
     return out
+
+
+def _rgb(png: str | Path) -> NDArray[np.int16]:
+    from PIL import Image  # noqa: PLC0415 - matplotlib's dependency, the report extra
+
+    with Image.open(png) as image:
+        return np.asarray(image.convert("RGB"), dtype=np.int16)
+
+
+def _share(rgb: NDArray[np.int16], colour: Sequence[int], tolerance: int) -> float:
+    return float(np.mean(np.all(np.abs(rgb - np.asarray(colour, dtype=np.int16)) <= tolerance, axis=-1)))
 
 
 def map_fraction(png: str | Path) -> float:
     """Share of the image in the map view's background colour (0 for the welcome or error page)."""
-    from PIL import Image  # noqa: PLC0415 - matplotlib's dependency, the report extra
+    return _share(_rgb(png), layout.MAP_BACKGROUND, 2)
 
-    with Image.open(png) as image:
-        rgb = np.asarray(image.convert("RGB"), dtype=np.int16)
-    background = np.asarray(layout.MAP_BACKGROUND, dtype=np.int16)
-    return float(np.mean(np.all(np.abs(rgb - background) <= 2, axis=-1)))
+
+def recording_open(png: str | Path) -> bool:
+    """A recording is open and selected in the viewer's source list (its blue highlight row), as on
+    any page that shows one; the welcome and error pages select none."""
+    return _share(_rgb(png), SELECTED_ROW, 3) > 0.001
+
+
+def error_page(png: str | Path) -> bool:
+    """The viewer's "Failed to load ..." banner is on screen (its dark red, over a banner's area)."""
+    return _share(_rgb(png), ERROR_BANNER, 1) > 0.002
 
 
 def at_time(rrd: str | Path, png: str | Path, time_s: float, *, size: str = "1600x900",

@@ -10,6 +10,7 @@ declare `--rerun` with `add_rerun_argument` without paying the rerun import (~0.
 from __future__ import annotations
 
 import argparse
+import atexit
 import logging
 import os
 import shutil
@@ -192,7 +193,8 @@ def serve_web(host: str, grpc_port: int, web_port: int, *, timeout_s: float = SP
     """Start `rerun --serve-web` on `host`: a gRPC proxy that keeps the recording for late viewers
     (at most SERVER_MEMORY_LIMIT) and the web viewer (HTTP). The SDK's own `serve_grpc` /
     `serve_web_viewer` cannot bind anything but 0.0.0.0 (RERUN.md §7.10), the CLI can. Its own
-    session, so a Ctrl-C aimed at the flight leaves it serving until `finish`."""
+    session, so a Ctrl-C aimed at the flight leaves it serving until `finish` (or, at the latest, this
+    process's exit: `atexit`). Not `--newest-first`: the web viewer then showed only its welcome page."""
     for port in (grpc_port, web_port):
         if _listening(host, port):
             raise MavformationError(f"--rerun serve: port {port} on {host} is already in use "
@@ -200,9 +202,10 @@ def serve_web(host: str, grpc_port: int, web_port: int, *, timeout_s: float = SP
     errors = tempfile.TemporaryFile()  # noqa: SIM115 - read below, closed with the process's end
     server = subprocess.Popen([str(rerun_cli()), "--serve-web", "--bind", host, "--port", str(grpc_port),
                                "--web-viewer-port", str(web_port), "--server-memory-limit",
-                               SERVER_MEMORY_LIMIT], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                              stderr=errors, start_new_session=True,
-                              env=dict(os.environ, RERUN_ANALYTICS="0"))
+                               SERVER_MEMORY_LIMIT],
+                              stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=errors,
+                              start_new_session=True, env=dict(os.environ, RERUN_ANALYTICS="0"))
+    atexit.register(stop_process, server)  # however this process ends, short of being killed
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if server.poll() is not None:
