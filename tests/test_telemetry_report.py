@@ -42,7 +42,7 @@ def test_report_from_the_run_directory_files(tmp_path: Path) -> None:
     for name in ("map.png", "signals.png"):
         assert (tmp_path / name).read_bytes()[:8] == PNG_MAGIC
     text = (tmp_path / "report.md").read_text()
-    assert "| max / mean δpf commanded [m] | 0.580 / 0.290 |" in text
+    assert "| max / mean δpf commanded [m] | 0.580 / 0.290 |" in text  # no numbers in the summary
     assert "| success | True |" in text and "4 vehicles" in text
 
 
@@ -54,8 +54,23 @@ def test_report_from_a_tlog_alone(tmp_path: Path, tmp_path_factory: pytest.TempP
     assert main(["report", str(tmp_path)]) == 0
     assert (tmp_path / "map.png").read_bytes()[:8] == PNG_MAGIC
     text = (tmp_path / "report.md").read_text()
-    assert "Source: flight.tlog; 3 vehicles" in text
+    assert "Curves from flight.tlog; 3 vehicles" in text
     assert "| min separation [m] | —" not in text  # recomputed from the tracks
+
+
+def test_report_numbers_come_from_the_flight_summary_alone(tmp_path: Path) -> None:
+    """One source: with the flight's summary.json the table is its numbers (every control tick, every
+    reported position), not a second, decimated estimate from timeseries.csv beside them."""
+    _fly(RunDirectorySink(tmp_path), ticks=30)
+    summary = {"success": True, "max_dpf_m": 0.262, "mean_dpf_m": 0.081, "max_dpf_all_m": 0.4,
+               "min_clearance_m": 0.49, "min_separation_m": 1.59}
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    assert main(["report", str(tmp_path)]) == 0
+    text = (tmp_path / "report.md").read_text()
+    assert "Numbers from summary.json." in text
+    assert "| max δpf actual, t > 10 s into the maneuver [m] | 0.262 |" in text
+    assert "| min separation [m] | 1.590 |" in text
+    assert "δpf commanded" not in text and text.count("0.262") == 1  # shown once, from one source
 
 
 def test_report_names_a_run_directory_without_data(tmp_path: Path,
@@ -70,13 +85,13 @@ def test_report_from_a_tlog_with_the_mission_has_the_world_and_dpf(tmp_path: Pat
     mission = Path(__file__).resolve().parents[1] / "missions" / "u_trap.toml"
     assert main(["report", str(tmp_path), "--mission", str(mission)]) == 0
     text = (tmp_path / "report.md").read_text()
-    assert "Source: flight.tlog; 7 vehicles" in text
+    assert "Curves from flight.tlog; 7 vehicles" in text
     assert "| max / mean δpf actual [m] | —" not in text  # the formation is known: δpf recomputed
     assert "| min clearance, centroid [m] | —" not in text  # the world is known
     from mavformation.commands.replay import context_from_mission
     from mavformation.telemetry.report import scene_from_context
 
-    scene = scene_from_context(context_from_mission(mission))
+    scene = scene_from_context(context_from_mission(mission, plan=False))
     assert scene["bounds"] == [0.0, 100.0, 0.0, 100.0] and len(scene["polygons"]) == 12
     assert scene["start_xy_m"] == [8.0, 50.0] and scene["leaders"] == [1, 2, 3]
     assert len(scene["edges"]) == 12 and scene["inflation_m"] > 0.0

@@ -159,25 +159,48 @@ def _max_mean(values: FloatArray | None, mask: NDArray[np.bool_] | None = None) 
     return f"{_stat(values, np.max, mask)} / {_stat(values, np.mean, mask)}"
 
 
-def summary_markdown(run_dir: Path, ts: Timeseries, source: str) -> str:
+# summary.json keys of the numbers the table shows when the flight's own summary is there
+SUMMARY_METRICS: tuple[tuple[str, str], ...] = (
+    ("max_dpf_m", f"max δpf actual, t > {SETTLE_S:.0f} s into the maneuver [m]"),
+    ("mean_dpf_m", f"mean δpf actual, t > {SETTLE_S:.0f} s into the maneuver [m]"),
+    ("max_dpf_all_m", "max δpf actual, whole flight [m]"),
+    ("min_clearance_m", "min clearance, closest vehicle disk [m]"),
+    ("min_separation_m", "min separation [m]"),
+)
+
+
+def _metric_rows(ts: Timeseries, summary: dict[str, Any] | None) -> list[str]:
+    """The metrics table from one source: the flight's summary.json when it has the numbers (every
+    control tick, every reported position), else recomputed from the curves."""
+    if summary is not None and any(summary.get(key) is not None for key, _ in SUMMARY_METRICS):
+        return [f"| {label} | {'—' if summary.get(key) is None else f'{float(summary[key]):.3f}'} |"
+                for key, label in SUMMARY_METRICS]
     late = ts.t_s - ts.t_s[0] > SETTLE_S
     sig = ts.signals.get
+    return [f"| max / mean δpf actual [m] | {_max_mean(sig('dpf_actual'))} |",
+            f"| max / mean δpf actual, t > {SETTLE_S:.0f} s [m] | {_max_mean(sig('dpf_actual'), late)} |",
+            f"| max / mean δpf commanded [m] | {_max_mean(sig('dpf_cmd'))} |",
+            f"| min s⊥ / min sc | {_stat(sig('s_perp'), np.min)} / {_stat(sig('sc'), np.min)} |",
+            f"| min clearance, centroid [m] | {_stat(sig('clearance_centroid_m'), np.min)} |",
+            f"| min clearance, closest vehicle disk [m] | {_stat(sig('clearance_closest_m'), np.min)} |",
+            f"| min separation [m] | {_stat(sig('min_separation_m'), np.min)} |"]
+
+
+def summary_markdown(run_dir: Path, ts: Timeseries, source: str) -> str:
+    summary_path = run_dir / "summary.json"
+    summary = json.loads(summary_path.read_text(encoding="utf-8")) if summary_path.is_file() else None
+    numbers_from = "summary.json" if summary is not None and any(
+        summary.get(key) is not None for key, _ in SUMMARY_METRICS) else source
     lines = [f"# Flight report: {run_dir.name}", "",
-             f"Source: {source}; {len(ts.sysids)} vehicles ({', '.join(f'uav{s}' for s in ts.sysids)}); "
-             f"{ts.t_s[-1] - ts.t_s[0]:.1f} s of vehicle time, {ts.t_s.size} samples.", "",
-             "| metric | value |", "|---|---|",
-             f"| max / mean δpf actual [m] | {_max_mean(sig('dpf_actual'))} |",
-             f"| max / mean δpf actual, t > {SETTLE_S:.0f} s [m] | {_max_mean(sig('dpf_actual'), late)} |",
-             f"| max / mean δpf commanded [m] | {_max_mean(sig('dpf_cmd'))} |",
-             f"| min s⊥ / min sc | {_stat(sig('s_perp'), np.min)} / {_stat(sig('sc'), np.min)} |",
-             f"| min clearance, centroid [m] | {_stat(sig('clearance_centroid_m'), np.min)} |",
-             f"| min clearance, closest vehicle disk [m] | {_stat(sig('clearance_closest_m'), np.min)} |",
-             f"| min separation [m] | {_stat(sig('min_separation_m'), np.min)} |", ""]
-    summary = run_dir / "summary.json"
-    if summary.is_file():
-        data = json.loads(summary.read_text(encoding="utf-8"))
+             f"Curves from {source}; {len(ts.sysids)} vehicles ({', '.join(f'uav{s}' for s in ts.sysids)}); "
+             f"{ts.t_s[-1] - ts.t_s[0]:.1f} s of vehicle time, {ts.t_s.size} samples. "
+             f"Numbers from {numbers_from}.", "",
+             "| metric | value |", "|---|---|", *_metric_rows(ts, summary), ""]
+    if summary is not None:
+        shown = {key for key, _ in SUMMARY_METRICS}
         lines += ["## summary.json", "", "| key | value |", "|---|---|"]
-        lines += [f"| {k} | {v} |" for k, v in data.items() if isinstance(v, str | int | float | bool)]
+        lines += [f"| {k} | {v} |" for k, v in summary.items()
+                  if isinstance(v, str | int | float | bool) and k not in shown]
         lines.append("")
     lines += ["![map](map.png)", "", "![signals](signals.png)", ""]
     return "\n".join(lines)

@@ -85,14 +85,17 @@ def error_page(png: str | Path) -> bool:
     return _share(_rgb(png), ERROR_BANNER, 1) > 0.002
 
 
-def at_time(rrd: str | Path, png: str | Path, time_s: float, *, size: str = "1600x900",
-            timeout_s: float = 120.0) -> Path:
-    """A screenshot of `rrd` paused at vehicle time `time_s` (the viewer's whole window)."""
+def at_time(files: str | Path | Sequence[str | Path], png: str | Path, time_s: float, *,
+            size: str = "1600x900", timeout_s: float = 120.0) -> Path:
+    """A screenshot of a recording (with its `.rbl`: the files are opened as `rerun FILES` does, which
+    applies the layout) paused at vehicle time `time_s`, driven through the viewer's control API."""
     from rerun.experimental import ViewerClient  # noqa: PLC0415 - loads the viewer client
 
     out = Path(png).resolve()
+    paths = [str(Path(f).resolve()) for f in ([files] if isinstance(files, str | Path) else files)]
     port = _free_port()
-    viewer = subprocess.Popen([str(rerun_cli()), "--headless", "--bind", "127.0.0.1", "--port", str(port),
+    viewer = subprocess.Popen([str(rerun_cli()), "--headless", *paths, "--bind", "127.0.0.1",
+                               "--port", str(port),
                                "--window-size", size, "--hide-welcome-screen"],
                               stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                               env=_env())
@@ -104,12 +107,11 @@ def at_time(rrd: str | Path, png: str | Path, time_s: float, *, size: str = "160
                 client = ViewerClient.connect(f"rerun+http://127.0.0.1:{port}/proxy")
             except Exception:  # not listening yet: the viewer is still starting
                 if time.monotonic() > deadline or viewer.poll() is not None:
-                    raise MavformationError(f"rerun --headless did not start for {rrd}") from None
+                    raise MavformationError(f"rerun --headless did not start for {paths[0]}") from None
                 time.sleep(0.5)
-        client.open(str(Path(rrd).resolve()))
-        while client.get_state().loading:
+        while (state := client.get_state()).active_recording is None or state.loading:
             if time.monotonic() > deadline:
-                raise MavformationError(f"rerun --headless: {rrd} still loading after {timeout_s:.0f} s")
+                raise MavformationError(f"rerun --headless: {paths[0]} still loading after {timeout_s:.0f} s")
             time.sleep(0.5)
         time.sleep(SETTLE_S)
         client.set_time(layout.TIME, duration=time_s, play_state="paused")
@@ -121,5 +123,5 @@ def at_time(rrd: str | Path, png: str | Path, time_s: float, *, size: str = "160
     finally:
         stop_process(viewer)
     if not out.is_file():
-        raise MavformationError(f"rerun --headless: no screenshot of {rrd} at t = {time_s:g} s")
+        raise MavformationError(f"rerun --headless: no screenshot of {paths[0]} at t = {time_s:g} s")
     return out
