@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import json
 import shutil
 import sys
 import tempfile
@@ -45,8 +44,6 @@ def figure(mission: Path, runs: Path) -> Path:
         for made in write_report(result.run_dir):
             if made.suffix == ".png":
                 shutil.copy(made, HERE / f"u_trap_report_{made.stem}.png")
-    (HERE / f"{mission.stem}_viewer.json").write_text(json.dumps(
-        {"time_s": middle, "sim_duration_s": summary["sim_duration_s"]}) + "\n", encoding="utf-8")
     return out
 
 
