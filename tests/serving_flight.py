@@ -11,11 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_telemetry_sink import SYSIDS, _state, _world
-
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: `tests` importable
 from mavformation.telemetry.rerun_sink import RerunSink
 from mavformation.telemetry.targets import RerunTarget, finish, open_rerun
+from tests.telemetry_cases import SYSIDS, scene_world, scripted_state
 
 
 def _free_pair() -> int:

@@ -4,11 +4,13 @@ loopback TCP link) replays without error, and the recording holds exactly the tl
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import rerun as rr
+from rerun.chunk import RrdReader
 
 os.environ.setdefault("MAVLINK20", "1")
 os.environ.setdefault("RERUN_ANALYTICS", "0")
@@ -19,7 +21,14 @@ from mavformation.formation.shape import build_shape
 from mavformation.formation.stress import build_graph
 from mavformation.telemetry.replay import FormationContext, load_tlog, replay
 from tests.support import LineReader, free_tcp_port, tcp_listeners
-from tests.telemetry_cases import EDGES, NOMINAL, entity_paths, read_rows, write_third_party_tlog
+from tests.telemetry_cases import (
+    EDGES,
+    NOMINAL,
+    PX4_OFFBOARD,
+    entity_paths,
+    read_rows,
+    write_third_party_tlog,
+)
 
 
 @pytest.fixture(scope="module")

@@ -61,7 +61,7 @@ def test_report_from_a_tlog_alone(tmp_path: Path, tmp_path_factory: pytest.TempP
 def test_report_numbers_come_from_the_flight_summary_alone(tmp_path: Path) -> None:
     """One source: with the flight's summary.json the table is its numbers (every control tick, every
     reported position), not a second, decimated estimate from timeseries.csv beside them."""
-    _fly(RunDirectorySink(tmp_path), ticks=30)
+    scripted_flight(RunDirectorySink(tmp_path), ticks=30)
     summary = {"success": True, "max_dpf_m": 0.262, "mean_dpf_m": 0.081, "max_dpf_all_m": 0.4,
                "min_clearance_m": 0.49, "min_separation_m": 1.59}
     (tmp_path / "summary.json").write_text(json.dumps(summary))

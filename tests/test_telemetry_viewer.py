@@ -16,12 +16,12 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_telemetry_sink import _fly
 
 from mavformation.telemetry.rerun_sink import RerunSink
 from mavformation.telemetry.screenshot import error_page, map_fraction, one_shot, recording_open
 from mavformation.telemetry.stream import blueprint_path
 from mavformation.telemetry.targets import RerunTarget, open_rerun
+from tests.telemetry_cases import scripted_flight
 
 pytestmark = pytest.mark.integration
 
@@ -34,7 +34,7 @@ def live_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("viewer") / "flight.rrd"
     rec = open_rerun(RerunTarget("save", str(path)), recording_id="viewer-live")
     assert rec is not None
-    _fly(RerunSink(rec, flush_every_ticks=7, compact_path=path))  # finished on close, as a flight's
+    scripted_flight(RerunSink(rec, flush_every_ticks=7, compact_path=path))  # finished on close
     return path
 
 
