@@ -233,6 +233,7 @@ def test_replay_of_a_tlog_without_positions_is_an_error(tmp_path: Path, capsys: 
     assert len(err) == 1 and "no LOCAL_POSITION_NED in 10 records" in err[0], err
 
 
+@pytest.mark.integration  # the third-party tlog comes over loopback TCP
 def test_a_truncated_tlog_replays_what_it_has_and_warns_with_the_offset(
         third_party, tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:  # type: ignore[no-untyped-def]
     tlog, sent = third_party
@@ -250,6 +251,7 @@ def test_a_truncated_tlog_replays_what_it_has_and_warns_with_the_offset(
     assert 0 < t.size < len(sent[1])
 
 
+@pytest.mark.integration  # the third-party tlog comes over loopback TCP
 def test_replay_with_a_mission_rebuilds_the_plan_and_without_one_fits_the_view(third_party, tmp_path: Path
                                                                                ) -> None:  # type: ignore
     from mavformation.telemetry.replay import fitted_bounds

@@ -95,14 +95,18 @@ def test_serve_shows_the_live_flight_in_a_browser(tmp_path: Path) -> None:
                 url = line.split("watch it in a browser at ", 1)[1].strip()
                 break
         assert url.startswith("http://127.0.0.1:"), url
-        png = tmp_path / "web.png"
         shot_js = Path(__file__).with_name("web_viewer_shot.cjs")
-        node = subprocess.run(["node", str(shot_js), url, str(png), "25"],
-                              capture_output=True, text=True, timeout=180,
+        # a shot every 10 s for 60 s (wasm on SwiftShader; on a busy machine a shot itself takes
+        # seconds, and the first map came after 15 s): the bounds only catch a page that never shows it
+        node = subprocess.run(["node", str(shot_js), url, str(tmp_path / "web"), "60", "10"],
+                              capture_output=True, text=True, timeout=600,
                               env={**os.environ, "NODE_PATH": str(modules)}, cwd=modules.parent, check=False)
         assert node.returncode == 0, node.stderr[-2000:]
-        assert flight.poll() is None  # the flight was still being logged when the page was shot
-        assert map_fraction(png) > RENDERED, "the web viewer shows no map"
+        assert flight.poll() is None  # the flight was still being logged when the pages were shot
+        shots = sorted(tmp_path.glob("web-*.png"))
+        shown = [shot for shot in shots if map_fraction(shot) > RENDERED]
+        assert shown, f"the web viewer showed no map in {len(shots)} shots over 60 s"
+        print(f"web viewer: the map after {int(shown[0].stem.split('-')[1])} s")
     finally:
         flight.send_signal(signal.SIGINT)
         try:

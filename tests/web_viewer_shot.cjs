@@ -1,11 +1,11 @@
 // Open a page in headless Debian chromium (playwright-core drives it; it downloads no browser) and save
 // a screenshot after a real wait: the Rerun web viewer is wasm + WebGL2 on SwiftShader, which virtual
 // time (`chromium --screenshot`) does not wait for. CommonJS, so NODE_PATH finds playwright-core.
-// usage: node web_viewer_shot.cjs URL OUT.png WAIT_S
+// usage: node web_viewer_shot.cjs URL OUT_PREFIX TOTAL_S STEP_S  -> OUT_PREFIX-<seconds>.png every STEP_S
 const { chromium } = require("playwright-core");
 
 (async () => {
-  const [url, out, waitS] = process.argv.slice(2);
+  const [url, out, totalS, stepS] = process.argv.slice(2);
   const browser = await chromium.launch({
     executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
     args: ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
@@ -18,8 +18,10 @@ const { chromium } = require("playwright-core");
     const page = await browser.newPage({ viewport: { width: 1600, height: 900 } });
     page.on("pageerror", (err) => console.error(`pageerror: ${err.message}`));
     await page.goto(url, { waitUntil: "load", timeout: 60000 });
-    await page.waitForTimeout(1000 * Number(waitS));
-    await page.screenshot({ path: out });
+    for (let t = Number(stepS); t <= Number(totalS); t += Number(stepS)) {
+      await page.waitForTimeout(1000 * Number(stepS));
+      await page.screenshot({ path: `${out}-${String(t).padStart(3, "0")}.png` });
+    }
   } finally {
     await browser.close();
   }
