@@ -58,6 +58,11 @@ def test_live_recording_has_the_scene_and_no_wall_clock(live) -> None:  # type: 
     assert expected <= paths
     store = RrdReader(str(path)).stream().collect()
     assert {c.name for c in store.schema().index_columns()} == {"time"}  # no log_time, no log_tick
+    statics = {c.entity_path: c.to_record_batch() for c in RrdReader(str(path)).stream().to_chunks()
+               if c.is_static and c.entity_path.startswith("/world/uav/") and c.entity_path.endswith("/pos")}
+    assert len(statics) == len(SYSIDS)  # label-free points: labels of a formation pile up on the map
+    for batch in statics.values():
+        assert batch.column(batch.schema.names.index("Points2D:show_labels")).to_pylist() == [[False]]
     assert not RrdReader(str(path)).blueprints()  # the finished file holds the recording only
     assert path.with_suffix(".rbl").is_file()  # and its blueprint is beside it
 
@@ -385,3 +390,49 @@ def test_a_vehicle_booted_long_before_the_others_is_recorded_on_the_fleet_clock(
     np.testing.assert_allclose(t1, 0.05 * np.arange(1, 20), atol=1e-9)  # its own stamps
     np.testing.assert_allclose(t2, t1 + 0.01, atol=1e-9)  # on the fleet clock, spacing kept
     np.testing.assert_allclose(t3, t1 + 2.0, atol=1e-9)  # within BOOT_SKEW_S: as reported
+
+
+def test_an_event_before_any_vehicle_clock_is_recorded_without_a_rerun_warning(tmp_path: Path) -> None:
+    """A flight that never connects (`fly --connect` to nothing) reports events at time NaN: they are
+    recorded at the newest time seen, and rerun says nothing (it warned with a library source line)."""
+    import math
+    import warnings
+
+    path = tmp_path / "never.rrd"
+    rec = open_rerun(RerunTarget("save", str(path)), recording_id="never")
+    assert rec is not None
+    sink = RerunSink(rec, compact_path=path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a RerunWarning fails the test
+        sink.on_event(math.nan, None, "link error: fleet discovery failed", level="WARN")
+        sink.close()
+    t, text = read_rows(path, "/events", "TextLog:text")
+    assert list(t) == [0.0] and text == [["fleet: link error: fleet discovery failed"]]
+
+
+def test_vehicle_points_are_label_free_and_the_rotation_axis_spans_the_plan() -> None:
+    """Readable at any fleet size: no per-vehicle labels on the map, per-vehicle legends only for
+    small fleets, and a θ axis with room even for a formation that never turns."""
+    import rerun.blueprint as rrb
+
+    from mavformation.telemetry.layout import make_blueprint
+
+    def views(bp: rrb.Blueprint) -> dict[str, object]:
+        out: dict[str, object] = {}
+
+        def walk(node):  # type: ignore[no-untyped-def]
+            if getattr(node, "name", None):
+                out[str(node.name)] = node
+            for child in getattr(node, "contents", None) or ():
+                if not isinstance(child, str):
+                    walk(child)
+
+        walk(bp.root_container)
+        return out
+
+    for sysids, theta, span in ((range(1, 8), 0.0, 5.0), (range(1, 8), 30.0, 37.5)):
+        view = views(make_blueprint(sysids, theta_deg=theta))["rotation theta [deg]"]
+        axis = view.properties["ScalarAxis"]  # type: ignore[attr-defined]
+        assert list(np.asarray(axis.range.as_arrow_array().to_pylist()[0])) == [-span, span]
+    legend = views(make_blueprint(range(1, 51)))["link age [s] per vehicle"]
+    assert not legend.properties["PlotLegend"].visible.as_arrow_array().to_pylist()[0]  # type: ignore[attr-defined]
