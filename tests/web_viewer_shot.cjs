@@ -20,7 +20,11 @@ const { chromium } = require("playwright-core");
     await page.goto(url, { waitUntil: "load", timeout: 60000 });
     for (let t = Number(stepS); t <= Number(totalS); t += Number(stepS)) {
       await page.waitForTimeout(1000 * Number(stepS));
-      await page.screenshot({ path: `${out}-${String(t).padStart(3, "0")}.png` });
+      try {  // a busy machine can stall one frame capture: skip that shot, keep the others
+        await page.screenshot({ path: `${out}-${String(t).padStart(3, "0")}.png`, timeout: 90000 });
+      } catch (err) {
+        console.error(`shot at ${t} s: ${err.message.split("\n")[0]}`);
+      }
     }
   } finally {
     await browser.close();

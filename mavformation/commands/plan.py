@@ -127,7 +127,8 @@ def _record(tokens: list[str], mission: Mission, out: PlannedTape, maneuver: Man
     if rec is None:
         return
     serving = target.mode == "serve"
-    sink = RerunSink(rec, keep_open=serving)
+    # a saved plan is finished like a flight's recording: the recording alone, its layout in .rbl
+    sink = RerunSink(rec, keep_open=serving, compact_path=target.arg if target.mode == "save" else None)
     try:
         sink.on_world(mission.world, mission.start_xy_m, mission.goal_xy_m,
                       inflation_m=mission.planner_inflation_m)
