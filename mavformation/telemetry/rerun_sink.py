@@ -102,7 +102,7 @@ def _ned_to_xy(ned: Sequence[float] | NDArray[np.float64]) -> list[float]:
     return [float(ned[1]), float(ned[0])]
 
 
-TAP_SEND_EVERY_US = 250_000  # receive time between two sends of the tapped tracks that are due
+TAP_SEND_EVERY_US = 50_000  # receive time between two looks for a due track (one vehicle sent per look)
 
 
 class RerunSink:
@@ -203,7 +203,7 @@ class RerunSink:
         if timestamp_us - self._tap_sent_us >= TAP_SEND_EVERY_US:  # also while no tick runs (take-off)
             self._tap_sent_us = timestamp_us
             self._attach()
-            self._tap_tracks.send_due(self.rec, timestamp_us * 1e-6)
+            self._tap_tracks.send_due(self.rec, timestamp_us * 1e-6)  # one vehicle at most
 
     def _stamp(self, sysid: int, sample_s: float, fleet_s: float) -> float:
         stamp = sample_s + self._clock_shift(sysid, fleet_s, sample_s)

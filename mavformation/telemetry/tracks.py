@@ -3,7 +3,8 @@
 The frame tap hands over every LOCAL_POSITION_NED (25 Hz per vehicle, x20 at a speed-up of 20), so a
 position costs one tuple append; a vehicle's rows go out as three `send_columns` (`pos`, `vel` and
 the shared `trails`, all from the same arrays) once `max_rows` are waiting or `period_s` of receive
-time passed since its last send, whichever is first. The viewer then lags by about `period_s`.
+time passed since its last send, whichever is first, one vehicle per call. The viewer then lags by
+about `period_s`.
 """
 
 from __future__ import annotations
@@ -36,20 +37,29 @@ class TrackBuffer:
         self.period_s = period_s
         self.max_rows = max_rows
         self._tracks: dict[int, _Track] = {}
+        self._order: list[int] = []  # sysids in the order they appeared: the send rotation
+        self._cursor = 0
 
     def add(self, sysid: int, row: tuple[float, float, float, float, float]) -> None:
         """`row`: (time_s, east, north, v_east, v_north)."""
         track = self._tracks.get(sysid)
         if track is None:
             track = self._tracks[sysid] = _Track()
+            self._order.append(sysid)
         track.rows.append(row)
 
     def send_due(self, rec: rr.RecordingStream, now_s: float) -> None:
-        """Send the vehicles whose rows are due at receive time `now_s` (seconds, any epoch)."""
-        for sysid, track in self._tracks.items():
+        """Send at most one vehicle whose rows are due at receive time `now_s` (seconds, any epoch),
+        taking the vehicles in turn: a send never costs more than one vehicle's three `send_columns`,
+        so the caller (the bridge's receive path, between two control ticks) is never held up long."""
+        for _ in range(len(self._order)):
+            sysid = self._order[self._cursor % len(self._order)]
+            self._cursor += 1
+            track = self._tracks[sysid]
             if track.rows and (len(track.rows) >= self.max_rows or now_s - track.sent_at_s >= self.period_s):
                 self._send(rec, sysid, track)
                 track.sent_at_s = now_s
+                return
 
     def send_all(self, rec: rr.RecordingStream) -> None:
         for sysid, track in self._tracks.items():
