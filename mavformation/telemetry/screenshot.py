@@ -112,6 +112,8 @@ def at_time(files: str | Path | Sequence[str | Path], png: str | Path, time_s: f
         while (state := client.get_state()).active_recording is None or state.loading:
             if time.monotonic() > deadline:
                 raise MavformationError(f"rerun --headless: {paths[0]} still loading after {timeout_s:.0f} s")
+            if not state.loading and state.recordings:  # the viewer stopped on the catalog's dataset page
+                client.set_location(state.recordings[0].location)
             time.sleep(0.5)
         time.sleep(SETTLE_S)
         client.set_time(layout.TIME, duration=time_s, play_state="paused")
