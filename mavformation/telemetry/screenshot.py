@@ -2,7 +2,7 @@
 
 `one_shot` is exactly what a person runs (`rerun --headless FILE --window-size WxH --screenshot-to
 PNG`), kept on loopback and a free port. `at_time` drives a headless viewer through
-`rerun.experimental.ViewerClient` to a chosen moment, paused (RERUN.md §4.2): the figures in
+`rerun.experimental.ViewerClient` to a chosen moment, paused: the figures in
 `missions/figures/` are made this way. Both need a Vulkan driver (Debian: mesa-vulkan-drivers, the
 software lavapipe). `map_fraction` tells a rendered map from the viewer's welcome and error pages: the
 map view's background colour (`layout.MAP_BACKGROUND`) covers a large part of a rendered screen and

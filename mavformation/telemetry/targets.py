@@ -192,7 +192,7 @@ def serve_web(host: str, grpc_port: int, web_port: int, *, timeout_s: float = SP
               ) -> subprocess.Popen[bytes]:
     """Start `rerun --serve-web` on `host`: a gRPC proxy that keeps the recording for late viewers
     (at most SERVER_MEMORY_LIMIT) and the web viewer (HTTP). The SDK's own `serve_grpc` /
-    `serve_web_viewer` cannot bind anything but 0.0.0.0 (RERUN.md §7.10), the CLI can. Its own
+    `serve_web_viewer` cannot bind anything but 0.0.0.0, the CLI can. Its own
     session, so a Ctrl-C aimed at the flight leaves it serving until `finish` (or, at the latest, this
     process's exit: `atexit`). Not `--newest-first`: the web viewer then showed only its welcome page."""
     for port in (grpc_port, web_port):
