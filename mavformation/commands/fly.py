@@ -126,6 +126,5 @@ def run(args: argparse.Namespace) -> int:
     if result.serving is not None:
         from mavformation.telemetry.targets import serve_then_finish  # noqa: PLC0415 - loads rerun
 
-        print("serving the recording; press Ctrl-C to stop", flush=True)
         serve_then_finish(result.serving)
     return 0 if summary["success"] else 1

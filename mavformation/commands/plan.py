@@ -116,7 +116,6 @@ def _record(tokens: list[str], mission: Mission, out: PlannedTape, maneuver: Man
     from mavformation.telemetry.rerun_sink import RerunSink  # noqa: PLC0415
     from mavformation.telemetry.targets import (  # noqa: PLC0415
         RerunTarget,
-        finish,
         open_rerun,
         parse_target,
         serve_then_finish,
@@ -140,11 +139,7 @@ def _record(tokens: list[str], mission: Mission, out: PlannedTape, maneuver: Man
         sink.close()
     print(f"rerun        {target.mode}" + (f" {target.arg}" if target.arg else ""))
     if serving:
-        try:
-            print("serving the recording; press Ctrl-C to stop", flush=True)
-            serve_then_finish(rec)
-        except KeyboardInterrupt:  # Ctrl-C between the announcement and the serving loop
-            finish(rec)
+        serve_then_finish(rec)
 
 
 def _metres(value: float) -> str:

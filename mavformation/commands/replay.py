@@ -114,7 +114,6 @@ def run(args: argparse.Namespace) -> int:
               + ", ".join(f"{k} {v}" for k, v in counts.items())
               + (f" -> {target.arg}" if target.mode == "save" else f" -> {target.mode}"))
         if target.mode == "serve":
-            print("serving the recording; press Ctrl-C to stop", flush=True)
             serve_until_interrupted()
     finally:
         finish(rec)

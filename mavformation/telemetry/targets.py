@@ -138,10 +138,16 @@ def spawn_viewer(port: int = DEFAULT_VIEWER_PORT, timeout_s: float = SPAWN_TIMEO
                             f"within {timeout_s:.0f} s")
 
 
-def serve_until_interrupted(sleep: Callable[[float], None] = time.sleep) -> None:
-    """A `serve` recording lives in the process that logged it: keep the process (and so the server)
-    up until Ctrl-C, for the commands that end right after logging (replay, plan, fly)."""
+SERVE_PROMPT = "serving the recording; press Ctrl-C to stop"
+
+
+def serve_until_interrupted(sleep: Callable[[float], None] = time.sleep, *,
+                            prompt: str = SERVE_PROMPT) -> None:
+    """A `serve` recording lives in the server this process started: keep the process (and so the
+    server) up until Ctrl-C, for the commands that end right after logging (replay, plan, fly). The
+    prompt is printed inside the Ctrl-C guard, so a Ctrl-C right after it still ends cleanly."""
     try:
+        print(prompt, flush=True)
         while True:
             sleep(3600.0)
     except KeyboardInterrupt:
