@@ -1,4 +1,4 @@
-"""The random obstacle maps of ALGORITHMS.md §6.4 (Scenario C, the paper's Table 1), reproducibly.
+"""The random obstacle maps of docs/algorithms.md §8.4 (Scenario C, the paper's Table 1), reproducibly.
 
 Map k is drawn from `np.random.default_rng(seed_base + k + attempt_stride * attempt)`, attempt = 0, 1, ...
 Each attempt adds candidates until `count` are placed; the RNG call order for one candidate is fixed:
@@ -37,7 +37,7 @@ _REGION = Bounds(0.0, 100.0, 0.0, 100.0)
 
 @dataclass(frozen=True, slots=True)
 class RandomMapSpec:
-    """Generator settings; the defaults are §6.4's. Lengths in metres."""
+    """Generator settings; the defaults are §8.4's. Lengths in metres."""
 
     count: int = 18
     seed_base: int = 1000
@@ -92,22 +92,21 @@ def _draw(rng: np.random.Generator, region: Bounds) -> Obstacle | None:
         return None  # a degenerate hull (all angles nearly equal): counts as a rejection
 
 
-def _acceptable(cand: Obstacle, placed: list[Obstacle], spec: RandomMapSpec, anchors: FloatArray) -> bool:
+def _acceptable(cand: Obstacle, placed: list[Obstacle], boxes: FloatArray, spec: RandomMapSpec,
+                anchors: FloatArray) -> bool:
+    """`boxes` (len(placed), 4): the placed obstacles' bounding boxes."""
     x0, y0, x1, y1 = cand.bbox
     r = spec.region
     if x0 < r.xmin or y0 < r.ymin or x1 > r.xmax or y1 > r.ymax:
         return False
     if np.any(cand.signed_distance(anchors) < spec.keepout_m):
         return False
-    return all(_bbox_gap(cand.bbox, other.bbox) >= spec.gap_m or obstacle_distance(cand, other) >= spec.gap_m
-               for other in placed)
-
-
-def _bbox_gap(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> float:
-    # a lower bound on the distance between two shapes: the gap between their bounding boxes
-    gx = max(0.0, b[0] - a[2], a[0] - b[2])
-    gy = max(0.0, b[1] - a[3], a[1] - b[3])
-    return math.hypot(gx, gy)
+    # the bounding-box gap is a lower bound on the distance: only the obstacles it cannot clear are
+    # measured exactly (one numpy pass instead of a Python loop over every placed obstacle)
+    gx = np.maximum(np.maximum(boxes[:, 0] - x1, x0 - boxes[:, 2]), 0.0)
+    gy = np.maximum(np.maximum(boxes[:, 1] - y1, y0 - boxes[:, 3]), 0.0)
+    near = np.flatnonzero(np.hypot(gx, gy) < spec.gap_m)
+    return all(obstacle_distance(cand, placed[k]) >= spec.gap_m for k in near.tolist())
 
 
 def feasible(world: World, start_xy_m: FloatArray, goal_xy_m: FloatArray, *, rho_m: float, grid_m: float
@@ -134,7 +133,7 @@ def feasible(world: World, start_xy_m: FloatArray, goal_xy_m: FloatArray, *, rho
 
 def generate_random_map(spec: RandomMapSpec, map_index: int, *, bounds: Bounds, start_xy_m: FloatArray,
                         goal_xy_m: FloatArray, rho_m: float) -> RandomMap:
-    """Map `map_index` of the scenario (§6.4). GeometryError if no attempt yields a feasible map."""
+    """Map `map_index` of the scenario (§8.4). GeometryError if no attempt yields a feasible map."""
     if not 0 <= map_index < spec.maps:
         raise GeometryError(f"random map index {map_index} out of range 0..{spec.maps - 1}")
     anchors = np.array([start_xy_m, goal_xy_m], dtype=np.float64)
@@ -142,11 +141,13 @@ def generate_random_map(spec: RandomMapSpec, map_index: int, *, bounds: Bounds, 
         seed = spec.seed_base + map_index + spec.attempt_stride * attempt
         rng = np.random.default_rng(seed)
         placed: list[Obstacle] = []
+        boxes = np.zeros((0, 4))
         rejected = 0
         while len(placed) < spec.count and rejected < spec.max_rejections:
             cand = _draw(rng, spec.region)
-            if cand is not None and _acceptable(cand, placed, spec, anchors):
+            if cand is not None and _acceptable(cand, placed, boxes, spec, anchors):
                 placed.append(cand)
+                boxes = np.vstack([boxes, cand.bbox])
             else:
                 rejected += 1
         if len(placed) < spec.count:

@@ -25,7 +25,7 @@ from mavformation.state import FlightMode, LandedState, VehicleState
 from mavformation.telemetry.replay import load_tlog, replay
 from mavformation.telemetry.rerun_sink import RerunSink
 from mavformation.telemetry.sink import FanoutSink, TelemetrySink
-from mavformation.telemetry.targets import RerunTarget, open_rerun
+from mavformation.telemetry.targets import RerunTarget, finish, open_rerun
 from mavformation.telemetry.tlog import TlogWriter
 from tests.support import free_tcp_port, tcp_listeners
 
@@ -50,13 +50,21 @@ def test_live_recording_has_the_scene_and_no_wall_clock(live) -> None:  # type: 
                 "/world/start_goal", "/world/plan/tree_start", "/world/plan/tree_goal", "/world/plan/raw",
                 "/world/plan/pruned", "/world/plan/tape", "/world/plan/footprint",
                 "/world/formation/edges", "/world/formation/targets",
-                "/metrics/dpf", "/metrics/scale", "/metrics/rotation_deg", "/metrics/separation",
+                "/metrics/dpf", "/metrics/dpf_cmd", "/metrics/scale", "/metrics/rotation_deg",
+                "/metrics/separation", "/metrics/link_worst",
                 "/metrics/link/age", "/metrics/link/loss", "/metrics/other/sigma_m", "/events"}
-    expected |= {f"/world/uav/{s}/{p}" for s in SYSIDS for p in ("pos", "trail", "vel", "setpoint")}
+    expected |= {f"/world/uav/{s}/{p}" for s in SYSIDS for p in ("pos", "vel", "setpoint")}
+    expected.add("/world/trails")
     assert expected <= paths
     store = RrdReader(str(path)).stream().collect()
     assert {c.name for c in store.schema().index_columns()} == {"time"}  # no log_time, no log_tick
-    assert RrdReader(str(path)).blueprints()  # a default blueprint is embedded
+    statics = {c.entity_path: c.to_record_batch() for c in RrdReader(str(path)).stream().to_chunks()
+               if c.is_static and c.entity_path.startswith("/world/uav/") and c.entity_path.endswith("/pos")}
+    assert len(statics) == len(SYSIDS)  # label-free points: labels of a formation pile up on the map
+    for batch in statics.values():
+        assert batch.column(batch.schema.names.index("Points2D:show_labels")).to_pylist() == [[False]]
+    assert not RrdReader(str(path)).blueprints()  # the finished file holds the recording only
+    assert path.with_suffix(".rbl").is_file()  # and its blueprint is beside it
 
 
 @pytest.mark.integration
@@ -73,7 +81,9 @@ def test_live_positions_setpoints_and_signals_equal_what_was_logged(live) -> Non
         ned10 = flown[10][sid].position_ned_m
         np.testing.assert_allclose(sp[10][0], [ned10[1], ned10[0] + 1.0], atol=1e-4)
     t, dpf = read_rows(path, "/metrics/dpf", "Scalars:scalars")
-    np.testing.assert_allclose(np.array(dpf), np.c_[0.01 * np.arange(60), 0.02 * np.arange(60)], atol=1e-12)
+    np.testing.assert_allclose(np.array(dpf)[:, 0], 0.01 * np.arange(60), atol=1e-12)
+    _, dpf_cmd = read_rows(path, "/metrics/dpf_cmd", "Scalars:scalars")
+    np.testing.assert_allclose(np.array(dpf_cmd)[:, 0], 0.02 * np.arange(60), atol=1e-12)
     _, scale = read_rows(path, "/metrics/scale", "Scalars:scalars")
     assert scale[10][0] == pytest.approx(0.95) and np.isnan(scale[10][1])  # s_par not given
     _, rot = read_rows(path, "/metrics/rotation_deg", "Scalars:scalars")
@@ -140,23 +150,29 @@ def test_serve_binds_loopback_only(tmp_path: Path) -> None:
     try:
         assert tcp_listeners(port) == {"127.0.0.1"}  # not 0.0.0.0
     finally:
-        rec.disconnect()
+        finish(rec)  # also stops the web viewer server
+    assert rec.server is not None and rec.server.poll() is not None
 
 
-def test_overhead_benchmark_runs_the_real_sinks(tmp_path: Path) -> None:
+def test_overhead_benchmark_runs_the_real_sinks_and_taps(tmp_path: Path) -> None:
+    from mavformation.bench.telemetry import received_frames
     from mavformation.telemetry.overhead import measure_sink_overhead
     from mavformation.telemetry.rundir import RunDirectorySink, read_timeseries
 
-    def make() -> TelemetrySink:
-        rec = open_rerun(RerunTarget("save", str(tmp_path / "bench.rrd")), recording_id="bench")
-        assert rec is not None
-        return FanoutSink([RunDirectorySink(tmp_path), RerunSink(rec)])
-
-    result, cpu = measure_sink_overhead(make, vehicles=3, ticks=25)
-    assert result.ticks == cpu.ticks == 25 and result.max_ms >= result.median_ms > 0.0
-    assert read_timeseries(tmp_path / "timeseries.csv").t_s.size == 25
+    rec = open_rerun(RerunTarget("save", str(tmp_path / "bench.rrd")), recording_id="bench")
+    assert rec is not None
+    rerun = RerunSink(rec, compact_path=tmp_path / "bench.rrd")
+    sink = FanoutSink([RunDirectorySink(tmp_path), rerun])
+    frames = received_frames(3, 40, 20.0, 4.0)
+    cost = measure_sink_overhead(lambda: sink, vehicles=3, ticks=40, speedup=4.0, tap=rerun.tap,
+                                 frames=frames)
+    assert cost.call_wall.ticks == 10 and cost.control_ticks == 40  # on_tick every 4th tick at 4x
+    assert cost.per_tick_cpu_ms > 0.0 and cost.core_share == pytest.approx(cost.per_tick_cpu_ms * 1e-3 * 80)
+    assert read_timeseries(tmp_path / "timeseries.csv").t_s.size == 10
     t, _ = read_rows(tmp_path / "bench.rrd", "/world/uav/3/pos", "Points2D:positions")
-    assert t.size == 25
+    assert t.size == sum(1 for tick in frames for _, f in tick if f[5] == 3 and f[7] == 32)  # every one
+    _, dpf = read_rows(tmp_path / "bench.rrd", "/metrics/dpf", "Scalars:scalars")
+    assert len(dpf) == 40  # every control tick's δpf (on_signals between the sink calls)
 
 
 def test_maneuver_profile_and_certified_footprint(tmp_path: Path) -> None:
@@ -191,7 +207,7 @@ def test_maneuver_profile_and_certified_footprint(tmp_path: Path) -> None:
     assert last[:, 1].max() == pytest.approx(50.0 + 0.5 * 2.0 + 0.8, abs=0.02)
 
 
-def test_blueprint_names_are_ascii_and_every_vehicle_has_a_trail_range() -> None:
+def test_blueprint_names_are_ascii_and_the_trails_have_a_time_range() -> None:
     """The native viewer aborts on a glyph its font lacks (⊥, ∥), so everything it shows is ASCII."""
     from mavformation.telemetry.layout import make_blueprint
 
@@ -206,30 +222,34 @@ def test_blueprint_names_are_ascii_and_every_vehicle_has_a_trail_range() -> None
     assert len(names) >= 8 and all(name.isascii() for name in names), names
     maps = [n for n in nodes if getattr(n, "visualizer_overrides", None)]
     assert len(maps) == 1
-    assert set(maps[0].visualizer_overrides) == {f"/world/uav/{s}/trail" for s in SYSIDS}
+    assert set(maps[0].visualizer_overrides) == {"/world/trails"}  # one, whatever the fleet size
 
 
-@pytest.mark.integration
-def test_compaction_keeps_every_row_and_shrinks_the_file(tmp_path: Path) -> None:
+def test_finishing_keeps_every_row_moves_the_blueprint_out_and_shrinks_the_file(tmp_path: Path) -> None:
     import shutil
 
-    from mavformation.telemetry.targets import compact_rrd
+    from mavformation.telemetry.stream import blueprint_path, finish_file
 
     path = tmp_path / "many_chunks.rrd"
     rec = open_rerun(RerunTarget("save", str(path)), recording_id="compact")
     assert rec is not None
-    scripted_flight(RerunSink(rec, flush_every_ticks=1))
+    sink = RerunSink(rec, flush_every_ticks=1)
+    scripted_flight(sink)
     original = tmp_path / "original.rrd"
     shutil.copy(path, original)
-    before, after = compact_rrd(path)
+    assert RrdReader(str(original)).blueprints()  # what the sink wrote: one blueprint
+    before, after = finish_file(path, sink.blueprint)
     assert before == original.stat().st_size and after < 0.8 * before
     for entity, column in (("/world/uav/4/pos", "Points2D:positions"), ("/metrics/dpf", "Scalars:scalars"),
-                           ("/events", "TextLog:text")):
+                           ("/events", "TextLog:text"), ("/world/trails", "Points2D:class_ids")):
         t0, rows0 = read_rows(original, entity, column)
         t1, rows1 = read_rows(path, entity, column)
         np.testing.assert_array_equal(t0, t1)
         assert sorted(map(str, rows0)) == sorted(map(str, rows1))
-    assert RrdReader(str(path)).blueprints()
+    finished = RrdReader(str(path))
+    assert not finished.blueprints() and finished.recordings()[0].recording_id == "compact"
+    assert blueprint_path(path).is_file()  # the layout, for `rerun FILE.rrd FILE.rbl`
+    assert RrdReader(str(blueprint_path(path))).blueprints()
 
 
 def test_replay_recomputes_the_live_signals_at_the_control_ticks(tmp_path: Path) -> None:
@@ -296,7 +316,8 @@ def test_replay_recomputes_the_live_signals_at_the_control_ticks(tmp_path: Path)
     # the commanded variant uses the leaders' setpoints of the same tick
     expected_cmd = [compute_signals(xy[None], graph=graph, leader_setpoints_m=affine_positions(k)[None, :3])
                     ["dpf_cmd"][0] for k, xy in enumerate(flown)]
-    np.testing.assert_allclose([r[1] for r in dpf_rep], expected_cmd, atol=1e-4)  # float32 setpoints
+    _, cmd_rep = read_rows(replayed, "/metrics/dpf_cmd", "Scalars:scalars")
+    np.testing.assert_allclose([r[0] for r in cmd_rep], expected_cmd, atol=1e-4)  # float32 setpoints
 
 
 def test_timed_sink_counts_ticks_events_and_close_on_both_clocks(tmp_path: Path) -> None:
@@ -369,3 +390,49 @@ def test_a_vehicle_booted_long_before_the_others_is_recorded_on_the_fleet_clock(
     np.testing.assert_allclose(t1, 0.05 * np.arange(1, 20), atol=1e-9)  # its own stamps
     np.testing.assert_allclose(t2, t1 + 0.01, atol=1e-9)  # on the fleet clock, spacing kept
     np.testing.assert_allclose(t3, t1 + 2.0, atol=1e-9)  # within BOOT_SKEW_S: as reported
+
+
+def test_an_event_before_any_vehicle_clock_is_recorded_without_a_rerun_warning(tmp_path: Path) -> None:
+    """A flight that never connects (`fly --connect` to nothing) reports events at time NaN: they are
+    recorded at the newest time seen, and rerun says nothing (it warned with a library source line)."""
+    import math
+    import warnings
+
+    path = tmp_path / "never.rrd"
+    rec = open_rerun(RerunTarget("save", str(path)), recording_id="never")
+    assert rec is not None
+    sink = RerunSink(rec, compact_path=path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a RerunWarning fails the test
+        sink.on_event(math.nan, None, "link error: fleet discovery failed", level="WARN")
+        sink.close()
+    t, text = read_rows(path, "/events", "TextLog:text")
+    assert list(t) == [0.0] and text == [["fleet: link error: fleet discovery failed"]]
+
+
+def test_vehicle_points_are_label_free_and_the_rotation_axis_spans_the_plan() -> None:
+    """Readable at any fleet size: no per-vehicle labels on the map, per-vehicle legends only for
+    small fleets, and a θ axis with room even for a formation that never turns."""
+    import rerun.blueprint as rrb
+
+    from mavformation.telemetry.layout import make_blueprint
+
+    def views(bp: rrb.Blueprint) -> dict[str, object]:
+        out: dict[str, object] = {}
+
+        def walk(node):  # type: ignore[no-untyped-def]
+            if getattr(node, "name", None):
+                out[str(node.name)] = node
+            for child in getattr(node, "contents", None) or ():
+                if not isinstance(child, str):
+                    walk(child)
+
+        walk(bp.root_container)
+        return out
+
+    for sysids, theta, span in ((range(1, 8), 0.0, 5.0), (range(1, 8), 30.0, 37.5)):
+        view = views(make_blueprint(sysids, theta_deg=theta))["rotation theta [deg]"]
+        axis = view.properties["ScalarAxis"]  # type: ignore[attr-defined]
+        assert list(np.asarray(axis.range.as_arrow_array().to_pylist()[0])) == [-span, span]
+    legend = views(make_blueprint(range(1, 51)))["link age [s] per vehicle"]
+    assert not legend.properties["PlotLegend"].visible.as_arrow_array().to_pylist()[0]  # type: ignore[attr-defined]

@@ -1,4 +1,4 @@
-"""Exact footprint certificate of ALGORITHMS.md §5.3.5, evaluated for many tape stations at once.
+"""Exact footprint certificate of docs/algorithms.md §5.4, evaluated for many tape stations at once.
 
 The footprint at station k is the convex hull of the targets c_k + R(θ_k) diag(s∥, s⊥) b_i, buffered by
 r_safe. It is certified when the hull keeps >= r_safe from every raw obstacle, the targets stay in the
@@ -40,7 +40,7 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 BoolArray = NDArray[np.bool_]
 
-BISECTION_STEPS = 8  # §5.3.5 repair: scale resolution (1 - floor) / 2^8
+BISECTION_STEPS = 8  # §5.4 repair: scale resolution (1 - floor) / 2^8
 
 
 def pairwise_separation(offsets_m: FloatArray, s_par: FloatArray, s_perp: FloatArray) -> FloatArray:
@@ -76,6 +76,33 @@ def _pairs_of(row_of: IntArray, pairs: tuple[IntArray, NDArray[Any], NDArray[Any
     rows = row_of[ks]
     use = rows >= 0
     return rows[use], (first[use], second[use])
+
+
+def _near_edges(centers: FloatArray, limit: FloatArray, polygons: tuple[Polygon, ...]
+                ) -> tuple[IntArray, IntArray]:
+    """(station, edge) index pairs with edge distance <= limit[station], edges numbered across polygons
+    in order, sorted by station. A polygon's stations are pre-selected by its bounding box (a lower bound
+    on every edge's distance), so only nearby (station, polygon) pairs are evaluated exactly."""
+    ks: list[IntArray] = []
+    es: list[IntArray] = []
+    offset = 0
+    for poly in polygons:
+        a, b = poly.edges
+        x0, y0, x1, y1 = poly.bbox
+        gap = np.hypot(np.maximum(np.maximum(x0 - centers[:, 0], centers[:, 0] - x1), 0.0),
+                       np.maximum(np.maximum(y0 - centers[:, 1], centers[:, 1] - y1), 0.0))
+        cand = np.flatnonzero(gap <= limit)
+        if cand.size:
+            d = point_segment_distance(centers[cand, None, :], a[None], b[None])  # (c, E_j)
+            kk, ee = np.nonzero(d <= limit[cand, None])
+            ks.append(cand[kk])
+            es.append(ee + offset)
+        offset += a.shape[0]
+    if not ks:
+        return np.zeros(0, np.intp), np.zeros(0, np.intp)
+    k, e = np.concatenate(ks), np.concatenate(es)
+    order = np.lexsort((e, k))
+    return np.asarray(k[order], dtype=np.intp), np.asarray(e[order], dtype=np.intp)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -124,8 +151,7 @@ class FootprintCertifier:
             ea = np.concatenate([p.edges[0] for p in polygons])
             eb = np.concatenate([p.edges[1] for p in polygons])
             owner = np.concatenate([np.full(p.edges[0].shape[0], j) for j, p in enumerate(polygons)])
-            gap = point_segment_distance(centers[:, None, :], ea[None], eb[None])  # (K, E)
-            ks, es = np.nonzero(gap <= limit[:, None])
+            ks, es = _near_edges(centers, limit, polygons)
             edge_pairs = (ks, ea[es], eb[es])
             station_owner = np.unique(np.stack([ks, owner[es]], axis=1), axis=0).reshape(-1, 2)
             first = np.array([p.vertices_xy_m[0] for p in polygons])
@@ -189,7 +215,7 @@ class FootprintCertifier:
 
     def repair(self, stations: IntArray, theta: FloatArray, s_par: FloatArray, s_perp: FloatArray, *,
                s_par_min: float, s_perp_min: float) -> tuple[FloatArray, FloatArray, BoolArray]:
-        """Largest passing (s∥, s⊥) per station and whether one exists (§5.3.5).
+        """Largest passing (s∥, s⊥) per station and whether one exists (§5.4).
 
         Bisect s⊥ in [s⊥,min, s⊥] where s⊥,min passes; elsewhere bisect s∥ in [s∥,min, s∥] at s⊥,min;
         a station failing at (s∥,min, s⊥,min) is infeasible (its returned scales are the floors).

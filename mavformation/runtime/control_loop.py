@@ -305,6 +305,8 @@ class ControlLoop:
                            dpf_cmd=formation_error_m(graph, xy, commands.position_m[leaders]))
             self.sink.on_tick(now, {s.sysid: s for s in snapshot.values()}, self._last_setpoints(), signals,
                               targets_xy_m=dict(zip(self.fleet.sysids, commands.position_m, strict=True)))
+        else:  # the ticks in between: their signals only, so every tick's δpf is recorded
+            self.sink.on_signals(now, signals)
         if self.progress is not None:
             stale = tuple(snapshot[i].sysid for i in state.stale_since_s)
             self.progress(Progress(phase="hold" if state.holding else state.phase, vehicle_time_s=now,

@@ -1,6 +1,6 @@
 """The flight: open the fleet, take off, enter OFFBOARD, run the formation loop, end safely, judge it.
 
-Sequence (DESIGN.md §4). The plan and the maneuver are computed before this runs (`prepare.py`), so no
+Sequence (docs/architecture.md §5). The plan and the maneuver are computed before this runs (`prepare.py`), so no
 socket is open while planning. Then: `Fleet.open` (GCS heartbeat, discovery by sysid) -> wait healthy
 -> take off every vehicle to the mission altitude -> read / set the vehicles' lost-link failsafes and
 derive the stale window from them (`failsafe.py`) -> stream hold setpoints for `prime_s` and switch to
@@ -101,7 +101,7 @@ class FlightOptions:
     unreachable_after_wall_s: float = 1.5  # make-safe gives up a vehicle not heard from this long
     overrun_tolerance: float = 0.25  # a tick later than (1 + this) periods slows the reference
     max_feedforward_m_s2: float = math.inf  # cap of the setpoints' acceleration (session: 2x the mission's)
-    timeout_s: float | None = None  # control loop; None = 3 L_tape / v_ref + 60 s (ALGORITHMS.md §6.1)
+    timeout_s: float | None = None  # control loop; None = 3 L_tape / v_ref + 60 s (docs/algorithms.md §8.1)
     sink_every_ticks: int = 1  # on_tick to the sinks every k-th tick (the tlog keeps every message)
 
     def __post_init__(self) -> None:

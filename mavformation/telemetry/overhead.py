@@ -4,7 +4,7 @@
 (`on_tick`, `on_event`) and the final `close`, on the wall and the thread-CPU clock; the runtime puts
 `as_dict()` into summary.json and `mavformation bench flights` prints it. `measure_sink_overhead`
 feeds a synthetic N-vehicle flight through any sink (`mavformation bench telemetry`). Numbers are
-printed, never asserted (RULES.md).
+printed, never asserted in a test (a wall-clock threshold flakes under load).
 """
 
 from __future__ import annotations
@@ -75,6 +75,7 @@ class TimedSink:
         self._pending = [0.0, 0.0]  # event time since the last tick
         self._close = [0.0, 0.0]
         self._vehicles = 0
+        self._control_ticks = 0  # on_tick + on_signals calls: one per control tick
 
     def _timed(self, call: Callable[[], None], into: list[float]) -> None:
         wall, cpu = self._clocks
@@ -103,6 +104,7 @@ class TimedSink:
     def on_tick(self, vehicle_time_s: float, snapshot: Mapping[int, VehicleState],
                 setpoints: Mapping[int, Setpoint], signals: Mapping[str, float], *,
                 targets_xy_m: Mapping[int, ArrayLike] | None = None) -> None:
+        self._control_ticks += 1
         spent = self._pending
         self._pending = [0.0, 0.0]
         self._timed(lambda: self.inner.on_tick(vehicle_time_s, snapshot, setpoints, signals,
@@ -111,8 +113,19 @@ class TimedSink:
         self._ticks[1].append(spent[1])
         self._vehicles = max(self._vehicles, len(snapshot))
 
+    def on_signals(self, vehicle_time_s: float, signals: Mapping[str, float]) -> None:
+        self._control_ticks += 1
+        self._timed(lambda: self.inner.on_signals(vehicle_time_s, signals), self._pending)
+
     def on_event(self, time_s: float, sysid: int | None, text: str, *, level: str = "INFO") -> None:
         self._timed(lambda: self.inner.on_event(time_s, sysid, text, level=level), self._pending)
+
+    def timed_tap(self, tap: Callable[[int, Any, bytes], None]) -> Callable[[int, Any, bytes], None]:
+        """`tap` (a sink's bridge frame tap), its time added to the sink call that follows it."""
+        def timed(timestamp_us: int, direction: Any, frame: bytes) -> None:
+            self._timed(lambda: tap(timestamp_us, direction, frame), self._pending)
+
+        return timed
 
     def close(self) -> None:
         self._timed(self.inner.close, self._close)
@@ -123,9 +136,19 @@ class TimedSink:
         k = ("wall", "cpu").index(clock)
         return _overhead(self._ticks[k], self._vehicles, self._close[k])
 
-    def as_dict(self) -> dict[str, dict[str, float | int]]:
-        """Both clocks, for summary.json."""
-        return {"wall": self.overhead("wall").as_dict(), "cpu": self.overhead("cpu").as_dict()}
+    def per_control_tick_ms(self, clock: str = "wall") -> float:
+        """Everything the sinks cost (sink calls, the ticks in between, events, taps) divided by the
+        control ticks: what the loop pays per tick, whatever the sink cadence."""
+        k = ("wall", "cpu").index(clock)
+        total = sum(self._ticks[k]) + self._pending[k]
+        return 1e3 * total / max(self._control_ticks, 1)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Both clocks, for summary.json: per sink call (`on_tick`) and per control tick."""
+        return {"wall": self.overhead("wall").as_dict(), "cpu": self.overhead("cpu").as_dict(),
+                "control_ticks": self._control_ticks,
+                "per_control_tick_ms": {"wall": round(self.per_control_tick_ms("wall"), 4),
+                                        "cpu": round(self.per_control_tick_ms("cpu"), 4)}}
 
 
 def synthetic_flight(vehicles: int, ticks: int, rate_hz: float = 20.0
@@ -149,16 +172,53 @@ def synthetic_flight(vehicles: int, ticks: int, rate_hz: float = 20.0
     return out
 
 
+FrameTap = Callable[[int, str, bytes], None]
+
+
+@dataclass(frozen=True, slots=True)
+class FlightCost:
+    """What a sink cost a synthetic flight: per sink call (`on_tick`, wall and CPU), per control
+    tick (everything, taps included, over every control tick; CPU), and the CPU share of one core at
+    the speed-up the flight was fed at."""
+
+    call_wall: Overhead
+    call_cpu: Overhead
+    per_tick_cpu_ms: float
+    per_tick_wall_ms: float
+    control_ticks: int
+    speedup: float
+    rate_hz: float
+
+    @property
+    def core_share(self) -> float:
+        """CPU seconds per ground second: control ticks arrive at rate_hz x speedup per ground second."""
+        return self.per_tick_cpu_ms * 1e-3 * self.rate_hz * self.speedup
+
+
 def measure_sink_overhead(make_sink: Callable[[], TelemetrySink], *, vehicles: int = 7, ticks: int = 1200,
-                          rate_hz: float = 20.0) -> tuple[Overhead, Overhead]:
-    """Feed `ticks` synthetic ticks (inputs built before timing) and time each `on_tick`: (wall, cpu)."""
+                          rate_hz: float = 20.0, speedup: float = 1.0, tap: FrameTap | None = None,
+                          frames: Sequence[Sequence[tuple[int, bytes]]] = ()) -> FlightCost:
+    """Feed `ticks` synthetic control ticks (inputs built before timing) as the runtime does at
+    `speedup`: `on_tick` every ceil(speedup) ticks, `on_signals` (δpf) on the others, and before
+    each tick its received `frames[k]` ((timestamp_us, frame) pairs) through `tap`."""
     flight = synthetic_flight(vehicles, ticks, rate_hz)
+    every = max(1, math.ceil(speedup))
     sink = TimedSink(make_sink())
+    timed_tap = sink.timed_tap(tap) if tap is not None else None
     sysids = list(range(1, vehicles + 1))
     edges = [(a, b) for a in sysids for b in sysids if a < b and b - a <= 2]
     sink.on_formation(sysids, sysids[:3], edges)
-    for t, snapshot, setpoints, signals in flight:
-        targets = {s: (st.position_ned_m[1], st.position_ned_m[0]) for s, st in snapshot.items()}
-        sink.on_tick(t, snapshot, setpoints, signals, targets_xy_m=targets)
+    for k, (t, snapshot, setpoints, signals) in enumerate(flight):
+        if timed_tap is not None and k < len(frames):
+            for stamp, frame in frames[k]:
+                timed_tap(stamp, "in", frame)
+        if k % every == 0:
+            targets = {s: (st.position_ned_m[1], st.position_ned_m[0]) for s, st in snapshot.items()}
+            sink.on_tick(t, snapshot, setpoints, signals, targets_xy_m=targets)
+        else:
+            sink.on_signals(t, {"dpf_actual": signals["dpf_actual"]})
     sink.close()
-    return sink.overhead("wall"), sink.overhead("cpu")
+    return FlightCost(call_wall=sink.overhead("wall"), call_cpu=sink.overhead("cpu"),
+                      per_tick_cpu_ms=sink.per_control_tick_ms("cpu"),
+                      per_tick_wall_ms=sink.per_control_tick_ms("wall"), control_ticks=ticks,
+                      speedup=speedup, rate_hz=rate_hz)
