@@ -1,12 +1,13 @@
 """The flight: open the fleet, take off, enter OFFBOARD, run the formation loop, end safely, judge it.
 
 Sequence (docs/architecture.md §5). The plan and the maneuver are computed before this runs
-(`prepare.py`), so no socket is open while planning. Then: `Fleet.open` (GCS heartbeat, discovery by sysid) -> wait healthy
--> take off every vehicle to the mission altitude -> read / set the vehicles' lost-link failsafes and
-derive the stale window from them (`failsafe.py`) -> stream hold setpoints for `prime_s` and switch to
-OFFBOARD (PX4) / GUIDED (ArduPilot) while still streaming -> the control loop (`control_loop.py`) -> at
-the goal: LAND (`safe.py`). With the built-in simulator the fleet's clock is the simulator's own in
-lockstep (`lockstep.py`, `pacing.py`): it can never run ahead of the ground by more than one tick.
+(`prepare.py`), so no socket is open while planning. Then: `Fleet.open` (GCS heartbeat, discovery by
+sysid) -> wait healthy -> take off every vehicle to the mission altitude -> read / set the vehicles'
+lost-link failsafes and derive the stale window from them (`failsafe.py`) -> stream hold setpoints for
+`prime_s` and switch to OFFBOARD (PX4) / GUIDED (ArduPilot) while still streaming -> the control loop
+(`control_loop.py`) -> at the goal: LAND (`safe.py`). With the built-in simulator the fleet's clock is the
+simulator's own in lockstep (`lockstep.py`, `pacing.py`): it can never run ahead of the ground by more
+than one tick.
 
 Ground-time watchdogs: every await is bounded on the ground's clock (discovery, health, take-off,
 failsafe setup, OFFBOARD entry, the loop, make-safe, landing), and a silence watchdog aborts the flight
