@@ -86,24 +86,42 @@ def signed_area(vertices: FloatArray) -> float:
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
 
-_HULL_CROSS_EPS = 1e-12  # m²: twice the area of a triangle this flat is far below any modelled size
+_HULL_FLAT_EPS_M = 1e-9  # a hull vertex this close to the line through its neighbours is dropped
 
 
 def convex_hull(points: ArrayLike) -> FloatArray:
     """Convex hull vertices (k, 2), counter-clockwise, collinear points dropped (monotone chain).
 
-    Degenerate inputs give k = 1 (all points equal) or k = 2 (all collinear). "Collinear" means a turn
-    whose cross product is <= _HULL_CROSS_EPS (m²): a hull vertex that far off the line would make a
-    sliver that `Polygon` rightly refuses, since its own cross products can round to exactly zero.
+    Degenerate inputs give k = 1 (all points equal) or k = 2 (all collinear). The chain itself is exact;
+    then every vertex within _HULL_FLAT_EPS_M of the line through its two neighbours is dropped, since
+    such a sliver is one `Polygon` rightly refuses (its own cross products can round to exactly zero).
+    The test is a distance, not a cross product: near-coincident points make a tiny base whose cross
+    products are tiny however far the third point lies, and dropping on them would cut real corners.
     """
     pts = [(float(x), float(y)) for x, y in as_points(points).tolist()]
-    return np.array(convex_hull_xy(pts, _HULL_CROSS_EPS), dtype=np.float64).reshape(-1, 2)
+    hull = convex_hull_xy(pts)
+    while len(hull) >= 3:
+        flat = next((i for i in range(len(hull))
+                     if _height_m(hull[i - 1], hull[i], hull[(i + 1) % len(hull)]) <= _HULL_FLAT_EPS_M), None)
+        if flat is None:
+            break
+        del hull[flat]
+    if len(hull) == 2 and math.dist(*hull) <= _HULL_FLAT_EPS_M:
+        hull = hull[:1]
+    return np.array(hull, dtype=np.float64).reshape(-1, 2)
 
 
-def convex_hull_xy(points: Sequence[tuple[float, float]], eps_m2: float = 0.0) -> list[tuple[float, float]]:
-    """The monotone chain in plain floats (cheap for the few points of a hot-loop hull): CCW; a turn whose
-    cross product is <= eps_m2 counts as collinear and is dropped (0: only exactly collinear points, so the
-    hull of a certificate contains every input point)."""
+def _height_m(a: tuple[float, float], b: tuple[float, float], c: tuple[float, float]) -> float:
+    """Distance of b from the line a-c (from a when a and c coincide)."""
+    base = math.dist(a, c)
+    if base == 0.0:
+        return math.dist(a, b)
+    return abs((c[0] - a[0]) * (b[1] - a[1]) - (c[1] - a[1]) * (b[0] - a[0])) / base
+
+
+def convex_hull_xy(points: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
+    """The exact monotone chain in plain floats (cheap for the few points of a hot-loop hull): CCW, only
+    exactly collinear points dropped, so the hull of a certificate contains every input point."""
     pts = sorted(set(points))
     if len(pts) <= 2:
         return pts
@@ -112,7 +130,7 @@ def convex_hull_xy(points: Sequence[tuple[float, float]], eps_m2: float = 0.0) -
         out: list[tuple[float, float]] = []
         for px, py in seq:
             while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (py - out[-2][1])
-                                     - (out[-1][1] - out[-2][1]) * (px - out[-2][0])) <= eps_m2:
+                                     - (out[-1][1] - out[-2][1]) * (px - out[-2][0])) <= 0.0:
                 out.pop()
             out.append((px, py))
         return out

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
@@ -130,6 +130,11 @@ def test_rotated_rectangle() -> None:
 
 @settings(max_examples=40, deadline=None)
 @given(st.lists(points(), min_size=3, max_size=30))
+# near-coincident points (1e-96 apart) once made a far corner look collinear: half the hull was lost
+@example([np.array([0.0, 0.5]), np.array([-1.0, 0.0]), np.array([-1.27710469e-96, 0.0]),
+          np.array([-4.12185103e-165, 1.0])])
+@example([np.array([0.0, 0.0]), np.array([-1.0, 0.0]), np.array([-1.27710469e-96, 0.0]),
+          np.array([-4.12185103e-165, 1.0])])
 def test_convex_hull_matches_scipy(pts: list[np.ndarray]) -> None:
     p = np.array(pts)
     hull = convex_hull(p)
