@@ -93,30 +93,24 @@ def convex_hull(points: ArrayLike) -> FloatArray:
     """Convex hull vertices (k, 2), counter-clockwise, collinear points dropped (monotone chain).
 
     Degenerate inputs give k = 1 (all points equal) or k = 2 (all collinear). The chain itself is exact;
-    then every vertex within _HULL_FLAT_EPS_M of the line through its two neighbours is dropped, since
+    then every vertex within _HULL_FLAT_EPS_M of the segment joining its two neighbours is dropped, since
     such a sliver is one `Polygon` rightly refuses (its own cross products can round to exactly zero).
     The test is a distance, not a cross product: near-coincident points make a tiny base whose cross
     products are tiny however far the third point lies, and dropping on them would cut real corners.
     """
     pts = [(float(x), float(y)) for x, y in as_points(points).tolist()]
-    hull = convex_hull_xy(pts)
-    while len(hull) >= 3:
-        flat = next((i for i in range(len(hull))
-                     if _height_m(hull[i - 1], hull[i], hull[(i + 1) % len(hull)]) <= _HULL_FLAT_EPS_M), None)
-        if flat is None:
+    hull = np.array(convex_hull_xy(pts), dtype=np.float64).reshape(-1, 2)
+    while hull.shape[0] >= 3:
+        # each vertex's distance to the segment joining its neighbours (to the neighbour itself when the
+        # two coincide), so a near-coincident vertex goes too
+        height = point_segment_distance(hull, np.roll(hull, 1, axis=0), np.roll(hull, -1, axis=0))
+        flat = np.flatnonzero(height <= _HULL_FLAT_EPS_M)
+        if flat.size == 0:
             break
-        del hull[flat]
-    if len(hull) == 2 and math.dist(*hull) <= _HULL_FLAT_EPS_M:
+        hull = np.delete(hull, flat[0], axis=0)
+    if hull.shape[0] == 2 and math.dist(*hull.tolist()) <= _HULL_FLAT_EPS_M:
         hull = hull[:1]
-    return np.array(hull, dtype=np.float64).reshape(-1, 2)
-
-
-def _height_m(a: tuple[float, float], b: tuple[float, float], c: tuple[float, float]) -> float:
-    """Distance of b from the line a-c (from a when a and c coincide)."""
-    base = math.dist(a, c)
-    if base == 0.0:
-        return math.dist(a, b)
-    return abs((c[0] - a[0]) * (b[1] - a[1]) - (c[1] - a[1]) * (b[0] - a[0])) / base
+    return hull
 
 
 def convex_hull_xy(points: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
