@@ -56,6 +56,9 @@ class ArduPilotFlavour:
     """Strategy for ArduCopter (HEARTBEAT.autopilot = 3)."""
 
     name: str = "ardupilot"
+    # ArduPilot keeps home as mission item 0: an upload's item 0 is a placeholder it overwrites, a
+    # download starts with home (fence and rally plans have no such item)
+    mission_seq0_is_home: bool = True
 
     @property
     def default_message_rates_hz(self) -> Mapping[int, float]:

@@ -83,6 +83,11 @@ class Flavour(Protocol):
     def name(self) -> str: ...
 
     @property
+    def mission_seq0_is_home(self) -> bool:
+        """Whether the MISSION plan's item 0 is the vehicle's home rather than a flown item."""
+        ...
+
+    @property
     def default_message_rates_hz(self) -> Mapping[int, float]:
         """Streams to request at connect (message id -> Hz) because this autopilot does not send them
         unasked on a fresh link; the user's `message_rates_hz` override these."""

@@ -31,6 +31,7 @@ from mavformation.bridge.operations import VehicleOperations
 from mavformation.bridge.shared import SharedUdpEndpoint, UdpView
 from mavformation.bridge.telemetry import VehicleTelemetry
 from mavformation.bridge.transport import Address, TcpTransport, UdpTransport, open_transport
+from mavformation.bridge.waypoint_protocol import WaypointOperations
 from mavformation.errors import LinkError
 from mavformation.state import FlightMode, Setpoint, VehicleState, vec3
 
@@ -58,8 +59,9 @@ class _Heartbeat:
         return bool(self.base_mode & 128)
 
 
-class VehicleLink(VehicleOperations):
-    """MAVLink link to one vehicle (compid 1) over one endpoint; commands and params in `operations.py`."""
+class VehicleLink(VehicleOperations, WaypointOperations):
+    """MAVLink link to one vehicle (compid 1) over one endpoint; commands and params in `operations.py`,
+    the mission protocol in `waypoint_protocol.py`."""
 
     def __init__(
         self,

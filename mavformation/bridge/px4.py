@@ -116,6 +116,7 @@ class PX4Flavour:
     """Strategy for PX4 (HEARTBEAT.autopilot = 12) and for PX4-like peers such as our simulator."""
 
     name: str = "px4"
+    mission_seq0_is_home: bool = False  # every PX4 mission item is a real item
 
     @property
     def default_message_rates_hz(self) -> Mapping[int, float]:

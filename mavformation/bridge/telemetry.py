@@ -82,6 +82,8 @@ class VehicleTelemetry:
     landed_state: LandedState = LandedState.UNKNOWN
     home: HomePosition | None = None
     track: PositionTrack | None = None  # every position sample, when someone asked for it
+    mission_current_seq: int = -1  # MISSION_CURRENT.seq (wire numbering; -1 before the first)
+    mission_reached_seq: int = -1  # the latest MISSION_ITEM_REACHED.seq
     _global_msg: Message | None = None
 
     @property
@@ -122,6 +124,12 @@ class VehicleTelemetry:
         if kind == "HOME_POSITION":
             self.home = HomePosition(msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0,
                                      vec3((msg.x, msg.y, msg.z), "HOME_POSITION"))
+            return None
+        if kind == "MISSION_CURRENT":
+            self.mission_current_seq = int(msg.seq)
+            return None
+        if kind == "MISSION_ITEM_REACHED":
+            self.mission_reached_seq = int(msg.seq)
             return None
         if kind == "SYSTEM_TIME":
             return int(msg.time_boot_ms)
