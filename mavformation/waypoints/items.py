@@ -43,7 +43,10 @@ SPEED_TYPE_GROUND = 1.0  # DO_CHANGE_SPEED param1
 
 @dataclass(frozen=True, slots=True)
 class WaypointItem:
-    """One item of a waypoint plan (MISSION_ITEM_INT semantics with the position in float degrees)."""
+    """One item of a waypoint plan (MISSION_ITEM_INT semantics with the position in float degrees).
+
+    Fence and rally items are not flown: autocontinue False, as QGroundControl and MAVSDK send them.
+    """
 
     command: int
     frame: int

@@ -1,0 +1,114 @@
+"""One waypoint plan per vehicle from a planned formation maneuver.
+
+Vehicle i's mission is its own reference track p_i*(t) (the formation's affine map applied to its body
+offset, `Maneuver.reference_at_time`) cut into straight legs by `track.timed_waypoints`: take off, go to
+its place in the first station's shape, then per leg a DO_CHANGE_SPEED to the leg's chord speed (only
+when it changes) and the NAV_WAYPOINT at the leg's end. Flown at those speeds from a common start, every
+vehicle reaches each waypoint at the time the formation expects it there (`VehiclePlan.arrival_s`).
+Per-leg acceptance radius: the distance flown in `ACCEPT_S` at the leg's speed, within
+[`ACCEPT_MIN_M`, `ACCEPT_MAX_M`] — large enough that the autopilot's position loop does not brake before
+switching legs, small enough not to cut corners.
+Geofence: `fence.fence_items` (workspace, obstacles grown by the vehicle radius); rally: the start.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mavformation.formation.trajectory import Maneuver
+from mavformation.mission import Mission
+from mavformation.waypoints.fence import Home, fence_items, to_geodetic
+from mavformation.waypoints.items import (
+    DO_CHANGE_SPEED,
+    FRAME_GLOBAL_RELATIVE_ALT,
+    FRAME_MISSION,
+    NAV_TAKEOFF,
+    NAV_WAYPOINT,
+    RALLY_POINT,
+    SPEED_TYPE_GROUND,
+    VehiclePlan,
+    WaypointItem,
+)
+from mavformation.waypoints.track import TimedTrack, track_of
+
+ACCEPT_S = 1.0
+ACCEPT_MIN_M = 0.5
+ACCEPT_MAX_M = 2.0
+MIN_SPEED_M_S = 0.1  # a DO_CHANGE_SPEED of 0 means "no change" to some autopilots
+SPEED_STEP_M_S = 0.02  # a new DO_CHANGE_SPEED only when the leg speed changes more than this
+
+
+@dataclass(frozen=True, slots=True)
+class ExportSettings:
+    """How finely the reference tracks are cut into legs."""
+
+    tolerance_m: float = 0.25  # largest time-aligned distance between a leg and the reference
+    max_leg_s: float = 10.0
+    sample_dt_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("tolerance_m", "max_leg_s", "sample_dt_s"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"ExportSettings.{name}: must be > 0 (got {getattr(self, name)!r})")
+
+
+def home_of(mission: Mission) -> Home:
+    v = mission.vehicles
+    return (v.home_lat_deg, v.home_lon_deg, v.home_alt_m)
+
+
+def reference_tracks(maneuver: Maneuver, settings: ExportSettings) -> list[TimedTrack]:
+    """Every vehicle's reference, cut into timed legs (core frame)."""
+    times = np.append(np.arange(0.0, maneuver.duration_s, settings.sample_dt_s), maneuver.duration_s)
+    positions = np.stack([maneuver.reference_at_time(float(t)).position_m for t in times])  # (T, N, 2)
+    return [track_of(times, positions[:, i], settings.tolerance_m, settings.max_leg_s)
+            for i in range(maneuver.count)]
+
+
+def _waypoint(lat: float, lon: float, altitude_m: float, accept_m: float) -> WaypointItem:
+    return WaypointItem(NAV_WAYPOINT, FRAME_GLOBAL_RELATIVE_ALT, (0.0, accept_m, 0.0, math.nan),
+                        lat, lon, altitude_m)
+
+
+def mission_items(track: TimedTrack, altitude_m: float, home: Home) -> tuple[list[WaypointItem], list[float]]:
+    """(items, arrival time of each item) for one vehicle's track."""
+    ll = to_geodetic(track.points_m, home)
+    nan = math.nan
+    items = [WaypointItem(NAV_TAKEOFF, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, nan),
+                          float(ll[0, 0]), float(ll[0, 1]), altitude_m),
+             _waypoint(float(ll[0, 0]), float(ll[0, 1]), altitude_m, ACCEPT_MIN_M)]
+    arrival = [nan, 0.0]
+    current = nan
+    for k, chord_speed in enumerate(track.leg_speeds_m_s, start=1):
+        speed = max(float(chord_speed), MIN_SPEED_M_S)
+        if not abs(speed - current) <= SPEED_STEP_M_S:
+            items.append(WaypointItem(DO_CHANGE_SPEED, FRAME_MISSION, (SPEED_TYPE_GROUND, speed, -1.0, 0.0),
+                                      0.0, 0.0, 0.0))
+            arrival.append(nan)
+            current = speed
+        accept = min(max(ACCEPT_S * speed, ACCEPT_MIN_M), ACCEPT_MAX_M)
+        items.append(_waypoint(float(ll[k, 0]), float(ll[k, 1]), altitude_m, accept))
+        arrival.append(float(track.times_s[k]))
+    return items, arrival
+
+
+def vehicle_plans(mission: Mission, maneuver: Maneuver, settings: ExportSettings | None = None
+                  ) -> tuple[VehiclePlan, ...]:
+    """Mission, geofence and rally point of every vehicle, in formation order."""
+    settings = settings or ExportSettings()
+    home = home_of(mission)
+    altitude = mission.vehicles.altitude_m
+    fence = fence_items(mission.world, mission.formation.vehicle_radius_m, home)
+    plans = []
+    for i, track in enumerate(reference_tracks(maneuver, settings)):
+        items, arrival = mission_items(track, altitude, home)
+        start = items[1]
+        rally = WaypointItem(RALLY_POINT, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, 0.0),
+                             start.lat_deg, start.lon_deg, altitude, autocontinue=False)
+        plans.append(VehiclePlan(sysid=mission.vehicles.sysid_of(i), home=home,
+                                 cruise_speed_m_s=mission.motion.cruise_speed_m_s, mission=tuple(items),
+                                 fence=fence, rally=(rally,), arrival_s=tuple(arrival)))
+    return tuple(plans)
