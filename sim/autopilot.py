@@ -15,6 +15,7 @@ from typing import Any
 
 from . import failsafes, modes
 from .commands import on_command
+from .fence import FenceMonitor
 from .ftp import ftp_reply
 from .mission import PROTOCOL_MESSAGES
 from .params import param_protocol
@@ -26,6 +27,10 @@ M = mavlink
 
 class Autopilot(VehicleState):
     """Vehicle ``index`` (sysid ``1 + index`` unless given), flying point mass ``index`` of ``fleet``."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.fence = FenceMonitor()  # the uploaded geofence, enforced (fence.py)
 
     def handle(self, msg: Any, link: int, now_s: float) -> None:
         """Process one decoded message that arrived on ``link``."""
@@ -114,5 +119,6 @@ class Autopilot(VehicleState):
                     self.mode = after
                     self.guidance.hold_last_target()
                 self.send_mission_current()
+        self.fence.check(self, now_s)
         failsafes.check_offboard(self, now_s)
         failsafes.auto_disarm(self, now_s)

@@ -89,7 +89,12 @@ class Tuning:
     kv_z: float
     battery_drain_s: float
     battery_min_fraction: float
+    fence_action: str | None  # a breach's action (a mode role, "warning" or "terminate"); None: off
 
+
+# fence breach actions (fence.py): PX4 GF_ACTION and ArduPilot FENCE_ACTION values -> what to do
+_PX4_FENCE_ACTIONS = {1: "warning", 2: "hold", 3: "rtl", 4: "terminate", 5: "land"}
+_ARDUPILOT_FENCE_ACTIONS = {0: "warning", 1: "rtl", 2: "land", 3: "rtl", 4: "hold", 5: "rtl"}
 
 _AUTO_FLAGS = (
     mavlink.MAV_MODE_FLAG_AUTO_ENABLED
@@ -289,6 +294,7 @@ class PX4(Flavour):
             kv_z=p("MPC_Z_VEL_P_ACC"),
             battery_drain_s=p("SIM_BAT_DRAIN"),
             battery_min_fraction=p("SIM_BAT_MIN_PCT") / 100.0,
+            fence_action=_PX4_FENCE_ACTIONS.get(int(p("GF_ACTION"))),
         )
 
     def takeoff_target(self, param7: float, *, current_alt_m: float, home_alt_m: float,
@@ -381,6 +387,8 @@ class ArduPilot(Flavour):
                 ("SIM_BATT_DRAIN", f, 60.0),
                 ("SIM_BATT_MIN_PCT", f, 50.0),
                 ("TKOFF_ALT_DFLT", f, 2.5),
+                ("FENCE_ENABLE", INT8, 0),  # ArduCopter's default: an uploaded fence is not enforced
+                ("FENCE_ACTION", INT8, 1),
             )
         ]
 
@@ -414,6 +422,7 @@ class ArduPilot(Flavour):
             kv_z=p("PSC_VELZ_P"),
             battery_drain_s=p("SIM_BATT_DRAIN"),
             battery_min_fraction=p("SIM_BATT_MIN_PCT") / 100.0,
+            fence_action=_ARDUPILOT_FENCE_ACTIONS.get(int(p("FENCE_ACTION"))) if p("FENCE_ENABLE") else None,
         )
 
     def takeoff_target(self, param7: float, *, current_alt_m: float, home_alt_m: float,
