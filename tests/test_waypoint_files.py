@@ -21,7 +21,8 @@ from mavformation.cli import main
 from mavformation.mission import Mission, load_mission
 from mavformation.planning.pipeline import plan_tape
 from mavformation.runtime.prepare import prepare_flight
-from mavformation.waypoints.export import ExportSettings, reference_tracks
+from mavformation.waypoints.export import FINAL_ACCEPT_M, ExportSettings, schedules
+from mavformation.waypoints.fence import to_core
 from mavformation.waypoints.items import NAV_WAYPOINT, WaypointItem
 from mavformation.waypoints.qgc_plan import read_plan
 from mavformation.waypoints.wpl import parse_wpl
@@ -75,26 +76,33 @@ def test_export_then_import_gives_the_same_world_and_plan(name: str, exported: d
 
 
 @pytest.mark.parametrize("name", SHIPPED)
-def test_every_vehicle_waypoint_lies_on_its_reference_at_its_arrival_time(name: str,
-                                                                         exported: dict[str, Path]) -> None:
+def test_every_vehicle_flies_its_reference_on_time(name: str, exported: dict[str, Path]) -> None:
     mission = load_mission(MISSIONS / f"{name}.toml")
     maneuver = prepare_flight(mission, time.perf_counter).maneuver
     assert maneuver is not None
     settings = ExportSettings()
-    for i, track in enumerate(reference_tracks(maneuver, settings)):
+    home = (mission.vehicles.home_lat_deg, mission.vehicles.home_lon_deg, mission.vehicles.home_alt_m)
+    for i, legs in enumerate(schedules(maneuver, settings)):
         plan, _ = read_plan(exported[name] / f"uav{mission.vehicles.sysid_of(i)}.plan")
         timed = [(item, t) for item, t in zip(plan.mission, plan.arrival_s, strict=True)
                  if item.command == NAV_WAYPOINT]
-        assert len(timed) == track.points_m.shape[0]
-        # between waypoints: the time-aligned chord never leaves the reference by more than the tolerance
+        assert [t for _, t in timed] == pytest.approx(legs.times_s.tolist())
+        assert timed[-1][1] == pytest.approx(maneuver.duration_s)
+        # the switch points (where the autopilot turns to the next leg) are the reference at those times
+        on_time = np.array([maneuver.reference_at_time(float(t)).position_m[i] for t in legs.times_s])
+        assert np.max(np.hypot(*(legs.switch_m - on_time).T)) < 1e-9
+        # each file waypoint lies its acceptance radius (param2) beyond its switch point
+        xy = to_core(np.array([[item.lat_deg, item.lon_deg] for item, _ in timed]), home)
+        radius = np.array([item.params[1] for item, _ in timed])
+        gaps = np.hypot(*(xy - legs.switch_m).T)
+        assert gaps[1:-1] == pytest.approx(radius[1:-1], abs=0.01)
+        assert gaps[-1] < 0.01 and radius[-1] == pytest.approx(FINAL_ACCEPT_M)
+        # between switch points the time-aligned legs stay within the tolerance of the reference (tested
+        # on the 0.1 s samples the legs are cut on; between them the curvature may add a little)
         times = np.linspace(0.0, maneuver.duration_s, 400)
         refs = np.array([maneuver.reference_at_time(float(t)).position_m[i] for t in times])
-        chord = np.stack([np.interp(times, track.times_s, track.points_m[:, k]) for k in (0, 1)], axis=1)
-        # (the cut tests the tolerance on the 0.1 s reference samples; between them it may exceed it by
-        # the reference's curvature over 0.1 s)
+        chord = np.stack([np.interp(times, legs.times_s, legs.switch_m[:, k]) for k in (0, 1)], axis=1)
         assert np.max(np.hypot(*(refs - chord).T)) <= 1.05 * settings.tolerance_m
-        assert [t for _, t in timed] == pytest.approx(track.times_s.tolist())
-        assert timed[-1][1] == pytest.approx(maneuver.duration_s)
 
 
 def _raw(item: Any) -> tuple[int, int, bool, tuple[float, ...], int, int, float]:

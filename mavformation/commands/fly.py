@@ -61,6 +61,10 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--gcs-port", type=int, default=0, metavar="PORT",
                         help="built-in sim: every vehicle's GCS link also sends to this UDP port, e.g. 14550 "
                              "for QGroundControl watching the flight (default: no GCS link)")
+    parser.add_argument("--mode", choices=("offboard", "mission"), default="offboard",
+                        help="offboard (default): the ground flies the formation; mission: after the "
+                             "assembly the vehicles fly their uploaded waypoint plans in AUTO, the ground "
+                             "only watches")
     parser.add_argument("--free-run", action="store_true",
                         help="built-in sim: no lockstep (it runs at --speedup even when the ground is late)")
     parser.add_argument("--out", type=Path, help="run directory (default runs/<mission>-<timestamp>)")
@@ -86,7 +90,7 @@ def request_from_args(args: argparse.Namespace) -> FlyRequest:
                      outages=tuple(args.outage), gcs_port=args.gcs_port, lockstep=not args.free_run)
     overrides = Overrides(planner=args.planner, seed=args.seed, shape_mode=args.shape_mode,
                           follower_law=args.follower_law, rate_hz=args.rate_hz)
-    flight: dict[str, object] = {"silence_abort_wall_s": args.silence_timeout}
+    flight: dict[str, object] = {"silence_abort_wall_s": args.silence_timeout, "mode": args.mode}
     if args.offboard_loss_timeout is not None:
         flight["offboard_loss_timeout_s"] = args.offboard_loss_timeout
     return FlyRequest(mission_path=args.mission, map_index=args.map_index, overrides=overrides,

@@ -90,6 +90,7 @@ class LoopSettings:
     sink_every_ticks: int
     overrun_tolerance: float
     max_feedforward_m_s2: float = math.inf  # acceleration feed-forward limit of every setpoint
+    assemble_only: bool = False  # return once assembled (mission mode: the vehicles fly the rest)
 
 
 @dataclass(slots=True)
@@ -151,14 +152,7 @@ class ControlLoop:
         with self.pacing.ticking():
             t0 = self.pacing.now()
             deadline = t0 + s.timeout_s
-            xy, _ = positions(fleet.snapshot())
-            state = _State(controller=self.controller.initial_state(),
-                           accelerations_m_s2=np.zeros((len(fleet), 2)))
-            state.assembly = Assembly.to_maneuver(maneuver, xy, s.cruise_speed_m_s)
-            if state.assembly.fit_residual_m > 1.0:
-                log.warning("the vehicles are up to %.1f m away from the nominal shape: the assembly starts "
-                            "with a jump", state.assembly.fit_residual_m)
-            self.set_phase("assemble")
+            state = self._initial_state()
             next_t = t0
             while True:
                 await self.pacing.until(next_t)
@@ -178,9 +172,23 @@ class ControlLoop:
                 self.pacing.done(now)
                 self._record(state, snapshot=snapshot, xy=xy, commands=commands, now=now)
                 state.previous_tick_s = now
+                if state.phase == "assembled":
+                    return True
                 held = now - state.goal_since_s if state.goal_since_s is not None else -math.inf
                 if held >= s.goal_hold_s:
                     return not self.plan_failed
+
+    def _initial_state(self) -> _State:
+        """The loop's state before its first tick: the assembly from where the vehicles are."""
+        xy, _ = positions(self.fleet.snapshot())
+        state = _State(controller=self.controller.initial_state(),
+                       accelerations_m_s2=np.zeros((len(self.fleet), 2)))
+        state.assembly = Assembly.to_maneuver(self.controller.maneuver, xy, self.settings.cruise_speed_m_s)
+        if state.assembly.fit_residual_m > 1.0:
+            log.warning("the vehicles are up to %.1f m away from the nominal shape: the assembly starts "
+                        "with a jump", state.assembly.fit_residual_m)
+        self.set_phase("assemble")
+        return state
 
     def _reference_step(self, state: _State, now: float) -> float:
         """How far the progress clock moves this tick (one period at most after an overrun)."""
@@ -228,6 +236,9 @@ class ControlLoop:
             assert state.assembly is not None
             state.assembly_elapsed_s += step
             if not state.assembly.done(state.assembly_elapsed_s):
+                return state.assembly.commands(state.assembly_elapsed_s)
+            if self.settings.assemble_only:
+                state.phase = "assembled"
                 return state.assembly.commands(state.assembly_elapsed_s)
             state.phase = "maneuver"
             self.set_phase("maneuver")

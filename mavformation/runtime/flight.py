@@ -43,13 +43,16 @@ from mavformation.runtime.abort import AbortSwitch
 from mavformation.runtime.control_loop import AbortError, ControlLoop, LoopSettings, Progress, positions
 from mavformation.runtime.failsafe import FailsafeTiming, configure_failsafes
 from mavformation.runtime.lockstep import Lockstep
+from mavformation.runtime.mission_mode import MissionModeResult, MissionMonitor, start_missions
 from mavformation.runtime.pacing import FreePacing, LockstepPacing, Pacing, stream_setpoints
 from mavformation.runtime.prepare import Prepared
 from mavformation.runtime.safe import MakeSafe, SafeSettings
 from mavformation.runtime.summary import FlightRecorder
 from mavformation.runtime.verdict import Verdict, align, judge
+from mavformation.runtime.waypoint_transfer import upload_fleet
 from mavformation.state import FlightMode, LandedState
 from mavformation.telemetry.sink import TelemetrySink
+from mavformation.waypoints.items import VehiclePlan
 
 __all__ = ["STALE_ABORT_S", "FlightOptions", "FlightOutcome", "Progress", "run_flight"]
 
@@ -104,6 +107,9 @@ class FlightOptions:
     max_feedforward_m_s2: float = math.inf  # cap of the setpoints' acceleration (session: 2x the mission's)
     timeout_s: float | None = None  # control loop; None = 3 L_tape / v_ref + 60 s (docs/algorithms.md §8.1)
     sink_every_ticks: int = 1  # on_tick to the sinks every k-th tick (the tlog keeps every message)
+    # "offboard": the ground flies the formation; "mission": the vehicles fly their uploaded waypoint
+    # plans in AUTO after the assembly, the ground watches (mission_mode.py)
+    mode: str = "offboard"
 
     def __post_init__(self) -> None:
         for name in ("altitude_m", "rate_hz", "cruise_speed_m_s", "stale_after_s", "stale_abort_s",
@@ -141,6 +147,7 @@ class FlightOutcome:
     formation: dict[str, Any] | None = None  # δpf numbers from time-aligned telemetry
     failsafe: FailsafeTiming | None = None
     reference_lag_s: float = 0.0
+    mission_mode: MissionModeResult | None = None
 
     def line(self) -> str:
         verdict = "flight succeeded" if self.success else f"flight FAILED in {self.phase}"
@@ -152,17 +159,22 @@ async def run_flight(prepared: Prepared, endpoints: str | Sequence[str], sysids:
                      flavour: str = "auto", tap: Tap | None = None,
                      progress: Callable[[Progress], None] | None = None,
                      wall_clock: Callable[[], float] = time.monotonic, lockstep: Lockstep | None = None,
-                     abort: AbortSwitch | None = None) -> FlightOutcome:
+                     abort: AbortSwitch | None = None,
+                     vehicle_plans: tuple[VehiclePlan, ...] = ()) -> FlightOutcome:
     """Fly `prepared` with the vehicles at `endpoints` (formation index i = position of sysids[i]).
 
     `lockstep`: the built-in simulator's pacing channel (None = vehicles on their own clock). `abort`:
     the switch signals and watchdogs trigger (default: a new one bound to the current task).
+    `vehicle_plans`: what each vehicle flies in `options.mode` "mission" (uploaded before take-off).
     """
+    if options.mode == "mission" and not vehicle_plans:
+        raise ValueError("run_flight: mission mode needs the vehicles' waypoint plans")
     if abort is None:
         abort = AbortSwitch()
         abort.bind()
     flight = _Flight(prepared, options, recorder, sink=sink, progress=progress, wall_clock=wall_clock,
                      lockstep=lockstep, abort=abort)
+    flight.vehicle_plans = vehicle_plans
     return await flight.run(endpoints, sysids, flavour, tap)
 
 
@@ -186,6 +198,8 @@ class _Flight:
         self.events: list[str] = []
         self.timing: FailsafeTiming | None = None
         self.loop: ControlLoop | None = None
+        self.vehicle_plans: tuple[VehiclePlan, ...] = ()
+        self.mission_mode: MissionModeResult | None = None
 
     def _set_phase(self, phase: str) -> None:
         self.phase = phase
@@ -272,12 +286,18 @@ class _Flight:
                              clock_rate=rate, vehicles=rows, events=tuple(self.events),
                              connect_wall_s=connect_wall, verdict=verdict, formation=formation,
                              failsafe=self.timing,
-                             reference_lag_s=self.loop.reference_lag_s if self.loop is not None else 0.0)
+                             reference_lag_s=self.loop.reference_lag_s if self.loop is not None else 0.0,
+                             mission_mode=self.mission_mode)
 
     async def _fly(self, fleet: Fleet) -> None:
         """Take-off, failsafe timing, OFFBOARD entry and the control loop (the airborne part)."""
         opts, pacing = self.options, self.pacing
         assert pacing is not None and self.prepared.controller is not None
+        if opts.mode == "mission":
+            reports = await self._bounded(upload_fleet(fleet, self.vehicle_plans), opts.phase_timeout_wall_s,
+                                          "the waypoint-plan upload")
+            self._event(None, f"waypoint plans uploaded and verified "
+                              f"({max(r.elapsed_s for r in reports):.1f} s)")
         self._set_phase("takeoff")
         self.airborne = True  # from the first arm on, every exit must make the fleet safe
         await self._bounded(fleet.takeoff(opts.altitude_m, timeout_s=opts.takeoff_timeout_s),
@@ -306,15 +326,30 @@ class _Flight:
                                 timeout_s=opts.loop_timeout_s(controller.maneuver.length_m),
                                 sink_every_ticks=opts.sink_every_ticks,
                                 overrun_tolerance=opts.overrun_tolerance,
-                                max_feedforward_m_s2=opts.max_feedforward_m_s2)
-        self.loop = ControlLoop(fleet, controller, pacing, settings=settings, timing=self.timing,
-                                recorder=self.recorder, sink=self.sink,
-                                shared_clock=self.lockstep is not None,
-                                plan_failed=self.prepared.failure is not None, event=self._event,
-                                set_phase=self._set_phase, progress=self.progress,
-                                wall_clock=self.wall_clock)
+                                max_feedforward_m_s2=opts.max_feedforward_m_s2,
+                                assemble_only=opts.mode == "mission")
+        loop_args: dict[str, Any] = dict(
+            settings=settings, timing=self.timing, recorder=self.recorder, sink=self.sink,
+            shared_clock=self.lockstep is not None, plan_failed=self.prepared.failure is not None,
+            event=self._event, set_phase=self._set_phase, progress=self.progress, wall_clock=self.wall_clock)
+        self.loop = ControlLoop(fleet, controller, pacing, **loop_args)
         # the loop's own timeout is in vehicle seconds; twice that on the ground clock only catches a hang
         await self._bounded(self.loop.run(), 2.0 * settings.timeout_s + 60.0, "the control loop")
+        if opts.mode != "mission":
+            return
+        # assembled: hold the first station's shape until every vehicle flies its own plan
+        places = controller.maneuver.targets_at(0.0)
+        hold = enu_to_ned(places, opts.altitude_m)
+        start_s = await self._bounded(stream_setpoints(pacing, lambda: fleet.send_targets(hold, zeros, zeros),
+                                                       then=lambda: start_missions(fleet, places)),
+                                      opts.phase_timeout_wall_s, "starting the missions")
+        assert start_s is not None
+        monitor = MissionMonitor(fleet, controller, pacing, start_s=start_s, plans=self.vehicle_plans,
+                                 **loop_args)
+        try:
+            await self._bounded(monitor.run(), 2.0 * settings.timeout_s + 60.0, "the missions")
+        finally:
+            self.mission_mode = monitor.result()
 
     async def _watch_silence(self, fleet: Fleet) -> None:
         """Abort when no vehicle has been heard from for `silence_abort_wall_s` ground seconds."""

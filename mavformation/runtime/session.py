@@ -48,6 +48,7 @@ from mavformation.telemetry.overhead import TimedSink
 from mavformation.telemetry.rundir import RunDirectorySink
 from mavformation.telemetry.sink import FanoutSink, TelemetrySink
 from mavformation.telemetry.tlog import TlogWriter
+from mavformation.waypoints.export import vehicle_plans
 
 log = logging.getLogger(__name__)
 
@@ -166,10 +167,12 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
             watcher = asyncio.create_task(_watch_simulator(sim, abort)) if sim is not None else None
             cpu0 = time.process_time()
             try:
+                plans = vehicle_plans(mission, prepared.controller.maneuver) if options.mode == "mission" \
+                    else ()
                 outcome = await run_flight(prepared, endpoints, sysids, options=options, recorder=recorder,
                                            sink=sink, flavour=flavour, tap=_taps(tlog, rerun_tap),
                                            progress=progress, lockstep=sim.lockstep if sim else None,
-                                           abort=abort)
+                                           abort=abort, vehicle_plans=plans)
             finally:
                 flight_cpu_s = time.process_time() - cpu0
                 if watcher is not None:
@@ -346,6 +349,7 @@ def _summary(mission: Mission, request: FlyRequest, prepared: Prepared, recorder
         "sim_lockstep": (sim.stats or {}).get("lockstep") if sim else None,
         "failsafe": outcome.failsafe.as_dict() if outcome and outcome.failsafe else None,
         "reference_lag_s": round(outcome.reference_lag_s, 3) if outcome else 0.0,
+        "mission_mode": outcome.mission_mode.as_dict() if outcome and outcome.mission_mode else None,
         "loop": loop,
         "loop_jitter_ms": loop["jitter_vehicle_ms"]["p99"],
         "planner": prepared.stats.as_dict(),
@@ -354,7 +358,8 @@ def _summary(mission: Mission, request: FlyRequest, prepared: Prepared, recorder
         "separation_required_m": mission.formation.separation_m,
         "vehicle_radius_m": mission.formation.vehicle_radius_m,
         "dpf_settle_s": recorder.dpf_settle_s,
-        "settings": {"shape_mode": mission.formation.shape_mode, "follower_law": mission.control.follower_law,
+        "settings": {"mode": request.flight.get("mode", "offboard"),
+                     "shape_mode": mission.formation.shape_mode, "follower_law": mission.control.follower_law,
                      "rate_hz": mission.control.rate_hz, "planner": mission.planner.algorithm,
                      "seed": mission.planner.seed, "altitude_m": mission.vehicles.altitude_m,
                      "flavour": request.flavour if request.connect else request.sim.flavour,

@@ -32,13 +32,14 @@ from mavformation.waypoints.items import (
     VehiclePlan,
     WaypointItem,
 )
-from mavformation.waypoints.track import TimedTrack, track_of
+from mavformation.waypoints.track import FloatArray, LegSchedule, TimedTrack, leg_schedule, timed_waypoints
 
-ACCEPT_S = 1.0
-ACCEPT_MIN_M = 0.5
-ACCEPT_MAX_M = 2.0
+ACCEPT_S = 1.15  # > 1 / the position loop's gain (PX4 MPC_XY_P 0.95, ArduPilot PSC_POSXY_P 1)
+ACCEPT_MIN_M = 1.0
+FINAL_ACCEPT_M = 0.3  # the start and the last waypoint are flown onto
 MIN_SPEED_M_S = 0.1  # a DO_CHANGE_SPEED of 0 means "no change" to some autopilots
 SPEED_STEP_M_S = 0.02  # a new DO_CHANGE_SPEED only when the leg speed changes more than this
+MANEUVER_START_INDEX = 2  # items 0, 1: take-off and the vehicle's place in the first station's shape
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,9 +49,12 @@ class ExportSettings:
     tolerance_m: float = 0.25  # largest time-aligned distance between a leg and the reference
     max_leg_s: float = 10.0
     sample_dt_s: float = 0.1
+    # the time constant of the autopilot's velocity loop, which the leg speeds make up for
+    # (PX4: 1 / MPC_XY_VEL_P_ACC = 1 / 1.8 s; ArduPilot: 1 / PSC_VELXY_P = 1 / 2 s)
+    velocity_lag_s: float = 0.55
 
     def __post_init__(self) -> None:
-        for name in ("tolerance_m", "max_leg_s", "sample_dt_s"):
+        for name in ("tolerance_m", "max_leg_s", "sample_dt_s", "velocity_lag_s"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"ExportSettings.{name}: must be > 0 (got {getattr(self, name)!r})")
 
@@ -60,12 +64,21 @@ def home_of(mission: Mission) -> Home:
     return (v.home_lat_deg, v.home_lon_deg, v.home_alt_m)
 
 
-def reference_tracks(maneuver: Maneuver, settings: ExportSettings) -> list[TimedTrack]:
-    """Every vehicle's reference, cut into timed legs (core frame)."""
+def reference_samples(maneuver: Maneuver, settings: ExportSettings) -> tuple[FloatArray, FloatArray]:
+    """(T,) nominal times and (T, N, 2) every vehicle's reference position at them (core frame)."""
     times = np.append(np.arange(0.0, maneuver.duration_s, settings.sample_dt_s), maneuver.duration_s)
-    positions = np.stack([maneuver.reference_at_time(float(t)).position_m for t in times])  # (T, N, 2)
-    return [track_of(times, positions[:, i], settings.tolerance_m, settings.max_leg_s)
-            for i in range(maneuver.count)]
+    return times, np.stack([maneuver.reference_at_time(float(t)).position_m for t in times])
+
+
+def schedules(maneuver: Maneuver, settings: ExportSettings) -> list[LegSchedule]:
+    """Every vehicle's legs (`track.leg_schedule`)."""
+    times, positions = reference_samples(maneuver, settings)
+    out = []
+    for i in range(maneuver.count):
+        keep = timed_waypoints(times, positions[:, i], settings.tolerance_m, settings.max_leg_s)
+        out.append(leg_schedule(TimedTrack(positions[keep, i], times[keep]), accept_s=ACCEPT_S,
+                                min_radius_m=ACCEPT_MIN_M, lag_s=settings.velocity_lag_s))
+    return out
 
 
 def _waypoint(lat: float, lon: float, altitude_m: float, accept_m: float) -> WaypointItem:
@@ -73,25 +86,27 @@ def _waypoint(lat: float, lon: float, altitude_m: float, accept_m: float) -> Way
                         lat, lon, altitude_m)
 
 
-def mission_items(track: TimedTrack, altitude_m: float, home: Home) -> tuple[list[WaypointItem], list[float]]:
-    """(items, arrival time of each item) for one vehicle's track."""
-    ll = to_geodetic(track.points_m, home)
+def mission_items(legs: LegSchedule, altitude_m: float, home: Home
+                  ) -> tuple[list[WaypointItem], list[float]]:
+    """(items, nominal time the formation is at each item) for one vehicle's legs."""
+    ll = to_geodetic(legs.waypoints_m, home)
     nan = math.nan
     items = [WaypointItem(NAV_TAKEOFF, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, nan),
                           float(ll[0, 0]), float(ll[0, 1]), altitude_m),
-             _waypoint(float(ll[0, 0]), float(ll[0, 1]), altitude_m, ACCEPT_MIN_M)]
+             _waypoint(float(ll[0, 0]), float(ll[0, 1]), altitude_m, FINAL_ACCEPT_M)]
     arrival = [nan, 0.0]
     current = nan
-    for k, chord_speed in enumerate(track.leg_speeds_m_s, start=1):
-        speed = max(float(chord_speed), MIN_SPEED_M_S)
+    last = len(legs.speeds_m_s)
+    for k, leg_speed in enumerate(legs.speeds_m_s, start=1):
+        speed = max(float(leg_speed), MIN_SPEED_M_S)
         if not abs(speed - current) <= SPEED_STEP_M_S:
             items.append(WaypointItem(DO_CHANGE_SPEED, FRAME_MISSION, (SPEED_TYPE_GROUND, speed, -1.0, 0.0),
                                       0.0, 0.0, 0.0))
             arrival.append(nan)
             current = speed
-        accept = min(max(ACCEPT_S * speed, ACCEPT_MIN_M), ACCEPT_MAX_M)
+        accept = FINAL_ACCEPT_M if k == last else float(legs.radius_m[k])
         items.append(_waypoint(float(ll[k, 0]), float(ll[k, 1]), altitude_m, accept))
-        arrival.append(float(track.times_s[k]))
+        arrival.append(float(legs.times_s[k]))
     return items, arrival
 
 
@@ -103,8 +118,8 @@ def vehicle_plans(mission: Mission, maneuver: Maneuver, settings: ExportSettings
     altitude = mission.vehicles.altitude_m
     fence = fence_items(mission.world, mission.formation.vehicle_radius_m, home)
     plans = []
-    for i, track in enumerate(reference_tracks(maneuver, settings)):
-        items, arrival = mission_items(track, altitude, home)
+    for i, schedule in enumerate(schedules(maneuver, settings)):
+        items, arrival = mission_items(schedule, altitude, home)
         start = items[1]
         rally = WaypointItem(RALLY_POINT, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, 0.0),
                              start.lat_deg, start.lon_deg, altitude, autocontinue=False)

@@ -56,7 +56,55 @@ def _chord_ok(t: FloatArray, p: FloatArray, a: int, b: int, tol_m: float) -> boo
     return bool(np.all(np.hypot(*(p[a + 1:b] - chord).T) <= tol_m))
 
 
-def track_of(times_s: FloatArray, points_m: FloatArray, tol_m: float, max_leg_s: float) -> TimedTrack:
-    keep = timed_waypoints(times_s, points_m, tol_m, max_leg_s)
-    points = np.asarray(points_m, dtype=np.float64)
-    return TimedTrack(points[keep], np.asarray(times_s, dtype=np.float64)[keep])
+@dataclass(frozen=True, slots=True)
+class LegSchedule:
+    """Waypoints placed for an autopilot that turns to waypoint k+1 on entering the acceptance circle of
+    waypoint k: it then flies straight between the points where it enters the circles (the *switch
+    points*), so those are the timed samples of the reference, and each waypoint is its switch point
+    moved on along the leg by its acceptance radius (an aim point; the last one is flown onto).
+
+    switch_m (K, 2), times_s (K,): the switch points and when the reference is there; waypoints_m
+    (K, 2), radius_m (K,): the waypoints and their acceptance radii; speeds_m_s (K-1,): the commanded
+    speed of the leg toward waypoint k+1.
+    """
+
+    switch_m: FloatArray
+    times_s: FloatArray
+    waypoints_m: FloatArray
+    radius_m: FloatArray
+    speeds_m_s: FloatArray
+
+
+def leg_speeds(lengths_m: FloatArray, durations_s: FloatArray, turn_cos: FloatArray, lag_s: float
+               ) -> FloatArray:
+    """Commanded leg speeds for a velocity loop that follows its command with time constant `lag_s`.
+
+    After a switch from speed v' to v with a turn of angle θ, such a loop's progress along the new leg
+    falls (v - v' cos θ) lag behind v t; so the leg of length L and duration D is commanded
+    v = (L - lag v' cos θ) / (D - lag), and it ends on time (the first leg starts from rest: v' = 0).
+    A leg not longer than the lag keeps its chord speed L / D.
+    """
+    speeds = np.empty_like(lengths_m)
+    previous = 0.0
+    for k, (length, duration) in enumerate(zip(lengths_m, durations_s, strict=True)):
+        chord = length / duration
+        v = (length - lag_s * previous * turn_cos[k]) / (duration - lag_s) if duration > 2.0 * lag_s \
+            else chord
+        speeds[k] = previous = float(np.clip(v, 0.0, 2.0 * chord))
+    return speeds
+
+
+def leg_schedule(track: TimedTrack, *, accept_s: float, min_radius_m: float, lag_s: float) -> LegSchedule:
+    """The waypoints and speeds that fly `track` (its points as switch points). Acceptance radius:
+    the distance flown in `accept_s` at the leg's speed, at least `min_radius_m` (inside about
+    speed / gain an autopilot's position loop brakes: the radius keeps it at speed up to the switch)."""
+    points, times = track.points_m, track.times_s
+    steps = np.diff(points, axis=0)
+    length = np.hypot(*steps.T)
+    direction = steps / np.maximum(length, 1e-12)[:, None]
+    turn_cos = np.concatenate([[1.0], np.sum(direction[1:] * direction[:-1], axis=1)])
+    speeds = leg_speeds(length, np.diff(times), turn_cos, lag_s)
+    radius = np.concatenate([[0.0], np.maximum(min_radius_m, accept_s * speeds)])
+    radius[-1] = 0.0
+    waypoints = points + radius[:, None] * np.concatenate([[np.zeros(2)], direction])
+    return LegSchedule(points, times, waypoints, radius, speeds)
