@@ -161,3 +161,23 @@ def test_mavsdk_imports_every_exported_plan_and_the_items_round_trip_through_the
 
     with loopback_sim(1, "--speedup", "2") as sim:
         asyncio.run(main_async(sim.base))
+
+
+def test_bad_plan_files_are_one_line_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = str(tmp_path / "m.toml")
+    cases = {
+        "not json": ("{", "not valid JSON"),
+        "wrong type": ('{"fileType": "Mission", "version": 1}', 'fileType: must be "Plan"'),
+        "no fence": ('{"fileType": "Plan", "version": 1, "mission": {"version": 2, "items": [], '
+                     '"plannedHomePosition": [47.0, 8.0, 400.0]}, "geoFence": {"version": 2}}',
+                     "the geofence has no inclusion polygon"),
+        "bad item": ('{"fileType": "Plan", "version": 1, "mission": {"version": 2, "items": [{"type": '
+                     '"ComplexItem"}], "plannedHomePosition": [47.0, 8.0, 400.0]}}',
+                     "mission.items[0].type: only SimpleItem is supported"),
+    }
+    for name, (text, message) in cases.items():
+        path = tmp_path / f"{name.replace(' ', '_')}.plan"
+        path.write_text(text)
+        assert main(["import", str(path), "--out", out]) == 2, name
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, (name, err)

@@ -1,14 +1,17 @@
 """The bridge's mission-protocol client against the real simulator process: upload, download, clear and
-set-current of MISSION, FENCE and RALLY plans, on both flavours, on a clean link and at 30 % loss."""
+set-current of MISSION, FENCE and RALLY plans, on both flavours, on a clean link and at 30 % loss; and the
+`upload` / `download` commands for a whole fleet."""
 
 from __future__ import annotations
 
 import asyncio
+from pathlib import Path
 
 import pytest
 
 from mavformation.bridge import Fleet
 from mavformation.bridge.link import VehicleLink
+from mavformation.cli import main
 from mavformation.waypoints.items import (
     DO_CHANGE_SPEED,
     FENCE_CIRCLE_EXCLUSION,
@@ -22,7 +25,9 @@ from mavformation.waypoints.items import (
     WaypointItem,
     items_match,
 )
+from mavformation.waypoints.qgc_plan import read_plan
 from tests.sim_harness import loopback_sim
+from tests.support import MISSIONS
 
 pytestmark = pytest.mark.integration
 LAT, LON = 47.397742, 8.545594
@@ -73,3 +78,18 @@ def test_plans_round_trip_through_the_simulator(flavour: str, loss: float) -> No
     with loopback_sim(count, "--flavour", flavour, "--loss", str(loss), "--seed", "3",
                       "--speedup", "2") as sim:
         asyncio.run(main(sim.base))
+
+
+def test_upload_and_download_commands_round_trip_a_fleet(tmp_path: Path) -> None:
+    mission = MISSIONS / "u_trap.toml"
+    with loopback_sim(7, "--speedup", "2") as sim:
+        connect = f"udpin://127.0.0.1:{{{sim.base}+i}}"
+        assert main(["upload", str(mission), "--connect", connect]) == 0
+        stored = str(tmp_path / "stored")
+        assert main(["download", "--connect", connect, "--count", "7", "--out", stored]) == 0
+    assert main(["export", str(mission), "--out", str(tmp_path / "exported")]) == 0
+    for sysid in range(1, 8):
+        stored, _ = read_plan(tmp_path / "stored" / f"uav{sysid}.plan")
+        exported, _ = read_plan(tmp_path / "exported" / f"uav{sysid}.plan")
+        for kind in PlanType:
+            assert items_match(stored.items(kind), exported.items(kind)), (sysid, kind)
