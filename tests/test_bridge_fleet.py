@@ -99,6 +99,20 @@ def test_missing_and_unexpected_vehicles_are_named() -> None:
 
 
 @pytest.mark.integration
+def test_the_same_discovery_failure_on_many_endpoints_is_said_once() -> None:
+    async def main() -> None:
+        base = free_udp_block(3)
+        urls = [f"udpin://127.0.0.1:{base + i}" for i in range(3)]  # three silent endpoints
+        with pytest.raises(LinkError) as info:
+            await Fleet.open(urls, [1, 2, 3], options=FAST, discovery_timeout_s=0.3)
+        text = str(info.value)
+        assert text.count("no HEARTBEAT") == 1, text
+        assert text.startswith(f"fleet discovery failed: 3 endpoints ({', '.join(urls)}): no HEARTBEAT"), text
+
+    run(main())
+
+
+@pytest.mark.integration
 def test_batched_mode_change_reports_every_failing_vehicle() -> None:
     async def main() -> None:
         peers, beats = await _peers([1, 2, 3])

@@ -108,8 +108,16 @@ def test_pure_apf_stalls_in_the_u_trap_and_holds(tmp_path: Path, capsys: pytest.
     code = main(["fly", str(MISSIONS / "u_trap.toml"), "--planner", "apf", "--speedup", f"{SPEEDUP:g}",
                  "--out", str(tmp_path / "run"), "--rerun", "off"])
     assert code == 1
-    out = capsys.readouterr().out
+    captured = capsys.readouterr()
+    out = captured.out
     assert "flight FAILED in end_of_tape: planner apf stalled at (" in out and "vehicles: all HOLD" in out
+    # stderr says each step as it starts, before the progress lines
+    steps = [ln.removeprefix("mavformation fly: ") for ln in captured.err.splitlines()
+             if ln.startswith("mavformation fly: ")]
+    assert steps[0].startswith("u_trap: planned and deformed in "), steps
+    assert steps[1].startswith("starting the built-in simulator: 7 px4 vehicles at x"), steps
+    assert steps[2].startswith("connecting to 7 vehicles (sysids 1..7)"), steps
+    assert any(step.startswith("takeoff (vehicle time ") for step in steps), steps
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert not summary["success"]
     assert str(summary["reason"]).startswith("planner apf stalled at ("), summary["reason"]

@@ -20,6 +20,7 @@ def test_short_mission_flies_against_the_ardupilot_flavour(tmp_path: Path) -> No
     summary = result.summary
     assert summary["success"], summary["outcome"]
     assert summary["safe_state"] == "all landed"
+    assert not any(v["armed"] for v in summary["vehicles"]), summary["vehicles"]  # DISARM_DELAY heard
     assert summary["min_clearance_m"] > 0.0
     assert summary["min_separation_m"] >= 1.5
     assert summary["max_dpf_m"] is not None and summary["max_dpf_m"] <= 1.0

@@ -432,26 +432,40 @@ async def _wait_healthy(link: VehicleLink, timeout_s: float) -> bool:
     return await link.wait_for(lambda: link.healthy, timeout_s)
 
 
+def _on(urls: list[str]) -> str:
+    """'URL: ' or 'N endpoints (URL, ...): ' before a problem seen on them ('' for a fleet-wide one)."""
+    named = [u for u in urls if u]
+    if not named:
+        return ""
+    return f"{named[0]}: " if len(named) == 1 else f"{len(named)} endpoints ({', '.join(named)}): "
+
+
 def _match(expected: Sequence[int], links: Sequence[VehicleLink],
            found: Sequence[int | BaseException]) -> list[VehicleLink]:
-    """Order the links by formation index; LinkError listing every mismatch."""
-    problems: list[str] = []
+    """Order the links by formation index; LinkError listing every mismatch, alike ones grouped."""
+    problems: dict[str, list[str]] = {}  # what went wrong -> the endpoints it went wrong on ("" for none)
+
+    def problem(what: str, url: str = "") -> None:
+        problems.setdefault(what, []).append(url)
+
     by_sysid: dict[int, VehicleLink] = {}
     for link, result in zip(links, found, strict=True):
+        url = link.endpoint.url
         if isinstance(result, BaseException):
             if not isinstance(result, Exception):
                 raise result
-            problems.append(str(result))
+            text = str(result)
+            problem(*((text.removeprefix(f"{url}: "), url) if text.startswith(f"{url}: ") else (text,)))
             continue
         if result in by_sysid:
-            first = by_sysid[result].endpoint.url
-            problems.append(f"sysid {result} seen on both {first} and {link.endpoint.url}")
+            problem(f"sysid {result} seen on both {by_sysid[result].endpoint.url} and {url}")
         elif result not in expected:
-            problems.append(f"{link.endpoint.url}: unexpected sysid {result} (expected {list(expected)})")
+            problem(f"unexpected sysid {result} (expected {list(expected)})", url)
         by_sysid.setdefault(result, link)
     missing = [s for s in expected if s not in by_sysid]
     if missing and not problems:
-        problems.append(f"sysids {missing} not found")
+        problem(f"sysids {missing} not found")
     if problems:
-        raise LinkError("fleet discovery failed: " + "; ".join(problems))
+        raise LinkError("fleet discovery failed: "
+                        + "; ".join(_on(urls) + what for what, urls in problems.items()))
     return [by_sysid[s] for s in expected]

@@ -7,6 +7,13 @@ Every run writes a run directory (`runs/<mission>-<timestamp>/` or `--out DIR`) 
 Exit code 0 when the formation reached the goal safely (separation and clearance from telemetry), 1 when
 the flight failed, was aborted or breached a safety limit, 2 for bad input. Ctrl-C, SIGTERM and SIGHUP
 abort the flight: every vehicle is switched to HOLD and the results are written.
+
+On stderr a line names each step (planning, simulator, connecting, each phase, fleet events), then the
+progress line: [phase] t = vehicle time since the simulator or autopilot booted; σ = the formation
+centre's arc length along the planned tape / the tape's length; δpf = the formation error now (largest
+distance of a vehicle from where the affine formation puts it); clear = the smallest obstacle clearance
+of any vehicle body; sep = the closest pair's distance (centre to centre); ×K = vehicle seconds per
+ground second achieved (lockstep lowers it when the ground is late); STALE = sysids not heard from.
 """
 
 from __future__ import annotations
@@ -119,6 +126,12 @@ class ProgressLine:
             self.stream.write(text + "\n")
         self.stream.flush()
 
+    def stage(self, text: str) -> None:
+        """A step of the flight (planning, connecting, a phase, a fleet event): its own line, at once."""
+        self.stream.write(("\r\033[K" if self._drawn else "") + f"mavformation fly: {text}\n")
+        self.stream.flush()
+        self._drawn = False
+
     def close(self) -> None:
         if self._drawn:
             self.stream.write("\n")
@@ -129,14 +142,14 @@ async def _fly(request: FlyRequest, line: ProgressLine) -> FlyResult:
     """The flight with Ctrl-C, SIGTERM and SIGHUP routed into its abort path."""
     abort = AbortSwitch()
     with signal_handlers(abort):
-        return await fly_mission(request, line, abort=abort)
+        return await fly_mission(request, line, abort=abort, stage=line.stage)
 
 
 def run(args: argparse.Namespace) -> int:
     try:
         request = request_from_args(args)
     except ValueError as exc:
-        raise MavformationError(f"fly: {exc}") from exc
+        raise MavformationError(str(exc)) from exc
     line = ProgressLine()
     try:
         result = asyncio.run(_fly(request, line))

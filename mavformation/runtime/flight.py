@@ -152,25 +152,29 @@ async def run_flight(prepared: Prepared, endpoints: str | Sequence[str], sysids:
                      flavour: str = "auto", tap: Tap | None = None,
                      progress: Callable[[Progress], None] | None = None,
                      wall_clock: Callable[[], float] = time.monotonic, lockstep: Lockstep | None = None,
-                     abort: AbortSwitch | None = None) -> FlightOutcome:
+                     abort: AbortSwitch | None = None,
+                     stage: Callable[[str], None] | None = None) -> FlightOutcome:
     """Fly `prepared` with the vehicles at `endpoints` (formation index i = position of sysids[i]).
 
     `lockstep`: the built-in simulator's pacing channel (None = vehicles on their own clock). `abort`:
-    the switch signals and watchdogs trigger (default: a new one bound to the current task).
+    the switch signals and watchdogs trigger (default: a new one bound to the current task). `stage`:
+    told each phase entered and each fleet-wide event, as a line for a person watching.
     """
     if abort is None:
         abort = AbortSwitch()
         abort.bind()
     flight = _Flight(prepared, options, recorder, sink=sink, progress=progress, wall_clock=wall_clock,
-                     lockstep=lockstep, abort=abort)
+                     lockstep=lockstep, abort=abort, stage=stage)
     return await flight.run(endpoints, sysids, flavour, tap)
 
 
 class _Flight:
     def __init__(self, prepared: Prepared, options: FlightOptions, recorder: FlightRecorder, *,
                  sink: TelemetrySink, progress: Callable[[Progress], None] | None,
-                 wall_clock: Callable[[], float], lockstep: Lockstep | None, abort: AbortSwitch) -> None:
+                 wall_clock: Callable[[], float], lockstep: Lockstep | None, abort: AbortSwitch,
+                 stage: Callable[[str], None] | None = None) -> None:
         self.prepared = prepared
+        self.stage = stage
         self.options = options
         self.recorder = recorder
         self.sink = sink
@@ -191,6 +195,8 @@ class _Flight:
         self.phase = phase
         t = self.fleet.vehicle_time_s() if self.fleet is not None else -math.inf
         self.phases.append((t, phase))
+        if self.stage is not None:
+            self.stage(f"{phase} (vehicle time {t:.1f} s)")
 
     async def _bounded(self, work: Awaitable[T], wall_s: float, what: str) -> T:
         try:
@@ -372,6 +378,8 @@ class _Flight:
         self.events.append(f"{t:9.2f} {who}: {text}")
         log.log(logging.WARNING if level == "WARN" else logging.INFO, "%s: %s", who, text)
         self.sink.on_event(t, sysid, text, level=level)
+        if self.stage is not None and (sysid is None or level == "WARN"):
+            self.stage(f"{who}: {text}")
 
     def _vehicle_rows(self, verdict: Verdict | None) -> tuple[dict[str, Any], ...]:
         fleet = self.fleet

@@ -27,6 +27,8 @@ from mavformation.state import LandedState
 
 log = logging.getLogger(__name__)
 
+DISARM_WAIT_S = 12.0  # vehicle seconds after touch-down for the autopilot's own auto-disarm
+
 
 @dataclass(frozen=True, slots=True)
 class SafeSettings:
@@ -114,22 +116,31 @@ class MakeSafe:
         return self._clause(groups, sorted(unreachable), landed=landed)
 
     async def _wait_landed(self, indices: list[int]) -> str:
-        """Wait (bounded) until `indices` are on the ground or disarmed; 'all landed' or who is not."""
-        s, fleet = self.settings, self.fleet
+        """Wait (bounded) until `indices` are on the ground, then for their auto-disarm; who is not."""
+        fleet = self.fleet
 
         def down(i: int) -> bool:
             link = fleet.link(i)
             return link.telemetry.landed_state is LandedState.ON_GROUND or not link.armed
 
-        wall = min(s.land_timeout_s / max(fleet.vehicle_clock_rate(), 1e-3), s.land_timeout_wall_s)
+        await self._wait_until(lambda: all(down(i) for i in indices), self.settings.land_timeout_s)
+        up = [i for i in indices if not down(i)]
+        if up:
+            return f"{names(fleet, up)} still {fleet.link(up[0]).telemetry.landed_state.name} after LAND"
+        # the summary's `armed` should read false once landed: PX4 disarms COM_DISARM_LAND (2 s) after
+        # touch-down, ArduPilot DISARM_DELAY (10 s) after
+        await self._wait_until(lambda: not any(fleet.link(i).armed for i in indices), DISARM_WAIT_S)
+        armed = [i for i in indices if fleet.link(i).armed]
+        landed = f"{names(fleet, indices)} landed" if len(indices) < len(fleet) else "all landed"
+        return f"{landed} ({names(fleet, armed)} still armed)" if armed else landed
+
+    async def _wait_until(self, done: Callable[[], bool], vehicle_s: float) -> None:
+        """Poll `done` for `vehicle_s` of vehicle time, never longer than the landing's ground bound."""
+        wall = min(vehicle_s / max(self.fleet.vehicle_clock_rate(), 1e-3), self.settings.land_timeout_wall_s)
         loop = asyncio.get_running_loop()
         end = loop.time() + wall
-        while not all(down(i) for i in indices) and loop.time() < end:
+        while not done() and loop.time() < end:
             await asyncio.sleep(0.05)
-        up = [i for i in indices if not down(i)]
-        if not up:
-            return f"{names(fleet, indices)} landed" if len(indices) < len(fleet) else "all landed"
-        return f"{names(fleet, up)} still {fleet.link(up[0]).telemetry.landed_state.name} after LAND"
 
     def _clause(self, groups: list[tuple[str, list[int]]], unreachable: list[int], *,
                 landed: str = "") -> str:

@@ -116,12 +116,15 @@ class FlyResult:
 
 
 async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] | None = None, *,
-                      abort: AbortSwitch | None = None) -> FlyResult:
+                      abort: AbortSwitch | None = None,
+                      stage: Callable[[str], None] | None = None) -> FlyResult:
     """Plan, fly and record one mission; the summary is also written to `run_dir/summary.json`.
 
     `abort`: what signals and watchdogs trigger (default: a new switch bound to this task). Bad input
-    raises MissionError before any file is written; every later failure is in the summary.
+    raises MissionError before any file is written; every later failure is in the summary. `stage`:
+    a line per step (planning, simulator, connecting, each phase) for a person watching.
     """
+    say = stage if stage is not None else (lambda _line: None)
     wall0 = time.monotonic()
     if abort is None:
         abort = AbortSwitch()
@@ -134,6 +137,8 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
     except ValueError as exc:  # a command-line override that the settings refuse
         raise MissionError(str(request.mission_path), "command line", str(exc)) from exc
     prepared = prepare_flight(mission, clock=time.perf_counter)
+    say(f"{mission.name}: planned and deformed in {time.monotonic() - wall0:.1f} s"
+        + (f" ({prepared.failure})" if prepared.failure else ""))
     sysids = [mission.vehicles.sysid_of(i) for i in range(mission.formation.count)]
     run_dir = run_directory(_run_name(mission), request.out, root=request.runs_root)
     # the live separation on the sink ticks and the live clearance (World.distance, ~3 ms) on every 4th
@@ -156,6 +161,8 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
         _describe(sink, mission, prepared, sysids)
         if prepared.controller is not None:
             if request.connect is None:
+                say(f"starting the built-in simulator: {mission.formation.count} {request.sim.flavour} "
+                    f"vehicles at x{request.sim.speedup:g}" + (" (lockstep)" if request.sim.lockstep else ""))
                 sim = await SimProcess.start(request.mission_path, mission.formation.count, request.sim,
                                              log_path=run_dir / SIM_LOG_FILE, period_s=1.0 / options.rate_hz)
                 endpoints: str | list[str] = sim.endpoints
@@ -163,13 +170,15 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
             else:
                 endpoints, flavour = request.connect, request.flavour
             tlog = TlogWriter(run_dir / TLOG_FILE)
+            say(f"connecting to {len(sysids)} vehicles (sysids {sysids[0]}..{sysids[-1]}); "
+                f"run directory {run_dir}")
             watcher = asyncio.create_task(_watch_simulator(sim, abort)) if sim is not None else None
             cpu0 = time.process_time()
             try:
                 outcome = await run_flight(prepared, endpoints, sysids, options=options, recorder=recorder,
                                            sink=sink, flavour=flavour, tap=_taps(tlog, rerun_tap),
                                            progress=progress, lockstep=sim.lockstep if sim else None,
-                                           abort=abort)
+                                           abort=abort, stage=stage)
             finally:
                 flight_cpu_s = time.process_time() - cpu0
                 if watcher is not None:

@@ -31,6 +31,7 @@ from mavformation.world import World
 FloatArray = NDArray[np.float64]
 
 DPF_SETTLE_S = 10.0
+REASON_WIDTH = 72  # characters of a text cell in the table
 TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
     # (summary key, header, format)
     ("mission", "mission", "s"),
@@ -205,7 +206,9 @@ def _cell(value: Any, fmt: str) -> str:
         return "yes" if value else "NO"
     if fmt != "s" and isinstance(value, int | float):
         return format(value, fmt)
-    return str(value)
+    text = str(value)
+    # the outcome line under the table prints a long reason whole
+    return text if len(text) <= REASON_WIDTH else text[: REASON_WIDTH - 1] + "…"
 
 
 def format_table(rows: list[dict[str, Any]]) -> str:
