@@ -3,8 +3,8 @@
 For each `--loss` (default 0 and 0.3, each direction of every link), the built-in simulator (real time,
 free-running: upload time is ground time) with the mission's vehicles; every vehicle gets its mission,
 geofence and rally point (`mavformation upload`'s path, each plan read back and compared), all vehicles
-concurrently. Prints per row the items per vehicle, the slowest and the mean vehicle's seconds and the
-frames sent per item (1.0 would be a loss-free exchange with no repeats). Never asserted in tests.
+concurrently. Prints per row the items per vehicle and the slowest and the mean vehicle's seconds.
+Never asserted in tests.
 """
 
 from __future__ import annotations
@@ -39,18 +39,14 @@ async def _row(mission_path: Path, plans: tuple[VehiclePlan, ...], loss: float, 
         fleet = await Fleet.open(sim.endpoints, [p.sysid for p in plans], discovery_timeout_s=20.0)
         async with fleet:
             await fleet.wait_healthy(20.0)
-            sent0 = [fleet.link(i).codec.stats.frames_out for i in range(len(fleet))]
             t0 = time.perf_counter()
             reports = await upload_fleet(fleet, plans)
             wall = time.perf_counter() - t0
-            sent = sum(fleet.link(i).codec.stats.frames_out - sent0[i] for i in range(len(fleet)))
     finally:
         await sim.stop()
     items = [sum(r.counts[k] for k in PlanType) for r in reports]
-    # per item: one upload frame plus one download request; heartbeats (1 Hz) are in the count too
-    per_item = sent / (2 * sum(items))
-    return (f"{loss:5.0%}  {len(plans):8d}  {statistics.mean(items):10.0f}  {wall:8.2f}  "
-            f"{statistics.mean(r.elapsed_s for r in reports):8.2f}  {per_item:15.2f}")
+    return (f"{loss:5.0%}  {len(plans):8d}  {statistics.mean(items):10.0f}  {wall:9.2f}  "
+            f"{statistics.mean(r.elapsed_s for r in reports):6.2f}")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -58,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     plans = mission_plans(mission)
     print(f"mission {mission.name}: mission + fence + rally to every vehicle, uploaded and read back "
           f"({args.flavour}, real time)")
-    print(" loss  vehicles  items/veh  slowest s  mean s  frames/exchange")
+    print(" loss  vehicles  items/veh  slowest s  mean s")
     for loss in args.loss or [0.0, 0.3]:
         print(asyncio.run(_row(args.mission, plans, loss, args.flavour)), flush=True)
     return 0

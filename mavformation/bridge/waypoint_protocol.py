@@ -4,9 +4,9 @@ waypoint plans (MAV_MISSION_TYPE MISSION, FENCE and RALLY), and its progress.
 Upload: MISSION_COUNT -> the vehicle asks MISSION_REQUEST_INT(seq) -> we answer MISSION_ITEM_INT(seq)
 -> ... -> MISSION_ACK. Download: MISSION_REQUEST_LIST -> MISSION_COUNT -> we ask MISSION_REQUEST_INT(seq)
 for each item -> MISSION_ACK from us. The client drives the retries: when the answer to the last message
-sent does not come within `command_timeout_s` (vehicle seconds), that message is sent again (the
-vehicle re-requests the item it needs, answers a repeated last item with its ACK, restarts on a
-repeated MISSION_COUNT). A transfer fails only when it made no progress for `command_deadline_s` ground
+sent does not come within the retry timeout (`command_timeout_s` of vehicle time at first, then three
+times the transfer's slowest recent round trip), that message is sent again (the vehicle re-requests
+the item it needs, answers a repeated last item with its ACK, restarts on a repeated MISSION_COUNT). A transfer fails only when it made no progress for `command_deadline_s` ground
 seconds, so a long plan at 30 % loss each way (every exchange gets through with p ~ 0.5) finishes.
 
 Flavour difference: ArduPilot keeps home as MISSION item 0 (`Flavour.mission_seq0_is_home`). Callers
@@ -17,6 +17,7 @@ a download drops item 0, and `set_current_item` / `mission_progress` shift the n
 from __future__ import annotations
 
 import asyncio
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -34,6 +35,10 @@ if TYPE_CHECKING:
     from mavformation.bridge.telemetry import VehicleTelemetry
 
 MAV_CMD_DO_SET_MISSION_CURRENT = 224
+# adaptive retry timeout (`_retry_s`): the slowest of the last RTT_SAMPLES round trips, times RTT_FACTOR
+RTT_SAMPLES = 8
+RTT_FACTOR = 3.0
+MIN_RETRY_WALL_S = 0.05
 _ACCEPTED = int(mavlink.MAV_MISSION_ACCEPTED)
 
 
@@ -86,6 +91,16 @@ class WaypointOperations:
         sysid, _ = self._require_vehicle()
         return WaypointTransferError(f"sysid {sysid}: {kind.name} plan {what}")
 
+    def _retry_s(self, round_trips: deque[float]) -> float:
+        """How long to wait for an answer before sending again (ground seconds): `command_timeout_s`
+        (vehicle time) until the transfer has seen answers, then `RTT_FACTOR` times the slowest recent
+        round trip, at least `MIN_RETRY_WALL_S`. On a fast link a lost exchange then costs milliseconds
+        instead of half a second; a slow one (a radio) keeps a timeout its answers fit in."""
+        fixed = self._ground_s(self.options.command_timeout_s)
+        if len(round_trips) < RTT_SAMPLES // 2:
+            return fixed
+        return min(fixed, max(MIN_RETRY_WALL_S, RTT_FACTOR * max(round_trips)))
+
     async def _converse(self, kind: PlanType, first: bytes,
                         answer: Callable[[Message], tuple[bytes | None, bool] | None], what: str) -> None:
         """Send `first`, then feed every protocol reply to `answer`, which returns (next frame to send
@@ -95,6 +110,7 @@ class WaypointOperations:
         opts = self.options
         last_progress = loop.time()
         frame: bytes | None = first
+        round_trips: deque[float] = deque(maxlen=RTT_SAMPLES)
 
         def ours(msg: Message) -> bool:
             return (msg.get_type() in _REPLIES and int(getattr(msg, "mission_type", 0)) == kind
@@ -107,11 +123,13 @@ class WaypointOperations:
                                        f"({sends} sends)")
             self._send(frame)
             sends += 1
-            until = loop.time() + self._ground_s(opts.command_timeout_s)
+            sent_at = loop.time()
+            until = sent_at + self._retry_s(round_trips)
             while (left := until - loop.time()) > 0:
                 msg = await self._next_message(ours, left)
                 if msg is None:
                     break
+                round_trips.append(loop.time() - sent_at)
                 step = answer(msg)
                 if step is None:
                     continue
