@@ -6,8 +6,9 @@ Upload: MISSION_COUNT -> the vehicle asks MISSION_REQUEST_INT(seq) -> we answer 
 for each item -> MISSION_ACK from us. The client drives the retries: when the answer to the last message
 sent does not come within the retry timeout (`command_timeout_s` of vehicle time at first, then three
 times the transfer's slowest recent round trip), that message is sent again (the vehicle re-requests
-the item it needs, answers a repeated last item with its ACK, restarts on a repeated MISSION_COUNT). A transfer fails only when it made no progress for `command_deadline_s` ground
-seconds, so a long plan at 30 % loss each way (every exchange gets through with p ~ 0.5) finishes.
+the item it needs, answers a repeated last item with its ACK, restarts on a repeated MISSION_COUNT).
+A transfer fails only when it made no progress for `command_deadline_s` ground seconds, so a long plan
+at 30 % loss each way (every exchange gets through with p ~ 0.5) finishes.
 
 Flavour difference: ArduPilot keeps home as MISSION item 0 (`Flavour.mission_seq0_is_home`). Callers
 always see the flown items only: an upload puts a home placeholder in front (ArduPilot overwrites it),
