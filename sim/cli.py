@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from .flavour import flavour_named
 from .geo import GeoOrigin
 from .link import Impairment
 from .ports import MAX_VEHICLES
@@ -86,6 +87,15 @@ def _impair(text: str) -> tuple[int, str, float, float, float]:
     return vehicle, parts[1], numbers[0], numbers[1], jitter
 
 
+def _param(text: str) -> tuple[int | None, str, float]:
+    index, _, assignment = text.rpartition(":")
+    name, sep, value = assignment.partition("=")
+    try:
+        return (int(index) if index else None), name.strip(), float(value) if sep else math.nan
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--param expects [I:]NAME=VALUE, got {text!r}") from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mavformation-sim", description=__doc__.splitlines()[0])
     p.add_argument(
@@ -106,6 +116,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     for flag, default, text in ports:
         p.add_argument(flag, type=int, default=default, help=text)
+    p.add_argument(
+        "--radio-port",
+        type=int,
+        default=0,
+        help="serve the whole fleet on ONE UDP port, as a telemetry radio or mavlink-router does: every "
+        "vehicle's offboard link is replaced by a share of one socket that sends to this port and routes "
+        "incoming frames by target_system (0 = per-vehicle offboard links)",
+    )
+    p.add_argument("--radio-bind-port", type=int, default=0, help="the radio socket's port (0 = OS-chosen)")
+    p.add_argument(
+        "--param",
+        type=_param,
+        action="append",
+        default=[],
+        metavar="[I:]NAME=VALUE",
+        help="start with parameter NAME at VALUE on vehicle I (every vehicle without I); repeatable",
+    )
     p.add_argument("--loss", type=float, default=0.0, help="datagram loss probability, each direction")
     p.add_argument("--delay-ms", type=float, default=0.0, help="one-way delay in sim milliseconds")
     p.add_argument("--jitter-ms", type=float, default=0.0, help="uniform delay jitter (<= delay)")
@@ -217,6 +244,12 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         for d in ("up", "down") if direction == "both" else (direction,):
             overrides[(vehicle, d)] = (loss, delay_ms, jitter_ms)
     default = (args.loss, args.delay_ms, args.jitter_ms)
+    known = flavour_named(args.flavour).new_params(1)
+    for vehicle, name, value in args.param:
+        if vehicle is not None and not 0 <= vehicle < count:
+            raise SystemExit(f"--param vehicle {vehicle} does not exist (count {count})")
+        if name not in known or not math.isfinite(value):
+            raise SystemExit(f"--param {name}={value}: not a {args.flavour} parameter, or not finite")
 
     def impairment(vehicle: int, direction: str) -> Impairment:
         loss, delay_ms, jitter_ms = overrides.get((vehicle, direction), default)
@@ -240,6 +273,9 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
             up=up,
             down=down,
             seed=args.seed,
+            radio_remote_port=args.radio_port,
+            radio_bind_port=args.radio_bind_port,
+            params=tuple(args.param),
         )
     except ValueError as exc:
         raise SystemExit(f"mavformation-sim: {exc}") from exc

@@ -381,6 +381,11 @@ class ArduPilot(Flavour):
                 ("SIM_BATT_DRAIN", f, 60.0),
                 ("SIM_BATT_MIN_PCT", f, 50.0),
                 ("TKOFF_ALT_DFLT", f, 2.5),
+                # the geofence, read by preflight (not simulated: nothing acts on a breach here)
+                ("FENCE_ENABLE", INT8, 1),
+                ("FENCE_ACTION", INT8, 1),
+                ("FENCE_RADIUS", f, 300.0),
+                ("FENCE_ALT_MAX", f, 100.0),
             )
         ]
 

@@ -1,4 +1,5 @@
-"""Links of the simulated vehicles: UDP on the PX4 port scheme, TCP (ArduPilot), and seeded impairment.
+"""Links of the simulated vehicles: UDP on the PX4 port scheme, TCP (ArduPilot), one shared radio port,
+and seeded impairment.
 
 A UDP link binds a local port and sends to a default remote port until someone talks to it; from then on
 it answers the sender of the last datagram (PX4's "partner" behaviour), so both `udpin` clients (that
@@ -87,6 +88,20 @@ def path_pair(vehicle: int, seed: int, up: Impairment, down: Impairment) -> tupl
     )
 
 
+def receive_all(sock: socket.socket) -> tuple[list[tuple[bytes, Address]], int]:
+    """Every datagram waiting on a non-blocking socket, and 1 if reading stopped on an error (an ICMP
+    port-unreachable from an earlier send surfaces here), else 0."""
+    datagrams: list[tuple[bytes, Address]] = []
+    while True:
+        try:
+            data, addr = sock.recvfrom(65536)
+        except (BlockingIOError, InterruptedError):
+            return datagrams, 0
+        except OSError:
+            return datagrams, 1
+        datagrams.append((data, addr))
+
+
 class Link:
     """One MAVLink link of a vehicle (UDP or TCP): a parser for what arrives, a way to send frames."""
 
@@ -135,20 +150,75 @@ class UdpLink(Link):
             self.send_errors += 1
 
     def receive_all(self) -> list[tuple[bytes, Address]]:
-        datagrams: list[tuple[bytes, Address]] = []
-        while True:
-            try:
-                data, addr = self.sock.recvfrom(65536)
-            except (BlockingIOError, InterruptedError):
-                return datagrams
-            except OSError:
-                self.send_errors += 1  # ICMP port-unreachable from an earlier send surfaces here
-                return datagrams
-            datagrams.append((data, addr))
+        datagrams, failed = receive_all(self.sock)
+        self.send_errors += failed
+        return datagrams
 
     def close(self) -> None:
         self.closed = True
         self.sock.close()
+
+
+class RadioPort:
+    """One UDP socket carrying every vehicle's link, as a telemetry radio or mavlink-router does: each
+    vehicle's frames leave from it (with that vehicle's own sequence numbers), and what the ground sends
+    is routed by each frame's target_system — 0 or no target (a GCS HEARTBEAT) reaches every vehicle.
+    It sends to ``default_remote`` until it hears a partner, then answers the latest sender."""
+
+    def __init__(self, *, bind: Address, default_remote: Address) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.bind(bind)
+        self.bound: Address = self.sock.getsockname()
+        self.remote: Address = default_remote
+        self.default_remote = default_remote
+        self.links: dict[int, RadioLink] = {}  # by sysid
+        self._parser = new_codec(0, 0)
+        self.bad_frames = 0
+        self.send_errors = 0
+        self.closed = False
+
+    def route(self, data: bytes) -> list[tuple[RadioLink, bytes]]:
+        """The frames of one datagram, each paired with every vehicle link it is for."""
+        out: list[tuple[RadioLink, bytes]] = []
+        for msg in self._parser.parse_buffer(data) or []:
+            if msg.get_type() == "BAD_DATA":
+                self.bad_frames += 1
+                continue
+            target = int(getattr(msg, "target_system", 0))
+            links = self.links.values() if target == 0 else filter(None, [self.links.get(target)])
+            out += [(link, bytes(msg.get_msgbuf())) for link in links]
+        self._parser.buf = bytearray()  # a datagram never continues in the next one
+        self._parser.buf_index = 0
+        return out
+
+    def send(self, frame: bytes) -> None:
+        try:
+            self.sock.sendto(frame, self.remote)
+        except OSError:
+            self.send_errors += 1
+
+    def receive_all(self) -> list[tuple[bytes, Address]]:
+        datagrams, failed = receive_all(self.sock)
+        self.send_errors += failed
+        return datagrams
+
+    def close(self) -> None:
+        self.closed = True
+        self.sock.close()
+
+
+class RadioLink(Link):
+    """One vehicle's share of a ``RadioPort``."""
+
+    def __init__(self, vehicle: int, row: int, sysid: int, port: RadioPort) -> None:
+        super().__init__(vehicle, row, "radio", sysid)
+        self.port = port
+        port.links[sysid] = self
+
+    def send(self, frame: bytes) -> None:
+        self.port.send(frame)
 
 
 class TcpLink(Link, asyncio.Protocol):

@@ -45,7 +45,7 @@ from .autopilot import Autopilot
 from .dynamics import PointMassFleet
 from .flavour import flavour_named
 from .geo import GeoOrigin
-from .link import Address, ImpairedPath, Impairment, Link, TcpLink, UdpLink, path_pair
+from .link import Address, ImpairedPath, Impairment, Link, RadioLink, RadioPort, TcpLink, UdpLink, path_pair
 from .telemetry import Telemetry
 
 log = logging.getLogger(__name__)
@@ -76,6 +76,11 @@ class SimConfig:
     seed: int = 0
     physics_dt_s: float = 0.02
     sysid_base: int = 1
+    # one UDP port for the whole fleet instead of the offboard links (a radio / mavlink-router): it sends
+    # to radio_remote_port (0 = no radio) and binds radio_bind_port (0 = ephemeral)
+    radio_remote_port: int = 0
+    radio_bind_port: int = 0
+    params: tuple[tuple[int | None, str, float], ...] = ()  # (vehicle or None = all, name, value) at start
 
     def __post_init__(self) -> None:
         if self.count < 1:
@@ -139,6 +144,11 @@ class SimServer:
             for i in range(config.count)
         ]
         self.telemetry.autopilots = self.autopilots
+        for vehicle, name, value in config.params:
+            for ap in self.autopilots if vehicle is None else [self.autopilots[vehicle]]:
+                ap.params.set(name, value)
+                ap.retune()
+        self.radio: RadioPort | None = None
         self.links: list[Link] = []
         self.vehicle_links: list[list[int]] = [[] for _ in range(config.count)]
         clear = Impairment()
@@ -170,8 +180,17 @@ class SimServer:
         self._loop = loop = asyncio.get_running_loop()
         cfg = self.config
         self._clock.wall0 = loop.time()
+        if cfg.radio_remote_port:
+            self.radio = RadioPort(bind=(HOST, cfg.radio_bind_port),
+                                   default_remote=(HOST, cfg.radio_remote_port))
+            loop.add_reader(self.radio.sock.fileno(), self._on_radio)
         for i, ap in enumerate(self.autopilots):
-            specs = [("offboard", self._port(cfg.offboard_bind_base, i), cfg.offboard_remote_base + i)]
+            specs: list[tuple[str, int, int]] = []
+            if self.radio is not None:
+                self._add_link(RadioLink(i, self.telemetry.add_link(i, ap.sysid, 0.0), ap.sysid, self.radio))
+            else:
+                offboard_bind = self._port(cfg.offboard_bind_base, i)
+                specs.append(("offboard", offboard_bind, cfg.offboard_remote_base + i))
             if cfg.gcs_remote_port:
                 specs.append(("gcs", self._port(cfg.gcs_bind_base, i), cfg.gcs_remote_port))
             for name, bind_port, remote_port in specs:
@@ -220,16 +239,20 @@ class SimServer:
                         "bind": f"{HOST}:{link.bound[1]}",
                         "remote": f"{link.default_remote[0]}:{link.default_remote[1]}",
                     }
-            entry["mavsdk_url"] = f"udpin://{HOST}:{self.config.offboard_remote_base + i}"
+            port = self.config.radio_remote_port or self.config.offboard_remote_base + i
+            entry["mavsdk_url"] = f"udpin://{HOST}:{port}"
             entry["tcp"] = f"{HOST}:{tcp_ports[i]}" if tcp_ports else None
             vehicles.append(entry)
         o = self.config.origin
+        radio = None if self.radio is None else {
+            "bind": f"{HOST}:{self.radio.bound[1]}", "remote": f"{HOST}:{self.radio.default_remote[1]}"}
         return {
             "event": "ready",
             "flavour": self.flavour.name,
             "speedup": self.config.speedup,
             "count": self.config.count,
             "origin": {"lat_deg": o.lat_deg, "lon_deg": o.lon_deg, "alt_m": o.alt_m},
+            "radio": radio,
             "vehicles": vehicles,
         }
 
@@ -237,6 +260,14 @@ class SimServer:
     def _on_readable(self, link: UdpLink) -> None:
         for data, addr in link.receive_all():
             self._arrive(link, data, addr)
+
+    def _on_radio(self) -> None:
+        radio = self.radio
+        assert radio is not None
+        for data, addr in radio.receive_all():
+            radio.remote = addr  # answer whoever talks to the radio
+            for link, frame in radio.route(data):
+                self._arrive(link, frame, addr)
 
     def _on_tcp_data(self, link: TcpLink, data: bytes) -> None:
         self._process(link, data, None)
@@ -408,8 +439,11 @@ class SimServer:
         loop = asyncio.get_running_loop()
         waited = loop.time()
         udp = [link for link in self.links if isinstance(link, UdpLink) and not link.closed]
+        radio = self.radio if self.radio is not None and not self.radio.closed else None
         for link in udp:  # what arrives now is read after the grant, at this same sim time
             loop.remove_reader(link.sock.fileno())
+        if radio is not None:
+            loop.remove_reader(radio.sock.fileno())
         try:
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(ls.event.wait(), _GRANT_POLL_S)
@@ -418,6 +452,9 @@ class SimServer:
                 if not link.closed:
                     self._on_readable(link)
                     loop.add_reader(link.sock.fileno(), self._on_readable, link)
+            if radio is not None and not radio.closed:
+                self._on_radio()
+                loop.add_reader(radio.sock.fileno(), self._on_radio)
         ls.wait_wall_s += loop.time() - waited
 
     # -- landing everything (the ground went away) ---------------------------------------------------
@@ -468,6 +505,9 @@ class SimServer:
         for link in self.links:
             total["truncated"] += link.truncated
             total["send_errors"] += link.send_errors
+        if self.radio is not None:
+            total["send_errors"] += self.radio.send_errors
+            total["bad_radio_frames"] += self.radio.bad_frames
         total["dropped_up"] = sum(p[0].dropped for p in self.paths)
         total["dropped_down"] = sum(p[1].dropped for p in self.paths)
         ls = self._lockstep
@@ -488,6 +528,9 @@ class SimServer:
                 link.close()
             elif isinstance(link, TcpLink) and link.transport is not None:
                 link.transport.close()
+        if self.radio is not None and not self.radio.closed:
+            loop.remove_reader(self.radio.sock.fileno())
+            self.radio.close()
         for server in self._tcp_servers:
             server.close()
             await server.wait_closed()

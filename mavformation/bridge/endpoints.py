@@ -2,7 +2,9 @@
 
 Schemes (MAVSDK's spelling, docs/mavlink.md §1): `udpin://HOST:PORT` (we listen and answer whoever sent),
 `udpout://HOST:PORT` (we send first, to a fixed remote), `tcpout://HOST:PORT` (TCP client, e.g.
-ArduPilot SITL SERIAL0 on 5760 + 10 i). A template holds `{expr}` fields in the integer `i`, such as
+ArduPilot SITL SERIAL0 on 5760 + 10 i), `serial:///dev/ttyUSB0?baud=57600` (a telemetry radio or an
+autopilot's USB port; the baud rate defaults to 57600, the SiK radios' rate). A template holds `{expr}`
+fields in the integer `i`, such as
 `udpin://0.0.0.0:{14540+i}` or `tcpout://127.0.0.1:{5760+10*i}`.
 """
 
@@ -14,16 +16,18 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
-Scheme = Literal["udpin", "udpout", "tcpout"]
-SCHEMES: tuple[Scheme, ...] = ("udpin", "udpout", "tcpout")
+Scheme = Literal["udpin", "udpout", "tcpout", "serial"]
+SCHEMES: tuple[Scheme, ...] = ("udpin", "udpout", "tcpout", "serial")
+DEFAULT_BAUD = 57600
 
 _URL = re.compile(r"^(?P<scheme>[a-z]+)://(?P<host>[^:/]+):(?P<port>\d+)$")
+_SERIAL = re.compile(r"^serial://(?P<device>/[^?]+)(\?baud=(?P<baud>\d+))?$")
 _FIELD = re.compile(r"\{([^{}]*)\}")
 
 
 @dataclass(frozen=True, slots=True)
 class Endpoint:
-    """One parsed connection URL."""
+    """One parsed connection URL. For `serial`, `host` is the device path and `port` the baud rate."""
 
     scheme: Scheme
     host: str
@@ -31,6 +35,12 @@ class Endpoint:
 
     @classmethod
     def parse(cls, url: str) -> Endpoint:
+        if url.strip().startswith("serial:"):
+            serial = _SERIAL.match(url.strip())
+            if serial is None or int(serial["baud"] or DEFAULT_BAUD) <= 0:
+                raise ValueError(f"endpoint {url!r}: expected serial:///DEVICE[?baud=N], e.g. "
+                                 f"serial:///dev/ttyUSB0?baud=57600")
+            return cls("serial", serial["device"], int(serial["baud"] or DEFAULT_BAUD))
         match = _URL.match(url.strip())
         if match is None:
             raise ValueError(f"endpoint {url!r}: expected SCHEME://HOST:PORT with SCHEME in {SCHEMES}")
@@ -46,6 +56,8 @@ class Endpoint:
 
     @property
     def url(self) -> str:
+        if self.scheme == "serial":
+            return f"serial://{self.host}?baud={self.port}"
         return f"{self.scheme}://{self.host}:{self.port}"
 
 
@@ -86,11 +98,11 @@ def _expand_one(template: str, i: int) -> str:
     return _FIELD.sub(lambda m: str(_eval_index_expr(m[1], i, template)), template)
 
 
-def expand_endpoints(spec: str | Sequence[str], count: int) -> list[Endpoint]:
+def expand_endpoints(spec: str | Sequence[str], count: int, *, repeats: bool = False) -> list[Endpoint]:
     """`count` endpoints from a template (fields in `i` for i in range(count)) or from an explicit list.
 
     A string without fields is one endpoint and is only valid for count == 1; a comma-separated string
-    is treated as a list.
+    is treated as a list. `repeats`: the same endpoint may serve several vehicles (a shared radio).
     """
     if count <= 0:
         raise ValueError(f"endpoint count must be >= 1, got {count}")
@@ -104,6 +116,8 @@ def expand_endpoints(spec: str | Sequence[str], count: int) -> list[Endpoint]:
     if len(urls) != count:
         raise ValueError(f"endpoints: {len(urls)} given for {count} vehicles ({spec!r})")
     endpoints = [Endpoint.parse(u) for u in urls]
+    if repeats:
+        return endpoints
     seen: set[tuple[str, int]] = set()
     for ep in endpoints:
         key = (ep.scheme, ep.port) if ep.scheme == "udpin" else (ep.host, ep.port)

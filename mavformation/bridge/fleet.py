@@ -95,8 +95,9 @@ class Fleet:
         """Open one link per endpoint, discover the vehicles and map them to formation indices.
 
         `endpoints` is a template (`udpin://0.0.0.0:{14540+i}`), a comma-separated string or a list,
-        with one endpoint per expected sysid - or ONE UDP endpoint that every vehicle uses (PX4's GCS
-        port `udpin://0.0.0.0:14550`, a radio, mavlink-router), demultiplexed by sysid.
+        with one endpoint per expected sysid - or ONE endpoint that every vehicle uses (PX4's GCS
+        port `udpin://0.0.0.0:14550`, a radio, mavlink-router), demultiplexed by sysid; vehicles listed
+        with the same endpoint share it the same way (two radios of four vehicles each).
         `message_rates_hz` (message id -> Hz) is requested on every link with SET_MESSAGE_INTERVAL after
         discovery; a refusal is logged, not fatal. Raises LinkError naming the endpoints that stayed
         silent and the sysids that are missing or unexpected.
@@ -417,15 +418,17 @@ class Fleet:
 
 def _make_links(endpoints: str | Sequence[str], expected: Sequence[int], flavour: str | Flavour,
                 options: LinkOptions | None, clock: Callable[[], float]) -> list[VehicleLink]:
-    """One link per endpoint, or - for ONE endpoint and several vehicles - links sharing that endpoint."""
-    single = [endpoints] if isinstance(endpoints, str) and "{" not in endpoints and "," not in endpoints \
-        else list(endpoints) if not isinstance(endpoints, str) and len(endpoints) == 1 else None
-    if single is not None and len(expected) > 1:
-        shared = SharedUdpEndpoint(Endpoint.parse(single[0]))
-        return [VehicleLink(shared.endpoint, flavour=flavour, options=options, clock=clock, expected_sysid=s,
-                            shared=shared) for s in expected]
-    parsed: list[Endpoint] = expand_endpoints(endpoints, len(expected))
-    return [VehicleLink(ep, flavour=flavour, options=options, clock=clock) for ep in parsed]
+    """One link per vehicle; vehicles given the same endpoint - or ONE endpoint for all (a radio, a
+    router) - share it, demultiplexed by sysid."""
+    one = endpoints if isinstance(endpoints, str) and "{" not in endpoints and "," not in endpoints \
+        else endpoints[0] if not isinstance(endpoints, str) and len(endpoints) == 1 else None
+    parsed = [Endpoint.parse(one)] * len(expected) if one is not None \
+        else expand_endpoints(endpoints, len(expected), repeats=True)
+    shared = {ep: SharedUdpEndpoint(ep) for ep in parsed if parsed.count(ep) > 1}
+    return [VehicleLink(ep, flavour=flavour, options=options, clock=clock, expected_sysid=s,
+                        shared=shared[ep]) if ep in shared
+            else VehicleLink(ep, flavour=flavour, options=options, clock=clock)
+            for ep, s in zip(parsed, expected, strict=True)]
 
 
 async def _wait_healthy(link: VehicleLink, timeout_s: float) -> bool:

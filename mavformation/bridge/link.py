@@ -30,7 +30,7 @@ from mavformation.bridge.link_types import LinkOptions, Waiter
 from mavformation.bridge.operations import VehicleOperations
 from mavformation.bridge.shared import SharedUdpEndpoint, UdpView
 from mavformation.bridge.telemetry import VehicleTelemetry
-from mavformation.bridge.transport import Address, TcpTransport, UdpTransport, open_transport
+from mavformation.bridge.transport import Address, SerialTransport, TcpTransport, UdpTransport, open_transport
 from mavformation.errors import LinkError
 from mavformation.state import FlightMode, Setpoint, VehicleState, vec3
 
@@ -93,7 +93,7 @@ class VehicleLink(VehicleOperations):
         self._taps: list[Tap] = []
         self._waiters: list[Waiter] = []
         self._command_locks: dict[int, asyncio.Lock] = {}
-        self._transport: UdpTransport | TcpTransport | UdpView | None = None
+        self._transport: UdpTransport | TcpTransport | SerialTransport | UdpView | None = None
         self._tasks: list[asyncio.Task[None]] = []
         self._opened_s = clock()
         self._was_ok = False

@@ -21,12 +21,15 @@ observable effect (message intervals, message requests) are confirmed by their A
 from __future__ import annotations
 
 import asyncio
+import functools
 import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavformation.bridge.codec import Codec, Message, param_name
 from mavformation.bridge.errors import CommandFailedError
@@ -60,6 +63,10 @@ class ParamValue:
 
 _MIN_INTERVAL_WALL_S = 0.01  # never resend faster than this on the ground clock
 _TAKEOFF_CLIMB_M = 0.3  # a climb this large since the command proves a take-off
+
+
+def _timesync_reply(sent_ns: int, msg: Message) -> bool:
+    return bool(msg.get_type() == "TIMESYNC" and msg.tc1 != 0 and msg.ts1 == sent_ns)
 
 
 class VehicleOperations:
@@ -251,6 +258,47 @@ class VehicleOperations:
 
     async def request_message(self, message_id: int) -> None:
         await self.command_long(MAV_CMD_REQUEST_MESSAGE, [message_id, 0, 0, 0, 0, 0, 0])
+
+    async def fetch_message(self, name: str, *, timeout_s: float,
+                            accept: Callable[[Message], bool] | None = None) -> Message | None:
+        """The next message `name` (e.g. "AUTOPILOT_VERSION") that `accept`s, REQUEST_MESSAGE resent with
+        backoff until it is heard — a streamed copy counts too — or `timeout_s` ground seconds passed
+        (None).
+
+        No ACK is awaited: on a lossy link the message itself is the answer, and a lost request or a lost
+        reply are both cured by the next send.
+        """
+        sysid, _ = self._require_vehicle()
+        message_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
+        opts = self.options
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+
+        def wanted(msg: Message) -> bool:
+            return bool(msg.get_type() == name and (accept is None or accept(msg)))
+
+        sends, interval = 0, opts.command_timeout_s
+        while (left := deadline - loop.time()) > 0:
+            self._send(self.codec.command_long(sysid, MAV_CMD_REQUEST_MESSAGE, [message_id, 0, 0, 0, 0, 0, 0],
+                                               confirmation=min(sends, 255)))
+            sends += 1
+            msg = await self._next_message(wanted, min(self._ground_s(interval), left))
+            if msg is not None:
+                return msg
+            interval = min(interval * opts.command_backoff, opts.command_max_interval_s)
+        return None
+
+    async def timesync_rtt(self, *, tries: int, timeout_s: float) -> float | None:
+        """Ground seconds of one TIMESYNC round trip (the first answered of up to `tries` requests, each
+        waited for `timeout_s / tries`), None if none came back."""
+        self._require_vehicle()
+        for _ in range(tries):
+            stamp_ns = time.monotonic_ns()
+            self._send(self.codec.encode(mavlink.MAVLink_timesync_message(0, stamp_ns)))
+            reply = await self._next_message(functools.partial(_timesync_reply, stamp_ns), timeout_s / tries)
+            if reply is not None:
+                return (time.monotonic_ns() - stamp_ns) / 1e9
+        return None
 
     # ------------------------------------------------------------------ params
     async def _param_exchange(self, name: str, build: Callable[[], bytes], accept: Callable[[Message], bool],

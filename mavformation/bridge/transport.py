@@ -1,4 +1,5 @@
-"""The byte pipes under a vehicle link: UDP listen (udpin), UDP send-first (udpout), TCP client (tcpout).
+"""The byte pipes under a vehicle link: UDP listen (udpin), UDP send-first (udpout), TCP client (tcpout),
+serial port (serial: a telemetry radio, an autopilot's USB).
 
 Each transport hands received bytes to a callback and offers a synchronous `send(bytes)` (a non-blocking
 `sendto`/`write`), so the control path never awaits. Framing stays in the codec: datagrams are parsed
@@ -12,7 +13,7 @@ import contextlib
 import logging
 import socket
 from collections.abc import Callable
-from typing import Protocol
+from typing import Any, Protocol
 
 from mavformation.bridge.endpoints import Endpoint
 from mavformation.errors import LinkError
@@ -166,6 +167,67 @@ class TcpTransport:
         self._transport.close()
 
 
+class SerialTransport:
+    """A serial device (pyserial, so baud rates and USB adapters work the same on every OS), read on the
+    loop's reader callback; a write the port cannot take at once is dropped and counted, like a full
+    UDP buffer, so the control path never blocks on a slow radio."""
+
+    READ_BYTES = 4096
+
+    def __init__(self, port: Any, receiver: Receiver, name: str) -> None:
+        self._port = port
+        self._receiver = receiver
+        self._name = name
+        self._loop = asyncio.get_running_loop()
+        self._closed = False
+        self.send_errors = 0
+        self._loop.add_reader(port.fileno(), self._drain)
+
+    @classmethod
+    def open(cls, device: str, baud: int, receiver: Receiver, name: str) -> SerialTransport:
+        import serial  # noqa: PLC0415 - only serial endpoints need pyserial
+
+        try:
+            port = serial.Serial(device, baud, timeout=0, write_timeout=0)
+        except (serial.SerialException, ValueError) as exc:
+            raise OSError(str(exc)) from exc
+        return cls(port, receiver, name)
+
+    @property
+    def remote(self) -> Address | None:
+        return None
+
+    def _drain(self) -> None:
+        try:
+            data = self._port.read(self.READ_BYTES)
+        except OSError as exc:  # pyserial's SerialException is an OSError: the device went away
+            logger.warning("%s: serial read failed (%s); closing", self._name, exc)
+            self.close()
+            return
+        if data:
+            self._receiver(bytes(data), None, False)
+
+    def send(self, data: bytes) -> bool:
+        if self._closed:
+            return False
+        try:
+            self._port.write(data)
+        except OSError as exc:  # includes a write timeout: the radio's buffer is full
+            self.send_errors += 1
+            logger.debug("%s: serial write failed: %s", self._name, exc)
+            return False
+        return True
+
+    def adopt_remote(self, address: Address) -> None:
+        """A serial peer is fixed."""
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._loop.remove_reader(self._port.fileno())
+            self._port.close()
+
+
 async def _resolve(endpoint: Endpoint) -> Address:
     loop = asyncio.get_running_loop()
     try:
@@ -176,11 +238,14 @@ async def _resolve(endpoint: Endpoint) -> Address:
     return (str(host), int(port))
 
 
-async def open_transport(endpoint: Endpoint, receiver: Receiver) -> UdpTransport | TcpTransport:
+async def open_transport(endpoint: Endpoint, receiver: Receiver
+                         ) -> UdpTransport | TcpTransport | SerialTransport:
     """Open the pipe for `endpoint`; LinkError (naming the URL) if the OS refuses."""
     loop = asyncio.get_running_loop()
     name = endpoint.url
     try:
+        if endpoint.scheme == "serial":
+            return SerialTransport.open(endpoint.host, endpoint.port, receiver, name)
         if endpoint.scheme == "udpin":
             return UdpTransport.bind((endpoint.host, endpoint.port), receiver, None, name)
         remote = await _resolve(endpoint)

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 from typing import Any, Literal, TextIO
 
+from mavformation.commands.vehicles import add_vehicle_arguments, connect_of, fleet_from_args
 from mavformation.config import FOLLOWER_LAWS, PLANNER_NAMES, SHAPE_MODES
 from mavformation.errors import MavformationError
 from mavformation.runtime.abort import AbortSwitch, signal_handlers
@@ -63,6 +64,12 @@ def register(subparsers: Any) -> None:
                              "for QGroundControl watching the flight (default: no GCS link)")
     parser.add_argument("--free-run", action="store_true",
                         help="built-in sim: no lockstep (it runs at --speedup even when the ground is late)")
+    parser.add_argument("--skip-preflight", action="store_true",
+                        help="fly without the preflight checks (mavformation preflight) before take-off")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="plan, connect and run preflight, then stop: nothing armed, nothing streamed; "
+                             "exit 0 on go, 1 on no-go")
+    add_vehicle_arguments(parser)
     parser.add_argument("--out", type=Path, help="run directory (default runs/<mission>-<timestamp>)")
     add_rerun_argument(parser, "default: save RUN_DIR/flight.rrd")
     parser.set_defaults(handler=run)
@@ -83,15 +90,22 @@ def request_from_args(args: argparse.Namespace) -> FlyRequest:
     wanted = args.sim_flavour or args.flavour
     sim_flavour: Literal["px4", "ardupilot"] = "ardupilot" if wanted == "ardupilot" else "px4"
     sim = SimOptions(speedup=args.speedup, flavour=sim_flavour, loss=args.loss, delay_ms=args.delay_ms,
-                     outages=tuple(args.outage), gcs_port=args.gcs_port, lockstep=not args.free_run)
+                     outages=tuple(args.outage), gcs_port=args.gcs_port, lockstep=not args.free_run,
+                     radio=args.sim_radio, params=tuple(args.sim_param))
+    if args.dry_run and args.skip_preflight:
+        raise ValueError("--dry-run runs the preflight checks; it cannot --skip-preflight")
+    fleet = fleet_from_args(args, "fly")
     overrides = Overrides(planner=args.planner, seed=args.seed, shape_mode=args.shape_mode,
                           follower_law=args.follower_law, rate_hz=args.rate_hz)
     flight: dict[str, object] = {"silence_abort_wall_s": args.silence_timeout}
     if args.offboard_loss_timeout is not None:
         flight["offboard_loss_timeout_s"] = args.offboard_loss_timeout
     return FlyRequest(mission_path=args.mission, map_index=args.map_index, overrides=overrides,
-                      connect=args.connect, flavour=args.flavour, sim=sim, out=args.out,
-                      rerun=tuple(args.rerun) if args.rerun else None, flight=flight)
+                      connect=connect_of(fleet, args.connect),
+                      flavour=fleet.flavour if fleet is not None else args.flavour, sim=sim, out=args.out,
+                      rerun=tuple(args.rerun) if args.rerun else None, flight=flight, fleet=fleet,
+                      preflight=not args.skip_preflight, dry_run=args.dry_run,
+                      home_tolerance_m=args.home_tolerance)
 
 
 class ProgressLine:
@@ -143,6 +157,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         line.close()
     summary = result.summary
+    if result.preflight is not None:
+        print(result.preflight.table())
     print(format_table([summary]))
     print(summary["outcome"])
     print(f"run directory: {result.run_dir}")

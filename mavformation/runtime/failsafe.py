@@ -23,6 +23,7 @@ is a `CommandError`: the flight does not enter OFFBOARD with unknown failsafe ti
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 from mavformation.bridge import Fleet, VehicleLink
@@ -51,22 +52,56 @@ class FailsafeTiming:
                 "margin_s": FAILSAFE_MARGIN_S}
 
 
+def simulator_offboard_loss_timeout_s(stale_abort_s: float) -> float:
+    """The COM_OF_LOSS_T fly sets on its built-in simulator: just above the stale window."""
+    return stale_abort_s + FAILSAFE_MARGIN_S
+
+
+# the parameters behind each flavour's lost-link failsafes (read by fly and checked by preflight)
+LOST_LINK_PARAMS: dict[str, tuple[str, ...]] = {
+    "px4": ("COM_OF_LOSS_T", "NAV_DLL_ACT", "COM_DL_LOSS_T"),
+    "ardupilot": ("FS_GCS_ENABLE", "FS_GCS_TIMEOUT"),
+}
+
+
+def lost_link_limits(flavour: str, params: Mapping[str, float], *, offboard_loss_set: bool = False
+                     ) -> list[tuple[float, str]]:
+    """(timeout s, "PARAM") of every failsafe that fires on a lost link, from LOST_LINK_PARAMS' values."""
+    limits: list[tuple[float, str]] = []
+    if flavour == "px4":
+        name = "COM_OF_LOSS_T (set)" if offboard_loss_set else "COM_OF_LOSS_T"
+        limits.append((params["COM_OF_LOSS_T"], name))
+        if params["NAV_DLL_ACT"] != 0:
+            limits.append((params["COM_DL_LOSS_T"], "COM_DL_LOSS_T"))
+    elif flavour == "ardupilot" and params["FS_GCS_ENABLE"] != 0:
+        limits.append((params["FS_GCS_TIMEOUT"], "FS_GCS_TIMEOUT"))
+    return limits
+
+
+def fit_window(shortest: tuple[float, str] | None, stale_abort_s: float) -> tuple[float, str]:
+    """The abort window under the shortest vehicle timeout (value, "PARAM v s on sysid s"), and what
+    limits it; CommandError when no usable window is left."""
+    if shortest is None:
+        return stale_abort_s, "the configured window; no vehicle failsafe on a lost link"
+    abort_after = min(stale_abort_s, shortest[0] - FAILSAFE_MARGIN_S)
+    if abort_after < MIN_WINDOW_S:
+        raise CommandError(f"{shortest[1]} leaves no stale window: the ground must abort "
+                           f"{FAILSAFE_MARGIN_S:g} s before it and needs at least {MIN_WINDOW_S:g} s; "
+                           f"raise it (fly --offboard-loss-timeout)")
+    return abort_after, shortest[1]
+
+
 async def _vehicle_limits(link: VehicleLink, offboard_loss_timeout_s: float | None
                           ) -> list[tuple[float, str]]:
     """(timeout s, "PARAM (set|read)") for every failsafe of this vehicle that fires on a lost link."""
     flavour = link.flavour.name if link.flavour is not None else "unknown"
-    limits: list[tuple[float, str]] = []
-    if flavour == "px4":
-        if offboard_loss_timeout_s is not None:
-            value = (await link.set_param("COM_OF_LOSS_T", offboard_loss_timeout_s)).value
-            limits.append((value, "COM_OF_LOSS_T (set)"))
+    values: dict[str, float] = {}
+    for name in LOST_LINK_PARAMS.get(flavour, ()):
+        if name == "COM_OF_LOSS_T" and offboard_loss_timeout_s is not None:
+            values[name] = (await link.set_param(name, offboard_loss_timeout_s)).value
         else:
-            limits.append(((await link.get_param("COM_OF_LOSS_T")).value, "COM_OF_LOSS_T"))
-        if (await link.get_param("NAV_DLL_ACT")).value != 0:
-            limits.append(((await link.get_param("COM_DL_LOSS_T")).value, "COM_DL_LOSS_T"))
-    elif flavour == "ardupilot" and (await link.get_param("FS_GCS_ENABLE")).value != 0:
-        limits.append(((await link.get_param("FS_GCS_TIMEOUT")).value, "FS_GCS_TIMEOUT"))
-    return limits
+            values[name] = (await link.get_param(name)).value
+    return lost_link_limits(flavour, values, offboard_loss_set=offboard_loss_timeout_s is not None)
 
 
 async def configure_failsafes(fleet: Fleet, *, stale_after_s: float, stale_abort_s: float,
@@ -84,14 +119,6 @@ async def configure_failsafes(fleet: Fleet, *, stale_after_s: float, stale_abort
         for value, name in result:
             if shortest is None or value < shortest[0]:
                 shortest = (value, f"{name} {value:g} s on sysid {sysid}")
-    abort_after, limited_by = stale_abort_s, "the configured window; no vehicle failsafe on a lost link"
-    if shortest is not None:
-        limited_by = shortest[1]
-        if shortest[0] - FAILSAFE_MARGIN_S < stale_abort_s:
-            abort_after = shortest[0] - FAILSAFE_MARGIN_S
-        if abort_after < MIN_WINDOW_S:
-            raise CommandError(f"{shortest[1]} leaves no stale window: the ground must abort "
-                               f"{FAILSAFE_MARGIN_S:g} s before it and needs at least {MIN_WINDOW_S:g} s; "
-                               f"raise it (fly --offboard-loss-timeout)")
+    abort_after, limited_by = fit_window(shortest, stale_abort_s)
     return FailsafeTiming(hold_after_s=min(stale_after_s, abort_after / 2.0), abort_after_s=abort_after,
                           vehicle_timeout_s=None if shortest is None else shortest[0], limited_by=limited_by)

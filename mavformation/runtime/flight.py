@@ -51,7 +51,7 @@ from mavformation.runtime.verdict import Verdict, align, judge
 from mavformation.state import FlightMode, LandedState
 from mavformation.telemetry.sink import TelemetrySink
 
-__all__ = ["STALE_ABORT_S", "FlightOptions", "FlightOutcome", "Progress", "run_flight"]
+__all__ = ["STALE_ABORT_S", "FlightOptions", "FlightOutcome", "GroundCheck", "Progress", "run_flight"]
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -75,6 +75,10 @@ _SLOW_STREAMS_HZ = {
 
 STALE_AFTER_S = 1.0
 STALE_ABORT_S = 5.0
+
+GroundCheck = Callable[[Fleet], Awaitable[tuple[bool, str] | None]]
+"""Run on the healthy fleet before anything arms (preflight): None = fly on; (success, reason) = the
+flight ends there, on the ground (a no-go, or a dry run)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -152,17 +156,20 @@ async def run_flight(prepared: Prepared, endpoints: str | Sequence[str], sysids:
                      flavour: str = "auto", tap: Tap | None = None,
                      progress: Callable[[Progress], None] | None = None,
                      wall_clock: Callable[[], float] = time.monotonic, lockstep: Lockstep | None = None,
-                     abort: AbortSwitch | None = None) -> FlightOutcome:
+                     abort: AbortSwitch | None = None, ground_check: GroundCheck | None = None
+                     ) -> FlightOutcome:
     """Fly `prepared` with the vehicles at `endpoints` (formation index i = position of sysids[i]).
 
     `lockstep`: the built-in simulator's pacing channel (None = vehicles on their own clock). `abort`:
     the switch signals and watchdogs trigger (default: a new one bound to the current task).
+    `ground_check`: run before take-off (preflight, `GroundCheck`).
     """
     if abort is None:
         abort = AbortSwitch()
         abort.bind()
     flight = _Flight(prepared, options, recorder, sink=sink, progress=progress, wall_clock=wall_clock,
                      lockstep=lockstep, abort=abort)
+    flight.ground_check = ground_check
     return await flight.run(endpoints, sysids, flavour, tap)
 
 
@@ -186,6 +193,7 @@ class _Flight:
         self.events: list[str] = []
         self.timing: FailsafeTiming | None = None
         self.loop: ControlLoop | None = None
+        self.ground_check: GroundCheck | None = None
 
     def _set_phase(self, phase: str) -> None:
         self.phase = phase
@@ -226,9 +234,16 @@ class _Flight:
             self._event(None, f"fleet healthy: sysids {list(fleet.sysids)}")
             if self.prepared.controller is None:
                 raise AbortError(self.prepared.failure or "nothing to fly")
-            await self._fly(fleet)
-            success = self.prepared.failure is None
-            reason = "goal reached" if success else (self.prepared.failure or "maneuver ended early")
+            stop = None
+            if self.ground_check is not None:
+                self._set_phase("preflight")
+                stop = await self._bounded(self.ground_check(fleet), opts.phase_timeout_wall_s, "preflight")
+            if stop is not None:  # on the ground: nothing was armed
+                success, reason = stop
+            else:
+                await self._fly(fleet)
+                success = self.prepared.failure is None
+                reason = "goal reached" if success else (self.prepared.failure or "maneuver ended early")
         except AbortError as exc:
             reason = f"aborted: {exc}"
         except CommandError as exc:  # FleetCommandError included

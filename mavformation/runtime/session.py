@@ -35,11 +35,19 @@ from typing import Any
 
 from mavformation.config import FollowerLaw, PlannerName, ShapeMode
 from mavformation.errors import MavformationError, MissionError
+from mavformation.fleetfile import FleetFile
 from mavformation.formation.trajectory import maneuver_summary
 from mavformation.mission import Mission, load_mission
+from mavformation.preflight import (
+    HOME_TOLERANCE_M,
+    PreflightGate,
+    PreflightReport,
+    PreflightSettings,
+    expectations,
+)
 from mavformation.progress import StatusLine
 from mavformation.runtime.abort import AbortSwitch
-from mavformation.runtime.failsafe import FAILSAFE_MARGIN_S
+from mavformation.runtime.failsafe import simulator_offboard_loss_timeout_s
 from mavformation.runtime.flight import STALE_ABORT_S, FlightOptions, FlightOutcome, Progress, run_flight
 from mavformation.runtime.prepare import Prepared, prepare_flight
 from mavformation.runtime.simproc import SimOptions, SimProcess
@@ -102,6 +110,10 @@ class FlyRequest:
     runs_root: Path = Path("runs")
     rerun: tuple[str, ...] | None = None
     flight: dict[str, Any] = dataclasses.field(default_factory=dict)  # extra FlightOptions fields
+    fleet: FleetFile | None = None  # sysids and flavours by slot (its endpoints are in `connect`)
+    preflight: bool = True  # the preflight gate before take-off (mavformation.preflight)
+    dry_run: bool = False  # stop on the ground after preflight
+    home_tolerance_m: float = HOME_TOLERANCE_M
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,6 +125,7 @@ class FlyResult:
     run_dir: Path
     outcome: FlightOutcome | None
     serving: Any = None
+    preflight: PreflightReport | None = None
 
 
 async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] | None = None, *,
@@ -133,8 +146,12 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
         options = _flight_options(mission, request)
     except ValueError as exc:  # a command-line override that the settings refuse
         raise MissionError(str(request.mission_path), "command line", str(exc)) from exc
-    prepared = prepare_flight(mission, clock=time.perf_counter)
     sysids = [mission.vehicles.sysid_of(i) for i in range(mission.formation.count)]
+    if request.fleet is not None:
+        request.fleet.require_count(mission.formation.count)
+        sysids = request.fleet.sysids
+    gate = _preflight_gate(mission, request, options, sysids) if request.preflight else None
+    prepared = prepare_flight(mission, clock=time.perf_counter)
     run_dir = run_directory(_run_name(mission), request.out, root=request.runs_root)
     # the live separation on the sink ticks and the live clearance (World.distance, ~3 ms) on every 4th
     # of them (at 20x: 5 per ground second, the progress line's redraw rate), so neither adds to the
@@ -169,7 +186,7 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
                 outcome = await run_flight(prepared, endpoints, sysids, options=options, recorder=recorder,
                                            sink=sink, flavour=flavour, tap=_taps(tlog, rerun_tap),
                                            progress=progress, lockstep=sim.lockstep if sim else None,
-                                           abort=abort)
+                                           abort=abort, ground_check=gate)
             finally:
                 flight_cpu_s = time.process_time() - cpu0
                 if watcher is not None:
@@ -194,13 +211,27 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
     summary["telemetry_overhead_ms"] = sink.as_dict()
     summary["cpu_s"] = {"ground_flight": None if flight_cpu_s is None else round(flight_cpu_s, 3),
                         "simulator": (sim.stats or {}).get("cpu_s") if sim is not None else None}
+    summary["preflight"] = gate.report.as_dict() if gate is not None and gate.report is not None else None
+    summary["dry_run"] = request.dry_run
     summary["files"] = {"run_dir": str(run_dir), "tlog": str(run_dir / TLOG_FILE) if tlog else None,
                         "rrd": str(rrd) if rrd else None, "tlog_records": tlog.records if tlog else 0,
                         "problems": closing}
     write_summary(run_dir / SUMMARY_FILE, summary)
     if raised is not None:
         raise raised
-    return FlyResult(summary=summary, run_dir=run_dir, outcome=outcome, serving=serving)
+    return FlyResult(summary=summary, run_dir=run_dir, outcome=outcome, serving=serving,
+                     preflight=gate.report if gate is not None else None)
+
+
+def _preflight_gate(mission: Mission, request: FlyRequest, options: FlightOptions, sysids: list[int]
+                    ) -> PreflightGate:
+    """The checks `fly` runs before take-off, against what this flight will set and expect."""
+    flavour = request.flavour if request.connect is not None else request.sim.flavour
+    flavours = request.fleet.flavours if request.fleet is not None else [flavour] * len(sysids)
+    settings = PreflightSettings(home_tolerance_m=request.home_tolerance_m,
+                                 offboard_loss_timeout_s=options.offboard_loss_timeout_s,
+                                 stale_abort_s=options.stale_abort_s)
+    return PreflightGate(expectations(mission, sysids, flavours, settings), dry_run=request.dry_run)
 
 
 def _flight_options(mission: Mission, request: FlyRequest) -> FlightOptions:
@@ -212,7 +243,7 @@ def _flight_options(mission: Mission, request: FlyRequest) -> FlightOptions:
     if request.connect is None:
         # the built-in sim's COM_OF_LOSS_T sits just above the stale window (failsafe.py)
         stale_abort = float(request.flight.get("stale_abort_s", STALE_ABORT_S))
-        fields["offboard_loss_timeout_s"] = stale_abort + FAILSAFE_MARGIN_S
+        fields["offboard_loss_timeout_s"] = simulator_offboard_loss_timeout_s(stale_abort)
         # at a speed-up K the sinks get at most ~rate_hz calls per ground second (the tlog keeps all)
         fields["sink_every_ticks"] = max(1, math.ceil(request.sim.speedup))
     fields.update(request.flight)

@@ -62,6 +62,8 @@ class SimOptions:
     loss: datagram loss probability in each direction of every link; delay_ms: one-way delay (sim ms).
     gcs_port: where each vehicle's GCS link sends (0 = no GCS link), e.g. for an independent listener.
     lockstep: pace the sim from this process (`lockstep.py`); False = free-running at `speedup`.
+    radio: the whole fleet on ONE UDP port (`--radio-port`, a telemetry radio / mavlink-router) instead
+        of one port per vehicle. params: `[I:]NAME=VALUE` parameters the vehicles start with.
     """
 
     speedup: float = 1.0
@@ -73,6 +75,8 @@ class SimOptions:
     gcs_port: int = 0
     seed: int = 0
     lockstep: bool = True
+    radio: bool = False
+    params: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.speedup > 0.0:
@@ -150,6 +154,10 @@ class SimProcess:
             args += ["--delay-ms", f"{options.delay_ms:g}", "--jitter-ms", f"{options.jitter_ms:g}"]
         for outage in options.outages:
             args += ["--outage", outage.arg()]
+        for param in options.params:
+            args += ["--param", param]
+        if options.radio:  # the ground listens on `base`, where the radio sends (its first port is enough)
+            args += ["--radio-port", str(base)]
         log_file = open(log_path, "wb") if log_path is not None else None  # noqa: SIM115 - closed in stop()
         stderr: Any = log_file if log_file is not None else asyncio.subprocess.DEVNULL
         log.info("starting the simulator: %s", " ".join(args))
@@ -232,7 +240,10 @@ class SimProcess:
 
     @property
     def endpoints(self) -> list[str]:
-        """One bridge endpoint per vehicle index (the ground listens where vehicle i sends)."""
+        """One bridge endpoint per vehicle index (the ground listens where vehicle i sends), or the one
+        endpoint of the radio that carries them all."""
+        if self.ready.get("radio"):
+            return [f"udpin://{HOST}:{self.base_port}"]
         return [f"udpin://{HOST}:{self.base_port + i}" for i in range(self.count)]
 
     @property
