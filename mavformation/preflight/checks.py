@@ -27,7 +27,7 @@ MIN_SATELLITES = 6
 MIN_FIX_TYPE = 3  # 3D
 MIN_BATTERY_PCT = 50
 MAX_RTT_S = 1.0  # ground seconds: a setpoint older than this is not a control input any more
-MAX_LOSS = 0.4  # flights are tested up to 30 % loss each way; beyond 40 % the link is not usable
+MAX_LOSS = 0.5  # flights are tested at up to 30 % loss each way; a measured 50 % is beyond any of them
 MULTIROTORS = frozenset({M.MAV_TYPE_QUADROTOR, M.MAV_TYPE_HEXAROTOR, M.MAV_TYPE_OCTOROTOR,
                          M.MAV_TYPE_TRICOPTER, M.MAV_TYPE_COAXIAL, M.MAV_TYPE_DODECAROTOR})
 AUTOPILOTS = {M.MAV_AUTOPILOT_PX4: "px4", M.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot"}

@@ -88,5 +88,5 @@ class PreflightReport:
         for v in self.vehicles:
             lines += [f"  sysid {v.sysid} {c.name}: {c.detail}" for c in v.failed()]
         lines.append(f"{'GO' if self.go else 'NO-GO'}: {sum(v.go for v in self.vehicles)} of "
-                     f"{len(self.vehicles)} vehicles ready ({self.wall_s:.1f} s)")
+                     f"{len(self.vehicles)} vehicles ready ({self.wall_s:.2f} s)")
         return "\n".join(lines)

@@ -19,13 +19,14 @@ from mavformation.bridge import Fleet
 from mavformation.errors import LinkError
 from mavformation.mission import Mission
 from mavformation.preflight.checks import Expectations, not_found, start_slots_xy, vehicle_checks
-from mavformation.preflight.probe import LossCounter, probe
+from mavformation.preflight.probe import ANSWER_TIMEOUT_S, LossCounter, probe
 from mavformation.preflight.report import PreflightReport, VehicleReport
 from mavformation.runtime.flight import STALE_ABORT_S
 
 HOME_TOLERANCE_M = 2.0  # a consumer GPS is good to ~1-2 m; more than that is another slot or a bad home
 DISCOVERY_TIMEOUT_S = 20.0
 HEALTHY_TIMEOUT_S = 20.0
+LOSS_SAMPLE_FRAMES = 200  # a loss fraction from 200 frames is good to about ±3 % at 30 % loss
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,6 +63,7 @@ async def check_fleet(fleet: Fleet, expect: Expectations, loss: LossCounter | No
         loss = LossCounter()
         fleet.add_tap(loss.tap)
     facts = await asyncio.gather(*(probe(fleet.link(i)) for i in range(len(fleet))))
+    await _enough_frames(fleet, loss)
     vehicles = []
     for i, fact in enumerate(facts):
         link = fleet.link(i)
@@ -69,6 +71,13 @@ async def check_fleet(fleet: Fleet, expect: Expectations, loss: LossCounter | No
                                 mode=link.mode)
         vehicles.append(VehicleReport(fact.sysid, tuple(checks)))
     return PreflightReport(tuple(vehicles), wall_s=time.monotonic() - wall0)
+
+
+async def _enough_frames(fleet: Fleet, loss: LossCounter) -> None:
+    """Wait (bounded) until every vehicle sent LOSS_SAMPLE_FRAMES frames, so its loss is an estimate."""
+    deadline = time.monotonic() + ANSWER_TIMEOUT_S
+    while time.monotonic() < deadline and any(loss.fraction(s)[1] < LOSS_SAMPLE_FRAMES for s in fleet.sysids):
+        await asyncio.sleep(0.05)
 
 
 async def preflight(endpoints: str | Sequence[str], expect: Expectations, *, flavour: str = "auto",
