@@ -49,8 +49,10 @@ def test_cut_link_aborts_and_every_vehicle_ends_holding_or_landing(tmp_path: Pat
     async def scenario() -> tuple[dict[str, object], dict[int, tuple[str, bool]]]:
         sim = await SimProcess.start(mission, 7, options, log_path=tmp_path / "sim.log")
         try:
+            # the outage is scheduled on the vehicles' clock: no preflight, which would move the maneuver
             request = FlyRequest(mission_path=mission, connect=",".join(sim.endpoints), flavour="px4",
-                                 out=tmp_path / "run", rerun=("off",), flight=_external(SPEEDUP))
+                                 out=tmp_path / "run", rerun=("off",), flight=_external(SPEEDUP),
+                                 preflight=False)
             result = await fly_mission(request)
             # every vehicle as the simulator itself reports it, once the outage is over (sim time 50 s)
             modes: dict[int, tuple[str, bool]] = {}

@@ -172,7 +172,8 @@ def test_an_outage_shorter_than_the_window_resumes_and_a_longer_one_aborts_first
     mission = short_mission(tmp_path)
     start = 20.0  # sim seconds: mid-maneuver
     sim = SimOptions(speedup=8.0, outages=(Outage(3, start, start + outage_s),))
-    summary = fly(tmp_path, mission, sim=sim, timeout_s=HANG_S).summary
+    # the outage is scheduled on the vehicles' clock: no preflight, which would move the maneuver later
+    summary = fly(tmp_path, mission, sim=sim, timeout_s=HANG_S, preflight=False).summary
     window, vehicle_timeout = summary["failsafe"]["abort_after_s"], summary["failsafe"]["vehicle_timeout_s"]
     assert (window, vehicle_timeout) == (STALE_ABORT_S, STALE_ABORT_S + FAILSAFE_MARGIN_S)
     events = summary["events"]

@@ -238,6 +238,8 @@ class _Flight:
             if self.ground_check is not None:
                 self._set_phase("preflight")
                 stop = await self._bounded(self.ground_check(fleet), opts.phase_timeout_wall_s, "preflight")
+                if stop is None:
+                    self._event(None, "preflight: go")
             if stop is not None:  # on the ground: nothing was armed
                 success, reason = stop
             else:
