@@ -1,0 +1,263 @@
+"""Preflight and the real-endpoint paths: the checks against the real simulator (go, vehicles elsewhere,
+a too-short offboard-loss timeout, a 30 % lossy link, ArduPilot on one radio port), the JSON schema,
+`fly --dry-run`, and whole flights over one shared radio port and over a serial link (a pty pair)."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import select
+import socket
+import threading
+import tty
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from mavformation.bridge.endpoints import Endpoint
+from mavformation.bridge.shared import FrameSplitter, header_sysid
+from mavformation.cli import main
+from mavformation.errors import MissionError
+from mavformation.fleetfile import parse_fleet
+from mavformation.preflight import Check, PreflightReport, VehicleReport
+from tests.flight_cases import short_mission
+from tests.sim_harness import running_sim
+from tests.support import MISSIONS, free_udp_block
+
+U_TRAP = MISSIONS / "u_trap.toml"
+SYSIDS = list(range(1, 8))
+
+
+def _preflight(tmp_path: Path, capsys: pytest.CaptureFixture[str], mission: Path, *args: str
+               ) -> tuple[int, dict[str, Any], str]:
+    report = tmp_path / "preflight.json"
+    code = main(["preflight", str(mission), "--json", str(report), *args])
+    return code, json.loads(report.read_text()), capsys.readouterr().out
+
+
+def _failed(report: dict[str, Any]) -> dict[int, list[str]]:
+    return {v["sysid"]: [c["name"] for c in v["checks"] if not c["ok"]] for v in report["vehicles"]}
+
+
+def _external_sim(mission: Path, *args: str) -> contextlib.AbstractContextManager[Any]:
+    """A simulator the test starts itself, vehicle i sending to base + i (`sim.base`)."""
+    base = free_udp_block(7)
+    return _with_base(running_sim("--spawn-from", str(mission), "--base-port", str(base), "--bind-port", "0",
+                                  "--gcs-port", "0", "--gcs-bind-port", "0", "--tcp-port", "-1", *args), base)
+
+
+@contextlib.contextmanager
+def _with_base(sim: contextlib.AbstractContextManager[Any], base: int) -> Iterator[Any]:
+    with sim as running:
+        running.base = base
+        yield running
+
+
+# ------------------------------------------------------------------------------------------- units
+def test_the_json_report_has_exactly_the_documented_schema_and_the_table_names_each_failure() -> None:
+    ok, bad = Check("gps", True, "fix 3 sats 12", "3D fix"), Check("home", False, "40.1 m off", "far away")
+    report = PreflightReport((VehicleReport(1, (ok,)), VehicleReport(2, (ok, bad))))
+    data = report.as_dict()
+    assert data == {"go": False, "vehicles": [
+        {"sysid": 1, "go": True, "checks": [{"name": "gps", "ok": True, "value": "fix 3 sats 12",
+                                             "detail": "3D fix"}]},
+        {"sysid": 2, "go": False, "checks": [ok.as_dict(), {"name": "home", "ok": False,
+                                                            "value": "40.1 m off", "detail": "far away"}]}]}
+    table = report.table()
+    assert "! 40.1 m off" in table and "sysid 2 home: far away" in table and "NO-GO: 1 of 2" in table
+    assert report.reason() == "preflight NO-GO: sysid 2: home (far away)"
+
+
+def test_serial_endpoints_parse_with_a_default_baud_and_name_bad_ones() -> None:
+    assert Endpoint.parse("serial:///dev/ttyUSB0?baud=921600") == Endpoint("serial", "/dev/ttyUSB0", 921600)
+    assert Endpoint.parse("serial:///dev/ttyACM0").url == "serial:///dev/ttyACM0?baud=57600"
+    with pytest.raises(ValueError, match="expected serial:///DEVICE"):
+        Endpoint.parse("serial://ttyUSB0:57600")
+
+
+def test_a_byte_stream_is_cut_into_frames_routed_by_their_sysid() -> None:
+    frames = []
+    for sysid in (1, 2, 1, 3):
+        mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        frames.append(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mav))
+    stream = b"\x00garbage" + b"".join(frames)
+    splitter, got = FrameSplitter(), []
+    for k in range(0, len(stream), 7):  # in pieces that never line up with the frames
+        got += splitter.feed(stream[k:k + 7])
+    assert got == frames and [header_sysid(f) for f in got] == [1, 2, 1, 3]
+
+
+@pytest.mark.parametrize(("fleet", "message"), [
+    ({"vehicle": [{"sysid": 1}]}, "vehicle[0].endpoint: missing required key"),
+    ({"vehicle": [{"sysid": 1, "endpoint": "serial:/dev/x"}]}, "vehicle[0].endpoint: endpoint"),
+    ({"vehicle": [{"sysid": 0, "endpoint": "udpin://0.0.0.0:1"}]}, "vehicle[0].sysid: must be an integer"),
+    ({"vehicle": [{"sysid": 1, "endpoint": "udpin://0.0.0.0:14540", "flavor": "px4"}]},
+     "vehicle[0].flavor: unknown key"),
+    ({"vehicle": [{"sysid": 1, "endpoint": "udpin://0.0.0.0:1"}, {"sysid": 1, "endpoint": "udpin://0.0.0.0:2"}]},
+     "vehicle.sysid: appears twice (got 1)"),
+])
+def test_fleet_file_errors_name_the_key_and_the_value(fleet: dict[str, Any], message: str) -> None:
+    with pytest.raises(MissionError, match=re.escape("fleet.toml: " + message)):
+        parse_fleet(fleet, "fleet.toml")
+
+
+def test_a_fleet_of_the_wrong_size_is_a_one_line_usage_error(tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture[str]) -> None:
+    fleet = tmp_path / "fleet.toml"
+    fleet.write_text('[[vehicle]]\nsysid = 1\nendpoint = "serial:///dev/ttyUSB0"\n', encoding="utf-8")
+    assert main(["preflight", str(U_TRAP), "--fleet", str(fleet)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"mavformation preflight: error: {fleet}: vehicle: 1 vehicles for a mission of 7", err
+
+
+# ------------------------------------------------------------------------------- against the sim
+@pytest.mark.integration
+def test_preflight_against_the_simulator_is_go_with_every_check_of_every_vehicle(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, report, out = _preflight(tmp_path, capsys, U_TRAP)
+    assert code == 0 and report["go"] is True, out
+    assert [v["sysid"] for v in report["vehicles"]] == SYSIDS
+    names = ["heartbeat", "firmware", "sysid", "disarmed", "gps", "estimator", "battery", "home", "failsafe",
+             "failsafe action", "geofence", "speed limit", "round trip", "link loss", "signing"]
+    for vehicle in report["vehicles"]:
+        assert set(vehicle) == {"sysid", "go", "checks"} and vehicle["go"] is True
+        assert [c["name"] for c in vehicle["checks"]] == names
+        assert all(set(c) == {"name", "ok", "value", "detail"} and c["ok"] for c in vehicle["checks"])
+    checks = {c["name"]: c for c in report["vehicles"][0]["checks"]}
+    assert checks["heartbeat"]["value"] == "quadrotor px4" and checks["firmware"]["value"] == "1.15.0"
+    assert checks["failsafe"]["value"] == "window 5 s"  # COM_OF_LOSS_T 5.5 s, as fly sets it
+    assert float(checks["home"]["value"].split()[0]) < 0.5
+    assert "GO: 7 of 7 vehicles ready" in out
+
+
+@pytest.mark.integration
+def test_vehicles_spawned_at_another_missions_start_are_no_go_each_named(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with _external_sim(MISSIONS / "stair_corridor.toml") as sim:
+        code, report, out = _preflight(tmp_path, capsys, U_TRAP, "--connect",
+                                       f"udpin://127.0.0.1:{{{sim.base}+i}}",
+                                       "--offboard-loss-timeout", "5.5")
+    assert code == 1 and report["go"] is False
+    assert _failed(report) == {s: ["home"] for s in SYSIDS}
+    for s in SYSIDS:
+        assert f"sysid {s} home: 37." in out and "m from its start slot (> 2 m)" in out, out
+
+
+@pytest.mark.integration
+def test_a_vehicle_with_a_too_short_offboard_loss_timeout_is_no_go_by_name(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with _external_sim(U_TRAP, "--param", "4:COM_OF_LOSS_T=0.6") as sim:
+        code, report, out = _preflight(tmp_path, capsys, U_TRAP, "--connect",
+                                       f"udpin://127.0.0.1:{{{sim.base}+i}}")
+    assert code == 1 and _failed(report) == {**{s: [] for s in SYSIDS}, 5: ["failsafe"]}, out
+    (check,) = [c for c in report["vehicles"][4]["checks"] if c["name"] == "failsafe"]
+    assert check["detail"].startswith("COM_OF_LOSS_T 0.6 s leaves no stale window"), check
+    assert "fly --offboard-loss-timeout" in check["detail"]
+
+
+@pytest.mark.integration
+def test_preflight_passes_through_a_30_percent_lossy_link(tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    code, report, out = _preflight(tmp_path, capsys, U_TRAP, "--loss", "0.3", "--delay-ms", "50")
+    assert code == 0 and report["go"], out
+    losses = [float(c["value"].split()[0]) for v in report["vehicles"] for c in v["checks"]
+              if c["name"] == "link loss"]
+    assert all(10 <= loss <= 50 for loss in losses), losses  # it was lossy, and measured so
+
+
+@pytest.mark.integration
+def test_an_ardupilot_fleet_on_one_radio_port_is_go(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    code, report, out = _preflight(tmp_path, capsys, U_TRAP, "--sim-flavour", "ardupilot", "--sim-radio")
+    assert code == 0 and report["go"], out
+    checks = {c["name"]: c["value"] for c in report["vehicles"][6]["checks"]}
+    assert checks["heartbeat"] == "quadrotor ardupilot" and checks["geofence"] == "on"
+    assert checks["speed limit"] == "5 m/s"  # WPNAV_SPEED 500 cm/s
+
+
+# ------------------------------------------------------------------------------------------- fly
+@pytest.mark.integration
+def test_fly_dry_run_checks_and_arms_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out_dir = tmp_path / "run"
+    code = main(["fly", str(short_mission(tmp_path)), "--dry-run", "--speedup", "4", "--out", str(out_dir),
+                 "--rerun", "off"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["dry_run"] and summary["preflight"]["go"] and summary["success"]
+    assert summary["reason"].startswith("dry run: preflight go (7 vehicles)")
+    assert summary["safe_state"] == "on the ground (never armed)"
+    assert all(not v["armed"] and v["landed_state"] == "ON_GROUND" for v in summary["vehicles"])
+    assert "GO: 7 of 7 vehicles ready" in out
+
+
+@pytest.mark.integration
+def test_a_fleet_on_one_shared_radio_port_flies_the_mission(tmp_path: Path,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    out_dir = tmp_path / "run"
+    code = main(["fly", str(short_mission(tmp_path)), "--sim-radio", "--speedup", "4", "--out", str(out_dir),
+                 "--rerun", "off"])
+    out = capsys.readouterr().out
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert code == 0 and summary["success"], out
+    assert summary["preflight"]["go"] and "fleet: preflight: go" in "\n".join(summary["events"])
+    assert summary["safe_state"] == "all landed"
+
+
+def _pty_radio(master: int, udp: socket.socket, stop: threading.Event) -> None:
+    """A serial radio: bytes from the pty go to the simulator's radio port (once it has spoken), datagrams
+    from it go into the pty; what the pty cannot take at once is dropped, as a radio's buffer would."""
+    sim: tuple[str, int] | None = None
+    while not stop.is_set():
+        ready, _, _ = select.select([master, udp], [], [], 0.1)
+        if udp in ready:
+            data, sim = udp.recvfrom(65536)
+            with contextlib.suppress(BlockingIOError):
+                os.write(master, data)
+        if master in ready:
+            try:
+                data = os.read(master, 65536)
+            except OSError:  # the serial side closed
+                return
+            if sim is not None:
+                udp.sendto(data, sim)
+
+
+@pytest.mark.integration
+def test_a_fleet_file_over_one_serial_link_flies_the_mission(tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture[str]) -> None:
+    mission = short_mission(tmp_path)
+    master, slave = os.openpty()
+    tty.setraw(slave)  # a serial line carries bytes, no terminal processing
+    os.set_blocking(master, False)
+    udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    udp.bind(("127.0.0.1", 0))
+    port = udp.getsockname()[1]
+    endpoint = f"serial://{os.ttyname(slave)}?baud=115200"
+    fleet = tmp_path / "fleet.toml"
+    fleet.write_text("".join(f'[[vehicle]]\nsysid = {s}\nendpoint = "{endpoint}"\nflavour = "px4"\n'
+                             f'slot = {s - 1}\n\n' for s in SYSIDS), encoding="utf-8")
+    stop = threading.Event()
+    radio = threading.Thread(target=_pty_radio, args=(master, udp, stop), daemon=True)
+    radio.start()
+    out_dir = tmp_path / "run"
+    try:
+        with _external_sim(mission, "--radio-port", str(port), "--speedup", "2"):
+            code = main(["fly", str(mission), "--fleet", str(fleet), "--offboard-loss-timeout", "5.5",
+                         "--out", str(out_dir), "--rerun", "off"])
+    finally:
+        stop.set()
+        radio.join(5)
+        udp.close()
+        os.close(master)
+        os.close(slave)
+    out = capsys.readouterr().out
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert code == 0 and summary["success"], out
+    assert summary["preflight"]["go"] and summary["safe_state"] == "all landed"
+    assert summary["settings"]["connect"] == ",".join([endpoint] * 7)  # one serial link, seven vehicles
