@@ -10,9 +10,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavformation.bridge.codec import Message
+from mavformation.bridge.describe import (
+    autopilot_name,
+    estimator_healthy,
+    firmware_version,
+    missing_flight_capabilities,
+    prearm_passed,
+    vehicle_type,
+)
 from mavformation.config import nominal_reference_point
 from mavformation.errors import CommandError
 from mavformation.frames import enu_to_ned, geodetic_to_ned
@@ -22,20 +28,15 @@ from mavformation.preflight.report import Check
 from mavformation.runtime.failsafe import fit_window, lost_link_limits
 from mavformation.state import FlightMode
 
-M = mavlink
 MIN_SATELLITES = 6
 MIN_FIX_TYPE = 3  # 3D
 MIN_BATTERY_PCT = 50
 MAX_RTT_S = 1.0  # ground seconds: a setpoint older than this is not a control input any more
 MAX_LOSS = 0.5  # flights are tested at up to 30 % loss each way; a measured 50 % is beyond any of them
-MULTIROTORS = frozenset({M.MAV_TYPE_QUADROTOR, M.MAV_TYPE_HEXAROTOR, M.MAV_TYPE_OCTOROTOR,
-                         M.MAV_TYPE_TRICOPTER, M.MAV_TYPE_COAXIAL, M.MAV_TYPE_DODECAROTOR})
-AUTOPILOTS = {M.MAV_AUTOPILOT_PX4: "px4", M.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot"}
 # PX4 COM_OBL_RC_ACT: the vehicle keeps itself in the air and in place (0-5); 6 terminate, 7 disarm
 # drop it, and 2 (manual) needs a pilot a swarm does not have
 PX4_OFFBOARD_LOSS_ACTIONS = {0: "position", 1: "altitude", 3: "return", 4: "land", 5: "hold"}
 PX4_FENCE_ACTIONS = {2: "hold", 3: "return", 4: "terminate", 5: "land"}  # 0 none, 1 warning only
-_ESTIMATOR_BITS = M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_GPS
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,15 +76,14 @@ def heartbeat(facts: VehicleFacts, expected_flavour: str) -> Check:
     hb = facts.messages.get("HEARTBEAT")
     if hb is None:
         return _missing("heartbeat", "HEARTBEAT")
-    kind = M.enums["MAV_TYPE"][hb.type].name.removeprefix("MAV_TYPE_") if hb.type in M.enums["MAV_TYPE"] \
-        else str(hb.type)
-    autopilot = AUTOPILOTS.get(hb.autopilot, f"autopilot {hb.autopilot}")
-    value = f"{kind.lower()} {autopilot}"
-    if hb.type not in MULTIROTORS:
+    kind, multirotor = vehicle_type(hb)
+    autopilot = autopilot_name(hb)
+    value = f"{kind} {autopilot or f'autopilot {hb.autopilot}'}"
+    if not multirotor:
         return _fail("heartbeat", value, f"MAV_TYPE {kind} is not a multirotor; the formation flies copters")
-    if hb.autopilot not in AUTOPILOTS:
+    if autopilot is None:
         return _fail("heartbeat", value, "neither PX4 nor ArduPilot: no flavour to fly it with")
-    if expected_flavour != "auto" and AUTOPILOTS[hb.autopilot] != expected_flavour:
+    if expected_flavour not in ("auto", autopilot):
         return _fail("heartbeat", value, f"expected a {expected_flavour} vehicle")
     return Check("heartbeat", True, value, "multirotor on a supported autopilot")
 
@@ -92,13 +92,8 @@ def firmware(facts: VehicleFacts) -> Check:
     version = facts.messages.get("AUTOPILOT_VERSION")
     if version is None:
         return _missing("firmware", "AUTOPILOT_VERSION")
-    sw = int(version.flight_sw_version)
-    kind = {255: "", 192: " rc", 128: " beta", 64: " alpha", 0: " dev"}.get(sw & 0xFF, f" type {sw & 0xFF}")
-    value = f"{sw >> 24 & 0xFF}.{sw >> 16 & 0xFF}.{sw >> 8 & 0xFF}{kind}"
-    caps = int(version.capabilities)
-    needed = {"MAVLINK2": M.MAV_PROTOCOL_CAPABILITY_MAVLINK2,
-              "SET_POSITION_TARGET_LOCAL_NED": M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED}
-    lacking = [n for n, bit in needed.items() if not caps & bit]
+    value = firmware_version(version)
+    lacking = missing_flight_capabilities(version)
     if lacking:
         return _fail("firmware", value, f"lacks capability {', '.join(lacking)}")
     return Check("firmware", True, value, f"uid {int(version.uid):#x}; MAVLink 2 and local setpoints")
@@ -120,20 +115,13 @@ def gps(facts: VehicleFacts) -> Check:
     return Check("gps", True, value, f"3D fix, eph {raw.eph / 100:.1f} m")
 
 
-def _sensor_bits(status: Message, bits: int) -> bool:
-    present, enabled, health = (int(status.onboard_control_sensors_present),
-                                int(status.onboard_control_sensors_enabled),
-                                int(status.onboard_control_sensors_health))
-    return bool(present & bits == bits and enabled & bits == bits and health & bits == bits)
-
-
 def estimator(facts: VehicleFacts) -> Check:
     status = facts.messages.get("SYS_STATUS")
     if status is None:
         return _missing("estimator", "SYS_STATUS")
-    if not _sensor_bits(status, _ESTIMATOR_BITS):
+    if not estimator_healthy(status):
         return _fail("estimator", "unhealthy", "SYS_STATUS: AHRS or GPS not present, enabled and healthy")
-    if not _sensor_bits(status, M.MAV_SYS_STATUS_PREARM_CHECK):
+    if not prearm_passed(status):
         return _fail("estimator", "pre-arm fail", "SYS_STATUS: the autopilot's pre-arm checks do not pass")
     return Check("estimator", True, "healthy", "AHRS and GPS healthy, pre-arm checks pass (SYS_STATUS)")
 

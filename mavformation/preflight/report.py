@@ -78,7 +78,8 @@ class PreflightReport:
         widths = [max(len(h), *(len(cells.get((v.sysid, n), "-")) for n in names))
                   for h, v in zip(heads, self.vehicles, strict=True)]
         first = max(len("check"), *(len(n) for n in names))
-        lines = ["  ".join(["check".ljust(first), *(h.ljust(w) for h, w in zip(heads, widths, strict=True))])]
+        lines = ["  ".join(["check".ljust(first),
+                            *(h.ljust(w) for h, w in zip(heads, widths, strict=True))]).rstrip()]
         for n in names:
             row = [cells.get((v.sysid, n), "-").ljust(w) for v, w in zip(self.vehicles, widths, strict=True)]
             lines.append("  ".join([n.ljust(first), *row]).rstrip())
