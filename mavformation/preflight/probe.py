@@ -42,9 +42,10 @@ class LossCounter:
     gaps: SequenceGaps = field(default_factory=SequenceGaps)
     received: dict[int, int] = field(default_factory=dict)
     lost: dict[int, int] = field(default_factory=dict)
+    counting: bool = True  # off once preflight is done: the tap stays on the fleet, at no cost
 
     def tap(self, _timestamp_us: int, direction: str, frame: bytes) -> None:
-        head = header(frame) if direction == "in" else None
+        head = header(frame) if direction == "in" and self.counting else None
         if head is None:
             return
         gap = self.gaps.gap(head.sysid, head.compid, head.seq)

@@ -64,6 +64,7 @@ async def check_fleet(fleet: Fleet, expect: Expectations, loss: LossCounter | No
         fleet.add_tap(loss.tap)
     facts = await asyncio.gather(*(probe(fleet.link(i)) for i in range(len(fleet))))
     await _enough_frames(fleet, loss)
+    loss.counting = False
     vehicles = []
     for i, fact in enumerate(facts):
         link = fleet.link(i)
