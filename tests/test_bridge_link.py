@@ -348,7 +348,7 @@ def test_endpoint_parsing_and_templates() -> None:
     with pytest.raises(ValueError, match=r"cannot send to 0\.0\.0\.0"):
         Endpoint.parse("udpout://0.0.0.0:14580")
     with pytest.raises(ValueError, match="unknown scheme"):
-        Endpoint.parse("serial://127.0.0.1:5")
+        Endpoint.parse("tcpin://127.0.0.1:5")
 
 
 @pytest.mark.integration
