@@ -25,7 +25,7 @@ from mavformation.frames import enu_to_ned, geodetic_to_ned
 from mavformation.mission import Mission
 from mavformation.preflight.probe import VehicleFacts
 from mavformation.preflight.report import Check
-from mavformation.runtime.failsafe import fit_window, lost_link_limits
+from mavformation.runtime.failsafe import ENABLED_BY, LOST_LINK_PARAMS, fit_window, lost_link_limits
 from mavformation.state import FlightMode
 
 MIN_SATELLITES = 6
@@ -172,8 +172,10 @@ def _first_missing(facts: VehicleFacts, names: tuple[str, ...], check: str) -> C
 
 def failsafe(facts: VehicleFacts, expect: Expectations) -> Check:
     """The lost-link failsafe window fly would fit under this vehicle (fly's own rule, failsafe.py)."""
-    names = ("COM_OF_LOSS_T", "NAV_DLL_ACT", "COM_DL_LOSS_T") if facts.flavour == "px4" \
-        else ("FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "GUID_TIMEOUT")
+    guided = ("GUID_TIMEOUT",) if facts.flavour == "ardupilot" else ()
+    names = LOST_LINK_PARAMS.get(facts.flavour, ()) + guided
+    # a timeout whose switch is off need not be readable (fly does not read it either)
+    names = tuple(n for n in names if not (n in ENABLED_BY and facts.params.get(ENABLED_BY[n]) == 0))
     if (missing := _first_missing(facts, names, "failsafe")) is not None:
         return missing
     params = dict(facts.params)

@@ -57,11 +57,13 @@ def simulator_offboard_loss_timeout_s(stale_abort_s: float) -> float:
     return stale_abort_s + FAILSAFE_MARGIN_S
 
 
-# the parameters behind each flavour's lost-link failsafes (read by fly and checked by preflight)
+# the parameters behind each flavour's lost-link failsafes (read by fly and checked by preflight), and
+# the switch without which a timeout is not read (a vehicle need not even have it)
 LOST_LINK_PARAMS: dict[str, tuple[str, ...]] = {
     "px4": ("COM_OF_LOSS_T", "NAV_DLL_ACT", "COM_DL_LOSS_T"),
     "ardupilot": ("FS_GCS_ENABLE", "FS_GCS_TIMEOUT"),
 }
+ENABLED_BY = {"COM_DL_LOSS_T": "NAV_DLL_ACT", "FS_GCS_TIMEOUT": "FS_GCS_ENABLE"}
 
 
 def lost_link_limits(flavour: str, params: Mapping[str, float], *, offboard_loss_set: bool = False
@@ -97,6 +99,8 @@ async def _vehicle_limits(link: VehicleLink, offboard_loss_timeout_s: float | No
     flavour = link.flavour.name if link.flavour is not None else "unknown"
     values: dict[str, float] = {}
     for name in LOST_LINK_PARAMS.get(flavour, ()):
+        if name in ENABLED_BY and values[ENABLED_BY[name]] == 0:
+            continue
         if name == "COM_OF_LOSS_T" and offboard_loss_timeout_s is not None:
             values[name] = (await link.set_param(name, offboard_loss_timeout_s)).value
         else:
