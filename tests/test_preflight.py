@@ -24,7 +24,17 @@ from mavformation.bridge.shared import FrameSplitter, header_sysid
 from mavformation.cli import main
 from mavformation.errors import MissionError
 from mavformation.fleetfile import parse_fleet
-from mavformation.preflight import Check, PreflightReport, VehicleReport
+from mavformation.mission import load_mission
+from mavformation.preflight import (
+    Check,
+    Expectations,
+    PreflightReport,
+    PreflightSettings,
+    VehicleReport,
+    expectations,
+)
+from mavformation.preflight.checks import failsafe, failsafe_action, geofence
+from mavformation.preflight.probe import VehicleFacts
 from tests.flight_cases import short_mission
 from tests.sim_harness import running_sim
 from tests.support import MISSIONS, free_udp_block
@@ -71,6 +81,34 @@ def test_the_json_report_has_exactly_the_documented_schema_and_the_table_names_e
     table = report.table()
     assert "! 40.1 m off" in table and "sysid 2 home: far away" in table and "NO-GO: 1 of 2" in table
     assert report.reason() == "preflight NO-GO: sysid 2: home (far away)"
+
+
+def _expect(offboard_loss_timeout_s: float | None = None) -> Expectations:
+    mission = load_mission(U_TRAP)
+    return expectations(mission, SYSIDS, ["auto"] * 7,
+                        PreflightSettings(offboard_loss_timeout_s=offboard_loss_timeout_s))
+
+
+@pytest.mark.parametrize(("flavour", "params", "check", "ok", "value"), [
+    ("ardupilot", {"FS_GCS_ENABLE": 0, "GUID_TIMEOUT": 3.0}, failsafe, True, "GUID_TIMEOUT 3 s"),
+    ("ardupilot", {"FS_GCS_ENABLE": 1, "FS_GCS_TIMEOUT": 0.6, "GUID_TIMEOUT": 3.0}, failsafe, False,
+     "no window"),
+    ("ardupilot", {"FS_GCS_ENABLE": 3, "FS_GCS_TIMEOUT": 5.0, "GUID_TIMEOUT": 3.0}, failsafe, True,
+     "window 4.5 s"),
+    ("px4", {"COM_OF_LOSS_T": 1.0, "NAV_DLL_ACT": 0}, failsafe, True, "window 0.5 s"),
+    ("px4", {"COM_OF_LOSS_T": 8.0, "NAV_DLL_ACT": 2, "COM_DL_LOSS_T": 2.0}, failsafe, True, "window 1.5 s"),
+    ("px4", {"COM_OBL_RC_ACT": 6}, failsafe_action, False, "COM_OBL_RC_ACT 6"),
+    ("px4", {"COM_OBL_RC_ACT": 5}, failsafe_action, True, "hold"),
+    ("px4", {"GF_ACTION": 1}, geofence, False, "GF_ACTION 1"),
+    ("ardupilot", {"FENCE_ENABLE": 0}, geofence, False, "off"),
+    ("px4", {}, geofence, False, "unreadable"),
+])
+def test_the_parameter_checks_follow_flys_rules(flavour: str, params: dict[str, float], check: Any,
+                                                ok: bool, value: str) -> None:
+    values = {k: float(v) for k, v in params.items()}
+    facts = VehicleFacts(sysid=1, flavour=flavour, messages={}, params=values, param_errors={}, rtt_s=None)
+    got = check(facts, _expect()) if check is failsafe else check(facts)
+    assert (got.ok, got.value) == (ok, value), got
 
 
 def test_serial_endpoints_parse_with_a_default_baud_and_name_bad_ones() -> None:
