@@ -285,7 +285,8 @@ def test_a_fleet_file_over_one_serial_link_flies_the_mission(tmp_path: Path,
     radio.start()
     out_dir = tmp_path / "run"
     try:
-        with _external_sim(mission, "--radio-port", str(port), "--speedup", "2"):
+        # real time: an external simulator runs free, and a loaded box must keep up with it
+        with _external_sim(mission, "--radio-port", str(port)):
             code = main(["fly", str(mission), "--fleet", str(fleet), "--offboard-loss-timeout", "5.5",
                          "--out", str(out_dir), "--rerun", "off"])
     finally:
