@@ -101,7 +101,7 @@ def request_from_args(args: argparse.Namespace) -> FlyRequest:
                      radio=args.sim_radio, params=tuple(args.sim_param))
     if args.dry_run and args.skip_preflight:
         raise ValueError("--dry-run runs the preflight checks; it cannot --skip-preflight")
-    fleet = fleet_from_args(args, "fly")
+    fleet = fleet_from_args(args)
     overrides = Overrides(planner=args.planner, seed=args.seed, shape_mode=args.shape_mode,
                           follower_law=args.follower_law, rate_hz=args.rate_hz)
     flight: dict[str, object] = {"silence_abort_wall_s": args.silence_timeout}

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import tempfile
 from pathlib import Path
 from typing import Any, Literal
 
@@ -48,7 +49,7 @@ def register(subparsers: Any) -> None:
 async def _check(args: argparse.Namespace) -> PreflightReport:
     mission = load_mission(args.mission, map_index=args.map_index)
     count = mission.formation.count
-    fleet = fleet_from_args(args, "preflight")
+    fleet = fleet_from_args(args)
     sysids = [mission.vehicles.sysid_of(i) for i in range(count)]
     if fleet is not None:
         fleet.require_count(count)
@@ -70,9 +71,11 @@ async def _check(args: argparse.Namespace) -> PreflightReport:
         raise MavformationError(f"preflight: {exc}") from exc
     if connect is not None:
         return await preflight(connect, expect, flavour=flavour)
-    async with await SimProcess.start(args.mission, count, sim_options,
-                                      period_s=1.0 / mission.control.rate_hz) as sim:
-        return await preflight(sim.endpoints, expect, flavour=sim_flavour)
+    with tempfile.TemporaryDirectory(prefix="mavformation-preflight-") as scratch:  # the sim's stderr
+        log_path = Path(scratch) / "sim.log"
+        async with await SimProcess.start(args.mission, count, sim_options, log_path=log_path,
+                                          period_s=1.0 / mission.control.rate_hz) as sim:
+            return await preflight(sim.endpoints, expect, flavour=sim_flavour)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -25,12 +25,12 @@ def add_vehicle_arguments(parser: argparse.ArgumentParser) -> None:
                              f"(default {HOME_TOLERANCE_M:g} m)")
 
 
-def fleet_from_args(args: argparse.Namespace, command: str) -> FleetFile | None:
+def fleet_from_args(args: argparse.Namespace) -> FleetFile | None:
     """The fleet file named by `--fleet` (None without one); a usage error next to `--connect`."""
     if args.fleet is None:
         return None
     if args.connect is not None:
-        raise MavformationError(f"{command}: --fleet and --connect both name the vehicles; give one")
+        raise MavformationError("--fleet and --connect both name the vehicles; give one")
     return load_fleet(args.fleet)
 
 
