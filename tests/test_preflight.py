@@ -176,14 +176,21 @@ def test_preflight_against_the_simulator_is_go_with_every_check_of_every_vehicle
 @pytest.mark.integration
 def test_vehicles_spawned_at_another_missions_start_are_no_go_each_named(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    connect = ["--connect", "udpin://127.0.0.1:{BASE+i}", "--offboard-loss-timeout", "5.5"]
     with _external_sim(MISSIONS / "stair_corridor.toml") as sim:
-        code, report, out = _preflight(tmp_path, capsys, U_TRAP, "--connect",
-                                       f"udpin://127.0.0.1:{{{sim.base}+i}}",
-                                       "--offboard-loss-timeout", "5.5")
+        connect[1] = connect[1].replace("BASE", str(sim.base))
+        code, report, out = _preflight(tmp_path, capsys, U_TRAP, *connect)
+        # fly runs the same checks first and stays on the ground
+        flown = main(["fly", str(U_TRAP), *connect, "--out", str(tmp_path / "run"), "--rerun", "off"])
     assert code == 1 and report["go"] is False
     assert _failed(report) == {s: ["home"] for s in SYSIDS}
     for s in SYSIDS:
         assert f"sysid {s} home: 37." in out and "m from its start slot (> 2 m)" in out, out
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert flown == 1 and summary["phase"] == "preflight", summary["outcome"]
+    assert summary["reason"].startswith("preflight NO-GO: sysid 1: home (37.")
+    assert summary["safe_state"] == "on the ground (never armed)"
+    assert not any(v["armed"] for v in summary["vehicles"])
 
 
 @pytest.mark.integration
