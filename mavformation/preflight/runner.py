@@ -26,7 +26,7 @@ from mavformation.runtime.flight import STALE_ABORT_S
 HOME_TOLERANCE_M = 2.0  # a consumer GPS is good to ~1-2 m; more than that is another slot or a bad home
 DISCOVERY_TIMEOUT_S = 20.0
 HEALTHY_TIMEOUT_S = 20.0
-LOSS_SAMPLE_FRAMES = 200  # a loss fraction from 200 frames is good to about ±3 % at 30 % loss
+LOSS_SAMPLE_FRAMES = 100  # ~140 frames sent: a loss estimate good to ±4 % at 30 %, 5 sigma under MAX_LOSS
 
 
 @dataclass(frozen=True, slots=True)
