@@ -387,8 +387,12 @@ class ArduPilot(Flavour):
                 ("SIM_BATT_DRAIN", f, 60.0),
                 ("SIM_BATT_MIN_PCT", f, 50.0),
                 ("TKOFF_ALT_DFLT", f, 2.5),
-                ("FENCE_ENABLE", INT8, 0),  # ArduCopter's default: an uploaded fence is not enforced
+                # the geofence: read by preflight; an uploaded fence is enforced with FENCE_ACTION
+                # (fence.py), FENCE_RADIUS / FENCE_ALT_MAX (ArduPilot's own circle and ceiling) are not
+                ("FENCE_ENABLE", INT8, 1),
                 ("FENCE_ACTION", INT8, 1),
+                ("FENCE_RADIUS", f, 300.0),
+                ("FENCE_ALT_MAX", f, 100.0),
             )
         ]
 
