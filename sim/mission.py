@@ -136,6 +136,7 @@ class MissionServer:
             if mission_type not in self.plans:
                 return [self._ack(peer, link, mavlink.MAV_MISSION_UNSUPPORTED, mission_type)]
             if msg.count == 0:
+                self._upload = None  # a clear also ends a transfer in progress (its items would revive it)
                 self._commit(mission_type, [])
                 return [self._ack(peer, link, mavlink.MAV_MISSION_ACCEPTED, mission_type)]
             self._upload = _Upload(peer, link, mission_type, int(msg.count))

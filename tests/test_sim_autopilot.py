@@ -14,98 +14,26 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
-from mavformation_sim.autopilot import Autopilot
-from mavformation_sim.dynamics import PointMassFleet
-from mavformation_sim.flavour import ArduPilot, Behaviour, flavour_named
-from mavformation_sim.geo import GeoOrigin
+from mavformation_sim.flavour import ArduPilot, Behaviour
 from mavformation_sim.params import FLOAT_TYPE, ParamEncoding, decode, encode
-from mavformation_sim.telemetry import Telemetry
-from mavformation_sim.wire import mavlink, new_codec
+from mavformation_sim.wire import mavlink
+
+from tests.autopilot_rig import (
+    ACC,
+    ACCEPTED,
+    ALL,
+    BODY_VEL,
+    NAN,
+    ORIGIN,
+    POS,
+    POSVEL,
+    REJECTED,
+    VEL,
+    Rig,
+    upload,
+)
 
 M = mavlink
-NAN = float("nan")
-ORIGIN = GeoOrigin(47.397742, 8.545594, 488.0)
-DT = 0.02
-
-
-class Rig:
-    """N autopilots on a manual clock; ``send`` returns what the vehicle answered."""
-
-    def __init__(self, flavour: str = "px4", count: int = 1) -> None:
-        spawn = np.stack([np.zeros(count), np.arange(count) * 3.0, np.zeros(count)], axis=1)
-        self.fleet = PointMassFleet(spawn, np.zeros(count))
-        self.tel = Telemetry(self.fleet, ORIGIN, 0.0)
-        fl = flavour_named(flavour)
-        self.aps = [Autopilot(i, fl, self.fleet, ORIGIN, telemetry=self.tel) for i in range(count)]
-        self.tel.autopilots = self.aps
-        for ap in self.aps:
-            self.tel.add_link(ap.index, ap.sysid, 0.0)
-        self.gcs = M.MAVLink(None, 245, 190)
-        self.parser = new_codec(1, 1)
-        self.t = 0.0
-        self.seen: list[Any] = []
-
-    def texts(self) -> list[str]:
-        return [m.text for m in self.seen if m.get_type() == "STATUSTEXT"]
-
-    def send(self, msg: Any, i: int = 0) -> list[Any]:
-        decoded = self.parser.parse_buffer(msg.pack(self.gcs))
-        assert decoded is not None
-        self.aps[i].handle(decoded[0], i, self.t)
-        return self.drain(i)
-
-    def drain(self, i: int = 0) -> list[Any]:
-        out = [m for m, _ in self.aps[i].outbox]
-        self.aps[i].outbox.clear()
-        self.seen += out
-        return out
-
-    def run(self, seconds: float) -> None:
-        for _ in range(round(seconds / DT)):
-            self.fleet.step(DT)
-            self.t += DT
-            for ap in self.aps:
-                ap.step(self.t)
-
-    def command(self, cmd: int, *params: float, i: int = 0) -> int:
-        p = [*params, *([NAN] * (7 - len(params)))]
-        acks = [
-            m
-            for m in self.send(M.MAVLink_command_long_message(1 + i, 1, cmd, 0, *p), i)
-            if m.get_type() == "COMMAND_ACK"
-        ]
-        assert len(acks) == 1 and acks[0].command == cmd
-        assert (acks[0].target_system, acks[0].target_component) == (245, 190)
-        return int(acks[0].result)
-
-    def setpoint(
-        self,
-        mask: int,
-        *,
-        frame: int = 1,
-        pos: tuple[float, float, float] = (0.0, 0.0, 0.0),
-        vel: tuple[float, float, float] = (0.0, 0.0, 0.0),
-        acc: tuple[float, float, float] = (0.0, 0.0, 0.0),
-        yaw: float = 0.0,
-        i: int = 0,
-    ) -> None:
-        self.send(
-            M.MAVLink_set_position_target_local_ned_message(
-                int(self.t * 1000), 1 + i, 1, frame, mask, *pos, *vel, *acc, yaw, 0.0
-            ),
-            i,
-        )
-
-    def airborne(self, alt_m: float = 5.0) -> None:
-        self.send(M.MAVLink_param_set_message(1, 1, b"MIS_TAKEOFF_ALT", alt_m, FLOAT_TYPE))
-        assert self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
-        assert self.command(M.MAV_CMD_NAV_TAKEOFF) == M.MAV_RESULT_ACCEPTED
-        self.run(alt_m / 1.5 + 3.0)
-        assert self.fleet.position_ned_m[0, 2] == pytest.approx(-alt_m, abs=0.35)
-
-
-ACCEPTED, REJECTED = M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_TEMPORARILY_REJECTED
-POS, VEL, POSVEL, ALL, ACC, BODY_VEL = 0x09F8, 0x09C7, 0x09C0, 0x0800, 0x0C3F, 0x05C7
 
 
 def test_every_px4_mode_in_the_table_can_be_set_when_flying() -> None:
@@ -318,32 +246,6 @@ def test_reposition_command_int_holds_at_the_target() -> None:
     assert rig.fleet.position_ned_m[0] == pytest.approx((20.0, -10.0, -7.0), abs=0.2)
 
 
-def _upload(rig: Rig, items: list[tuple[int, int, float, float, float]], mission_type: int = 0) -> list[Any]:
-    out = rig.send(M.MAVLink_mission_count_message(1, 1, len(items), mission_type))
-    for seq, (frame, cmd, lat, lon, alt) in enumerate(items):
-        assert out[-1].get_type() == "MISSION_REQUEST_INT" and out[-1].seq == seq
-        out = rig.send(
-            M.MAVLink_mission_item_int_message(
-                1,
-                1,
-                seq,
-                frame,
-                cmd,
-                0,
-                1,
-                0,
-                1.0,
-                0,
-                NAN,
-                round(lat * 1e7),
-                round(lon * 1e7),
-                alt,
-                mission_type,
-            )
-        )
-    return out
-
-
 def test_mission_upload_retries_download_and_flight() -> None:
     rig = Rig()
     lat0, lon0 = ORIGIN.lat_deg, ORIGIN.lon_deg
@@ -358,7 +260,7 @@ def test_mission_upload_retries_download_and_flight() -> None:
         M.MAVLink_mission_item_int_message(1, 1, 1, 3, 16, 0, 1, 0, 0, 0, 0, 0, 0, 5, 0)
     )  # out of order
     assert out[-1].get_type() == "MISSION_REQUEST_INT" and out[-1].seq == 0
-    out = _upload(rig, items)
+    out = upload(rig, items)
     assert out[-1].get_type() == "MISSION_ACK" and out[-1].type == M.MAV_MISSION_ACCEPTED
     out = rig.send(
         M.MAVLink_mission_item_int_message(1, 1, 2, 6, 16, 0, 1, 0, 0, 0, 0, 0, 0, 7, 0)
@@ -371,7 +273,7 @@ def test_mission_upload_retries_download_and_flight() -> None:
     legacy = rig.send(M.MAVLink_mission_request_message(1, 1, 0, 0))[-1]
     assert legacy.get_type() == "MISSION_ITEM" and legacy.x == pytest.approx(lat0 + 10 * dlat)
     for mission_type in (1, 2):  # fence and rally plans are accepted
-        assert _upload(rig, [(0, 5001, lat0, lon0, 0.0)], mission_type)[-1].type == M.MAV_MISSION_ACCEPTED
+        assert upload(rig, [(0, 5001, lat0, lon0, 0.0)], mission_type)[-1].type == M.MAV_MISSION_ACCEPTED
     current = rig.send(M.MAVLink_mission_set_current_message(1, 1, 1))
     assert current[-1].get_type() == "MISSION_CURRENT" and current[-1].seq == 1
     rig.send(M.MAVLink_mission_set_current_message(1, 1, 0))
@@ -479,7 +381,7 @@ def test_mission_with_takeoff_land_and_return_items() -> None:
     dlat = 1 / 111_195.0
     items = [(6, 22, 0.0, 0.0, 4.0), (6, 16, lat0 + 12 * dlat, lon0, 4.0), (6, 20, 0.0, 0.0, 0.0)]
     rig.send(M.MAVLink_param_set_message(1, 1, b"RTL_RETURN_ALT", 6.0, FLOAT_TYPE))
-    assert _upload(rig, items)[-1].type == M.MAV_MISSION_ACCEPTED
+    assert upload(rig, items)[-1].type == M.MAV_MISSION_ACCEPTED
     assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
     assert rig.command(M.MAV_CMD_MISSION_START, 0) == ACCEPTED
     assert rig.aps[0].mode.name == "AUTO_MISSION"

@@ -11,13 +11,13 @@ more than `overrun_tolerance` periods late (external vehicles are real time: a l
 them) advances it by one nominal period only, so the targets slow down instead of jumping ahead; every
 such overrun is counted and its lateness summed (`reference_lag_s`). In lockstep no tick is ever late.
 
-Stale-vehicle policy (thresholds from `failsafe.FailsafeTiming`, in vehicle seconds of position age
-`now - stamp`, the stamp on the fleet's clock): a vehicle whose latest position is older than
-`hold_after_s` makes the whole formation HOLD — progress pauses, every vehicle gets its current station
-target with zero velocity, setpoints keep streaming; if it comes back still in OFFBOARD the maneuver
-resumes where it paused; once it is older than `abort_after_s` the flight aborts. A vehicle seen out of
-OFFBOARD or disarmed (a failsafe, a pilot) aborts at once. The positions of a stale tick do not count
-toward δpf.
+Stale-vehicle policy (`stale.StalePolicy`, thresholds from `failsafe.FailsafeTiming`, in vehicle seconds
+of position age `now - stamp`, the stamp on the fleet's clock): a vehicle whose latest position is older
+than `hold_after_s` makes the whole formation HOLD — progress pauses, every vehicle gets its current
+station target with zero velocity, setpoints keep streaming; if it comes back still in OFFBOARD the
+maneuver resumes where it paused; once it is older than `abort_after_s` the flight aborts. A vehicle seen
+out of OFFBOARD or disarmed (a failsafe, a pilot) aborts at once. The positions of a stale tick do not
+count toward δpf.
 
 Telemetry age. Every report's age is known from its stamp; positions are brought to the age the control
 law assumes (`control.measurement_delay_ticks`) along their reported velocities before the control step,
@@ -37,7 +37,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,6 +50,7 @@ from mavformation.frames import enu_to_ned, ned_to_enu, planar_to_ned
 from mavformation.runtime.assembly import Assembly
 from mavformation.runtime.failsafe import FailsafeTiming
 from mavformation.runtime.pacing import Pacing
+from mavformation.runtime.stale import StalePolicy
 from mavformation.runtime.summary import FlightRecorder
 from mavformation.state import FlightMode, Setpoint, VehicleState
 from mavformation.telemetry.sink import TelemetrySink
@@ -96,6 +97,7 @@ class LoopSettings:
 class _State:
     """Mutable state of the control loop between ticks."""
 
+    stale: StalePolicy
     phase: str = "assemble"
     controller: ControllerState | None = None
     assembly: Assembly | None = None
@@ -103,7 +105,6 @@ class _State:
     reference_s: float = 0.0  # the progress clock's time: vehicle time minus pauses and overruns
     previous_tick_s: float | None = None
     accelerations_m_s2: FloatArray | None = None
-    stale_since_s: dict[int, float] = field(default_factory=dict)
     holding: bool = False
     goal_since_s: float | None = None
 
@@ -152,7 +153,7 @@ class ControlLoop:
             t0 = self.pacing.now()
             deadline = t0 + s.timeout_s
             xy, _ = positions(fleet.snapshot())
-            state = _State(controller=self.controller.initial_state(),
+            state = _State(stale=StalePolicy(self.timing), controller=self.controller.initial_state(),
                            accelerations_m_s2=np.zeros((len(fleet), 2)))
             state.assembly = Assembly.to_maneuver(maneuver, xy, s.cruise_speed_m_s)
             if state.assembly.fit_residual_m > 1.0:
@@ -201,28 +202,24 @@ class ControlLoop:
         step = self._reference_step(state, now)
         stamps = np.array([snapshot[i].time_s for i in sorted(snapshot)])
         ages = now - (stamps - self._offsets_s)  # NaN (no position yet) is stale: it is not a position
-        stale = [i for i in sorted(snapshot) if not ages[i] <= timing.hold_after_s]
+        verdict = state.stale.update(ages.tolist(), now)
         for i, s in snapshot.items():
-            if i not in stale and (not s.armed or s.mode is not FlightMode.OFFBOARD):
+            if i not in verdict.stale and (not s.armed or s.mode is not FlightMode.OFFBOARD):
                 what = "disarmed" if not s.armed else f"mode {s.mode.name}"
                 raise AbortError(f"failsafe: sysid {s.sysid} left OFFBOARD ({what})")
-        for i in stale:
-            if i not in state.stale_since_s:
-                state.stale_since_s[i] = now
-                self.event(snapshot[i].sysid, "link stale: the formation holds", level="WARN")
-        for i in [i for i in state.stale_since_s if i not in stale]:
-            del state.stale_since_s[i]
+        for i in verdict.went_stale:
+            self.event(snapshot[i].sysid, "link stale: the formation holds", level="WARN")
+        for i in verdict.came_back:
             self.event(snapshot[i].sysid, "link back: the formation resumes")
-        if stale:
-            worst = max(stale, key=lambda i: float(np.nan_to_num(ages[i], nan=math.inf)))
-            if not ages[worst] <= timing.abort_after_s:
-                age = "never reported a position" if math.isnan(ages[worst]) else \
-                    f"silent for {ages[worst]:.1f} s"
-                raise AbortError(f"sysid {snapshot[worst].sysid} {age} (> {timing.abort_after_s:g} s stale "
-                                 f"window; {timing.limited_by})")
-            state.holding = True
+        if verdict.abort is not None:
+            worst = verdict.abort
+            silent = ages[worst]
+            age = "never reported a position" if math.isnan(silent) else f"silent for {silent:.1f} s"
+            raise AbortError(f"sysid {snapshot[worst].sysid} {age} (> {timing.abort_after_s:g} s stale "
+                             f"window; {timing.limited_by})")
+        state.holding = verdict.holding
+        if state.holding:
             return self._hold_commands(state)
-        state.holding = False
         state.reference_s += step
         if state.phase == "assemble":
             assert state.assembly is not None
@@ -308,7 +305,7 @@ class ControlLoop:
         else:  # the ticks in between: their signals only, so every tick's δpf is recorded
             self.sink.on_signals(now, signals)
         if self.progress is not None:
-            stale = tuple(snapshot[i].sysid for i in state.stale_since_s)
+            stale = tuple(snapshot[i].sysid for i in state.stale.since_s)
             self.progress(Progress(phase="hold" if state.holding else state.phase, vehicle_time_s=now,
                                    sigma_m=sigma, length_m=maneuver.length_m, dpf_m=signals["dpf_actual"],
                                    clearance_m=self._live_clearance_m, separation_m=self._live_separation_m,
