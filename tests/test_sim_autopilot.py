@@ -469,3 +469,71 @@ def test_ardupilot_refuses_a_takeoff_that_is_not_above_the_vehicle() -> None:
     assert rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == ACCEPTED
     rig.run(6.0)
     assert rig.fleet.position_ned_m[0, 2] == pytest.approx(-5.0, abs=0.3)
+
+
+def _set_int(rig: Rig, name: str, value: int) -> None:
+    wire = struct.unpack("<f", struct.pack("<i", value))[0] if rig.aps[0].flavour.name == "px4" else value
+    rig.send(M.MAVLink_param_set_message(1, 1, name.encode(), wire, M.MAV_PARAM_TYPE_INT32))
+
+
+@pytest.mark.parametrize("action", [6, 7])
+def test_offboard_loss_actions_6_and_7_disarm_in_the_air(action: int) -> None:
+    rig = Rig()
+    rig.airborne()
+    ap = rig.aps[0]
+    _set_int(rig, "COM_OBL_RC_ACT", action)
+    rig.setpoint(POS, pos=(0.0, 0.0, -5.0))
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, 129, 6, 0) == ACCEPTED
+    rig.run(1.2)  # > COM_OF_LOSS_T = 1 s since the last setpoint
+    assert (ap.armed, bool(rig.fleet.armed[0]), ap.mode.name) == (False, False, "OFFBOARD")
+    assert ap.counters["offboard_loss_failsafe"] == 1
+    rig.drain()
+    assert "Failsafe activated: offboard signal lost" in rig.texts()
+
+
+@pytest.mark.parametrize(("action", "mode", "armed"), [
+    (1, "AUTO_LOITER", True), (2, "AUTO_RTL", True), (3, "AUTO_LAND", True), (4, "OFFBOARD", False),
+])
+def test_px4_gcs_loss_holds_returns_lands_or_terminates(action: int, mode: str, armed: bool) -> None:
+    rig = Rig()
+    rig.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, 8, 0, 0, 0, 3))
+    rig.airborne()
+    ap = rig.aps[0]
+    _set_int(rig, "NAV_DLL_ACT", action)
+    rig.setpoint(POS, pos=(0.0, 0.0, -5.0))
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, 129, 6, 0) == ACCEPTED
+    rig.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, 8, 0, 0, 0, 3))
+    for _ in range(105):  # 10.5 s: setpoints keep coming, GCS heartbeats do not (COM_DL_LOSS_T = 10 s)
+        rig.setpoint(POS, pos=(0.0, 0.0, -5.0))
+        rig.run(0.1)
+    assert (ap.mode.name, ap.armed) == (mode, armed)
+    assert ap.counters["gcs_loss_failsafe"] == 1
+    assert ap.counters["offboard_loss_failsafe"] == 0
+
+
+def test_ardupilot_fs_gcs_enable_returns_after_fs_gcs_timeout_and_not_when_off() -> None:
+    def flown(enable: int) -> Any:
+        rig = Rig("ardupilot")
+        rig.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, 8, 0, 0, 0, 3))
+        rig.send(M.MAVLink_param_set_message(1, 1, b"FS_GCS_ENABLE", float(enable), M.MAV_PARAM_TYPE_INT8))
+        assert rig.command(M.MAV_CMD_DO_SET_MODE, 1, 4) == ACCEPTED
+        assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+        assert rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 4.0) == ACCEPTED
+        rig.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, 8, 0, 0, 0, 3))
+        rig.run(4.9)
+        assert rig.aps[0].mode.name == "GUIDED"  # FS_GCS_TIMEOUT = 5 s not yet over
+        rig.run(0.3)
+        return rig.aps[0]
+
+    on, off = flown(1), flown(0)
+    assert (on.mode.name, on.counters["gcs_loss_failsafe"]) == ("RTL", 1)
+    assert (off.mode.name, off.counters["gcs_loss_failsafe"]) == ("GUIDED", 0)
+
+
+def test_arming_is_refused_on_a_critically_low_battery_unless_forced() -> None:
+    rig = Rig()
+    ap = rig.aps[0]
+    rig.fleet.battery_fraction[0] = 0.05  # below BAT_CRIT_THR = 7 %: a drained pack
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == REJECTED
+    assert not ap.armed and rig.texts()[-1] == "Arming denied: battery critically low"
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196) == ACCEPTED and ap.armed
