@@ -4,7 +4,7 @@ exists, every `NAME.md §N` names a section that exists, and bare `§N` (the alg
 from __future__ import annotations
 
 import re
-import subprocess
+import struct
 from pathlib import Path
 
 import pytest
@@ -22,10 +22,28 @@ NUMBER = re.compile(r"§(\d+(?:\.\d+)*)")
 ALGORITHMS = "docs/algorithms.md"
 
 
+def _index_paths() -> list[str]:
+    """The paths in git's index (what `git ls-files` prints), read from the index file itself: the fast
+    run (`-m "not integration"`) starts no process, and this list is needed while collecting."""
+    git = ROOT / ".git"
+    if git.is_file():  # a worktree: ".git" names its git directory
+        git = Path(git.read_text().split("gitdir:", 1)[1].strip())
+    data = (git / "index").read_bytes()
+    signature, version, count = struct.unpack(">4sII", data[:12])
+    assert signature == b"DIRC" and version in (2, 3), f"unsupported git index version {version}"
+    paths, at = [], 12
+    for _ in range(count):
+        flags = struct.unpack(">H", data[at + 60:at + 62])[0]
+        start = at + 62 + (2 if flags & 0x4000 else 0)  # v3: extended flags
+        end = data.index(b"\0", start)
+        paths.append(data[start:end].decode())
+        at += (end - at + 8) // 8 * 8  # entries are NUL-padded to a multiple of 8 bytes
+    return paths
+
+
 def _tracked() -> list[Path]:
-    out = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
     me = Path(__file__).resolve()
-    files = [ROOT / line for line in out.splitlines()]
+    files = [ROOT / line for line in _index_paths()]
     return [f for f in files if f.suffix in TEXT_SUFFIXES and f.is_file() and f.resolve() != me]
 
 
