@@ -89,6 +89,21 @@ def planning_problems(draw: st.DrawFn) -> tuple[World, float, np.ndarray, np.nda
     return world, rho, start, goal
 
 
+# every obstacle of `worlds()` lies within 16 m of the origin (circle centres +-10 m, radius <= 6 m; the
+# polygons reach less far), so with an inflation <= 1.5 m the ring 17.5 m < |x| or |y| < 25 m is free
+FREE_RING_M = 17.5
+
+
+@st.composite
+def connected_planning_problems(draw: st.DrawFn) -> tuple[World, float, np.ndarray, np.ndarray]:
+    """Like `planning_problems`, with start and goal in the always-free ring along the bounds: both are
+    free and joined by a free path by construction, so a complete planner must find one."""
+    world = draw(worlds(max_obstacles=5))
+    rho = draw(st.floats(min_value=0.1, max_value=1.5))
+    corner = st.floats(min_value=FREE_RING_M, max_value=22.0)
+    return world, rho, np.array([-draw(corner), -draw(corner)]), np.array([draw(corner), draw(corner)])
+
+
 @st.composite
 def formation_points(draw: st.DrawFn, min_count: int = 4, max_count: int = 30) -> np.ndarray:
     """(N, 2) formation positions in a 40 x 40 m square, every pair >= 1 m apart (as d_sep keeps them),

@@ -130,4 +130,6 @@ def test_every_law_flies_the_passage_with_its_derated_gains_target_best() -> Non
         assert result.goal_error_m <= 1.0 and result.duration_s >= MANEUVER.duration_s + 3.0
         errors[law] = result.max_dpf_m
     assert errors["target"] < min(errors["consensus"], errors["feedforward"])
-    assert max(errors.values()) < 5.0
+    # the ideal fleet is deterministic: these are the laws' δpf on this passage (a change in a law, its
+    # derating or the maneuver moves them)
+    assert errors == pytest.approx({"consensus": 1.328, "feedforward": 1.228, "target": 0.058}, abs=5e-3)

@@ -16,8 +16,8 @@ from mavformation.mission import load_mission
 from tests.support import MISSIONS
 
 # junctions of the stair corridor: one per pair of consecutive steps (§8.3); the other maps squeeze at
-# trap mouths and obstacle gaps, at least once
-EXPECTED_DIPS = {"u_trap": None, "stair_corridor": 5, "random_dense": None}
+# trap mouths and obstacle gaps, as many times as their (seeded, deterministic) plans pass one
+EXPECTED_DIPS = {"u_trap": 3, "stair_corridor": 5, "random_dense": 5}
 
 
 @pytest.mark.parametrize("name", list(BENCH_MISSIONS))
@@ -37,8 +37,7 @@ def test_corridor_mode_is_certified_separated_and_recovers_between_squeezes(name
     assert float(np.min(maneuver.separation_m)) >= mission.formation.separation_m
     s_perp = np.asarray(maneuver.s_perp)
     dips = count_dips(s_perp)
-    expected = EXPECTED_DIPS[name]
-    assert dips == expected if expected is not None else dips >= 1
+    assert dips == EXPECTED_DIPS[name]
     # before the first dip, between consecutive dips and after the last one the nominal width returns
     below = s_perp < 0.95
     starts = np.flatnonzero(below[1:] & ~below[:-1]) + 1

@@ -6,7 +6,7 @@ import itertools
 import math
 
 import numpy as np
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mavformation.config import PlannerConfig
@@ -26,7 +26,7 @@ from mavformation.planning.smoothing import (
 )
 from mavformation.tape import PathTape
 from mavformation.world import Bounds, FreeSpace, World
-from tests.strategies import planning_problems
+from tests.strategies import connected_planning_problems, planning_problems
 
 PLANNER = PlannerConfig(algorithm="bi-rrt", step_m=2.0, max_iterations=3000)
 
@@ -44,15 +44,14 @@ def _solved(problem: tuple[World, float, np.ndarray, np.ndarray], seed: int
             ) -> tuple[FreeSpace, np.ndarray, np.ndarray, np.ndarray]:
     world, rho, start, goal = problem
     space = world.free_space(rho, resolution_m=0.5)
-    assume(bool(space.point_free(start)[0]) and bool(space.point_free(goal)[0]))
+    assert bool(space.point_free(start)[0]) and bool(space.point_free(goal)[0])
     result = plan(space, start, goal, PLANNER, np.random.default_rng(seed), _clock)
-    assume(result.succeeded)
+    assert result.succeeded, result.status  # a free path exists (the strategy's ring)
     return space, start, goal, result.path_xy_m
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.filter_too_much,
-                                                                 HealthCheck.too_slow])
-@given(planning_problems(), st.integers(0, 2**16), st.sampled_from(["approx", "interp", "none"]))
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(connected_planning_problems(), st.integers(0, 2**16), st.sampled_from(["approx", "interp", "none"]))
 def test_tapes_stay_free_with_uniform_arc_length(problem: tuple[World, float, np.ndarray, np.ndarray],
                                                  seed: int, mode: str) -> None:
     space, start, goal, path = _solved(problem, seed)

@@ -4,6 +4,7 @@ from a tlog alone."""
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -12,9 +13,16 @@ import pytest
 
 from mavformation.cli import main
 from mavformation.telemetry.rundir import RunDirectorySink, read_scene, read_timeseries
-from tests.telemetry_cases import SYSIDS, scripted_flight, write_third_party_tlog
+from tests.telemetry_cases import SYSIDS, affine_positions, scripted_flight, write_third_party_tlog
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _min_separation(steps: int, vehicles: int) -> float:
+    """The closest pair over the first `steps` of `telemetry_cases.affine_positions`."""
+    xy = np.stack([affine_positions(k)[:vehicles] for k in range(steps)])
+    gaps = np.linalg.norm(xy[:, :, None] - xy[:, None, :], axis=-1)
+    return float(gaps[:, ~np.eye(vehicles, dtype=bool)].min())
 
 
 def test_run_directory_sink_writes_what_the_flight_logged(tmp_path: Path) -> None:
@@ -55,7 +63,8 @@ def test_report_from_a_tlog_alone(tmp_path: Path, tmp_path_factory: pytest.TempP
     assert (tmp_path / "map.png").read_bytes()[:8] == PNG_MAGIC
     text = (tmp_path / "report.md").read_text()
     assert "Curves from flight.tlog; 3 vehicles" in text
-    assert "| min separation [m] | —" not in text  # recomputed from the tracks
+    # recomputed from the tracks: the closest pair of what the vehicles reported
+    assert f"| min separation [m] | {_min_separation(20, 3):.3f} |" in text
 
 
 def test_report_numbers_come_from_the_flight_summary_alone(tmp_path: Path) -> None:
@@ -68,9 +77,14 @@ def test_report_numbers_come_from_the_flight_summary_alone(tmp_path: Path) -> No
     assert main(["report", str(tmp_path)]) == 0
     text = (tmp_path / "report.md").read_text()
     assert "Numbers from summary.json." in text
-    assert "| max δpf actual, t > 10 s into the maneuver [m] | 0.262 |" in text
-    assert "| min separation [m] | 1.590 |" in text
-    assert "δpf commanded" not in text and text.count("0.262") == 1  # shown once, from one source
+    metrics = text.split("| metric | value |\n|---|---|\n", 1)[1].split("\n\n", 1)[0].splitlines()
+    assert metrics == [  # every number once, from the one source; none estimated from the curves
+        "| max δpf actual, t > 10 s into the maneuver [m] | 0.262 |",
+        "| mean δpf actual, t > 10 s into the maneuver [m] | 0.081 |",
+        "| max δpf actual, whole flight [m] | 0.400 |",
+        "| min clearance, closest vehicle disk [m] | 0.490 |",
+        "| min separation [m] | 1.590 |",
+    ]
 
 
 def test_report_names_a_run_directory_without_data(tmp_path: Path,
@@ -86,8 +100,11 @@ def test_report_from_a_tlog_with_the_mission_has_the_world_and_dpf(tmp_path: Pat
     assert main(["report", str(tmp_path), "--mission", str(mission)]) == 0
     text = (tmp_path / "report.md").read_text()
     assert "Curves from flight.tlog; 7 vehicles" in text
-    assert "| max / mean δpf actual [m] | —" not in text  # the formation is known: δpf recomputed
-    assert "| min clearance, centroid [m] | —" not in text  # the world is known
+    # the formation is known: the tracks are an affine image of its nominal shape, so δpf is zero
+    assert "| max / mean δpf actual [m] | 0.000 / 0.000 |" in text
+    assert "| min s⊥ / min sc | 0.810 / 0.900 |" in text  # s⊥ = 1 - 0.01 k down to k = 19
+    assert f"| min separation [m] | {_min_separation(20, 7):.3f} |" in text
+    assert re.search(r"\| min clearance, centroid \[m\] \| \d+\.\d{3} \|", text)  # the world is known
     from mavformation.commands.replay import context_from_mission
     from mavformation.telemetry.report import scene_from_context
 
