@@ -133,3 +133,13 @@ def int_wire(value: int) -> float:
     """An INT32 parameter value as PX4 carries it in PARAM_SET's float (bytewise)."""
     wire: float = struct.unpack("<f", struct.pack("<i", value))[0]
     return wire
+
+
+def drain_battery(rig: Rig, i: int = 0) -> None:
+    """Leave vehicle ``i``'s pack below the critical charge, as the sim's battery model does once flown
+    down to a floor (SIM_BAT_MIN_PCT) of 3 %: 5 % left."""
+    ap = rig.aps[i]
+    name = b"SIM_BAT_MIN_PCT" if ap.flavour.name == "px4" else b"SIM_BATT_MIN_PCT"
+    rig.send(M.MAVLink_param_set_message(1 + i, 1, name, 3.0, FLOAT_TYPE), i)
+    rig.fleet.min_fraction[i] = ap.tuning.battery_min_fraction  # the floor the model drains down to
+    rig.fleet.battery_fraction[i] = 0.05

@@ -30,6 +30,7 @@ from tests.autopilot_rig import (
     REJECTED,
     VEL,
     Rig,
+    drain_battery,
     upload,
 )
 
@@ -533,7 +534,8 @@ def test_ardupilot_fs_gcs_enable_returns_after_fs_gcs_timeout_and_not_when_off()
 def test_arming_is_refused_on_a_critically_low_battery_unless_forced() -> None:
     rig = Rig()
     ap = rig.aps[0]
-    rig.fleet.battery_fraction[0] = 0.05  # below BAT_CRIT_THR = 7 %: a drained pack
+    drain_battery(rig)  # 5 % left, below BAT_CRIT_THR = 7 %
+    rig.run(1.0)
     assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == REJECTED
     assert not ap.armed and rig.texts()[-1] == "Arming denied: battery critically low"
     assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196) == ACCEPTED and ap.armed

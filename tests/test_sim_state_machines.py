@@ -16,18 +16,19 @@ from typing import Any
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule
-from mavformation_sim.arming import BATTERY_CRITICAL
 from mavformation_sim.commands import FORCE_MAGIC
 from mavformation_sim.flavour import Behaviour, ModeDef, flavour_named
 from mavformation_sim.mission import ALL_TYPES, FENCE, MISSION, RALLY, MissionServer
 from mavformation_sim.params import FLOAT_TYPE, INT_TYPES, decode, encode
 from mavformation_sim.wire import mavlink
 
-from tests.autopilot_rig import ACCEPTED, ORIGIN, POS, Rig, upload
+from tests.autopilot_rig import ACCEPTED, ORIGIN, POS, Rig, drain_battery, upload
 
 M = mavlink
 MACHINE_SETTINGS = settings(max_examples=40, stateful_step_count=25, deadline=None,
                             suppress_health_check=[HealthCheck.too_slow])
+# fewer runs of the autopilot machines: their clock rule steps the dynamics (the bulk of the fast suite's time)
+FLYING_SETTINGS = settings(MACHINE_SETTINGS, max_examples=20, stateful_step_count=20)
 
 
 # -- modes and arming ----------------------------------------------------------------------------------
@@ -136,8 +137,7 @@ class AutopilotModes(RuleBasedStateMachine):
     @precondition(lambda self: not self.battery_low)
     @rule()
     def drain_battery(self) -> None:
-        self.rig.fleet.battery_fraction[0] = BATTERY_CRITICAL / 2.0  # as if flown empty
-        self.rig.fleet.min_fraction[0] = 0.0
+        drain_battery(self.rig)
         self.battery_low = True
 
     @rule(seconds=st.floats(0.1, 4.0))
@@ -173,9 +173,9 @@ class ArduPilotModes(AutopilotModes):
 
 
 TestPx4ModesAndArming = AutopilotModes.TestCase
-TestPx4ModesAndArming.settings = MACHINE_SETTINGS
+TestPx4ModesAndArming.settings = FLYING_SETTINGS
 TestArduPilotModesAndArming = ArduPilotModes.TestCase
-TestArduPilotModesAndArming.settings = MACHINE_SETTINGS
+TestArduPilotModesAndArming.settings = FLYING_SETTINGS
 
 
 # -- the mission protocol --------------------------------------------------------------------------------
