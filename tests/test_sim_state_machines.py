@@ -27,7 +27,7 @@ from tests.autopilot_rig import ACCEPTED, ORIGIN, POS, Rig, drain_battery, uploa
 M = mavlink
 MACHINE_SETTINGS = settings(max_examples=40, stateful_step_count=25, deadline=None,
                             suppress_health_check=[HealthCheck.too_slow])
-# fewer runs of the autopilot machines: their clock rule steps the dynamics (the bulk of the fast suite's time)
+# fewer runs of the autopilot machines: their clock rule steps the dynamics (most of their time)
 FLYING_SETTINGS = settings(MACHINE_SETTINGS, max_examples=20, stateful_step_count=20)
 
 
