@@ -1,6 +1,7 @@
 """End to end: the U-trap and the stair corridor flown by `fly_mission` against the simulator subprocess
 over real loopback UDP, judged by the summary's numbers from telemetry and by the tlog read back with
-pymavlink; the U-trap also saves flight.rrd (the `fly` default), read back with rerun's RrdReader."""
+pymavlink; the U-trap also saves flight.rrd (the `fly` default), read back with rerun's RrdReader; and
+`mavformation report` reads each flight's run directory."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import numpy as np
 import pytest
 
 from mavformation.bridge.codec import GCS_SYSID
+from mavformation.cli import main
 from mavformation.mission import load_mission
 from tests.flight_cases import SAFE_PX4_MODES, flight_positions, fly, read_tlog
 from tests.support import MISSIONS
@@ -60,6 +62,21 @@ def test_mission_flies_safely_end_to_end(tmp_path: Path, name: str, rerun: tuple
         _check_recording(result.run_dir / "flight.rrd", mission.formation.count)
     else:
         assert summary["files"]["rrd"] is None and not (result.run_dir / "flight.rrd").exists()
+    _check_report(result.run_dir, summary)
+
+
+def _check_report(run_dir: Path, summary: dict[str, object]) -> None:
+    """`mavformation report` on the flight's own run directory: its table is the summary's numbers."""
+    assert main(["report", str(run_dir)]) == 0
+    text = (run_dir / "report.md").read_text(encoding="utf-8")
+    assert "Numbers from summary.json." in text and "| success | True |" in text
+    for label, key in (("max δpf actual, t > 10 s into the maneuver", "max_dpf_m"),
+                       ("mean δpf actual, t > 10 s into the maneuver", "mean_dpf_m"),
+                       ("min clearance, closest vehicle disk", "min_clearance_m"),
+                       ("min separation", "min_separation_m")):
+        assert f"| {label} [m] | {summary[key]:.3f} |" in text, label
+    for image in ("map.png", "signals.png"):
+        assert (run_dir / image).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def _check_recording(rrd: Path, count: int) -> None:
