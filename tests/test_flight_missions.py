@@ -15,7 +15,7 @@ from mavformation.bridge.codec import GCS_SYSID
 from mavformation.cli import main
 from mavformation.mission import load_mission
 from tests.flight_cases import SAFE_PX4_MODES, flight_positions, fly, read_tlog
-from tests.support import MISSIONS
+from tests.support import MISSIONS, LineReader, free_tcp_port
 from tests.telemetry_cases import entity_paths, read_rows
 
 pytestmark = pytest.mark.integration
@@ -88,3 +88,38 @@ def _check_recording(rrd: Path, count: int) -> None:
     rows = np.array(loss, dtype=np.float64)
     assert rows.shape[0] > 100 and rows.shape[1] == count
     assert np.all(np.isfinite(rows[-1])) and float(np.nanmax(rows)) < 0.05
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # `rerun --save` streams, writes no footer
+def test_fly_rerun_connect_streams_the_flight_to_a_listening_rerun(tmp_path: Path) -> None:
+    """`fly --rerun connect URL`: the live recording goes to a running Rerun (`rerun --save`, which writes
+    what it receives), with the plan and every vehicle's track, row for row what flight.rrd keeps."""
+    import os
+    import signal
+    import subprocess
+
+    from mavformation.telemetry.targets import rerun_cli
+
+    port, received = free_tcp_port(), tmp_path / "received.rrd"
+    argv = [str(rerun_cli()), "--save", str(received), "--bind", "127.0.0.1", "--port", str(port)]
+    viewer = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                              env={**os.environ, "RERUN_ANALYTICS": "0"})
+    try:
+        LineReader(viewer.stderr).until("Listening for gRPC connections", timeout_s=60.0)
+        path = MISSIONS / "stair_corridor.toml"
+        result = fly(tmp_path, path, rerun=("connect", f"rerun+http://127.0.0.1:{port}/proxy"))
+    finally:
+        viewer.send_signal(signal.SIGINT)  # rerun --save ends its file on Ctrl-C
+        viewer.wait(timeout=20)
+    assert result.summary["success"], result.summary["outcome"]
+    saved = result.run_dir / "flight.rrd"  # streamed, and saved beside the other files all the same
+    assert result.summary["files"]["rrd"] == str(saved)
+    assert {"/world/plan/tape", "/metrics/link/loss"} <= entity_paths(received)
+    mission = load_mission(path)
+    for i in range(mission.formation.count):
+        entity = f"/world/uav/{mission.vehicles.sysid_of(i)}/pos"
+        t, cells = read_rows(received, entity, "Points2D:positions")
+        t_saved, cells_saved = read_rows(saved, entity, "Points2D:positions")
+        assert len(t) > 100
+        np.testing.assert_array_equal(t, t_saved)  # the viewer got every row the file has
+        np.testing.assert_array_equal(np.array(cells, dtype=float), np.array(cells_saved, dtype=float))
