@@ -28,6 +28,7 @@ import numpy as np
 from mavformation.bridge import Fleet
 from mavformation.formation.control import Commands
 from mavformation.runtime.control_loop import AbortError, ControlLoop, _State, positions
+from mavformation.runtime.stale import StalePolicy
 from mavformation.state import FlightMode, VehicleState
 from mavformation.waypoints.export import MANEUVER_START_INDEX
 from mavformation.waypoints.items import VehiclePlan
@@ -92,7 +93,8 @@ class MissionMonitor(ControlLoop):
     def _initial_state(self) -> _State:
         self.set_phase("mission")
         self.recorder.start_maneuver(self.start_s)
-        state = _State(phase="maneuver", controller=self.controller.initial_state())
+        state = _State(stale=StalePolicy(self.timing), phase="maneuver",
+                       controller=self.controller.initial_state())
         self.event(None, "missions started: the vehicles fly their waypoint plans")
         return state
 
