@@ -54,7 +54,10 @@ class Progress:
         if self.total:
             filled = round(_WIDTH * self.done / self.total)
             bar = "#" * filled + "." * (_WIDTH - filled)
-            return f"{self.label} [{bar}] {self.done}/{self.total} {elapsed:6.1f} s"
+            # the ETA assumes the remaining items take as long as the finished ones did on average
+            left = self.total - self.done
+            eta = f" ETA {elapsed / self.done * left:6.1f} s" if self.done and left else ""
+            return f"{self.label} [{bar}] {self.done}/{self.total} {elapsed:6.1f} s{eta}"
         return f"{self.label} {self.done} {elapsed:6.1f} s"
 
 

@@ -118,13 +118,7 @@ def run_family(family: str, folder: Path, n: int, progress: Progress, *, overrid
                obstacles: int = CLUTTER_OBSTACLES) -> list[dict[str, Any]]:
     records: list[dict[str, Any]] = []
     for map_index, mission, runs in _cases(family, folder, n, ompl is not None, obstacles):
-        t0 = time.perf_counter()
-        space = mission.free_space()
-        field = repulsion_field(space, mission.planner)
-        setup_ms = 1e3 * (time.perf_counter() - t0)
-        optimum = optimal_path(space, mission.start_xy_m, mission.goal_xy_m, clock=time.perf_counter)
-        case = _Case(family, map_index, mission, space, field, setup_ms, optimum.length_m,
-                     1e3 * optimum.elapsed_s)
+        case = _setup(family, map_index, mission)
         for planner, seed in runs:
             # the OMPL row is post-processed like an RRT planner's path (algorithm only selects that)
             algorithm = cast(PlannerName, "bi-rrt" if planner == OMPL_NAME else planner)
@@ -133,6 +127,25 @@ def run_family(family: str, folder: Path, n: int, progress: Progress, *, overrid
             records.append(_run(case, config, seed, repeat, planner=planner, ompl=ompl))
             progress.advance()
     return records
+
+
+def plan_record(family: str, mission: Mission, config: PlannerConfig, seed: int, *,
+                raw: bool = False) -> dict[str, Any]:
+    """One run of the protocol as its own case (a sweep's plan case): setup, plan and the optimal
+    reference of `mission`, then the bench record of `config` with `seed`."""
+    return _run(_setup(family, mission.map_index, mission), config, seed, 1, planner=config.algorithm,
+                ompl=None, raw=raw)
+
+
+def _setup(family: str, map_index: int | None, mission: Mission) -> _Case:
+    """The per-map work shared by its runs: free space, APF field, optimal reference."""
+    t0 = time.perf_counter()
+    space = mission.free_space()
+    field = repulsion_field(space, mission.planner)
+    setup_ms = 1e3 * (time.perf_counter() - t0)
+    optimum = optimal_path(space, mission.start_xy_m, mission.goal_xy_m, clock=time.perf_counter)
+    return _Case(family, map_index, mission, space, field, setup_ms, optimum.length_m,
+                 1e3 * optimum.elapsed_s)
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -148,20 +161,20 @@ class _Case:
 
 
 def _plan(case: _Case, config: PlannerConfig, seed: int, planner: str,
-          ompl: OmplRrtConnect | None) -> PlannedTape:
+          ompl: OmplRrtConnect | None, *, raw: bool = False) -> PlannedTape:
     mission, space = case.mission, case.space
     if planner == OMPL_NAME and ompl is not None:
         result = ompl.plan(space, mission.start_xy_m, mission.goal_xy_m, step_m=config.step_m,
                            time_limit_s=config.time_limit_s, clock=time.perf_counter)
         return tape_of(result, space, config, time.perf_counter)
     return plan_tape(space, mission.start_xy_m, mission.goal_xy_m, config,
-                     _rng(case.family, config.algorithm, seed), time.perf_counter, field=case.field)
+                     _rng(case.family, config.algorithm, seed), time.perf_counter, field=case.field, raw=raw)
 
 
 def _run(case: _Case, config: PlannerConfig, seed: int, repeat: int, *, planner: str,
-         ompl: OmplRrtConnect | None) -> dict[str, Any]:
+         ompl: OmplRrtConnect | None, raw: bool = False) -> dict[str, Any]:
     family, space = case.family, case.space
-    runs = [_plan(case, config, seed, planner, ompl) for _ in range(repeat)]
+    runs = [_plan(case, config, seed, planner, ompl, raw=raw) for _ in range(repeat)]
     out = runs[0]  # our planners: every repeat is the same computation (same seed), only times differ
 
     def fastest(stage: str) -> float:
