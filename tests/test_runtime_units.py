@@ -100,16 +100,27 @@ def test_the_flight_plan_keeps_both_trees_and_tracing_does_not_change_the_path()
 
 @pytest.mark.integration
 def test_free_port_block_is_bindable() -> None:
-    base = free_port_block(7)
     socks = []
-    try:
-        for port in range(base, base + 7):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            socks.append(s)
-            s.bind(("127.0.0.1", port))
-    finally:
-        for s in socks:
-            s.close()
+    with free_port_block(7) as block:
+        try:
+            for port in range(block.base, block.base + 7):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", port))
+        finally:
+            for s in socks:
+                s.close()
+
+
+@pytest.mark.integration
+def test_a_reserved_port_block_is_not_handed_out_again_until_released() -> None:
+    """Two flights probing the same ports at once (parallel sweep workers) get disjoint blocks: the
+    reservation, not the bind probe, decides while the first block's ground side is not bound yet."""
+    with free_port_block(7, start=26000) as first:
+        with free_port_block(7, start=26000) as second:
+            assert second.base >= first.base + 7
+    with free_port_block(7, start=first.base) as again:
+        assert again.base == first.base
 
 
 @pytest.mark.integration

@@ -4,8 +4,10 @@
 the mission, waits for its machine-readable `{"event": "ready", ...}` stdout line and exposes one
 endpoint per vehicle for the bridge. The ground side listens (`udpin://127.0.0.1:PORT`) on a block of
 consecutive ports found free just before the start (the PX4 scheme "vehicle i sends to BASE+i"), the
-sim binds OS-chosen ports, so parallel runs never collide. `stop` sends SIGINT, waits, then kills, and
-reads the sim's final `stats` line (achieved real-time factor, drop counters). The runtime and the sim
+sim binds OS-chosen ports. A free block is also *reserved* (`free_port_block`: one advisory lock file
+per port, held until `stop`): between the probe and the ground's own bind a second or so passes, in
+which a parallel flight (another sweep worker) probing the same block would find it free too. `stop`
+sends SIGINT, waits, then kills, and reads the sim's final `stats` line (achieved real-time factor, drop counters). The runtime and the sim
 share no code: this module only speaks the sim's command line and its JSON lines.
 
 With `SimOptions.lockstep` (the default) the sim runs `--lockstep`: its stdin is the pacing channel held
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import fcntl
 import json
 import logging
 import os
@@ -25,6 +28,7 @@ import random
 import signal
 import socket
 import sys
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -41,6 +45,7 @@ STOP_TIMEOUT_S = 5.0
 # below Linux's ephemeral range (32768-60999), so the OS-chosen ports the sim binds never land in it
 _PORT_RANGE = (20000, 32768)
 _PORT_TRIES = 200
+_LOCK_DIR = Path(tempfile.gettempdir()) / "mavformation-ports"
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,8 +105,45 @@ def _block_free(base: int, count: int, kind: int) -> bool:
             s.close()
 
 
-def free_port_block(count: int, *, start: int | None = None) -> int:
-    """A base port such that base..base+count-1 are all free for UDP on loopback right now.
+class PortBlock:
+    """Ports base..base+count-1, reserved for this process until `release()` (or its exit: the kernel
+    drops a dead process's locks, so a crash leaves no stale reservation)."""
+
+    def __init__(self, base: int, fds: list[int]) -> None:
+        self.base = base
+        self._fds = fds
+
+    def release(self) -> None:
+        for fd in self._fds:
+            os.close(fd)  # closing the file drops its lock
+        self._fds = []
+
+    def __enter__(self) -> PortBlock:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def _reserve(base: int, count: int) -> list[int] | None:
+    """Non-blocking exclusive locks on every port's lock file; None (nothing held) if one is taken."""
+    _LOCK_DIR.mkdir(exist_ok=True)
+    fds: list[int] = []
+    try:
+        for port in range(base, base + count):
+            fd = os.open(_LOCK_DIR / f"{port}.lock", os.O_CREAT | os.O_RDWR, 0o666)
+            fds.append(fd)
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        for fd in fds:
+            os.close(fd)
+        return None
+    return fds
+
+
+def free_port_block(count: int, *, start: int | None = None) -> PortBlock:
+    """A block of `count` consecutive UDP ports on loopback, free right now and reserved against every
+    other mavformation process until released.
 
     Candidates are random in a range below the OS's ephemeral ports (so parallel callers spread out
     and the sim's own OS-chosen ports cannot take them); LinkError if nothing is found.
@@ -111,8 +153,12 @@ def free_port_block(count: int, *, start: int | None = None) -> int:
         base = start + attempt * count if start is not None else rng.randrange(*_PORT_RANGE)
         if not _PORT_RANGE[0] <= base <= _PORT_RANGE[1] - count:
             continue
+        fds = _reserve(base, count)  # reserve first: a port another flight holds is not probed at all
+        if fds is None:
+            continue
         if _block_free(base, count, socket.SOCK_DGRAM):
-            return base
+            return PortBlock(base, fds)
+        PortBlock(base, fds).release()
     raise LinkError(f"no block of {count} free UDP ports on {HOST}")
 
 
@@ -122,7 +168,7 @@ class SimProcess:
 
     process: asyncio.subprocess.Process
     ready: dict[str, Any]
-    base_port: int
+    ports: PortBlock
     log_path: Path | None
     stats: dict[str, Any] | None = None
     lockstep: Lockstep | None = None
@@ -136,7 +182,8 @@ class SimProcess:
                     period_s: float = 0.05) -> SimProcess:
         """Start the sim spawned from `mission_path` (`count` vehicles); LinkError (with the tail of its
         stderr) if it does not become ready. `period_s`: the lockstep grant step (the control period)."""
-        base = free_port_block(count)
+        ports = free_port_block(count)
+        base = ports.base
         args = [sys.executable, "-m", "mavformation_sim", "--spawn-from", str(mission_path),
                 "--speedup", f"{options.speedup:g}", "--flavour", options.flavour,
                 "--base-port", str(base), "--bind-port", "0", "--gcs-port", str(options.gcs_port),
@@ -158,9 +205,15 @@ class SimProcess:
         # killed outright (SIGKILL), the closed lockstep stdin (or `--parent-pid`) makes the sim land its
         # vehicles and exit instead of orphaning them in the air.
         stdin = asyncio.subprocess.PIPE if options.lockstep else asyncio.subprocess.DEVNULL
-        process = await asyncio.create_subprocess_exec(*args, stdin=stdin, stdout=asyncio.subprocess.PIPE,
-                                                       stderr=stderr, start_new_session=True)
-        sim = cls(process, {}, base, log_path, _log_file=log_file)
+        try:
+            process = await asyncio.create_subprocess_exec(*args, stdin=stdin, stdout=asyncio.subprocess.PIPE,
+                                                           stderr=stderr, start_new_session=True)
+        except BaseException:
+            ports.release()
+            if log_file is not None:
+                log_file.close()
+            raise
+        sim = cls(process, {}, ports, log_path, _log_file=log_file)
         if options.lockstep:
             sim.lockstep = Lockstep(sim._send_grant, period_s)
         loop = asyncio.get_running_loop()
@@ -236,6 +289,10 @@ class SimProcess:
         return [f"udpin://{HOST}:{self.base_port + i}" for i in range(self.count)]
 
     @property
+    def base_port(self) -> int:
+        return self.ports.base
+
+    @property
     def sysids(self) -> list[int]:
         return [int(v["sysid"]) for v in self.ready["vehicles"]]
 
@@ -274,6 +331,7 @@ class SimProcess:
         if self._log_file is not None:
             self._log_file.close()
             self._log_file = None
+        self.ports.release()  # the ground has closed its links by now (the flight ended before stop)
 
     async def __aenter__(self) -> SimProcess:
         return self
