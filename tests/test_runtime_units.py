@@ -116,9 +116,8 @@ def test_free_port_block_is_bindable() -> None:
 def test_a_reserved_port_block_is_not_handed_out_again_until_released() -> None:
     """Two flights probing the same ports at once (parallel sweep workers) get disjoint blocks: the
     reservation, not the bind probe, decides while the first block's ground side is not bound yet."""
-    with free_port_block(7, start=26000) as first:
-        with free_port_block(7, start=26000) as second:
-            assert second.base >= first.base + 7
+    with free_port_block(7, start=26000) as first, free_port_block(7, start=26000) as second:
+        assert second.base >= first.base + 7
     with free_port_block(7, start=first.base) as again:
         assert again.base == first.base
 

@@ -7,8 +7,9 @@ consecutive ports found free just before the start (the PX4 scheme "vehicle i se
 sim binds OS-chosen ports. A free block is also *reserved* (`free_port_block`: one advisory lock file
 per port, held until `stop`): between the probe and the ground's own bind a second or so passes, in
 which a parallel flight (another sweep worker) probing the same block would find it free too. `stop`
-sends SIGINT, waits, then kills, and reads the sim's final `stats` line (achieved real-time factor, drop counters). The runtime and the sim
-share no code: this module only speaks the sim's command line and its JSON lines.
+sends SIGINT, waits, then kills, and reads the sim's final `stats` line (achieved real-time factor, drop
+counters). The runtime and the sim share no code: this module only speaks the sim's command line and
+its JSON lines.
 
 With `SimOptions.lockstep` (the default) the sim runs `--lockstep`: its stdin is the pacing channel held
 by `SimProcess.lockstep` (`lockstep.py`), its `at` lines are routed there by a reader task, and a closed
