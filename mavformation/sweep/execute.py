@@ -45,6 +45,13 @@ def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
         yield client
 
 
+def _on_worker(case: Case, *, runs_dir: str | None, record: bool) -> dict[str, Any]:
+    """The case's row, with the worker that ran it (which machine, for a cluster's failures)."""
+    from distributed import get_worker  # noqa: PLC0415
+
+    return {**run_case(case, runs_dir=runs_dir, record=record), "worker": get_worker().address}
+
+
 def _quiet_cases(level: int) -> None:
     logging.getLogger("mavformation").setLevel(level)
 
@@ -61,7 +68,7 @@ def run_cases(cases: list[Case], store: ResultStore, *, workers: int | None = No
     with dask_client(workers, scheduler) as client, Progress(len(todo), "sweep") as bar:
         # a case's own warnings (a link gone stale under 30 % loss) are in its row, not on the terminal
         client.run(_quiet_cases, logging.getLogger("distributed").level)
-        futures = {client.submit(run_case, case, runs_dir=runs_dir, record=record, pure=False): case
+        futures = {client.submit(_on_worker, case, runs_dir=runs_dir, record=record, pure=False): case
                    for case in todo}
         for future in as_completed(futures):
             case = futures[future]
