@@ -9,7 +9,8 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-PROTOCOLS: tuple[str, ...] = ("planners", "telemetry", "formation", "free_space", "bridge", "sim", "flights")
+PROTOCOLS: tuple[str, ...] = ("planners", "telemetry", "formation", "free_space", "bridge", "sim", "flights",
+                              "sweep")
 
 
 def register(subparsers: Any) -> None:

@@ -5,7 +5,8 @@ sweep runs their Cartesian product, one case per Dask task, on a LocalCluster of
 (default: one per core) or on an existing cluster (`--scheduler tcp://HOST:PORT`). Rows go to
 DIR/results.parquet as cases finish, the per-setting table to DIR/summary.md. Running the same spec into
 the same DIR again runs only the cases not in results.parquet yet. Flight cases run at speed-up 10 in
-lockstep unless the grid sets `speedup`, without a Rerun recording unless `--record`.
+lockstep unless the grid sets `speedup`, without a Rerun recording unless `--record`, and end once every
+vehicle confirmed LAND at the goal unless `--wait-landed`.
 Exit code 0 when every case ran and no flight breached the separation, 1 otherwise, 2 for a bad spec.
 Needs the `distributed` extra: pip install 'mavformation[distributed]'.
 """
@@ -33,6 +34,9 @@ def register(subparsers: Any) -> None:
                         help="keep each flight's run directory as RUNS_DIR/<case id> (default: none kept)")
     parser.add_argument("--record", action="store_true",
                         help="flights also save flight.rrd in their run directory (needs --runs-dir)")
+    parser.add_argument("--wait-landed", action="store_true",
+                        help="flights wait for touchdown after the goal, as fly does (default: they end "
+                             "once every vehicle confirmed LAND)")
     parser.set_defaults(handler=run)
 
 
@@ -53,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
     from mavformation.sweep.cases import expand  # noqa: PLC0415
     from mavformation.sweep.execute import run_cases  # noqa: PLC0415
     from mavformation.sweep.results import ResultStore  # noqa: PLC0415
+    from mavformation.sweep.run_case import FlightSettings  # noqa: PLC0415
     from mavformation.sweep.spec import load_spec  # noqa: PLC0415
     from mavformation.sweep.summary import table, write_summary  # noqa: PLC0415
 
@@ -68,8 +73,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"sweep {args.spec}: {len(cases)} {spec.kind} cases, {finished} already in "
           f"{store.path}, running {len(cases) - finished}")
     runs_dir = str(args.runs_dir.resolve()) if args.runs_dir is not None else None
-    run_cases(cases, store, workers=args.workers, scheduler=args.scheduler, runs_dir=runs_dir,
-              record=args.record)
+    run_cases(cases, store, workers=args.workers, scheduler=args.scheduler,
+              flights=FlightSettings(runs_dir, args.record, args.wait_landed))
     rows = [row for row in store.rows if row["case_id"] in ids]
     grid_keys = [key for key, _ in spec.grid]
     print("\n".join(table(rows, grid_keys)))

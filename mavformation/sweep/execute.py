@@ -19,7 +19,7 @@ from mavformation.progress import Progress
 from mavformation.sweep import require_distributed
 from mavformation.sweep.cases import Case
 from mavformation.sweep.results import ResultStore
-from mavformation.sweep.run_case import run_case
+from mavformation.sweep.run_case import FlightSettings, run_case
 
 CONNECT_TIMEOUT_S = 30.0
 
@@ -45,11 +45,11 @@ def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
         yield client
 
 
-def _on_worker(case: Case, *, runs_dir: str | None, record: bool) -> dict[str, Any]:
+def _on_worker(case: Case, flights: FlightSettings) -> dict[str, Any]:
     """The case's row, with the worker that ran it (which machine, for a cluster's failures)."""
     from distributed import get_worker  # noqa: PLC0415
 
-    return {**run_case(case, runs_dir=runs_dir, record=record), "worker": get_worker().address}
+    return {**run_case(case, flights), "worker": get_worker().address}
 
 
 def _quiet_cases(level: int) -> None:
@@ -57,7 +57,7 @@ def _quiet_cases(level: int) -> None:
 
 
 def run_cases(cases: list[Case], store: ResultStore, *, workers: int | None = None,
-              scheduler: str | None = None, runs_dir: str | None = None, record: bool = False) -> int:
+              scheduler: str | None = None, flights: FlightSettings | None = None) -> int:
     """Run every case whose id is not in `store` yet; the number run."""
     done = store.done_ids()
     todo = [case for case in cases if case.case_id not in done]
@@ -68,7 +68,8 @@ def run_cases(cases: list[Case], store: ResultStore, *, workers: int | None = No
     with dask_client(workers, scheduler) as client, Progress(len(todo), "sweep") as bar:
         # a case's own warnings (a link gone stale under 30 % loss) are in its row, not on the terminal
         client.run(_quiet_cases, logging.getLogger("distributed").level)
-        futures = {client.submit(_on_worker, case, runs_dir=runs_dir, record=record, pure=False): case
+        settings = flights or FlightSettings()
+        futures = {client.submit(_on_worker, case, settings, pure=False): case
                    for case in todo}
         for future in as_completed(futures):
             case = futures[future]

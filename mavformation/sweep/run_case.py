@@ -29,12 +29,26 @@ from mavformation.sweep.options import case_namespace
 SWEEP_SPEEDUP = 10.0
 
 
-def run_case(case: Case, *, runs_dir: str | None = None, record: bool = False) -> dict[str, Any]:
-    """The case's flat result row. `runs_dir`: keep the flight's run directory there (as
-    `<runs_dir>/<case_id>`; else a temporary one is removed); `record`: also save its flight.rrd."""
+@dataclasses.dataclass(frozen=True, slots=True)
+class FlightSettings:
+    """How a sweep flies its flight cases (the same for every case of a sweep).
+
+    runs_dir: keep each flight's run directory as `<runs_dir>/<case_id>` (None: a temporary one, removed).
+    record: also save flight.rrd there. wait_landed: wait for touchdown after the goal, as `fly` does;
+    by default a sweep flight ends once every vehicle confirmed LAND (its private simulator is stopped
+    then), which saves the ~14 vehicle s of descent from 10 m that no verdict number depends on.
+    """
+
+    runs_dir: str | None = None
+    record: bool = False
+    wait_landed: bool = False
+
+
+def run_case(case: Case, flights: FlightSettings | None = None) -> dict[str, Any]:
+    """The case's flat result row."""
     t0 = time.monotonic()
     try:
-        row = _plan_row(case) if case.kind == "plan" else _flight_row(case, runs_dir, record)
+        row = _plan_row(case) if case.kind == "plan" else _flight_row(case, flights or FlightSettings())
     except Exception as exc:
         row = {"success": False, "reason": f"error: {type(exc).__name__}: {exc}",
                "error": traceback.format_exc(limit=-3)}
@@ -59,7 +73,7 @@ def _plan_row(case: Case) -> dict[str, Any]:
     return row
 
 
-def _flight_row(case: Case, runs_dir: str | None, record: bool) -> dict[str, Any]:
+def _flight_row(case: Case, flights: FlightSettings) -> dict[str, Any]:
     from mavformation.commands.fly import request_from_args  # noqa: PLC0415 - loads the runtime
     from mavformation.runtime.session import fly_mission  # noqa: PLC0415
 
@@ -69,7 +83,9 @@ def _flight_row(case: Case, runs_dir: str | None, record: bool) -> dict[str, Any
     # the seed is the planner's and the simulator's (its loss and jitter draws), so seeds sample both
     request = dataclasses.replace(
         request, map_index=case.map_index, overrides=dataclasses.replace(request.overrides, seed=case.seed),
-        sim=dataclasses.replace(request.sim, seed=case.seed), rerun=None if record else ("off",))
+        sim=dataclasses.replace(request.sim, seed=case.seed), rerun=None if flights.record else ("off",),
+        flight={**request.flight, "wait_landed": flights.wait_landed})
+    runs_dir = flights.runs_dir
     with tempfile.TemporaryDirectory(prefix="mavformation-sweep-") as scratch:
         out = Path(runs_dir) / case.case_id if runs_dir is not None else Path(scratch) / case.case_id
         summary = asyncio.run(fly_mission(dataclasses.replace(request, out=out))).summary
