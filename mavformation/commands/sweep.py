@@ -3,7 +3,7 @@
 The spec names missions, maps, seeds and a grid of `fly` / `plan` options (see missions/sweeps/); the
 sweep runs their Cartesian product, one case per Dask task, on a LocalCluster of `--workers` processes
 (default: one per core) or on an existing cluster (`--scheduler tcp://HOST:PORT`). Rows go to
-DIR/results.parquet as cases finish, the per-setting table to DIR/summary.md. Running the same spec into
+DIR/results.parquet as cases finish, the per-setting table to summary.md there. Running the same spec into
 the same DIR again runs only the cases not in results.parquet yet. Flight cases run at speed-up 10 in
 lockstep unless the grid sets `speedup`, without a Rerun recording unless `--record`, and end once every
 vehicle confirmed LAND at the goal unless `--wait-landed`.

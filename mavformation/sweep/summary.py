@@ -1,5 +1,5 @@
-"""DIR/summary.md: the per-setting table of a sweep (one row per mission x grid setting, over its maps
-and seeds).
+"""summary.md in the sweep folder: the per-setting table of a sweep (one row per mission x grid setting,
+over its maps and seeds).
 
 Columns: cases, success rate, errored cases (the case raised or its worker died), separation breaches
 (flights whose reported positions came closer than `formation.separation_m`: must be 0), the
