@@ -9,6 +9,7 @@ a flight case's wall time goes, as medians over the flights: the worker's case w
 start-up (mission load and planning, simulator start, discovery and health wait, on the ground clock);
 the vehicle-time phases from the flight's events (sim boot to fleet healthy, take-off, failsafe setup
 and OFFBOARD entry with the assembly, the maneuver, the hold and landing) and the achieved speed-up.
+The CPU each control tick costs the ground and the simulator shows what bounds the achieved speed-up.
 Numbers only: nothing here is asserted.
 """
 
@@ -92,6 +93,12 @@ def _phases(row: dict[str, Any]) -> dict[str, float]:
     return out
 
 
+def _per_tick(rows: list[dict[str, Any]], key: str) -> str:
+    values = [1e3 * float(r[key]) / float(r["loop.ticks"]) for r in rows
+              if isinstance(r.get(key), int | float) and r.get("loop.ticks")]
+    return f"{statistics.median(values):.2f}" if values else "-"
+
+
 def _median(rows: list[dict[str, Any]], key: str) -> str:
     values = [float(r[key]) for r in rows if isinstance(r.get(key), int | float)]
     return f"{statistics.median(values):.2f}" if values else "-"
@@ -119,7 +126,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"  case wall s {_median(flown, 'case_wall_s')}  flight start-up wall s "
           f"{_median(flown, 'startup_wall_s')} (of which planning {_median(flown, 'planner.prepare_s')})  "
           f"flown wall s {_median(flown, 'flight_wall_s')}")
-    print(f"  achieved speed-up {_median(flown, 'achieved_speedup')} (requested {args.speedup:g})")
+    print(f"  achieved speed-up {_median(flown, 'achieved_speedup')} (requested {args.speedup:g}); CPU ms per "
+          f"control tick: ground {_per_tick(flown, 'cpu_s.ground_flight')} + simulator "
+          f"{_per_tick(flown, 'cpu_s.simulator')} (in lockstep the speed-up is what the CPU left allows)")
     phases = [_phases(r) for r in flown]
     labels = [label for label, _ in _PHASES] + ["hold+landing"]
     cells = []
