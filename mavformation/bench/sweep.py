@@ -126,8 +126,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"  case wall s {_median(flown, 'case_wall_s')}  flight start-up wall s "
           f"{_median(flown, 'startup_wall_s')} (of which planning {_median(flown, 'planner.prepare_s')})  "
           f"flown wall s {_median(flown, 'flight_wall_s')}")
-    print(f"  achieved speed-up {_median(flown, 'achieved_speedup')} (requested {args.speedup:g}); CPU ms per "
-          f"control tick: ground {_per_tick(flown, 'cpu_s.ground_flight')} + simulator "
+    print(f"  achieved speed-up {_median(flown, 'achieved_speedup')} (requested {args.speedup:g}); "
+          f"CPU ms per control tick: ground {_per_tick(flown, 'cpu_s.ground_flight')} + simulator "
           f"{_per_tick(flown, 'cpu_s.simulator')} (in lockstep the speed-up is what the CPU left allows)")
     phases = [_phases(r) for r in flown]
     labels = [label for label, _ in _PHASES] + ["hold+landing"]
