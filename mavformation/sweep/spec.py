@@ -18,6 +18,7 @@ value, like a mission file's.
 from __future__ import annotations
 
 import argparse
+import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,8 +50,6 @@ class SweepSpec:
 
 def load_spec(path: Path) -> SweepSpec:
     """Read and validate a spec file; MissionError (one line) on anything wrong."""
-    import tomllib  # noqa: PLC0415 - stdlib, only needed here
-
     source = str(path)
     try:
         with path.open("rb") as f:
@@ -83,9 +82,9 @@ def parse_spec(data: Mapping[str, Any], path: Path) -> SweepSpec:
                   for k, v in enumerate(reader.array(top.get("seeds", [0]), "seeds")))
     if not seeds:
         raise reader.fail("seeds", "must list at least one seed")
-    for name, values in (("maps", maps), ("seeds", seeds)):
+    for name, values in (("missions", missions), ("maps", maps), ("seeds", seeds)):
         if len(set(values)) != len(values):
-            raise reader.fail(name, "duplicate value", list(values))
+            raise reader.fail(name, "duplicate value", [str(v) if isinstance(v, Path) else v for v in values])
     options = sweep_options(kind)
     raw_grid = reader.table(top.get("grid", {}), "grid", tuple(options))
     grid = tuple((key, _grid_values(reader, kind, options[key], value, f"grid.{key}"))
