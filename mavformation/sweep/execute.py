@@ -65,20 +65,21 @@ def run_cases(cases: list[Case], store: ResultStore, *, workers: int | None = No
         return 0
     from distributed import as_completed  # noqa: PLC0415
 
-    with dask_client(workers, scheduler) as client, Progress(len(todo), "sweep") as bar:
-        # a case's own warnings (a link gone stale under 30 % loss) are in its row, not on the terminal
-        client.run(_quiet_cases, logging.getLogger("distributed").level)
-        settings = flights or FlightSettings()
-        futures = {client.submit(_on_worker, case, settings, pure=False): case
-                   for case in todo}
-        for future in as_completed(futures):
-            case = futures[future]
-            try:
-                row = future.result()
-            except Exception as exc:  # the worker died under the case, or Dask could not run it
-                row = {"success": False, "reason": f"crashed: {type(exc).__name__}: {exc}",
-                       "error": "".join(traceback.format_exception_only(exc)), **case.fields()}
-            store.add(row)
-            bar.advance()
-    store.flush()
+    try:
+        with dask_client(workers, scheduler) as client, Progress(len(todo), "sweep") as bar:
+            # a case's own warnings (a link gone stale under 30 % loss) are in its row, not on the terminal
+            client.run(_quiet_cases, logging.getLogger("distributed").level)
+            settings = flights or FlightSettings()
+            futures = {client.submit(_on_worker, case, settings, pure=False): case for case in todo}
+            for future in as_completed(futures):
+                case = futures[future]
+                try:
+                    row = future.result()
+                except Exception as exc:  # the worker died under the case, or Dask could not run it
+                    row = {"success": False, "reason": f"crashed: {type(exc).__name__}: {exc}",
+                           "error": "".join(traceback.format_exception_only(exc)), **case.fields()}
+                store.add(row)
+                bar.advance()
+    finally:  # Ctrl-C included: every finished row is kept for the re-run
+        store.flush()
     return len(todo)
