@@ -33,7 +33,8 @@ def planar_to_ned(vec_xy: FloatArray, vertical_up: float | FloatArray = 0.0) -> 
 
 
 def geodetic_to_ned(
-    lat_deg: FloatArray, lon_deg: FloatArray, alt_m: FloatArray, home: tuple[float, float, float]
+    lat_deg: float | FloatArray, lon_deg: float | FloatArray, alt_m: float | FloatArray,
+    home: tuple[float, float, float],
 ) -> FloatArray:
     """Geodetic (deg, deg, m AMSL) -> LOCAL_NED metres relative to `home` (lat, lon, alt AMSL)."""
     lat0, lon0, alt0 = home

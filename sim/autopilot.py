@@ -92,9 +92,17 @@ class Autopilot(VehicleState):
             if answer.problem == "unknown_param" and kind == "PARAM_SET":
                 self.statustext(M.MAV_SEVERITY_WARNING, f"unknown parameter {msg.param_id}")
         if answer.changed is not None:
-            self.tuning = self.flavour.tuning(self.params)
-            self.guidance.tuning = self.tuning
+            self._retune()
             self.send(answer.changed)  # PX4 echoes a PARAM_SET on every link
+
+    def set_param(self, name: str, value: float) -> None:
+        """A parameter set at start-up (``--param``); KeyError/ValueError on a bad name/value."""
+        self.params.set(name, value)
+        self._retune()
+
+    def _retune(self) -> None:
+        self.tuning = self.flavour.tuning(self.params)
+        self.guidance.tuning = self.tuning
 
     def step(self, now_s: float) -> None:
         """Advance timers, failsafes and the running activity to sim time ``now_s``."""

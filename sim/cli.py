@@ -31,7 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from .geo import GeoOrigin
+from .flavour import flavour_named
+from .geo import GeoOrigin, local_origins
 from .link import Impairment
 from .ports import MAX_VEHICLES
 from .server import SimConfig, SimServer
@@ -86,6 +87,24 @@ def _impair(text: str) -> tuple[int, str, float, float, float]:
     return vehicle, parts[1], numbers[0], numbers[1], jitter
 
 
+def _param(text: str) -> tuple[int, str, float]:
+    head, sep, value = text.partition("=")
+    vehicle, colon, name = head.partition(":")
+    try:
+        if not (sep and colon and name):
+            raise ValueError
+        return int(vehicle), name, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--param expects I:NAME=VALUE, got {text!r}") from None
+
+
+def _scatter(text: str) -> float:
+    value = _floats(text, 1, "--origin-scatter-m")[0]
+    if value < 0.0:
+        raise argparse.ArgumentTypeError(f"--origin-scatter-m must be >= 0, got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mavformation-sim", description=__doc__.splitlines()[0])
     p.add_argument(
@@ -94,6 +113,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spawn-from", type=Path, help="mission TOML: spawn at start + formation positions")
     p.add_argument(
         "--home", type=lambda s: _floats(s, 3, "--home"), help="origin LAT,LON,ALT (deg, deg, m AMSL)"
+    )
+    p.add_argument(
+        "--local-origin",
+        choices=("vehicle", "fleet"),
+        default="vehicle",
+        help="LOCAL_POSITION_NED from each vehicle's own EKF origin at its spawn point (vehicle, as real "
+        "vehicles booted apart), or from the one fleet origin (fleet)",
+    )
+    p.add_argument(
+        "--origin-scatter-m",
+        type=_scatter,
+        default=0.0,
+        help="with --local-origin vehicle: move each EKF origin by a seeded random offset so the origins "
+        "spread over this many metres",
+    )
+    p.add_argument(
+        "--param",
+        type=_param,
+        action="append",
+        default=[],
+        help="I:NAME=VALUE — set vehicle I's parameter before it boots (e.g. 2:MPC_XY_VEL_MAX=2); repeatable",
     )
     p.add_argument("--speedup", type=float, default=1.0, help="sim time = K x wall time")
     p.add_argument("--flavour", choices=("px4", "ardupilot"), default="px4")
@@ -217,6 +257,12 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         for d in ("up", "down") if direction == "both" else (direction,):
             overrides[(vehicle, d)] = (loss, delay_ms, jitter_ms)
     default = (args.loss, args.delay_ms, args.jitter_ms)
+    known = {spec.name for spec in flavour_named(args.flavour).param_specs(1)}
+    for vehicle, name, _ in args.param:
+        if not 0 <= vehicle < count:
+            raise SystemExit(f"--param {vehicle}:{name}: vehicle {vehicle} does not exist (count {count})")
+        if name not in known:
+            raise SystemExit(f"--param {vehicle}:{name}: no parameter {name} in the {args.flavour} flavour")
 
     def impairment(vehicle: int, direction: str) -> Impairment:
         loss, delay_ms, jitter_ms = overrides.get((vehicle, direction), default)
@@ -240,6 +286,8 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
             up=up,
             down=down,
             seed=args.seed,
+            local_origin_ned_m=local_origins(spawn, args.local_origin, args.origin_scatter_m, args.seed),
+            params=tuple(args.param),
         )
     except ValueError as exc:
         raise SystemExit(f"mavformation-sim: {exc}") from exc

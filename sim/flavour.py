@@ -65,6 +65,8 @@ class Tuning:
 
     xy_cruise_m_s: float
     xy_vel_max_m_s: float
+    offboard_xy_m_s: float  # what OFFBOARD / GUIDED setpoints are clipped to (PX4 MPC_XY_VEL_MAX,
+    offboard_acc_xy_m_s2: float  # MPC_ACC_HOR; ArduPilot WPNAV_SPEED, WPNAV_ACCEL)
     z_up_m_s: float
     z_down_m_s: float
     acc_xy_m_s2: float
@@ -234,6 +236,7 @@ class PX4(Flavour):
                 ("MPC_Z_VEL_MAX_DN", f, 1.5),
                 ("MPC_ACC_HOR", f, 3.0),
                 ("MPC_ACC_HOR_MAX", f, 5.0),
+                ("MPC_JERK_AUTO", f, 4.0),
                 ("MPC_ACC_UP_MAX", f, 4.0),
                 ("MPC_ACC_DOWN_MAX", f, 3.0),
                 ("MPC_TKO_SPEED", f, 1.5),
@@ -265,6 +268,8 @@ class PX4(Flavour):
         return Tuning(
             xy_cruise_m_s=p("MPC_XY_CRUISE"),
             xy_vel_max_m_s=p("MPC_XY_VEL_MAX"),
+            offboard_xy_m_s=p("MPC_XY_VEL_MAX"),
+            offboard_acc_xy_m_s2=p("MPC_ACC_HOR"),
             z_up_m_s=p("MPC_Z_VEL_MAX_UP"),
             z_down_m_s=p("MPC_Z_VEL_MAX_DN"),
             acc_xy_m_s2=p("MPC_ACC_HOR"),
@@ -361,6 +366,7 @@ class ArduPilot(Flavour):
                 ("WPNAV_SPEED_DN", f, 150.0),
                 ("WPNAV_ACCEL", f, 250.0),
                 ("WPNAV_RADIUS", f, 200.0),
+                ("PSC_JERK_XY", f, 5.0),
                 ("LOIT_SPEED", f, 1250.0),
                 ("LAND_SPEED", INT16, 50),
                 ("PILOT_SPEED_UP", INT16, 250),
@@ -390,6 +396,8 @@ class ArduPilot(Flavour):
         return Tuning(
             xy_cruise_m_s=speed,
             xy_vel_max_m_s=max(speed, p("LOIT_SPEED") / 100.0),
+            offboard_xy_m_s=speed,
+            offboard_acc_xy_m_s2=p("WPNAV_ACCEL") / 100.0,
             z_up_m_s=p("WPNAV_SPEED_UP") / 100.0,
             z_down_m_s=p("WPNAV_SPEED_DN") / 100.0,
             acc_xy_m_s2=p("WPNAV_ACCEL") / 100.0,

@@ -68,3 +68,21 @@ class GeoOrigin:
         north = k * (cos_lat0 * np.sin(lat) - sin_lat0 * np.cos(lat) * np.cos(dlon)) * EARTH_RADIUS_M
         east = k * np.cos(lat) * np.sin(dlon) * EARTH_RADIUS_M
         return north, east
+
+
+def local_origins(spawn_ned_m: FloatArray, mode: str, scatter_m: float, seed: int) -> FloatArray:
+    """Each vehicle's EKF origin in the fleet frame: the fleet origin for every vehicle (``fleet``), or
+    the vehicle's own spawn point (``vehicle``, as a vehicle booted there), moved by up to
+    ``scatter_m / 2`` in a seeded random direction so the origins spread over ``scatter_m`` metres (a
+    vehicle powered up elsewhere and carried to its slot). On the ground: z = 0."""
+    spawn = np.asarray(spawn_ned_m, dtype=np.float64)
+    if mode == "fleet":
+        return np.zeros_like(spawn)
+    rng = np.random.default_rng(seed)
+    radius = scatter_m / 2.0 * np.sqrt(rng.random(len(spawn)))
+    angle = rng.uniform(0.0, 2.0 * math.pi, len(spawn))
+    origins = spawn.copy()
+    origins[:, 0] += radius * np.cos(angle)
+    origins[:, 1] += radius * np.sin(angle)
+    origins[:, 2] = 0.0
+    return origins

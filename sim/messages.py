@@ -114,7 +114,8 @@ def stream_message(source: VehicleSource, vehicle: int, name: str, now_s: float)
         return M.MAVLink_system_time_message(int((source.unix_epoch_s + now_s) * 1e6), boot_ms)
     # one-shot forms of the batched streams (telemetry frames those per step), e.g. for REQUEST_MESSAGE
     if name == "LOCAL_POSITION_NED":
-        return M.MAVLink_local_position_ned_message(boot_ms, *map(float, p), *map(float, v))
+        return M.MAVLink_local_position_ned_message(boot_ms, *map(float, p - ap.local_origin_ned_m),
+                                                    *map(float, v))
     if name == "ATTITUDE":
         roll, pitch = f.attitude(np.array([vehicle]))
         return M.MAVLink_attitude_message(
@@ -193,7 +194,7 @@ def stream_message(source: VehicleSource, vehicle: int, name: str, now_s: float)
             0,
         )
     if name == "HOME_POSITION":
-        h = ap.home_ned_m
+        h = ap.home_ned_m - ap.local_origin_ned_m
         return M.MAVLink_home_position_message(
             round(ap.home_lat_deg * 1e7),
             round(ap.home_lon_deg * 1e7),

@@ -92,7 +92,7 @@ def on_takeoff_done(v: VehicleState) -> None:
 def on_setpoint(v: VehicleState, msg: Any, now_s: float) -> None:
     """SET_POSITION_TARGET_LOCAL_NED: proof of life always, and the new target when it may act."""
     decoded = decode_setpoint(
-        msg, v.flavour, float(v.fleet.yaw_rad[v.index]), v.fleet.position_ned_m[v.index]
+        msg, v.flavour, float(v.fleet.yaw_rad[v.index]), v.fleet.position_ned_m[v.index], v.local_origin_ned_m
     )
     if isinstance(decoded, str):
         v.counters[decoded] += 1
@@ -115,7 +115,7 @@ def on_setpoint(v: VehicleState, msg: Any, now_s: float) -> None:
 def apply_setpoint(v: VehicleState) -> None:
     sp = v.setpoint
     assert sp is not None
-    v.fleet.set_limits(v.index, v.tuning, v.tuning.xy_vel_max_m_s, acc_xy_m_s2=v.tuning.acc_xy_max_m_s2)
+    v.fleet.set_limits(v.index, v.tuning, v.tuning.offboard_xy_m_s, acc_xy_m_s2=v.tuning.offboard_acc_xy_m_s2)
     v.fleet.set_guidance(
         v.index,
         sp.position_ned_m,

@@ -43,8 +43,13 @@ def _used(mask: int, first_bit: int) -> np.ndarray:
     return np.array([not mask & (1 << b) for b in range(first_bit, first_bit + 3)])
 
 
-def decode_setpoint(msg: Any, flavour: Flavour, yaw_now_rad: float, here_ned_m: FloatArray) -> Setpoint | str:
-    """The setpoint, or the counter name of the reason it is refused."""
+def decode_setpoint(msg: Any, flavour: Flavour, yaw_now_rad: float, here_ned_m: FloatArray,
+                    local_origin_ned_m: FloatArray | None = None) -> Setpoint | str:
+    """The setpoint in the fleet frame, or the counter name of the reason it is refused.
+
+    LOCAL_NED positions are relative to the vehicle's own EKF origin, at ``local_origin_ned_m`` in the
+    fleet frame; the offset frames are relative to ``here_ned_m`` (fleet frame) already.
+    """
     frame, mask = int(msg.coordinate_frame), int(msg.type_mask)
     if frame not in flavour.setpoint_frames:
         return "unsupported_frame"
@@ -78,6 +83,8 @@ def decode_setpoint(msg: Any, flavour: Flavour, yaw_now_rad: float, here_ned_m: 
         pos = rot @ pos + here_ned_m
     elif frame == FRAME_LOCAL_OFFSET_NED:
         pos = pos + here_ned_m
+    elif local_origin_ned_m is not None:
+        pos = pos + local_origin_ned_m
     return Setpoint(
         np.where(use_pos, pos, np.nan),
         np.where(use_vel, vel, np.nan),

@@ -1,9 +1,10 @@
 """One asyncio process simulating N vehicles: links, a sim clock with speed-up, one vectorized physics tick.
 
-The local NED origin (EKF origin) of every vehicle is the SAME shared point (``SimConfig.origin``), so the
-LOCAL_POSITION_NED of all vehicles are in one frame — what a ground station flying a formation needs;
-real PX4 fleets launched together share an origin the same way through their GPS home. Each vehicle's
-home is where it spawned (on the ground, z = 0 is the origin altitude).
+Physics runs in one fleet frame about ``SimConfig.origin``. Each vehicle reports LOCAL_POSITION_NED (and
+takes LOCAL_NED setpoints) relative to its own EKF origin, ``SimConfig.local_origin_ned_m[i]`` in the fleet
+frame, announced by GPS_GLOBAL_ORIGIN — as real PX4 and ArduPilot vehicles, each booted at its own spot,
+do; zeros (the default) give every vehicle the fleet origin. Each vehicle's home is where it spawned (on
+the ground, z = 0 is the origin altitude).
 
 Time: sim time = K × wall time (``speedup`` K). Physics runs in fixed steps of ``physics_dt_s`` sim
 seconds; each wall tick runs as many steps as sim time has advanced, capped, so when the CPU cannot keep
@@ -76,6 +77,8 @@ class SimConfig:
     seed: int = 0
     physics_dt_s: float = 0.02
     sysid_base: int = 1
+    local_origin_ned_m: np.ndarray | None = None  # (count, 3) each vehicle's EKF origin; None = fleet origin
+    params: tuple[tuple[int, str, float], ...] = ()  # (vehicle, name, value) set before the first step
 
     def __post_init__(self) -> None:
         if self.count < 1:
@@ -90,6 +93,12 @@ class SimConfig:
         yaw = np.array(self.spawn_yaw_rad, dtype=np.float64).reshape(self.count)
         yaw.setflags(write=False)
         object.__setattr__(self, "spawn_yaw_rad", yaw)
+        origins = np.zeros((self.count, 3)) if self.local_origin_ned_m is None else \
+            np.array(self.local_origin_ned_m, dtype=np.float64)
+        if origins.shape != (self.count, 3) or not np.isfinite(origins).all():
+            raise ValueError(f"local_origin_ned_m must be finite with shape ({self.count}, 3)")
+        origins.setflags(write=False)
+        object.__setattr__(self, "local_origin_ned_m", origins)
         for imps in (self.up, self.down):
             if imps and len(imps) != self.count:
                 raise ValueError("impairments must be given for every vehicle or none")
@@ -139,6 +148,12 @@ class SimServer:
             for i in range(config.count)
         ]
         self.telemetry.autopilots = self.autopilots
+        assert config.local_origin_ned_m is not None  # normalised by SimConfig
+        self.telemetry.local_origin_ned_m = config.local_origin_ned_m
+        for ap, local_origin in zip(self.autopilots, config.local_origin_ned_m, strict=True):
+            ap.local_origin_ned_m = local_origin
+        for vehicle, name, value in config.params:
+            self.autopilots[vehicle].set_param(name, value)
         self.links: list[Link] = []
         self.vehicle_links: list[list[int]] = [[] for _ in range(config.count)]
         clear = Impairment()
@@ -212,6 +227,7 @@ class SimServer:
                 "compid": 1,
                 "home": {"lat_deg": ap.home_lat_deg, "lon_deg": ap.home_lon_deg, "alt_m": ap.home_alt_m},
                 "spawn_ned_m": [float(x) for x in self.config.spawn_ned_m[i]],
+                "local_origin_ned_m": [float(x) for x in ap.local_origin_ned_m],
             }
             for row in self.vehicle_links[i]:
                 link = self.links[row]

@@ -88,6 +88,8 @@ class Telemetry:
         self._snap_t = math.nan
         self._home_z_cache = np.zeros(0)
         self._snap: dict[str, npt.NDArray[Any]] = {}
+        # each vehicle's EKF origin in the fleet frame (its LOCAL_NED zero); zeros = one shared origin
+        self.local_origin_ned_m = np.zeros((fleet.count, 3))
         self._packers = {name: BatchPacker(getattr(M, f"MAVLink_{name.lower()}_message")) for name in BATCHED}
 
     @property
@@ -204,7 +206,8 @@ class Telemetry:
         sysids = self.link_sysid[rows]
         boot_ms = int(now_s * 1000.0) & 0xFFFFFFFF
         if name == "LOCAL_POSITION_NED":
-            p, v = f.position_ned_m[vehicles], f.velocity_ned_m_s[vehicles]
+            p = f.position_ned_m[vehicles] - self.local_origin_ned_m[vehicles]
+            v = f.velocity_ned_m_s[vehicles]
             cols: dict[str, npt.ArrayLike] = {
                 "time_boot_ms": boot_ms,
                 "x": p[:, 0],
@@ -248,9 +251,11 @@ class Telemetry:
         if msgid == ID["AUTOPILOT_VERSION"]:
             return autopilot_version(self.autopilots[vehicle])
         if msgid == ID["GPS_GLOBAL_ORIGIN"]:
-            o = self.origin
+            north, east, down = self.local_origin_ned_m[vehicle]
+            lat, lon = self.origin.to_global(np.array(north), np.array(east))
             return M.MAVLink_gps_global_origin_message(
-                round(o.lat_deg * 1e7), round(o.lon_deg * 1e7), round(o.alt_m * 1000), int(self._now * 1e6)
+                round(float(lat) * 1e7), round(float(lon) * 1e7), round((self.origin.alt_m - down) * 1000),
+                int(self._now * 1e6)
             )
         name = STREAM_OF_ID.get(msgid)
         return None if name is None else self.build_stream(vehicle, name, self._now)

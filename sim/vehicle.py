@@ -12,6 +12,8 @@ import math
 from collections import Counter
 from typing import Any, Protocol
 
+import numpy as np
+
 from .dynamics import PointMassFleet
 from .flavour import Behaviour, Flavour, ModeDef
 from .geo import GeoOrigin
@@ -56,6 +58,8 @@ class VehicleState:
         self.params = flavour.new_params(self.sysid)
         self.tuning = flavour.tuning(self.params)
         self.home_ned_m = fleet.position_ned_m[index].copy()
+        # where this vehicle's EKF origin (its LOCAL_NED zero) lies in the fleet frame; the server sets it
+        self.local_origin_ned_m = np.zeros(3)
         lat, lon = origin.to_global(self.home_ned_m[:1], self.home_ned_m[1:2])
         self.home_lat_deg, self.home_lon_deg = float(lat[0]), float(lon[0])
         self.home_alt_m = origin.alt_m - float(self.home_ned_m[2])

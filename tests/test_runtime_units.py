@@ -43,7 +43,8 @@ def test_assembly_never_squeezes_below_its_end_shape(theta: float, s_par: float,
                                                      u: float) -> None:
     assembly = Assembly(offsets_m=OFFSETS, center_from_m=np.array([5.0, 5.0]),
                         center_to_m=np.array([7.0, 4.0]), theta_from_rad=0.0, theta_to_rad=theta,
-                        s_par_to=s_par, s_perp_to=s_perp, duration_s=4.0, fit_residual_m=0.0)
+                        s_par_to=s_par, s_perp_to=s_perp, duration_s=4.0, fit_residual_m=0.0,
+                        residuals_m=np.zeros_like(OFFSETS))
     end = min_separation_m(assembly.targets_at(4.0))
     assert min_separation_m(assembly.targets_at(4.0 * u)) >= end - 1e-9
     np.testing.assert_allclose(assembly.targets_at(0.0), OFFSETS + np.array([5.0, 5.0]), atol=1e-12)

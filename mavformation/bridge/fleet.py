@@ -7,6 +7,10 @@ Batched operations run on all (or some) vehicles concurrently and, if any fails,
 `land`, `set_mode`) take a ground-time `deadline_s` and a `silent_s`: a vehicle nothing has been heard
 from for `silent_s` ground seconds is reported unreachable instead of being waited for.
 
+Frames. Each vehicle reports LOCAL_NED from its own EKF origin; once `use_frames` is given each vehicle's
+origin in a common frame (`origins.learn_frames`), `snapshot` and `tracks` are in that frame and every
+setpoint sent is mapped back into the vehicle's own — a translation per vehicle, nothing else changes.
+
 The vehicles' clock (`vehicle_time_s`) is extrapolated from their telemetry, unless `use_clock` gave the
 fleet a better source — a lockstep simulator's confirmed time, which is the vehicles' clock exactly.
 """
@@ -15,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import logging
 import math
 import statistics
@@ -77,6 +82,7 @@ class Fleet:
         self._clock_offset_s = 0.0
         self._clock_last_s = -math.inf
         self._clock_source: Callable[[], float | None] | None = None
+        self._origins_ned_m: FloatArray | None = None  # (N, 3) each vehicle's LOCAL_NED zero, common frame
 
     # ------------------------------------------------------------------ lifecycle
     @classmethod
@@ -170,12 +176,24 @@ class Fleet:
         for link in self._links:
             link.add_tap(tap)
 
+    def use_frames(self, origins_ned_m: FloatArray) -> None:
+        """Each vehicle's LOCAL_NED zero (row i: formation index i) in the common frame positions and
+        setpoints are to be in from now on."""
+        origins = np.array(origins_ned_m, dtype=np.float64)
+        if origins.shape != (len(self._links), 3) or not np.isfinite(origins).all():
+            raise ValueError(f"Fleet.use_frames: expected finite ({len(self._links)}, 3) origins, "
+                             f"got {origins.tolist()}")
+        self._origins_ned_m = origins
+
     def snapshot(self) -> dict[int, VehicleState]:
         """Latest state of every vehicle, keyed by formation index (no await, no I/O)."""
         out: dict[int, VehicleState] = {}
+        origins = self._origins_ned_m
         for i, link in enumerate(self._links):
             state = link.state()
             assert state is not None  # every fleet link is discovered
+            if origins is not None:
+                state = dataclasses.replace(state, position_ned_m=state.position_ned_m + origins[i])
             out[i] = state
         return out
 
@@ -192,8 +210,13 @@ class Fleet:
     def tracks(self) -> list[FloatArray]:
         """Per formation index, the (K, 5) position samples recorded since `record_tracks` (see
         `PositionTrack.samples`); empty arrays when not recording."""
-        return [link.telemetry.track.samples() if link.telemetry.track is not None else np.zeros((0, 5))
-                for link in self._links]
+        out = []
+        for i, link in enumerate(self._links):
+            samples = link.telemetry.track.samples() if link.telemetry.track is not None else np.zeros((0, 5))
+            if self._origins_ned_m is not None:
+                samples[:, 2:5] += self._origins_ned_m[i]
+            out.append(samples)
+        return out
 
     def unhealthy(self) -> list[int]:
         """Formation indices whose heartbeat is stale or whose LOCAL_POSITION_NED stopped."""
@@ -270,7 +293,11 @@ class Fleet:
         """Send each setpoint to its vehicle by sysid (sync sendto); returns how many went out."""
         sent = 0
         for sp in setpoints:
-            sent += self._links[self.index_of(sp.sysid)].send_setpoint(sp)
+            index = self.index_of(sp.sysid)
+            own = sp
+            if self._origins_ned_m is not None and sp.position_ned_m is not None:
+                own = dataclasses.replace(sp, position_ned_m=sp.position_ned_m - self._origins_ned_m[index])
+            sent += self._links[index].send_setpoint(own)
         return sent
 
     def send_targets(self, position_ned_m: FloatArray, velocity_ned_m_s: FloatArray,
@@ -285,6 +312,8 @@ class Fleet:
                              f"got {block.shape[:1] + block.shape[2:]}")
         if not np.all(np.isfinite(block)):
             raise ValueError(f"Fleet.send_targets: non-finite setpoint {block.tolist()}")
+        if self._origins_ned_m is not None:
+            block[:, 0] -= self._origins_ned_m
         sent = 0
         for link, (pos, vel, acc) in zip(self._links, block.tolist(), strict=True):
             sent += link.send_target(pos, vel, acc)

@@ -1,8 +1,8 @@
 """Latest-value store of one vehicle's telemetry messages (everything but HEARTBEAT and STATUSTEXT).
 
 LOCAL_POSITION_NED gives position/velocity and, with its time_boot_ms, the vehicle clock sample the
-state carries; EXTENDED_SYS_STATE the landed state; GLOBAL_POSITION_INT and HOME_POSITION are kept for
-geodetic work (frames.py converts).
+state carries; EXTENDED_SYS_STATE the landed state; GPS_GLOBAL_ORIGIN, GLOBAL_POSITION_INT and
+HOME_POSITION are kept for geodetic work: where the vehicle's LOCAL_NED frame lies (`origins.py`).
 """
 
 from __future__ import annotations
@@ -81,6 +81,7 @@ class VehicleTelemetry:
     local_count: int = 0
     landed_state: LandedState = LandedState.UNKNOWN
     home: HomePosition | None = None
+    ekf_origin: Triple | None = None  # GPS_GLOBAL_ORIGIN: the LOCAL_NED zero (deg, deg, m AMSL)
     track: PositionTrack | None = None  # every position sample, when someone asked for it
     _global_msg: Message | None = None
 
@@ -122,6 +123,9 @@ class VehicleTelemetry:
         if kind == "HOME_POSITION":
             self.home = HomePosition(msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0,
                                      vec3((msg.x, msg.y, msg.z), "HOME_POSITION"))
+            return None
+        if kind == "GPS_GLOBAL_ORIGIN":
+            self.ekf_origin = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0)
             return None
         if kind == "SYSTEM_TIME":
             return int(msg.time_boot_ms)

@@ -244,8 +244,10 @@ class FormationController:
         return state.progress.time_s >= self.maneuver.duration_s
 
     def step(self, state: ControllerState, t_s: float, positions_m: FloatArray, velocities_m_s: FloatArray,
-             accelerations_m_s2: FloatArray) -> tuple[ControllerState, Commands]:
-        """One control tick from telemetry (N, 2) arrays and the previous tick's commanded accelerations."""
+             accelerations_m_s2: FloatArray, *, rate: float = 1.0, rate_dot_1_s: float = 0.0
+             ) -> tuple[ControllerState, Commands]:
+        """One control tick from telemetry (N, 2) arrays and the previous tick's commanded accelerations;
+        `rate` (changing at `rate_dot_1_s`) scales the progress along the tape (`Maneuver.advance`)."""
         p = np.asarray(positions_m, dtype=np.float64)
         v = np.asarray(velocities_m_s, dtype=np.float64)
         a = np.asarray(accelerations_m_s2, dtype=np.float64)
@@ -261,7 +263,7 @@ class FormationController:
         v = v + a * age
         current = self.maneuver.targets_at(state.progress.sigma_m)[leaders]
         leader_error = float(np.max(np.hypot(*(p[leaders] - current).T)))
-        progress = self.maneuver.advance(state.progress, leader_error, dt)
+        progress = self.maneuver.advance(state.progress, leader_error, dt, rate, rate_dot_1_s)
         ref = self.maneuver.reference(progress.sigma_m, progress.sigma_dot_m_s, progress.sigma_ddot_m_s2)
         pos, vel, acc = (np.array(x, copy=True) for x in (ref.position_m, ref.velocity_m_s,
                                                            ref.acceleration_m_s2))

@@ -151,19 +151,25 @@ class Maneuver:
         return Reference(position_m=self.targets_at(sigma_m), velocity_m_s=d1 * sigma_dot_m_s,
                          acceleration_m_s2=d2 * sigma_dot_m_s**2 + d1 * sigma_ddot_m_s2)
 
-    def progress(self, time_s: float, gain: float = 1.0) -> ProgressStep:
-        """Tape state at progress time τ, with σ̇ = v(σ)·g and σ̈ = v v'(σ)·g² (ġ neglected)."""
+    def progress(self, time_s: float, gain: float = 1.0, gain_rate_1_s: float = 0.0) -> ProgressStep:
+        """Tape state at progress time τ, with σ̇ = v(σ)·g and σ̈ = v v'(σ)·g² + v(σ)·ġ (`gain_rate_1_s`;
+        the progress law's own g(e_L) is taken as constant over a tick)."""
         tau = float(np.clip(time_s, 0.0, self.duration_s))
         sigma = float(np.interp(tau, self.time_s, self.sigma_m))
         speed = float(np.interp(sigma, self.sigma_m, self.speed_m_s))
         accel = float(np.interp(sigma, self.sigma_m, self._accel))
         return ProgressStep(time_s=tau, sigma_m=sigma, sigma_dot_m_s=speed * gain,
-                            sigma_ddot_m_s2=accel * gain * gain)
+                            sigma_ddot_m_s2=accel * gain * gain + speed * gain_rate_1_s)
 
-    def advance(self, step: ProgressStep, leader_error_m: float, dt_s: float) -> ProgressStep:
-        """The online progress law σ̇ = v(σ)·g(e_L) as one pure step of length dt_s."""
-        gain = progress_gain(leader_error_m)
-        return self.progress(step.time_s + gain * max(dt_s, 0.0), gain)
+    def advance(self, step: ProgressStep, leader_error_m: float, dt_s: float, rate: float = 1.0,
+                rate_dot_1_s: float = 0.0) -> ProgressStep:
+        """The online progress law σ̇ = v(σ)·g(e_L)·r as one pure step of length dt_s; r ∈ [0, 1] is the
+        runtime's time scale (vehicle limits, the separation guard): speed scales with r, acceleration r²,
+        and a changing r (ṙ = `rate_dot_1_s`) adds v ṙ g to σ̈, so the references' acceleration
+        feed-forward includes the slow-down instead of leaving it to the tracking error."""
+        g = progress_gain(leader_error_m)
+        gain = g * float(np.clip(rate, 0.0, 1.0))
+        return self.progress(step.time_s + gain * max(dt_s, 0.0), gain, g * rate_dot_1_s)
 
     def reference_at_time(self, time_s: float) -> Reference:
         """Nominal (never paused) references as functions of time."""

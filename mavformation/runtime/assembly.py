@@ -6,10 +6,17 @@ vehicle straight to its first target could squeeze the shape during a rotation (
 than the arc), so the assembly interpolates the affine parameters themselves — centre, θ, s∥, s⊥ — with
 a smoothstep. Every intermediate configuration is then the nominal shape rotated and scaled between
 the two end scales, so the separation never drops below the smaller end's.
+
+The vehicles never stand exactly in the nominal shape (take-off drift, a real fleet's spawn slots), so
+the move starts from where they actually are: each vehicle's residual from the fitted shape is carried
+along and faded out with the same smoothstep, (1 - λ) r_i. The first target is the vehicle's own
+position (no jump) and the last the station's. `min_separation_m` is the smallest pairwise distance of
+the planned move (sampled), the figure the run-time separation guard (guard.py) then protects.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +31,7 @@ MIN_DURATION_S = 2.0
 # smoothstep peaks at 1.5x the mean speed; a rotation's arc is up to pi/2 times its chord
 _DURATION_PER_M_S = 2.5
 _DIFF_STEP_S = 1e-3
+_CHECK_SAMPLES = 64  # samples of the planned move for its minimum separation
 
 
 def _smoothstep(u: float) -> tuple[float, float]:
@@ -45,6 +53,8 @@ class Assembly:
     s_perp_to: float
     duration_s: float
     fit_residual_m: float
+    residuals_m: FloatArray  # (N, 2) where each vehicle stood off the fitted shape, faded out over the move
+    min_separation_m: float = float("inf")
 
     @classmethod
     def to_maneuver(cls, maneuver: Maneuver, positions_xy_m: FloatArray, cruise_speed_m_s: float,
@@ -58,18 +68,23 @@ class Assembly:
         c, s = np.cos(theta_from_rad), np.sin(theta_from_rad)
         rotated = maneuver.offsets_m @ np.array([[c, -s], [s, c]]).T
         center_from = np.mean(p - rotated, axis=0)
-        residual = float(np.max(np.hypot(*(p - center_from - rotated).T)))
+        residuals = p - center_from - rotated
+        residual = float(np.max(np.hypot(*residuals.T)))
         end = maneuver.targets_at(0.0)
-        start = center_from + rotated
-        distance = float(np.max(np.hypot(*(end - start).T)))
+        distance = float(np.max(np.hypot(*(end - p).T)))
         duration = max(MIN_DURATION_S, _DURATION_PER_M_S * distance / cruise_speed_m_s)
         theta_to = float(maneuver.theta_rad[0])
         # rotate the short way round
         theta_to = theta_from_rad + float(np.angle(np.exp(1j * (theta_to - theta_from_rad))))
-        return cls(offsets_m=np.array(maneuver.offsets_m), center_from_m=center_from,
+        plan = cls(offsets_m=np.array(maneuver.offsets_m), center_from_m=center_from,
                    center_to_m=np.array(maneuver.center_m[0]), theta_from_rad=theta_from_rad,
                    theta_to_rad=theta_to, s_par_to=float(maneuver.s_par[0]),
-                   s_perp_to=float(maneuver.s_perp[0]), duration_s=duration, fit_residual_m=residual)
+                   s_perp_to=float(maneuver.s_perp[0]), duration_s=duration, fit_residual_m=residual,
+                   residuals_m=residuals)
+        moves = np.stack([plan.targets_at(t) for t in np.linspace(0.0, duration, _CHECK_SAMPLES)])
+        i, j = np.triu_indices(len(p), k=1)
+        gaps = np.hypot(*(moves[:, i] - moves[:, j]).transpose(2, 0, 1)) if len(i) else np.array([np.inf])
+        return dataclasses.replace(plan, min_separation_m=float(np.min(gaps)))
 
     def targets_at(self, elapsed_s: float) -> FloatArray:
         """(N, 2) targets after `elapsed_s` seconds of assembly."""
@@ -78,16 +93,18 @@ class Assembly:
         theta = self.theta_from_rad + lam * (self.theta_to_rad - self.theta_from_rad)
         s_par = 1.0 + lam * (self.s_par_to - 1.0)
         s_perp = 1.0 + lam * (self.s_perp_to - 1.0)
-        return np.asarray(station_targets(center[None, :], np.array([theta]), np.array([s_par]),
-                                          np.array([s_perp]), self.offsets_m)[0], dtype=np.float64)
+        shape = station_targets(center[None, :], np.array([theta]), np.array([s_par]), np.array([s_perp]),
+                                self.offsets_m)[0]
+        return np.asarray(shape + (1.0 - lam) * self.residuals_m, dtype=np.float64)
 
-    def commands(self, elapsed_s: float) -> Commands:
-        """Position and velocity (central difference) setpoints; no acceleration feed-forward."""
+    def commands(self, elapsed_s: float, rate: float = 1.0) -> Commands:
+        """Position and velocity (central difference) setpoints; no acceleration feed-forward. `rate`: how
+        fast the assembly clock runs now (the separation guard, the vehicles' limits); velocity scales."""
         pos = self.targets_at(elapsed_s)
         ahead = self.targets_at(elapsed_s + _DIFF_STEP_S)
         behind = self.targets_at(max(elapsed_s - _DIFF_STEP_S, 0.0))
         span = _DIFF_STEP_S + min(elapsed_s, _DIFF_STEP_S)
-        vel = (ahead - behind) / span
+        vel = rate * (ahead - behind) / span
         return Commands(position_m=pos, velocity_m_s=vel, acceleration_m_s2=np.zeros_like(pos))
 
     def done(self, elapsed_s: float) -> bool:

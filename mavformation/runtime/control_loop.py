@@ -23,6 +23,10 @@ Telemetry age. Every report's age is known from its stamp; positions are brought
 law assumes (`control.measurement_delay_ticks`) along their reported velocities before the control step,
 so link delay and loss do not add phase lag the stability check did not account for.
 
+Progress rate. The maneuver's progress (and the assembly's clock) runs at r = k · g_guard: k from the
+vehicles' limits (limits.py, fixed at connect), g_guard from the separation guard (guard.py, each tick);
+both scale the references' speed by r and their acceleration by r², never the shape.
+
 Feed-forward limit. An autopilot holds a setpoint's acceleration feed-forward until the next setpoint
 arrives; on a lossy link (30 % loss: three ticks in a row lost ~3 % of the time) a large one acts for
 several ticks and drives the vehicle off. So the acceleration sent is capped (`max_feedforward_m_s2`,
@@ -49,6 +53,7 @@ from mavformation.formation.metrics import formation_error_m, shape_signals
 from mavformation.frames import enu_to_ned, ned_to_enu, planar_to_ned
 from mavformation.runtime.assembly import Assembly
 from mavformation.runtime.failsafe import FailsafeTiming
+from mavformation.runtime.guard import SeparationGuard, guard_margin_m, horizon_s
 from mavformation.runtime.pacing import Pacing
 from mavformation.runtime.summary import FlightRecorder
 from mavformation.state import FlightMode, Setpoint, VehicleState
@@ -90,6 +95,7 @@ class LoopSettings:
     sink_every_ticks: int
     overrun_tolerance: float
     max_feedforward_m_s2: float = math.inf  # acceleration feed-forward limit of every setpoint
+    progress_factor: float = 1.0  # time scale of the maneuver from the vehicles' limits (limits.py)
 
 
 @dataclass(slots=True)
@@ -106,6 +112,7 @@ class _State:
     stale_since_s: dict[int, float] = field(default_factory=dict)
     holding: bool = False
     goal_since_s: float | None = None
+    rate: float = 1.0  # the progress rate of the previous tick (its change feeds σ̈)
 
 
 class ControlLoop:
@@ -142,6 +149,10 @@ class ControlLoop:
         self._live_clearance_m = math.nan
         self._live_separation_m = math.nan
         self._rate = 1.0
+        planned = float(np.min(controller.maneuver.separation_m))
+        self.guard = SeparationGuard(recorder.separation_m, guard_margin_m(recorder.separation_m, planned),
+                                     fleet.sysids, event)
+        self._horizon = horizon_s()
 
     # ------------------------------------------------------------------ the loop
     async def run(self) -> bool:
@@ -155,9 +166,9 @@ class ControlLoop:
             state = _State(controller=self.controller.initial_state(),
                            accelerations_m_s2=np.zeros((len(fleet), 2)))
             state.assembly = Assembly.to_maneuver(maneuver, xy, s.cruise_speed_m_s)
-            if state.assembly.fit_residual_m > 1.0:
-                log.warning("the vehicles are up to %.1f m away from the nominal shape: the assembly starts "
-                            "with a jump", state.assembly.fit_residual_m)
+            self.event(None, f"assembly: {state.assembly.duration_s:.1f} s from the vehicles' positions "
+                             f"(up to {state.assembly.fit_residual_m:.2f} m off the shape), closest pair "
+                             f"{state.assembly.min_separation_m:.2f} m")
             self.set_phase("assemble")
             next_t = t0
             while True:
@@ -224,11 +235,15 @@ class ControlLoop:
             return self._hold_commands(state)
         state.holding = False
         state.reference_s += step
+        rate = self.settings.progress_factor * self.guard.rate(xy, vel, self._planned(state), self._horizon,
+                                                               now_s=now, dt_s=step)
+        rate_dot = (rate - state.rate) / step if step > 0.0 else 0.0
+        state.rate = rate
         if state.phase == "assemble":
             assert state.assembly is not None
-            state.assembly_elapsed_s += step
+            state.assembly_elapsed_s += step * rate
             if not state.assembly.done(state.assembly_elapsed_s):
-                return state.assembly.commands(state.assembly_elapsed_s)
+                return state.assembly.commands(state.assembly_elapsed_s, rate)
             state.phase = "maneuver"
             self.set_phase("maneuver")
             self.recorder.start_maneuver(now)
@@ -244,7 +259,8 @@ class ControlLoop:
         assumed = controller.control.measurement_delay_ticks / self.settings.rate_hz
         shift = np.clip(ages - assumed + self._uplink_s(ages), -assumed, timing.hold_after_s)[:, None]
         state.controller, commands = controller.step(state.controller, state.reference_s, xy + vel * shift,
-                                                     vel, state.accelerations_m_s2)
+                                                     vel, state.accelerations_m_s2, rate=rate,
+                                                     rate_dot_1_s=rate_dot)
         state.accelerations_m_s2 = np.array(commands.acceleration_m_s2)
         if state.phase == "maneuver" and controller.finished(state.controller):
             state.phase = "end_of_tape" if self.plan_failed else "goal"
@@ -252,6 +268,17 @@ class ControlLoop:
             state.goal_since_s = now
             self.event(None, "end of the tape: holding" if self.plan_failed else "goal reached: holding")
         return commands
+
+    def _planned(self, state: _State) -> FloatArray:
+        """(K, N, 2) targets over the guard's horizon from the current progress, at its prediction rate."""
+        advance = self._horizon * self.settings.progress_factor * self.guard.predict_rate
+        if state.phase == "assemble":
+            assert state.assembly is not None
+            return np.stack([state.assembly.targets_at(state.assembly_elapsed_s + h) for h in advance])
+        maneuver = self.controller.maneuver
+        assert state.controller is not None
+        tau = state.controller.progress.time_s
+        return np.stack([maneuver.targets_at(maneuver.progress(tau + h).sigma_m) for h in advance])
 
     def _uplink_s(self, ages: FloatArray) -> float:
         """The link's one-way delay, estimated as the youngest report's age over the last second (a

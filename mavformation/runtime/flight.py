@@ -2,9 +2,9 @@
 
 Sequence (docs/architecture.md §5). The plan and the maneuver are computed before this runs
 (`prepare.py`), so no socket is open while planning. Then: `Fleet.open` (GCS heartbeat, discovery by
-sysid) -> wait healthy -> take off every vehicle to the mission altitude -> read / set the vehicles'
-lost-link failsafes and derive the stale window from them (`failsafe.py`) -> stream hold setpoints for
-`prime_s` and switch to OFFBOARD (PX4) / GUIDED (ArduPilot) while still streaming -> the control loop
+sysid) -> wait healthy -> learn every vehicle's frame and limits (`vehicles.py`) -> take off every
+vehicle to the mission altitude -> read / set the vehicles' lost-link failsafes and derive the stale
+window from them (`failsafe.py`) -> stream hold setpoints for `prime_s` and switch to OFFBOARD (PX4) / GUIDED (ArduPilot) while still streaming -> the control loop
 (`control_loop.py`) -> at the goal: LAND (`safe.py`). With the built-in simulator the fleet's clock is the
 simulator's own in lockstep (`lockstep.py`, `pacing.py`): it can never run ahead of the ground by more
 than one tick.
@@ -47,6 +47,7 @@ from mavformation.runtime.pacing import FreePacing, LockstepPacing, Pacing, stre
 from mavformation.runtime.prepare import Prepared
 from mavformation.runtime.safe import MakeSafe, SafeSettings
 from mavformation.runtime.summary import FlightRecorder
+from mavformation.runtime.vehicles import VehicleSetup, set_up_vehicles
 from mavformation.runtime.verdict import Verdict, align, judge
 from mavformation.state import FlightMode, LandedState
 from mavformation.telemetry.sink import TelemetrySink
@@ -104,6 +105,8 @@ class FlightOptions:
     max_feedforward_m_s2: float = math.inf  # cap of the setpoints' acceleration (session: 2x the mission's)
     timeout_s: float | None = None  # control loop; None = 3 L_tape / v_ref + 60 s (docs/algorithms.md §8.1)
     sink_every_ticks: int = 1  # on_tick to the sinks every k-th tick (the tlog keeps every message)
+    anchor: tuple[float, float, float] = (47.397742, 8.545594, 488.0)  # the mission frame's geodetic origin
+    origin_timeout_wall_s: float = 10.0  # how long to ask a vehicle where its frame is
 
     def __post_init__(self) -> None:
         for name in ("altitude_m", "rate_hz", "cruise_speed_m_s", "stale_after_s", "stale_abort_s",
@@ -141,6 +144,8 @@ class FlightOutcome:
     formation: dict[str, Any] | None = None  # δpf numbers from time-aligned telemetry
     failsafe: FailsafeTiming | None = None
     reference_lag_s: float = 0.0
+    vehicle_setup: dict[str, Any] | None = None  # frames, limits and the progress factor used
+    guard: dict[str, Any] | None = None  # the separation guard's interventions
 
     def line(self) -> str:
         verdict = "flight succeeded" if self.success else f"flight FAILED in {self.phase}"
@@ -186,6 +191,7 @@ class _Flight:
         self.events: list[str] = []
         self.timing: FailsafeTiming | None = None
         self.loop: ControlLoop | None = None
+        self.setup: VehicleSetup | None = None
 
     def _set_phase(self, phase: str) -> None:
         self.phase = phase
@@ -226,6 +232,11 @@ class _Flight:
             self._event(None, f"fleet healthy: sysids {list(fleet.sysids)}")
             if self.prepared.controller is None:
                 raise AbortError(self.prepared.failure or "nothing to fly")
+            self.setup = await self._bounded(
+                set_up_vehicles(fleet, self.prepared.controller.maneuver, opts.anchor,
+                                opts.origin_timeout_wall_s),
+                opts.origin_timeout_wall_s + opts.phase_timeout_wall_s, "learning the vehicles' frames")
+            self._event(None, self.setup.describe())
             await self._fly(fleet)
             success = self.prepared.failure is None
             reason = "goal reached" if success else (self.prepared.failure or "maneuver ended early")
@@ -272,7 +283,10 @@ class _Flight:
                              clock_rate=rate, vehicles=rows, events=tuple(self.events),
                              connect_wall_s=connect_wall, verdict=verdict, formation=formation,
                              failsafe=self.timing,
-                             reference_lag_s=self.loop.reference_lag_s if self.loop is not None else 0.0)
+                             reference_lag_s=self.loop.reference_lag_s if self.loop is not None else 0.0,
+                             vehicle_setup=None if self.setup is None or done is None
+                             else self.setup.as_dict(done.sysids),
+                             guard=self.loop.guard.as_dict() if self.loop is not None else None)
 
     async def _fly(self, fleet: Fleet) -> None:
         """Take-off, failsafe timing, OFFBOARD entry and the control loop (the airborne part)."""
@@ -306,7 +320,8 @@ class _Flight:
                                 timeout_s=opts.loop_timeout_s(controller.maneuver.length_m),
                                 sink_every_ticks=opts.sink_every_ticks,
                                 overrun_tolerance=opts.overrun_tolerance,
-                                max_feedforward_m_s2=opts.max_feedforward_m_s2)
+                                max_feedforward_m_s2=opts.max_feedforward_m_s2,
+                                progress_factor=self.setup.rate.factor if self.setup is not None else 1.0)
         self.loop = ControlLoop(fleet, controller, pacing, settings=settings, timing=self.timing,
                                 recorder=self.recorder, sink=self.sink,
                                 shared_clock=self.lockstep is not None,
@@ -379,10 +394,10 @@ class _Flight:
             return ()
         clearance = verdict.clearance_by_vehicle_m if verdict is not None else (None,) * len(fleet)
         rows = []
+        snapshot = fleet.snapshot()  # in the mission frame
         for i in range(len(fleet)):
             link = fleet.link(i)
-            s = link.state()
-            assert s is not None
+            s = snapshot[i]
             clear = clearance[i]
             rows.append({
                 "index": i, "sysid": s.sysid, "mode": link.mode.name, "armed": link.armed,

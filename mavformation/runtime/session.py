@@ -217,7 +217,8 @@ def _flight_options(mission: Mission, request: FlyRequest) -> FlightOptions:
         fields["sink_every_ticks"] = max(1, math.ceil(request.sim.speedup))
     fields.update(request.flight)
     return FlightOptions(altitude_m=mission.vehicles.altitude_m, rate_hz=mission.control.rate_hz,
-                         cruise_speed_m_s=mission.motion.cruise_speed_m_s, **fields)
+                         cruise_speed_m_s=mission.motion.cruise_speed_m_s, anchor=mission.vehicles.home,
+                         **fields)
 
 
 async def _watch_simulator(sim: SimProcess, abort: AbortSwitch) -> None:
@@ -346,6 +347,8 @@ def _summary(mission: Mission, request: FlyRequest, prepared: Prepared, recorder
         "sim_lockstep": (sim.stats or {}).get("lockstep") if sim else None,
         "failsafe": outcome.failsafe.as_dict() if outcome and outcome.failsafe else None,
         "reference_lag_s": round(outcome.reference_lag_s, 3) if outcome else 0.0,
+        "vehicle_setup": outcome.vehicle_setup if outcome else None,
+        "guard": outcome.guard if outcome else None,
         "loop": loop,
         "loop_jitter_ms": loop["jitter_vehicle_ms"]["p99"],
         "planner": prepared.stats.as_dict(),

@@ -1,0 +1,126 @@
+"""The run-time separation guard: slow or hold the progress while a pair is predicted to come too close.
+
+The plan certifies the *targets'* separation; the vehicles lag their targets (a slow vehicle, a limit, a
+gust, a lossy link), and nothing in the control law keeps two lagging vehicles apart. Each tick the guard
+predicts every vehicle over the next `horizon_s`: its position now, plus its target's planned motion over
+the horizon (at the current progress rate), plus its velocity error (own velocity minus the target's)
+carried on for up to `VELOCITY_ERROR_S` — so a fleet flying exactly as planned is predicted exactly on
+the plan, and only tracking errors that close a pair make the guard act. When the smallest predicted pair distance is below
+d_sep + margin the progress rate r is wound down, when it is back above the band plus a hysteresis r is
+wound up again; both at `slew_per_s`, so the references' acceleration changes by at most v ṙ (a step in
+r would be a step in speed). r = 0 holds the formation on its current targets; the vehicles converge to
+them (the plan's own separation), the prediction recovers and the progress resumes.
+
+Each change between free, slowed and held is an event (the flight's events: summary and Rerun
+recording); `as_dict` sums them up for the summary.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+HORIZON_S = 3.5  # prediction horizon: about the time the slew below needs to stop the progress
+SLEW_PER_S = 0.3  # progress rate change per second: at v_ref 1.5 m/s a 0.45 m/s² change of reference speed
+VELOCITY_ERROR_S = 1.0  # a velocity error is carried this long (the position loop corrects it within ~1 s)
+MAX_MARGIN_M = 0.3
+PREDICT_MIN_RATE = 0.3  # the horizon's planned motion at no less than this rate, so resuming is foreseen
+_SAMPLES = 15  # horizon samples
+_SLOWED_BELOW = 0.999  # rates above this count as free
+
+
+def guard_margin_m(separation_m: float, planned_min_separation_m: float) -> float:
+    """The band above d_sep: at most MAX_MARGIN_M, and at most half the plan's own slack, so a formation
+    flying exactly as planned is never slowed."""
+    slack = max(planned_min_separation_m - separation_m, 0.0)
+    return max(min(MAX_MARGIN_M, slack / 2.0), 0.02)
+
+
+def horizon_s(count: int = _SAMPLES, horizon: float = HORIZON_S) -> FloatArray:
+    """The guard's prediction times (s), from 0 to the horizon."""
+    return np.linspace(0.0, horizon, count)
+
+
+def predicted_min_distance(xy: FloatArray, vel: FloatArray, planned: FloatArray, times_s: FloatArray
+                           ) -> tuple[float, int, int]:
+    """(smallest predicted pair distance, i, j) over the horizon. `planned` (K, N, 2): the targets at the
+    K horizon times (planned[0] now); prediction p_i + (p*_i(h) - p*_i(0)) + (v_i - v*_i) h."""
+    ref_vel = (planned[1] - planned[0]) / times_s[1]
+    carried = np.minimum(times_s, VELOCITY_ERROR_S)[:, None, None]
+    future = xy[None] + (planned - planned[0][None]) + (vel - ref_vel)[None] * carried
+    i, j = np.triu_indices(xy.shape[0], k=1)
+    gaps = np.hypot(*(future[:, j] - future[:, i]).transpose(2, 0, 1))  # (K, pairs)
+    k = int(np.argmin(np.min(gaps, axis=0)))
+    return float(np.min(gaps[:, k])), int(i[k]), int(j[k])
+
+
+@dataclass(slots=True)
+class SeparationGuard:
+    """Stateful between ticks only for its events; `rate(...)` is the decision."""
+
+    separation_m: float
+    margin_m: float
+    sysids: tuple[int, ...]
+    event: Callable[..., None]
+    slew_per_s: float = SLEW_PER_S
+    current: float = 1.0
+    state: str = "free"
+    interventions: int = 0
+    holds: int = 0
+    slowed_s: float = 0.0
+    min_rate: float = 1.0
+    min_predicted_m: float = math.inf
+    _log: list[dict[str, object]] = field(default_factory=list)
+
+    @property
+    def predict_rate(self) -> float:
+        """The progress rate the horizon's planned motion is taken at."""
+        return max(self.current, PREDICT_MIN_RATE)
+
+    def rate(self, xy: FloatArray, vel: FloatArray, planned: FloatArray, times_s: FloatArray, *,
+             now_s: float, dt_s: float) -> float:
+        """The progress rate for this tick from the (N, 2) positions and velocities and the (K, N, 2)
+        planned targets at `times_s` (taken at `predict_rate`), all in the mission frame."""
+        if xy.shape[0] < 2:
+            return 1.0
+        d, a, b = predicted_min_distance(xy, vel, planned, times_s)
+        self.min_predicted_m = min(self.min_predicted_m, d)
+        threshold = self.separation_m + self.margin_m
+        if d < threshold:
+            self.current = max(0.0, self.current - self.slew_per_s * dt_s)
+        elif d > threshold + self.margin_m / 2.0:
+            self.current = min(1.0, self.current + self.slew_per_s * dt_s)
+        r = self.current
+        state = "free" if r > _SLOWED_BELOW else "hold" if r == 0.0 else "slow"
+        if state != "free":
+            self.slowed_s += dt_s
+            self.min_rate = min(self.min_rate, r)
+        if state != self.state:
+            self._transition(state, now_s, d, self.sysids[a], self.sysids[b])
+        return r
+
+    def _transition(self, state: str, now_s: float, d: float, a: int, b: int) -> None:
+        if self.state == "free":
+            self.interventions += 1
+        if state == "hold":
+            self.holds += 1
+        text = {"free": "separation guard: recovered, progress free",
+                "slow": "separation guard: progress slowed",
+                "hold": "separation guard: progress held"}[state]
+        detail = f"{text} (sysids {a}-{b} predicted {d:.2f} m, d_sep {self.separation_m:g} m)"
+        self.event(None, detail, level="INFO" if state == "free" else "WARN")
+        self._log.append({"t_s": round(now_s, 3), "state": state, "pair": [a, b], "predicted_m": round(d, 3)})
+        self.state = state
+
+    def as_dict(self) -> dict[str, object]:
+        return {"margin_m": round(self.margin_m, 3), "horizon_s": HORIZON_S, "slew_per_s": self.slew_per_s,
+                "interventions": self.interventions, "holds": self.holds,
+                "slowed_s": round(self.slowed_s, 3), "min_rate": round(self.min_rate, 3),
+                "min_predicted_m": None if math.isinf(d := self.min_predicted_m) else round(d, 3),
+                "events": list(self._log)}

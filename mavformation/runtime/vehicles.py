@@ -1,0 +1,51 @@
+"""What the flight learns about its vehicles before it arms them: their frames and their limits.
+
+Each vehicle's LOCAL_NED frame is placed in the mission frame through the mission's geodetic anchor
+(`bridge/origins.py`) and handed to the fleet, so everything above the bridge sees one frame; each
+vehicle's kinematic limits are read and turned into the progress factor of the maneuver (`limits.py`).
+A vehicle whose origin stays unknown is not flown (LinkError before any arming).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from mavformation.bridge import Fleet
+from mavformation.bridge.origins import Anchor, VehicleFrame, learn_frames
+from mavformation.formation.trajectory import Maneuver
+from mavformation.runtime.limits import RateLimit, VehicleLimits, progress_factor, read_limits
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleSetup:
+    frames: tuple[VehicleFrame, ...]
+    limits: tuple[VehicleLimits, ...]
+    rate: RateLimit
+
+    def describe(self) -> str:
+        spread = np.ptp(np.stack([f.origin_ned_m[:2] for f in self.frames]), axis=0)
+        r = self.rate
+        return (f"vehicle frames from {sorted({f.source for f in self.frames})}, origins spread "
+                f"{float(np.hypot(*spread)):.1f} m; progress x{r.factor:.2f} (peak demand "
+                f"{r.required_speed_m_s:.2f} m/s, {r.required_accel_m_s2:.2f} m/s² within {r.margin:.0%} of "
+                f"{r.speed_limit_m_s:.2f} m/s, {r.accel_limit_m_s2:.2f} m/s²)")
+
+    def as_dict(self, sysids: tuple[int, ...]) -> dict[str, Any]:
+        return {
+            "frames": [{"sysid": s, "source": f.source, "origin_ned_m": [round(float(v), 3) for v in
+                                                                         f.origin_ned_m]}
+                       for s, f in zip(sysids, self.frames, strict=True)],
+            "limits": [{"sysid": s, **lim.as_dict()} for s, lim in zip(sysids, self.limits, strict=True)],
+            "progress_limit": self.rate.as_dict(),
+        }
+
+
+async def set_up_vehicles(fleet: Fleet, maneuver: Maneuver, anchor: Anchor, timeout_s: float) -> VehicleSetup:
+    """Learn and apply every vehicle's frame, read its limits, derive the maneuver's progress factor."""
+    frames = await learn_frames(fleet, anchor, timeout_s)
+    fleet.use_frames(np.stack([f.origin_ned_m for f in frames]))
+    limits = await read_limits(fleet)
+    return VehicleSetup(tuple(frames), tuple(limits), progress_factor(maneuver, limits))
