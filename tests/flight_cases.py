@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from mavformation.frames import geodetic_to_ned
 from mavformation.runtime.session import FlyRequest, FlyResult, fly_mission
 from mavformation.runtime.simproc import SimOptions
 
@@ -42,8 +43,9 @@ class TlogContents:
     """What pymavlink reads back from a flight's tlog."""
 
     counts: dict[tuple[int, str], int]  # (source sysid, message type) -> count
-    positions: dict[int, np.ndarray]  # sysid -> (K, 3) LOCAL_NED from LOCAL_POSITION_NED
+    positions: dict[int, np.ndarray]  # sysid -> (K, 3) LOCAL_NED from LOCAL_POSITION_NED (its own frame)
     last_mode: dict[int, str]  # sysid -> mode string of its last HEARTBEAT
+    homes: dict[int, tuple[float, ...]]  # sysid -> last HOME_POSITION (lat deg, lon deg, alt m, x, y, z)
 
 
 def read_tlog(path: Path) -> TlogContents:
@@ -51,6 +53,7 @@ def read_tlog(path: Path) -> TlogContents:
     counts: dict[tuple[int, str], int] = {}
     positions: dict[int, list[tuple[float, float, float]]] = {}
     last_mode: dict[int, str] = {}
+    homes: dict[int, tuple[float, ...]] = {}
     while (msg := log.recv_match()) is not None:
         kind, sysid = msg.get_type(), msg.get_srcSystem()
         counts[(sysid, kind)] = counts.get((sysid, kind), 0) + 1
@@ -58,7 +61,10 @@ def read_tlog(path: Path) -> TlogContents:
             positions.setdefault(sysid, []).append((msg.x, msg.y, msg.z))
         elif kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
             last_mode[sysid] = mavutil.mode_string_v10(msg)
-    return TlogContents(counts, {s: np.array(p) for s, p in positions.items()}, last_mode)
+        elif kind == "HOME_POSITION":
+            homes[sysid] = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0,
+                            msg.x, msg.y, msg.z)
+    return TlogContents(counts, {s: np.array(p) for s, p in positions.items()}, last_mode, homes)
 
 
 def listen_modes(port: int, sysids: set[int], duration_s: float = 3.0) -> dict[int, tuple[str, bool]]:
@@ -93,10 +99,14 @@ def short_mission(tmp_path: Path) -> Path:
     return path
 
 
-def flight_positions(contents: TlogContents, min_altitude_m: float = 1.0) -> Iterator[np.ndarray]:
-    """Per vehicle, the (K, 2) core-frame positions it reported while airborne."""
-    for ned in contents.positions.values():
-        airborne = ned[-ned[:, 2] > min_altitude_m]
+def flight_positions(contents: TlogContents, anchor: tuple[float, float, float],
+                     min_altitude_m: float = 1.0) -> Iterator[np.ndarray]:
+    """Per vehicle, the (K, 2) core-frame positions it reported while airborne: each vehicle's own
+    LOCAL_NED moved into the mission frame (geodetic `anchor`) by its HOME_POSITION in the tlog."""
+    for sysid, ned in contents.positions.items():
+        lat, lon, alt, *home_local = contents.homes[sysid]
+        origin = geodetic_to_ned(lat, lon, alt, anchor) - np.array(home_local)
+        airborne = ned[-ned[:, 2] > min_altitude_m] + origin
         yield np.stack([airborne[:, 1], airborne[:, 0]], axis=1)
 
 

@@ -54,7 +54,7 @@ def test_mission_flies_safely_end_to_end(tmp_path: Path, name: str, rerun: tuple
     assert tlog.counts[(GCS_SYSID, "SET_POSITION_TARGET_LOCAL_NED")] > 100 * len(sysids)
     assert tlog.counts[(GCS_SYSID, "HEARTBEAT")] > 0
     # the clearance claim holds for every airborne position pymavlink reads back
-    for xy in flight_positions(tlog):
+    for xy in flight_positions(tlog, mission.vehicles.home):
         assert float(np.min(mission.world.distance(xy))) > mission.formation.vehicle_radius_m
     if rerun is None:
         _check_recording(result.run_dir / "flight.rrd", mission.formation.count)

@@ -27,7 +27,7 @@ def test_swarm_50_flies_through_the_clutter_keeping_separation(tmp_path: Path) -
     assert summary["min_clearance_m"] > 0.0
     tlog = read_tlog(result.run_dir / "flight.tlog")
     assert len(tlog.positions) == 50
-    for xy in flight_positions(tlog):
+    for xy in flight_positions(tlog, mission.vehicles.home):
         assert float(np.min(mission.world.distance(xy))) > mission.formation.vehicle_radius_m
 
 

@@ -77,16 +77,21 @@ async def learn_frames(fleet: Fleet, anchor: Anchor, timeout_s: float) -> list[V
 
     async def ask(index: int) -> VehicleFrame | None:
         link = links[index]
+        tel = link.telemetry
         loop = asyncio.get_running_loop()
         end = loop.time() + timeout_s
-        while (frame := frame_of(link.telemetry, anchor)) is None and loop.time() < end:
+        rounds = 0
+        # the first round waits for GPS_GLOBAL_ORIGIN itself; later ones take whichever source is known
+        while (tel.ekf_origin is None and rounds == 0) or frame_of(tel, anchor) is None:
+            if loop.time() >= end:
+                return None
             for message_id in (MSG_GPS_GLOBAL_ORIGIN, MSG_HOME_POSITION):
                 # a refusal is an answer too: the other sources may still tell
                 with contextlib.suppress(CommandError):
                     await link.request_message(message_id)
-            await link.wait_for(lambda: frame_of(link.telemetry, anchor) is not None,
-                                min(1.0, max(end - loop.time(), 0.0)))
-        return frame
+            await link.wait_for(lambda: tel.ekf_origin is not None, min(1.0, max(end - loop.time(), 0.0)))
+            rounds += 1
+        return frame_of(tel, anchor)
 
     frames = await asyncio.gather(*(ask(i) for i in range(len(links))))
     unknown = [f"#{i} sysid {fleet.sysids[i]}" for i, frame in enumerate(frames) if frame is None]

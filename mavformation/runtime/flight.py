@@ -4,10 +4,10 @@ Sequence (docs/architecture.md §5). The plan and the maneuver are computed befo
 (`prepare.py`), so no socket is open while planning. Then: `Fleet.open` (GCS heartbeat, discovery by
 sysid) -> wait healthy -> learn every vehicle's frame and limits (`vehicles.py`) -> take off every
 vehicle to the mission altitude -> read / set the vehicles' lost-link failsafes and derive the stale
-window from them (`failsafe.py`) -> stream hold setpoints for `prime_s` and switch to OFFBOARD (PX4) / GUIDED (ArduPilot) while still streaming -> the control loop
-(`control_loop.py`) -> at the goal: LAND (`safe.py`). With the built-in simulator the fleet's clock is the
-simulator's own in lockstep (`lockstep.py`, `pacing.py`): it can never run ahead of the ground by more
-than one tick.
+window from them (`failsafe.py`) -> stream hold setpoints for `prime_s` and switch to OFFBOARD (PX4) /
+GUIDED (ArduPilot) while still streaming -> the control loop (`control_loop.py`) -> at the goal: LAND
+(`safe.py`). With the built-in simulator the fleet's clock is the simulator's own in lockstep
+(`lockstep.py`, `pacing.py`): it can never run ahead of the ground by more than one tick.
 
 Ground-time watchdogs: every await is bounded on the ground's clock (discovery, health, take-off,
 failsafe setup, OFFBOARD entry, the loop, make-safe, landing), and a silence watchdog aborts the flight
@@ -42,6 +42,7 @@ from mavformation.frames import enu_to_ned
 from mavformation.runtime.abort import AbortSwitch
 from mavformation.runtime.control_loop import AbortError, ControlLoop, LoopSettings, Progress, positions
 from mavformation.runtime.failsafe import FailsafeTiming, configure_failsafes
+from mavformation.runtime.limits import LIMIT_MARGIN
 from mavformation.runtime.lockstep import Lockstep
 from mavformation.runtime.pacing import FreePacing, LockstepPacing, Pacing, stream_setpoints
 from mavformation.runtime.prepare import Prepared
@@ -107,6 +108,7 @@ class FlightOptions:
     sink_every_ticks: int = 1  # on_tick to the sinks every k-th tick (the tlog keeps every message)
     anchor: tuple[float, float, float] = (47.397742, 8.545594, 488.0)  # the mission frame's geodetic origin
     origin_timeout_wall_s: float = 10.0  # how long to ask a vehicle where its frame is
+    limit_margin: float = LIMIT_MARGIN  # the share of the slowest vehicle's limits the maneuver may use
 
     def __post_init__(self) -> None:
         for name in ("altitude_m", "rate_hz", "cruise_speed_m_s", "stale_after_s", "stale_abort_s",
@@ -120,10 +122,11 @@ class FlightOptions:
             raise ValueError(f"FlightOptions.offboard_loss_timeout_s: must be > 0 "
                              f"(got {self.offboard_loss_timeout_s!r})")
 
-    def loop_timeout_s(self, tape_length_m: float) -> float:
+    def loop_timeout_s(self, tape_length_m: float, progress_factor: float = 1.0) -> float:
+        """The loop's vehicle-time limit (a maneuver time-scaled by k to the vehicles' limits: 1/k longer)."""
         if self.timeout_s is not None:
             return self.timeout_s
-        return 3.0 * tape_length_m / self.cruise_speed_m_s + 60.0
+        return 3.0 * tape_length_m / (self.cruise_speed_m_s * progress_factor) + 60.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -234,7 +237,7 @@ class _Flight:
                 raise AbortError(self.prepared.failure or "nothing to fly")
             self.setup = await self._bounded(
                 set_up_vehicles(fleet, self.prepared.controller.maneuver, opts.anchor,
-                                opts.origin_timeout_wall_s),
+                                timeout_s=opts.origin_timeout_wall_s, margin=opts.limit_margin),
                 opts.origin_timeout_wall_s + opts.phase_timeout_wall_s, "learning the vehicles' frames")
             self._event(None, self.setup.describe())
             await self._fly(fleet)
@@ -315,13 +318,14 @@ class _Flight:
                             opts.phase_timeout_wall_s, "entering OFFBOARD")
         self._event(None, "OFFBOARD on every vehicle")
         controller = self.prepared.controller
+        factor = self.setup.rate.factor if self.setup is not None else 1.0
         settings = LoopSettings(altitude_m=opts.altitude_m, rate_hz=opts.rate_hz,
                                 cruise_speed_m_s=opts.cruise_speed_m_s, goal_hold_s=opts.goal_hold_s,
-                                timeout_s=opts.loop_timeout_s(controller.maneuver.length_m),
+                                timeout_s=opts.loop_timeout_s(controller.maneuver.length_m, factor),
                                 sink_every_ticks=opts.sink_every_ticks,
                                 overrun_tolerance=opts.overrun_tolerance,
                                 max_feedforward_m_s2=opts.max_feedforward_m_s2,
-                                progress_factor=self.setup.rate.factor if self.setup is not None else 1.0)
+                                progress_factor=factor)
         self.loop = ControlLoop(fleet, controller, pacing, settings=settings, timing=self.timing,
                                 recorder=self.recorder, sink=self.sink,
                                 shared_clock=self.lockstep is not None,

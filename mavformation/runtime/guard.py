@@ -5,11 +5,12 @@ gust, a lossy link), and nothing in the control law keeps two lagging vehicles a
 predicts every vehicle over the next `horizon_s`: its position now, plus its target's planned motion over
 the horizon (at the current progress rate), plus its velocity error (own velocity minus the target's)
 carried on for up to `VELOCITY_ERROR_S` — so a fleet flying exactly as planned is predicted exactly on
-the plan, and only tracking errors that close a pair make the guard act. When the smallest predicted pair distance is below
-d_sep + margin the progress rate r is wound down, when it is back above the band plus a hysteresis r is
-wound up again; both at `slew_per_s`, so the references' acceleration changes by at most v ṙ (a step in
-r would be a step in speed). r = 0 holds the formation on its current targets; the vehicles converge to
-them (the plan's own separation), the prediction recovers and the progress resumes.
+the plan, and only tracking errors that close a pair make the guard act. When the smallest predicted pair
+distance is below d_sep + margin the progress rate r is wound down, when it is back above the band plus a
+hysteresis r is wound up again; at bounded rates (`SLOW_PER_S`, `BRAKE_PER_S` below d_sep,
+`RESUME_PER_S`) whose effect on the references' acceleration, v ṙ, is fed forward (a step in r would be a
+step in speed). r = 0 holds the formation on its current targets; the vehicles converge to them (the
+plan's own separation), the prediction recovers and the progress resumes.
 
 Each change between free, slowed and held is an event (the flight's events: summary and Rerun
 recording); `as_dict` sums them up for the summary.
@@ -26,8 +27,12 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
-HORIZON_S = 3.5  # prediction horizon: about the time the slew below needs to stop the progress
-SLEW_PER_S = 0.3  # progress rate change per second: at v_ref 1.5 m/s a 0.45 m/s² change of reference speed
+HORIZON_S = 3.5  # prediction horizon: longer than the slowing below needs to stop the progress
+# progress rate change per second (the references' speed changes by v ṙ: at v_ref 1.5 m/s, 0.9 m/s² when
+# slowing, 1.5 m/s² when a breach is predicted, 0.3 m/s² when resuming: resume gently, brake firmly)
+SLOW_PER_S = 0.6
+BRAKE_PER_S = 1.0
+RESUME_PER_S = 0.2
 VELOCITY_ERROR_S = 1.0  # a velocity error is carried this long (the position loop corrects it within ~1 s)
 MAX_MARGIN_M = 0.3
 PREDICT_MIN_RATE = 0.3  # the horizon's planned motion at no less than this rate, so resuming is foreseen
@@ -68,7 +73,6 @@ class SeparationGuard:
     margin_m: float
     sysids: tuple[int, ...]
     event: Callable[..., None]
-    slew_per_s: float = SLEW_PER_S
     current: float = 1.0
     state: str = "free"
     interventions: int = 0
@@ -93,9 +97,10 @@ class SeparationGuard:
         self.min_predicted_m = min(self.min_predicted_m, d)
         threshold = self.separation_m + self.margin_m
         if d < threshold:
-            self.current = max(0.0, self.current - self.slew_per_s * dt_s)
+            slew = BRAKE_PER_S if d < self.separation_m else SLOW_PER_S
+            self.current = max(0.0, self.current - slew * dt_s)
         elif d > threshold + self.margin_m / 2.0:
-            self.current = min(1.0, self.current + self.slew_per_s * dt_s)
+            self.current = min(1.0, self.current + RESUME_PER_S * dt_s)
         r = self.current
         state = "free" if r > _SLOWED_BELOW else "hold" if r == 0.0 else "slow"
         if state != "free":
@@ -119,7 +124,7 @@ class SeparationGuard:
         self.state = state
 
     def as_dict(self) -> dict[str, object]:
-        return {"margin_m": round(self.margin_m, 3), "horizon_s": HORIZON_S, "slew_per_s": self.slew_per_s,
+        return {"margin_m": round(self.margin_m, 3), "horizon_s": HORIZON_S,
                 "interventions": self.interventions, "holds": self.holds,
                 "slowed_s": round(self.slowed_s, 3), "min_rate": round(self.min_rate, 3),
                 "min_predicted_m": None if math.isinf(d := self.min_predicted_m) else round(d, 3),

@@ -62,6 +62,9 @@ class SimOptions:
     loss: datagram loss probability in each direction of every link; delay_ms: one-way delay (sim ms).
     gcs_port: where each vehicle's GCS link sends (0 = no GCS link), e.g. for an independent listener.
     lockstep: pace the sim from this process (`lockstep.py`); False = free-running at `speedup`.
+    local_origin / origin_scatter_m: each vehicle's LOCAL_NED from its own EKF origin at its spawn point,
+        scattered over that many metres (`vehicle`, as real vehicles), or from one shared origin (`fleet`).
+    params: (vehicle index, name, value) set on the vehicle before it boots, e.g. a lower speed limit.
     """
 
     speedup: float = 1.0
@@ -73,6 +76,9 @@ class SimOptions:
     gcs_port: int = 0
     seed: int = 0
     lockstep: bool = True
+    local_origin: Literal["vehicle", "fleet"] = "vehicle"
+    origin_scatter_m: float = 0.0
+    params: tuple[tuple[int, str, float], ...] = ()
 
     def __post_init__(self) -> None:
         if not self.speedup > 0.0:
@@ -81,6 +87,8 @@ class SimOptions:
             raise ValueError(f"loss must lie in [0, 1) (got {self.loss!r})")
         if self.delay_ms < 0.0 or self.jitter_ms < 0.0:
             raise ValueError(f"delay_ms and jitter_ms must be >= 0 (got {self.delay_ms}, {self.jitter_ms})")
+        if not self.origin_scatter_m >= 0.0:
+            raise ValueError(f"origin_scatter_m must be >= 0 (got {self.origin_scatter_m!r})")
         if not 0 <= self.gcs_port <= 65535:
             raise ValueError(f"gcs_port must be a UDP port 0..65535 (got {self.gcs_port})")
 
@@ -150,6 +158,10 @@ class SimProcess:
             args += ["--delay-ms", f"{options.delay_ms:g}", "--jitter-ms", f"{options.jitter_ms:g}"]
         for outage in options.outages:
             args += ["--outage", outage.arg()]
+        args += ["--local-origin", options.local_origin,
+                 "--origin-scatter-m", f"{options.origin_scatter_m:g}"]
+        for index, name, value in options.params:
+            args += ["--param", f"{index}:{name}={value:g}"]
         log_file = open(log_path, "wb") if log_path is not None else None  # noqa: SIM115 - closed in stop()
         stderr: Any = log_file if log_file is not None else asyncio.subprocess.DEVNULL
         log.info("starting the simulator: %s", " ".join(args))

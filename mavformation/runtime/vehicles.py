@@ -43,9 +43,11 @@ class VehicleSetup:
         }
 
 
-async def set_up_vehicles(fleet: Fleet, maneuver: Maneuver, anchor: Anchor, timeout_s: float) -> VehicleSetup:
-    """Learn and apply every vehicle's frame, read its limits, derive the maneuver's progress factor."""
+async def set_up_vehicles(fleet: Fleet, maneuver: Maneuver, anchor: Anchor, *, timeout_s: float,
+                          margin: float) -> VehicleSetup:
+    """Learn and apply every vehicle's frame, read its limits, derive the maneuver's progress factor
+    (within `margin` of the slowest vehicle's limits)."""
     frames = await learn_frames(fleet, anchor, timeout_s)
     fleet.use_frames(np.stack([f.origin_ned_m for f in frames]))
     limits = await read_limits(fleet)
-    return VehicleSetup(tuple(frames), tuple(limits), progress_factor(maneuver, limits))
+    return VehicleSetup(tuple(frames), tuple(limits), progress_factor(maneuver, limits, margin))

@@ -1,0 +1,97 @@
+"""Per-vehicle frames, vehicle limits and the separation guard, end to end against the real simulator:
+every vehicle reports LOCAL_POSITION_NED from its own EKF origin (homes scattered over 50 m), the
+ground maps them through the mission's anchor; a vehicle with a lower speed limit is flown within it;
+a vehicle whose origin is unknown is not flown."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mavformation.bridge import Fleet
+from mavformation.bridge.origins import learn_frames
+from mavformation.errors import LinkError
+from mavformation.mission import load_mission
+from mavformation.runtime.simproc import SimOptions
+from tests.bridge_peer import FAST, Peer
+from tests.flight_cases import SPEEDUP, flight_positions, fly, read_tlog
+from tests.support import MISSIONS
+
+pytestmark = pytest.mark.integration
+
+SCATTER_M = 50.0
+
+
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+@pytest.mark.parametrize("name", ["u_trap", "stair_corridor", "random_dense"])
+def test_missions_fly_safely_with_every_vehicle_in_its_own_frame(tmp_path: Path, name: str,
+                                                                  flavour: str) -> None:
+    path = MISSIONS / f"{name}.toml"
+    mission = load_mission(path)
+    sim = SimOptions(speedup=SPEEDUP, flavour=flavour, origin_scatter_m=SCATTER_M)  # type: ignore[arg-type]
+    summary = fly(tmp_path, path, sim=sim, flavour=flavour).summary
+    assert summary["success"], summary["outcome"]
+    assert summary["min_separation_m"] >= mission.formation.separation_m
+    assert summary["min_clearance_m"] > 0.0
+    assert summary["max_dpf_m"] is not None and summary["max_dpf_m"] <= 1.0
+    frames = summary["vehicle_setup"]["frames"]
+    assert {f["source"] for f in frames} == {"GPS_GLOBAL_ORIGIN"}
+    origins = np.array([f["origin_ned_m"] for f in frames])
+    assert float(np.max(np.ptp(origins[:, :2], axis=0))) > SCATTER_M / 3  # the frames really differ
+    # the tlog, read back apart from the bridge: each vehicle's own LOCAL_NED through its HOME_POSITION
+    tlog = read_tlog(Path(summary["files"]["tlog"]))
+    for xy in flight_positions(tlog, mission.vehicles.home):
+        assert float(np.min(mission.world.distance(xy))) > mission.formation.vehicle_radius_m
+
+
+@pytest.mark.parametrize(("flavour", "param", "value"), [("px4", "MPC_XY_VEL_MAX", 1.2),
+                                                        ("ardupilot", "WPNAV_SPEED", 120.0)])
+def test_a_slow_vehicle_is_flown_within_its_limit_and_the_guard_holds_the_formation(
+        tmp_path: Path, flavour: str, param: str, value: float) -> None:
+    path = MISSIONS / "u_trap.toml"
+    mission = load_mission(path)
+    slow = SimOptions(speedup=SPEEDUP, flavour=flavour, origin_scatter_m=SCATTER_M,  # type: ignore[arg-type]
+                      params=((3, param, value),))
+    # the limits read at connect slow the whole maneuver down to the slow vehicle
+    for sub in ("limited", "guarded"):
+        (tmp_path / sub).mkdir()
+    summary = fly(tmp_path / "limited", path, sim=slow, flavour=flavour).summary
+    assert summary["success"], summary["outcome"]
+    limit = summary["vehicle_setup"]["progress_limit"]
+    assert limit["speed_limit_m_s"] == pytest.approx(1.2)
+    assert limit["factor"] < 1.0
+    assert limit["factor"] * limit["required_speed_m_s"] <= limit["margin"] * 1.2 + 1e-3  # rounded
+    assert summary["min_separation_m"] >= mission.formation.separation_m
+    # told to ignore the limit (the maneuver may use 10x it), the vehicle falls behind: the run-time
+    # guard slows and holds the progress instead of letting a pair close
+    summary = fly(tmp_path / "guarded", path, sim=slow, flavour=flavour,
+                  flight={"limit_margin": 10.0}).summary
+    guard = summary["guard"]
+    assert guard["interventions"] >= 1 and guard["slowed_s"] > 0.0 and guard["min_rate"] < 1.0
+    assert any("separation guard" in e for e in summary["events"])
+    assert summary["min_separation_m"] >= mission.formation.separation_m, summary["outcome"]
+    assert summary["min_clearance_m"] > 0.0
+
+
+def test_a_vehicle_whose_origin_is_unknown_is_not_flown() -> None:
+    async def main() -> None:
+        peer = await Peer.start(sysid=4)  # answers nothing about where its LOCAL_NED frame lies
+        beat = asyncio.create_task(peer.beat_forever())
+        fleet = await Fleet.open([f"udpout://127.0.0.1:{peer.port}"], [4], options=FAST,
+                                 discovery_timeout_s=5.0)
+        try:
+            await fleet.wait_healthy(5.0)
+            with pytest.raises(LinkError, match=r"origin unknown for #0 sysid 4"):
+                await learn_frames(fleet, (47.4, 8.5, 488.0), timeout_s=1.0)
+            asked = {int(m.param1) for m in peer.of_type("COMMAND_LONG") if m.command == 512}
+            assert asked == {49, 242}  # GPS_GLOBAL_ORIGIN and HOME_POSITION were requested
+        finally:
+            beat.cancel()
+            await fleet.close()
+            assert peer.transport is not None
+            peer.transport.close()
+
+    asyncio.run(asyncio.wait_for(main(), 20.0))
