@@ -236,7 +236,7 @@ class _Flight:
             if self.prepared.controller is None:
                 raise AbortError(self.prepared.failure or "nothing to fly")
             self.setup = await self._bounded(
-                set_up_vehicles(fleet, self.prepared.controller.maneuver, opts.anchor,
+                set_up_vehicles(fleet, self.prepared.controller, opts.anchor,
                                 timeout_s=opts.origin_timeout_wall_s, margin=opts.limit_margin),
                 opts.origin_timeout_wall_s + opts.phase_timeout_wall_s, "learning the vehicles' frames")
             self._event(None, self.setup.describe())

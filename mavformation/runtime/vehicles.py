@@ -2,8 +2,10 @@
 
 Each vehicle's LOCAL_NED frame is placed in the mission frame through the mission's geodetic anchor
 (`bridge/origins.py`) and handed to the fleet, so everything above the bridge sees one frame; each
-vehicle's kinematic limits are read and turned into the progress factor of the maneuver (`limits.py`).
-A vehicle whose origin stays unknown is not flown (LinkError before any arming).
+vehicle's kinematic limits are read and turned into the progress factor of the maneuver (`limits.py`)
+and into the lag of its position controller, against which the follower loop is checked again
+(`formation/tracking.py`). A vehicle whose origin stays unknown is not flown (LinkError before any
+arming); a follower loop that would not decay on these vehicles is not flown either (AbortError).
 """
 
 from __future__ import annotations
@@ -15,7 +17,10 @@ import numpy as np
 
 from mavformation.bridge import Fleet
 from mavformation.bridge.origins import Anchor, VehicleFrame, learn_frames
-from mavformation.formation.trajectory import Maneuver
+from mavformation.errors import StabilityError
+from mavformation.formation.control import FormationController
+from mavformation.formation.tracking import TRACKING_MARGIN, check_tracking, lag_tau_s
+from mavformation.runtime.control_loop import AbortError
 from mavformation.runtime.limits import RateLimit, VehicleLimits, progress_factor, read_limits
 
 
@@ -24,6 +29,8 @@ class VehicleSetup:
     frames: tuple[VehicleFrame, ...]
     limits: tuple[VehicleLimits, ...]
     rate: RateLimit
+    lag_tau_s: float  # the slowest position controller's first-order lag
+    tracking_radius: float  # the follower loop's spectral radius through that lag
 
     def describe(self) -> str:
         spread = np.ptp(np.stack([f.origin_ned_m[:2] for f in self.frames]), axis=0)
@@ -31,7 +38,8 @@ class VehicleSetup:
         return (f"vehicle frames from {sorted({f.source for f in self.frames})}, origins spread "
                 f"{float(np.hypot(*spread)):.1f} m; progress x{r.factor:.2f} (peak demand "
                 f"{r.required_speed_m_s:.2f} m/s, {r.required_accel_m_s2:.2f} m/s² within {r.margin:.0%} of "
-                f"{r.speed_limit_m_s:.2f} m/s, {r.accel_limit_m_s2:.2f} m/s²)")
+                f"{r.speed_limit_m_s:.2f} m/s, {r.accel_limit_m_s2:.2f} m/s²); tracking lag τ = "
+                f"{self.lag_tau_s:.2f} s, follower loop ρ = {self.tracking_radius:.3f}")
 
     def as_dict(self, sysids: tuple[int, ...]) -> dict[str, Any]:
         return {
@@ -40,14 +48,22 @@ class VehicleSetup:
                        for s, f in zip(sysids, self.frames, strict=True)],
             "limits": [{"sysid": s, **lim.as_dict()} for s, lim in zip(sysids, self.limits, strict=True)],
             "progress_limit": self.rate.as_dict(),
+            "tracking": {"lag_tau_s": round(self.lag_tau_s, 3),
+                         "spectral_radius": round(self.tracking_radius, 4), "margin": TRACKING_MARGIN},
         }
 
 
-async def set_up_vehicles(fleet: Fleet, maneuver: Maneuver, anchor: Anchor, *, timeout_s: float,
+async def set_up_vehicles(fleet: Fleet, controller: FormationController, anchor: Anchor, *, timeout_s: float,
                           margin: float) -> VehicleSetup:
     """Learn and apply every vehicle's frame, read its limits, derive the maneuver's progress factor
-    (within `margin` of the slowest vehicle's limits)."""
+    (within `margin` of the slowest vehicle's limits) and check the follower loop through their lag."""
     frames = await learn_frames(fleet, anchor, timeout_s)
     fleet.use_frames(np.stack([f.origin_ned_m for f in frames]))
     limits = await read_limits(fleet)
-    return VehicleSetup(tuple(frames), tuple(limits), progress_factor(maneuver, limits, margin))
+    tau = max(lag_tau_s(lim.flavour, lim.accel_m_s2, lim.jerk_m_s3) for lim in limits)
+    try:
+        rho = check_tracking(controller.graph, controller.control, tau)
+    except StabilityError as exc:
+        raise AbortError(f"not flying: {exc}") from exc
+    return VehicleSetup(tuple(frames), tuple(limits), progress_factor(controller.maneuver, limits, margin),
+                        tau, rho)

@@ -1,0 +1,103 @@
+"""The pure parts of flying real autopilots: the follower loop through a lagging position controller,
+the progress factor from the vehicles' limits, the separation guard's prediction and its rate."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mavformation.config import ControlConfig
+from mavformation.errors import StabilityError
+from mavformation.formation.control import check_stability, derated_gains
+from mavformation.formation.tracking import (
+    PX4_TAU_S,
+    TRACKING_MARGIN,
+    check_tracking,
+    lag_tau_s,
+    lagged_spectral_radius,
+)
+from mavformation.runtime.guard import SeparationGuard, guard_margin_m, horizon_s, predicted_min_distance
+from mavformation.runtime.limits import VehicleLimits, progress_factor, required_motion
+from tests.test_formation_control import GRAPH, MANEUVER
+
+
+def test_target_law_never_feeds_the_followers_lag_back() -> None:
+    control = ControlConfig()  # follower_law = target
+    ground = check_stability(GRAPH, control)
+    for tau in (PX4_TAU_S, lag_tau_s("ardupilot", 2.5, 5.0), 1.0):
+        # the lag only adds its own decaying mode e^{-dt/τ}: the loop is the ground's
+        expected = max(ground, math.exp(-1.0 / control.rate_hz / tau))
+        assert lagged_spectral_radius(GRAPH, control, tau) == pytest.approx(expected, abs=1e-9)
+        assert check_tracking(GRAPH, control, tau) <= 1.0 - TRACKING_MARGIN
+
+
+@pytest.mark.parametrize("law", ["consensus", "feedforward"])
+def test_laws_that_read_the_followers_telemetry_are_refused_on_lagging_vehicles(law: str) -> None:
+    control = derated_gains(GRAPH, ControlConfig(), law)  # stable where vehicles land on the setpoints
+    assert check_stability(GRAPH, control) < 1.0
+    assert lagged_spectral_radius(GRAPH, control, PX4_TAU_S) > 1.0
+    with pytest.raises(StabilityError, match=r"τ = 0.20 s.*follower_law='target'"):
+        check_tracking(GRAPH, control, PX4_TAU_S)
+
+
+def test_lag_of_each_flavour() -> None:
+    assert lag_tau_s("px4", 3.0, 4.0) == PX4_TAU_S
+    assert lag_tau_s("ardupilot", 2.5, 5.0) == pytest.approx(0.5)  # WPNAV_ACCEL 250 cm/s², PSC_JERK_XY 5
+    assert lag_tau_s("ardupilot", 1.0, 5.0) == pytest.approx(0.2)
+
+
+def _limits(speed: float, accel: float) -> VehicleLimits:
+    return VehicleLimits("px4", speed, accel, 4.0, ("test",))
+
+
+def test_progress_factor_keeps_every_vehicle_within_the_margin_of_the_slowest() -> None:
+    speed, accel = required_motion(MANEUVER)
+    assert speed > 0.0 and accel > 0.0
+    fast = progress_factor(MANEUVER, [_limits(100.0, 100.0)] * 3)
+    assert fast.factor == 1.0
+    slow = progress_factor(MANEUVER, [_limits(100.0, 100.0), _limits(speed / 2, 100.0)], margin=0.7)
+    assert slow.factor == pytest.approx(0.35)  # speed scales with k: 0.7 * (v/2) / v
+    weak = progress_factor(MANEUVER, [_limits(100.0, accel / 4)], margin=0.7)
+    assert weak.factor == pytest.approx(math.sqrt(0.7 / 4))  # acceleration scales with k²
+    assert weak.factor**2 * accel <= 0.7 * accel / 4 + 1e-12
+
+
+def _planned(xy: np.ndarray, vel: np.ndarray, times: np.ndarray) -> np.ndarray:
+    return xy[None] + vel[None] * times[:, None, None]
+
+
+def test_prediction_follows_the_plan_and_only_tracking_errors_count() -> None:
+    times = horizon_s()
+    xy = np.array([[0.0, 0.0], [3.0, 0.0]])
+    closing = np.array([[0.25, 0.0], [-0.25, 0.0]])  # the plan closes the pair at 0.5 m/s
+    planned = _planned(xy, closing, times)
+    d, _, _ = predicted_min_distance(xy, closing, planned, times)
+    assert d == pytest.approx(3.0 - 0.5 * times[-1])  # on the plan: exactly the plan's distance
+    parallel = _planned(xy, np.zeros_like(xy), times)
+    d, _, _ = predicted_min_distance(xy, closing, parallel, times)  # the plan holds, the vehicles close
+    assert d == pytest.approx(2.5)  # the velocity error carried for VELOCITY_ERROR_S = 1 s
+
+
+def test_guard_slows_holds_and_resumes_with_one_event_per_change() -> None:
+    events: list[str] = []
+    guard = SeparationGuard(1.5, guard_margin_m(1.5, 2.5), (1, 2), lambda _s, text, **_k: events.append(text))
+    assert guard.margin_m == 0.3
+    times = horizon_s()
+    still = np.zeros((2, 2))
+    near = np.array([[0.0, 0.0], [1.4, 0.0]])
+    rates = [guard.rate(near, still, _planned(near, still, times), times, now_s=0.05 * k, dt_s=0.05)
+             for k in range(40)]
+    assert rates[0] < 1.0 and rates[-1] == 0.0 and np.all(np.diff(rates) <= 0.0)
+    assert rates[0] == pytest.approx(1.0 - 1.0 * 0.05)  # braking below d_sep: 1.0 per second
+    far = np.array([[0.0, 0.0], [2.5, 0.0]])
+    for k in range(200):
+        guard.rate(far, still, _planned(far, still, times), times, now_s=2.0 + 0.05 * k, dt_s=0.05)
+    assert guard.current == 1.0
+    assert [e.split(" (")[0] for e in events] == ["separation guard: progress slowed",
+                                                 "separation guard: progress held",
+                                                 "separation guard: progress slowed",
+                                                 "separation guard: recovered, progress free"]
+    summary = guard.as_dict()
+    assert summary["interventions"] == 1 and summary["holds"] == 1 and summary["min_rate"] == 0.0
