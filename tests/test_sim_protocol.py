@@ -372,3 +372,32 @@ def test_impairment_is_per_vehicle_and_per_direction() -> None:
             v0.close()
             v1.close()
     assert sim.stats["counters"]["dropped_down"] >= 1 and sim.stats["counters"]["dropped_up"] > 20
+
+
+def test_each_vehicle_reports_from_its_own_origin_and_takes_setpoints_in_it() -> None:
+    with loopback_sim(3, "--origin-scatter-m", "50", "--seed", "3", "--param", "2:MPC_XY_VEL_MAX=1.5") as sim:
+        links = [Gcs(sim.base + i) for i in range(3)]
+        try:
+            origin0 = sim.ready["origin"]
+            r_lat = math.radians(origin0["lat_deg"])
+            for i, link in enumerate(links):
+                vehicle = sim.ready["vehicles"][i]
+                spawn, local_origin = vehicle["spawn_ned_m"], vehicle["local_origin_ned_m"]
+                assert math.dist(spawn[:2], local_origin[:2]) <= 25.0 + 1e-9  # scattered over 50 m
+                lpn = link.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED", what="LOCAL_POSITION_NED")
+                # the vehicle's own frame: its spawn point seen from its origin
+                assert lpn.x == pytest.approx(spawn[0] - local_origin[0], abs=1e-3)
+                assert lpn.y == pytest.approx(spawn[1] - local_origin[1], abs=1e-3)
+                link.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, target=1 + i)
+                gpo = link.wait(lambda m: m.get_type() == "GPS_GLOBAL_ORIGIN", what="GPS_GLOBAL_ORIGIN")
+                north = math.radians(gpo.latitude / 1e7 - origin0["lat_deg"]) * 6_371_000.0
+                east = math.radians(gpo.longitude / 1e7 - origin0["lon_deg"]) * 6_371_000.0 * math.cos(r_lat)
+                assert (north, east) == pytest.approx(local_origin[:2], abs=0.02)
+                home = link.wait(lambda m: m.get_type() == "HOME_POSITION", what="HOME_POSITION")
+                assert (home.x, home.y) == pytest.approx((lpn.x, lpn.y), abs=1e-3)  # home where it stands
+            links[2].send(M.MAVLink_param_request_read_message(3, 1, b"MPC_XY_VEL_MAX", -1))
+            value = links[2].wait(lambda m: m.get_type() == "PARAM_VALUE", what="PARAM_VALUE")
+            assert value.param_value == pytest.approx(1.5)
+        finally:
+            for link in links:
+                link.close()

@@ -2,7 +2,9 @@
 
 Rows: each mission with its default settings (random_dense: map 0; swarm_50: 50 vehicles) at
 `--speedup`; the three paper missions with `--loss` / `--delay-ms` impairment on every link, each way
-(default 30 % and 50 ms); the U-trap at
+(default 30 % and 50 ms); the three paper missions against the simulator's ArduPilot flavour (GUIDED,
+its WPNAV limits) with every vehicle's EKF origin scattered over `--origin-scatter-m` (default 50 m); the
+U-trap at
 `--fast-speedup` (default 20) on an otherwise idle machine; and the U-trap at that speed-up with every
 core busy (`os.cpu_count()` busy-loop processes that the bench starts, each bounded to `--busy-max-s`
 seconds and stopped after the row). The simulator runs in lockstep with the flight, so a busy machine
@@ -56,6 +58,7 @@ class Case:
     sim: SimOptions
     rerun: tuple[str, ...] | None = ("off",)  # None = save flight.rrd (the `fly` default)
     busy: bool = False  # every core busy with a bounded busy loop during the flight
+    flavour: str = "auto"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -65,6 +68,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fast-speedup", type=float, default=20.0, help="the U-trap speed-up rows (20)")
     parser.add_argument("--missions", nargs="+", choices=MISSIONS, default=list(MISSIONS))
     parser.add_argument("--no-impaired", action="store_true", help="skip the impaired rows")
+    parser.add_argument("--no-ardupilot", action="store_true", help="skip the ArduPilot-flavour rows")
+    parser.add_argument("--origin-scatter-m", type=float, default=50.0,
+                        help="ArduPilot rows: the vehicles' EKF origins spread over this many metres (50)")
     parser.add_argument("--no-fast", action="store_true", help="skip the idle fast speed-up row")
     parser.add_argument("--no-busy", action="store_true", help="skip the busy-cores fast speed-up row")
     parser.add_argument("--busy-max-s", type=float, default=600.0,
@@ -80,6 +86,11 @@ def cases(args: argparse.Namespace) -> list[Case]:
         tag = f"+{args.loss * 100:g}%/{args.delay_ms:g}ms"
         impaired = SimOptions(speedup=args.speedup, loss=args.loss, delay_ms=args.delay_ms)
         out += [Case(f"{m} {tag}", m, impaired) for m in args.missions if m in IMPAIRED]
+    if not args.no_ardupilot:
+        ardupilot = SimOptions(speedup=args.speedup, flavour="ardupilot",
+                               origin_scatter_m=args.origin_scatter_m)
+        out += [Case(f"{m} ardupilot homes/{args.origin_scatter_m:g}m", m, ardupilot, flavour="ardupilot")
+                for m in args.missions if m in IMPAIRED]
     fast = SimOptions(speedup=args.fast_speedup)
     if not args.no_fast:
         out.append(Case(f"u_trap x{args.fast_speedup:g}", "u_trap", fast))
@@ -126,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
     for k, case in enumerate(cases(args)):
         out = root / f"{k:02d}-{case.label.replace(' ', '_').replace('/', '-').replace('%', 'pc')}"
         request = FlyRequest(mission_path=args.missions_dir / f"{case.mission}.toml", sim=case.sim, out=out,
-                             rerun=case.rerun)
+                             rerun=case.rerun, flavour=case.flavour)
         with busy_cores(case.busy, args.busy_max_s) as busy:
             extra = f", {busy} busy-loop processes" if busy else ""
             print(f"[{k + 1}] {case.label} (speed-up {case.sim.speedup:g}{extra}) ...", file=sys.stderr,

@@ -240,6 +240,7 @@ class _Flight:
                                 timeout_s=opts.origin_timeout_wall_s, margin=opts.limit_margin),
                 opts.origin_timeout_wall_s + opts.phase_timeout_wall_s, "learning the vehicles' frames")
             self._event(None, self.setup.describe())
+            self.sink.on_frames(self.setup.origins_by_sysid(fleet.sysids))
             await self._fly(fleet)
             success = self.prepared.failure is None
             reason = "goal reached" if success else (self.prepared.failure or "maneuver ended early")

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from mavformation.bridge import Fleet
 from mavformation.bridge.origins import Anchor, VehicleFrame, learn_frames
@@ -22,6 +23,8 @@ from mavformation.formation.control import FormationController
 from mavformation.formation.tracking import TRACKING_MARGIN, check_tracking, lag_tau_s
 from mavformation.runtime.control_loop import AbortError
 from mavformation.runtime.limits import RateLimit, VehicleLimits, progress_factor, read_limits
+
+FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True, slots=True)
@@ -40,6 +43,9 @@ class VehicleSetup:
                 f"{r.required_speed_m_s:.2f} m/s, {r.required_accel_m_s2:.2f} m/s² within {r.margin:.0%} of "
                 f"{r.speed_limit_m_s:.2f} m/s, {r.accel_limit_m_s2:.2f} m/s²); tracking lag τ = "
                 f"{self.lag_tau_s:.2f} s, follower loop ρ = {self.tracking_radius:.3f}")
+
+    def origins_by_sysid(self, sysids: tuple[int, ...]) -> dict[int, FloatArray]:
+        return {s: f.origin_ned_m for s, f in zip(sysids, self.frames, strict=True)}
 
     def as_dict(self, sysids: tuple[int, ...]) -> dict[str, Any]:
         return {

@@ -120,6 +120,9 @@ class TimedSink:
     def on_event(self, time_s: float, sysid: int | None, text: str, *, level: str = "INFO") -> None:
         self._timed(lambda: self.inner.on_event(time_s, sysid, text, level=level), self._pending)
 
+    def on_frames(self, origins_ned_m: Mapping[int, ArrayLike]) -> None:
+        self._timed(lambda: self.inner.on_frames(origins_ned_m), self._pending)
+
     def timed_tap(self, tap: Callable[[int, Any, bytes], None]) -> Callable[[int, Any, bytes], None]:
         """`tap` (a sink's bridge frame tap), its time added to the sink call that follows it."""
         def timed(timestamp_us: int, direction: Any, frame: bytes) -> None:

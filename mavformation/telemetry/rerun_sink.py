@@ -136,6 +136,7 @@ class RerunSink:
         self._last_mode: dict[int, tuple[str, bool, bool]] = {}
         self._tapped: set[int] = set()  # vehicles whose positions come from the frame tap
         self._tap_tracks = TrackBuffer(period_s=1.0)  # receive-time seconds
+        self._frame_ne: dict[int, tuple[float, float]] = {}  # sysid -> its LOCAL_NED zero (north, east)
         self._tick_tracks = TrackBuffer(period_s=flush_every_ticks / 20.0)  # vehicle seconds
         self._tap_sent_us = 0
         self._reference: tuple[int, float] | None = None  # (sysid, last sample) of the clock reference
@@ -199,7 +200,8 @@ class RerunSink:
             self._reference = (sysid, sample.time_boot_s)
         stamp = self._stamp(sysid, sample.time_boot_s, self._reference[1])
         (n, e, _), (vn, ve, _) = sample.ned_m, sample.velocity_ned_m_s
-        self._tap_tracks.add(sysid, (stamp, e, n, ve, vn))
+        n0, e0 = self._frame_ne.get(sysid, (0.0, 0.0))  # the vehicle's own frame into the mission's
+        self._tap_tracks.add(sysid, (stamp, e + e0, n + n0, ve, vn))
         if timestamp_us - self._tap_sent_us >= TAP_SEND_EVERY_US:  # also while no tick runs (take-off)
             self._tap_sent_us = timestamp_us
             self._attach()
@@ -316,6 +318,11 @@ class RerunSink:
         if before is not None and before[2] != now[2]:
             self.on_event(t, sysid, "link restored" if state.link_ok else "link lost",
                           level="INFO" if state.link_ok else "WARN")
+
+    def on_frames(self, origins_ned_m: Mapping[int, ArrayLike]) -> None:
+        for sysid, origin in origins_ned_m.items():
+            north, east, _ = np.asarray(origin, dtype=np.float64)
+            self._frame_ne[sysid] = (float(north), float(east))
 
     def on_event(self, time_s: float, sysid: int | None, text: str, *, level: str = "INFO") -> None:
         who = "fleet" if sysid is None else f"uav{sysid}"

@@ -143,6 +143,9 @@ class RunDirectorySink:
     def on_event(self, time_s: float, sysid: int | None, text: str, *, level: str = "INFO") -> None:
         """Events are in the tlog and the .rrd."""
 
+    def on_frames(self, origins_ned_m: Mapping[int, ArrayLike]) -> None:
+        """The rows come from snapshots (mission frame already); the frames are in summary.json."""
+
     def close(self) -> None:
         if self._file is not None and not self._file.closed:
             self._file.close()

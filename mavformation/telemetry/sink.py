@@ -78,6 +78,10 @@ class TelemetrySink(Protocol):
     def on_event(self, time_s: float, sysid: int | None, text: str, *, level: str = "INFO") -> None:
         """A discrete event (mode or arming change, failsafe, re-plan); sysid None = the whole fleet."""
 
+    def on_frames(self, origins_ned_m: Mapping[int, ArrayLike]) -> None:
+        """Each vehicle's (by sysid) LOCAL_NED zero in the mission frame, NED metres: what turns a raw
+        LOCAL_POSITION_NED (a frame tap) into a mission-frame position. Snapshots are already mapped."""
+
     def close(self) -> None:
         """Write everything still buffered and release files and connections. Idempotent."""
 
@@ -120,6 +124,10 @@ class FanoutSink:
     def on_event(self, time_s: float, sysid: int | None, text: str, *, level: str = "INFO") -> None:
         for sink in self.sinks:
             sink.on_event(time_s, sysid, text, level=level)
+
+    def on_frames(self, origins_ned_m: Mapping[int, ArrayLike]) -> None:
+        for sink in self.sinks:
+            sink.on_frames(origins_ned_m)
 
     def close(self) -> None:
         errors: list[Exception] = []
