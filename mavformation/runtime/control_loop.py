@@ -13,9 +13,10 @@ such overrun is counted and its lateness summed (`reference_lag_s`). In lockstep
 
 Stale-vehicle policy (thresholds from `failsafe.FailsafeTiming`, in vehicle seconds of position age
 `now - stamp`, the stamp on the fleet's clock): a vehicle whose latest position is older than
-`hold_after_s` makes the whole formation HOLD — progress pauses, every vehicle gets its current station
-target with zero velocity, setpoints keep streaming; if it comes back still in OFFBOARD the maneuver
-resumes where it paused; once it is older than `abort_after_s` the flight aborts. A vehicle seen out of
+`hold_after_s` makes the whole formation HOLD — progress pauses, every vehicle gets the targets of the
+station where the silent vehicle's autopilot comes to rest on its last setpoint (`_coast_sigma`) with
+zero velocity, setpoints keep streaming; if it comes back still in OFFBOARD the maneuver resumes from that
+station, ramping up from rest (the guard's rate); once it is older than `abort_after_s` the flight aborts. A vehicle seen out of
 OFFBOARD or disarmed (a failsafe, a pilot) aborts at once. The positions of a stale tick do not count
 toward δpf.
 
@@ -50,6 +51,7 @@ from mavformation.bridge import Fleet
 from mavformation.errors import FlightAbortedError
 from mavformation.formation.control import Commands, ControllerState, FormationController
 from mavformation.formation.metrics import formation_error_m, shape_signals
+from mavformation.formation.trajectory import ProgressStep
 from mavformation.frames import enu_to_ned, ned_to_enu, planar_to_ned
 from mavformation.runtime.assembly import Assembly
 from mavformation.runtime.failsafe import FailsafeTiming
@@ -62,6 +64,7 @@ from mavformation.telemetry.sink import TelemetrySink
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
 _MAX_UPLINK_S = 0.5
+_LOG_TICKS = 200  # the progress of the last ticks (10 s at 20 Hz): where a silent vehicle was
 
 
 class AbortError(FlightAbortedError):
@@ -113,6 +116,8 @@ class _State:
     holding: bool = False
     goal_since_s: float | None = None
     rate: float = 1.0  # the progress rate of the previous tick (its change feeds σ̈)
+    hold_sigma_m: float = 0.0  # the station a stale hold holds the formation at (`_coast_sigma`)
+    progress_log: deque[tuple[float, ProgressStep]] = field(default_factory=lambda: deque(maxlen=_LOG_TICKS))
 
 
 class ControlLoop:
@@ -231,11 +236,26 @@ class ControlLoop:
                     f"silent for {ages[worst]:.1f} s"
                 raise AbortError(f"sysid {snapshot[worst].sysid} {age} (> {timing.abort_after_s:g} s stale "
                                  f"window; {timing.limited_by})")
+            if not state.holding:
+                silent_since = now - max(float(np.nan_to_num(ages[i], nan=0.0)) for i in stale)
+                state.hold_sigma_m = self._coast_sigma(state, silent_since)
+                self.guard.hold()
             state.holding = True
             return self._hold_commands(state)
+        if state.holding and state.phase != "assemble":
+            self._resume_from(state, state.hold_sigma_m)
         state.holding = False
         state.reference_s += step
-        rate = self.settings.progress_factor * self.guard.rate(xy, vel, self._planned(state), self._horizon,
+        # The control law assumes telemetry `measurement_delay_ticks` old; the real age of each report is
+        # known (its stamp), so bring every report to that assumed age along its reported velocity: a
+        # delayed or lossy link then looks to the law like the one its stability was checked for. (Not
+        # with the last commanded accelerations too: where the reference asks more than a vehicle can
+        # do, that over-predicts - measured worse at 30 % loss + 50 ms.)
+        assumed = controller.control.measurement_delay_ticks / self.settings.rate_hz
+        shift = np.clip(ages - assumed + self._uplink_s(ages), -assumed, timing.hold_after_s)[:, None]
+        # the guard judges every vehicle where it is now: a report older than the others moved on too
+        rate = self.settings.progress_factor * self.guard.rate(xy + vel * (shift + assumed), vel,
+                                                               self._planned(state), self._horizon,
                                                                now_s=now, dt_s=step)
         rate_dot = (rate - state.rate) / step if step > 0.0 else 0.0
         state.rate = rate
@@ -251,13 +271,7 @@ class ControlLoop:
         assert state.controller is not None and state.accelerations_m_s2 is not None
         if state.controller.last_t_s is None:  # the first maneuver tick: progress starts from here
             state.controller = dataclasses.replace(state.controller, last_t_s=state.reference_s)
-        # The control law assumes telemetry `measurement_delay_ticks` old; the real age of each report is
-        # known (its stamp), so bring every report to that assumed age along its reported velocity: a
-        # delayed or lossy link then looks to the law like the one its stability was checked for. (Not
-        # with the last commanded accelerations too: where the reference asks more than a vehicle can
-        # do, that over-predicts - measured worse at 30 % loss + 50 ms.)
-        assumed = controller.control.measurement_delay_ticks / self.settings.rate_hz
-        shift = np.clip(ages - assumed + self._uplink_s(ages), -assumed, timing.hold_after_s)[:, None]
+        state.progress_log.append((now, state.controller.progress))
         state.controller, commands = controller.step(state.controller, state.reference_s, xy + vel * shift,
                                                      vel, state.accelerations_m_s2, rate=rate,
                                                      rate_dot_1_s=rate_dot)
@@ -290,12 +304,34 @@ class ControlLoop:
         self._youngest.append(float(np.nanmin(ages)))
         return float(np.clip(min(self._youngest), 0.0, _MAX_UPLINK_S))
 
+    def _coast_sigma(self, state: _State, silent_since_s: float) -> float:
+        """Where along the tape the formation holds when a vehicle goes silent. The silent vehicle's
+        autopilot keeps the last setpoint it received — the one of the tick when it went silent
+        (`silent_since_s`), its link is likely lost both ways — and comes to rest where its position
+        loop balances the held feed-forward, p* + (v* + a*/k_v)/k_p ahead; holding the others on the
+        targets of that station puts the whole formation at rest in shape around it, instead of the
+        others stopping wherever they are while the silent one coasts on into them."""
+        if state.controller is None:
+            return 0.0
+        earlier = [p for t, p in state.progress_log if t <= silent_since_s]
+        step = earlier[-1] if earlier else state.controller.progress
+        control = self.controller.control
+        ahead = (step.sigma_dot_m_s + step.sigma_ddot_m_s2 / control.leader_kv) / control.leader_kp
+        return float(min(step.sigma_m + max(ahead, 0.0), self.controller.maneuver.length_m))
+
+    def _resume_from(self, state: _State, sigma_m: float) -> None:
+        """After a hold the progress continues from the station the formation held at."""
+        assert state.controller is not None
+        maneuver = self.controller.maneuver
+        tau = float(np.interp(sigma_m, maneuver.sigma_m, maneuver.time_s))
+        state.controller = dataclasses.replace(state.controller, progress=maneuver.progress(tau, 0.0))
+
     def _hold_commands(self, state: _State) -> Commands:
         if state.phase == "assemble":
             assert state.assembly is not None
             pos = state.assembly.targets_at(state.assembly_elapsed_s)
         else:
-            pos = self.controller.maneuver.targets_at(_sigma(state))
+            pos = self.controller.maneuver.targets_at(state.hold_sigma_m)
         zeros = np.zeros_like(pos)
         state.accelerations_m_s2 = zeros
         return Commands(position_m=pos, velocity_m_s=zeros, acceleration_m_s2=zeros)

@@ -87,6 +87,10 @@ class SeparationGuard:
         """The progress rate the horizon's planned motion is taken at."""
         return max(self.current, PREDICT_MIN_RATE)
 
+    def hold(self) -> None:
+        """The runtime held the formation (a stale vehicle): the progress resumes from rest, ramping up."""
+        self.current = 0.0
+
     def rate(self, xy: FloatArray, vel: FloatArray, planned: FloatArray, times_s: FloatArray, *,
              now_s: float, dt_s: float) -> float:
         """The progress rate for this tick from the (N, 2) positions and velocities and the (K, N, 2)
