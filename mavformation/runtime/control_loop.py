@@ -11,14 +11,14 @@ more than `overrun_tolerance` periods late (external vehicles are real time: a l
 them) advances it by one nominal period only, so the targets slow down instead of jumping ahead; every
 such overrun is counted and its lateness summed (`reference_lag_s`). In lockstep no tick is ever late.
 
-Stale-vehicle policy (thresholds from `failsafe.FailsafeTiming`, in vehicle seconds of position age
-`now - stamp`, the stamp on the fleet's clock): a vehicle whose latest position is older than
-`hold_after_s` makes the whole formation HOLD — progress pauses, every vehicle gets the targets of the
-station where the silent vehicle's autopilot comes to rest on its last setpoint (`_coast_sigma`) with
-zero velocity, setpoints keep streaming; if it comes back still in OFFBOARD the maneuver resumes from that
-station, ramping up from rest (the guard's rate); once it is older than `abort_after_s` the flight aborts. A vehicle seen out of
-OFFBOARD or disarmed (a failsafe, a pilot) aborts at once. The positions of a stale tick do not count
-toward δpf.
+Stale-vehicle policy (thresholds from `failsafe.FailsafeTiming`, in vehicle seconds of position age `now
+- stamp`, the stamp on the fleet's clock): a vehicle whose latest position is older than `hold_after_s`
+makes the whole formation HOLD — progress pauses, every vehicle gets the targets of the station where the
+silent vehicle's autopilot comes to rest on its last setpoint (`_coast_sigma`) with zero velocity,
+setpoints keep streaming; if it comes back still in OFFBOARD the maneuver resumes from that station,
+ramping up from rest (the guard's rate); once it is older than `abort_after_s` the flight aborts. A
+vehicle seen out of OFFBOARD or disarmed (a failsafe, a pilot) aborts at once. The positions of a stale
+tick do not count toward δpf.
 
 Telemetry age. Every report's age is known from its stamp; positions are brought to the age the control
 law assumes (`control.measurement_delay_ticks`) along their reported velocities before the control step,
