@@ -108,7 +108,8 @@ async def fly(i: int, port: int, vehicle: dict[str, Any]) -> dict[str, Any]:
     assert home.longitude_deg == pytest.approx(vehicle["home"]["lon_deg"], abs=1e-6)
     assert home.absolute_altitude_m == pytest.approx(vehicle["home"]["alt_m"], abs=0.01)
     pos = await first(tel.subscribe_position_velocity_ned(), lambda p: True, 5, "local position")
-    spawn = vehicle["spawn_ned_m"]
+    # MAVSDK works in the vehicle's own LOCAL_NED frame: its spawn point seen from its own EKF origin
+    spawn = [s - o for s, o in zip(vehicle["spawn_ned_m"], vehicle["local_origin_ned_m"], strict=True)]
     assert distance(pos, (spawn[0], spawn[1], 0.0)) < 0.05
     # params
     assert await par.get_param_int("MAV_SYS_ID") == vehicle["sysid"]
@@ -216,7 +217,7 @@ async def fly(i: int, port: int, vehicle: dict[str, Any]) -> dict[str, Any]:
 
 def test_mavsdk_flies_three_vehicles() -> None:
     mavsdk.log_subscribe(lambda level, msg, file, line: True)
-    with loopback_sim(COUNT, "--speedup", str(SPEEDUP)) as sim:
+    with loopback_sim(COUNT, "--speedup", str(SPEEDUP), "--origin-scatter-m", "20") as sim:
         vehicles = sim.ready["vehicles"]
         assert [v["sysid"] for v in vehicles] == [1, 2, 3]
 
