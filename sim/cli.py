@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from .flavour import flavour_named
-from .geo import GeoOrigin
+from .geo import GeoOrigin, local_origins
 from .link import Impairment
 from .ports import MAX_VEHICLES
 from .server import SimConfig, SimServer
@@ -96,6 +96,13 @@ def _param(text: str) -> tuple[int | None, str, float]:
         raise argparse.ArgumentTypeError(f"--param expects [I:]NAME=VALUE, got {text!r}") from None
 
 
+def _scatter(text: str) -> float:
+    value = _floats(text, 1, "--origin-scatter-m")[0]
+    if value < 0.0:
+        raise argparse.ArgumentTypeError(f"--origin-scatter-m must be >= 0, got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mavformation-sim", description=__doc__.splitlines()[0])
     p.add_argument(
@@ -104,6 +111,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spawn-from", type=Path, help="mission TOML: spawn at start + formation positions")
     p.add_argument(
         "--home", type=lambda s: _floats(s, 3, "--home"), help="origin LAT,LON,ALT (deg, deg, m AMSL)"
+    )
+    p.add_argument(
+        "--local-origin",
+        choices=("vehicle", "fleet"),
+        default="vehicle",
+        help="LOCAL_POSITION_NED from each vehicle's own EKF origin at its spawn point (vehicle, as real "
+        "vehicles booted apart), or from the one fleet origin (fleet)",
+    )
+    p.add_argument(
+        "--origin-scatter-m",
+        type=_scatter,
+        default=0.0,
+        help="with --local-origin vehicle: move each EKF origin by a seeded random offset so the origins "
+        "spread over this many metres",
+    )
+    p.add_argument(
+        "--param",
+        type=_param,
+        action="append",
+        default=[],
+        help="I:NAME=VALUE — set vehicle I's parameter before it boots (e.g. 2:MPC_XY_VEL_MAX=2); repeatable",
     )
     p.add_argument("--speedup", type=float, default=1.0, help="sim time = K x wall time")
     p.add_argument("--flavour", choices=("px4", "ardupilot"), default="px4")
@@ -275,6 +303,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
             seed=args.seed,
             radio_remote_port=args.radio_port,
             radio_bind_port=args.radio_bind_port,
+            local_origin_ned_m=local_origins(spawn, args.local_origin, args.origin_scatter_m, args.seed),
             params=tuple(args.param),
         )
     except ValueError as exc:

@@ -13,15 +13,20 @@ such overrun is counted and its lateness summed (`reference_lag_s`). In lockstep
 
 Stale-vehicle policy (`stale.StalePolicy`, thresholds from `failsafe.FailsafeTiming`, in vehicle seconds
 of position age `now - stamp`, the stamp on the fleet's clock): a vehicle whose latest position is older
-than `hold_after_s` makes the whole formation HOLD — progress pauses, every vehicle gets its current
-station target with zero velocity, setpoints keep streaming; if it comes back still in OFFBOARD the
-maneuver resumes where it paused; once it is older than `abort_after_s` the flight aborts. A vehicle seen
-out of OFFBOARD or disarmed (a failsafe, a pilot) aborts at once. The positions of a stale tick do not
-count toward δpf.
+than `hold_after_s` makes the whole formation HOLD — progress pauses, every vehicle gets the targets of
+the station where the silent vehicle's autopilot comes to rest on its last setpoint (`_coast_sigma`) with
+zero velocity, setpoints keep streaming; if it comes back still in OFFBOARD the maneuver resumes from that
+station, ramping up from rest (the guard's rate); once it is older than `abort_after_s` the flight aborts.
+A vehicle seen out of OFFBOARD or disarmed (a failsafe, a pilot) aborts at once. The positions of a stale
+tick do not count toward δpf.
 
 Telemetry age. Every report's age is known from its stamp; positions are brought to the age the control
 law assumes (`control.measurement_delay_ticks`) along their reported velocities before the control step,
 so link delay and loss do not add phase lag the stability check did not account for.
+
+Progress rate. The maneuver's progress (and the assembly's clock) runs at r = k · g_guard: k from the
+vehicles' limits (limits.py, fixed at connect), g_guard from the separation guard (guard.py, each tick);
+both scale the references' speed by r and their acceleration by r², never the shape.
 
 Feed-forward limit. An autopilot holds a setpoint's acceleration feed-forward until the next setpoint
 arrives; on a lossy link (30 % loss: three ticks in a row lost ~3 % of the time) a large one acts for
@@ -37,7 +42,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,9 +51,11 @@ from mavformation.bridge import Fleet
 from mavformation.errors import FlightAbortedError
 from mavformation.formation.control import Commands, ControllerState, FormationController
 from mavformation.formation.metrics import formation_error_m, shape_signals
+from mavformation.formation.trajectory import ProgressStep
 from mavformation.frames import enu_to_ned, ned_to_enu, planar_to_ned
 from mavformation.runtime.assembly import Assembly
 from mavformation.runtime.failsafe import FailsafeTiming
+from mavformation.runtime.guard import SeparationGuard, guard_margin_m, horizon_s
 from mavformation.runtime.pacing import Pacing
 from mavformation.runtime.stale import StalePolicy
 from mavformation.runtime.summary import FlightRecorder
@@ -58,6 +65,7 @@ from mavformation.telemetry.sink import TelemetrySink
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
 _MAX_UPLINK_S = 0.5
+_LOG_TICKS = 200  # the progress of the last ticks (10 s at 20 Hz): where a silent vehicle was
 
 
 class AbortError(FlightAbortedError):
@@ -92,6 +100,7 @@ class LoopSettings:
     overrun_tolerance: float
     max_feedforward_m_s2: float = math.inf  # acceleration feed-forward limit of every setpoint
     assemble_only: bool = False  # return once assembled (mission mode: the vehicles fly the rest)
+    progress_factor: float = 1.0  # time scale of the maneuver from the vehicles' limits (limits.py)
 
 
 @dataclass(slots=True)
@@ -108,6 +117,9 @@ class _State:
     accelerations_m_s2: FloatArray | None = None
     holding: bool = False
     goal_since_s: float | None = None
+    rate: float = 1.0  # the progress rate of the previous tick (its change feeds σ̈)
+    hold_sigma_m: float = 0.0  # the station a stale hold holds the formation at (`_coast_sigma`)
+    progress_log: deque[tuple[float, ProgressStep]] = field(default_factory=lambda: deque(maxlen=_LOG_TICKS))
 
 
 class ControlLoop:
@@ -144,6 +156,10 @@ class ControlLoop:
         self._live_clearance_m = math.nan
         self._live_separation_m = math.nan
         self._rate = 1.0
+        planned = float(np.min(controller.maneuver.separation_m))
+        self.guard = SeparationGuard(recorder.separation_m, guard_margin_m(recorder.separation_m, planned),
+                                     fleet.sysids, event)
+        self._horizon = horizon_s()
 
     # ------------------------------------------------------------------ the loop
     async def run(self) -> bool:
@@ -185,9 +201,9 @@ class ControlLoop:
         state = _State(stale=StalePolicy(self.timing), controller=self.controller.initial_state(),
                        accelerations_m_s2=np.zeros((len(self.fleet), 2)))
         state.assembly = Assembly.to_maneuver(self.controller.maneuver, xy, self.settings.cruise_speed_m_s)
-        if state.assembly.fit_residual_m > 1.0:
-            log.warning("the vehicles are up to %.1f m away from the nominal shape: the assembly starts "
-                        "with a jump", state.assembly.fit_residual_m)
+        self.event(None, f"assembly: {state.assembly.duration_s:.1f} s from the vehicles' positions "
+                         f"(up to {state.assembly.fit_residual_m:.2f} m off the shape), closest pair "
+                         f"{state.assembly.min_separation_m:.2f} m")
         self.set_phase("assemble")
         return state
 
@@ -225,25 +241,17 @@ class ControlLoop:
             age = "never reported a position" if math.isnan(silent) else f"silent for {silent:.1f} s"
             raise AbortError(f"sysid {snapshot[worst].sysid} {age} (> {timing.abort_after_s:g} s stale "
                              f"window; {timing.limited_by})")
-        state.holding = verdict.holding
-        if state.holding:
+        if verdict.holding:
+            if not state.holding:
+                silent_since = now - max(float(np.nan_to_num(ages[i], nan=0.0)) for i in verdict.stale)
+                state.hold_sigma_m = self._coast_sigma(state, silent_since)
+                self.guard.hold()
+            state.holding = True
             return self._hold_commands(state)
+        if state.holding and state.phase != "assemble":
+            self._resume_from(state, state.hold_sigma_m)
+        state.holding = False
         state.reference_s += step
-        if state.phase == "assemble":
-            assert state.assembly is not None
-            state.assembly_elapsed_s += step
-            if not state.assembly.done(state.assembly_elapsed_s):
-                return state.assembly.commands(state.assembly_elapsed_s)
-            if self.settings.assemble_only:
-                state.phase = "assembled"
-                return state.assembly.commands(state.assembly_elapsed_s)
-            state.phase = "maneuver"
-            self.set_phase("maneuver")
-            self.recorder.start_maneuver(now)
-            self.event(None, "assembled: maneuver starts")
-        assert state.controller is not None and state.accelerations_m_s2 is not None
-        if state.controller.last_t_s is None:  # the first maneuver tick: progress starts from here
-            state.controller = dataclasses.replace(state.controller, last_t_s=state.reference_s)
         # The control law assumes telemetry `measurement_delay_ticks` old; the real age of each report is
         # known (its stamp), so bring every report to that assumed age along its reported velocity: a
         # delayed or lossy link then looks to the law like the one its stability was checked for. (Not
@@ -251,8 +259,31 @@ class ControlLoop:
         # do, that over-predicts - measured worse at 30 % loss + 50 ms.)
         assumed = controller.control.measurement_delay_ticks / self.settings.rate_hz
         shift = np.clip(ages - assumed + self._uplink_s(ages), -assumed, timing.hold_after_s)[:, None]
+        # the guard judges every vehicle where it is now: a report older than the others moved on too
+        rate = self.settings.progress_factor * self.guard.rate(xy + vel * (shift + assumed), vel,
+                                                               self._planned(state), self._horizon,
+                                                               now_s=now, dt_s=step)
+        rate_dot = (rate - state.rate) / step if step > 0.0 else 0.0
+        state.rate = rate
+        if state.phase == "assemble":
+            assert state.assembly is not None
+            state.assembly_elapsed_s += step * rate
+            if not state.assembly.done(state.assembly_elapsed_s):
+                return state.assembly.commands(state.assembly_elapsed_s, rate)
+            if self.settings.assemble_only:
+                state.phase = "assembled"
+                return state.assembly.commands(state.assembly_elapsed_s, rate)
+            state.phase = "maneuver"
+            self.set_phase("maneuver")
+            self.recorder.start_maneuver(now)
+            self.event(None, "assembled: maneuver starts")
+        assert state.controller is not None and state.accelerations_m_s2 is not None
+        if state.controller.last_t_s is None:  # the first maneuver tick: progress starts from here
+            state.controller = dataclasses.replace(state.controller, last_t_s=state.reference_s)
+        state.progress_log.append((now, state.controller.progress))
         state.controller, commands = controller.step(state.controller, state.reference_s, xy + vel * shift,
-                                                     vel, state.accelerations_m_s2)
+                                                     vel, state.accelerations_m_s2, rate=rate,
+                                                     rate_dot_1_s=rate_dot)
         state.accelerations_m_s2 = np.array(commands.acceleration_m_s2)
         if state.phase == "maneuver" and controller.finished(state.controller):
             state.phase = "end_of_tape" if self.plan_failed else "goal"
@@ -260,6 +291,17 @@ class ControlLoop:
             state.goal_since_s = now
             self.event(None, "end of the tape: holding" if self.plan_failed else "goal reached: holding")
         return commands
+
+    def _planned(self, state: _State) -> FloatArray:
+        """(K, N, 2) targets over the guard's horizon from the current progress, at its prediction rate."""
+        advance = self._horizon * self.settings.progress_factor * self.guard.predict_rate
+        if state.phase == "assemble":
+            assert state.assembly is not None
+            return np.stack([state.assembly.targets_at(state.assembly_elapsed_s + h) for h in advance])
+        maneuver = self.controller.maneuver
+        assert state.controller is not None
+        tau = state.controller.progress.time_s
+        return np.stack([maneuver.targets_at(maneuver.progress(tau + h).sigma_m) for h in advance])
 
     def _uplink_s(self, ages: FloatArray) -> float:
         """The link's one-way delay, estimated as the youngest report's age over the last second (a
@@ -271,12 +313,34 @@ class ControlLoop:
         self._youngest.append(float(np.nanmin(ages)))
         return float(np.clip(min(self._youngest), 0.0, _MAX_UPLINK_S))
 
+    def _coast_sigma(self, state: _State, silent_since_s: float) -> float:
+        """Where along the tape the formation holds when a vehicle goes silent. The silent vehicle's
+        autopilot keeps the last setpoint it received — the one of the tick when it went silent
+        (`silent_since_s`), its link is likely lost both ways — and comes to rest where its position
+        loop balances the held feed-forward, p* + (v* + a*/k_v)/k_p ahead; holding the others on the
+        targets of that station puts the whole formation at rest in shape around it, instead of the
+        others stopping wherever they are while the silent one coasts on into them."""
+        if state.controller is None:
+            return 0.0
+        earlier = [p for t, p in state.progress_log if t <= silent_since_s]
+        step = earlier[-1] if earlier else state.controller.progress
+        control = self.controller.control
+        ahead = (step.sigma_dot_m_s + step.sigma_ddot_m_s2 / control.leader_kv) / control.leader_kp
+        return float(min(step.sigma_m + max(ahead, 0.0), self.controller.maneuver.length_m))
+
+    def _resume_from(self, state: _State, sigma_m: float) -> None:
+        """After a hold the progress continues from the station the formation held at."""
+        assert state.controller is not None
+        maneuver = self.controller.maneuver
+        tau = float(np.interp(sigma_m, maneuver.sigma_m, maneuver.time_s))
+        state.controller = dataclasses.replace(state.controller, progress=maneuver.progress(tau, 0.0))
+
     def _hold_commands(self, state: _State) -> Commands:
         if state.phase == "assemble":
             assert state.assembly is not None
             pos = state.assembly.targets_at(state.assembly_elapsed_s)
         else:
-            pos = self.controller.maneuver.targets_at(_sigma(state))
+            pos = self.controller.maneuver.targets_at(state.hold_sigma_m)
         zeros = np.zeros_like(pos)
         state.accelerations_m_s2 = zeros
         return Commands(position_m=pos, velocity_m_s=zeros, acceleration_m_s2=zeros)

@@ -2,12 +2,12 @@
 
 Sequence (docs/architecture.md §5). The plan and the maneuver are computed before this runs
 (`prepare.py`), so no socket is open while planning. Then: `Fleet.open` (GCS heartbeat, discovery by
-sysid) -> wait healthy -> take off every vehicle to the mission altitude -> read / set the vehicles'
-lost-link failsafes and derive the stale window from them (`failsafe.py`) -> stream hold setpoints for
-`prime_s` and switch to OFFBOARD (PX4) / GUIDED (ArduPilot) while still streaming -> the control loop
-(`control_loop.py`) -> at the goal: LAND (`safe.py`). With the built-in simulator the fleet's clock is the
-simulator's own in lockstep (`lockstep.py`, `pacing.py`): it can never run ahead of the ground by more
-than one tick.
+sysid) -> wait healthy -> learn every vehicle's frame and limits (`vehicles.py`) -> take off every
+vehicle to the mission altitude -> read / set the vehicles' lost-link failsafes and derive the stale
+window from them (`failsafe.py`) -> stream hold setpoints for `prime_s` and switch to OFFBOARD (PX4) /
+GUIDED (ArduPilot) while still streaming -> the control loop (`control_loop.py`) -> at the goal: LAND
+(`safe.py`). With the built-in simulator the fleet's clock is the simulator's own in lockstep
+(`lockstep.py`, `pacing.py`): it can never run ahead of the ground by more than one tick.
 
 Ground-time watchdogs: every await is bounded on the ground's clock (discovery, health, take-off,
 failsafe setup, OFFBOARD entry, the loop, make-safe, landing), and a silence watchdog aborts the flight
@@ -42,12 +42,14 @@ from mavformation.frames import enu_to_ned
 from mavformation.runtime.abort import AbortSwitch
 from mavformation.runtime.control_loop import AbortError, ControlLoop, LoopSettings, Progress, positions
 from mavformation.runtime.failsafe import FailsafeTiming, configure_failsafes
+from mavformation.runtime.limits import LIMIT_MARGIN
 from mavformation.runtime.lockstep import Lockstep
 from mavformation.runtime.mission_mode import MissionModeResult, MissionMonitor, start_missions
 from mavformation.runtime.pacing import FreePacing, LockstepPacing, Pacing, stream_setpoints
 from mavformation.runtime.prepare import Prepared
 from mavformation.runtime.safe import MakeSafe, SafeSettings
 from mavformation.runtime.summary import FlightRecorder
+from mavformation.runtime.vehicles import VehicleSetup, set_up_vehicles
 from mavformation.runtime.verdict import Verdict, align, judge
 from mavformation.runtime.waypoint_transfer import upload_fleet
 from mavformation.state import FlightMode, LandedState
@@ -114,6 +116,9 @@ class FlightOptions:
     # "offboard": the ground flies the formation; "mission": the vehicles fly their uploaded waypoint
     # plans in AUTO after the assembly, the ground watches (mission_mode.py)
     mode: str = "offboard"
+    anchor: tuple[float, float, float] = (47.397742, 8.545594, 488.0)  # the mission frame's geodetic origin
+    origin_timeout_wall_s: float = 10.0  # how long to ask a vehicle where its frame is
+    limit_margin: float = LIMIT_MARGIN  # the share of the slowest vehicle's limits the maneuver may use
 
     def __post_init__(self) -> None:
         for name in ("altitude_m", "rate_hz", "cruise_speed_m_s", "stale_after_s", "stale_abort_s",
@@ -127,10 +132,11 @@ class FlightOptions:
             raise ValueError(f"FlightOptions.offboard_loss_timeout_s: must be > 0 "
                              f"(got {self.offboard_loss_timeout_s!r})")
 
-    def loop_timeout_s(self, tape_length_m: float) -> float:
+    def loop_timeout_s(self, tape_length_m: float, progress_factor: float = 1.0) -> float:
+        """The loop's vehicle-time limit (a maneuver time-scaled by k to the vehicles' limits: 1/k longer)."""
         if self.timeout_s is not None:
             return self.timeout_s
-        return 3.0 * tape_length_m / self.cruise_speed_m_s + 60.0
+        return 3.0 * tape_length_m / (self.cruise_speed_m_s * progress_factor) + 60.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -152,6 +158,8 @@ class FlightOutcome:
     failsafe: FailsafeTiming | None = None
     reference_lag_s: float = 0.0
     mission_mode: MissionModeResult | None = None
+    vehicle_setup: dict[str, Any] | None = None  # frames, limits and the progress factor used
+    guard: dict[str, Any] | None = None  # the separation guard's interventions
 
     def line(self) -> str:
         verdict = "flight succeeded" if self.success else f"flight FAILED in {self.phase}"
@@ -211,6 +219,7 @@ class _Flight:
         self.ground_check: GroundCheck | None = None
         self.vehicle_plans: tuple[VehiclePlan, ...] = ()
         self.mission_mode: MissionModeResult | None = None
+        self.setup: VehicleSetup | None = None
 
     def _set_phase(self, phase: str) -> None:
         self.phase = phase
@@ -262,6 +271,12 @@ class _Flight:
             if stop is not None:  # on the ground: nothing was armed
                 success, reason = stop
             else:
+                self.setup = await self._bounded(
+                    set_up_vehicles(fleet, self.prepared.controller, opts.anchor,
+                                    timeout_s=opts.origin_timeout_wall_s, margin=opts.limit_margin),
+                    opts.origin_timeout_wall_s + opts.phase_timeout_wall_s, "learning the vehicles' frames")
+                self._event(None, self.setup.describe())
+                self.sink.on_frames(self.setup.origins_by_sysid(fleet.sysids))
                 await self._fly(fleet)
                 success = self.prepared.failure is None
                 reason = "goal reached" if success else (self.prepared.failure or "maneuver ended early")
@@ -309,7 +324,10 @@ class _Flight:
                              connect_wall_s=connect_wall, verdict=verdict, formation=formation,
                              failsafe=self.timing,
                              reference_lag_s=self.loop.reference_lag_s if self.loop is not None else 0.0,
-                             mission_mode=self.mission_mode)
+                             mission_mode=self.mission_mode,
+                             vehicle_setup=None if self.setup is None or done is None
+                             else self.setup.as_dict(done.sysids),
+                             guard=self.loop.guard.as_dict() if self.loop is not None else None)
 
     async def _fly(self, fleet: Fleet) -> None:
         """Take-off, failsafe timing, OFFBOARD entry and the control loop (the airborne part)."""
@@ -343,13 +361,14 @@ class _Flight:
                             opts.phase_timeout_wall_s, "entering OFFBOARD")
         self._event(None, "OFFBOARD on every vehicle")
         controller = self.prepared.controller
+        factor = self.setup.rate.factor if self.setup is not None else 1.0
         settings = LoopSettings(altitude_m=opts.altitude_m, rate_hz=opts.rate_hz,
                                 cruise_speed_m_s=opts.cruise_speed_m_s, goal_hold_s=opts.goal_hold_s,
-                                timeout_s=opts.loop_timeout_s(controller.maneuver.length_m),
+                                timeout_s=opts.loop_timeout_s(controller.maneuver.length_m, factor),
                                 sink_every_ticks=opts.sink_every_ticks,
                                 overrun_tolerance=opts.overrun_tolerance,
                                 max_feedforward_m_s2=opts.max_feedforward_m_s2,
-                                assemble_only=opts.mode == "mission")
+                                assemble_only=opts.mode == "mission", progress_factor=factor)
         loop_args: dict[str, Any] = dict(
             settings=settings, timing=self.timing, recorder=self.recorder, sink=self.sink,
             shared_clock=self.lockstep is not None, plan_failed=self.prepared.failure is not None,
@@ -438,10 +457,10 @@ class _Flight:
             return ()
         clearance = verdict.clearance_by_vehicle_m if verdict is not None else (None,) * len(fleet)
         rows = []
+        snapshot = fleet.snapshot()  # in the mission frame
         for i in range(len(fleet)):
             link = fleet.link(i)
-            s = link.state()
-            assert s is not None
+            s = snapshot[i]
             clear = clearance[i]
             rows.append({
                 "index": i, "sysid": s.sysid, "mode": link.mode.name, "armed": link.armed,
