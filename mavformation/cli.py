@@ -22,7 +22,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from mavformation import __version__
 from mavformation.errors import MavformationError
 
-COMMAND_MODULES: tuple[str, ...] = ("plan", "fly", "replay", "report", "bench")
+COMMAND_MODULES: tuple[str, ...] = ("plan", "fly", "replay", "report", "bench", "keys")
 
 DESCRIPTION = """\
 Plan a UAV formation's path through clutter (BI-APF-RRT + certified B-spline), deform it along the path

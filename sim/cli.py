@@ -35,6 +35,7 @@ from .geo import GeoOrigin
 from .link import Impairment
 from .ports import MAX_VEHICLES
 from .server import SimConfig, SimServer
+from .signing import read_key_file
 
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 SPAWN_SPACING_M = 3.0
@@ -138,6 +139,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="read grants (sim seconds, one per line) from stdin and never run past the latest one; "
         "report each stop as {\"event\": \"at\"} on stdout; stdin closed = the ground is gone",
     )
+    p.add_argument(
+        "--signing-key",
+        type=Path,
+        metavar="FILE",
+        help="MAVLink 2 signing: sign every frame with this key (mavformation keys new) and ignore "
+        "unsigned or badly signed input",
+    )
     p.add_argument("--log-level", default="WARNING")
     return p
 
@@ -240,8 +248,9 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
             up=up,
             down=down,
             seed=args.seed,
+            signing_key=read_key_file(args.signing_key) if args.signing_key else None,
         )
-    except ValueError as exc:
+    except (ValueError, OSError) as exc:
         raise SystemExit(f"mavformation-sim: {exc}") from exc
 
 

@@ -1,8 +1,9 @@
 """Links of the simulated vehicles: UDP on the PX4 port scheme, TCP (ArduPilot), and seeded impairment.
 
-A UDP link binds a local port and sends to a default remote port until someone talks to it; from then on
-it answers the sender of the last datagram (PX4's "partner" behaviour), so both `udpin` clients (that
-listen on 14540+i / 14550) and `udpout` clients (that send to 14580+i / 18570+i) work.
+A UDP link binds a local port and sends to a default remote port until a valid MAVLink frame arrives;
+from then on it answers that frame's sender (PX4's "partner" behaviour, bound: `server.py` refuses other
+senders while the partner is heard), so both `udpin` clients (that listen on 14540+i / 14550) and
+`udpout` clients (that send to 14580+i / 18570+i) work.
 
 Impairment is per vehicle and per direction ("up" = vehicle to ground, "down" = ground to vehicle):
 a loss probability per datagram, a delay with uniform jitter (sim seconds), and outage windows in sim
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import socket
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -127,6 +129,8 @@ class UdpLink(Link):
         self.bound: Address = self.sock.getsockname()
         self.remote: Address = default_remote
         self.default_remote = default_remote
+        self.partner: Address | None = None  # the sender of the last valid frame, and when (wall s)
+        self.partner_heard = -math.inf
 
     def send(self, frame: bytes) -> None:
         try:

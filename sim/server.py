@@ -46,11 +46,13 @@ from .dynamics import PointMassFleet
 from .flavour import flavour_named
 from .geo import GeoOrigin
 from .link import Address, ImpairedPath, Impairment, Link, TcpLink, UdpLink, path_pair
+from .signing import VehicleSigning
 from .telemetry import Telemetry
 
 log = logging.getLogger(__name__)
 HOST = "127.0.0.1"
 AUTOPILOT_EVERY = 1  # autopilot state machines run every physics step (50 Hz sim)
+REBIND_WALL_S = 3.0  # a link's ground silent this long (wall) may be replaced by a new one
 RESYNC_WALL_S = 0.5  # a backlog longer than this (wall) is dropped: sim time falls behind instead
 _GRANT_EPS_S = 1e-9  # a step shorter than this to the grant counts as having reached it
 _GRANT_POLL_S = 0.25  # while blocked at a grant, wake this often (wall) to notice a stop
@@ -76,6 +78,7 @@ class SimConfig:
     seed: int = 0
     physics_dt_s: float = 0.02
     sysid_base: int = 1
+    signing_key: bytes | None = None  # every vehicle's MAVLink 2 signing key (SETUP_SIGNING may change it)
 
     def __post_init__(self) -> None:
         if self.count < 1:
@@ -149,6 +152,7 @@ class SimServer:
             for i in range(config.count)
         ]
         self.counters: Counter[str] = Counter()
+        self.signing = [VehicleSigning(config.signing_key, ap.counters) for ap in self.autopilots]
         self._delayed: list[tuple[float, int, bool, int, bytes, Address | None]] = []
         self._tie = itertools.count()
         self._tcp_servers: list[asyncio.base_events.Server] = []
@@ -229,6 +233,7 @@ class SimServer:
             "flavour": self.flavour.name,
             "speedup": self.config.speedup,
             "count": self.config.count,
+            "signing": self.config.signing_key is not None,
             "origin": {"lat_deg": o.lat_deg, "lon_deg": o.lon_deg, "alt_m": o.alt_m},
             "vehicles": vehicles,
         }
@@ -253,13 +258,20 @@ class SimServer:
         self._process(link, data, addr)
 
     def _process(self, link: Link, data: bytes, addr: Address | None) -> None:
-        if isinstance(link, UdpLink) and addr is not None:
-            link.remote = addr  # reply to whoever talks to us
         ap = self.autopilots[link.vehicle]
+        signing = self.signing[link.vehicle]
         for msg in link.parse(data, datagram=addr is not None):
             if msg.get_type() == "BAD_DATA":
                 reason = str(getattr(msg, "reason", ""))
                 self.counters["bad_crc" if "CRC" in reason else "bad_data"] += 1
+                continue
+            if not signing.admit(bytes(msg.get_msgbuf()), msg.get_msgId()):
+                continue
+            if isinstance(link, UdpLink) and addr is not None and not self._from_partner(link, addr):
+                ap.counters["wrong_address"] += 1
+                continue
+            if msg.get_type() == "SETUP_SIGNING" and msg.target_system in (0, ap.sysid):
+                signing.setup(msg)
                 continue
             try:
                 ap.handle(msg, link.row, self._clock.sim_s)
@@ -274,6 +286,20 @@ class SimServer:
                 )
         self._flush(ap)
 
+    def _from_partner(self, link: UdpLink, addr: Address) -> bool:
+        """PX4's partner rule, bound: the first valid frame's sender becomes the link's partner (telemetry
+        goes there); another sender is refused until the partner was silent for REBIND_WALL_S."""
+        assert self._loop is not None  # set by start()
+        now = self._loop.time()
+        if addr != link.partner and link.partner is not None and now - link.partner_heard < REBIND_WALL_S:
+            return False
+        link.partner = link.remote = addr
+        link.partner_heard = now
+        return True
+
+    def _signed(self, row: int, frame: bytes) -> bytes:
+        return self.signing[self.links[row].vehicle].sign(frame, row)
+
     # -- output --------------------------------------------------------------------------------------
     def _flush(self, ap: Autopilot) -> None:
         if not ap.outbox:
@@ -282,7 +308,7 @@ class SimServer:
             rows = self.vehicle_links[ap.index] if row is None else [row]
             for r in rows:
                 if not self.links[r].closed:
-                    self._send(r, self.telemetry.frame(r, msg))
+                    self._send(r, self._signed(r, self.telemetry.frame(r, msg)))
         ap.outbox.clear()
 
     def _send(self, row: int, frame: bytes) -> None:
@@ -335,7 +361,7 @@ class SimServer:
                 self._flush(ap)
         datagrams: dict[int, list[bytes]] = {}
         for row, frame in self.telemetry.due(now):
-            datagrams.setdefault(row, []).append(frame)
+            datagrams.setdefault(row, []).append(self._signed(row, frame))
         for row, frames in datagrams.items():  # frames due together share one datagram, as PX4 does
             self._send(row, b"".join(frames))
 

@@ -17,6 +17,14 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavformation.bridge.fastpath import frame_end, pack_setpoint, try_decode
+from mavformation.bridge.signing import (
+    UNSIGNED_ALLOWED,
+    SigningKey,
+    Stream,
+    Verifier,
+    frame_msg_id,
+    is_signed,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -39,6 +47,10 @@ class CodecStats:
     truncated: int = 0
     other_errors: int = 0
     unknown_ids: int = 0
+    signed_in: int = 0  # authentic signed frames, or (without a key) signed frames seen at all
+    unsigned: int = 0  # with a key: unsigned frames dropped
+    bad_signature: int = 0
+    replayed: int = 0  # signed, but with a timestamp not newer than the stream's (or a minute old)
 
 
 @dataclass(slots=True)
@@ -48,12 +60,18 @@ class Codec:
     Attributes:
         src_system / src_component:  the ids our frames carry (GCS 245/190 by default).
         stats:                       counters of received/sent frames and of rejected input.
+        signing:                     the fleet key: every frame out is signed (one stream, the next
+                                     free link id), every frame in must be signed and authentic
+                                     (except RADIO_STATUS, as the spec allows).
     """
 
     src_system: int = GCS_SYSID
     src_component: int = GCS_COMPID
     stats: CodecStats = field(default_factory=CodecStats)
+    signing: SigningKey | None = None
     mav: Any = field(init=False, repr=False)
+    _stream: Stream | None = field(init=False, repr=False, default=None)
+    _verifier: Verifier | None = field(init=False, repr=False, default=None)
 
     def __post_init__(self) -> None:
         for name in ("src_system", "src_component"):
@@ -63,6 +81,26 @@ class Codec:
         self.mav = mavlink.MAVLink(None, srcSystem=self.src_system, srcComponent=self.src_component)
         # robust parsing turns bad CRC and garbage into MAVLink_bad_data values instead of exceptions
         self.mav.robust_parsing = True
+        if self.signing is not None:
+            self._stream, self._verifier = self.signing.stream(), self.signing.verifier()
+
+    def _admit(self, frame: bytes) -> bool:
+        """The signing gate of one received frame: counts and refuses what the key does not cover."""
+        signed = is_signed(frame)
+        if self._verifier is None:
+            self.stats.signed_in += signed
+            return True
+        if not signed:
+            if frame_msg_id(frame) in UNSIGNED_ALLOWED:
+                return True
+            self.stats.unsigned += 1
+            return False
+        problem = self._verifier.check(frame)
+        if problem is None:
+            self.stats.signed_in += 1
+            return True
+        setattr(self.stats, problem, getattr(self.stats, problem) + 1)
+        return False
 
     # ---------------------------------------------------------------- receive
     def parse(self, data: bytes) -> list[Message]:
@@ -73,6 +111,8 @@ class Codec:
             if isinstance(msg, mavlink.MAVLink_bad_data):
                 self._count_bad(msg)
                 continue
+            if not self._admit(bytes(msg.get_msgbuf())):
+                continue
             if isinstance(msg, mavlink.MAVLink_unknown):
                 self.stats.unknown_ids += 1
             self.stats.frames_in += 1
@@ -82,22 +122,22 @@ class Codec:
     def parse_datagram(self, data: bytes) -> list[Message]:
         """Parse one UDP datagram; a frame cut off at its end is dropped, not glued to the next one.
 
-        Complete unsigned MAVLink 2 frames of the high-rate telemetry messages take the fast path
-        (`fastpath.py`); the rest of the datagram goes through pymavlink.
+        Complete MAVLink 2 frames of the high-rate telemetry messages take the fast path
+        (`fastpath.py`); the rest of the datagram goes through pymavlink. Both pass the signing gate.
         """
         out: list[Message] = []
         offset = 0
         while (end := frame_end(data, offset)) is not None:
             frame = data if offset == 0 and end == len(data) else data[offset:end]
+            offset = end
             fast = try_decode(frame)
             if fast is None:
                 out.extend(self.parse(frame))
             elif fast is False:
                 self.stats.bad_crc += 1
-            else:
+            elif self._admit(frame):
                 self.stats.frames_in += 1
                 out.append(fast)
-            offset = end
         if offset < len(data):
             out.extend(self.parse(data[offset:] if offset else data))
         if self.mav.buf_len() > 0:
@@ -124,10 +164,13 @@ class Codec:
     # ---------------------------------------------------------------- send
     def encode(self, msg: Message) -> bytes:
         """Pack `msg` as MAVLink 2 with our ids and the current seq, then bump seq (pack() does not)."""
-        frame: bytes = msg.pack(self.mav)
+        return self._sent(msg.pack(self.mav))
+
+    def _sent(self, frame: bytes) -> bytes:
+        """Count a packed frame, bump seq (pack() does not), sign it when there is a key."""
         self.mav.seq = (self.mav.seq + 1) % 256
         self.stats.frames_out += 1
-        return frame
+        return frame if self._stream is None else self._stream.sign(frame)
 
     def heartbeat_gcs(self) -> bytes:
         return self.encode(
@@ -191,10 +234,7 @@ class Codec:
             "type_mask": type_mask, "x": x, "y": y, "z": z, "vx": vx, "vy": vy, "vz": vz,
             "afx": ax, "afy": ay, "afz": az, "yaw": 0.0 if yaw_rad is None else yaw_rad, "yaw_rate": 0.0,
         }
-        frame = pack_setpoint(self.mav.seq, self.src_system, self.src_component, fields)
-        self.mav.seq = (self.mav.seq + 1) % 256
-        self.stats.frames_out += 1
-        return frame
+        return self._sent(pack_setpoint(self.mav.seq, self.src_system, self.src_component, fields))
 
     def param_request_read(self, target_system: int, name: str) -> bytes:
         return self.encode(

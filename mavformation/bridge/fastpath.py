@@ -2,10 +2,11 @@
 
 pymavlink's parser costs ~40 µs per message in Python bookkeeping; at a sim speed-up of 20 a 7-vehicle
 fleet sends ~17 k of these per wall second, which would eat a core of a 2-core box. For a complete,
-unsigned MAVLink 2 frame of one of these scalar-only messages, this module checks the CRC (`fastcrc`,
+MAVLink 2 frame (signed or not: the signature is the codec's business) of one of these scalar-only
+messages, this module checks the CRC (`fastcrc`,
 pymavlink's own CRC backend) and unpacks the payload with the dialect's own `struct` layout, giving a
 `FastMessage` that offers the part of the pymavlink message API the bridge uses. Everything else (other
-messages, MAVLink 1, signed or malformed frames) goes through pymavlink unchanged.
+messages, MAVLink 1 or malformed frames) goes through pymavlink unchanged.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 _MARKER_V2 = 0xFD
 _HEADER_LEN = 10
 _CRC_LEN = 2
+_SIGNATURE_LEN = 13
 
 
 class _Layout:
@@ -96,15 +98,16 @@ class FastMessage:
 
 
 def frame_end(data: bytes, offset: int) -> int | None:
-    """End offset of the unsigned MAVLink 2 frame at `offset`, or None if it is not one / incomplete."""
-    if offset + _HEADER_LEN > len(data) or data[offset] != _MARKER_V2 or data[offset + 2] != 0:
+    """End offset of the MAVLink 2 frame at `offset` (signed or not), or None if it is not one /
+    incomplete / has incompat flags this module does not know."""
+    if offset + _HEADER_LEN > len(data) or data[offset] != _MARKER_V2 or data[offset + 2] > 1:
         return None
-    end = offset + _HEADER_LEN + data[offset + 1] + _CRC_LEN
+    end = offset + _HEADER_LEN + data[offset + 1] + _CRC_LEN + _SIGNATURE_LEN * data[offset + 2]
     return end if end <= len(data) else None
 
 
 def try_decode(frame: bytes) -> FastMessage | bool | None:
-    """Decode one complete unsigned MAVLink 2 frame if it is a fast-path message.
+    """Decode one complete MAVLink 2 frame (as `frame_end` cut it) if it is a fast-path message.
 
     Returns the message; False if it is a fast-path message with a bad CRC; None if this module does
     not handle it (the caller then uses pymavlink).
@@ -112,7 +115,7 @@ def try_decode(frame: bytes) -> FastMessage | bool | None:
     layout = _LAYOUTS.get(frame[7] | (frame[8] << 8) | (frame[9] << 16))
     if layout is None:
         return None
-    payload_end = len(frame) - _CRC_LEN
+    payload_end = len(frame) - _CRC_LEN - _SIGNATURE_LEN * (frame[2] & 1)
     wire_crc = frame[payload_end] | (frame[payload_end + 1] << 8)
     if crc16.mcrf4xx(frame[1:payload_end] + bytes((layout.crc_extra,)), 0xFFFF) != wire_crc:
         return False

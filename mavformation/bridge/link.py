@@ -26,6 +26,7 @@ from mavformation.bridge.codec import AUTOPILOT_COMPID, Codec, Message
 from mavformation.bridge.endpoints import Endpoint
 from mavformation.bridge.flavour import Flavour
 from mavformation.bridge.flavour_registry import select_flavour
+from mavformation.bridge.guard import HeartbeatConfirmation, LinkGuard, signing_hint
 from mavformation.bridge.link_types import LinkOptions, Waiter
 from mavformation.bridge.operations import VehicleOperations
 from mavformation.bridge.shared import SharedUdpEndpoint, UdpView
@@ -83,7 +84,7 @@ class VehicleLink(VehicleOperations):
         self._requested_flavour = flavour
         self._clock = clock
         self._wall_clock_us = wall_clock_us
-        self.codec = Codec(self.options.gcs_sysid, self.options.gcs_compid)
+        self.codec = Codec(self.options.gcs_sysid, self.options.gcs_compid, signing=self.options.signing)
         self.flavour: Flavour | None = None if flavour == "auto" else select_flavour(flavour, None)
         self.sysid: int | None = None
         self.telemetry = VehicleTelemetry()
@@ -98,6 +99,8 @@ class VehicleLink(VehicleOperations):
         self._opened_s = clock()
         self._was_ok = False
         self._other_sysids: set[int] = set()
+        self.guard = LinkGuard()
+        self._confirmation = HeartbeatConfirmation()
         self._time_source: Callable[[], float | None] | None = None
 
     # ------------------------------------------------------------------ lifecycle
@@ -152,13 +155,14 @@ class VehicleLink(VehicleOperations):
             stamp = self._wall_clock_us()
             for msg in messages:
                 self._tap("in", bytes(msg.get_msgbuf()), stamp)
-        accepted = False
+        if not self.guard.from_bound(source, messages, self.sysid):
+            return  # our sysid from another address: dropped and counted, the link stays where it is
         for msg in messages:
             if self._accept(msg):
-                accepted = True
+                if self.guard.bind(source) and self._transport is not None:
+                    assert source is not None
+                    self._transport.adopt_remote(source)
                 self._dispatch(msg, now)
-        if accepted and source is not None and self._transport is not None:
-            self._transport.adopt_remote(source)
 
     def _accept(self, msg: Message) -> bool:
         """True if `msg` comes from our vehicle's autopilot; discovers the vehicle on its first HEARTBEAT."""
@@ -193,11 +197,16 @@ class VehicleLink(VehicleOperations):
             hb.vehicle_s = self._time_source() if self._time_source is not None else None
             hb.base_mode, hb.custom_mode = msg.base_mode, msg.custom_mode
             hb.mode = self.flavour.decode_mode(msg.base_mode, msg.custom_mode)
+            self._confirmation.observe(msg.base_mode, msg.custom_mode)
         elif kind == "STATUSTEXT":
             self.statustexts.append((int(msg.severity), str(msg.text).rstrip("\x00")))
             logger.info("%s: STATUSTEXT %s", self.name, str(msg.text).rstrip("\x00"))
         else:
-            stamp_ms = self.telemetry.update(msg, now)
+            tel = self.telemetry
+            if kind == "LOCAL_POSITION_NED" and not self.guard.plausible(msg, tel.local_time_ms,
+                                                                          tel.position_ned_m):
+                return  # not believed: the previous sample stays (and ages)
+            stamp_ms = tel.update(msg, now)
             if stamp_ms is not None:
                 self.vehicle_clock.observe(stamp_ms / 1000.0, now)
         if not self._waiters:
@@ -269,6 +278,11 @@ class VehicleLink(VehicleOperations):
         return self._heartbeat.mode
 
     @property
+    def heartbeat_repeated(self) -> bool:
+        """The latest HEARTBEAT's mode and armed flag repeat the one before (not a lone contradiction)."""
+        return self._confirmation.repeated
+
+    @property
     def custom_mode(self) -> int:
         return self._heartbeat.custom_mode
 
@@ -312,6 +326,10 @@ class VehicleLink(VehicleOperations):
         if self._taps:
             self._tap("out", frame)
         return self._transport.send(frame)
+
+    def send_frame(self, frame: bytes) -> bool:
+        """Send one already encoded frame (from `self.codec`); False if there is no peer yet."""
+        return self._send(frame)
 
     async def _reconnect(self) -> None:
         """TCP (ArduPilot SITL SERIAL0): the peer went away; try to connect again, quietly."""
@@ -411,8 +429,12 @@ class VehicleLink(VehicleOperations):
         if not await self.wait_for(lambda: self.sysid is not None, timeout_s):
             raise LinkError(
                 f"{self.endpoint.url}: no HEARTBEAT from an autopilot (compid 1) within {timeout_s} s"
+                + signing_hint(self.codec.stats)
             )
         assert self.sysid is not None
+        if self.options.signing is None and self.codec.stats.signed_in:
+            raise LinkError(f"{self.name}: the vehicle signs its MAVLink 2 frames, so it requires signing "
+                            "and ignores unsigned commands; give the fleet key with --signing-key FILE")
         return self.sysid
 
 

@@ -12,6 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from mavformation.bridge.codec import GCS_COMPID, GCS_SYSID, Message
+from mavformation.bridge.signing import SigningKey
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,6 +35,7 @@ class LinkOptions:
     in_progress_timeout_s: float = 5.0  # ground seconds an IN_PROGRESS ACK holds the resends
     refusal_grace_s: float = 1.5  # vehicle s: a refused retry is success if the state shows it by then
     statustext_keep: int = 100
+    signing: SigningKey | None = None  # the fleet key: sign everything, accept only signed telemetry
 
     def __post_init__(self) -> None:
         for name in ("heartbeat_period_s", "stale_timeout_s", "command_timeout_s", "command_max_interval_s",

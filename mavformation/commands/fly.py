@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 from typing import Any, Literal, TextIO
 
+from mavformation.bridge.signing import SigningKey
 from mavformation.config import FOLLOWER_LAWS, PLANNER_NAMES, SHAPE_MODES
 from mavformation.errors import MavformationError
 from mavformation.runtime.abort import AbortSwitch, signal_handlers
@@ -63,6 +64,9 @@ def register(subparsers: Any) -> None:
                              "for QGroundControl watching the flight (default: no GCS link)")
     parser.add_argument("--free-run", action="store_true",
                         help="built-in sim: no lockstep (it runs at --speedup even when the ground is late)")
+    parser.add_argument("--signing-key", type=Path, metavar="FILE",
+                        help="MAVLink 2 signing with this fleet key (mavformation keys new/push): every "
+                             "frame signed, unsigned telemetry dropped; the built-in sim signs with it too")
     parser.add_argument("--out", type=Path, help="run directory (default runs/<mission>-<timestamp>)")
     add_rerun_argument(parser, "default: save RUN_DIR/flight.rrd")
     parser.set_defaults(handler=run)
@@ -83,10 +87,13 @@ def request_from_args(args: argparse.Namespace) -> FlyRequest:
     wanted = args.sim_flavour or args.flavour
     sim_flavour: Literal["px4", "ardupilot"] = "ardupilot" if wanted == "ardupilot" else "px4"
     sim = SimOptions(speedup=args.speedup, flavour=sim_flavour, loss=args.loss, delay_ms=args.delay_ms,
-                     outages=tuple(args.outage), gcs_port=args.gcs_port, lockstep=not args.free_run)
+                     outages=tuple(args.outage), gcs_port=args.gcs_port, lockstep=not args.free_run,
+                     signing_key=args.signing_key)
     overrides = Overrides(planner=args.planner, seed=args.seed, shape_mode=args.shape_mode,
                           follower_law=args.follower_law, rate_hz=args.rate_hz)
     flight: dict[str, object] = {"silence_abort_wall_s": args.silence_timeout}
+    if args.signing_key is not None:
+        flight["signing"] = SigningKey.from_file(args.signing_key)  # KeyFileError: one line, exit 2
     if args.offboard_loss_timeout is not None:
         flight["offboard_loss_timeout_s"] = args.offboard_loss_timeout
     return FlyRequest(mission_path=args.mission, map_index=args.map_index, overrides=overrides,

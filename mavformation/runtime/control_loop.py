@@ -203,7 +203,9 @@ class ControlLoop:
         ages = now - (stamps - self._offsets_s)  # NaN (no position yet) is stale: it is not a position
         stale = [i for i in sorted(snapshot) if not ages[i] <= timing.hold_after_s]
         for i, s in snapshot.items():
-            if i not in stale and (not s.armed or s.mode is not FlightMode.OFFBOARD):
+            # a lone contradicting HEARTBEAT (a forged "disarmed") waits for the next one to repeat it
+            if i not in stale and (not s.armed or s.mode is not FlightMode.OFFBOARD) \
+                    and self.fleet.link(i).heartbeat_repeated:
                 what = "disarmed" if not s.armed else f"mode {s.mode.name}"
                 raise AbortError(f"failsafe: sysid {s.sysid} left OFFBOARD ({what})")
         for i in stale:

@@ -36,7 +36,8 @@ from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from mavformation.bridge import Fleet, Tap
+from mavformation.bridge import Fleet, LinkOptions, Tap
+from mavformation.bridge.signing import SigningKey
 from mavformation.errors import CommandError, LinkError
 from mavformation.frames import enu_to_ned
 from mavformation.runtime.abort import AbortSwitch
@@ -46,6 +47,7 @@ from mavformation.runtime.lockstep import Lockstep
 from mavformation.runtime.pacing import FreePacing, LockstepPacing, Pacing, stream_setpoints
 from mavformation.runtime.prepare import Prepared
 from mavformation.runtime.safe import MakeSafe, SafeSettings
+from mavformation.runtime.security import security, watch_rejections
 from mavformation.runtime.summary import FlightRecorder
 from mavformation.runtime.verdict import Verdict, align, judge
 from mavformation.state import FlightMode, LandedState
@@ -104,6 +106,7 @@ class FlightOptions:
     max_feedforward_m_s2: float = math.inf  # cap of the setpoints' acceleration (session: 2x the mission's)
     timeout_s: float | None = None  # control loop; None = 3 L_tape / v_ref + 60 s (docs/algorithms.md §8.1)
     sink_every_ticks: int = 1  # on_tick to the sinks every k-th tick (the tlog keeps every message)
+    signing: SigningKey | None = None  # the fleet's MAVLink 2 signing key (None: unsigned links)
 
     def __post_init__(self) -> None:
         for name in ("altitude_m", "rate_hz", "cruise_speed_m_s", "stale_after_s", "stale_abort_s",
@@ -141,6 +144,7 @@ class FlightOutcome:
     formation: dict[str, Any] | None = None  # δpf numbers from time-aligned telemetry
     failsafe: FailsafeTiming | None = None
     reference_lag_s: float = 0.0
+    security: dict[str, Any] | None = None
 
     def line(self) -> str:
         verdict = "flight succeeded" if self.success else f"flight FAILED in {self.phase}"
@@ -207,12 +211,15 @@ class _Flight:
         connect_wall: float | None = None
         success, reason = False, ""
         watchdog: asyncio.Task[None] | None = None
+        refusals: asyncio.Task[None] | None = None
         try:
             rates = {LOCAL_POSITION_NED: 1.25 * opts.rate_hz, **_SLOW_STREAMS_HZ}
             self.fleet = fleet = await self._bounded(
                 Fleet.open(endpoints, sysids, flavour=flavour, tap=tap,
+                           options=LinkOptions(signing=opts.signing),
                            discovery_timeout_s=opts.discovery_timeout_wall_s, message_rates_hz=rates),
                 opts.discovery_timeout_wall_s + 60.0, "connecting")
+            refusals = asyncio.create_task(watch_rejections(fleet, self._event), name="refused frames")
             fleet.record_tracks()
             if self.lockstep is not None:
                 fleet.use_clock(self.lockstep.time_s)
@@ -245,10 +252,11 @@ class _Flight:
             reason = f"internal error: {type(exc).__name__}: {exc}"
         finally:
             self.abort.disarm()  # from here on a signal is noted, it cannot cut the make-safe short
-            if watchdog is not None:
-                watchdog.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await watchdog
+            for task in (watchdog, refusals):
+                if task is not None:
+                    task.cancel()
+                    with contextlib.suppress(asyncio.CancelledError):
+                        await task
         self._event(None, reason)  # when it happened: before the make-safe
         safe_state = await self._finish(land=success and opts.land_at_goal)
         done = self.fleet
@@ -265,6 +273,8 @@ class _Flight:
         rows = self._vehicle_rows(verdict)
         if done is not None:
             await done.close()
+        if opts.signing is not None:
+            opts.signing.save()  # the next run's timestamps start after this one's (never reused)
         for late in self.abort.noted:
             self._event(None, f"{late} (after the flight had ended)")
         return FlightOutcome(success=success, reason=reason, phase=self.phase, safe_state=safe_state,
@@ -272,7 +282,8 @@ class _Flight:
                              clock_rate=rate, vehicles=rows, events=tuple(self.events),
                              connect_wall_s=connect_wall, verdict=verdict, formation=formation,
                              failsafe=self.timing,
-                             reference_lag_s=self.loop.reference_lag_s if self.loop is not None else 0.0)
+                             reference_lag_s=self.loop.reference_lag_s if self.loop is not None else 0.0,
+                             security=security(done, opts.signing is not None))
 
     async def _fly(self, fleet: Fleet) -> None:
         """Take-off, failsafe timing, OFFBOARD entry and the control loop (the airborne part)."""

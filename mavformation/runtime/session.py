@@ -360,6 +360,7 @@ def _summary(mission: Mission, request: FlyRequest, prepared: Prepared, recorder
                      "flavour": request.flavour if request.connect else request.sim.flavour,
                      "connect": request.connect, "loss": request.sim.loss, "delay_ms": request.sim.delay_ms,
                      "lockstep": request.connect is None and request.sim.lockstep},
+        "security": outcome.security if outcome else None,
         "events": list(outcome.events) if outcome else [],
     }
     return summary

@@ -73,6 +73,7 @@ class SimOptions:
     gcs_port: int = 0
     seed: int = 0
     lockstep: bool = True
+    signing_key: Path | None = None  # the vehicles sign with this key file (MAVLink 2 signing)
 
     def __post_init__(self) -> None:
         if not self.speedup > 0.0:
@@ -146,6 +147,8 @@ class SimProcess:
             args.append("--lockstep")
         if options.loss:
             args += ["--loss", f"{options.loss:g}"]
+        if options.signing_key is not None:
+            args += ["--signing-key", str(options.signing_key)]
         if options.delay_ms:
             args += ["--delay-ms", f"{options.delay_ms:g}", "--jitter-ms", f"{options.jitter_ms:g}"]
         for outage in options.outages:
