@@ -116,6 +116,9 @@ class Fleet:
             found = await asyncio.gather(*(link.wait_discovered(discovery_timeout_s) for link in links),
                                          return_exceptions=True)
             ordered = _match(expected, links, found)
+            if signers := [link.sysid for link in ordered if link.unsigned_against_signed]:
+                raise LinkError(f"the vehicles require signing: sysids {signers} sign their MAVLink 2 frames "
+                                "and ignore unsigned commands; give the fleet key with --signing-key FILE")
         except BaseException:
             for link in links:
                 await link.close()

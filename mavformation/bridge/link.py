@@ -278,6 +278,11 @@ class VehicleLink(VehicleOperations):
         return self._heartbeat.mode
 
     @property
+    def unsigned_against_signed(self) -> bool:
+        """No key here, but the vehicle signs: it will ignore everything this link sends."""
+        return self.options.signing is None and self.codec.stats.signed_in > 0
+
+    @property
     def heartbeat_repeated(self) -> bool:
         """The latest HEARTBEAT's mode and armed flag repeat the one before (not a lone contradiction)."""
         return self._confirmation.repeated
@@ -432,9 +437,6 @@ class VehicleLink(VehicleOperations):
                 + signing_hint(self.codec.stats)
             )
         assert self.sysid is not None
-        if self.options.signing is None and self.codec.stats.signed_in:
-            raise LinkError(f"{self.name}: the vehicle signs its MAVLink 2 frames, so it requires signing "
-                            "and ignores unsigned commands; give the fleet key with --signing-key FILE")
         return self.sysid
 
 
