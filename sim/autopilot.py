@@ -69,7 +69,9 @@ class Autopilot(VehicleState):
             else:
                 self.send(reply, link)
         else:
-            self.counters["ignored_" + kind.lower()] += 1
+            # one counter for every id the dialect does not know (pymavlink names them UNKNOWN_<id>)
+            unknown = kind.startswith("UNKNOWN")
+            self.counters["ignored_unknown_message" if unknown else "ignored_" + kind.lower()] += 1
 
     def _on_set_mode(self, msg: Any, now_s: float) -> None:
         custom = int(msg.custom_mode)

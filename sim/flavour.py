@@ -22,6 +22,18 @@ INT32 = mavlink.MAV_PARAM_TYPE_INT32
 INT16 = mavlink.MAV_PARAM_TYPE_INT16
 INT8 = mavlink.MAV_PARAM_TYPE_INT8
 
+# The documented ranges (PX4 parameter reference, ArduPilot Copter parameters) of the parameters whose
+# wild values would make a vehicle unsafe: a PARAM_SET outside is refused with PARAM_VALUE of the old value.
+PARAM_RANGES: dict[str, tuple[float, float]] = {
+    "COM_OF_LOSS_T": (0.0, 60.0), "COM_DL_LOSS_T": (5.0, 300.0), "MIS_TAKEOFF_ALT": (0.0, 80.0),
+    "MPC_XY_CRUISE": (3.0, 20.0), "MPC_XY_VEL_MAX": (0.0, 20.0), "MPC_Z_VEL_MAX_UP": (0.5, 8.0),
+    "MPC_Z_VEL_MAX_DN": (0.5, 4.0), "MPC_ACC_HOR": (2.0, 15.0), "MPC_ACC_HOR_MAX": (2.0, 15.0),
+    "MPC_ACC_UP_MAX": (1.0, 15.0), "MPC_ACC_DOWN_MAX": (1.0, 15.0), "MPC_TKO_SPEED": (1.0, 5.0),
+    "MPC_TILTMAX_AIR": (20.0, 89.0), "RTL_RETURN_ALT": (0.0, 150.0), "RTL_DESCEND_ALT": (2.0, 100.0),
+    "FS_GCS_TIMEOUT": (2.0, 120.0), "GUID_TIMEOUT": (0.1, 5.0), "WPNAV_SPEED": (10.0, 2000.0),
+    "WPNAV_SPEED_UP": (10.0, 1000.0), "WPNAV_SPEED_DN": (10.0, 500.0), "WPNAV_ACCEL": (50.0, 500.0),
+    "RTL_ALT": (200.0, 300000.0), "ANGLE_MAX": (1000.0, 8000.0),
+}
 FRAME_LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
 FRAME_LOCAL_OFFSET_NED = mavlink.MAV_FRAME_LOCAL_OFFSET_NED
 FRAME_BODY_NED = mavlink.MAV_FRAME_BODY_NED
@@ -209,7 +221,7 @@ class PX4(Flavour):
     def param_specs(self, sysid: int) -> list[ParamSpec]:
         f, i = FLOAT_TYPE, INT32
         return [
-            ParamSpec(name, kind, value)
+            ParamSpec(name, kind, value, *PARAM_RANGES.get(name, (-math.inf, math.inf)))
             for name, kind, value in (
                 ("MAV_SYS_ID", i, sysid),
                 ("MAV_COMP_ID", i, 1),
@@ -351,7 +363,7 @@ class ArduPilot(Flavour):
     def param_specs(self, sysid: int) -> list[ParamSpec]:
         f = FLOAT_TYPE
         return [
-            ParamSpec(name, kind, value)
+            ParamSpec(name, kind, value, *PARAM_RANGES.get(name, (-math.inf, math.inf)))
             for name, kind, value in (
                 ("SYSID_THISMAV", INT16, sysid),
                 ("SYSID_MYGCS", INT16, 255),

@@ -32,11 +32,13 @@ class ParamEncoding(Enum):
 
 @dataclass(frozen=True, slots=True)
 class ParamSpec:
-    """One parameter's definition: name (<= 16 chars), MAV_PARAM_TYPE, default value."""
+    """One parameter's definition: name (<= 16 chars), MAV_PARAM_TYPE, default value, allowed range."""
 
     name: str
     param_type: int
     default: float
+    minimum: float = -math.inf
+    maximum: float = math.inf
 
     def __post_init__(self) -> None:
         if not 0 < len(self.name) <= 16:
@@ -98,9 +100,10 @@ class ParamStore:
         """Store a value (integers truncated toward zero); raises KeyError/ValueError on a bad name/value."""
         if name not in self._index:
             raise KeyError(f"unknown parameter {name!r}")
-        if not math.isfinite(value):
-            raise ValueError(f"parameter {name}: value must be finite, got {value}")
         k = self._index[name]
+        spec = self._specs[k]
+        if not math.isfinite(value) or not spec.minimum <= value <= spec.maximum:
+            raise ValueError(f"parameter {name}: {value} outside [{spec.minimum}, {spec.maximum}]")
         stored = float(int(value)) if self._specs[k].param_type in INT_TYPES else float(value)
         self._values[k] = stored
         return stored
@@ -144,6 +147,6 @@ def param_protocol(store: ParamStore, msg: Any, kind: str) -> ParamAnswer:
     k = store.index_of(name)
     try:
         store.set(name, decode(float(msg.param_value), store.spec(k).param_type, store.encoding))
-    except ValueError:
+    except ValueError:  # refused: PX4 answers with the value it kept
         return ParamAnswer(changed=param_value_message(store, k), problem="bad_param_value")
     return ParamAnswer(changed=param_value_message(store, k))

@@ -1,0 +1,118 @@
+"""The simulator's side of link security over real loopback UDP: a bound partner that garbage and
+strangers cannot take, signed commands (a replay and an unsigned one ignored), SETUP_SIGNING through
+`mavformation keys push`, PARAM_SET range checks."""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from mavformation.bridge import Fleet
+from mavformation.bridge.codec import Codec
+from mavformation.bridge.signing import SigningKey, new_key_file, now_ticks
+from mavformation.cli import main
+from mavformation.errors import LinkError
+from tests.conftest import StartSim
+from tests.support import HOST
+
+pytestmark = pytest.mark.integration
+
+
+def _socket(port: int = 0) -> socket.socket:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind((HOST, port))
+    sock.settimeout(0.05)
+    return sock
+
+
+def _drain(sock: socket.socket, seconds: float) -> list[bytes]:
+    got: list[bytes] = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        try:
+            got.append(sock.recvfrom(65535)[0])
+        except TimeoutError:
+            continue
+    return got
+
+
+def _vehicle_port(ready: dict[str, object], index: int = 0) -> tuple[str, int]:
+    vehicles = ready["vehicles"]
+    assert isinstance(vehicles, list)
+    host, port = vehicles[index]["offboard"]["bind"].split(":")
+    return host, int(port)
+
+
+def _gcs(mav: mavlink.MAVLink) -> bytes:
+    return bytes(mav.heartbeat_encode(6, 8, 0, 0, 4).pack(mav))
+
+
+def test_the_partner_stays_bound_against_garbage_and_a_second_sender(sim: StartSim) -> None:
+    s = sim(1)
+    vehicle = _vehicle_port(s.ready)
+    ground, stranger = _socket(s.base), _socket()
+    mav = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
+    ground.sendto(_gcs(mav), vehicle)
+    assert _drain(ground, 0.5)
+    stranger.sendto(b"\x00 not mavlink at all \xff" * 3, vehicle)
+    stranger.sendto(_gcs(mavlink.MAVLink(None, srcSystem=245, srcComponent=190)), vehicle)
+    ground.sendto(_gcs(mav), vehicle)
+    assert _drain(stranger, 1.0) == []  # telemetry never moved to the stranger
+    assert len(_drain(ground, 0.5)) > 5
+
+
+def test_signed_commands_answered_replays_and_unsigned_ignored(sim: StartSim, tmp_path: Path) -> None:
+    key_path = tmp_path / "k"
+    new_key_file(key_path)
+    key = SigningKey.from_file(key_path)
+    s = sim(1, "--signing-key", str(key_path))
+    assert s.ready["signing"] is True
+    vehicle = _vehicle_port(s.ready)
+    ground = _socket(s.base)
+    codec = Codec(signing=key)
+
+    def acks(frame: bytes) -> int:
+        ground.sendto(frame, vehicle)
+        return sum(1 for data in _drain(ground, 1.0) for m in codec.parse_datagram(data)
+                   if m.get_type() == "COMMAND_ACK")
+
+    request = codec.command_long(1, mavlink.MAV_CMD_REQUEST_MESSAGE, [148, 0, 0, 0, 0, 0, 0])
+    assert acks(request) == 1  # answered, and the answer verified under the key
+    assert acks(request) == 0  # the same frame again: its timestamp is not newer
+    plain = Codec()
+    assert acks(plain.command_long(1, mavlink.MAV_CMD_REQUEST_MESSAGE, [148, 0, 0, 0, 0, 0, 0])) == 0
+    assert codec.stats.unsigned == 0 and codec.stats.signed_in > 0
+
+
+def test_keys_push_provisions_every_vehicle_then_unsigned_is_refused(sim: StartSim, tmp_path: Path) -> None:
+    key_path = tmp_path / "k"
+    new_key_file(key_path)
+    s = sim(2)
+    connect = f"udpin://{HOST}:{{{s.base}+i}}"
+    assert main(["keys", "push", str(key_path), "--connect", connect, "--sysids", "1,2"]) == 0
+
+    async def unsigned() -> None:
+        fleet = await Fleet.open(connect, [1, 2], discovery_timeout_s=5.0)
+        await fleet.close()
+
+    with pytest.raises(LinkError, match=r"require signing: sysids \[1, 2\]"):
+        asyncio.run(unsigned())
+    assert SigningKey.from_file(key_path).stream(0).last > now_ticks() - 60 * 100_000  # stamps kept
+
+
+def test_param_set_out_of_range_is_refused_with_the_old_value(sim: StartSim) -> None:
+    s = sim(1)
+    vehicle = _vehicle_port(s.ready)
+    ground = _socket(s.base)
+    mav = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
+    ground.sendto(_gcs(mav), vehicle)
+    ground.sendto(bytes(mav.param_set_encode(1, 1, b"MPC_XY_VEL_MAX", -1e38, 9).pack(mav)), vehicle)
+    reader = Codec()
+    values = [m.param_value for data in _drain(ground, 1.0) for m in reader.parse_datagram(data)
+              if m.get_type() == "PARAM_VALUE"]
+    assert values == [12.0]  # refused: the value it kept (PX4's default), not -1e38
