@@ -4,6 +4,10 @@ Prints microseconds per operation: pymavlink parsing vs the bridge's fast path f
 telemetry, a real loopback UDP link ingesting LOCAL_POSITION_NED datagrams (sendto + receive + state
 update), `send_setpoint`, and `VehicleLink.state()`. The sizing rule of thumb: a fleet at speed-up K
 with N vehicles streaming LOCAL_POSITION_NED at R Hz costs N * K * R * (receive µs) per wall second.
+
+The signing table repeats the link measurements with a MAVLink 2 signing key on both ends and prices one
+control tick of the ground at 7 vehicles: per vehicle 1.25 LOCAL_POSITION_NED received (the flight asks
+for 1.25 x the control rate), one setpoint sent and one state read, unsigned vs signed.
 """
 
 from __future__ import annotations
@@ -11,6 +15,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import functools
+import os
 import socket
 import time
 from collections.abc import Callable
@@ -19,6 +24,8 @@ import numpy as np
 
 from mavformation.bridge.codec import Codec
 from mavformation.bridge.link import VehicleLink
+from mavformation.bridge.link_types import LinkOptions
+from mavformation.bridge.signing import SigningKey
 from mavformation.state import Setpoint
 
 
@@ -53,9 +60,14 @@ def _decode_rows(count: int) -> list[tuple[str, float, float]]:
     return rows
 
 
-async def _link_rows(count: int) -> list[tuple[str, float]]:
-    vehicle = Codec(1, 1)
-    link = VehicleLink("udpin://127.0.0.1:0")
+TICK_VEHICLES = 7
+POSITIONS_PER_TICK = 1.25  # LOCAL_POSITION_NED at 1.25 x the control rate (runtime/flight.py)
+ROUNDS = 3
+
+
+async def _link_rows(count: int, key: SigningKey | None = None) -> list[tuple[str, float]]:
+    vehicle = Codec(1, 1, signing=key)
+    link = VehicleLink("udpin://127.0.0.1:0", options=LinkOptions(signing=key))
     await link.open()
     assert link.local_address is not None
     sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -86,6 +98,39 @@ async def _link_rows(count: int) -> list[tuple[str, float]]:
     ]
 
 
+def _signing_rows(count: int) -> list[tuple[str, float | None, float]]:
+    """(operation, unsigned µs or None, signed µs): sign, verify + decode, the links, one ground tick."""
+    key = SigningKey(os.urandom(32))
+    plain, signer = Codec(1, 1), Codec(1, 1, signing=key)
+    lpn = plain.mav.local_position_ned_encode(1234, 1.0, 2.0, -3.0, 0.1, 0.2, 0.3)
+    stream = key.stream()
+    unsigned_frame = plain.encode(lpn)
+    sign_us = _per_call_us(functools.partial(stream.sign, unsigned_frame), count)
+    frames = iter([signer.encode(lpn) for _ in range(count)])  # each verifies once (no replays)
+    ground = Codec(signing=key)
+    verify_us = _per_call_us(lambda: ground.parse_datagram(next(frames)), count)
+    decode_us = _per_call_us(functools.partial(Codec().parse_datagram, unsigned_frame), count)
+    # alternated and the best of ROUNDS kept: on a shared box the load moves between two measurements
+    runs: list[list[list[tuple[str, float]]]] = [[], []]
+    for _ in range(ROUNDS):
+        runs[0].append(asyncio.run(_link_rows(count)))
+        runs[1].append(asyncio.run(_link_rows(count, key)))
+    unsigned, signed = ([(rows[0][k][0], min(r[k][1] for r in rows)) for k in range(len(rows[0]))]
+                        for rows in runs)
+    rows: list[tuple[str, float | None, float]] = [
+        ("sign one frame (CRC + SHA-256)", None, sign_us),
+        ("parse_datagram of LOCAL_POSITION_NED (verify + decode)", decode_us, verify_us),
+    ]
+    rows += [(name.split(" (")[0], a, b) for (name, a), (_, b) in zip(unsigned, signed, strict=True)]
+
+    def tick(link: list[tuple[str, float]]) -> float:
+        receive, send, state = (us for _, us in link)
+        return TICK_VEHICLES * (POSITIONS_PER_TICK * receive + send + state)
+
+    rows.append((f"ground tick at {TICK_VEHICLES} vehicles", tick(unsigned), tick(signed)))
+    return rows
+
+
 def run(args: argparse.Namespace) -> int:
     print("| message | pymavlink parse [µs] | bridge parse_datagram [µs] |")
     print("|---|---|---|")
@@ -96,4 +141,10 @@ def run(args: argparse.Namespace) -> int:
     print("|---|---|")
     for name, us in asyncio.run(_link_rows(args.messages)):
         print(f"| {name} | {us:.2f} |")
+    print()
+    print("| MAVLink 2 signing | unsigned [µs] | signed [µs] | signing adds |")
+    print("|---|---|---|---|")
+    for name, plain_us, signed_us in _signing_rows(args.messages):
+        extra = "" if plain_us is None else f"{100.0 * (signed_us / plain_us - 1.0):+.1f} %"
+        print(f"| {name} | {'' if plain_us is None else f'{plain_us:.2f}'} | {signed_us:.2f} | {extra} |")
     return 0

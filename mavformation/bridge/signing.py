@@ -79,9 +79,7 @@ def read_key(path: Path) -> bytes:
     return key
 
 
-def _crc_extra(msg_id: int) -> int | None:
-    cls = mavlink.mavlink_map.get(msg_id)
-    return None if cls is None else int(cls.crc_extra)
+_CRC_EXTRA: dict[int, bytes] = {i: bytes((cls.crc_extra,)) for i, cls in mavlink.mavlink_map.items()}
 
 
 def is_signed(frame: bytes) -> bool:
@@ -105,12 +103,11 @@ class Stream:
 
     def sign(self, frame: bytes) -> bytes:
         """The signed form of an unsigned MAVLink 2 frame (incompat flag set, CRC redone, 13 bytes added)."""
-        extra = _crc_extra(frame_msg_id(frame))
+        extra = _CRC_EXTRA.get(frame_msg_id(frame))
         if frame[0] != 0xFD or extra is None:
             raise ValueError("only MAVLink 2 frames of known messages can be signed")
-        end = len(frame) - 2
-        body = frame[1:2] + bytes((frame[2] | IFLAG_SIGNED,)) + frame[3:end]
-        crc = crc16.mcrf4xx(body + bytes((extra,)), 0xFFFF)
+        body = frame[1:2] + bytes((frame[2] | IFLAG_SIGNED,)) + frame[3:-2]
+        crc = crc16.mcrf4xx(body + extra, 0xFFFF)
         self.last = max(now_ticks(), self.last + 1)
         signed = b"\xfd" + body + bytes((crc & 0xFF, crc >> 8))
         tail = bytes((self.link_id,)) + self.last.to_bytes(6, "little")
