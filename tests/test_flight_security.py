@@ -5,15 +5,13 @@ and the ground never sends a datagram to the spoofer."""
 
 from __future__ import annotations
 
-import random
-import socket
-import threading
-import time
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 from mavformation_sim.ports import loopback_argv
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavformation.bridge.signing import IFLAG_SIGNED, SigningKey, new_key_file
 from mavformation.mission import load_mission
@@ -21,7 +19,7 @@ from mavformation.runtime.simproc import SimOptions
 from mavformation.telemetry.tlog import iter_frames
 from tests.flight_cases import SPEEDUP, fly
 from tests.sim_harness import running_sim
-from tests.support import HOST, MISSIONS, free_udp_block
+from tests.support import HOST, MISSIONS, ROOT, free_udp_block
 
 pytestmark = pytest.mark.integration
 
@@ -62,40 +60,6 @@ def test_an_unsigned_ground_is_refused_at_connect_by_a_signed_fleet(tmp_path: Pa
     assert summary["safe_state"] == "not connected"
 
 
-class Spoofer(threading.Thread):
-    """A second socket speaking as sysid 1 to the ground's port: wild positions and "disarmed"
-    HEARTBEATs at ~50 Hz from `start_s` for `duration_s` (wall); counts what the ground sends it."""
-
-    def __init__(self, ground: tuple[str, int], start_s: float, duration_s: float) -> None:
-        super().__init__(daemon=True)
-        self.ground, self.start_s, self.duration_s = ground, start_s, duration_s
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind((HOST, 0))
-        self.sock.settimeout(0.02)
-        self.sent = self.received = 0
-        self.stop = threading.Event()
-
-    def run(self) -> None:
-        mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-        rng = random.Random(1)
-        t0 = time.monotonic()
-        while not self.stop.is_set():
-            with_attack = self.start_s <= time.monotonic() - t0 < self.start_s + self.duration_s
-            if with_attack:
-                x, y = rng.uniform(-150, 150), rng.uniform(-150, 150)
-                boot_ms = int((time.monotonic() - t0) * 2000)
-                frames = [mav.local_position_ned_encode(boot_ms, x, y, -5.0, 30.0, -30.0, 0.0).pack(mav),
-                          mav.heartbeat_encode(2, 12, 0, 0, 4).pack(mav)]  # base_mode 0: disarmed
-                for frame in frames:
-                    self.sock.sendto(frame, self.ground)
-                    self.sent += 1
-            try:
-                self.sock.recvfrom(65535)
-                self.received += 1
-            except TimeoutError:
-                pass
-
-
 @pytest.mark.parametrize("signed", [False, True], ids=["unsigned", "signed"])
 def test_a_spoofer_on_the_grounds_port_cannot_steer_the_fleet(tmp_path: Path, key_path: Path,
                                                               signed: bool) -> None:
@@ -109,21 +73,25 @@ def test_a_spoofer_on_the_grounds_port_cannot_steer_the_fleet(tmp_path: Path, ke
     if signed:
         sim_args += ["--signing-key", str(key_path)]
         flight["signing"] = SigningKey.from_file(key_path)
-    spoofer = Spoofer((HOST, base), start_s=14.0, duration_s=10.0)  # the maneuver starts at ~10 s wall
     with running_sim(*loopback_argv(count, base), *sim_args):
-        spoofer.start()
+        # its own process (a thread would share the ground's interpreter); the maneuver starts ~10 s in
+        spoofer = subprocess.Popen([sys.executable, "-m", "tests.spoofer", HOST, str(base), "14", "10"],
+                                   stdout=subprocess.PIPE, text=True, cwd=ROOT)
         try:
             result = fly(tmp_path, U_TRAP, connect=f"udpin://{HOST}:{{{base}+i}}", flavour="px4",
                          flight=flight)
         finally:
-            spoofer.stop.set()
-            spoofer.join(5)
+            out, _ = spoofer.communicate(timeout=60)
+    attack = json.loads(out)
+    frames = {bytes.fromhex(f) for f in attack["frames"]}
     summary = result.summary
     assert summary["success"], summary["outcome"]
     assert summary["min_separation_m"] >= mission.formation.separation_m
-    assert spoofer.sent > 500 and spoofer.received == 0  # never a setpoint (or anything) to the spoofer
+    assert attack["sent"] > 500 and attack["received"] == 0  # never a setpoint (or anything) to it
+    recorded = {frame for _, frame in iter_frames(result.run_dir / "flight.tlog")}
+    assert not frames & recorded  # the tlog (and the recording) holds none of its frames
     refused = summary["security"]["rejected_by_sysid"]["1"]
-    assert refused["unsigned" if signed else "wrong_address"] >= spoofer.sent // 2
+    assert refused["unsigned" if signed else "wrong_address"] >= attack["sent"] // 2
     events = summary["events"]
     offboard = next(i for i, e in enumerate(events) if "OFFBOARD on every vehicle" in e)
     assert any("sysid 1: link refused" in e for e in events[offboard:])  # it came mid-maneuver

@@ -146,17 +146,16 @@ class VehicleLink(VehicleOperations):
     # ------------------------------------------------------------------ receive path
     def _on_bytes(self, data: bytes, source: Address | None, datagram: bool) -> None:
         # the hot path at a sim speed-up (~1000 datagrams per ground second and vehicle): one clock
-        # read and one tap stamp per datagram, the remote adopted once
+        # read and one tap stamp per datagram, the remote bound once. The taps (tlog, recording) see
+        # what passed the codec's signing gate and the address binding, never a spoofer's frames.
         messages = self.codec.parse_datagram(data) if datagram else self.codec.parse(data)
-        if not messages:
-            return
+        if not messages or not self.guard.from_bound(source, messages, self.sysid):
+            return  # our sysid from another address: dropped and counted, the link stays where it is
         now = self._clock()
         if self._taps:
             stamp = self._wall_clock_us()
             for msg in messages:
                 self._tap("in", bytes(msg.get_msgbuf()), stamp)
-        if not self.guard.from_bound(source, messages, self.sysid):
-            return  # our sysid from another address: dropped and counted, the link stays where it is
         for msg in messages:
             if self._accept(msg):
                 if self.guard.bind(source) and self._transport is not None:
