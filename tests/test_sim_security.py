@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import asyncio
 import socket
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -14,6 +16,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavformation.bridge import Fleet
 from mavformation.bridge.codec import Codec
+from mavformation.bridge.link_types import LinkOptions
 from mavformation.bridge.signing import SigningKey, new_key_file, now_ticks
 from mavformation.cli import main
 from mavformation.errors import LinkError
@@ -116,3 +119,27 @@ def test_param_set_out_of_range_is_refused_with_the_old_value(sim: StartSim) -> 
     values = [m.param_value for data in _drain(ground, 1.0) for m in reader.parse_datagram(data)
               if m.get_type() == "PARAM_VALUE"]
     assert values == [12.0]  # refused: the value it kept (PX4's default), not -1e38
+
+
+def test_a_key_against_unsigned_vehicles_says_why_nothing_is_heard(sim: StartSim, tmp_path: Path) -> None:
+    key_path = tmp_path / "k"
+    new_key_file(key_path)
+    s = sim(1)
+
+    async def signed() -> None:
+        options = LinkOptions(signing=SigningKey.from_file(key_path))
+        fleet = await Fleet.open(f"udpin://{HOST}:{s.base}", [1], options=options, discovery_timeout_s=2.0)
+        await fleet.close()
+
+    with pytest.raises(LinkError, match="unsigned frames dropped: the vehicles do not sign"):
+        asyncio.run(signed())
+
+
+def test_the_simulator_refuses_a_key_file_others_can_read(tmp_path: Path) -> None:
+    key_path = tmp_path / "k"
+    new_key_file(key_path)
+    key_path.chmod(0o644)
+    done = subprocess.run([sys.executable, "-m", "mavformation_sim", "--count", "1", "--signing-key",
+                           str(key_path)], check=False, capture_output=True, text=True, timeout=60)
+    assert done.returncode != 0
+    assert str(key_path) in done.stderr and "group/others" in done.stderr
