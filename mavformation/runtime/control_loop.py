@@ -202,10 +202,12 @@ class ControlLoop:
         stamps = np.array([snapshot[i].time_s for i in sorted(snapshot)])
         ages = now - (stamps - self._offsets_s)  # NaN (no position yet) is stale: it is not a position
         stale = [i for i in sorted(snapshot) if not ages[i] <= timing.hold_after_s]
+        doubted = []  # one HEARTBEAT says it left OFFBOARD (a forged one?): hold until the next decides
         for i, s in snapshot.items():
-            # a lone contradicting HEARTBEAT (a forged "disarmed") waits for the next one to repeat it
-            if i not in stale and (not s.armed or s.mode is not FlightMode.OFFBOARD) \
-                    and self.fleet.link(i).heartbeat_repeated:
+            if i not in stale and (not s.armed or s.mode is not FlightMode.OFFBOARD):
+                if not self.fleet.link(i).heartbeat_repeated:
+                    doubted.append(i)
+                    continue
                 what = "disarmed" if not s.armed else f"mode {s.mode.name}"
                 raise AbortError(f"failsafe: sysid {s.sysid} left OFFBOARD ({what})")
         for i in stale:
@@ -222,6 +224,7 @@ class ControlLoop:
                     f"silent for {ages[worst]:.1f} s"
                 raise AbortError(f"sysid {snapshot[worst].sysid} {age} (> {timing.abort_after_s:g} s stale "
                                  f"window; {timing.limited_by})")
+        if stale or doubted:
             state.holding = True
             return self._hold_commands(state)
         state.holding = False
