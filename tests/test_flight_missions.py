@@ -1,6 +1,7 @@
 """End to end: the U-trap and the stair corridor flown by `fly_mission` against the simulator subprocess
 over real loopback UDP, judged by the summary's numbers from telemetry and by the tlog read back with
-pymavlink; the U-trap also saves flight.rrd (the `fly` default), read back with rerun's RrdReader."""
+pymavlink; the U-trap also saves flight.rrd (the `fly` default), read back with rerun's RrdReader; and
+`mavformation report` reads each flight's run directory."""
 
 from __future__ import annotations
 
@@ -11,9 +12,10 @@ import numpy as np
 import pytest
 
 from mavformation.bridge.codec import GCS_SYSID
+from mavformation.cli import main
 from mavformation.mission import load_mission
 from tests.flight_cases import SAFE_PX4_MODES, flight_positions, fly, read_tlog
-from tests.support import MISSIONS
+from tests.support import MISSIONS, LineReader, free_tcp_port
 from tests.telemetry_cases import entity_paths, read_rows
 
 pytestmark = pytest.mark.integration
@@ -60,6 +62,21 @@ def test_mission_flies_safely_end_to_end(tmp_path: Path, name: str, rerun: tuple
         _check_recording(result.run_dir / "flight.rrd", mission.formation.count)
     else:
         assert summary["files"]["rrd"] is None and not (result.run_dir / "flight.rrd").exists()
+    _check_report(result.run_dir, summary)
+
+
+def _check_report(run_dir: Path, summary: dict[str, object]) -> None:
+    """`mavformation report` on the flight's own run directory: its table is the summary's numbers."""
+    assert main(["report", str(run_dir)]) == 0
+    text = (run_dir / "report.md").read_text(encoding="utf-8")
+    assert "Numbers from summary.json." in text and "| success | True |" in text
+    for label, key in (("max δpf actual, t > 10 s into the maneuver", "max_dpf_m"),
+                       ("mean δpf actual, t > 10 s into the maneuver", "mean_dpf_m"),
+                       ("min clearance, closest vehicle disk", "min_clearance_m"),
+                       ("min separation", "min_separation_m")):
+        assert f"| {label} [m] | {summary[key]:.3f} |" in text, label
+    for image in ("map.png", "signals.png"):
+        assert (run_dir / image).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def _check_recording(rrd: Path, count: int) -> None:
@@ -71,3 +88,38 @@ def _check_recording(rrd: Path, count: int) -> None:
     rows = np.array(loss, dtype=np.float64)
     assert rows.shape[0] > 100 and rows.shape[1] == count
     assert np.all(np.isfinite(rows[-1])) and float(np.nanmax(rows)) < 0.05
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # `rerun --save` streams, writes no footer
+def test_fly_rerun_connect_streams_the_flight_to_a_listening_rerun(tmp_path: Path) -> None:
+    """`fly --rerun connect URL`: the live recording goes to a running Rerun (`rerun --save`, which writes
+    what it receives), with the plan and every vehicle's track, row for row what flight.rrd keeps."""
+    import os
+    import signal
+    import subprocess
+
+    from mavformation.telemetry.targets import rerun_cli
+
+    port, received = free_tcp_port(), tmp_path / "received.rrd"
+    argv = [str(rerun_cli()), "--save", str(received), "--bind", "127.0.0.1", "--port", str(port)]
+    viewer = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                              env={**os.environ, "RERUN_ANALYTICS": "0"})
+    try:
+        LineReader(viewer.stderr).until("Listening for gRPC connections", timeout_s=60.0)
+        path = MISSIONS / "stair_corridor.toml"
+        result = fly(tmp_path, path, rerun=("connect", f"rerun+http://127.0.0.1:{port}/proxy"))
+    finally:
+        viewer.send_signal(signal.SIGINT)  # rerun --save ends its file on Ctrl-C
+        viewer.wait(timeout=20)
+    assert result.summary["success"], result.summary["outcome"]
+    saved = result.run_dir / "flight.rrd"  # streamed, and saved beside the other files all the same
+    assert result.summary["files"]["rrd"] == str(saved)
+    assert {"/world/plan/tape", "/metrics/link/loss"} <= entity_paths(received)
+    mission = load_mission(path)
+    for i in range(mission.formation.count):
+        entity = f"/world/uav/{mission.vehicles.sysid_of(i)}/pos"
+        t, cells = read_rows(received, entity, "Points2D:positions")
+        t_saved, cells_saved = read_rows(saved, entity, "Points2D:positions")
+        assert len(t) > 100
+        np.testing.assert_array_equal(t, t_saved)  # the viewer got every row the file has
+        np.testing.assert_array_equal(np.array(cells, dtype=float), np.array(cells_saved, dtype=float))
