@@ -70,6 +70,10 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--gcs-port", type=int, default=0, metavar="PORT",
                         help="built-in sim: every vehicle's GCS link also sends to this UDP port, e.g. 14550 "
                              "for QGroundControl watching the flight (default: no GCS link)")
+    parser.add_argument("--mode", choices=("offboard", "mission"), default="offboard",
+                        help="offboard (default): the ground flies the formation; mission: after the "
+                             "assembly the vehicles fly their uploaded waypoint plans in AUTO, the ground "
+                             "only watches")
     parser.add_argument("--free-run", action="store_true",
                         help="built-in sim: no lockstep (it runs at --speedup even when the ground is late)")
     parser.add_argument("--signing-key", type=Path, metavar="FILE",
@@ -109,7 +113,7 @@ def request_from_args(args: argparse.Namespace) -> FlyRequest:
     fleet = fleet_from_args(args)
     overrides = Overrides(planner=args.planner, seed=args.seed, shape_mode=args.shape_mode,
                           follower_law=args.follower_law, rate_hz=args.rate_hz)
-    flight: dict[str, object] = {"silence_abort_wall_s": args.silence_timeout}
+    flight: dict[str, object] = {"silence_abort_wall_s": args.silence_timeout, "mode": args.mode}
     if args.signing_key is not None:
         flight["signing"] = SigningKey.from_file(args.signing_key)  # KeyFileError: one line, exit 2
     if args.offboard_loss_timeout is not None:
