@@ -15,6 +15,8 @@ import tempfile
 from pathlib import Path
 from typing import Any, Literal
 
+from mavformation.bridge import LinkOptions
+from mavformation.bridge.signing import SigningKey
 from mavformation.commands.vehicles import add_vehicle_arguments, connect_of, fleet_from_args
 from mavformation.errors import MavformationError
 from mavformation.mission import load_mission
@@ -42,6 +44,8 @@ def register(subparsers: Any) -> None:
                         help="the PX4 COM_OF_LOSS_T fly will be given (default: what fly sets on the built-in"
                              " sim, the vehicle's own value on external vehicles)")
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the report as JSON")
+    parser.add_argument("--signing-key", type=Path, metavar="FILE",
+                        help="MAVLink 2 signing with this fleet key (the built-in sim signs with it too)")
     add_vehicle_arguments(parser)
     parser.set_defaults(handler=run)
 
@@ -66,16 +70,23 @@ async def _check(args: argparse.Namespace) -> PreflightReport:
         settings = PreflightSettings(home_tolerance_m=args.home_tolerance, offboard_loss_timeout_s=offboard)
         expect = expectations(mission, sysids, flavours, settings)
         sim_options = SimOptions(speedup=args.speedup, flavour=sim_flavour, loss=args.loss,
-                                 delay_ms=args.delay_ms, radio=args.sim_radio, params=tuple(args.sim_param))
+                                 delay_ms=args.delay_ms, radio=args.sim_radio, params=tuple(args.sim_param),
+                                 signing_key=args.signing_key)
     except ValueError as exc:
         raise MavformationError(f"preflight: {exc}") from exc
-    if connect is not None:
-        return await preflight(connect, expect, flavour=flavour)
-    with tempfile.TemporaryDirectory(prefix="mavformation-preflight-") as scratch:  # the sim's stderr
-        log_path = Path(scratch) / "sim.log"
-        async with await SimProcess.start(args.mission, count, sim_options, log_path=log_path,
-                                          period_s=1.0 / mission.control.rate_hz) as sim:
-            return await preflight(sim.endpoints, expect, flavour=sim_flavour)
+    key = SigningKey.from_file(args.signing_key) if args.signing_key else None  # KeyFileError: exit 2
+    link = LinkOptions(signing=key)
+    try:
+        if connect is not None:
+            return await preflight(connect, expect, flavour=flavour, options=link)
+        with tempfile.TemporaryDirectory(prefix="mavformation-preflight-") as scratch:  # the sim's stderr
+            log_path = Path(scratch) / "sim.log"
+            async with await SimProcess.start(args.mission, count, sim_options, log_path=log_path,
+                                              period_s=1.0 / mission.control.rate_hz) as sim:
+                return await preflight(sim.endpoints, expect, flavour=sim_flavour, options=link)
+    finally:
+        if key is not None:
+            key.save()  # the next run's timestamps start after these
 
 
 def run(args: argparse.Namespace) -> int:

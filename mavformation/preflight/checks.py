@@ -266,8 +266,13 @@ def link_loss(loss: float | None, frames: int) -> Check:
     return Check("link loss", True, value, detail)
 
 
-def signing() -> Check:
-    return Check("signing", True, "off", "MAVLink 2 signing is not used by mavformation yet")
+def signing(key: bool, verified: int) -> Check:
+    """With a key (`--signing-key`) the link only passes frames that verified under it."""
+    if not key:
+        return Check("signing", True, "off", "unsigned link (no --signing-key)")
+    if not verified:
+        return _fail("signing", "no signed frames", "nothing from the vehicle verified under the key")
+    return Check("signing", True, "on", f"{verified} signed frames verified")
 
 
 def disarmed(armed: bool, mode: FlightMode) -> Check:
@@ -277,13 +282,13 @@ def disarmed(armed: bool, mode: FlightMode) -> Check:
 
 
 def vehicle_checks(facts: VehicleFacts, expect: Expectations, *, loss: tuple[float | None, int],
-                   armed: bool, mode: FlightMode) -> list[Check]:
+                   armed: bool, mode: FlightMode, signed: tuple[bool, int] = (False, 0)) -> list[Check]:
     i = expect.index_of(facts.sysid)
     return [heartbeat(facts, expect.flavours[i]), firmware(facts), sysid(facts, expect),
             disarmed(armed, mode), gps(facts), estimator(facts), battery(facts), home(facts, expect),
             failsafe(facts, expect),
             failsafe_action(facts), geofence(facts), speed_limit(facts, expect), round_trip(facts),
-            link_loss(*loss), signing()]
+            link_loss(*loss), signing(*signed)]
 
 
 def not_found(sysid_: int, problem: str) -> list[Check]:

@@ -15,7 +15,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from mavformation.bridge import Fleet
+from mavformation.bridge import Fleet, LinkOptions
 from mavformation.errors import LinkError
 from mavformation.mission import Mission
 from mavformation.preflight.checks import Expectations, not_found, start_slots_xy, vehicle_checks
@@ -69,7 +69,8 @@ async def check_fleet(fleet: Fleet, expect: Expectations, loss: LossCounter | No
     for i, fact in enumerate(facts):
         link = fleet.link(i)
         checks = vehicle_checks(fact, expect, loss=loss.fraction(fact.sysid), armed=link.armed,
-                                mode=link.mode)
+                                mode=link.mode,
+                                signed=(link.options.signing is not None, link.codec.stats.signed_in))
         vehicles.append(VehicleReport(fact.sysid, tuple(checks)))
     return PreflightReport(tuple(vehicles), wall_s=time.monotonic() - wall0)
 
@@ -82,12 +83,13 @@ async def _enough_frames(fleet: Fleet, loss: LossCounter) -> None:
 
 
 async def preflight(endpoints: str | Sequence[str], expect: Expectations, *, flavour: str = "auto",
-                    discovery_timeout_s: float = DISCOVERY_TIMEOUT_S) -> PreflightReport:
-    """Open the fleet at `endpoints`, check it, close it."""
+                    discovery_timeout_s: float = DISCOVERY_TIMEOUT_S,
+                    options: LinkOptions | None = None) -> PreflightReport:
+    """Open the fleet at `endpoints` (with `options`: e.g. a signing key), check it, close it."""
     wall0 = time.monotonic()
     loss = LossCounter()
     try:
-        fleet = await Fleet.open(endpoints, expect.sysids, flavour=flavour, tap=loss.tap,
+        fleet = await Fleet.open(endpoints, expect.sysids, flavour=flavour, tap=loss.tap, options=options,
                                  discovery_timeout_s=discovery_timeout_s)
     except LinkError as exc:
         return PreflightReport(tuple(VehicleReport(s, tuple(not_found(s, str(exc)))) for s in expect.sysids),

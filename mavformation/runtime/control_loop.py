@@ -211,8 +211,12 @@ class ControlLoop:
         stamps = np.array([snapshot[i].time_s for i in sorted(snapshot)])
         ages = now - (stamps - self._offsets_s)  # NaN (no position yet) is stale: it is not a position
         verdict = state.stale.update(ages.tolist(), now)
+        doubted = []  # one HEARTBEAT says it left OFFBOARD (a forged one?): hold until the next decides
         for i, s in snapshot.items():
             if i not in verdict.stale and (not s.armed or s.mode is not FlightMode.OFFBOARD):
+                if not self.fleet.link(i).heartbeat_repeated:
+                    doubted.append(i)
+                    continue
                 what = "disarmed" if not s.armed else f"mode {s.mode.name}"
                 raise AbortError(f"failsafe: sysid {s.sysid} left OFFBOARD ({what})")
         for i in verdict.went_stale:
@@ -225,7 +229,7 @@ class ControlLoop:
             age = "never reported a position" if math.isnan(silent) else f"silent for {silent:.1f} s"
             raise AbortError(f"sysid {snapshot[worst].sysid} {age} (> {timing.abort_after_s:g} s stale "
                              f"window; {timing.limited_by})")
-        state.holding = verdict.holding
+        state.holding = verdict.holding or bool(doubted)
         if state.holding:
             return self._hold_commands(state)
         state.reference_s += step
