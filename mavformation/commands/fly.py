@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 from typing import Any, Literal, TextIO
 
+from mavformation.bridge.signing import SigningKey
 from mavformation.commands.vehicles import add_vehicle_arguments, connect_of, fleet_from_args
 from mavformation.config import FOLLOWER_LAWS, PLANNER_NAMES, SHAPE_MODES
 from mavformation.errors import MavformationError
@@ -75,6 +76,9 @@ def register(subparsers: Any) -> None:
                              "only watches")
     parser.add_argument("--free-run", action="store_true",
                         help="built-in sim: no lockstep (it runs at --speedup even when the ground is late)")
+    parser.add_argument("--signing-key", type=Path, metavar="FILE",
+                        help="MAVLink 2 signing with this fleet key (mavformation keys new/push): every "
+                             "frame signed, unsigned telemetry dropped; the built-in sim signs with it too")
     parser.add_argument("--skip-preflight", action="store_true",
                         help="fly without the preflight checks (mavformation preflight) before take-off")
     parser.add_argument("--dry-run", action="store_true",
@@ -102,13 +106,16 @@ def request_from_args(args: argparse.Namespace) -> FlyRequest:
     sim_flavour: Literal["px4", "ardupilot"] = "ardupilot" if wanted == "ardupilot" else "px4"
     sim = SimOptions(speedup=args.speedup, flavour=sim_flavour, loss=args.loss, delay_ms=args.delay_ms,
                      outages=tuple(args.outage), gcs_port=args.gcs_port, lockstep=not args.free_run,
-                     radio=args.sim_radio, params=tuple(args.sim_param))
+                     radio=args.sim_radio, params=tuple(args.sim_param),
+                     signing_key=args.signing_key)
     if args.dry_run and args.skip_preflight:
         raise ValueError("--dry-run runs the preflight checks; it cannot --skip-preflight")
     fleet = fleet_from_args(args)
     overrides = Overrides(planner=args.planner, seed=args.seed, shape_mode=args.shape_mode,
                           follower_law=args.follower_law, rate_hz=args.rate_hz)
     flight: dict[str, object] = {"silence_abort_wall_s": args.silence_timeout, "mode": args.mode}
+    if args.signing_key is not None:
+        flight["signing"] = SigningKey.from_file(args.signing_key)  # KeyFileError: one line, exit 2
     if args.offboard_loss_timeout is not None:
         flight["offboard_loss_timeout_s"] = args.offboard_loss_timeout
     return FlyRequest(mission_path=args.mission, map_index=args.map_index, overrides=overrides,

@@ -227,8 +227,12 @@ class ControlLoop:
         stamps = np.array([snapshot[i].time_s for i in sorted(snapshot)])
         ages = now - (stamps - self._offsets_s)  # NaN (no position yet) is stale: it is not a position
         verdict = state.stale.update(ages.tolist(), now)
+        doubted = []  # one HEARTBEAT says it left OFFBOARD (a forged one?): hold until the next decides
         for i, s in snapshot.items():
             if i not in verdict.stale and (not s.armed or s.mode is not FlightMode.OFFBOARD):
+                if not self.fleet.link(i).heartbeat_repeated:
+                    doubted.append(i)
+                    continue
                 what = "disarmed" if not s.armed else f"mode {s.mode.name}"
                 raise AbortError(f"failsafe: sysid {s.sysid} left OFFBOARD ({what})")
         for i in verdict.went_stale:
@@ -241,10 +245,10 @@ class ControlLoop:
             age = "never reported a position" if math.isnan(silent) else f"silent for {silent:.1f} s"
             raise AbortError(f"sysid {snapshot[worst].sysid} {age} (> {timing.abort_after_s:g} s stale "
                              f"window; {timing.limited_by})")
-        if verdict.holding:
-            if not state.holding:
-                silent_since = now - max(float(np.nan_to_num(ages[i], nan=0.0)) for i in verdict.stale)
-                state.hold_sigma_m = self._coast_sigma(state, silent_since)
+        if verdict.holding or doubted:
+            if not state.holding:  # rest where the silent ones' held setpoints take them (all: now)
+                ages_held = [float(np.nan_to_num(ages[i], nan=0.0)) for i in verdict.stale]
+                state.hold_sigma_m = self._coast_sigma(state, now - max(ages_held, default=0.0))
                 self.guard.hold()
             state.holding = True
             return self._hold_commands(state)

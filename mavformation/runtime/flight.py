@@ -36,7 +36,8 @@ from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from mavformation.bridge import Fleet, Tap
+from mavformation.bridge import Fleet, LinkOptions, Tap
+from mavformation.bridge.signing import SigningKey
 from mavformation.errors import CommandError, LinkError
 from mavformation.frames import enu_to_ned
 from mavformation.runtime.abort import AbortSwitch
@@ -48,6 +49,7 @@ from mavformation.runtime.mission_mode import MissionModeResult, MissionMonitor,
 from mavformation.runtime.pacing import FreePacing, LockstepPacing, Pacing, stream_setpoints
 from mavformation.runtime.prepare import Prepared
 from mavformation.runtime.safe import MakeSafe, SafeSettings
+from mavformation.runtime.security import security, watch_rejections
 from mavformation.runtime.summary import FlightRecorder
 from mavformation.runtime.vehicles import VehicleSetup, set_up_vehicles
 from mavformation.runtime.verdict import Verdict, align, judge
@@ -119,6 +121,7 @@ class FlightOptions:
     anchor: tuple[float, float, float] = (47.397742, 8.545594, 488.0)  # the mission frame's geodetic origin
     origin_timeout_wall_s: float = 10.0  # how long to ask a vehicle where its frame is
     limit_margin: float = LIMIT_MARGIN  # the share of the slowest vehicle's limits the maneuver may use
+    signing: SigningKey | None = None  # the fleet's MAVLink 2 signing key (None: unsigned links)
 
     def __post_init__(self) -> None:
         for name in ("altitude_m", "rate_hz", "cruise_speed_m_s", "stale_after_s", "stale_abort_s",
@@ -160,6 +163,7 @@ class FlightOutcome:
     mission_mode: MissionModeResult | None = None
     vehicle_setup: dict[str, Any] | None = None  # frames, limits and the progress factor used
     guard: dict[str, Any] | None = None  # the separation guard's interventions
+    security: dict[str, Any] | None = None
 
     def line(self) -> str:
         verdict = "flight succeeded" if self.success else f"flight FAILED in {self.phase}"
@@ -243,12 +247,15 @@ class _Flight:
         connect_wall: float | None = None
         success, reason = False, ""
         watchdog: asyncio.Task[None] | None = None
+        refusals: asyncio.Task[None] | None = None
         try:
             rates = {LOCAL_POSITION_NED: 1.25 * opts.rate_hz, **_SLOW_STREAMS_HZ}
             self.fleet = fleet = await self._bounded(
                 Fleet.open(endpoints, sysids, flavour=flavour, tap=tap,
+                           options=LinkOptions(signing=opts.signing),
                            discovery_timeout_s=opts.discovery_timeout_wall_s, message_rates_hz=rates),
                 opts.discovery_timeout_wall_s + 60.0, "connecting")
+            refusals = asyncio.create_task(watch_rejections(fleet, self._event), name="refused frames")
             fleet.record_tracks()
             if self.lockstep is not None:
                 fleet.use_clock(self.lockstep.time_s)
@@ -296,10 +303,11 @@ class _Flight:
             reason = f"internal error: {type(exc).__name__}: {exc}"
         finally:
             self.abort.disarm()  # from here on a signal is noted, it cannot cut the make-safe short
-            if watchdog is not None:
-                watchdog.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await watchdog
+            for task in (watchdog, refusals):
+                if task is not None:
+                    task.cancel()
+                    with contextlib.suppress(asyncio.CancelledError):
+                        await task
         self._event(None, reason)  # when it happened: before the make-safe
         safe_state = await self._finish(land=success and opts.land_at_goal)
         done = self.fleet
@@ -316,6 +324,8 @@ class _Flight:
         rows = self._vehicle_rows(verdict)
         if done is not None:
             await done.close()
+        if opts.signing is not None:
+            opts.signing.save()  # the next run's timestamps start after this one's (never reused)
         for late in self.abort.noted:
             self._event(None, f"{late} (after the flight had ended)")
         return FlightOutcome(success=success, reason=reason, phase=self.phase, safe_state=safe_state,
@@ -327,7 +337,8 @@ class _Flight:
                              mission_mode=self.mission_mode,
                              vehicle_setup=None if self.setup is None or done is None
                              else self.setup.as_dict(done.sysids),
-                             guard=self.loop.guard.as_dict() if self.loop is not None else None)
+                             guard=self.loop.guard.as_dict() if self.loop is not None else None,
+                             security=security(done, opts.signing is not None))
 
     async def _fly(self, fleet: Fleet) -> None:
         """Take-off, failsafe timing, OFFBOARD entry and the control loop (the airborne part)."""

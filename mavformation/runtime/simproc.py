@@ -87,6 +87,7 @@ class SimOptions:
     params: tuple[str, ...] = ()
     local_origin: Literal["vehicle", "fleet"] = "vehicle"
     origin_scatter_m: float = 0.0
+    signing_key: Path | None = None  # the vehicles sign with this key file (MAVLink 2 signing)
 
     def __post_init__(self) -> None:
         if not self.speedup > 0.0:
@@ -204,6 +205,8 @@ class SimProcess:
             args.append("--lockstep")
         if options.loss:
             args += ["--loss", f"{options.loss:g}"]
+        if options.signing_key is not None:
+            args += ["--signing-key", str(options.signing_key)]
         if options.delay_ms:
             args += ["--delay-ms", f"{options.delay_ms:g}", "--jitter-ms", f"{options.jitter_ms:g}"]
         for outage in options.outages:
