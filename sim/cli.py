@@ -127,13 +127,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --local-origin vehicle: move each EKF origin by a seeded random offset so the origins "
         "spread over this many metres",
     )
-    p.add_argument(
-        "--param",
-        type=_param,
-        action="append",
-        default=[],
-        help="I:NAME=VALUE — set vehicle I's parameter before it boots (e.g. 2:MPC_XY_VEL_MAX=2); repeatable",
-    )
     p.add_argument("--speedup", type=float, default=1.0, help="sim time = K x wall time")
     p.add_argument("--flavour", choices=("px4", "ardupilot"), default="px4")
     ports = (

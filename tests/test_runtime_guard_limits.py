@@ -18,7 +18,13 @@ from mavformation.formation.tracking import (
     lag_tau_s,
     lagged_spectral_radius,
 )
-from mavformation.runtime.guard import SeparationGuard, guard_margin_m, horizon_s, predicted_min_distance
+from mavformation.runtime.guard import (
+    HOLD_GIVE_UP_S,
+    SeparationGuard,
+    guard_margin_m,
+    horizon_s,
+    predicted_min_distance,
+)
 from mavformation.runtime.limits import VehicleLimits, progress_factor, required_motion
 from tests.test_formation_control import GRAPH, MANEUVER
 
@@ -101,3 +107,24 @@ def test_guard_slows_holds_and_resumes_with_one_event_per_change() -> None:
                                                  "separation guard: recovered, progress free"]
     summary = guard.as_dict()
     assert summary["interventions"] == 1 and summary["holds"] == 1 and summary["min_rate"] == 0.0
+
+
+def test_a_hold_that_does_not_recover_gives_up_after_its_bound() -> None:
+    guard = SeparationGuard(1.5, guard_margin_m(1.5, 2.5), (4, 5), lambda *_a, **_k: None)
+    times = horizon_s()
+    still = np.zeros((2, 2))
+    near = np.array([[0.0, 0.0], [1.45, 0.0]])  # the plan itself keeps the pair inside the band
+    t = 0.0
+    while guard.state != "hold":
+        guard.rate(near, still, _planned(near, still, times), times, now_s=t, dt_s=0.05)
+        t += 0.05
+    held_at = t - 0.05
+    assert guard.stuck(held_at + HOLD_GIVE_UP_S - 0.1) is None
+    for _ in range(int(HOLD_GIVE_UP_S / 0.05) + 1):
+        guard.rate(near, still, _planned(near, still, times), times, now_s=t, dt_s=0.05)
+        t += 0.05
+    why = guard.stuck(t - 0.05)
+    assert why is not None and why.startswith("separation guard: held 20 s without recovering (sysids 4-5")
+    far = np.array([[0.0, 0.0], [2.5, 0.0]])
+    guard.rate(far, still, _planned(far, still, times), times, now_s=t, dt_s=0.05)
+    assert guard.stuck(t) is None  # winding up again: no longer a hold

@@ -267,6 +267,8 @@ class ControlLoop:
         rate = self.settings.progress_factor * self.guard.rate(xy + vel * (shift + assumed), vel,
                                                                self._planned(state), self._horizon,
                                                                now_s=now, dt_s=step)
+        if (stuck := self.guard.stuck(now)) is not None:
+            raise AbortError(stuck)
         rate_dot = (rate - state.rate) / step if step > 0.0 else 0.0
         state.rate = rate
         if state.phase == "assemble":

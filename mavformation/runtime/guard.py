@@ -37,6 +37,10 @@ VELOCITY_ERROR_S = 1.0  # a velocity error is carried this long (the position lo
 MAX_MARGIN_M = 0.3
 PREDICT_MIN_RATE = 0.3  # the horizon's planned motion at no less than this rate, so resuming is foreseen
 _SAMPLES = 15  # horizon samples
+# a hold that has not recovered after this long will not: the plan itself leaves the pair no room (seen on
+# a random map certified with 0.1 m of slack); the flight aborts and holds instead of waiting for the
+# loop's timeout
+HOLD_GIVE_UP_S = 20.0
 _SLOWED_BELOW = 0.999  # rates above this count as free
 
 
@@ -80,6 +84,7 @@ class SeparationGuard:
     slowed_s: float = 0.0
     min_rate: float = 1.0
     min_predicted_m: float = math.inf
+    held_since_s: float | None = None  # vehicle time the current hold began
     _log: list[dict[str, object]] = field(default_factory=list)
 
     @property
@@ -112,7 +117,18 @@ class SeparationGuard:
             self.min_rate = min(self.min_rate, r)
         if state != self.state:
             self._transition(state, now_s, d, self.sysids[a], self.sysids[b])
+        self.held_since_s = (now_s if self.held_since_s is None else self.held_since_s) \
+            if state == "hold" else None
         return r
+
+    def stuck(self, now_s: float) -> str | None:
+        """Why the flight should give up: a hold that has lasted HOLD_GIVE_UP_S without recovering."""
+        if self.held_since_s is None or now_s - self.held_since_s < HOLD_GIVE_UP_S:
+            return None
+        pair = "-".join(str(s) for s in self._log[-1]["pair"])  # type: ignore[attr-defined]
+        return (f"separation guard: held {now_s - self.held_since_s:.0f} s without recovering "
+                f"(sysids {pair}, closest predicted {self.min_predicted_m:.2f} m, "
+                f"d_sep {self.separation_m:g} m)")
 
     def _transition(self, state: str, now_s: float, d: float, a: int, b: int) -> None:
         if self.state == "free":
