@@ -119,6 +119,7 @@ class _State:
     goal_since_s: float | None = None
     rate: float = 1.0  # the progress rate of the previous tick (its change feeds σ̈)
     hold_sigma_m: float = 0.0  # the station a stale hold holds the formation at (`_coast_sigma`)
+    hold_xy: FloatArray | None = None  # a doubted vehicle's hold: everyone where it was when it began
     progress_log: deque[tuple[float, ProgressStep]] = field(default_factory=lambda: deque(maxlen=_LOG_TICKS))
 
 
@@ -246,15 +247,19 @@ class ControlLoop:
             raise AbortError(f"sysid {snapshot[worst].sysid} {age} (> {timing.abort_after_s:g} s stale "
                              f"window; {timing.limited_by})")
         if verdict.holding or doubted:
-            if not state.holding:  # rest where the silent ones' held setpoints take them (all: now)
-                ages_held = [float(np.nan_to_num(ages[i], nan=0.0)) for i in verdict.stale]
-                state.hold_sigma_m = self._coast_sigma(state, now - max(ages_held, default=0.0))
+            if not state.holding:
+                if verdict.holding:  # rest where the silent ones' held setpoints take them
+                    ages_held = [float(np.nan_to_num(ages[i], nan=0.0)) for i in verdict.stale]
+                    state.hold_sigma_m = self._coast_sigma(state, now - max(ages_held, default=0.0))
+                else:  # a vehicle that may have left OFFBOARD follows no target: everyone stops where it is
+                    state.hold_xy = xy.copy()
                 self.guard.hold()
             state.holding = True
             return self._hold_commands(state)
-        if state.holding and state.phase != "assemble":
-            self._resume_from(state, state.hold_sigma_m)
+        if state.holding and state.phase != "assemble" and state.hold_xy is None:
+            self._resume_from(state, state.hold_sigma_m)  # (a doubt's hold resumes where progress paused)
         state.holding = False
+        state.hold_xy = None
         state.reference_s += step
         # The control law assumes telemetry `measurement_delay_ticks` old; the real age of each report is
         # known (its stamp), so bring every report to that assumed age along its reported velocity: a
@@ -342,7 +347,9 @@ class ControlLoop:
         state.controller = dataclasses.replace(state.controller, progress=maneuver.progress(tau, 0.0))
 
     def _hold_commands(self, state: _State) -> Commands:
-        if state.phase == "assemble":
+        if state.hold_xy is not None:
+            pos = state.hold_xy
+        elif state.phase == "assemble":
             assert state.assembly is not None
             pos = state.assembly.targets_at(state.assembly_elapsed_s)
         else:
