@@ -58,7 +58,9 @@ def test_a_slow_vehicle_is_flown_within_its_limit_and_the_guard_holds_the_format
     # the limits read at connect slow the whole maneuver down to the slow vehicle
     for sub in ("limited", "guarded"):
         (tmp_path / sub).mkdir()
-    summary = fly(tmp_path / "limited", path, sim=slow, flavour=flavour).summary
+    # (preflight refuses a vehicle slower than the cruise speed, conservatively: here the flight is what
+    # is under test, so it is skipped as `fly --skip-preflight` would)
+    summary = fly(tmp_path / "limited", path, sim=slow, flavour=flavour, preflight=False).summary
     assert summary["success"], summary["outcome"]
     limit = summary["vehicle_setup"]["progress_limit"]
     assert limit["speed_limit_m_s"] == pytest.approx(1.2)
@@ -67,7 +69,7 @@ def test_a_slow_vehicle_is_flown_within_its_limit_and_the_guard_holds_the_format
     assert summary["min_separation_m"] >= mission.formation.separation_m
     # told to ignore the limit (the maneuver may use 10x it), the vehicle falls behind: the run-time
     # guard slows and holds the progress instead of letting a pair close
-    summary = fly(tmp_path / "guarded", path, sim=slow, flavour=flavour,
+    summary = fly(tmp_path / "guarded", path, sim=slow, flavour=flavour, preflight=False,
                   flight={"limit_margin": 10.0}).summary
     guard = summary["guard"]
     assert guard["interventions"] >= 1 and guard["slowed_s"] > 0.0 and guard["min_rate"] < 1.0
