@@ -35,7 +35,7 @@ from mavformation.preflight import (
 )
 from mavformation.preflight.checks import failsafe, failsafe_action, geofence
 from mavformation.preflight.probe import VehicleFacts
-from tests.flight_cases import short_mission
+from tests.flight_cases import read_tlog, short_mission
 from tests.sim_harness import running_sim
 from tests.support import MISSIONS, free_udp_block
 
@@ -236,6 +236,10 @@ def test_fly_dry_run_checks_and_arms_nothing(tmp_path: Path, capsys: pytest.Capt
     summary = json.loads((out_dir / "summary.json").read_text())
     assert summary["dry_run"] and summary["preflight"]["go"] and summary["success"]
     assert summary["reason"].startswith("dry run: preflight go (7 vehicles)")
+    # ... then every vehicle got its mission, fence and rally point: one accepted MISSION_ACK each
+    assert "; waypoint plans, fences and rally points uploaded and verified in " in summary["reason"]
+    tlog = read_tlog(out_dir / "flight.tlog")
+    assert all(tlog.counts[(sysid, "MISSION_ACK")] >= 3 for sysid in range(1, 8)), tlog.counts
     assert summary["safe_state"] == "on the ground (never armed)"
     assert all(not v["armed"] and v["landed_state"] == "ON_GROUND" for v in summary["vehicles"])
     assert "GO: 7 of 7 vehicles ready" in out

@@ -269,6 +269,13 @@ class _Flight:
             self._event(None, f"fleet healthy: sysids {list(fleet.sysids)}")
             if self.prepared.controller is None:
                 raise AbortError(self.prepared.failure or "nothing to fly")
+            # frames first: every position from here on (the verdict's included) is in the mission frame
+            self.setup = await self._bounded(
+                set_up_vehicles(fleet, self.prepared.controller, opts.anchor,
+                                timeout_s=opts.origin_timeout_wall_s, margin=opts.limit_margin),
+                opts.origin_timeout_wall_s + opts.phase_timeout_wall_s, "learning the vehicles' frames")
+            self._event(None, self.setup.describe())
+            self.sink.on_frames(self.setup.origins_by_sysid(fleet.sysids))
             stop = None
             if self.ground_check is not None:
                 self._set_phase("preflight")
@@ -278,12 +285,6 @@ class _Flight:
             if stop is not None:  # on the ground: nothing was armed
                 success, reason = stop
             else:
-                self.setup = await self._bounded(
-                    set_up_vehicles(fleet, self.prepared.controller, opts.anchor,
-                                    timeout_s=opts.origin_timeout_wall_s, margin=opts.limit_margin),
-                    opts.origin_timeout_wall_s + opts.phase_timeout_wall_s, "learning the vehicles' frames")
-                self._event(None, self.setup.describe())
-                self.sink.on_frames(self.setup.origins_by_sysid(fleet.sysids))
                 await self._fly(fleet)
                 success = self.prepared.failure is None
                 reason = "goal reached" if success else (self.prepared.failure or "maneuver ended early")

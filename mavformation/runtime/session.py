@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from mavformation.bridge import Fleet
 from mavformation.config import FollowerLaw, PlannerName, ShapeMode
 from mavformation.errors import MavformationError, MissionError
 from mavformation.fleetfile import FleetFile
@@ -52,6 +53,7 @@ from mavformation.runtime.flight import STALE_ABORT_S, FlightOptions, FlightOutc
 from mavformation.runtime.prepare import Prepared, prepare_flight
 from mavformation.runtime.simproc import SimOptions, SimProcess
 from mavformation.runtime.summary import FlightRecorder, run_directory, write_summary
+from mavformation.runtime.waypoint_transfer import upload_fleet
 from mavformation.telemetry.overhead import TimedSink
 from mavformation.telemetry.rundir import RunDirectorySink
 from mavformation.telemetry.sink import FanoutSink, TelemetrySink
@@ -154,8 +156,8 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
     if request.fleet is not None:
         request.fleet.require_count(mission.formation.count)
         sysids = request.fleet.sysids
-    gate = _preflight_gate(mission, request, options, sysids) if request.preflight else None
     prepared = prepare_flight(mission, clock=time.perf_counter)
+    gate = _preflight_gate(mission, request, options, sysids, prepared) if request.preflight else None
     say(f"{mission.name}: planned and deformed in {time.monotonic() - wall0:.1f} s"
         + (f" ({prepared.failure})" if prepared.failure else ""))
     run_dir = run_directory(_run_name(mission), request.out, root=request.runs_root)
@@ -236,15 +238,25 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
                      preflight=gate.report if gate is not None else None)
 
 
-def _preflight_gate(mission: Mission, request: FlyRequest, options: FlightOptions, sysids: list[int]
-                    ) -> PreflightGate:
-    """The checks `fly` runs before take-off, against what this flight will set and expect."""
+def _preflight_gate(mission: Mission, request: FlyRequest, options: FlightOptions, sysids: list[int],
+                    prepared: Prepared) -> PreflightGate:
+    """The checks `fly` runs before take-off, against what this flight will set and expect; a dry run
+    also uploads every vehicle's waypoint plan, fence and rally point (what `upload` sends)."""
     flavour = request.flavour if request.connect is not None else request.sim.flavour
     flavours = request.fleet.flavours if request.fleet is not None else [flavour] * len(sysids)
     settings = PreflightSettings(home_tolerance_m=request.home_tolerance_m,
                                  offboard_loss_timeout_s=options.offboard_loss_timeout_s,
                                  stale_abort_s=options.stale_abort_s)
-    return PreflightGate(expectations(mission, sysids, flavours, settings), dry_run=request.dry_run)
+    upload = None
+    if request.dry_run and prepared.controller is not None:
+        plans = vehicle_plans(mission, prepared.controller.maneuver)
+
+        async def upload(fleet: Fleet) -> str:
+            reports = await upload_fleet(fleet, plans)
+            return (f"waypoint plans, fences and rally points uploaded and verified in "
+                    f"{max(r.elapsed_s for r in reports):.1f} s")
+    return PreflightGate(expectations(mission, sysids, flavours, settings), dry_run=request.dry_run,
+                         upload=upload)
 
 
 def _flight_options(mission: Mission, request: FlyRequest) -> FlightOptions:
