@@ -93,3 +93,22 @@ def test_upload_and_download_commands_round_trip_a_fleet(tmp_path: Path) -> None
         exported, _ = read_plan(tmp_path / "exported" / f"uav{sysid}.plan")
         for kind in PlanType:
             assert items_match(stored.items(kind), exported.items(kind)), (sysid, kind)
+
+
+def test_upload_and_download_take_a_fleet_file_and_give_each_slot_its_plan(tmp_path: Path) -> None:
+    mission = MISSIONS / "u_trap.toml"
+    with loopback_sim(7, "--speedup", "2") as sim:
+        # slot i is flown by sysid 7 - i: the plan of slot i must reach that vehicle
+        fleet = tmp_path / "fleet.toml"
+        fleet.write_text("".join(f'[[vehicle]]\nsysid = {7 - i}\nslot = {i}\n'
+                                 f'endpoint = "udpin://127.0.0.1:{sim.base + 6 - i}"\n\n' for i in range(7)),
+                         encoding="utf-8")
+        assert main(["upload", str(mission), "--fleet", str(fleet)]) == 0
+        assert main(["download", "--fleet", str(fleet), "--out", str(tmp_path / "stored")]) == 0
+    assert main(["export", str(mission), "--out", str(tmp_path / "exported")]) == 0
+    for slot in range(7):
+        stored, _ = read_plan(tmp_path / "stored" / f"uav{7 - slot}.plan")
+        exported, _ = read_plan(tmp_path / "exported" / f"uav{slot + 1}.plan")
+        for kind in PlanType:
+            assert items_match(stored.items(kind), exported.items(kind)), (slot, kind)
+

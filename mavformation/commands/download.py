@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from mavformation.bridge import Fleet
-from mavformation.commands.upload import DISCOVERY_S, add_connect_arguments
+from mavformation.commands.upload import DISCOVERY_S, add_connect_arguments, vehicles_of
 from mavformation.config import VehiclesConfig
 from mavformation.errors import MavformationError
 from mavformation.runtime.waypoint_transfer import download_fleet
@@ -51,10 +51,11 @@ async def download(endpoints: str, sysids: list[int], flavour: str) -> list[Vehi
 def run(args: argparse.Namespace) -> int:
     if args.out.exists() and not args.out.is_dir():
         raise MavformationError(f"--out {args.out}: exists and is not a folder")
+    endpoints, fleet_sysids, flavour = vehicles_of(args)
     count = args.count if args.count is not None else \
-        (len(args.sysids) if args.sysids else len(args.connect.split(",")))
-    sysids = args.sysids or list(range(1, count + 1))
-    plans = asyncio.run(download(args.connect, sysids, args.flavour))
+        (len(args.sysids) if args.sysids else len(endpoints.split(",")))
+    sysids = args.sysids or fleet_sysids or list(range(1, count + 1))
+    plans = asyncio.run(download(endpoints, sysids, flavour))
     args.out.mkdir(parents=True, exist_ok=True)
     for plan in plans:
         path = args.out / f"uav{plan.sysid}.plan"
