@@ -320,7 +320,8 @@ class ParamProtocol(RuleBasedStateMachine):
         out = self.rig.send(M.MAVLink_param_set_message(1, 1, name.encode(), encode(value, spec.param_type,
                                                                                    self.encoding),
                                                         spec.param_type))
-        self.values[name] = value
+        if spec.minimum <= value <= spec.maximum:
+            self.values[name] = value  # outside its range the set is refused: the echo is the value kept
         assert len(out) == 1  # one echo (PX4 sends it on every link; the rig has one)
         self._check_value(out[0])
 
