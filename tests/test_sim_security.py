@@ -8,8 +8,9 @@ import asyncio
 import socket
 import subprocess
 import sys
-import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -29,19 +30,25 @@ pytestmark = pytest.mark.integration
 def _socket(port: int = 0) -> socket.socket:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((HOST, port))
-    sock.settimeout(0.05)
+    sock.settimeout(10.0)  # a hang guard, never a measurement
     return sock
 
 
-def _drain(sock: socket.socket, seconds: float) -> list[bytes]:
-    got: list[bytes] = []
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        try:
-            got.append(sock.recvfrom(65535)[0])
-        except TimeoutError:
-            continue
-    return got
+def _until(sock: socket.socket, reader: Codec, done: Callable[[Any], bool]) -> list[Any]:
+    """Every message read up to and including the first one `done` accepts (a sentinel the test asked
+    for after what it checks: loopback keeps the sim's answers in order, so what did not come before the
+    sentinel was never sent). The socket's 10 s timeout only ends a hang."""
+    got: list[Any] = []
+    while True:
+        data = sock.recvfrom(65535)[0]
+        for m in reader.parse_datagram(data):
+            got.append(m)
+            if done(m):
+                return got
+
+
+def _is(kind: str) -> Callable[[Any], bool]:
+    return lambda m: m.get_type() == kind
 
 
 def _vehicle_port(ready: dict[str, object], index: int = 0) -> tuple[str, int]:
@@ -60,13 +67,19 @@ def test_the_partner_stays_bound_against_garbage_and_a_second_sender(sim: StartS
     vehicle = _vehicle_port(s.ready)
     ground, stranger = _socket(s.base), _socket()
     mav = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
+    reader = Codec()
     ground.sendto(_gcs(mav), vehicle)
-    assert _drain(ground, 0.5)
+    _until(ground, reader, _is("HEARTBEAT"))
     stranger.sendto(b"\x00 not mavlink at all \xff" * 3, vehicle)
     stranger.sendto(_gcs(mavlink.MAVLink(None, srcSystem=245, srcComponent=190)), vehicle)
-    ground.sendto(_gcs(mav), vehicle)
-    assert _drain(stranger, 1.0) == []  # telemetry never moved to the stranger
-    assert len(_drain(ground, 0.5)) > 5
+    # then the partner asks for something: its answer comes after whatever the stranger's frames caused,
+    # and telemetry after the answer still flows to the partner
+    ground.sendto(bytes(mav.param_request_read_encode(1, 1, b"MPC_XY_VEL_MAX", -1).pack(mav)), vehicle)
+    _until(ground, reader, _is("PARAM_VALUE"))
+    _until(ground, reader, _is("LOCAL_POSITION_NED"))
+    stranger.setblocking(False)
+    with pytest.raises(BlockingIOError):  # ... and never moved to the stranger
+        stranger.recvfrom(65535)
 
 
 def test_signed_commands_answered_replays_and_unsigned_ignored(sim: StartSim, tmp_path: Path) -> None:
@@ -80,9 +93,10 @@ def test_signed_commands_answered_replays_and_unsigned_ignored(sim: StartSim, tm
     codec = Codec(signing=key)
 
     def acks(frame: bytes) -> int:
+        """COMMAND_ACKs for `frame`, read up to the PARAM_VALUE a signed request sent after it brings."""
         ground.sendto(frame, vehicle)
-        return sum(1 for data in _drain(ground, 1.0) for m in codec.parse_datagram(data)
-                   if m.get_type() == "COMMAND_ACK")
+        ground.sendto(codec.encode(codec.mav.param_request_read_encode(1, 1, b"MPC_XY_VEL_MAX", -1)), vehicle)
+        return sum(1 for m in _until(ground, codec, _is("PARAM_VALUE")) if m.get_type() == "COMMAND_ACK")
 
     request = codec.command_long(1, mavlink.MAV_CMD_REQUEST_MESSAGE, [148, 0, 0, 0, 0, 0, 0])
     assert acks(request) == 1  # answered, and the answer verified under the key
@@ -115,10 +129,8 @@ def test_param_set_out_of_range_is_refused_with_the_old_value(sim: StartSim) -> 
     mav = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
     ground.sendto(_gcs(mav), vehicle)
     ground.sendto(bytes(mav.param_set_encode(1, 1, b"MPC_XY_VEL_MAX", -1e38, 9).pack(mav)), vehicle)
-    reader = Codec()
-    values = [m.param_value for data in _drain(ground, 1.0) for m in reader.parse_datagram(data)
-              if m.get_type() == "PARAM_VALUE"]
-    assert values == [12.0]  # refused: the value it kept (PX4's default), not -1e38
+    answer = _until(ground, Codec(), _is("PARAM_VALUE"))[-1]
+    assert answer.param_value == 12.0  # refused: the value it kept (PX4's default), not -1e38
 
 
 def test_a_key_against_unsigned_vehicles_says_why_nothing_is_heard(sim: StartSim, tmp_path: Path) -> None:
