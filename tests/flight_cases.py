@@ -33,9 +33,10 @@ def fly(tmp_path: Path, mission: Path, *, speedup: float = SPEEDUP, timeout_s: f
     """One flight through the public composition root, with real UDP and the real sim process."""
     sim = request.pop("sim", SimOptions(speedup=speedup))
     flight = {"wait_landed": False, **request.pop("flight", {})}
+    stage = request.pop("stage", None)  # told each step of the flight (phases, fleet events)
     req = FlyRequest(mission_path=mission, sim=sim, out=tmp_path / "run", runs_root=tmp_path,
                      rerun=request.pop("rerun", ("off",)), flight=flight, **request)
-    return asyncio.run(asyncio.wait_for(fly_mission(req), timeout_s))
+    return asyncio.run(asyncio.wait_for(fly_mission(req, stage=stage), timeout_s))
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,9 +1,9 @@
-"""An attacker on the ground's network, as its own process: speaks as sysid 1 to the ground's port
-(wild LOCAL_POSITION_NED and "disarmed" HEARTBEATs at ~50 Hz) from START_S to START_S + DURATION_S wall
-seconds after it started, counts every datagram anyone sends it, and prints one JSON line at the end:
-{"sent": n, "received": n, "frames": [hex, ...]}.
+"""An attacker on the ground's network, as its own process: on a `go T_MS` line on stdin (sent when the
+maneuver starts, T_MS the vehicles' clock then) it speaks as sysid 1 to the ground's port - COUNT wild
+LOCAL_POSITION_NED and "disarmed" HEARTBEAT pairs, ~50 a second - and counts every datagram anyone sends
+it until stdin closes, then prints one JSON line: {"sent": n, "received": n, "frames": [hex, ...]}.
 
-    python -m tests.spoofer HOST PORT START_S DURATION_S
+    python -m tests.spoofer HOST PORT COUNT
 """
 
 from __future__ import annotations
@@ -11,39 +11,50 @@ from __future__ import annotations
 import json
 import os
 import random
+import selectors
 import socket
 import sys
-import time
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+PERIOD_S = 0.02  # between two frame pairs (a pacing, not a measurement)
 
-def main(host: str, port: int, start_s: float, duration_s: float, boot_rate: float = 2.0) -> None:
+
+def main(host: str, port: int, count: int, boot_rate: float = 2.0) -> None:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((host, 0))
-    sock.settimeout(0.02)
+    sock.setblocking(False)
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     rng = random.Random(1)
     frames: list[bytes] = []
     received = 0
-    t0 = time.monotonic()
-    while (elapsed := time.monotonic() - t0) < start_s + duration_s + 1.0:
-        if elapsed >= start_s and elapsed < start_s + duration_s:
+    events = selectors.DefaultSelector()
+    events.register(sock, selectors.EVENT_READ)
+    events.register(sys.stdin, selectors.EVENT_READ)
+    left, boot_ms = 0, 0
+    while True:
+        for key, _ in events.select(timeout=PERIOD_S if left else None):
+            if key.fileobj is sock:
+                sock.recvfrom(65535)
+                received += 1
+                continue
+            line = sys.stdin.readline()
+            if not line:  # the flight is over
+                hexed = [f.hex() for f in frames]
+                print(json.dumps({"sent": len(frames), "received": received, "frames": hexed}))
+                return
+            left, boot_ms = count, int(line.split()[1])
+        if left:
+            left -= 1
+            boot_ms += int(PERIOD_S * 1000 * boot_rate)  # about the vehicles' clock at the sim's speed-up
             x, y = rng.uniform(-150, 150), rng.uniform(-150, 150)
-            boot_ms = int(elapsed * 1000 * boot_rate)  # about the vehicles' clock at the sim's speed-up
             for msg in (mav.local_position_ned_encode(boot_ms, x, y, -5.0, 30.0, -30.0, 0.0),
                         mav.heartbeat_encode(2, 12, 0, 0, 4)):  # base_mode 0: disarmed
                 frame = bytes(msg.pack(mav))
                 sock.sendto(frame, (host, port))
                 frames.append(frame)
-        try:
-            sock.recvfrom(65535)
-            received += 1
-        except TimeoutError:
-            pass
-    print(json.dumps({"sent": len(frames), "received": received, "frames": [f.hex() for f in frames]}))
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4]))
+    main(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]))

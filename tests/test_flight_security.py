@@ -74,14 +74,22 @@ def test_a_spoofer_on_the_grounds_port_cannot_steer_the_fleet(tmp_path: Path, ke
         sim_args += ["--signing-key", str(key_path)]
         flight["signing"] = SigningKey.from_file(key_path)
     with running_sim(*loopback_argv(count, base), *sim_args):
-        # its own process (a thread would share the ground's interpreter); the maneuver starts ~10 s in
-        spoofer = subprocess.Popen([sys.executable, "-m", "tests.spoofer", HOST, str(base), "14", "10"],
-                                   stdout=subprocess.PIPE, text=True, cwd=ROOT)
+        # its own process (a thread would share the ground's interpreter), started on the maneuver
+        spoofer = subprocess.Popen([sys.executable, "-m", "tests.spoofer", HOST, str(base), "500"],
+                                   stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+        assert spoofer.stdin is not None
+
+        def on_stage(line: str) -> None:
+            if line.startswith("maneuver (vehicle time "):
+                assert spoofer.stdin is not None
+                spoofer.stdin.write(f"go {1000 * float(line.split()[-2]):.0f}\n")
+                spoofer.stdin.flush()
+
         try:
             result = fly(tmp_path, U_TRAP, connect=f"udpin://{HOST}:{{{base}+i}}", flavour="px4",
-                         flight=flight)
+                         flight=flight, stage=on_stage)
         finally:
-            out, _ = spoofer.communicate(timeout=60)
+            out, _ = spoofer.communicate(timeout=60)  # closing its stdin ends it
     attack = json.loads(out)
     frames = {bytes.fromhex(f) for f in attack["frames"]}
     summary = result.summary
