@@ -118,6 +118,24 @@ def _substeps(loop_dt_s: float, integration_dt_s: float) -> int:
     return max(1, round(loop_dt_s / integration_dt_s))
 
 
+def law_substeps(mats: _LawMatrices, p: FloatArray, v: FloatArray, p_meas: FloatArray, v_meas: FloatArray,
+                 *, a_prev: FloatArray, kp: float, kv: float, h: float, n_sub: int
+                 ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """One control tick of the follower law integrated in `n_sub` steps of `h`, on the linear maps of the
+    own state (p, v), the neighbours' telemetry (p_meas, v_meas) and the held accelerations: (p, v, u)."""
+    u = np.zeros_like(p)
+    p_new, v_new = p.copy(), v.copy()
+    for j in range(n_sub):
+        tau = j * h  # neighbours' telemetry is extrapolated through the tick like the own state
+        p_nb = p_meas + tau * v_meas + 0.5 * tau**2 * a_prev
+        v_nb = v_meas + tau * a_prev
+        u = (-kp * (mats.own[:, None] * p_new + mats.off @ p_nb)
+             - kv * (mats.own[:, None] * v_new + mats.off @ v_nb) + mats.acc_f @ a_prev)
+        v_new = v_new + h * u
+        p_new = p_new + h * v_new
+    return p_new, v_new, u
+
+
 def closed_loop_spectral_radius(graph: FormationGraph, law: FollowerLaw, *, kp: float, kv: float,
                                 loop_dt_s: float, integration_dt_s: float, delay_ticks: int,
                                 discretisation: Discretisation = "setpoint") -> float:
@@ -146,16 +164,8 @@ def closed_loop_spectral_radius(graph: FormationGraph, law: FollowerLaw, *, kp: 
     age = delay_ticks * loop_dt_s
     p_meas = p_meas + age * v_meas + 0.5 * age**2 * a_prev
     v_meas = v_meas + age * a_prev
-    u = np.zeros((n, dim))
-    p_new, v_new = p.copy(), v.copy()
-    for j in range(n_sub):
-        tau = j * h  # neighbours' telemetry is extrapolated through the tick like the own state
-        p_nb = p_meas + tau * v_meas + 0.5 * tau**2 * a_prev
-        v_nb = v_meas + tau * a_prev
-        u = (-kp * (mats.own[:, None] * p_new + mats.off @ p_nb)
-             - kv * (mats.own[:, None] * v_new + mats.off @ v_nb) + mats.acc_f @ a_prev)
-        v_new = v_new + h * u
-        p_new = p_new + h * v_new
+    p_new, v_new, u = law_substeps(mats, p, v, p_meas, v_meas, a_prev=a_prev, kp=kp, kv=kv,
+                                    h=h, n_sub=n_sub)
     if discretisation == "setpoint":
         u = (v_new - v) / loop_dt_s
         p_new = p + 0.5 * loop_dt_s * (v + v_new)

@@ -25,7 +25,7 @@ import numpy as np
 
 from mavformation.config import ControlConfig
 from mavformation.errors import StabilityError
-from mavformation.formation.control import _law_matrices, _substeps
+from mavformation.formation.control import _law_matrices, _substeps, law_substeps
 from mavformation.formation.stress import FormationGraph
 
 PX4_TAU_S = 0.2
@@ -65,15 +65,7 @@ def lagged_spectral_radius(graph: FormationGraph, control: ControlConfig, tau_s:
     age = delay * dt
     p_meas = p_meas + age * v_meas + 0.5 * age**2 * a_prev
     v_meas = v_meas + age * a_prev
-    p_new, v_new = p.copy(), v.copy()
-    for j in range(n_sub):
-        tau = j * h
-        p_nb = p_meas + tau * v_meas + 0.5 * tau**2 * a_prev
-        v_nb = v_meas + tau * a_prev
-        u = (-kp * (mats.own[:, None] * p_new + mats.off @ p_nb)
-             - kv * (mats.own[:, None] * v_new + mats.off @ v_nb) + mats.acc_f @ a_prev)
-        v_new = v_new + h * u
-        p_new = p_new + h * v_new
+    _, v_new, _ = law_substeps(mats, p, v, p_meas, v_meas, a_prev=a_prev, kp=kp, kv=kv, h=h, n_sub=n_sub)
     u = (v_new - v) / dt
     p_new = p + 0.5 * dt * (v + v_new)
     x_new = x + (1.0 - math.exp(-dt / tau_s)) * (p - x)
