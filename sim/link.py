@@ -130,13 +130,11 @@ class Link:
         return messages
 
 
-class UdpLink(Link):
-    """A UDP link bound on ``bind``; sends to ``default_remote`` until it has heard a partner."""
+class UdpSocket:
+    """A non-blocking UDP socket bound on ``bind`` that sends to ``default_remote`` until told otherwise
+    (one vehicle's link, or the radio port carrying all of them)."""
 
-    def __init__(
-        self, vehicle: int, row: int, name: str, sysid: int, *, bind: Address, default_remote: Address
-    ) -> None:
-        super().__init__(vehicle, row, name, sysid)
+    def __init__(self, bind: Address, default_remote: Address) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
@@ -144,8 +142,8 @@ class UdpLink(Link):
         self.bound: Address = self.sock.getsockname()
         self.remote: Address = default_remote
         self.default_remote = default_remote
-        self.partner: Address | None = None  # the sender of the last valid frame, and when (wall s)
-        self.partner_heard = -math.inf
+        self.send_errors = 0
+        self.closed = False
 
     def send(self, frame: bytes) -> None:
         try:
@@ -163,25 +161,29 @@ class UdpLink(Link):
         self.sock.close()
 
 
-class RadioPort:
+class UdpLink(UdpSocket, Link):
+    """A UDP link bound on ``bind``; sends to ``default_remote`` until it has heard a partner."""
+
+    def __init__(
+        self, vehicle: int, row: int, name: str, sysid: int, *, bind: Address, default_remote: Address
+    ) -> None:
+        Link.__init__(self, vehicle, row, name, sysid)
+        UdpSocket.__init__(self, bind, default_remote)
+        self.partner: Address | None = None  # the sender of the last valid frame, and when (wall s)
+        self.partner_heard = -math.inf
+
+
+class RadioPort(UdpSocket):
     """One UDP socket carrying every vehicle's link, as a telemetry radio or mavlink-router does: each
     vehicle's frames leave from it (with that vehicle's own sequence numbers), and what the ground sends
     is routed by each frame's target_system — 0 or no target (a GCS HEARTBEAT) reaches every vehicle.
     It sends to ``default_remote`` until it hears a partner, then answers the latest sender."""
 
     def __init__(self, *, bind: Address, default_remote: Address) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setblocking(False)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        self.sock.bind(bind)
-        self.bound: Address = self.sock.getsockname()
-        self.remote: Address = default_remote
-        self.default_remote = default_remote
+        super().__init__(bind, default_remote)
         self.links: dict[int, RadioLink] = {}  # by sysid
         self._parser = new_codec(0, 0)
         self.bad_frames = 0
-        self.send_errors = 0
-        self.closed = False
 
     def route(self, data: bytes) -> list[tuple[RadioLink, bytes]]:
         """The frames of one datagram, each paired with every vehicle link it is for."""
@@ -197,20 +199,6 @@ class RadioPort:
         self._parser.buf_index = 0
         return out
 
-    def send(self, frame: bytes) -> None:
-        try:
-            self.sock.sendto(frame, self.remote)
-        except OSError:
-            self.send_errors += 1
-
-    def receive_all(self) -> list[tuple[bytes, Address]]:
-        datagrams, failed = receive_all(self.sock)
-        self.send_errors += failed
-        return datagrams
-
-    def close(self) -> None:
-        self.closed = True
-        self.sock.close()
 
 
 class RadioLink(Link):
