@@ -5,8 +5,11 @@ State (all in the shared local NED frame, metres / seconds / radians): ``positio
 acceleration setpoint per axis (NaN = that axis is not commanded at that level), a yaw or yaw-rate
 setpoint, and limits. The cascade mirrors PX4's multicopter position controller: a P loop on position
 gives a velocity demand (plus the velocity feed-forward), saturated to the horizontal / up / down speed
-limits; a P loop on velocity gives an acceleration demand (plus the acceleration feed-forward), saturated
-to the horizontal / up / down acceleration limits. An axis with no setpoint brakes to zero velocity.
+limits; a PID loop on velocity (with PX4's anti-windup) gives an acceleration demand (plus the
+acceleration feed-forward), saturated to the horizontal / up / down acceleration limits. The vehicle
+produces that acceleration through a first-order lag per axis (tilting takes time) and loses a linear
+drag on its velocity, which the integrator takes back. An axis with no setpoint brakes to zero velocity.
+The gains, lags and drag come from the flavour's tuning (docs/calibration.md: fitted to PX4 SITL).
 Disarmed vehicles fall; the ground is the plane z = 0 (home altitude); vehicles on it do not slide.
 Roll and pitch follow from the acceleration (a multicopter tilts to accelerate), computed on demand.
 """
@@ -16,12 +19,12 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from .flavour import Tuning
+from .flavour import GRAVITY_M_S2, Tuning
 
-GRAVITY_M_S2 = 9.80665
 YAW_GAIN_1_S = 2.8
 YAW_RATE_MAX_RAD_S = np.radians(60.0)
 GROUND_EPS_M = 0.02
+PHYSICS_DT_S = 0.02  # the simulator steps its physics in fixed 20 ms steps (50 Hz)
 _FREE_FALL = np.array([0.0, 0.0, GRAVITY_M_S2])
 
 FloatArray = npt.NDArray[np.float64]
@@ -66,6 +69,12 @@ class PointMassFleet:
         self.max_acc_down_m_s2: FloatArray = np.full(n, 3.0)
         self.kp: FloatArray = np.tile([0.95, 0.95, 1.0], (n, 1))
         self.kv: FloatArray = np.tile([1.8, 1.8, 4.0], (n, 1))
+        self.ki: FloatArray = np.zeros((n, 3))
+        self.kd: FloatArray = np.zeros((n, 3))
+        self.lag_s: FloatArray = np.zeros((n, 3))
+        self.drag_1_s: FloatArray = np.zeros(n)
+        self.vel_int: FloatArray = np.zeros((n, 3))  # the velocity loop's integrator (m/s²)
+        self.thrust_acc: FloatArray = np.zeros((n, 3))  # the acceleration the attitude produces now
         self.drain_per_s: FloatArray = np.full(n, 0.5 / 60.0)
         self.min_fraction: FloatArray = np.full(n, 0.5)
 
@@ -106,6 +115,10 @@ class PointMassFleet:
         self.max_acc_down_m_s2[i] = tuning.acc_down_m_s2
         self.kp[i] = (tuning.kp_xy, tuning.kp_xy, tuning.kp_z)
         self.kv[i] = (tuning.kv_xy, tuning.kv_xy, tuning.kv_z)
+        self.ki[i] = (tuning.ki_xy, tuning.ki_xy, tuning.ki_z)
+        self.kd[i] = (tuning.kd_xy, tuning.kd_xy, tuning.kd_z)
+        self.lag_s[i] = (tuning.lag_xy_s, tuning.lag_xy_s, tuning.lag_z_s)
+        self.drag_1_s[i] = tuning.drag_1_s
         self.drain_per_s[i] = (1.0 - tuning.battery_min_fraction) / max(tuning.battery_drain_s, 1e-3)
         self.min_fraction[i] = tuning.battery_min_fraction
 
@@ -132,12 +145,18 @@ class PointMassFleet:
         scale = np.minimum(1.0, self.max_xy_m_s / np.maximum(np.hypot(v_cmd[:, 0], v_cmd[:, 1]), 1e-9))
         v_cmd[:, :2] *= scale[:, None]
         np.clip(v_cmd[:, 2], -self.max_up_m_s, self.max_down_m_s, out=v_cmd[:, 2])
-        a = self.kv * self._v_gain * (v_cmd - v) + self._acc_ff
+        err = v_cmd - v
+        demand = self._v_gain * (self.kv * err + self.vel_int - self.kd * self.acceleration_ned_m_s2)
+        demand += self._acc_ff
+        a = demand.copy()
         a_scale = np.minimum(1.0, self.max_acc_xy_m_s2 / np.maximum(np.hypot(a[:, 0], a[:, 1]), 1e-9))
         a[:, :2] *= a_scale[:, None]
         np.clip(a[:, 2], -self.max_acc_up_m_s2, self.max_acc_down_m_s2, out=a[:, 2])
+        self._integrate(err, demand, a, dt_s)
+        alpha = np.where(self.lag_s > 0.0, 1.0 - np.exp(-dt_s / np.maximum(self.lag_s, 1e-9)), 1.0)
+        self.thrust_acc += alpha * (a - self.thrust_acc)
         # disarmed: no thrust, gravity only
-        a = np.where(self.armed[:, None], a, _FREE_FALL)
+        a = np.where(self.armed[:, None], self.thrust_acc - self.drag_1_s[:, None] * v, _FREE_FALL)
         v += a * dt_s
         p += v * dt_s
         grounded = p[:, 2] >= 0.0
@@ -147,6 +166,8 @@ class PointMassFleet:
             resting = grounded & (v[:, 2] >= 0.0)
             v[resting] = 0.0
             a[resting] = 0.0
+            self.vel_int[resting] = 0.0
+            self.thrust_acc[resting] = 0.0
         else:
             resting = grounded
         self.on_ground = p[:, 2] >= -GROUND_EPS_M
@@ -154,6 +175,17 @@ class PointMassFleet:
         self._step_yaw(dt_s, resting)
         drain = self.armed * self.drain_per_s * dt_s
         self.battery_fraction = np.maximum(self.min_fraction, self.battery_fraction - drain)
+
+    def _integrate(self, err: FloatArray, demand: FloatArray, produced: FloatArray, dt_s: float) -> None:
+        """PX4's velocity integrator: horizontally, the error less 2/k_v times the acceleration the limits
+        cut off (anti-windup); vertically clamped to ±g; reset while disarmed."""
+        err = err.copy()
+        cut = demand[:, :2] - produced[:, :2]
+        err[:, :2] -= 2.0 / np.maximum(self.kv[:, :2], 1e-9) * cut
+        self.vel_int += self._v_gain * self.ki * err * dt_s
+        np.clip(self.vel_int[:, 2], -GRAVITY_M_S2, GRAVITY_M_S2, out=self.vel_int[:, 2])
+        self.vel_int[~self.armed] = 0.0
+        self.thrust_acc[~self.armed] = 0.0
 
     def _step_yaw(self, dt_s: float, resting: BoolArray) -> None:
         err = wrap_pi(self._yaw_target() - self.yaw_rad)
@@ -169,7 +201,7 @@ class PointMassFleet:
 
     def attitude(self, vehicles: npt.NDArray[np.int64]) -> tuple[FloatArray, FloatArray]:
         """Roll and pitch (rad) of some vehicles: a multicopter tilts to produce its acceleration."""
-        a = self.acceleration_ned_m_s2[vehicles]
+        a = self.thrust_acc[vehicles]
         yaw = self.yaw_rad[vehicles]
         c, s = np.cos(yaw), np.sin(yaw)
         forward = c * a[:, 0] + s * a[:, 1]

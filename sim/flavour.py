@@ -18,6 +18,7 @@ from typing import ClassVar
 from .params import FLOAT_TYPE, ParamEncoding, ParamSpec, ParamStore
 from .wire import mavlink
 
+GRAVITY_M_S2 = 9.80665
 INT32 = mavlink.MAV_PARAM_TYPE_INT32
 INT16 = mavlink.MAV_PARAM_TYPE_INT16
 INT8 = mavlink.MAV_PARAM_TYPE_INT8
@@ -29,7 +30,9 @@ PARAM_RANGES: dict[str, tuple[float, float]] = {
     "MPC_XY_CRUISE": (3.0, 20.0), "MPC_XY_VEL_MAX": (0.0, 20.0), "MPC_Z_VEL_MAX_UP": (0.5, 8.0),
     "MPC_Z_VEL_MAX_DN": (0.5, 4.0), "MPC_ACC_HOR": (2.0, 15.0), "MPC_ACC_HOR_MAX": (2.0, 15.0),
     "MPC_ACC_UP_MAX": (1.0, 15.0), "MPC_ACC_DOWN_MAX": (1.0, 15.0), "MPC_TKO_SPEED": (1.0, 5.0),
-    "MPC_TILTMAX_AIR": (20.0, 89.0), "RTL_RETURN_ALT": (0.0, 150.0), "RTL_DESCEND_ALT": (2.0, 100.0),
+    "MPC_TILTMAX_AIR": (20.0, 89.0), "MC_ROLL_P": (0.0, 12.0), "SIH_MASS": (0.1, 100.0),
+    "SIH_KDV": (0.0, 10.0), "SIH_T_TAU": (0.0, 1.0), "RTL_RETURN_ALT": (0.0, 150.0),
+    "RTL_DESCEND_ALT": (2.0, 100.0),
     "FS_GCS_TIMEOUT": (2.0, 120.0), "GUID_TIMEOUT": (0.1, 5.0), "WPNAV_SPEED": (10.0, 2000.0),
     "WPNAV_SPEED_UP": (10.0, 1000.0), "WPNAV_SPEED_DN": (10.0, 500.0), "WPNAV_ACCEL": (50.0, 500.0),
     "RTL_ALT": (200.0, 300000.0), "ANGLE_MAX": (1000.0, 8000.0),
@@ -101,6 +104,13 @@ class Tuning:
     kp_z: float
     kv_xy: float
     kv_z: float
+    ki_xy: float  # velocity-loop integral and derivative gains (PX4 MPC_*_VEL_I_ACC / _D_ACC)
+    ki_z: float
+    kd_xy: float
+    kd_z: float
+    lag_xy_s: float  # how long the vehicle takes to produce a demanded acceleration (tilt / thrust lag)
+    lag_z_s: float
+    drag_1_s: float  # linear drag per unit mass of the simulated airframe (PX4 SIH: SIH_KDV / SIH_MASS)
     battery_drain_s: float
     battery_min_fraction: float
     fence_action: str | None  # a breach's action (a mode role, "warning" or "terminate"); None: off
@@ -262,6 +272,14 @@ class PX4(Flavour):
                 ("MPC_Z_P", f, 1.0),
                 ("MPC_XY_VEL_P_ACC", f, 1.8),
                 ("MPC_Z_VEL_P_ACC", f, 4.0),
+                ("MPC_XY_VEL_I_ACC", f, 0.4),
+                ("MPC_XY_VEL_D_ACC", f, 0.2),
+                ("MPC_Z_VEL_I_ACC", f, 2.0),
+                ("MPC_Z_VEL_D_ACC", f, 0.0),
+                ("MC_ROLL_P", f, 4.0),
+                ("SIH_MASS", f, 1.0),
+                ("SIH_KDV", f, 1.0),
+                ("SIH_T_TAU", f, 0.05),
                 ("MPC_YAWRAUTO_MAX", f, 45.0),
                 ("MPC_TILTMAX_AIR", f, 45.0),
                 ("RTL_RETURN_ALT", f, 60.0),
@@ -286,7 +304,9 @@ class PX4(Flavour):
             xy_cruise_m_s=p("MPC_XY_CRUISE"),
             xy_vel_max_m_s=p("MPC_XY_VEL_MAX"),
             offboard_xy_m_s=p("MPC_XY_VEL_MAX"),
-            offboard_acc_xy_m_s2=p("MPC_ACC_HOR"),
+            # OFFBOARD setpoints reach the position controller directly (no trajectory generator), so
+            # the tilt limit bounds the horizontal acceleration there, not MPC_ACC_HOR
+            offboard_acc_xy_m_s2=GRAVITY_M_S2 * math.tan(math.radians(p("MPC_TILTMAX_AIR"))),
             z_up_m_s=p("MPC_Z_VEL_MAX_UP"),
             z_down_m_s=p("MPC_Z_VEL_MAX_DN"),
             acc_xy_m_s2=p("MPC_ACC_HOR"),
@@ -309,6 +329,14 @@ class PX4(Flavour):
             kp_z=p("MPC_Z_P"),
             kv_xy=p("MPC_XY_VEL_P_ACC"),
             kv_z=p("MPC_Z_VEL_P_ACC"),
+            ki_xy=p("MPC_XY_VEL_I_ACC"),
+            ki_z=p("MPC_Z_VEL_I_ACC"),
+            kd_xy=p("MPC_XY_VEL_D_ACC"),
+            kd_z=p("MPC_Z_VEL_D_ACC"),
+            # the attitude P loop: a tilt error decays at MC_ROLL_P per second (0: no lag modelled)
+            lag_xy_s=1.0 / p("MC_ROLL_P") if p("MC_ROLL_P") > 0.0 else 0.0,
+            lag_z_s=p("SIH_T_TAU"),  # the rotors' thrust time constant
+            drag_1_s=p("SIH_KDV") / p("SIH_MASS"),
             battery_drain_s=p("SIM_BAT_DRAIN"),
             battery_min_fraction=p("SIM_BAT_MIN_PCT") / 100.0,
             fence_action=_PX4_FENCE_ACTIONS.get(int(p("GF_ACTION"))),
@@ -444,6 +472,13 @@ class ArduPilot(Flavour):
             kp_z=p("PSC_POSZ_P"),
             kv_xy=p("PSC_VELXY_P"),
             kv_z=p("PSC_VELZ_P"),
+            ki_xy=0.0,
+            ki_z=0.0,
+            kd_xy=0.0,
+            kd_z=0.0,
+            lag_xy_s=0.0,
+            lag_z_s=0.0,
+            drag_1_s=0.0,
             battery_drain_s=p("SIM_BATT_DRAIN"),
             battery_min_fraction=p("SIM_BATT_MIN_PCT") / 100.0,
             fence_action=_ARDUPILOT_FENCE_ACTIONS.get(int(p("FENCE_ACTION"))) if p("FENCE_ENABLE") else None,

@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from .flavour import Behaviour, ModeDef
-from .offboard import decode_setpoint
+from .offboard import decode_setpoint, fly_setpoint
 from .vehicle import VehicleState
 from .wire import mavlink
 
@@ -113,17 +113,8 @@ def on_setpoint(v: VehicleState, msg: Any, now_s: float) -> None:
 
 
 def apply_setpoint(v: VehicleState) -> None:
-    sp = v.setpoint
-    assert sp is not None
-    v.fleet.set_limits(v.index, v.tuning, v.tuning.offboard_xy_m_s, acc_xy_m_s2=v.tuning.offboard_acc_xy_m_s2)
-    v.fleet.set_guidance(
-        v.index,
-        sp.position_ned_m,
-        sp.velocity_ned_m_s,
-        sp.acceleration_ned_m_s2,
-        yaw_sp=sp.yaw_rad,
-        yaw_rate_sp=sp.yaw_rate_rad_s,
-    )
+    assert v.setpoint is not None
+    fly_setpoint(v.fleet, v.index, v.tuning, v.setpoint)
 
 
 # -- mission progress --------------------------------------------------------------------------------

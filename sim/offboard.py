@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from .dynamics import FloatArray
-from .flavour import FRAME_BODY_NED, FRAME_BODY_OFFSET_NED, FRAME_LOCAL_OFFSET_NED, Flavour
+from .dynamics import FloatArray, PointMassFleet
+from .flavour import FRAME_BODY_NED, FRAME_BODY_OFFSET_NED, FRAME_LOCAL_OFFSET_NED, Flavour, Tuning
 
 FORCE_BIT = 1 << 9
 YAW_BIT, YAW_RATE_BIT = 1 << 10, 1 << 11
@@ -91,4 +91,17 @@ def decode_setpoint(msg: Any, flavour: Flavour, yaw_now_rad: float, here_ned_m: 
         np.where(use_acc, acc, np.nan),
         float(msg.yaw) if use_yaw else math.nan,
         float(msg.yaw_rate) if use_rate and not use_yaw else math.nan,
+    )
+
+
+def fly_setpoint(fleet: PointMassFleet, index: int, tuning: Tuning, sp: Setpoint) -> None:
+    """Vehicle `index` follows an accepted external setpoint, within the OFFBOARD / GUIDED limits."""
+    fleet.set_limits(index, tuning, tuning.offboard_xy_m_s, acc_xy_m_s2=tuning.offboard_acc_xy_m_s2)
+    fleet.set_guidance(
+        index,
+        sp.position_ned_m,
+        sp.velocity_ned_m_s,
+        sp.acceleration_ned_m_s2,
+        yaw_sp=sp.yaw_rad,
+        yaw_rate_sp=sp.yaw_rate_rad_s,
     )

@@ -43,7 +43,7 @@ import numpy as np
 
 from . import failsafes
 from .autopilot import Autopilot
-from .dynamics import PointMassFleet
+from .dynamics import PHYSICS_DT_S, PointMassFleet
 from .flavour import flavour_named
 from .geo import GeoOrigin
 from .link import Address, ImpairedPath, Impairment, Link, RadioLink, RadioPort, TcpLink, UdpLink, path_pair
@@ -77,7 +77,7 @@ class SimConfig:
     up: tuple[Impairment, ...] = ()  # per vehicle; empty = clear
     down: tuple[Impairment, ...] = ()
     seed: int = 0
-    physics_dt_s: float = 0.02
+    physics_dt_s: float = PHYSICS_DT_S
     sysid_base: int = 1
     # one UDP port for the whole fleet instead of the offboard links (a radio / mavlink-router): it sends
     # to radio_remote_port (0 = no radio) and binds radio_bind_port (0 = ephemeral)
