@@ -36,6 +36,11 @@ def wrap_pi(angle: FloatArray) -> FloatArray:
     return wrapped
 
 
+def _clip_xy(a: FloatArray, limit: FloatArray) -> None:
+    """Scale each row's horizontal part down to at most `limit` (in place)."""
+    a[:, :2] *= np.minimum(1.0, limit / np.maximum(np.hypot(a[:, 0], a[:, 1]), 1e-9))[:, None]
+
+
 class PointMassFleet:
     """N point masses stepped together; guidance arrays are written by the autopilots on change."""
 
@@ -65,6 +70,7 @@ class PointMassFleet:
         self.max_up_m_s: FloatArray = np.full(n, 3.0)
         self.max_down_m_s: FloatArray = np.full(n, 1.5)
         self.max_acc_xy_m_s2: FloatArray = np.full(n, 3.0)
+        self.max_tilt_acc_xy_m_s2: FloatArray = np.full(n, 3.0)  # what the tilt limit allows at all
         self.max_acc_up_m_s2: FloatArray = np.full(n, 4.0)
         self.max_acc_down_m_s2: FloatArray = np.full(n, 3.0)
         self.kp: FloatArray = np.tile([0.95, 0.95, 1.0], (n, 1))
@@ -111,6 +117,7 @@ class PointMassFleet:
         self.max_up_m_s[i] = tuning.z_up_m_s if up_m_s is None else up_m_s
         self.max_down_m_s[i] = tuning.z_down_m_s
         self.max_acc_xy_m_s2[i] = tuning.acc_xy_m_s2 if acc_xy_m_s2 is None else acc_xy_m_s2
+        self.max_tilt_acc_xy_m_s2[i] = max(tuning.offboard_acc_xy_m_s2, self.max_acc_xy_m_s2[i])
         self.max_acc_up_m_s2[i] = tuning.acc_up_m_s2
         self.max_acc_down_m_s2[i] = tuning.acc_down_m_s2
         self.kp[i] = (tuning.kp_xy, tuning.kp_xy, tuning.kp_z)
@@ -146,12 +153,14 @@ class PointMassFleet:
         v_cmd[:, :2] *= scale[:, None]
         np.clip(v_cmd[:, 2], -self.max_up_m_s, self.max_down_m_s, out=v_cmd[:, 2])
         err = v_cmd - v
-        demand = self._v_gain * (self.kv * err + self.vel_int - self.kd * self.acceleration_ned_m_s2)
-        demand += self._acc_ff
-        a = demand.copy()
-        a_scale = np.minimum(1.0, self.max_acc_xy_m_s2 / np.maximum(np.hypot(a[:, 0], a[:, 1]), 1e-9))
-        a[:, :2] *= a_scale[:, None]
+        a = self._v_gain * (self.kv * err - self.kd * self.acceleration_ned_m_s2) + self._acc_ff
+        # the manoeuvre's own limit (PX4's auto modes: MPC_ACC_HOR) where it is below the tilt limit
+        _clip_xy(a, np.where(self.max_acc_xy_m_s2 < self.max_tilt_acc_xy_m_s2, self.max_acc_xy_m_s2, np.inf))
         np.clip(a[:, 2], -self.max_acc_up_m_s2, self.max_acc_down_m_s2, out=a[:, 2])
+        # the integrator (the drag it takes back) comes on top of the manoeuvre's limit, within the tilt
+        demand = a + self._v_gain * self.vel_int
+        a = demand.copy()
+        _clip_xy(a, self.max_tilt_acc_xy_m_s2)
         self._integrate(err, demand, a, dt_s)
         alpha = np.where(self.lag_s > 0.0, 1.0 - np.exp(-dt_s / np.maximum(self.lag_s, 1e-9)), 1.0)
         self.thrust_acc += alpha * (a - self.thrust_acc)

@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from mavformation_sim.calibration.replay import replay
 from mavformation_sim.calibration.trace import Trace, read_trace, write_trace
 
@@ -52,7 +51,8 @@ def test_a_malformed_trace_is_named_with_its_row(tmp_path: Path) -> None:
     bad = Trace({"flavour": "px4"}, np.array([[0.0, 3576, 0, 0, -5, 0, 0, 0]]), np.zeros((1, 7)))
     path = tmp_path / "bad.csv.gz"
     write_trace(path, bad)
-    text = gzip.open(path, "rt").read().replace("lp,0.000", "xx,0.000")
+    with gzip.open(path, "rt") as f:
+        text = f.read().replace("lp,0.000", "xx,0.000")
     with gzip.open(path, "wt") as f:
         f.write(text)
     with pytest.raises(ValueError, match=r"bad\.csv\.gz: data row 3: kind 'xx'"):
