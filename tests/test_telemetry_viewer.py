@@ -21,7 +21,8 @@ from mavformation.telemetry.rerun_sink import RerunSink
 from mavformation.telemetry.screenshot import at_time, error_page, map_fraction, one_shot, recording_open
 from mavformation.telemetry.stream import blueprint_path
 from mavformation.telemetry.targets import RerunTarget, open_rerun
-from tests.telemetry_cases import scripted_flight
+from mavformation.telemetry.webview import node_modules, watch
+from tests.telemetry_cases import SYSIDS, read_rows, scripted_flight
 
 pytestmark = pytest.mark.integration
 
@@ -69,25 +70,16 @@ def test_the_checks_tell_a_page_without_the_flight(tmp_path: Path) -> None:
     assert map_fraction(shot) < 0.01 and recording_open(shot) and not error_page(shot)
 
 
-def _node_modules() -> Path | None:
-    """playwright-core from `.ci/run`'s npm install (or MAVFORMATION_NODE_MODULES)."""
-    candidates = [os.environ.get("MAVFORMATION_NODE_MODULES"),
-                  str(Path(__file__).resolve().parents[1] / ".ci" / "node" / "node_modules")]
-    for candidate in candidates:
-        if candidate and (Path(candidate) / "playwright-core").is_dir():
-            return Path(candidate)
-    return None
-
-
 def test_serve_shows_the_live_flight_in_a_browser(tmp_path: Path) -> None:
     """`--rerun serve`: the printed http://127.0.0.1 URL opens the web viewer on the flight while it is
-    being logged (a child process keeps logging ticks), and the map renders in headless chromium."""
-    modules = _node_modules()
-    assert modules is not None, "playwright-core is installed by .ci/run (npm install --prefix .ci/node)"
-    assert shutil.which("chromium") and shutil.which("node"), "chromium and node are installed by .ci/run"
+    being logged (a child process keeps logging ticks through the flight's recorders), and headless
+    chromium shows the map and the vehicles on it; the complete recording is saved beside it."""
+    assert node_modules() is not None, "playwright-core is installed by .ci/system-deps (.ci/node)"
+    assert shutil.which("chromium") and shutil.which("node"), "chromium and node: .ci/system-deps"
     script = Path(__file__).with_name("serving_flight.py")
-    flight = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                              text=True, env={**os.environ, "RERUN_ANALYTICS": "0"})
+    rrd = tmp_path / "flight.rrd"
+    flight = subprocess.Popen([sys.executable, str(script), str(rrd)], stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True, env={**os.environ, "RERUN_ANALYTICS": "0"})
     try:
         assert flight.stdout is not None
         url = ""
@@ -96,18 +88,13 @@ def test_serve_shows_the_live_flight_in_a_browser(tmp_path: Path) -> None:
                 url = line.split("watch it in a browser at ", 1)[1].strip()
                 break
         assert url.startswith("http://127.0.0.1:"), url
-        shot_js = Path(__file__).with_name("web_viewer_shot.cjs")
-        # a shot every 10 s for 60 s (wasm on SwiftShader; on a busy machine a shot itself takes
-        # seconds, and the first map came after 15 s): the bounds only catch a page that never shows it
-        node = subprocess.run(["node", str(shot_js), url, str(tmp_path / "web"), "60", "10"],
-                              capture_output=True, text=True, timeout=600,
-                              env={**os.environ, "NODE_PATH": str(modules)}, cwd=modules.parent, check=False)
-        assert node.returncode == 0, node.stderr[-2000:]
+        # a shot every 5 s for 60 s (wasm on SwiftShader; on a busy machine a shot itself takes
+        # seconds): the bounds only catch a page that never shows them (`bench viewer` times it)
+        watched = watch(url, tmp_path / "web", SYSIDS, total_s=60.0, step_s=5.0)
         assert flight.poll() is None  # the flight was still being logged when the pages were shot
-        shots = sorted(tmp_path.glob("web-*.png"))
-        shown = [shot for shot in shots if map_fraction(shot) > RENDERED]
-        assert shown, f"the web viewer showed no map in {len(shots)} shots over 60 s"
-        print(f"web viewer: the map after {int(shown[0].stem.split('-')[1])} s")
+        assert watched.map is not None, f"the web viewer showed no map in {len(watched.shots)} shots"
+        assert watched.vehicles is not None, "the web viewer showed the map but no vehicles on it"
+        print(f"web viewer: the map after {watched.map:.0f} s, the vehicles after {watched.vehicles:.0f} s")
     finally:
         flight.send_signal(signal.SIGINT)
         try:
@@ -115,3 +102,6 @@ def test_serve_shows_the_live_flight_in_a_browser(tmp_path: Path) -> None:
         except subprocess.TimeoutExpired:
             flight.kill()
             flight.wait()
+    # the served view is the light one; the file has every tick's positions
+    t, _ = read_rows(rrd, f"/world/uav/{SYSIDS[0]}/pos", "Points2D:positions")
+    assert t.size > 20

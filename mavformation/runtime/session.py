@@ -315,25 +315,17 @@ def _open_sinks(run_dir: Path, rerun: tuple[str, ...] | None, name: str
     control loop sees them; the Rerun sink's frame tap (every received position and the link loss;
     None without a recording), timed with the sinks; the stream left open for a `serve` target (else
     None)."""
-    sinks: list[TelemetrySink] = [RunDirectorySink(run_dir)]
     # imported here: rerun is only loaded when a recording is wanted
-    from mavformation.telemetry.rerun_sink import RerunSink  # noqa: PLC0415
-    from mavformation.telemetry.targets import RerunTarget, open_rerun, parse_target  # noqa: PLC0415
+    from mavformation.telemetry.recorders import open_recorders  # noqa: PLC0415
+    from mavformation.telemetry.targets import RerunTarget, parse_target  # noqa: PLC0415
 
     rrd = run_dir / RRD_FILE
     target = parse_target(list(rerun) if rerun else None, RerunTarget("save", str(rrd)))
-    rec = open_rerun(target, recording_id=f"{name}-{run_dir.name}",
-                     also_save=None if target.mode in ("save", "off") else rrd)
-    saved: Path | None = None
-    recorder: RerunSink | None = None
-    keep_open = rec is not None and target.mode == "serve"
-    if rec is not None:
-        saved = Path(str(target.arg)) if target.mode == "save" else rrd
-        recorder = RerunSink(rec, compact_path=saved, keep_open=keep_open)
-        sinks.append(recorder)
+    recorders = open_recorders(target, rrd, recording_id=f"{name}-{run_dir.name}")
+    sinks: list[TelemetrySink] = [RunDirectorySink(run_dir), *recorders.sinks]
     timed = TimedSink(FanoutSink(sinks))
-    tap = timed.timed_tap(recorder.tap) if recorder is not None else None
-    return timed, saved, tap, rec if keep_open else None
+    tap = timed.timed_tap(recorders.recorder.tap) if recorders.recorder is not None else None
+    return timed, recorders.saved, tap, recorders.serving
 
 
 def _taps(tlog: TlogWriter, rerun_tap: FrameTap | None) -> FrameTap:

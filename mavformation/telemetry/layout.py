@@ -11,6 +11,7 @@ the y-flip that makes Rerun's y-down 2-D view north-up.
     /world/plan/{tree_start,tree_goal,raw,pruned,smoothed,tape,footprint}
     /world/uav/{sysid}/{pos,vel,setpoint}
     /world/trails                      every vehicle's positions (class id = sysid), shown 10 s back
+    /world/fleet                       live web view only (`liveview.py`): all vehicles, one entity
     /world/formation/{edges,targets}
     /metrics/{dpf,dpf_cmd,scale,rotation_deg,clearance,separation}   Scalars (+ static SeriesLines)
     /metrics/link/{age,loss}           one series per vehicle, in formation order
@@ -41,6 +42,7 @@ OBSTACLES_INFLATED = "world/obstacles_inflated"
 PLAN = "world/plan"
 FORMATION = "world/formation"
 TRAILS = "world/trails"  # one entity for all vehicles: one blueprint override whatever the fleet size
+FLEET = "world/fleet"  # the live web view's vehicles: one point per vehicle in formation order
 EVENTS = "events"
 LINK_AGE = "metrics/link/age"  # Scalars, one value per vehicle in formation order (NaN = unknown)
 LINK_LOSS = "metrics/link/loss"

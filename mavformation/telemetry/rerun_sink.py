@@ -102,6 +102,25 @@ def _ned_to_xy(ned: Sequence[float] | NDArray[np.float64]) -> list[float]:
     return [float(ned[1]), float(ned[0])]
 
 
+def series_rows(signals: Mapping[str, float], sysids: Sequence[int]) -> list[tuple[str, list[float]]]:
+    """The time-series entities one tick's `signals` go to, with their rows: the `layout.SERIES`
+    vectors (NaN for a missing name), θ in degrees, the per-vehicle link loss in `sysids` order and
+    any other signal under `metrics/other/`."""
+    values = dict(signals)
+    if "theta_rad" in values:
+        values["theta_deg"] = float(np.degrees(values.pop("theta_rad")))
+    rows: list[tuple[str, list[float]]] = []
+    for path, names in layout.SERIES.items():
+        if any(n in values for n in names):
+            rows.append((path, [float(values.pop(n, np.nan)) for n in names]))
+    losses = {int(n.split("/", 1)[1]): float(values.pop(n))
+              for n in list(values) if n.startswith("link_loss/")}
+    if losses and sysids:
+        rows.append((layout.LINK_LOSS, [losses.get(s, np.nan) for s in sysids]))
+    rows.extend((f"metrics/other/{name}", [float(value)]) for name, value in values.items())
+    return rows
+
+
 TAP_SEND_EVERY_US = 50_000  # receive time between two looks for a due track (one vehicle sent per look)
 
 
@@ -290,20 +309,8 @@ class RerunSink:
             self._flush_cursor += 1
 
     def _add_signals(self, t: float, signals: Mapping[str, float]) -> None:
-        values = dict(signals)
-        if "theta_rad" in values:
-            values["theta_deg"] = float(np.degrees(values.pop("theta_rad")))
-        for path, names in layout.SERIES.items():
-            if any(n in values for n in names):
-                row = [float(values.pop(n, np.nan)) for n in names]
-                self._buffer(path, "scalars").add(t, len(row), scalars=row)
-        losses = {int(n.split("/", 1)[1]): float(values.pop(n))
-                  for n in list(values) if n.startswith("link_loss/")}
-        if losses and self._sysids:
-            row = [losses.get(s, np.nan) for s in self._sysids]
-            self._buffer(layout.LINK_LOSS, "scalars").add(t, len(row), scalars=row)
-        for name, value in values.items():
-            self._buffer(f"metrics/other/{name}", "scalars").add(t, 1, scalars=[float(value)])
+        for path, row in series_rows(signals, self._sysids):
+            self._buffer(path, "scalars").add(t, len(row), scalars=row)
 
     def _vehicle_changes(self, t: float, sysid: int, state: VehicleState) -> None:
         now = (state.mode.value, state.armed, state.link_ok)

@@ -101,16 +101,16 @@ def log_world(rec: rr.RecordingStream, world: Any, start_xy_m: ArrayLike, goal_x
 
 def log_plan(rec: rr.RecordingStream, plan: Any, tape: PathTape | None, *,
              pruned_xy_m: ArrayLike | None = None,
-             footprint_xy_m: Sequence[ArrayLike] | None = None) -> None:
-    """Both RRT trees (if traced), raw / pruned / smoothed paths and the footprint envelope.
+             footprint_xy_m: Sequence[ArrayLike] | None = None, trees: bool = True) -> None:
+    """Both RRT trees (if traced and `trees`), raw / pruned / smoothed paths and the footprint envelope.
 
     Logged temporal-less but not static, so a re-plan replaces them (a Clear first removes a tree
     the new plan does not have).
     """
     rec.log(layout.PLAN, rr.Clear(recursive=True), static=True)
-    trees = tuple(getattr(plan, "trees", ()) or ())
+    traced = tuple(getattr(plan, "trees", ()) or ()) if trees else ()
     for name, cls, tree in zip(("tree_start", "tree_goal"),
-                               (layout.TREE_START_CLASS, layout.TREE_GOAL_CLASS), trees, strict=False):
+                               (layout.TREE_START_CLASS, layout.TREE_GOAL_CLASS), traced, strict=False):
         edges = np.asarray(tree.edges_xy_m(), dtype=np.float32)  # (E, 2, 2): one 2-point strip per edge
         if edges.size:
             rec.log(f"{layout.PLAN}/{name}", rr.LineStrips2D(edges, radii=0.05, class_ids=cls,
@@ -171,8 +171,7 @@ def log_series_styles(rec: rr.RecordingStream) -> None:
 
 
 def log_vehicle_styles(rec: rr.RecordingStream, sysids: Sequence[int], leaders: Sequence[int]) -> None:
-    """Annotation context, static point styles and link-series names for the known vehicles."""
-    rec.log("/", layout.annotation_context(sysids, leaders), static=True)
+    """Static point styles of each vehicle's entities, and the fleet's (`log_fleet_styles`)."""
     for s in sysids:
         lead = s in leaders
         # no labels on the map: at full-map zoom a formation's labels pile up on each other (and at
@@ -183,6 +182,13 @@ def log_vehicle_styles(rec: rr.RecordingStream, sysids: Sequence[int], leaders: 
             radii=0.2, class_ids=s, show_labels=False, draw_order=25.0), static=True)
         rec.log(layout.vehicle_path(s, "vel"), rr.Arrows2D.from_fields(
             radii=0.06, class_ids=s, show_labels=False), static=True)
+    log_fleet_styles(rec, sysids, leaders)
+
+
+def log_fleet_styles(rec: rr.RecordingStream, sysids: Sequence[int], leaders: Sequence[int]) -> None:
+    """The styles shared by the whole fleet: the annotation context (colours and names by sysid),
+    trails, the per-vehicle link series, the fleet's worst link values, formation edges and targets."""
+    rec.log("/", layout.annotation_context(sysids, leaders), static=True)
     rec.log(layout.TRAILS, rr.Points2D.from_fields(radii=0.08, show_labels=False, draw_order=20.0),
             static=True)
     colors = [layout.vehicle_color(s) for s in sysids]

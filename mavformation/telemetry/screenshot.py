@@ -58,7 +58,7 @@ def one_shot(files: str | Path | Sequence[str | Path], png: str | Path, *, size:
     return out
 
 
-def _rgb(png: str | Path) -> NDArray[np.int16]:
+def pixels(png: str | Path) -> NDArray[np.int16]:
     from PIL import Image  # noqa: PLC0415 - matplotlib's dependency, the report extra
 
     with Image.open(png) as image:
@@ -71,18 +71,18 @@ def _share(rgb: NDArray[np.int16], colour: Sequence[int], tolerance: int) -> flo
 
 def map_fraction(png: str | Path) -> float:
     """Share of the image in the map view's background colour (0 for the welcome or error page)."""
-    return _share(_rgb(png), layout.MAP_BACKGROUND, 2)
+    return _share(pixels(png), layout.MAP_BACKGROUND, 2)
 
 
 def recording_open(png: str | Path) -> bool:
     """A recording is open and selected in the viewer's source list (its blue highlight row), as on
     any page that shows one; the welcome and error pages select none."""
-    return _share(_rgb(png), SELECTED_ROW, 3) > 0.001
+    return _share(pixels(png), SELECTED_ROW, 3) > 0.001
 
 
 def error_page(png: str | Path) -> bool:
     """The viewer's "Failed to load ..." banner is on screen (its dark red, over a banner's area)."""
-    return _share(_rgb(png), ERROR_BANNER, 1) > 0.002
+    return _share(pixels(png), ERROR_BANNER, 1) > 0.002
 
 
 def at_time(files: str | Path | Sequence[str | Path], png: str | Path, time_s: float, *,

@@ -39,6 +39,9 @@ MODES: tuple[RerunMode, ...] = ("save", "spawn", "connect", "serve", "off")
 DEFAULT_VIEWER_PORT = 9876
 DEFAULT_CONNECT_URL = f"rerun+http://127.0.0.1:{DEFAULT_VIEWER_PORT}/proxy"
 SERVER_MEMORY_LIMIT = "256MiB"  # a one-minute 7-vehicle flight is ~2 MB; the oldest data goes first
+# A flight's live view (`liveview.py`): the scene (static, kept) plus a few seconds of the newest
+# temporal messages, so a viewer opened late is not first fed the whole flight (`liveview.py`)
+LIVE_SERVER_MEMORY_LIMIT = "256KiB"
 FLUSH_TIMEOUT_S = 15.0  # a live viewer that went away must not hang the end of a flight
 SPAWN_TIMEOUT_S = 20.0
 
@@ -194,11 +197,11 @@ def web_viewer_url(host: str, web_port: int, grpc_port: int) -> str:
     return f"http://{host}:{web_port}/?url=" + quote(f"rerun+http://{host}:{grpc_port}/proxy", safe="")
 
 
-def serve_web(host: str, grpc_port: int, web_port: int, *, timeout_s: float = SPAWN_TIMEOUT_S
-              ) -> subprocess.Popen[bytes]:
+def serve_web(host: str, grpc_port: int, web_port: int, *, memory_limit: str = SERVER_MEMORY_LIMIT,
+              timeout_s: float = SPAWN_TIMEOUT_S) -> subprocess.Popen[bytes]:
     """Start `rerun --serve-web` on `host`: a gRPC proxy that keeps the recording for late viewers
-    (at most SERVER_MEMORY_LIMIT) and the web viewer (HTTP). The SDK's own `serve_grpc` /
-    `serve_web_viewer` cannot bind anything but 0.0.0.0, the CLI can. Its own
+    (at most `memory_limit`: then the oldest temporal messages go first) and the web viewer (HTTP).
+    The SDK's own `serve_grpc` / `serve_web_viewer` cannot bind anything but 0.0.0.0, the CLI can. Its own
     session, so a Ctrl-C aimed at the flight leaves it serving until `finish` (or, at the latest, this
     process's exit: `atexit`). Not `--newest-first`: the web viewer then showed only its welcome page."""
     for port in (grpc_port, web_port):
@@ -208,7 +211,7 @@ def serve_web(host: str, grpc_port: int, web_port: int, *, timeout_s: float = SP
     errors = tempfile.TemporaryFile()  # noqa: SIM115 - read below, closed with the process's end
     server = subprocess.Popen([str(rerun_cli()), "--serve-web", "--bind", host, "--port", str(grpc_port),
                                "--web-viewer-port", str(web_port), "--server-memory-limit",
-                               SERVER_MEMORY_LIMIT],
+                               memory_limit],
                               stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=errors,
                               start_new_session=True, env=dict(os.environ, RERUN_ANALYTICS="0"))
     atexit.register(stop_process, server)  # however this process ends, short of being killed
@@ -231,12 +234,14 @@ def serve_web(host: str, grpc_port: int, web_port: int, *, timeout_s: float = SP
 
 def open_rerun(target: RerunTarget, *, recording_id: str, also_save: str | Path | None = None,
                application_id: str | None = None, blueprint: rrb.Blueprint | None = None,
-               batcher: rr.ChunkBatcherConfig | None = None) -> DeferredStream | None:
+               batcher: rr.ChunkBatcherConfig | None = None,
+               server_memory_limit: str = SERVER_MEMORY_LIMIT) -> DeferredStream | None:
     """A new recording stream for `target` (None for `off`).
 
     `recording_id` should name the flight (the same id merges streams in the viewer). `also_save`
     adds a file sink to a live target, so `fly --rerun spawn` still leaves `flight.rrd` behind.
-    `application_id` defaults to `layout.APP_ID`. With `blueprint` the sinks are attached at once;
+    `application_id` defaults to `layout.APP_ID`. `server_memory_limit`: what a `serve` target's
+    proxy keeps for late viewers. With `blueprint` the sinks are attached at once;
     without, they wait for the first `attach` (the `RerunSink` attaches once it knows the vehicles
     and the world, so a file holds exactly one blueprint, ahead of the recording: see `stream.py`).
     """
@@ -263,7 +268,7 @@ def open_rerun(target: RerunTarget, *, recording_id: str, also_save: str | Path 
         sinks.append(rr.GrpcSink(url))
     else:
         host, port = _serve_address(target.arg)
-        server = serve_web(host, port, port + 1)
+        server = serve_web(host, port, port + 1, memory_limit=server_memory_limit)
         web_url = web_viewer_url(host, port + 1, port)
         sinks.append(rr.GrpcSink(f"rerun+http://{host}:{port}/proxy"))
         log.warning("rerun: serving the recording at rerun+http://%s:%d/proxy; watch it in a browser at %s",

@@ -1,0 +1,122 @@
+"""viewer: how soon a browser opened during a `--rerun serve` flight shows the map and the vehicles.
+
+Each run flies MISSION with the built-in simulator (`mavformation fly MISSION --rerun serve PORT`, a
+real flight in a subprocess), opens the printed web viewer URL in headless chromium `--open-after`
+wall seconds after the flight started logging, and watches it (`telemetry/webview.py`). Printed per
+run: the 1-minute load average at opening, seconds from opening the page to the viewer app started,
+to the map and to the vehicles on a screenshot (one every `--step` s, so within that much), to the
+first vehicle time the viewer held, and how far behind the flight that time was (the flight's vehicle
+time at that wall instant, from its tlog, minus the viewer's newest time). Then the medians. Numbers
+are printed, never asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mavformation.telemetry.replay import load_tlog
+from mavformation.telemetry.targets import SERVE_PROMPT
+from mavformation.telemetry.webview import Watched, free_port_pair, watch
+
+URL_MARK = "watch it in a browser at "
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--mission", default="missions/u_trap.toml", help="mission to fly")
+    parser.add_argument("--runs", type=int, default=3, help="flights (one browser opening each)")
+    parser.add_argument("--open-after", type=float, default=30.0,
+                        help="wall seconds after the flight's URL line to open the page")
+    parser.add_argument("--watch", type=float, default=40.0, help="wall seconds the page is watched")
+    parser.add_argument("--step", type=float, default=2.0, help="seconds between screenshots")
+
+
+def _fmt(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1f}"
+
+
+def _behind_s(tlog: Path, watched: Watched) -> float | None:
+    """The flight's vehicle time when the viewer first held data, minus the newest time it held."""
+    if watched.data is None or watched.data_time_s is None or not tlog.is_file():
+        return None
+    positions = load_tlog(tlog).positions
+    if not positions:
+        return None
+    rows = positions[min(positions)]
+    at_wall_s = watched.opened_wall_s + watched.data
+    flight_s = float(np.interp(at_wall_s, np.asarray(rows.tlog_s), rows.array()[:, 0]))
+    return flight_s - watched.data_time_s
+
+
+def _one_run(mission: str, root: Path, args: argparse.Namespace) -> tuple[float, Watched, float | None]:
+    port = free_port_pair()
+    cli = "import sys; from mavformation.cli import main; sys.exit(main())"
+    fly = subprocess.Popen([sys.executable, "-c", cli, "fly", mission, "--out", str(root / "run"),
+                            "--rerun", "serve", str(port)],
+                           stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                           text=True, env={**os.environ, "RERUN_ANALYTICS": "0"})
+    try:
+        assert fly.stdout is not None
+        url, served = "", threading.Event()
+        for line in fly.stdout:
+            if URL_MARK in line:
+                url = line.split(URL_MARK, 1)[1].strip()
+                break
+        if not url:
+            raise SystemExit(f"bench viewer: the flight printed no web viewer URL (exit {fly.wait()})")
+
+        def drain() -> None:  # keep reading (a full pipe would stall the flight) until it serves
+            for rest in fly.stdout or ():
+                if SERVE_PROMPT in rest:
+                    served.set()
+            served.set()
+
+        threading.Thread(target=drain, daemon=True).start()
+        time.sleep(args.open_after)
+        load = os.getloadavg()[0]
+        watched = watch(url, root / "shot", _sysids(mission), total_s=args.watch, step_s=args.step)
+        served.wait(timeout=600.0)
+    finally:
+        if fly.poll() is None:
+            fly.send_signal(signal.SIGINT)  # after the flight: stops serving
+            fly.wait(timeout=60.0)
+    return load, watched, _behind_s(root / "run" / "flight.tlog", watched)
+
+
+def _sysids(mission: str) -> list[int]:
+    from mavformation.mission import load_mission  # noqa: PLC0415 - only for the vehicle colours
+
+    loaded = load_mission(mission)
+    return list(loaded.vehicles.sysids) or list(range(1, loaded.formation.count + 1))
+
+
+def run(args: argparse.Namespace) -> int:
+    print("| run | load (1 min) | app [s] | map [s] | vehicles [s] | first vehicle data [s] | "
+          "that data behind the flight [s] |")
+    print("|---|---|---|---|---|---|---|")
+    rows: list[tuple[float, Watched, float | None]] = []
+    for k in range(args.runs):
+        with tempfile.TemporaryDirectory(prefix="mavformation-bench-viewer-") as tmp:
+            load, watched, behind = _one_run(args.mission, Path(tmp), args)
+        rows.append((load, watched, behind))
+        print(f"| {k + 1} | {load:.1f} | {_fmt(watched.app)} | {_fmt(watched.map)} "
+              f"| {_fmt(watched.vehicles)} | {_fmt(watched.data)} | {_fmt(behind)} |", flush=True)
+
+    def median(values: list[float | None]) -> str:
+        known = [v for v in values if v is not None]
+        return _fmt(statistics.median(known)) if known else "-"
+
+    print(f"| median | {median([r[0] for r in rows])} | {median([r[1].app for r in rows])} "
+          f"| {median([r[1].map for r in rows])} | {median([r[1].vehicles for r in rows])} "
+          f"| {median([r[1].data for r in rows])} | {median([r[2] for r in rows])} |")
+    return 0
