@@ -13,12 +13,14 @@ import pytest
 
 from mavformation.bridge import Fleet
 from mavformation.bridge.origins import learn_frames
+from mavformation.cli import main
 from mavformation.errors import LinkError
 from mavformation.mission import load_mission
 from mavformation.runtime.simproc import SimOptions
 from tests.bridge_peer import FAST, Peer
 from tests.flight_cases import SPEEDUP, flight_positions, fly, read_tlog
 from tests.support import MISSIONS
+from tests.telemetry_cases import read_rows
 
 pytestmark = pytest.mark.integration
 
@@ -97,3 +99,36 @@ def test_a_vehicle_whose_origin_is_unknown_is_not_flown() -> None:
             peer.transport.close()
 
     asyncio.run(asyncio.wait_for(main(), 20.0))
+
+
+def test_a_replay_draws_every_vehicle_where_it_flew(tmp_path: Path) -> None:
+    """A flight whose vehicles report from EKF origins scattered over 50 m, replayed from its tlog:
+    with the mission, every replayed position is the flight's own recording of it (flight.rrd, the
+    ground's mission-frame positions, compared from arming on: the live sink records the positions
+    it receives before the ground has learnt the frames in each vehicle's own); without, the same fleet
+    in the lowest sysid's frame."""
+    path = MISSIONS / "u_trap.toml"
+    rrd = tmp_path / "flight.rrd"
+    sim = SimOptions(speedup=SPEEDUP, origin_scatter_m=SCATTER_M)
+    summary = fly(tmp_path, path, sim=sim, rerun=("save", str(rrd))).summary
+    assert summary["success"], summary["outcome"]
+    tlog = summary["files"]["tlog"]
+    origins = {f["sysid"]: np.array(f["origin_ned_m"]) for f in summary["vehicle_setup"]["frames"]}
+    lowest = origins[min(origins)]
+    # the frames really differ (by more than the fleet's spacing): a replay in the vehicles' own frames
+    # would not match the recording anywhere
+    assert float(np.max(np.ptp(np.stack(list(origins.values()))[:, :2], axis=0))) > SCATTER_M / 3
+    t_events, texts = read_rows(rrd, "/events", "TextLog:text")
+    armed = min(t for t, row in zip(t_events, texts, strict=True) if any(x.endswith(": armed") for x in row))
+    for args, shift_ne in (([], lowest[:2]), (["--mission", str(path)], np.zeros(2))):
+        out = tmp_path / f"replay{len(args)}.rrd"
+        assert main(["replay", tlog, *args, "--rerun", "save", str(out)]) == 0
+        for sysid in origins:
+            t_all, cells = read_rows(rrd, f"/world/uav/{sysid}/pos", "Points2D:positions")
+            t_live, live = t_all[t_all >= armed], [c for t, c in zip(t_all, cells, strict=True) if t >= armed]
+            t_rep, rep = read_rows(out, f"/world/uav/{sysid}/pos", "Points2D:positions")
+            at = {round(t * 1000): row[0] for t, row in zip(t_rep, rep, strict=True)}
+            assert t_live.size > 100 and set(at) >= {round(t * 1000) for t in t_live}
+            flown = np.array([row[0] for row in live])  # (east, north) in the mission frame
+            np.testing.assert_allclose([at[round(t * 1000)] for t in t_live], flown - shift_ne[::-1],
+                                       atol=5e-3)

@@ -4,10 +4,11 @@ Each run flies MISSION with the built-in simulator (`mavformation fly MISSION --
 real flight in a subprocess), opens the printed web viewer URL in headless chromium `--open-after`
 wall seconds after the flight started logging, and watches it (`telemetry/webview.py`). Printed per
 run: the 1-minute load average at opening, seconds from opening the page to the viewer app started,
-to the map and to the vehicles on a screenshot (one every `--step` s, so within that much), to the
-first vehicle time the viewer held, and how far behind the flight that time was (the flight's vehicle
-time at that wall instant, from its tlog, minus the viewer's newest time). Then the medians. Numbers
-are printed, never asserted.
+to the map and to the vehicles on a screenshot (one every `--step` s, and on a busy machine a shot
+itself takes seconds), to the first vehicle data the viewer held and how far behind the flight that
+was (the flight's vehicle time at that wall instant, from its tlog, minus the viewer's newest time:
+the depth of the backlog the proxy replayed), and until the viewer was current (within
+`CURRENT_S` of the flight). Then the medians. Numbers are printed, never asserted.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from mavformation.telemetry.targets import SERVE_PROMPT
 from mavformation.telemetry.webview import Watched, free_port_pair, watch
 
 URL_MARK = "watch it in a browser at "
+CURRENT_S = 3.0  # the live view sends the map about once a second: this close to the flight is current
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,20 +47,19 @@ def _fmt(value: float | None) -> str:
     return "-" if value is None else f"{value:.1f}"
 
 
-def _behind_s(tlog: Path, watched: Watched) -> float | None:
-    """The flight's vehicle time when the viewer first held data, minus the newest time it held."""
-    if watched.data is None or watched.data_time_s is None or not tlog.is_file():
-        return None
-    positions = load_tlog(tlog).positions
-    if not positions:
-        return None
+def _lags(tlog: Path, watched: Watched) -> list[tuple[float, float]]:
+    """(seconds from opening, how far the viewer's newest time was behind the flight's) at each look."""
+    positions = load_tlog(tlog).positions if tlog.is_file() else {}
+    if not positions or not watched.held:
+        return []
     rows = positions[min(positions)]
-    at_wall_s = watched.opened_wall_s + watched.data
-    flight_s = float(np.interp(at_wall_s, np.asarray(rows.tlog_s), rows.array()[:, 0]))
-    return flight_s - watched.data_time_s
+    seen = np.array(watched.held)
+    flight_s = np.interp(watched.opened_wall_s + seen[:, 0], np.asarray(rows.tlog_s), rows.array()[:, 0])
+    return [(float(t), float(f - end)) for (t, end), f in zip(seen, flight_s, strict=True)]
 
 
-def _one_run(mission: str, root: Path, args: argparse.Namespace) -> tuple[float, Watched, float | None]:
+def _one_run(mission: str, root: Path, args: argparse.Namespace
+             ) -> tuple[float, Watched, list[tuple[float, float]]]:
     port = free_port_pair()
     cli = "import sys; from mavformation.cli import main; sys.exit(main())"
     fly = subprocess.Popen([sys.executable, "-c", cli, "fly", mission, "--out", str(root / "run"),
@@ -90,7 +91,7 @@ def _one_run(mission: str, root: Path, args: argparse.Namespace) -> tuple[float,
         if fly.poll() is None:
             fly.send_signal(signal.SIGINT)  # after the flight: stops serving
             fly.wait(timeout=60.0)
-    return load, watched, _behind_s(root / "run" / "flight.tlog", watched)
+    return load, watched, _lags(root / "run" / "flight.tlog", watched)
 
 
 def _sysids(mission: str) -> list[int]:
@@ -102,21 +103,20 @@ def _sysids(mission: str) -> list[int]:
 
 def run(args: argparse.Namespace) -> int:
     print("| run | load (1 min) | app [s] | map [s] | vehicles [s] | first vehicle data [s] | "
-          "that data behind the flight [s] |")
-    print("|---|---|---|---|---|---|---|")
-    rows: list[tuple[float, Watched, float | None]] = []
+          f"it was behind the flight by [s] | current (within {CURRENT_S:g} s) [s] |")
+    print("|---|---|---|---|---|---|---|---|")
+    rows: list[tuple[float | None, ...]] = []
     for k in range(args.runs):
         with tempfile.TemporaryDirectory(prefix="mavformation-bench-viewer-") as tmp:
-            load, watched, behind = _one_run(args.mission, Path(tmp), args)
-        rows.append((load, watched, behind))
-        print(f"| {k + 1} | {load:.1f} | {_fmt(watched.app)} | {_fmt(watched.map)} "
-              f"| {_fmt(watched.vehicles)} | {_fmt(watched.data)} | {_fmt(behind)} |", flush=True)
-
-    def median(values: list[float | None]) -> str:
-        known = [v for v in values if v is not None]
-        return _fmt(statistics.median(known)) if known else "-"
-
-    print(f"| median | {median([r[0] for r in rows])} | {median([r[1].app for r in rows])} "
-          f"| {median([r[1].map for r in rows])} | {median([r[1].vehicles for r in rows])} "
-          f"| {median([r[1].data for r in rows])} | {median([r[2] for r in rows])} |")
+            load, watched, lags = _one_run(args.mission, Path(tmp), args)
+        first = lags[0] if lags else (None, None)
+        current = next((t for t, lag in lags if lag <= CURRENT_S), None)
+        row = (load, watched.app, watched.map, watched.vehicles, first[0], first[1], current)
+        rows.append(row)
+        print(f"| {k + 1} | " + " | ".join(_fmt(v) for v in row) + " |", flush=True)
+    medians = []
+    for column in zip(*rows, strict=True):
+        known = [v for v in column if v is not None]
+        medians.append(statistics.median(known) if known else None)
+    print("| median | " + " | ".join(_fmt(v) for v in medians) + " |")
     return 0

@@ -20,7 +20,14 @@ from pathlib import Path
 from typing import Any
 
 from mavformation.errors import MavformationError
-from mavformation.telemetry.replay import FormationContext, TlogContents, load_tlog, replay, replay_blueprint
+from mavformation.telemetry.replay import (
+    FormationContext,
+    TlogContents,
+    in_mission_frame,
+    load_tlog,
+    replay,
+    replay_blueprint,
+)
 from mavformation.telemetry.stream import finish_file
 from mavformation.telemetry.targets import (
     RerunTarget,
@@ -64,7 +71,7 @@ def context_from_mission(path: Path, *, plan: bool = True) -> FormationContext:
         leader_sysids=tuple(sysids[i] for i in formation.leaders),
         edges=tuple((sysids[a], sysids[b]) for a, b in formation.edges), graph=graph,
         offsets_m=formation.positions_m - nominal_reference_point(formation),
-        vehicle_radius_m=formation.vehicle_radius_m)
+        vehicle_radius_m=formation.vehicle_radius_m, anchor=vehicles.home)
     if not plan:
         return context
     from mavformation.runtime.prepare import prepare_flight  # noqa: PLC0415 - the planner, on use
@@ -104,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
         print(problem, file=sys.stderr)
         return 1
     context = context_from_mission(args.mission) if args.mission is not None else None
+    contents = in_mission_frame(contents, None if context is None else context.anchor)
     blueprint = replay_blueprint(contents, context)
     rec = open_rerun(target, recording_id=f"replay-{tlog.stem}")
     if rec is None:

@@ -85,7 +85,7 @@ class LiveViewSink:
                        trees=False)
 
     def on_maneuver(self, maneuver: Any) -> None:
-        scene.log_maneuver(self.rec, maneuver)
+        scene.log_maneuver(self.rec, maneuver, profile=False)  # the profile is in flight.rrd
         theta = getattr(maneuver, "theta_rad", None)
         if theta is not None and np.size(theta):
             self._theta_deg_max = max(self._theta_deg_max, float(np.max(np.abs(np.degrees(theta)))))
@@ -101,12 +101,7 @@ class LiveViewSink:
             self._last_xy[sysid] = [float(east), float(north)]
         if self._last_xy:
             flat = [v for s in self._sysids for v in self._last_xy.get(s, [np.nan, np.nan])]
-            self._add(self._map, layout.FLEET, "points", t, len(self._sysids), positions=flat)
             self._add(self._map, layout.TRAILS, "points", t, len(self._sysids), positions=flat)
-        strips = [v for a, b in self._edges if a in self._last_xy and b in self._last_xy
-                  for v in self._last_xy[a] + self._last_xy[b]]
-        if strips:
-            self._add(self._map, f"{layout.FORMATION}/edges", "strips", t, len(strips) // 4, strips=strips)
         ages = [snapshot[s].age_s if s in snapshot else np.nan for s in self._sysids]
         losses = [v for k, v in signals.items() if k.startswith("link_loss/")]
         self._add(self._series, layout.LINK_WORST, "scalars", t, 2,
@@ -149,8 +144,23 @@ class LiveViewSink:
 
     def _send(self, buffers: Mapping[str, ColumnBuffer]) -> None:
         self._attach()  # idempotent: the blueprint goes out once, with the first data
+        if buffers is self._map:
+            self._add_newest()
         for path, buf in buffers.items():
             buf.send(self.rec, path)
+
+    def _add_newest(self) -> None:
+        """The fleet and the formation edges as they are now: one row each (only the newest row of
+        an entity without a visible time range is drawn; the trails have every tick's)."""
+        if not self._last_xy:
+            return
+        flat = [v for s in self._sysids for v in self._last_xy.get(s, [np.nan, np.nan])]
+        self._add(self._map, layout.FLEET, "points", self._last_t, len(self._sysids), positions=flat)
+        strips = [v for a, b in self._edges if a in self._last_xy and b in self._last_xy
+                  for v in self._last_xy[a] + self._last_xy[b]]
+        if strips:
+            self._add(self._map, f"{layout.FORMATION}/edges", "strips", self._last_t, len(strips) // 4,
+                      strips=strips)
 
     def close(self) -> None:
         if self._closed:

@@ -7,6 +7,12 @@ modes and arming (HEARTBEAT changes), STATUSTEXT, commands (COMMAND_LONG/INT, as
 tlog has them) and COMMAND_ACK, and link loss from MAVLink sequence
 gaps; then writes the same entities as the live sink with `send_columns`.
 
+Frames: every vehicle reports LOCAL_POSITION_NED from its own EKF origin (the simulator's default, and
+real autopilots), so `in_mission_frame` moves each vehicle's positions and setpoints by its origin as the
+tlog tells it (GPS_GLOBAL_ORIGIN, HOME_POSITION, or a GLOBAL_POSITION_INT / LOCAL_POSITION_NED pair:
+`bridge.origins.frame_of`, what the flight itself used) into the mission frame (with a mission) or
+into the lowest sysid's frame.
+
 Timelines: `time` is the vehicle clock (time_boot_ms; messages without one are mapped through the
 sender's receive-time -> boot-time relation, which follows a sped-up sim; vehicles that booted at
 different moments are lined up on the lowest sysid's clock), `tlog_time` the receive wall clock
@@ -15,6 +21,7 @@ shared by all vehicles.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import warnings
 from collections.abc import Sequence
@@ -27,6 +34,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
+from mavformation.bridge.origins import Anchor, frame_of
+from mavformation.bridge.telemetry import VehicleTelemetry
 from mavformation.telemetry import layout, scene, signals
 from mavformation.telemetry.linkloss import LOSS_WINDOW_S, SequenceGaps
 from mavformation.telemetry.stream import DeferredStream
@@ -39,6 +48,9 @@ FloatArray = NDArray[np.float64]
 MAV_TYPE_GCS = 6
 _ARMED_FLAG = 128
 _POSITION_IGNORED = 0b111  # POSITION_TARGET_TYPEMASK_{X,Y,Z}_IGNORE
+# what `frame_of` reads to place a vehicle's LOCAL_NED frame
+_FRAME_MESSAGES = frozenset({"GPS_GLOBAL_ORIGIN", "HOME_POSITION", "GLOBAL_POSITION_INT",
+                             "LOCAL_POSITION_NED"})
 _SEVERITY_LEVEL = ("CRITICAL", "CRITICAL", "CRITICAL", "ERROR", "WARN", "INFO", "INFO", "DEBUG")
 
 
@@ -61,12 +73,14 @@ class TlogContents:
     setpoints[sysid]: tlog_s (K,), columns [x, y, z] of position setpoints sent to that vehicle.
     events: (tlog_s, sysid, text, level), in file order.
     seq_received / seq_lost[sysid]: tlog_s of every message and the number lost just before it.
+    frames[sysid]: the vehicle's latest origin-related messages (a `VehicleTelemetry`, as the bridge's).
     """
 
     positions: dict[int, _Rows] = field(default_factory=dict)
     setpoints: dict[int, _Rows] = field(default_factory=dict)
     events: list[tuple[float, int, str, str]] = field(default_factory=list)
     seq_lost: dict[int, _Rows] = field(default_factory=dict)
+    frames: dict[int, VehicleTelemetry] = field(default_factory=dict)
     records: int = 0
 
     @property
@@ -97,6 +111,8 @@ def load_tlog(path: str | Path) -> TlogContents:
             rows = out.seq_lost.setdefault(sysid, _Rows())
             rows.tlog_s.append(t)
             rows.values.append((float(gap),))
+        if kind in _FRAME_MESSAGES:
+            out.frames.setdefault(sysid, VehicleTelemetry()).update(msg, t)
         if kind == "LOCAL_POSITION_NED":
             rows = out.positions.setdefault(sysid, _Rows())
             rows.tlog_s.append(t)
@@ -149,6 +165,53 @@ def _align_boot_clocks(contents: TlogContents) -> None:
             rows.values = [(boot + shift, *rest) for boot, *rest in rows.values]
 
 
+def _geodetic_zero(tel: VehicleTelemetry) -> Anchor | None:
+    """A geodetic point the vehicle's frame is known from (its EKF origin, home or latest fix)."""
+    if tel.ekf_origin is not None:
+        return tel.ekf_origin
+    if tel.home is not None:
+        return tel.home.lat_deg, tel.home.lon_deg, tel.home.alt_amsl_m
+    glob = tel.global_position
+    return None if glob is None else (glob.lat_deg, glob.lon_deg, glob.alt_amsl_m)
+
+
+def vehicle_origins(contents: TlogContents, anchor: Anchor | None) -> dict[int, FloatArray]:
+    """Each tracked vehicle's LOCAL_NED zero (NED m) in the tangent plane at `anchor` (the mission's),
+    or, without one, relative to the lowest sysid's own zero; a vehicle whose frame the tlog does not
+    tell keeps its own frame (zero), with a warning."""
+    known = {s: tel for s, tel in contents.frames.items() if s in contents.positions}
+    reference = next((z for s in sorted(known) if (z := _geodetic_zero(known[s])) is not None), None)
+    plane = anchor if anchor is not None else reference
+    origins: dict[int, FloatArray] = {}
+    for sysid in sorted(contents.positions):
+        frame = frame_of(known[sysid], plane) if sysid in known and plane is not None else None
+        if frame is None:
+            log.warning("sysid %d: the tlog does not say where its LOCAL_NED frame is (no GPS_GLOBAL_ORIGIN, "
+                        "HOME_POSITION or position fix): replayed in its own frame", sysid)
+        origins[sysid] = np.zeros(3) if frame is None else frame.origin_ned_m
+    if anchor is None and origins:  # the lowest sysid's frame is the one drawn
+        zero = origins[min(origins)].copy()
+        origins = {s: o - zero for s, o in origins.items()}
+    return origins
+
+
+def in_mission_frame(contents: TlogContents, anchor: Anchor | None) -> TlogContents:
+    """`contents` with every vehicle's positions and position setpoints moved by its origin
+    (`vehicle_origins`): the fleet drawn where it flew, whatever frame each vehicle reported in."""
+    origins = vehicle_origins(contents, anchor)
+
+    def moved(rows: _Rows, origin: FloatArray, first: int) -> _Rows:
+        data = rows.array().copy()
+        data[:, first:first + 3] += origin
+        return _Rows(list(rows.tlog_s), [tuple(map(float, row)) for row in data])
+
+    zero = np.zeros(3)
+    return dataclasses.replace(
+        contents,
+        positions={s: moved(r, origins.get(s, zero), 1) for s, r in contents.positions.items()},
+        setpoints={s: moved(r, origins.get(s, zero), 0) for s, r in contents.setpoints.items()})
+
+
 class _Clock:
     """Receive time -> vehicle time for one sysid, from its LOCAL_POSITION_NED pairs."""
 
@@ -180,6 +243,7 @@ class FormationContext:
     graph: Any = None  # FormationGraph (gain, shape.leaders/followers)
     offsets_m: FloatArray | None = None  # (N, 2) body offsets b_i, for the affine shape fit
     vehicle_radius_m: float = 0.0
+    anchor: Anchor | None = None  # the mission frame's geodetic zero (`vehicles.home`)
     # the plan, rebuilt from the mission (deterministic from mission + seed + settings): PlanResult,
     # PathTape, pruned waypoints and the Maneuver (the footprint and the planned profile)
     plan: Any = None

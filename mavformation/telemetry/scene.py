@@ -142,13 +142,15 @@ def footprint_outlines(maneuver: Any, spacing_m: float = FOOTPRINT_SPACING_M) ->
     return [inflated_outline(targets[k], float(maneuver.safety_radius_m)) for k in picks]
 
 
-def log_maneuver(rec: rr.RecordingStream, maneuver: Any) -> None:
-    """The offline shape profile s⊥(σ), s∥(σ), θ(σ) on the `station` timeline (σ in cm), and the
-    certified footprint envelope on the map (when the maneuver carries station targets)."""
+def log_maneuver(rec: rr.RecordingStream, maneuver: Any, *, profile: bool = True) -> None:
+    """The offline shape profile s⊥(σ), s∥(σ), θ(σ) on the `station` timeline (σ in cm; if `profile`),
+    and the certified footprint envelope on the map (when the maneuver carries station targets)."""
     if getattr(maneuver, "station_targets_m", None) is not None:
         rec.log(f"{layout.PLAN}/footprint", rr.LineStrips2D(footprint_outlines(maneuver), radii=0.03,
                                                             class_ids=layout.FOOTPRINT_CLASS,
                                                             show_labels=False), static=True)
+    if not profile:
+        return
     sigma = np.asarray(maneuver.sigma_m, dtype=np.float64)
     stations = rr.TimeColumn(layout.STATION, sequence=np.round(sigma / layout.STATION_M).astype(np.int64))
     names = [n for n in ("s_perp", "s_par") if getattr(maneuver, n, None) is not None]

@@ -32,14 +32,13 @@ VEHICLES_SHOWN_PX = 12  # pixels of vehicle colour on the map (a vehicle disk is
 
 @dataclass(frozen=True, slots=True)
 class Watched:
-    """Seconds from opening the page (None: not within the watch): `app` the viewer started, `data`
-    it first held vehicle time (`data_time_s` = that newest time), `map` / `vehicles` a screenshot
-    showed them; `opened_wall_s` the wall clock at opening; `shots` every screenshot."""
+    """Seconds from opening the page (None: not within the watch): `app` the viewer started, `map` /
+    `vehicles` a screenshot showed them; `held` (seconds, the newest vehicle time the viewer held) at
+    every look once it held any; `opened_wall_s` the wall clock at opening; `shots` every screenshot."""
 
     opened_wall_s: float
     app: float | None
-    data: float | None
-    data_time_s: float | None
+    held: tuple[tuple[float, float], ...]
     map: float | None
     vehicles: float | None
     shots: tuple[Path, ...]
@@ -96,12 +95,10 @@ def watch(url: str, out_prefix: Path, sysids: Sequence[int], *, total_s: float =
     opened = next(e["wall_ms"] for e in events if e["event"] == "open") / 1000.0
     states = [e for e in events if e["event"] == "state"]
     app = next((e["t_ms"] / 1000.0 for e in states if e["app"]), None)
-    first_data = next((e for e in states if e["end_s"] is not None), None)
     shots = [(e["t_ms"] / 1000.0, Path(e["path"])) for e in events if e["event"] == "shot"]
     shown = [(t, p) for t, p in shots if map_fraction(p) > MAP_SHOWN]
     with_vehicles = [t for t, p in shown if vehicle_pixels(p, sysids) >= VEHICLES_SHOWN_PX]
-    return Watched(opened_wall_s=opened, app=app,
-                   data=None if first_data is None else first_data["t_ms"] / 1000.0,
-                   data_time_s=None if first_data is None else float(first_data["end_s"]),
-                   map=shown[0][0] if shown else None, vehicles=with_vehicles[0] if with_vehicles else None,
+    held = tuple((e["t_ms"] / 1000.0, float(e["end_s"])) for e in states if e["end_s"] is not None)
+    return Watched(opened_wall_s=opened, app=app, held=held, map=shown[0][0] if shown else None,
+                   vehicles=with_vehicles[0] if with_vehicles else None,
                    shots=tuple(p for _, p in shots))
