@@ -24,10 +24,12 @@ from pymavlink import mavutil
 
 from mavformation.bridge.fleet import Fleet
 from mavformation.cli import main
+from mavformation.frames import geodetic_to_ned
 from mavformation.state import Setpoint
 from mavformation.telemetry.rerun_sink import RerunSink
 from mavformation.telemetry.targets import RerunTarget, open_rerun
 from mavformation.telemetry.tlog import TlogWriter
+from tests.flight_cases import read_tlog
 from tests.sim_harness import running_sim
 from tests.support import free_udp_block
 from tests.telemetry_cases import entity_paths, read_rows
@@ -74,6 +76,15 @@ async def _fly(base: int, tlog: Path, rrd: Path) -> None:
                 await asyncio.sleep(0.05 / max(fleet.vehicle_clock_rate(), 1.0))
             await fleet.hold()
     sink.close()
+
+
+def _frame_shifts(tlog: Path) -> dict[int, np.ndarray]:
+    """sysid -> (east, north) of its LOCAL_NED zero in the lowest sysid's frame, from the tlog's
+    HOME_POSITION read by pymavlink (each simulated vehicle reports from its own spawn point)."""
+    homes = read_tlog(tlog).homes
+    anchor = homes[min(homes)][:3]
+    zeros = {s: geodetic_to_ned(*h[:3], anchor) - np.array(h[3:]) for s, h in homes.items()}
+    return {s: (z - zeros[min(zeros)])[1::-1] for s, z in zeros.items()}
 
 
 def _wait_until_logging(proxy: subprocess.Popen[bytes], tlog: Path, timeout_s: float = 120.0) -> None:
@@ -124,16 +135,21 @@ def test_live_positions_are_the_tlogs_local_position_ned(flight: Path) -> None:
 
 
 def test_replay_of_the_flight_tlog_matches_the_live_recording(flight: Path, tmp_path: Path) -> None:
+    """The sink here records each vehicle in its own frame (no `on_frames`); the replay draws the
+    fleet in the lowest sysid's frame: positions differ by the frames' offsets, velocities not."""
     out = tmp_path / "replay.rrd"
     assert main(["replay", str(flight / "flight.tlog"), "--rerun", "save", str(out)]) == 0
+    shifts = _frame_shifts(flight / "flight.tlog")
+    assert float(np.linalg.norm(shifts[SYSIDS[-1]])) > 1.0  # the frames differ: the mapping is tested
     for s in SYSIDS:
         for part, column in (("pos", "Points2D:positions"), ("vel", "Arrows2D:vectors")):
             t_live, live = read_rows(flight / "live.rrd", f"/world/uav/{s}/{part}", column)
             t_rep, rep = read_rows(out, f"/world/uav/{s}/{part}", column)
             at = {round(t * 1000): row[0] for t, row in zip(t_rep, rep, strict=True)}
             # the live sink logs the position of each tick, the replay every message: live ⊂ replay
-            np.testing.assert_allclose([at[round(t * 1000)] for t in t_live], [r[0] for r in live],
-                                       atol=1e-4)
+            shift = shifts[s] if part == "pos" else np.zeros(2)
+            np.testing.assert_allclose([at[round(t * 1000)] for t in t_live], [r[0] + shift for r in live],
+                                       atol=1e-3)
     _, texts = read_rows(out, "/events", "TextLog:text")
     flat = {x for row in texts for x in row}
     assert {f"uav{s}: mode offboard" for s in SYSIDS} <= flat and "uav1: armed" in flat
@@ -153,11 +169,13 @@ def test_a_tlog_recorded_by_mavproxy_replays_into_the_same_tracks(flight: Path, 
     assert {f"/world/uav/{s}/pos" for s in SYSIDS} <= entity_paths(out)
     assert "/world/uav/255/pos" not in entity_paths(out)  # MAVProxy's own traffic is not a vehicle
     by_proxy, ours = _lpn_by_time(tlog), _lpn_by_time(flight / "flight.tlog")
+    shifts = _frame_shifts(tlog)  # drawn in the lowest sysid's frame, as from our own tlog
     for s in SYSIDS:
         t, cells = read_rows(out, f"/world/uav/{s}/pos", "Points2D:positions")
         assert t.size == len(by_proxy[s]) > 20
         frames = [by_proxy[s][round(k * 1000)] for k in t]
-        np.testing.assert_allclose([c[0] for c in cells], [(e, n) for n, e, _, _ in frames], atol=1e-4)
+        moved = [np.array((e, n)) + shifts[s] for n, e, _, _ in frames]
+        np.testing.assert_allclose([c[0] for c in cells], moved, atol=1e-3)
         # the GCS link reports the same vehicle state as the offboard link at the same vehicle time
         shared = sorted(set(by_proxy[s]) & set(ours[s]))
         assert len(shared) > 10

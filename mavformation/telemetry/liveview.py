@@ -10,7 +10,9 @@ before it, oldest first. This sink sends the map's moving parts as three chunks 
 `map_period_s` of wall time (all vehicles' positions on one entity, `layout.FLEET`, the trails and
 the formation edges) and the time series every `series_period_s`; the proxy of a flight keeps only
 the newest few seconds of them (`targets.LIVE_SERVER_MEMORY_LIMIT`), while static data, the scene,
-survives its garbage collection (the proxy drops temporal messages first) and is replayed first.
+survives its garbage collection (the proxy drops temporal messages first, static ones only if they
+alone exceed the limit: so the live scene leaves out the bulky parts, RRT trees and inflated outlines)
+and is replayed first.
 The complete flight is in `flight.rrd`, written by the `RerunSink` beside this one.
 """
 
@@ -63,7 +65,8 @@ class LiveViewSink:
 
     def on_world(self, world: Any, start_xy_m: ArrayLike, goal_xy_m: ArrayLike, *,
                  inflation_m: float = 0.0) -> None:
-        scene.log_world(self.rec, world, start_xy_m, goal_xy_m, inflation_m)
+        # no inflated outlines: the static scene stays small, well inside the proxy's memory limit
+        scene.log_world(self.rec, world, start_xy_m, goal_xy_m, inflation_m=0.0)
         self._bounds = scene.bounds_tuple(world)
 
     def on_formation(self, sysids: Sequence[int], leader_sysids: Sequence[int],

@@ -27,20 +27,22 @@ import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
-from mavformation.bridge.origins import Anchor, frame_of
-from mavformation.bridge.telemetry import VehicleTelemetry
 from mavformation.telemetry import layout, scene, signals
 from mavformation.telemetry.linkloss import LOSS_WINDOW_S, SequenceGaps
 from mavformation.telemetry.stream import DeferredStream
 from mavformation.telemetry.tlog import read_tlog
 from mavformation.telemetry.tracks import send_track
+
+if TYPE_CHECKING:
+    from mavformation.bridge.origins import Anchor
+    from mavformation.bridge.telemetry import VehicleTelemetry
 
 log = logging.getLogger(__name__)
 
@@ -97,6 +99,7 @@ def _mode_name(autopilot: int, base_mode: int, custom_mode: int) -> str:
 def load_tlog(path: str | Path) -> TlogContents:
     """Read every record of `path` into per-vehicle columns."""
     from mavformation.bridge.codec import command_name, result_name  # noqa: PLC0415
+    from mavformation.bridge.telemetry import VehicleTelemetry  # noqa: PLC0415
 
     out = TlogContents()
     gaps = SequenceGaps()
@@ -179,6 +182,7 @@ def vehicle_origins(contents: TlogContents, anchor: Anchor | None) -> dict[int, 
     """Each tracked vehicle's LOCAL_NED zero (NED m) in the tangent plane at `anchor` (the mission's),
     or, without one, relative to the lowest sysid's own zero; a vehicle whose frame the tlog does not
     tell keeps its own frame (zero), with a warning."""
+    from mavformation.bridge.origins import frame_of  # noqa: PLC0415 - the bridge, loaded on use
     known = {s: tel for s, tel in contents.frames.items() if s in contents.positions}
     reference = next((z for s in sorted(known) if (z := _geodetic_zero(known[s])) is not None), None)
     plane = anchor if anchor is not None else reference

@@ -39,9 +39,10 @@ MODES: tuple[RerunMode, ...] = ("save", "spawn", "connect", "serve", "off")
 DEFAULT_VIEWER_PORT = 9876
 DEFAULT_CONNECT_URL = f"rerun+http://127.0.0.1:{DEFAULT_VIEWER_PORT}/proxy"
 SERVER_MEMORY_LIMIT = "256MiB"  # a one-minute 7-vehicle flight is ~2 MB; the oldest data goes first
-# A flight's live view (`liveview.py`): the scene (static, kept) plus a few seconds of the newest
-# temporal messages, so a viewer opened late is not first fed the whole flight (`liveview.py`)
-LIVE_SERVER_MEMORY_LIMIT = "256KiB"
+# A flight's live view (`liveview.py`): its scene and blueprint (static and persistent, ~70 KB for
+# u_trap, kept) plus the newest ~10 s of its temporal messages (~5 KB/s), so a viewer opened late is
+# not first fed the whole flight
+LIVE_SERVER_MEMORY_LIMIT = "128KiB"
 FLUSH_TIMEOUT_S = 15.0  # a live viewer that went away must not hang the end of a flight
 SPAWN_TIMEOUT_S = 20.0
 
