@@ -1,7 +1,8 @@
 // Open the Rerun web viewer in headless Debian chromium (playwright-core drives it; it downloads no
-// browser) and watch it: every 250 ms what the viewer holds (its Viewer Control state: the newest time
-// of the `time` timeline), a screenshot every STEP_S. Real waits, since the viewer is wasm + WebGL2 on
-// SwiftShader, which virtual time (`chromium --screenshot`) does not wait for. CommonJS for NODE_PATH.
+// browser) and watch it: every 250 ms what the viewer holds (its Viewer Control state: the newest
+// time of the `time` timeline), and a screenshot STEP_S after the previous one. Real waits: the viewer
+// is wasm + WebGL2 on SwiftShader, which virtual time (`chromium --screenshot`) does not wait for.
+// CommonJS, so NODE_PATH finds playwright-core.
 // usage: node web_probe.cjs URL OUT_PREFIX TOTAL_S STEP_S
 // stdout: JSON lines {event: "open", wall_ms} | {event: "state", t_ms, app, end_s} | {event: "shot", t_ms, path}
 const { chromium } = require("playwright-core");
@@ -55,13 +56,20 @@ function timelineEndS(state, name) {
     const t0 = Date.now();
     console.log(JSON.stringify({ event: "open", wall_ms: t0 }));
     await page.goto(url, { waitUntil: "load", timeout: 60000 });
-    let nextShot = 1000 * Number(stepS);
-    while (Date.now() - t0 < 1000 * Number(totalS)) {
-      const [now, state] = await page.evaluate(
-        () => [Date.now(), window._handle ? Array.from(window._handle.viewer_state()) : null]);
-      const end = state ? timelineEndS(Uint8Array.from(state), "time") : null;
-      console.log(JSON.stringify({ event: "state", t_ms: now - t0, app: state !== null, end_s: end }));
-      if (Date.now() - t0 >= nextShot) {
+    const until = t0 + 1000 * Number(totalS);
+    // two loops at once, so a slow screenshot (seconds on a busy machine) leaves the looks dense
+    const looks = (async () => {
+      while (Date.now() < until) {
+        const [now, state] = await page.evaluate(
+          () => [Date.now(), window._handle ? Array.from(window._handle.viewer_state()) : null]);
+        const end = state ? timelineEndS(Uint8Array.from(state), "time") : null;
+        console.log(JSON.stringify({ event: "state", t_ms: now - t0, app: state !== null, end_s: end }));
+        await page.waitForTimeout(250);
+      }
+    })();
+    const shots = (async () => {
+      while (Date.now() + 1000 * Number(stepS) < until) {
+        await page.waitForTimeout(1000 * Number(stepS));
         const path = `${out}-${String(Date.now() - t0).padStart(6, "0")}.png`;
         try {  // a busy machine can stall one frame capture: skip that shot, keep the others
           await page.screenshot({ path, timeout: 90000 });
@@ -69,10 +77,9 @@ function timelineEndS(state, name) {
         } catch (err) {
           console.error(`shot: ${err.message.split("\n")[0]}`);
         }
-        nextShot = Date.now() - t0 + 1000 * Number(stepS);
       }
-      await page.waitForTimeout(250);
-    }
+    })();
+    await Promise.all([looks, shots]);
   } finally {
     await browser.close();
   }
