@@ -181,18 +181,23 @@ def _geodetic_zero(tel: VehicleTelemetry) -> Anchor | None:
 def vehicle_origins(contents: TlogContents, anchor: Anchor | None) -> dict[int, FloatArray]:
     """Each tracked vehicle's LOCAL_NED zero (NED m) in the tangent plane at `anchor` (the mission's),
     or, without one, relative to the lowest sysid's own zero; a vehicle whose frame the tlog does not
-    tell keeps its own frame (zero), with a warning."""
+    tell keeps its own frame (zero), logged."""
     from mavformation.bridge.origins import frame_of  # noqa: PLC0415 - the bridge, loaded on use
     known = {s: tel for s, tel in contents.frames.items() if s in contents.positions}
     reference = next((z for s in sorted(known) if (z := _geodetic_zero(known[s])) is not None), None)
     plane = anchor if anchor is not None else reference
     origins: dict[int, FloatArray] = {}
+    unknown: list[int] = []
     for sysid in sorted(contents.positions):
         frame = frame_of(known[sysid], plane) if sysid in known and plane is not None else None
         if frame is None:
-            log.warning("sysid %d: the tlog does not say where its LOCAL_NED frame is (no GPS_GLOBAL_ORIGIN, "
-                        "HOME_POSITION or position fix): replayed in its own frame", sysid)
+            unknown.append(sysid)
         origins[sysid] = np.zeros(3) if frame is None else frame.origin_ned_m
+    if unknown:  # a warning when the others are placed: these may then be drawn off by their origins
+        log.log(logging.WARNING if len(unknown) < len(origins) else logging.INFO,
+                "sysids %s: the tlog does not say where their LOCAL_NED frames are (no GPS_GLOBAL_ORIGIN, "
+                "HOME_POSITION or position fix): replayed in their own frames",
+                ", ".join(map(str, unknown)))
     if anchor is None and origins:  # the lowest sysid's frame is the one drawn
         zero = origins[min(origins)].copy()
         origins = {s: o - zero for s, o in origins.items()}
