@@ -88,9 +88,9 @@ def test_serve_shows_the_live_flight_in_a_browser(tmp_path: Path) -> None:
                 url = line.split("watch it in a browser at ", 1)[1].strip()
                 break
         assert url.startswith("http://127.0.0.1:"), url
-        # a shot every 5 s for 120 s (wasm on SwiftShader: at a load of 10-15 the viewer's first
-        # frames of a recording, its renderers' shaders compiled in software, took 30-57 s, and a shot
-        # itself seconds): the bounds only catch a page that never shows them (`bench viewer` times it)
+        # a shot every 5 s for 120 s (wasm on SwiftShader: at a load of 10-15 the map came 30-57 s
+        # after opening, the page's main thread busy for tens of seconds, and a shot itself took
+        # seconds): the bounds only catch a page that never shows them (`bench viewer` times it)
         watched = watch(url, tmp_path / "web", SYSIDS, total_s=120.0, step_s=5.0)
         assert flight.poll() is None  # the flight was still being logged when the pages were shot
         assert watched.map is not None, f"the web viewer showed no map in {len(watched.shots)} shots"
