@@ -311,10 +311,10 @@ def _run_name(mission: Mission) -> str:
 
 def _open_sinks(run_dir: Path, rerun: tuple[str, ...] | None, name: str
                 ) -> tuple[TimedSink, Path | None, FrameTap | None, Any]:
-    """The run-directory sink plus the Rerun sink (saving flight.rrd unless `--rerun off`), timed as the
-    control loop sees them; the Rerun sink's frame tap (every received position and the link loss;
-    None without a recording), timed with the sinks; the stream left open for a `serve` target (else
-    None)."""
+    """The run-directory sink plus the Rerun sinks (`telemetry/recorders.py`: saving flight.rrd unless
+    `--rerun off`), timed as the control loop sees them; the complete recording's frame tap (every
+    received position and the link loss; None without a recording), timed with the sinks; the live
+    stream left open for a `serve` target (else None)."""
     # imported here: rerun is only loaded when a recording is wanted
     from mavformation.telemetry.recorders import open_recorders  # noqa: PLC0415
     from mavformation.telemetry.targets import RerunTarget, parse_target  # noqa: PLC0415

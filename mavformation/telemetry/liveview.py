@@ -133,6 +133,8 @@ class LiveViewSink:
         buf.add(t, count, **values)
 
     def _attach(self) -> None:
+        if self.rec.attached:
+            return
         self.rec.attach(layout.make_blueprint(self._sysids, trail_s=self.trail_s, bounds=self._bounds,
                                               theta_deg=self._theta_deg_max, live=True))
 
@@ -140,36 +142,34 @@ class LiveViewSink:
         now = self._clock()
         if now - self._map_sent >= self.map_period_s:
             self._map_sent = now
-            self._send(self._map)
+            self._send_map()
         if now - self._series_sent >= self.series_period_s:
             self._series_sent = now
             self._send(self._series)
 
+    def _send_map(self) -> None:
+        """The trails since the last send, and the fleet and its formation edges as they are now: one
+        row each (only the newest row of an entity without a visible time range is drawn)."""
+        if self._last_xy:
+            flat = [v for s in self._sysids for v in self._last_xy.get(s, [np.nan, np.nan])]
+            self._add(self._map, layout.FLEET, "points", self._last_t, len(self._sysids), positions=flat)
+            strips = [v for a, b in self._edges if a in self._last_xy and b in self._last_xy
+                      for v in self._last_xy[a] + self._last_xy[b]]
+            if strips:
+                self._add(self._map, f"{layout.FORMATION}/edges", "strips", self._last_t, len(strips) // 4,
+                          strips=strips)
+        self._send(self._map)
+
     def _send(self, buffers: Mapping[str, ColumnBuffer]) -> None:
-        self._attach()  # idempotent: the blueprint goes out once, with the first data
-        if buffers is self._map:
-            self._add_newest()
+        self._attach()  # the blueprint goes out once, with the first data
         for path, buf in buffers.items():
             buf.send(self.rec, path)
-
-    def _add_newest(self) -> None:
-        """The fleet and the formation edges as they are now: one row each (only the newest row of
-        an entity without a visible time range is drawn; the trails have every tick's)."""
-        if not self._last_xy:
-            return
-        flat = [v for s in self._sysids for v in self._last_xy.get(s, [np.nan, np.nan])]
-        self._add(self._map, layout.FLEET, "points", self._last_t, len(self._sysids), positions=flat)
-        strips = [v for a, b in self._edges if a in self._last_xy and b in self._last_xy
-                  for v in self._last_xy[a] + self._last_xy[b]]
-        if strips:
-            self._add(self._map, f"{layout.FORMATION}/edges", "strips", self._last_t, len(strips) // 4,
-                      strips=strips)
 
     def close(self) -> None:
         if self._closed:
             return
         self._closed = True
-        self._send(self._map)
+        self._send_map()
         self._send(self._series)
         if not self.keep_open:
             finish(self.rec)
