@@ -4,20 +4,19 @@
   every test of a module that does not change its state; each is stopped when its scope ends.
 - Time limits: every test has pytest-timeout's default (pyproject); tests not marked ``integration``
   start no process and so get a shorter one unless they carry their own ``timeout`` mark.
-- Under ``-m "not integration"``, opening a network socket or starting a process fails the test with
-  a message asking for the marker: the promise that the fast run touches neither is checked, not hoped.
+- A test without the ``integration`` marker that opens a network socket or starts a process fails,
+  naming itself (``io_guard``): ``-m "not integration"`` touching neither is checked, not hoped.
 """
 
 from __future__ import annotations
 
-import socket
-import subprocess
 from collections.abc import Iterator
 from contextlib import ExitStack
 from typing import Any
 
 import pytest
 
+from tests import io_guard
 from tests.sim_harness import SimProcess, StartSim, loopback_sim
 
 UNIT_TIMEOUT_S = 120.0  # a test that starts no process: only a hang takes this long, even under load
@@ -50,29 +49,38 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.timeout(UNIT_TIMEOUT_S))
 
 
-# -- the "not integration" guard -------------------------------------------------------------------
-_NETWORK = (socket.AF_INET, socket.AF_INET6)
+# -- the "not integration" guard (tests/io_guard.py) ---------------------------------------------
+io_guard.install()
+_io_fixtures: set[str] = set()  # fixtures whose setup opened a socket or started a process
+_idle_marked: list[str] = []  # marked tests that did neither
 
 
-class _NoNetworkSocket(socket.socket):
-    def __init__(self, family: int = -1, *args: Any, **kwargs: Any) -> None:
-        if family in _NETWORK or (family == -1 and not args and "fileno" not in kwargs):
-            raise AssertionError("a test selected by -m 'not integration' opened a network socket: "
-                                 "mark it (or its module) with pytest.mark.integration")
-        super().__init__(family, *args, **kwargs)
+@pytest.hookimpl(wrapper=True)
+def pytest_fixture_setup(fixturedef: pytest.FixtureDef[Any]) -> Iterator[Any]:
+    before = io_guard.GUARD.events
+    try:
+        return (yield)
+    finally:
+        if io_guard.GUARD.events > before:
+            _io_fixtures.add(fixturedef.argname)
 
 
-class _NoProcess(subprocess.Popen):  # type: ignore[type-arg]
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        raise AssertionError("a test selected by -m 'not integration' started a process: "
-                             "mark it (or its module) with pytest.mark.integration")
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item: pytest.Item) -> Iterator[object]:
+    marked = item.get_closest_marker("integration") is not None
+    before = io_guard.GUARD.events
+    io_guard.GUARD.test = None if marked else item.nodeid
+    try:
+        return (yield)
+    finally:
+        io_guard.GUARD.test = None
+        used = io_guard.GUARD.events > before or not _io_fixtures.isdisjoint(item.fixturenames)
+        if marked and not used:
+            _idle_marked.append(item.nodeid)
 
 
-def _unit_run(config: pytest.Config) -> bool:
-    return " ".join(str(config.option.markexpr).split()) == "not integration"
-
-
-def pytest_configure(config: pytest.Config) -> None:
-    if _unit_run(config):
-        socket.socket = _NoNetworkSocket  # type: ignore[misc]
-        subprocess.Popen = _NoProcess  # type: ignore[misc]
+def pytest_terminal_summary(terminalreporter: Any) -> None:
+    if _idle_marked:
+        terminalreporter.section("integration marker on tests that started no process and opened no socket")
+        for nodeid in _idle_marked:
+            terminalreporter.line(nodeid)
