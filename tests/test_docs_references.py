@@ -3,6 +3,7 @@ exists, every `NAME.md §N` names a section that exists, and bare `§N` (the alg
 
 from __future__ import annotations
 
+import functools
 import re
 import struct
 from pathlib import Path
@@ -56,6 +57,7 @@ def _resolve(name: str, where: Path) -> Path | None:
     return None
 
 
+@functools.cache  # algorithms.md's headings are read once, not once per checked file
 def _sections(md: Path) -> set[str]:
     """Numbers of the headings `## 2. Planners`, `### 2.1 The APF force model`, ..."""
     found = set()

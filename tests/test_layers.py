@@ -23,15 +23,16 @@ IO_MODULES = {
 }
 
 
+@functools.cache  # each file is parsed and walked once for all the rules below
+def _import_nodes(path: Path) -> tuple[ast.Import | ast.ImportFrom, ...]:
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    return tuple(n for n in ast.walk(tree) if isinstance(n, ast.Import | ast.ImportFrom))
+
+
 @functools.cache
-def _tree(path: Path) -> ast.Module:
-    return ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
-
-
 def _imports(path: Path) -> set[str]:
-    tree = _tree(path)
     found: set[str] = set()
-    for node in ast.walk(tree):
+    for node in _import_nodes(path):
         if isinstance(node, ast.Import):
             found.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
@@ -105,14 +106,13 @@ def _module_name(path: Path) -> str:
 def _internal_edges(path: Path, known: set[str]) -> set[str]:
     """Modules of `known` that `path` imports anywhere (TYPE_CHECKING and function-level imports too);
     `from pkg import name` counts as an import of `pkg.name` when that is a module."""
-    tree = _tree(path)
     own = _module_name(path).split(".")
     package = own if path.name == "__init__.py" else own[:-1]
     found: set[str] = set()
-    for node in ast.walk(tree):
+    for node in _import_nodes(path):
         if isinstance(node, ast.Import):
             found.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom):
+        else:
             base = node.module or ""
             if node.level:
                 anchor = package[: len(package) - (node.level - 1)]

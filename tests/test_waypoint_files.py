@@ -32,14 +32,22 @@ MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 SHIPPED = ("u_trap", "stair_corridor", "random_dense")
 
 
+def _export(root: Path, *options: str) -> dict[str, Path]:
+    for name in SHIPPED:
+        assert main(["export", str(MISSIONS / f"{name}.toml"), *options, "--out", str(root / name)]) == 0
+    return {name: root / name for name in SHIPPED}
+
+
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    root = tmp_path_factory.mktemp("export")
-    for name in SHIPPED:
-        assert main(["export", str(MISSIONS / f"{name}.toml"), "--out", str(root / name)]) == 0
-        assert main(["export", str(MISSIONS / f"{name}.toml"), "--format", "wpl",
-                     "--out", str(root / f"{name}-wpl")]) == 0
-    return {name: root / name for name in SHIPPED} | {f"{n}-wpl": root / f"{n}-wpl" for n in SHIPPED}
+    """Every shipped mission's QGroundControl `.plan` files, by mission name."""
+    return _export(tmp_path_factory.mktemp("plan"))
+
+
+@pytest.fixture(scope="module")
+def exported_wpl(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The same as Mission Planner `.waypoints` files (only the MAVSDK test reads them)."""
+    return _export(tmp_path_factory.mktemp("wpl"), "--format", "wpl")
 
 
 def _same_world(a: Mission, b: Mission) -> None:
@@ -82,6 +90,8 @@ def test_every_vehicle_flies_its_reference_on_time(name: str, exported: dict[str
     assert maneuver is not None
     settings = ExportSettings()
     home = (mission.vehicles.home_lat_deg, mission.vehicles.home_lon_deg, mission.vehicles.home_alt_m)
+    times = np.linspace(0.0, maneuver.duration_s, 400)
+    refs = np.stack([maneuver.reference_at_time(float(t)).position_m for t in times])  # (T, N, 2)
     for i, legs in enumerate(schedules(maneuver, settings)):
         plan, _ = read_plan(exported[name] / f"uav{mission.vehicles.sysid_of(i)}.plan")
         timed = [(item, t) for item, t in zip(plan.mission, plan.arrival_s, strict=True)
@@ -99,10 +109,8 @@ def test_every_vehicle_flies_its_reference_on_time(name: str, exported: dict[str
         assert gaps[-1] < 0.01 and radius[-1] == pytest.approx(FINAL_ACCEPT_M)
         # between switch points the time-aligned legs stay within the tolerance of the reference (tested
         # on the 0.1 s samples the legs are cut on; between them the curvature may add a little)
-        times = np.linspace(0.0, maneuver.duration_s, 400)
-        refs = np.array([maneuver.reference_at_time(float(t)).position_m[i] for t in times])
         chord = np.stack([np.interp(times, legs.times_s, legs.switch_m[:, k]) for k in (0, 1)], axis=1)
-        assert np.max(np.hypot(*(refs - chord).T)) <= 1.05 * settings.tolerance_m
+        assert np.max(np.hypot(*(refs[:, i] - chord).T)) <= 1.05 * settings.tolerance_m
 
 
 def _raw(item: Any) -> tuple[int, int, bool, tuple[float, ...], int, int, float]:
@@ -127,7 +135,7 @@ def _assert_same(theirs: list[Any], ours: tuple[WaypointItem, ...], what: str) -
 
 @pytest.mark.integration
 def test_mavsdk_imports_every_exported_plan_and_the_items_round_trip_through_the_simulator(
-        exported: dict[str, Path]) -> None:
+        exported: dict[str, Path], exported_wpl: dict[str, Path]) -> None:
     async def main_async(port: int) -> None:
         m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         await m.__aenter__()
@@ -148,13 +156,13 @@ def test_mavsdk_imports_every_exported_plan_and_the_items_round_trip_through_the
                     _assert_same(await raw.download_mission(), ours.mission, f"{path} mission (sim)")
                     _assert_same(await raw.download_geofence(), ours.fence, f"{path} fence (sim)")
                     _assert_same(await raw.download_rallypoints(), ours.rally, f"{path} rally (sim)")
-                for path in sorted(exported[f"{name}-wpl"].glob("uav?.waypoints")):
+                for path in sorted(exported_wpl[name].glob("uav?.waypoints")):
                     home, items = parse_wpl(path.read_text(), str(path), has_home=True)
                     data = await raw.import_mission_planner_mission(str(path))
                     # MAVSDK keeps the file's home line 0 (ArduPilot numbering)
                     _assert_same(data.mission_items[1:], items, f"{path} (import)")
                     assert home is not None and data.mission_items[0].x == round(home[0] * 1e7)
-            timing = json.loads((exported["u_trap-wpl"] / "timing.json").read_text())
+            timing = json.loads((exported_wpl["u_trap"] / "timing.json").read_text())
             assert set(timing["arrival_s"]) == {f"uav{k}" for k in range(1, 8)}
         finally:
             await m.__aexit__(None, None, None)
