@@ -62,18 +62,44 @@ class Gcs:
         self.backlog += got
         return got
 
-    def wait(self, pred: Callable[[Any], bool], timeout_s: float = 5.0, what: str = "message") -> Any:
+    def until(self, pred: Callable[[Any], bool], timeout_s: float = 5.0, what: str = "message") -> list[Any]:
+        """Every message up to and including the first that satisfies `pred` (the sentinel); the wall
+        timeout only catches a hang."""
         end = time.monotonic() + timeout_s
+        passed: list[Any] = []
         while True:
             for k, msg in enumerate(self.backlog):
                 if pred(msg):
+                    passed += self.backlog[: k + 1]
                     del self.backlog[: k + 1]
-                    return msg
+                    return passed
+            passed += self.backlog
             self.backlog.clear()
             if time.monotonic() >= end:
                 break
             self.poll(0.05)
         raise AssertionError(f"{what} not received within {timeout_s} s")
+
+    def wait(self, pred: Callable[[Any], bool], timeout_s: float = 5.0, what: str = "message") -> Any:
+        return self.until(pred, timeout_s, what)[-1]
+
+    def sim_window(self, sim_ms: int, *, skip_ms: int = 0, kinds: tuple[str, ...] = (),
+                   clock: str = "LOCAL_POSITION_NED", timeout_s: float = 60.0) -> list[Any]:
+        """The messages of the next `sim_ms` of the vehicle's own clock (`clock`.time_boot_ms, after
+        skipping `skip_ms` of it) and until each of `kinds` arrived: a window in simulator time, so a
+        loaded box changes how long it takes, not what it holds. The wall timeout only catches a hang."""
+        first = self.wait(lambda m: m.get_type() == clock, timeout_s, what=clock).time_boot_ms
+        got: list[Any] = []
+        now = first
+        end = time.monotonic() + timeout_s
+        while now - first < skip_ms + sim_ms or not {m.get_type() for m in got} >= set(kinds):
+            assert time.monotonic() < end, f"{sim_ms} sim ms of {clock} and {kinds} not seen in {timeout_s} s"
+            for msg in self.poll(0.05):
+                now = msg.time_boot_ms if msg.get_type() == clock else now
+                if now - first >= skip_ms:
+                    got.append(msg)
+        self.backlog.clear()
+        return got
 
     def send_raw(self, data: bytes, addr: tuple[str, int] | None = None) -> None:
         if self.tcp:
@@ -125,8 +151,15 @@ def test_identity_heartbeat_and_both_links(px4: Any) -> None:
         assert hb.custom_mode == (4 << 16) | (3 << 24)  # AUTO_LOITER
         assert (hb.system_status, hb.mavlink_version) == (M.MAV_STATE_STANDBY, 3)
         assert hb.get_header().mlen >= 0 and hb.get_msgbuf()[0] == 0xFD  # MAVLink 2
-    seen = gcs.poll(1.5)
-    assert {m.get_srcSystem() for m in _of(seen, "HEARTBEAT")} == {1, 2}  # the shared GCS port hears everyone
+    heard: set[int] = set()
+
+    def both_heard(msg: Any) -> bool:
+        if msg.get_type() == "HEARTBEAT":
+            heard.add(msg.get_srcSystem())
+        return heard >= {1, 2}
+
+    gcs.until(both_heard, what="HEARTBEATs of both vehicles on the shared GCS port")
+    assert heard == {1, 2}  # the shared GCS port hears everyone, and only them
     vehicles = sim.ready["vehicles"]
     assert [v["sysid"] for v in vehicles] == [1, 2] and vehicles[0]["gcs"]["remote"].endswith(
         str(gcs.sock.getsockname()[1])
@@ -135,20 +168,11 @@ def test_identity_heartbeat_and_both_links(px4: Any) -> None:
 
 def test_streams_and_connect_time_answers(px4: Any) -> None:
     _, (v0, _, _) = px4
-    msgs = v0.poll(2.5)
+    kinds = ("ATTITUDE", "SYS_STATUS", "EXTENDED_SYS_STATE", "BATTERY_STATUS", "GPS_RAW_INT", "SYSTEM_TIME",
+             "HOME_POSITION", "MISSION_CURRENT")
+    msgs = v0.sim_window(2000, kinds=kinds)
     assert 45.0 < _rate_hz(_of(msgs, "LOCAL_POSITION_NED")) < 55.0
     assert 45.0 < _rate_hz(_of(msgs, "GLOBAL_POSITION_INT")) < 55.0
-    for kind in (
-        "ATTITUDE",
-        "SYS_STATUS",
-        "EXTENDED_SYS_STATE",
-        "BATTERY_STATUS",
-        "GPS_RAW_INT",
-        "SYSTEM_TIME",
-        "HOME_POSITION",
-        "MISSION_CURRENT",
-    ):
-        assert _of(msgs, kind), kind
     sys_status = _of(msgs, "SYS_STATUS")[-1]
     assert sys_status.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
     assert _of(msgs, "EXTENDED_SYS_STATE")[-1].landed_state == M.MAV_LANDED_STATE_ON_GROUND
@@ -177,26 +201,24 @@ def test_message_interval_is_per_link(px4: Any) -> None:
     v0.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, lpn)
     interval = v0.wait(lambda m: m.get_type() == "MESSAGE_INTERVAL", what="MESSAGE_INTERVAL")
     assert (interval.message_id, interval.interval_us) == (lpn, 200_000)
-    v0.poll(0.3)
-    slow = _of(v0.poll(1.2), "LOCAL_POSITION_NED")
+    # rates in the vehicle's clock, each window starting 300 sim ms after the change (a sample scheduled
+    # at the old rate may still be due)
+    slow = _of(v0.sim_window(1200, skip_ms=300), "LOCAL_POSITION_NED")
     assert 4.0 < _rate_hz(slow) < 6.0
-    gcs.poll(0.2)  # drain what queued up while nobody read this socket
-    fast = _of(gcs.poll(0.6), "LOCAL_POSITION_NED", sysid=1)
+    gcs.sim_window(200)  # skip what queued up on this socket while nobody read it
+    fast = _of(gcs.sim_window(600), "LOCAL_POSITION_NED", sysid=1)
     assert _rate_hz(fast) > 45.0  # the GCS link of the same vehicle is untouched
     assert v0.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, lpn, -1).result == M.MAV_RESULT_ACCEPTED
-    v0.poll(0.3)
-    assert not _of(v0.poll(0.6), "LOCAL_POSITION_NED")
+    assert not _of(v0.sim_window(600, skip_ms=300, clock="ATTITUDE"), "LOCAL_POSITION_NED")
     assert v0.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, lpn, 0).result == M.MAV_RESULT_ACCEPTED  # default again
-    v0.poll(0.3)
-    assert _rate_hz(_of(v0.poll(0.5), "LOCAL_POSITION_NED")) > 45.0
+    assert _rate_hz(_of(v0.sim_window(500, skip_ms=300), "LOCAL_POSITION_NED")) > 45.0
 
 
 def test_timesync_ping_and_reply_to_sender(px4: Any) -> None:
     sim, (v0, _, _) = px4
-    v0.poll(0.2)
     v0.send(M.MAVLink_timesync_message(0, 123456789))
-    reply = v0.wait(lambda m: m.get_type() == "TIMESYNC", what="TIMESYNC")
-    assert reply.ts1 == 123456789 and reply.tc1 > 0
+    reply = v0.wait(lambda m: m.get_type() == "TIMESYNC" and m.ts1 == 123456789, what="our TIMESYNC answered")
+    assert reply.tc1 > 0
     v0.send(M.MAVLink_ping_message(42, 7, 0, 0))
     pong = v0.wait(lambda m: m.get_type() == "PING", what="PING")
     assert (pong.time_usec, pong.seq, pong.target_system) == (42, 7, 245)
@@ -246,12 +268,17 @@ def test_malformed_input_is_ignored_counted_and_survived() -> None:
                     1, 1, M.MAV_CMD_DO_SET_MODE, 0, NAN, NAN, NAN, NAN, NAN, NAN, NAN
                 )
             )
-            got = gcs.poll(0.5)
+            # a sentinel after them: loopback keeps the answers in order, so an ACK to any of the above
+            # would come before the sentinel's
+            gcs.send(good)
+            request = M.MAV_CMD_REQUEST_MESSAGE
+            got = gcs.until(lambda m: m.get_type() == "COMMAND_ACK" and m.command == request,
+                            what="the sentinel's ACK")
+            assert got[-1].result == M.MAV_RESULT_ACCEPTED  # still alive
             arm_acks = [m for m in _of(got, "COMMAND_ACK") if m.command == M.MAV_CMD_COMPONENT_ARM_DISARM]
             assert arm_acks == []  # wrong targets are not ours: no ACK, no arming
             hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT")
             assert not hb.base_mode & 128
-            assert gcs.command(M.MAV_CMD_REQUEST_MESSAGE, 148).result == M.MAV_RESULT_ACCEPTED  # still alive
         finally:
             gcs.close()
     counters = sim.stats["counters"]
@@ -266,7 +293,7 @@ def test_loss_and_delay_impairment() -> None:
     with loopback_sim(1, "--loss", "0.5", "--seed", "3") as sim:
         gcs = Gcs(sim.base)
         try:
-            lpn = _of(gcs.poll(2.0), "LOCAL_POSITION_NED")
+            lpn = _of(gcs.sim_window(2000), "LOCAL_POSITION_NED")
         finally:
             gcs.close()
     boots = sorted(m.time_boot_ms for m in lpn)
@@ -289,7 +316,7 @@ def test_scheduled_outage_silences_one_vehicle_on_sim_time() -> None:
     with loopback_sim(2, "--speedup", "4", "--outage", "0:1:2.5") as sim:
         links = [Gcs(sim.base), Gcs(sim.base + 1)]
         try:
-            deadline = time.monotonic() + 6.0
+            deadline = time.monotonic() + 60.0  # a hang guard: the loop ends on the vehicles' clock
             while time.monotonic() < deadline:
                 for link in links:
                     link.poll(0.05)
@@ -302,6 +329,8 @@ def test_scheduled_outage_silences_one_vehicle_on_sim_time() -> None:
                 ]
                 if min(last) > 3500:
                     break
+            else:
+                raise AssertionError(f"the vehicles' clocks reached only {last} ms in 60 s")
         finally:
             for link in links:
                 link.close()
@@ -365,8 +394,8 @@ def test_impairment_is_per_vehicle_and_per_direction() -> None:
         try:
             v0.wait(lambda m: m.get_type() == "HEARTBEAT")  # vehicle 0 still talks ...
             v0.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0))
-            assert not _of(v0.poll(1.0), "COMMAND_ACK")  # ... but hears nothing
-            # vehicle 1 is mute: nothing queued on its socket during that second, nothing arriving now
+            assert not _of(v0.sim_window(1000), "COMMAND_ACK")  # ... but hears nothing in a sim second
+            # vehicle 1 (same simulator clock) is mute: nothing queued on its socket during that second
             assert v1.poll(0.2) == []
         finally:
             v0.close()
