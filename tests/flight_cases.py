@@ -68,20 +68,20 @@ def read_tlog(path: Path) -> TlogContents:
     return TlogContents(counts, {s: np.array(p) for s, p in positions.items()}, last_mode, homes)
 
 
-def listen_modes(port: int, sysids: set[int], duration_s: float = 3.0) -> dict[int, tuple[str, bool]]:
-    """A fresh pymavlink GCS listener on `port`: sysid -> (mode string, armed) of its latest HEARTBEAT."""
+def listen_modes(port: int, sysids: set[int], timeout_s: float = 60.0) -> dict[int, tuple[str, bool]]:
+    """A fresh pymavlink GCS listener on `port`: sysid -> (mode string, armed) of each vehicle's first
+    HEARTBEAT, read until every one of `sysids` has been heard; `timeout_s` only catches a hang (whoever
+    stays silent is missing from the answer)."""
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="common")
     seen: dict[int, tuple[str, bool]] = {}
     try:
-        end = time.monotonic() + duration_s
-        while time.monotonic() < end:
+        end = time.monotonic() + timeout_s
+        while not set(seen) >= sysids and time.monotonic() < end:
             msg = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
             if msg is None or msg.get_srcComponent() != 1:
                 continue
             armed = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             seen[msg.get_srcSystem()] = (mavutil.mode_string_v10(msg), armed)
-            if set(seen) >= sysids and time.monotonic() > end - duration_s / 2:
-                break
     finally:
         conn.close()
     return seen

@@ -54,12 +54,9 @@ def test_cut_link_aborts_and_every_vehicle_ends_holding_or_landing(tmp_path: Pat
                                  out=tmp_path / "run", rerun=("off",), flight=_external(SPEEDUP),
                                  preflight=False)
             result = await fly_mission(request)
-            # every vehicle as the simulator itself reports it, once the outage is over (sim time 50 s)
-            modes: dict[int, tuple[str, bool]] = {}
-            for _ in range(15):
-                modes.update(await asyncio.to_thread(listen_modes, gcs_port, SYSIDS, 4.0))
-                if set(modes) == SYSIDS:
-                    break
+            # every vehicle as the simulator itself reports it; sysid 4 is heard again once its outage
+            # is over (sim time 50 s)
+            modes = await asyncio.to_thread(listen_modes, gcs_port, SYSIDS, 120.0)
         finally:
             await sim.stop()
         return result.summary, modes
@@ -137,29 +134,28 @@ def test_pure_apf_stalls_in_the_u_trap_and_holds(tmp_path: Path, capsys: pytest.
 
 def _second_gcs(gcs_port: int, gcs_bind: tuple[str, int], sysid: int, *, when_main: int | None,
                 mode: tuple[int, int], done: list[str]) -> None:
-    """A second GCS (pymavlink) on the sim's GCS link, as a safety pilot's: once `sysid` has been in PX4
-    main mode `when_main` (None: at once) for 1 s, request `mode` (main, sub) from it until `done`."""
+    """A second GCS (pymavlink) on the sim's GCS link, as a safety pilot's: once `sysid` has sent two
+    HEARTBEATs in PX4 main mode `when_main` (a second of its own 1 Hz clock; None: at its first), request
+    `mode` (main, sub) at each of its HEARTBEATs until one shows it, or until `done`."""
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", dialect="common", source_system=250)
     try:
-        end = time.monotonic() + 120.0
-        since = time.monotonic() - 1.0 if when_main is None else None
-        sent = False
+        end = time.monotonic() + 120.0  # a hang guard: everything below runs on the vehicle's HEARTBEATs
+        in_mode, sent = 0, False
         while time.monotonic() < end and "flight over" not in done:
             msg = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
-            if msg is not None and msg.get_srcSystem() == sysid and msg.get_srcComponent() == 1:
-                main_mode, sub_mode = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
-                if sent and (main_mode, sub_mode) == mode:
-                    done.append("switched")
-                    return
-                if when_main is not None:
-                    since = (since or time.monotonic()) if main_mode == when_main else None
-            if since is not None and time.monotonic() - since > 1.0:
+            if msg is None or msg.get_srcSystem() != sysid or msg.get_srcComponent() != 1:
+                continue
+            main_mode, sub_mode = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
+            if sent and (main_mode, sub_mode) == mode:
+                done.append("switched")
+                return
+            in_mode = in_mode + 1 if when_main is None or main_mode == when_main else 0
+            if in_mode >= (1 if when_main is None else 2):
                 conn.last_address = gcs_bind  # udpin answers its last sender: aim at this vehicle's link
                 conn.mav.command_long_send(sysid, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0,
                                            mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                                            mode[0], mode[1], 0, 0, 0, 0)
                 sent = True
-                since = time.monotonic() - 0.5  # resend every 0.5 s until the HEARTBEAT shows it
     finally:
         conn.close()
 

@@ -208,22 +208,23 @@ def test_every_mission_succeeds_at_30_percent_loss_and_50_ms_each_way(tmp_path: 
 
 
 def _force_disarm(gcs_port: int, bind: tuple[str, int], sysid: int, done: list[str]) -> None:
-    """A second GCS that, once `sysid` has flown OFFBOARD for 2 s, force-disarms it (a kill switch)."""
+    """A second GCS that, once `sysid` has flown OFFBOARD for 2 s of its own clock (three 1 Hz HEARTBEATs),
+    force-disarms it (a kill switch), again at each HEARTBEAT that still shows it armed."""
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", dialect="common", source_system=250)
     try:
-        since: float | None = None
-        end = time.monotonic() + HANG_S
+        offboard = 0
+        end = time.monotonic() + HANG_S  # a hang guard: everything below runs on the vehicle's HEARTBEATs
         while time.monotonic() < end and "flight over" not in done:
             msg = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
             if msg is None or msg.get_srcSystem() != sysid or msg.get_srcComponent() != 1:
                 continue
             armed = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            if mavutil.mode_string_v10(msg) == PX4_OFFBOARD and armed:
-                since = since or time.monotonic()
-            if since is not None and not armed:
+            if offboard >= 3 and not armed:
                 done.append("disarmed")
                 return
-            if since is not None and time.monotonic() - since > 2.0:
+            if offboard < 3:
+                offboard = offboard + 1 if mavutil.mode_string_v10(msg) == PX4_OFFBOARD and armed else 0
+            if offboard >= 3:
                 conn.last_address = bind
                 conn.mav.command_long_send(sysid, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
                                            0, 21196, 0, 0, 0, 0, 0)

@@ -151,7 +151,10 @@ def test_the_first_trigger_cancels_the_flight_and_later_ones_are_only_noted() ->
             os.kill(os.getpid(), signal.SIGTERM)  # a real signal, routed into the switch
             assert await task == "interrupted (SIGTERM)"
             os.kill(os.getpid(), signal.SIGHUP)
-            await asyncio.sleep(0.05)
+            for _ in range(100):  # loop turns, not seconds: the handler runs within the next few
+                if switch.noted:
+                    break
+                await asyncio.sleep(0)
         assert switch.noted == ["interrupted (SIGHUP)"]
         switch.disarm()
         assert not switch.trigger("late") and switch.reason == "interrupted (SIGTERM)"

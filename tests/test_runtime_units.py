@@ -165,9 +165,8 @@ def test_the_simulator_exits_when_the_ground_process_is_killed(tmp_path: Path) -
         assert not _gone(sim_pid)
         ground.kill()
         ground.wait()
-        for _ in range(200):  # the watchdog polls every 0.5 s
-            if _gone(sim_pid):
-                break
+        end = time.monotonic() + 60.0  # a hang guard: the watchdog polls every 0.5 s
+        while not _gone(sim_pid) and time.monotonic() < end:
             time.sleep(0.05)
         assert _gone(sim_pid), "the simulator outlived the ground process that started it"
     finally:
