@@ -41,7 +41,6 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict[int,
     return path, scripted_flight(RerunSink(rec, flush_every_ticks=7, compact_path=path))
 
 
-@pytest.mark.integration
 def test_live_recording_has_the_scene_and_no_wall_clock(live) -> None:  # type: ignore[no-untyped-def]
     path, _ = live
     paths = entity_paths(path)
@@ -67,7 +66,6 @@ def test_live_recording_has_the_scene_and_no_wall_clock(live) -> None:  # type: 
     assert path.with_suffix(".rbl").is_file()  # and its blueprint is beside it
 
 
-@pytest.mark.integration
 def test_live_positions_setpoints_and_signals_equal_what_was_logged(live) -> None:  # type: ignore[no-untyped-def]
     path, flown = live
     for sid in SYSIDS:
@@ -97,7 +95,6 @@ def test_live_positions_setpoints_and_signals_equal_what_was_logged(live) -> Non
     assert "uav2: mode hold" in flat and "uav1: armed" in flat and "fleet: replan requested" in flat
 
 
-@pytest.mark.integration
 def test_replay_of_the_flight_tlog_matches_the_live_tracks(live, tmp_path: Path) -> None:  # type: ignore
     path, flown = live
     tlog = tmp_path / "flight.tlog"
