@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
-from mavformation.bench.ideal_fleet import fly_ideal
+from mavformation.bench.ideal_fleet import FlightResult, fly_ideal
 from mavformation.config import ControlConfig, MotionConfig
 from mavformation.errors import StabilityError
 from mavformation.formation.control import (
@@ -33,6 +35,13 @@ def _passage_maneuver() -> Maneuver:
 
 
 MANEUVER = _passage_maneuver()
+
+
+@functools.cache  # the ideal fleet is deterministic: each law's flight is flown once for every test
+def _flown(law: str) -> FlightResult:
+    """The passage flown by the ideal fleet with `law` and its derated gains."""
+    return fly_ideal(FormationController(GRAPH, MANEUVER, derated_gains(GRAPH, ControlConfig(), law)), WORLD,
+                     vehicle_radius_m=CONFIG.vehicle_radius_m)
 
 # §6.3: (dt, law, k_p, k_v) -> spectral radius of the semi-implicit Euler loop, no telemetry delay.
 TABLE = [
@@ -91,8 +100,7 @@ def test_target_law_commands_the_followers_onto_the_leaders_affine_image() -> No
 
 
 def test_ideal_closed_loop_holds_the_formation_through_the_passage() -> None:
-    result = fly_ideal(FormationController(GRAPH, MANEUVER, ControlConfig()), WORLD,
-                       vehicle_radius_m=CONFIG.vehicle_radius_m)
+    result = _flown("target")  # the default law, whose gains derating leaves as they are (test below)
     assert result.success, result
     assert result.max_dpf_m <= 0.5
     assert result.min_separation_m >= CONFIG.separation_m
@@ -122,9 +130,7 @@ def test_derating_picks_the_most_stable_gains_and_keeps_k_p_for_consensus() -> N
 def test_every_law_flies_the_passage_with_its_derated_gains_target_best() -> None:
     errors = {}
     for law in ("consensus", "feedforward", "target"):
-        control = derated_gains(GRAPH, ControlConfig(), law)
-        result = fly_ideal(FormationController(GRAPH, MANEUVER, control), WORLD,
-                           vehicle_radius_m=CONFIG.vehicle_radius_m)
+        result = _flown(law)
         assert result.success, (law, result)
         # the flight settles on the goal instead of stopping a fixed time after the maneuver
         assert result.goal_error_m <= 1.0 and result.duration_s >= MANEUVER.duration_s + 3.0
