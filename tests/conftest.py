@@ -10,7 +10,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from contextlib import ExitStack
 from typing import Any
 
@@ -56,7 +56,7 @@ _idle_marked: list[str] = []  # marked tests that did neither
 
 
 @pytest.hookimpl(wrapper=True)
-def pytest_fixture_setup(fixturedef: pytest.FixtureDef[Any]) -> Iterator[Any]:
+def pytest_fixture_setup(fixturedef: pytest.FixtureDef[Any]) -> Generator[None, object, object]:
     before = io_guard.GUARD.events
     try:
         return (yield)
@@ -66,7 +66,7 @@ def pytest_fixture_setup(fixturedef: pytest.FixtureDef[Any]) -> Iterator[Any]:
 
 
 @pytest.hookimpl(wrapper=True)
-def pytest_runtest_protocol(item: pytest.Item) -> Iterator[object]:
+def pytest_runtest_protocol(item: pytest.Item) -> Generator[None, object, object]:
     marked = item.get_closest_marker("integration") is not None
     before = io_guard.GUARD.events
     io_guard.GUARD.test = None if marked else item.nodeid
@@ -74,7 +74,8 @@ def pytest_runtest_protocol(item: pytest.Item) -> Iterator[object]:
         return (yield)
     finally:
         io_guard.GUARD.test = None
-        used = io_guard.GUARD.events > before or not _io_fixtures.isdisjoint(item.fixturenames)
+        fixtures = getattr(item, "fixturenames", ())
+        used = io_guard.GUARD.events > before or not _io_fixtures.isdisjoint(fixtures)
         if marked and not used:
             _idle_marked.append(item.nodeid)
 
