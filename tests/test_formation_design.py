@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 
 from mavformation.config import ControlConfig, FormationConfig
 from mavformation.errors import FormationError
@@ -82,8 +82,19 @@ def test_generated_graphs_on_rings(count: int) -> None:
     assert degree <= 8
 
 
+# Hypothesis found this one: most points on the two axes, so the nearest triangles of many new vertices
+# are thin and an anchor with Σ|a| ~ 1e3 made the stress's spread hide its rank N - 3 in rounding.
+AXES_HEAVY = np.array([
+    [31.08, 0.0], [0.0, 24.0], [0.0, 4.32], [0.0, 7.0], [0.0, 39.35], [2.95, 0.0], [0.0, 9.98],
+    [29.85, 33.02], [34.75, 38.98], [0.0, 37.6], [21.1, 31.17], [2.39, 13.64], [39.0, 0.0], [0.0, 33.14],
+    [37.91, 23.19], [0.0, 30.62], [10.25, 35.8], [20.36, 0.0], [12.25, 14.3], [0.0, 5.86], [27.91, 0.0],
+    [0.0, 8.44], [21.61, 34.26], [1.53, 0.0], [0.0, 35.0], [20.0, 22.5], [4.0, 0.0], [0.0, 0.0],
+    [0.0, 2.0], [0.0, 1.0]])
+
+
 @settings(max_examples=30, deadline=None)
 @given(formation_points())
+@example(AXES_HEAVY)
 def test_generated_graphs_on_random_point_sets(points: np.ndarray) -> None:
     check_generated(points)
     config = complete_design(FormationConfig(positions_m=points))

@@ -9,7 +9,9 @@ edges (w ⊥ 1, r_x, r_y). Each w has a 1 at its own new vertex, so the N − 3 
 Ω₀ = Σ w wᵀ is PSD of rank exactly N − 3: a certificate by construction, for any positions that span
 the plane, with 3N − 6 edges (edges whose total weight is zero are then dropped while every vertex keeps
 degree ≥ 3). Vertices are added nearest-first, and each joins the nearby triangle that is closest,
-best conditioned (small |a|) and least used, which keeps the edges local and the degrees small.
+best conditioned (small |a|) and least used, which keeps the edges local and the degrees small; when no
+nearby triangle is conditioned (Σ|a| ≤ 8, e.g. many vertices on one line) it looks among all of them,
+since a huge |a| gives weights whose spread hides the rank N − 3 in rounding.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ _NEAR = 8  # a new vertex looks for its triangle among its 8 nearest placed vert
 _FLAT = 1e-3  # a triangle with twice-area < 1e-3 · (longest side)² counts as collinear
 _W_BARY = 0.5  # cost weights: Σ|a| (conditioning) and the degrees of the triangle's vertices
 _W_DEGREE = 1.0
+_MAX_BARY = 8.0  # a triangle whose Σ|a| exceeds this is a poor anchor (huge weights): look further
 _TRIM_UP_TO = 12  # suggestions of at most this many edges are made minimal (one test per edge)
 
 
@@ -118,12 +121,18 @@ def generate_graph(positions_m: FloatArray) -> GeneratedGraph:
         local = sorted({t for u in near for t in by_vertex[u] if set(tri_vertices[t].tolist()) <= set(near)})
         target = np.append(pos[v], 1.0)
         best: tuple[tuple[int, int, int], FloatArray] | None = None
-        for candidates in (np.array(local, dtype=np.intp), np.arange(count)):
+        local_pool = np.array(local, dtype=np.intp)
+        for candidates in (local_pool, np.arange(count)):
             pool = candidates[tri_spans[candidates]]
             if pool.size == 0:
                 continue
             bary = tri_inverse[pool] @ target  # (P, 3)
             corners = tri_vertices[pool]
+            conditioned = np.abs(bary).sum(axis=1) <= _MAX_BARY
+            if conditioned.any():
+                bary, corners = bary[conditioned], corners[conditioned]
+            elif candidates is local_pool:
+                continue  # no well-conditioned triangle nearby: search them all
             cost = (dist[v, corners].sum(axis=1) / spacing + _W_BARY * np.abs(bary).sum(axis=1)
                     + _W_DEGREE * degree[corners].sum(axis=1) / 3.0)
             pick = int(np.argmin(cost))  # the first of equal costs: deterministic
