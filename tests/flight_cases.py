@@ -4,10 +4,11 @@ the tlog with pymavlink, listen to the vehicles' GCS links, write small mission 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Coroutine, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -15,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from mavformation.frames import geodetic_to_ned
+from mavformation.runtime.flight import Progress
 from mavformation.runtime.session import FlyRequest, FlyResult, fly_mission
 from mavformation.runtime.simproc import SimOptions
 
@@ -28,15 +30,51 @@ SPEEDUP = 4.0  # the bench flies every mission at 4x with max δpf ~0.3 m: margi
 SAFE_PX4_MODES = frozenset({"LOITER", "POSCTL", "LAND", "RTL"})
 
 
-def fly(tmp_path: Path, mission: Path, *, speedup: float = SPEEDUP, timeout_s: float = 240.0,
-        **request: Any) -> FlyResult:
-    """One flight through the public composition root, with real UDP and the real sim process."""
+# A flight that neither ticked nor started a step for this long is hung. Load only slows the ticks, so
+# this replaces a bound on the whole flight; it exceeds the ground's own per-phase wall bound (180 s),
+# which fires first and writes a summary.
+STALL_S = 300.0
+
+
+class _Liveness:
+    """When the flight last showed life (a control tick or a step line), and what that was."""
+
+    def __init__(self, stage: Callable[[str], None] | None) -> None:
+        self.last_s = time.monotonic()
+        self.what = "starting"
+        self._stage = stage
+
+    def tick(self, progress: Progress) -> None:
+        self.last_s = time.monotonic()
+        self.what = f"{progress.phase} at vehicle t = {progress.vehicle_time_s:.1f} s"
+
+    def line(self, text: str) -> None:
+        self.last_s = time.monotonic()
+        self.what = text
+        if self._stage is not None:
+            self._stage(text)
+
+
+async def _unless_stalled(flight: Coroutine[Any, Any, FlyResult], live: _Liveness) -> FlyResult:
+    task = asyncio.ensure_future(flight)
+    while not (await asyncio.wait({task}, timeout=1.0))[0]:
+        if time.monotonic() - live.last_s > STALL_S:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+            raise TimeoutError(f"the flight showed no progress for {STALL_S:.0f} s (last: {live.what})")
+    return task.result()
+
+
+def fly(tmp_path: Path, mission: Path, *, speedup: float = SPEEDUP, **request: Any) -> FlyResult:
+    """One flight through the public composition root, with real UDP and the real sim process; it runs
+    as long as it makes progress (a hang is a TimeoutError after STALL_S without a tick)."""
     sim = request.pop("sim", SimOptions(speedup=speedup))
     flight = {"wait_landed": False, **request.pop("flight", {})}
-    stage = request.pop("stage", None)  # told each step of the flight (phases, fleet events)
+    live = _Liveness(request.pop("stage", None))  # stage: told each step (phases, fleet events)
     req = FlyRequest(mission_path=mission, sim=sim, out=tmp_path / "run", runs_root=tmp_path,
                      rerun=request.pop("rerun", ("off",)), flight=flight, **request)
-    return asyncio.run(asyncio.wait_for(fly_mission(req, stage=stage), timeout_s))
+    return asyncio.run(_unless_stalled(fly_mission(req, live.tick, stage=live.line), live))
 
 
 @dataclass(frozen=True, slots=True)

@@ -99,7 +99,7 @@ def test_a_20x_flight_with_every_core_busy_still_ends_safe(tmp_path: Path) -> No
     mission = short_mission(tmp_path)
     with busy_cores(True, HANG_S) as busy:
         assert busy == (os.cpu_count() or 1)
-        summary = fly(tmp_path, mission, speedup=20.0, timeout_s=HANG_S).summary
+        summary = fly(tmp_path, mission, speedup=20.0).summary
     assert summary["success"], summary["outcome"]
     assert summary["min_separation_m"] >= 1.5 and summary["min_clearance_m"] > 0.0
     assert summary["max_dpf_m"] <= 1.0
@@ -173,7 +173,7 @@ def test_an_outage_shorter_than_the_window_resumes_and_a_longer_one_aborts_first
     start = 20.0  # sim seconds: mid-maneuver
     sim = SimOptions(speedup=8.0, outages=(Outage(3, start, start + outage_s),))
     # the outage is scheduled on the vehicles' clock: no preflight, which would move the maneuver later
-    summary = fly(tmp_path, mission, sim=sim, timeout_s=HANG_S, preflight=False).summary
+    summary = fly(tmp_path, mission, sim=sim, preflight=False).summary
     window, vehicle_timeout = summary["failsafe"]["abort_after_s"], summary["failsafe"]["vehicle_timeout_s"]
     assert (window, vehicle_timeout) == (STALE_ABORT_S, STALE_ABORT_S + FAILSAFE_MARGIN_S)
     events = summary["events"]
@@ -199,7 +199,7 @@ def test_an_outage_shorter_than_the_window_resumes_and_a_longer_one_aborts_first
 def test_every_mission_succeeds_at_30_percent_loss_and_50_ms_each_way(tmp_path: Path, name: str) -> None:
     mission = load_mission(MISSIONS / f"{name}.toml")
     sim = SimOptions(speedup=8.0, loss=0.3, delay_ms=50.0)
-    summary = fly(tmp_path, MISSIONS / f"{name}.toml", sim=sim, timeout_s=HANG_S).summary
+    summary = fly(tmp_path, MISSIONS / f"{name}.toml", sim=sim).summary
     assert summary["success"], summary["outcome"]
     assert summary["min_separation_m"] >= mission.formation.separation_m
     assert summary["min_clearance_m"] > 0.0 and summary["max_dpf_m"] <= 1.0

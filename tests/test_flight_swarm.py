@@ -15,12 +15,12 @@ from tests.support import MISSIONS
 pytestmark = pytest.mark.integration
 
 
-@pytest.mark.timeout(960)
+@pytest.mark.timeout(2400)  # 50 vehicles in lockstep: ~5 min idle, several times that on busy cores
 def test_swarm_50_flies_through_the_clutter_keeping_separation(tmp_path: Path) -> None:
     path = MISSIONS / "swarm_50.toml"
     mission = load_mission(path)
     # in lockstep a speed-up is only an upper bound: 50 vehicles run as fast as this box can keep up
-    result = fly(tmp_path, path, speedup=4.0, timeout_s=900.0)
+    result = fly(tmp_path, path, speedup=4.0)
     summary = result.summary
     assert summary["success"], summary["outcome"]
     assert summary["min_separation_m"] >= mission.formation.separation_m
