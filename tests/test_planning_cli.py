@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -123,21 +124,22 @@ def test_outputs_into_a_missing_folder_fail_before_any_work(tmp_path: Path,
 
 
 @pytest.mark.integration
-def test_plan_serve_keeps_the_recording_up_until_interrupted() -> None:
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=lambda s: s.name)
+def test_plan_serve_keeps_the_recording_up_until_interrupted(stop: signal.Signals) -> None:
     """`--rerun serve`: the recording lives in this process, so plan must not exit (and drop it) until
-    Ctrl-C; it listens on loopback only."""
-    import signal
-
+    Ctrl-C, SIGTERM or SIGHUP; it listens on loopback only, and its web server (a process in its own
+    session) goes with it whichever of them ends it."""
     port = free_tcp_port()
     argv = [sys.executable, "-m", "mavformation.cli", "plan", str(MISSIONS / "u_trap.toml"), "--no-maneuver",
             "--rerun", "serve", str(port)]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         LineReader(proc.stdout).until("press Ctrl-C to stop", timeout_s=120.0)
-        assert tcp_listeners(port) == {"127.0.0.1"}
+        assert tcp_listeners(port) == {"127.0.0.1"} and tcp_listeners(port + 1) == {"127.0.0.1"}
         assert proc.poll() is None
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(stop)
         assert proc.wait(timeout=20) == 0
+        assert tcp_listeners(port) == set() and tcp_listeners(port + 1) == set()
     finally:
         if proc.poll() is None:
             proc.kill()

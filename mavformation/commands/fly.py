@@ -29,7 +29,7 @@ from mavformation.bridge.signing import SigningKey
 from mavformation.commands.vehicles import add_vehicle_arguments, connect_of, fleet_from_args
 from mavformation.config import FOLLOWER_LAWS, PLANNER_NAMES, SHAPE_MODES
 from mavformation.errors import MavformationError
-from mavformation.runtime.abort import AbortSwitch, signal_handlers
+from mavformation.runtime.abort import SIGNAL_REASONS, AbortSwitch, signal_handlers
 from mavformation.runtime.flight import Progress
 from mavformation.runtime.session import FlyRequest, FlyResult, Overrides, fly_mission
 from mavformation.runtime.simproc import Outage, SimOptions
@@ -187,7 +187,10 @@ def run(args: argparse.Namespace) -> int:
     print(summary["outcome"])
     print(f"run directory: {result.run_dir}")
     if result.serving is not None:
-        from mavformation.telemetry.targets import serve_then_finish  # noqa: PLC0415 - loads rerun
+        from mavformation.telemetry.targets import finish, serve_then_finish  # noqa: PLC0415 - loads rerun
 
-        serve_then_finish(result.serving)
+        if summary["reason"] in SIGNAL_REASONS.values():
+            finish(result.serving)  # a signal asked the process to end: do not stay up serving
+        else:
+            serve_then_finish(result.serving)
     return 0 if summary["success"] else 1

@@ -14,6 +14,7 @@ import atexit
 import logging
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import tempfile
@@ -145,17 +146,27 @@ def spawn_viewer(port: int = DEFAULT_VIEWER_PORT, timeout_s: float = SPAWN_TIMEO
 SERVE_PROMPT = "serving the recording; press Ctrl-C to stop"
 
 
+def _stop_serving(_signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def serve_until_interrupted(sleep: Callable[[float], None] = time.sleep, *,
                             prompt: str = SERVE_PROMPT) -> None:
     """A `serve` recording lives in the server this process started: keep the process (and so the
-    server) up until Ctrl-C, for the commands that end right after logging (replay, plan, fly). The
-    prompt is printed inside the Ctrl-C guard, so a Ctrl-C right after it still ends cleanly."""
+    server) up until Ctrl-C, SIGTERM or SIGHUP, for the commands that end right after logging (replay,
+    plan, fly). The prompt is printed inside the guard, so a Ctrl-C right after it still ends cleanly.
+    SIGTERM and SIGHUP end the wait like Ctrl-C: their default action would skip the cleanup and leave
+    the server (its own session) running."""
+    previous = {signum: signal.signal(signum, _stop_serving) for signum in (signal.SIGTERM, signal.SIGHUP)}
     try:
         print(prompt, flush=True)
         while True:
             sleep(3600.0)
     except KeyboardInterrupt:
         return
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 def serve_then_finish(rec: rr.RecordingStream) -> None:
