@@ -1,10 +1,9 @@
-"""The runtime's pieces that need no vehicles: the assembly move, the recorder's δpf, the run
+"""The runtime's pieces that need no vehicles: the recorder's δpf, the run
 directory and table, free ports, the simulator process failing to start, and the flight's traced plan."""
 
 from __future__ import annotations
 
 import asyncio
-import math
 import os
 import signal
 import socket
@@ -15,17 +14,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from mavformation.errors import LinkError
-from mavformation.formation.metrics import min_separation_m
 from mavformation.formation.shape import build_shape
 from mavformation.formation.stress import build_graph
 from mavformation.geometry import Circle
 from mavformation.maneuver_pipeline import plan_maneuver
 from mavformation.mission import load_mission
-from mavformation.runtime.assembly import Assembly
 from mavformation.runtime.prepare import prepare_flight
 from mavformation.runtime.simproc import SimOptions, SimProcess, free_port_block
 from mavformation.runtime.summary import FlightRecorder, format_table, run_directory
@@ -34,24 +29,6 @@ from tests.support import MISSIONS, LineReader
 
 FORMATION = load_mission(MISSIONS / "u_trap.toml").formation
 OFFSETS = FORMATION.positions_m - np.array([1.0, 0.0])  # box centre of the docs/algorithms.md §4.4 design
-
-
-@settings(max_examples=60, deadline=None)
-@given(theta=st.floats(-math.pi, math.pi), s_par=st.floats(0.75, 1.0), s_perp=st.floats(0.375, 1.0),
-       u=st.floats(0.0, 1.0))
-def test_assembly_never_squeezes_below_its_end_shape(theta: float, s_par: float, s_perp: float,
-                                                     u: float) -> None:
-    assembly = Assembly(offsets_m=OFFSETS, center_from_m=np.array([5.0, 5.0]),
-                        center_to_m=np.array([7.0, 4.0]), theta_from_rad=0.0, theta_to_rad=theta,
-                        s_par_to=s_par, s_perp_to=s_perp, duration_s=4.0, fit_residual_m=0.0,
-                        residuals_m=np.zeros_like(OFFSETS))
-    end = min_separation_m(assembly.targets_at(4.0))
-    assert min_separation_m(assembly.targets_at(4.0 * u)) >= end - 1e-9
-    np.testing.assert_allclose(assembly.targets_at(0.0), OFFSETS + np.array([5.0, 5.0]), atol=1e-12)
-    commands = assembly.commands(4.0 * u)
-    assert commands.velocity_m_s.shape == OFFSETS.shape
-    if u in (0.0, 1.0):  # smoothstep: at rest at both ends
-        np.testing.assert_allclose(commands.velocity_m_s, 0.0, atol=1e-2)
 
 
 def test_recorder_computes_dpf_from_fresh_ticks_only() -> None:

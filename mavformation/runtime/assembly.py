@@ -1,111 +1,366 @@
-"""The assembly move: from the formation as it took off to the maneuver's first station, as one affine motion.
+"""The assembly: collision-free moves from where the vehicles are to the maneuver's first slots.
 
-After take-off the vehicles stand in the nominal shape (heading east, unit scale) around some centre;
-the maneuver starts at the tape's first station with heading θ(0) and scales s∥(0), s⊥(0). Moving every
-vehicle straight to its first target could squeeze the shape during a rotation (a chord is shorter
-than the arc), so the assembly interpolates the affine parameters themselves — centre, θ, s∥, s⊥ — with
-a smoothstep. Every intermediate configuration is then the nominal shape rotated and scaled between
-the two end scales, so the separation never drops below the smaller end's.
+Every vehicle keeps the slot its role gives it (sysid i flies target i: the formation graph names
+leaders and followers by formation index, so a swap would change who leads). Each vehicle's plan is a
+sequence of straight, rest-to-rest legs, each a trapezoidal speed profile within that vehicle's speed
+and acceleration limits, sampled every `DT_S` on one clock shared by the fleet; between the samples the
+plan *is* the straight-line interpolation (that is what the ground commands), so a pair is checked
+exactly: on each interval both points move linearly and the smallest distance of two linearly moving
+points has a closed form (`min_pair_distance`). A pair (i, j) must keep
+`need = min(d_sep + margin, |start_i - start_j|, |slot_i - slot_j|)` at every instant: never closer than
+d_sep plus the margin, or than where they already are or must end.
 
-The vehicles never stand exactly in the nominal shape (take-off drift, a real fleet's spawn slots), so
-the move starts from where they actually are: each vehicle's residual from the fitted shape is carried
-along and faded out with the same smoothstep, (1 - λ) r_i. The first target is the vehicle's own
-position (no jump) and the last the station's. `min_separation_m` is the smallest pairwise distance of
-the planned move (sampled), the figure the run-time separation guard (guard.py) then protects.
+Prioritized planning. Vehicles are planned one at a time, longest move first; a vehicle not planned yet
+stands where it is. For the vehicle in turn the planner tries, in order of arrival time, the straight leg
+to its slot, legs through a via point to either side and final approaches from 8 directions, each
+starting now or after waiting in steps of `WAIT_STEP_S` (up to the moment every planned vehicle has
+arrived: waiting longer changes nothing). When
+none works because a vehicle not yet planned stands in the way (a swap: each one's slot is where the
+other stands), that vehicle first sidesteps out of the way (a planned leg like any other) and the
+blocked one is tried again; the one that stepped aside is planned to its slot later. If no plan is found
+within `MAX_ROUNDS` tries per vehicle, the next priority order puts that vehicle first (inner slots
+often need to be flown into before their neighbours arrive); after N orders `AssemblyError` names the
+vehicle and what stood in its way.
+
+The ground flies the plan (`AssemblyPlan.commands`): position setpoints on the planned tracks with
+their velocity as feed-forward, on the loop's assembly clock (which the run-time separation guard can
+slow or stop: the whole fleet then slows together along the same tracks, so the plan's separation holds
+at any clock rate). The first setpoint is where each vehicle was told to hold (no jump).
+
+Obstacles: every leg keeps the vehicle's disk `OBSTACLE_MARGIN_M` clear of the raw obstacles (or as clear
+as it took off, if less: a vehicle that took off close to a wall may still leave it). Legs are not
+kept inside the workspace bounds: a fleet may take off outside them.
 """
 
 from __future__ import annotations
 
-import dataclasses
+import itertools
+import math
+from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from mavformation.errors import FlightAbortedError
 from mavformation.formation.control import Commands
-from mavformation.formation.trajectory import Maneuver, station_targets
+from mavformation.runtime.limits import LIMIT_MARGIN, VehicleLimits
+from mavformation.world import World
 
 FloatArray = NDArray[np.float64]
 
-MIN_DURATION_S = 2.0
-# smoothstep peaks at 1.5x the mean speed; a rotation's arc is up to pi/2 times its chord
-_DURATION_PER_M_S = 2.5
-_DIFF_STEP_S = 1e-3
-_CHECK_SAMPLES = 64  # samples of the planned move for its minimum separation
+DT_S = 0.1  # sample spacing of the planned trajectories (the ground ticks at 20 Hz)
+MARGIN_M = 0.5  # above d_sep: a vehicle lags its target by up to ~0.2 m on a rest-to-rest leg
+OBSTACLE_MARGIN_M = 0.3
+WAIT_STEP_S = 0.5
+MAX_ROUNDS = 4  # tries per vehicle (each failed try may sidestep the vehicles in its way)
+_VIA_SCALES = (1.5, 3.0)  # via points this many `need` to either side of a leg's midpoint
+_APPROACH_SCALE = 2.0  # ... or a final approach from this many `need` off the target, in 8 directions
+_APPROACH_DIRECTIONS = 8
+_SIDESTEP_SCALES = (1.5, 3.0)
+_SIDESTEP_DIRECTIONS = 8
 
 
-def _smoothstep(u: float) -> tuple[float, float]:
-    """λ(u) = 3u² - 2u³ and dλ/du on u in [0, 1] (clamped)."""
-    u = min(max(u, 0.0), 1.0)
-    return u * u * (3.0 - 2.0 * u), 6.0 * u * (1.0 - u)
+class AssemblyError(FlightAbortedError):
+    """No collision-free assembly was found (the flight is not flown on)."""
 
 
 @dataclass(frozen=True, slots=True)
-class Assembly:
-    """Affine interpolation from (centre_from, θ_from, s = 1) to the maneuver's station 0 in `duration_s`."""
+class Mover:
+    """One vehicle's limits for the assembly."""
 
-    offsets_m: FloatArray
-    center_from_m: FloatArray
-    center_to_m: FloatArray
-    theta_from_rad: float
-    theta_to_rad: float
-    s_par_to: float
-    s_perp_to: float
-    duration_s: float
-    fit_residual_m: float
-    residuals_m: FloatArray  # (N, 2) where each vehicle stood off the fitted shape, faded out over the move
-    min_separation_m: float = float("inf")
+    speed_m_s: float
+    accel_m_s2: float
 
-    @classmethod
-    def to_maneuver(cls, maneuver: Maneuver, positions_xy_m: FloatArray, cruise_speed_m_s: float,
-                    theta_from_rad: float = 0.0) -> Assembly:
-        """From the vehicles' positions (N, 2), read as the nominal shape at heading `theta_from_rad`.
 
-        The start centre is the least-squares fit of that shape to the positions; `fit_residual_m` is the
-        largest vehicle distance from the fitted shape (large when the vehicles did not start in formation).
-        """
-        p = np.asarray(positions_xy_m, dtype=np.float64)
-        c, s = np.cos(theta_from_rad), np.sin(theta_from_rad)
-        rotated = maneuver.offsets_m @ np.array([[c, -s], [s, c]]).T
-        center_from = np.mean(p - rotated, axis=0)
-        residuals = p - center_from - rotated
-        residual = float(np.max(np.hypot(*residuals.T)))
-        end = maneuver.targets_at(0.0)
-        distance = float(np.max(np.hypot(*(end - p).T)))
-        duration = max(MIN_DURATION_S, _DURATION_PER_M_S * distance / cruise_speed_m_s)
-        theta_to = float(maneuver.theta_rad[0])
-        # rotate the short way round
-        theta_to = theta_from_rad + float(np.angle(np.exp(1j * (theta_to - theta_from_rad))))
-        plan = cls(offsets_m=np.array(maneuver.offsets_m), center_from_m=center_from,
-                   center_to_m=np.array(maneuver.center_m[0]), theta_from_rad=theta_from_rad,
-                   theta_to_rad=theta_to, s_par_to=float(maneuver.s_par[0]),
-                   s_perp_to=float(maneuver.s_perp[0]), duration_s=duration, fit_residual_m=residual,
-                   residuals_m=residuals)
-        moves = np.stack([plan.targets_at(t) for t in np.linspace(0.0, duration, _CHECK_SAMPLES)])
-        i, j = np.triu_indices(len(p), k=1)
-        gaps = np.hypot(*(moves[:, i] - moves[:, j]).transpose(2, 0, 1)) if len(i) else np.array([np.inf])
-        return dataclasses.replace(plan, min_separation_m=float(np.min(gaps)))
+def movers(limits: Sequence[VehicleLimits], cruise_speed_m_s: float, margin: float = LIMIT_MARGIN
+           ) -> list[Mover]:
+    """Each vehicle's assembly limits: the cruise speed, within `margin` of its own speed and acceleration
+    limits as read at connect (limits.py)."""
+    return [Mover(min(cruise_speed_m_s, margin * lim.speed_m_s), margin * lim.accel_m_s2) for lim in limits]
+
+
+def rest_to_rest(a: FloatArray, b: FloatArray, mover: Mover, dt_s: float = DT_S) -> FloatArray:
+    """(K, 2) samples every `dt_s` of a straight trapezoidal move from rest at `a` to rest at `b` (a
+    triangle when too short to reach the speed). The secant speed between samples stays <= the speed
+    and consecutive secant velocities differ by <= accel · dt (s(t) is C¹ with |s''| <= accel)."""
+    length = float(np.hypot(*(b - a)))
+    v, acc = mover.speed_m_s, mover.accel_m_s2
+    if length < 1e-9:
+        return np.array([a], dtype=np.float64)
+    t_acc = min(v / acc, math.sqrt(length / acc))
+    v_peak = acc * t_acc
+    total = 2.0 * t_acc + (length - acc * t_acc * t_acc) / v_peak
+    t = np.minimum(np.arange(math.ceil(total / dt_s) + 1) * dt_s, total)
+    rising = 0.5 * acc * np.minimum(t, t_acc) ** 2
+    cruise = v_peak * np.clip(t - t_acc, 0.0, total - 2.0 * t_acc)
+    braking = np.clip(t - (total - t_acc), 0.0, t_acc)
+    s = rising + cruise + v_peak * braking - 0.5 * acc * braking ** 2
+    s[-1] = length
+    return np.asarray(a + (s / length)[:, None] * (b - a), dtype=np.float64)
+
+
+def _padded(track: FloatArray, length: int) -> FloatArray:
+    """The track held at its last sample up to `length` samples."""
+    if track.shape[0] >= length:
+        return track[:length]
+    return np.concatenate([track, np.repeat(track[-1:], length - track.shape[0], axis=0)])
+
+
+def min_pair_distance(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Exact smallest distance of two piecewise-linear tracks on one clock: a (..., K, 2), b (..., K, 2)
+    -> (...,). On each interval the relative position r(u) = r_k + u (r_{k+1} - r_k), u in [0, 1]; its
+    smallest norm is at u* = clip(-r_k·d / d·d, 0, 1)."""
+    r = a - b
+    if r.shape[-2] == 1:
+        return np.asarray(np.hypot(r[..., 0, 0], r[..., 0, 1]))
+    r0, d = r[..., :-1, :], np.diff(r, axis=-2)
+    dd = np.sum(d * d, axis=-1)
+    u = np.clip(-np.sum(r0 * d, axis=-1) / np.where(dd > 0.0, dd, 1.0), 0.0, 1.0)
+    closest = r0 + u[..., None] * d
+    return np.asarray(np.min(np.hypot(closest[..., 0], closest[..., 1]), axis=-1))
+
+
+def pair_distances(tracks: Sequence[FloatArray]) -> FloatArray:
+    """(N, N) smallest distance of every pair of tracks over the whole plan (inf on the diagonal)."""
+    n = len(tracks)
+    length = max(t.shape[0] for t in tracks)
+    stacked = np.stack([_padded(t, length) for t in tracks])
+    out = np.full((n, n), np.inf)
+    for i in range(n - 1):
+        out[i, i + 1:] = out[i + 1:, i] = min_pair_distance(stacked[i][None], stacked[i + 1:])
+    return out
+
+
+def _leg_clearance(world: World, a: FloatArray, b: FloatArray) -> float:
+    """Smallest distance of the segment [a, b] to the raw obstacles (inf without obstacles)."""
+    if not world.obstacles:
+        return math.inf
+    return float(min(o.segment_distance(a, b)[0] for o in world.obstacles))
+
+
+@dataclass(slots=True)
+class _Planner:
+    starts: FloatArray
+    slots: FloatArray
+    movers: Sequence[Mover]
+    need: FloatArray  # (N, N) required pair distance
+    world: World
+    vehicle_radius_m: float
+    tracks: list[FloatArray]
+    wait_s: float = 0.0  # summed over the vehicles: how long the plan keeps them waiting
+    sidesteps: int = 0
+    failure: tuple[int, list[int]] = (0, [])  # (sysid, sysids in its way) of the last vehicle not planned
+
+    def _clear_of_obstacles(self, k: int, points: Sequence[FloatArray]) -> bool:
+        """Every leg through `points` keeps vehicle k's centre r_a + margin from the obstacles (or as far
+        as it took off, if that is closer)."""
+        if not self.world.obstacles:
+            return True
+        need = min(self.vehicle_radius_m + OBSTACLE_MARGIN_M, float(self.world.distance(self.starts[k])[0]))
+        return all(_leg_clearance(self.world, a, b) >= need for a, b in itertools.pairwise(points))
+
+    def _legs(self, k: int, points: Sequence[FloatArray]) -> FloatArray:
+        """The samples after the first of rest-to-rest legs through `points`."""
+        legs = [rest_to_rest(a, b, self.movers[k])[1:] for a, b in itertools.pairwise(points)]
+        return np.concatenate(legs) if legs else np.zeros((0, 2))
+
+    def _paths(self, k: int, target: FloatArray) -> list[list[FloatArray]]:
+        here = self.tracks[k][-1]
+        paths = [[here, target]]
+        delta = target - here
+        length = float(np.hypot(*delta))
+        if length > 1e-9:
+            normal = np.array([-delta[1], delta[0]]) / length
+            width = float(np.max(np.where(np.isfinite(self.need[k]), self.need[k], 0.0)))
+            for scale in _VIA_SCALES:
+                for side in (1.0, -1.0):
+                    paths.append([here, 0.5 * (here + target) + side * scale * width * normal, target])
+            for phi in np.linspace(0.0, 2.0 * math.pi, _APPROACH_DIRECTIONS, endpoint=False):
+                off = _APPROACH_SCALE * width * np.array([math.cos(phi), math.sin(phi)])
+                paths.append([here, target + off, target])
+        return [p for p in paths if self._clear_of_obstacles(k, p)]
+
+    def _feasible(self, k: int, track: FloatArray) -> bool:
+        others = [j for j in range(len(self.tracks)) if j != k]
+        if not others:
+            return True
+        length = max(track.shape[0], *(self.tracks[j].shape[0] for j in others))
+        gaps = min_pair_distance(_padded(track, length)[None],
+                                 np.stack([_padded(self.tracks[j], length) for j in others]))
+        return bool(np.all(gaps >= self.need[k, others] - 1e-9))
+
+    def leg(self, k: int, target: FloatArray) -> FloatArray | None:
+        """Vehicle k's track extended to `target` at the earliest arrival (straight or via a side point,
+        after the shortest wait), or None."""
+        now = self.tracks[k].shape[0] - 1
+        settled = max(t.shape[0] for t in self.tracks) - 1  # from here on every other vehicle stands
+        step = max(1, round(WAIT_STEP_S / DT_S))
+        starts = [*range(now, settled, step), max(now, settled)]
+        best: tuple[FloatArray, int] | None = None  # (track, samples waited)
+        for points in self._paths(k, target):
+            move = self._legs(k, points)
+            for start in starts:
+                if best is not None and start + 1 + move.shape[0] >= best[0].shape[0]:
+                    break
+                track = np.concatenate([_padded(self.tracks[k], start + 1), move])
+                if self._feasible(k, track):
+                    best = (track, start - now)
+                    break
+        if best is None:
+            return None
+        self.wait_s += best[1] * DT_S
+        return best[0]
+
+    def blockers(self, k: int, pending: Sequence[int]) -> list[int]:
+        """The vehicles not yet planned that stand within their `need` of vehicle k's straight leg."""
+        a, b = self.tracks[k][-1], self.slots[k]
+        out = []
+        for j in pending:
+            if j == k:
+                continue
+            p = self.tracks[j][-1]
+            d = b - a
+            u = float(np.clip(np.dot(p - a, d) / max(float(np.dot(d, d)), 1e-12), 0.0, 1.0))
+            if float(np.hypot(*(p - a - u * d))) < self.need[k, j]:
+                out.append(j)
+        return out
+
+    def sidestep(self, j: int, k: int) -> bool:
+        """Move vehicle j off vehicle k's straight leg (to the nearest side point that clears it)."""
+        a, b = self.tracks[k][-1], self.slots[k]
+        here = self.tracks[j][-1]
+        d = b - a
+        candidates = []
+        for scale in _SIDESTEP_SCALES:
+            for phi in np.linspace(0.0, 2.0 * math.pi, _SIDESTEP_DIRECTIONS, endpoint=False):
+                p = here + scale * self.need[k, j] * np.array([math.cos(phi), math.sin(phi)])
+                u = float(np.clip(np.dot(p - a, d) / max(float(np.dot(d, d)), 1e-12), 0.0, 1.0))
+                off = float(np.hypot(*(p - a - u * d)))
+                if off >= 1.2 * self.need[k, j]:
+                    candidates.append((float(np.hypot(*(p - here))), p))
+        for _, p in sorted(candidates, key=lambda c: c[0]):
+            track = self.leg(j, p)
+            if track is not None:
+                self.tracks[j] = track
+                self.sidesteps += 1
+                return True
+        return False
+
+
+@dataclass(frozen=True, slots=True)
+class AssemblyPlan:
+    """Every vehicle's planned track (N, K, 2), sampled every `dt_s`, and what the plan guarantees."""
+
+    tracks_m: FloatArray
+    dt_s: float
+    min_separation_m: float  # the smallest planned pair distance at any instant
+    required_m: float  # d_sep + margin (pairs that start or end closer keep at least that distance)
+    wait_s: float
+    sidesteps: int
+
+    @property
+    def duration_s(self) -> float:
+        return float((self.tracks_m.shape[1] - 1) * self.dt_s)
+
+    def _interval(self, elapsed_s: float) -> tuple[int, float]:
+        """(k, u): `elapsed_s` lies u of the way through the k-th sample interval (the last at the end)."""
+        last = self.tracks_m.shape[1] - 1
+        if last == 0:
+            return 0, 0.0
+        x = min(max(elapsed_s / self.dt_s, 0.0), float(last))
+        k = min(int(x), last - 1)
+        return k, x - k
 
     def targets_at(self, elapsed_s: float) -> FloatArray:
         """(N, 2) targets after `elapsed_s` seconds of assembly."""
-        lam, _ = _smoothstep(elapsed_s / self.duration_s)
-        center = self.center_from_m + lam * (self.center_to_m - self.center_from_m)
-        theta = self.theta_from_rad + lam * (self.theta_to_rad - self.theta_from_rad)
-        s_par = 1.0 + lam * (self.s_par_to - 1.0)
-        s_perp = 1.0 + lam * (self.s_perp_to - 1.0)
-        shape = station_targets(center[None, :], np.array([theta]), np.array([s_par]), np.array([s_perp]),
-                                self.offsets_m)[0]
-        return np.asarray(shape + (1.0 - lam) * self.residuals_m, dtype=np.float64)
+        k, u = self._interval(elapsed_s)
+        if self.tracks_m.shape[1] == 1:
+            return np.array(self.tracks_m[:, 0])
+        return np.asarray(self.tracks_m[:, k] + u * (self.tracks_m[:, k + 1] - self.tracks_m[:, k]))
 
     def commands(self, elapsed_s: float, rate: float = 1.0) -> Commands:
-        """Position and velocity (central difference) setpoints; no acceleration feed-forward. `rate`: how
-        fast the assembly clock runs now (the separation guard, the vehicles' limits); velocity scales."""
+        """Position setpoints on the tracks and the interval's velocity (times the clock `rate`) as feed-
+        forward; zero velocity once assembled. No acceleration feed-forward (the legs ramp it)."""
         pos = self.targets_at(elapsed_s)
-        ahead = self.targets_at(elapsed_s + _DIFF_STEP_S)
-        behind = self.targets_at(max(elapsed_s - _DIFF_STEP_S, 0.0))
-        span = _DIFF_STEP_S + min(elapsed_s, _DIFF_STEP_S)
-        vel = rate * (ahead - behind) / span
+        vel = np.zeros_like(pos)
+        if not self.done(elapsed_s):
+            k, _ = self._interval(elapsed_s)
+            vel = rate * (self.tracks_m[:, k + 1] - self.tracks_m[:, k]) / self.dt_s
         return Commands(position_m=pos, velocity_m_s=vel, acceleration_m_s2=np.zeros_like(pos))
 
     def done(self, elapsed_s: float) -> bool:
         return elapsed_s >= self.duration_s
+
+    def as_dict(self) -> dict[str, float | int | None]:
+        closest = None if math.isinf(self.min_separation_m) else round(self.min_separation_m, 3)
+        return {"duration_s": round(self.duration_s, 2), "min_planned_separation_m": closest,
+                "required_m": round(self.required_m, 3), "wait_s": round(self.wait_s, 1),
+                "sidesteps": self.sidesteps}
+
+
+def _spread(p: FloatArray) -> FloatArray:
+    """(N, N) distances between the points (inf on the diagonal)."""
+    d = np.hypot(*(p[:, None] - p[None]).transpose(2, 0, 1))
+    np.fill_diagonal(d, np.inf)
+    return np.asarray(d)
+
+
+def _attempt(planner: _Planner, order: Sequence[int], sysids: Sequence[int]) -> int | None:
+    """Plan the vehicles in `order`; None when every one reached its slot, else the index that failed."""
+    pending = deque(order)
+    tries = dict.fromkeys(order, 0)
+    while pending:
+        k = pending.popleft()
+        track = planner.leg(k, planner.slots[k])
+        if track is not None:
+            planner.tracks[k] = track
+            continue
+        tries[k] += 1
+        blocking = planner.blockers(k, pending)
+        if tries[k] >= MAX_ROUNDS or not any([planner.sidestep(j, k) for j in blocking]):
+            planner.failure = (sysids[k], [sysids[j] for j in blocking])
+            return k
+        pending.appendleft(k)
+    return None
+
+
+def plan_assembly(starts_xy_m: FloatArray, slots_xy_m: FloatArray, movers: Sequence[Mover], *,
+                  separation_m: float, world: World, vehicle_radius_m: float, sysids: Sequence[int],
+                  margin_m: float = MARGIN_M) -> AssemblyPlan:
+    """Plan the assembly (module docstring); AssemblyError when no plan is found. A vehicle that cannot
+    be planned in one priority order is moved to the front of the next (up to N orders)."""
+    starts = np.asarray(starts_xy_m, dtype=np.float64)
+    slots = np.asarray(slots_xy_m, dtype=np.float64)
+    n = starts.shape[0]
+    required = separation_m + margin_m
+    close = np.argwhere(np.triu(_spread(slots) < separation_m))
+    if close.size:
+        i, j = close[0]
+        raise AssemblyError(f"assembly: the slots of sysids {sysids[i]} and {sysids[j]} are "
+                            f"{_spread(slots)[i, j]:.2f} m apart, below d_sep {separation_m:g} m")
+    need = np.minimum(required, np.minimum(_spread(starts), _spread(slots)))
+    order = sorted(range(n), key=lambda i: -float(np.hypot(*(slots[i] - starts[i]))))
+    tried: set[tuple[int, ...]] = set()
+    while True:
+        planner = _Planner(starts, slots, movers, need, world, vehicle_radius_m,
+                           tracks=[starts[i][None].copy() for i in range(n)])
+        failed = _attempt(planner, order, sysids)
+        if failed is None:
+            break
+        tried.add(tuple(order))
+        order = [failed, *(i for i in order if i != failed)]
+        if tuple(order) in tried or len(tried) >= n:
+            sysid, blocking = planner.failure
+            k = sysids.index(sysid)
+            who = f" (in the way: sysids {blocking})" if blocking else ""
+            raise AssemblyError(
+                f"assembly: no collision-free move for sysid {sysid} from ({starts[k][0]:.1f}, "
+                f"{starts[k][1]:.1f}) to its slot ({slots[k][0]:.1f}, {slots[k][1]:.1f}) keeping "
+                f"{required:.2f} m between vehicles{who}")
+    length = max(t.shape[0] for t in planner.tracks)
+    tracks = np.stack([_padded(t, length) for t in planner.tracks])
+    gaps = pair_distances(list(tracks))
+    return AssemblyPlan(tracks_m=tracks, dt_s=DT_S, min_separation_m=float(np.min(gaps)), required_m=required,
+                        wait_s=planner.wait_s, sidesteps=planner.sidesteps)

@@ -2,8 +2,8 @@
 
 Ticks follow the vehicles' clock through a `Pacing` (pacing.py): with the built-in simulator in
 lockstep they fall exactly on `t0 + k / rate_hz` vehicle seconds; with external vehicles the loop
-sleeps on the telemetry clock. Phases: `assemble` (an affine move from the take-off shape to the
-maneuver's first station, `assembly.py`), `maneuver`, `goal` (hold at the last station for
+sleeps on the telemetry clock. Phases: `assemble` (the planned collision-free moves from where the
+vehicles are to the maneuver's first station, `assembly.py`), `maneuver`, `goal` (hold at the last station for
 `goal_hold_s`; `end_of_tape` when the plan did not reach the goal).
 
 Reference time. The maneuver's progress clock advances by the tick's period — but a tick that starts
@@ -24,9 +24,10 @@ Telemetry age. Every report's age is known from its stamp; positions are brought
 law assumes (`control.measurement_delay_ticks`) along their reported velocities before the control step,
 so link delay and loss do not add phase lag the stability check did not account for.
 
-Progress rate. The maneuver's progress (and the assembly's clock) runs at r = k · g_guard: k from the
-vehicles' limits (limits.py, fixed at connect), g_guard from the separation guard (guard.py, each tick);
-both scale the references' speed by r and their acceleration by r², never the shape.
+Progress rate. The maneuver's progress runs at r = k · g_guard: k from the vehicles' limits (limits.py,
+fixed at connect), g_guard from the separation guard (guard.py, each tick); both scale the references'
+speed by r and their acceleration by r², never the shape. The assembly's clock runs at g_guard alone:
+its legs are already planned within each vehicle's limits.
 
 Feed-forward limit. An autopilot holds a setpoint's acceleration feed-forward until the next setpoint
 arrives; on a lossy link (30 % loss: three ticks in a row lost ~3 % of the time) a large one acts for
@@ -53,7 +54,7 @@ from mavformation.formation.control import Commands, ControllerState, FormationC
 from mavformation.formation.metrics import formation_error_m, shape_signals
 from mavformation.formation.trajectory import ProgressStep
 from mavformation.frames import enu_to_ned, ned_to_enu, planar_to_ned
-from mavformation.runtime.assembly import Assembly
+from mavformation.runtime.assembly import AssemblyPlan
 from mavformation.runtime.failsafe import FailsafeTiming
 from mavformation.runtime.guard import SeparationGuard, guard_margin_m, horizon_s
 from mavformation.runtime.pacing import Pacing
@@ -110,7 +111,7 @@ class _State:
     stale: StalePolicy
     phase: str = "assemble"
     controller: ControllerState | None = None
-    assembly: Assembly | None = None
+    assembly: AssemblyPlan | None = None
     assembly_elapsed_s: float = 0.0
     reference_s: float = 0.0  # the progress clock's time: vehicle time minus pauses and overruns
     previous_tick_s: float | None = None
@@ -128,7 +129,7 @@ class ControlLoop:
 
     def __init__(self, fleet: Fleet, controller: FormationController, pacing: Pacing, *,
                  settings: LoopSettings, timing: FailsafeTiming, recorder: FlightRecorder,
-                 sink: TelemetrySink, shared_clock: bool, plan_failed: bool,
+                 sink: TelemetrySink, shared_clock: bool, plan_failed: bool, assembly: AssemblyPlan,
                  event: Callable[..., None], set_phase: Callable[[str], None],
                  progress: Callable[[Progress], None] | None = None,
                  wall_clock: Callable[[], float] = time.monotonic) -> None:
@@ -140,6 +141,7 @@ class ControlLoop:
         self.recorder = recorder
         self.sink = sink
         self.plan_failed = plan_failed
+        self.assembly = assembly
         self.event = event
         self.set_phase = set_phase
         self.progress = progress
@@ -197,14 +199,9 @@ class ControlLoop:
                     return not self.plan_failed
 
     def _initial_state(self) -> _State:
-        """The loop's state before its first tick: the assembly from where the vehicles are."""
-        xy, _ = positions(self.fleet.snapshot())
+        """The loop's state before its first tick: the planned assembly from where the vehicles hold."""
         state = _State(stale=StalePolicy(self.timing), controller=self.controller.initial_state(),
-                       accelerations_m_s2=np.zeros((len(self.fleet), 2)))
-        state.assembly = Assembly.to_maneuver(self.controller.maneuver, xy, self.settings.cruise_speed_m_s)
-        self.event(None, f"assembly: {state.assembly.duration_s:.1f} s from the vehicles' positions "
-                         f"(up to {state.assembly.fit_residual_m:.2f} m off the shape), closest pair "
-                         f"{state.assembly.min_separation_m:.2f} m")
+                       accelerations_m_s2=np.zeros((len(self.fleet), 2)), assembly=self.assembly)
         self.set_phase("assemble")
         return state
 
@@ -269,21 +266,21 @@ class ControlLoop:
         assumed = controller.control.measurement_delay_ticks / self.settings.rate_hz
         shift = np.clip(ages - assumed + self._uplink_s(ages), -assumed, timing.hold_after_s)[:, None]
         # the guard judges every vehicle where it is now: a report older than the others moved on too
-        rate = self.settings.progress_factor * self.guard.rate(xy + vel * (shift + assumed), vel,
-                                                               self._planned(state), self._horizon,
-                                                               now_s=now, dt_s=step)
+        guard_rate = self.guard.rate(xy + vel * (shift + assumed), vel, self._planned(state), self._horizon,
+                                     now_s=now, dt_s=step)
+        rate = self.settings.progress_factor * guard_rate
         if (stuck := self.guard.stuck(now)) is not None:
             raise AbortError(stuck)
         rate_dot = (rate - state.rate) / step if step > 0.0 else 0.0
         state.rate = rate
         if state.phase == "assemble":
             assert state.assembly is not None
-            state.assembly_elapsed_s += step * rate
+            state.assembly_elapsed_s += step * guard_rate
             if not state.assembly.done(state.assembly_elapsed_s):
-                return state.assembly.commands(state.assembly_elapsed_s, rate)
+                return state.assembly.commands(state.assembly_elapsed_s, guard_rate)
             if self.settings.assemble_only:
                 state.phase = "assembled"
-                return state.assembly.commands(state.assembly_elapsed_s, rate)
+                return state.assembly.commands(state.assembly_elapsed_s, guard_rate)
             state.phase = "maneuver"
             self.set_phase("maneuver")
             self.recorder.start_maneuver(now)
@@ -305,10 +302,11 @@ class ControlLoop:
 
     def _planned(self, state: _State) -> FloatArray:
         """(K, N, 2) targets over the guard's horizon from the current progress, at its prediction rate."""
-        advance = self._horizon * self.settings.progress_factor * self.guard.predict_rate
+        advance = self._horizon * self.guard.predict_rate
         if state.phase == "assemble":
             assert state.assembly is not None
             return np.stack([state.assembly.targets_at(state.assembly_elapsed_s + h) for h in advance])
+        advance = advance * self.settings.progress_factor
         maneuver = self.controller.maneuver
         assert state.controller is not None
         tau = state.controller.progress.time_s

@@ -41,6 +41,7 @@ from mavformation.bridge.signing import SigningKey
 from mavformation.errors import CommandError, LinkError
 from mavformation.frames import enu_to_ned
 from mavformation.runtime.abort import AbortSwitch
+from mavformation.runtime.assembly import AssemblyError, AssemblyPlan, movers, plan_assembly
 from mavformation.runtime.control_loop import AbortError, ControlLoop, LoopSettings, Progress, positions
 from mavformation.runtime.failsafe import FailsafeTiming, configure_failsafes
 from mavformation.runtime.limits import LIMIT_MARGIN
@@ -163,6 +164,7 @@ class FlightOutcome:
     mission_mode: MissionModeResult | None = None
     vehicle_setup: dict[str, Any] | None = None  # frames, limits and the progress factor used
     guard: dict[str, Any] | None = None  # the separation guard's interventions
+    assembly: dict[str, Any] | None = None  # the planned assembly and the separation flown in it
     security: dict[str, Any] | None = None
 
     def line(self) -> str:
@@ -224,6 +226,7 @@ class _Flight:
         self.vehicle_plans: tuple[VehiclePlan, ...] = ()
         self.mission_mode: MissionModeResult | None = None
         self.setup: VehicleSetup | None = None
+        self.assembly: AssemblyPlan | None = None
 
     def _set_phase(self, phase: str) -> None:
         self.phase = phase
@@ -317,6 +320,8 @@ class _Flight:
             duration = done.vehicle_time_s() - t_first
         rate = done.vehicle_clock_rate() if done is not None else 1.0
         verdict, formation = self._judge()
+        assembly = None if self.assembly is None else {**self.assembly.as_dict(),
+                                                       "flown_min_separation_m": self._assembly_separation()}
         if verdict is not None and not verdict.safe:
             success = False
             breach = "; ".join(f"{b.reason()} (in {self._phase_at(b.time_s)})" for b in verdict.breaches)
@@ -339,6 +344,7 @@ class _Flight:
                              vehicle_setup=None if self.setup is None or done is None
                              else self.setup.as_dict(done.sysids),
                              guard=self.loop.guard.as_dict() if self.loop is not None else None,
+                             assembly=assembly,
                              security=security(done, opts.signing is not None))
 
     async def _fly(self, fleet: Fleet) -> None:
@@ -365,14 +371,31 @@ class _Flight:
         hold = enu_to_ned(xy, opts.altitude_m)
         zeros = hold * 0.0
 
-        async def offboard() -> None:
-            await fleet.set_mode(FlightMode.OFFBOARD)
-
-        await self._bounded(stream_setpoints(pacing, lambda: fleet.send_targets(hold, zeros, zeros),
-                                             prime_s=opts.prime_s, then=offboard),
-                            opts.phase_timeout_wall_s, "entering OFFBOARD")
-        self._event(None, "OFFBOARD on every vehicle")
         controller = self.prepared.controller
+        assert self.setup is not None
+        limits = self.setup.limits
+
+        async def offboard_then_plan() -> AssemblyPlan:
+            await fleet.set_mode(FlightMode.OFFBOARD)
+            self._event(None, "OFFBOARD on every vehicle")
+            # planned off the event loop: the hold setpoints keep streaming meanwhile
+            return await asyncio.to_thread(
+                plan_assembly, xy, controller.maneuver.targets_at(0.0), movers(limits, opts.cruise_speed_m_s),
+                separation_m=self.recorder.separation_m, world=self.recorder.world,
+                vehicle_radius_m=self.recorder.vehicle_radius_m, sysids=fleet.sysids)
+
+        try:
+            self.assembly = await self._bounded(
+                stream_setpoints(pacing, lambda: fleet.send_targets(hold, zeros, zeros), prime_s=opts.prime_s,
+                                 then=offboard_then_plan), opts.phase_timeout_wall_s, "entering OFFBOARD")
+        except AssemblyError as exc:
+            raise AbortError(f"not flying on: {exc}") from exc
+        assert self.assembly is not None
+        self.sink.on_assembly(dict(zip(fleet.sysids, self.assembly.tracks_m, strict=True)))
+        a = self.assembly
+        self._event(None, f"assembly planned: {a.duration_s:.1f} s, closest planned pair "
+                          f"{a.min_separation_m:.2f} m (>= {a.required_m:.2f} m unless a pair starts or ends "
+                          f"closer), {a.wait_s:.1f} s of waiting, {a.sidesteps} sidesteps")
         factor = self.setup.rate.factor if self.setup is not None else 1.0
         settings = LoopSettings(altitude_m=opts.altitude_m, rate_hz=opts.rate_hz,
                                 cruise_speed_m_s=opts.cruise_speed_m_s, goal_hold_s=opts.goal_hold_s,
@@ -384,7 +407,8 @@ class _Flight:
         loop_args: dict[str, Any] = dict(
             settings=settings, timing=self.timing, recorder=self.recorder, sink=self.sink,
             shared_clock=self.lockstep is not None, plan_failed=self.prepared.failure is not None,
-            event=self._event, set_phase=self._set_phase, progress=self.progress, wall_clock=self.wall_clock)
+            assembly=self.assembly, event=self._event, set_phase=self._set_phase, progress=self.progress,
+            wall_clock=self.wall_clock)
         self.loop = ControlLoop(fleet, controller, pacing, **loop_args)
         # the loop's own timeout is in vehicle seconds; twice that on the ground clock only catches a hang
         await self._bounded(self.loop.run(), 2.0 * settings.timeout_s + 60.0, "the control loop")
@@ -445,6 +469,20 @@ class _Flight:
         verdict = judge(aligned, fleet.sysids, r.world, vehicle_radius_m=r.vehicle_radius_m,
                         separation_m=r.separation_m)
         return verdict, r.aligned_numbers(*aligned.fully_observed())
+
+    def _assembly_separation(self) -> float | None:
+        """The closest pair the vehicles reported while assembling (the verdict's method, on that window)."""
+        fleet = self.fleet
+        begins = [t for t, phase in self.phases if phase == "assemble"]
+        if fleet is None or not begins:
+            return None
+        ends = [t for t, phase in self.phases if t > begins[0]]
+        window = (begins[0], ends[0] if ends else fleet.vehicle_time_s())
+        r = self.recorder
+        aligned = align(fleet.tracks(), window_s=window, shared_clock=self.lockstep is not None)
+        closest = judge(aligned, fleet.sysids, r.world, vehicle_radius_m=r.vehicle_radius_m,
+                        separation_m=r.separation_m).min_separation_m
+        return None if closest is None else round(closest, 4)
 
     def _phase_at(self, t_s: float) -> str:
         current = "connect"

@@ -406,6 +406,7 @@ def _summary(mission: Mission, request: FlyRequest, prepared: Prepared, recorder
         "mission_mode": outcome.mission_mode.as_dict() if outcome and outcome.mission_mode else None,
         "vehicle_setup": outcome.vehicle_setup if outcome else None,
         "guard": outcome.guard if outcome else None,
+        "assembly": outcome.assembly if outcome else None,
         "loop": loop,
         "loop_jitter_ms": loop["jitter_vehicle_ms"]["p99"],
         "planner": prepared.stats.as_dict(),

@@ -123,6 +123,9 @@ class TimedSink:
     def on_frames(self, origins_ned_m: Mapping[int, ArrayLike]) -> None:
         self._timed(lambda: self.inner.on_frames(origins_ned_m), self._pending)
 
+    def on_assembly(self, tracks_xy_m: Mapping[int, ArrayLike]) -> None:
+        self._timed(lambda: self.inner.on_assembly(tracks_xy_m), self._pending)
+
     def timed_tap(self, tap: Callable[[int, Any, bytes], None]) -> Callable[[int, Any, bytes], None]:
         """`tap` (a sink's bridge frame tap), its time added to the sink call that follows it."""
         def timed(timestamp_us: int, direction: Any, frame: bytes) -> None:

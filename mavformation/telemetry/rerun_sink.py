@@ -166,6 +166,9 @@ class RerunSink:
                 footprint_xy_m: Sequence[ArrayLike] | None = None) -> None:
         scene.log_plan(self.rec, plan, tape, pruned_xy_m=pruned_xy_m, footprint_xy_m=footprint_xy_m)
 
+    def on_assembly(self, tracks_xy_m: Mapping[int, ArrayLike]) -> None:
+        scene.log_assembly(self.rec, tracks_xy_m)
+
     def on_maneuver(self, maneuver: Any) -> None:
         scene.log_maneuver(self.rec, maneuver)
         theta = getattr(maneuver, "theta_rad", None)

@@ -106,6 +106,10 @@ class RunDirectorySink:
             self._scene["tape_xy_m"] = _points(tape.xy_m)
         self._save_scene()
 
+    def on_assembly(self, tracks_xy_m: Mapping[int, ArrayLike]) -> None:
+        self._scene["assembly_xy_m"] = {str(sysid): _points(track) for sysid, track in tracks_xy_m.items()}
+        self._save_scene()
+
     def on_maneuver(self, maneuver: Any) -> None:
         """The profile is in the .rrd; the report plots the flown signals."""
 

@@ -8,7 +8,7 @@ core builds them. Everything is in the core frame (x east, y north).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -130,6 +130,13 @@ def log_plan(rec: rr.RecordingStream, plan: Any, tape: PathTape | None, *,
         rec.log(f"{layout.PLAN}/footprint",
                 rr.LineStrips2D([closed(p) for p in footprint_xy_m], radii=0.04,
                                 class_ids=layout.FOOTPRINT_CLASS, show_labels=False), static=True)
+
+
+def log_assembly(rec: rr.RecordingStream, tracks_xy_m: Mapping[int, ArrayLike]) -> None:
+    """The planned assembly: one line per vehicle (its sysid's colour) from where it held to its slot."""
+    strips = [_xy(track) for track in tracks_xy_m.values()]
+    rec.log(f"{layout.PLAN}/assembly", rr.LineStrips2D(strips, radii=0.06, class_ids=list(tracks_xy_m),
+                                                       show_labels=False), static=True)
 
 
 def footprint_outlines(maneuver: Any, spacing_m: float = FOOTPRINT_SPACING_M) -> list[FloatArray]:

@@ -82,6 +82,9 @@ class TelemetrySink(Protocol):
         """Each vehicle's (by sysid) LOCAL_NED zero in the mission frame, NED metres: what turns a raw
         LOCAL_POSITION_NED (a frame tap) into a mission-frame position. Snapshots are already mapped."""
 
+    def on_assembly(self, tracks_xy_m: Mapping[int, ArrayLike]) -> None:
+        """The planned assembly: per sysid its (K, 2) core-frame track, one sample per 0.1 s of plan."""
+
     def close(self) -> None:
         """Write everything still buffered and release files and connections. Idempotent."""
 
@@ -128,6 +131,10 @@ class FanoutSink:
     def on_frames(self, origins_ned_m: Mapping[int, ArrayLike]) -> None:
         for sink in self.sinks:
             sink.on_frames(origins_ned_m)
+
+    def on_assembly(self, tracks_xy_m: Mapping[int, ArrayLike]) -> None:
+        for sink in self.sinks:
+            sink.on_assembly(tracks_xy_m)
 
     def close(self) -> None:
         errors: list[Exception] = []
