@@ -25,14 +25,14 @@ import os
 import signal
 import sys
 import tomllib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .flavour import flavour_named
-from .geo import GeoOrigin, local_origins
+from .geo import GeoOrigin, local_origins, scatter_spawns
 from .link import Impairment
 from .ports import MAX_VEHICLES
 from .server import SimConfig, SimServer
@@ -97,11 +97,16 @@ def _param(text: str) -> tuple[int | None, str, float]:
         raise argparse.ArgumentTypeError(f"--param expects [I:]NAME=VALUE, got {text!r}") from None
 
 
-def _scatter(text: str) -> float:
-    value = _floats(text, 1, "--origin-scatter-m")[0]
-    if value < 0.0:
-        raise argparse.ArgumentTypeError(f"--origin-scatter-m must be >= 0, got {text!r}")
-    return value
+def _metres(flag: str) -> Callable[[str], float]:
+    """A parser of one distance >= 0 for `flag` (its errors name the flag)."""
+
+    def parse(text: str) -> float:
+        value = _floats(text, 1, flag)[0]
+        if value < 0.0:
+            raise argparse.ArgumentTypeError(f"{flag} must be >= 0, got {text!r}")
+        return value
+
+    return parse
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -122,10 +127,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--origin-scatter-m",
-        type=_scatter,
+        type=_metres("--origin-scatter-m"),
         default=0.0,
         help="with --local-origin vehicle: move each EKF origin by a seeded random offset so the origins "
         "spread over this many metres",
+    )
+    p.add_argument(
+        "--spawn-scatter-m",
+        type=_metres("--spawn-scatter-m"),
+        default=0.0,
+        help="move each spawn point by a seeded random offset of up to half this many metres (at least "
+        f"{SPAWN_SPACING_M:g} m apart): a fleet that takes off away from its slots",
     )
     p.add_argument("--speedup", type=float, default=1.0, help="sim time = K x wall time")
     p.add_argument("--flavour", choices=("px4", "ardupilot"), default="px4")
@@ -249,6 +261,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         yaw = np.zeros(n)
     if args.home is not None:
         origin = GeoOrigin(*args.home)
+    spawn = scatter_spawns(spawn, args.spawn_scatter_m, SPAWN_SPACING_M, args.seed)
     count = len(spawn)
     if count > MAX_VEHICLES:
         raise SystemExit(

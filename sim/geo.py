@@ -78,11 +78,30 @@ def local_origins(spawn_ned_m: FloatArray, mode: str, scatter_m: float, seed: in
     spawn = np.asarray(spawn_ned_m, dtype=np.float64)
     if mode == "fleet":
         return np.zeros_like(spawn)
-    rng = np.random.default_rng(seed)
-    radius = scatter_m / 2.0 * np.sqrt(rng.random(len(spawn)))
-    angle = rng.uniform(0.0, 2.0 * math.pi, len(spawn))
     origins = spawn.copy()
-    origins[:, 0] += radius * np.cos(angle)
-    origins[:, 1] += radius * np.sin(angle)
+    origins[:, :2] += _disc_offsets(np.random.default_rng(seed), len(spawn), scatter_m / 2.0)
     origins[:, 2] = 0.0
     return origins
+
+
+def _disc_offsets(rng: np.random.Generator, count: int, radius_m: float) -> FloatArray:
+    """(count, 2) uniform random offsets in a disc of `radius_m`."""
+    radius = radius_m * np.sqrt(rng.random(count))
+    angle = rng.uniform(0.0, 2.0 * math.pi, count)
+    return np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=1)
+
+
+def scatter_spawns(spawn_ned_m: FloatArray, scatter_m: float, spacing_m: float, seed: int) -> FloatArray:
+    """The spawn points moved by seeded random offsets of up to ``scatter_m / 2`` (homes scattered as a
+    fleet set down anywhere near its slots: the assembly then flies them in), redrawn until every pair
+    is at least ``spacing_m`` apart. The caller keeps the scatter clear of obstacles."""
+    spawn = np.asarray(spawn_ned_m, dtype=np.float64)
+    if scatter_m <= 0.0 or len(spawn) < 2:
+        return spawn
+    rng = np.random.default_rng(seed + 1)  # not the origins' draw
+    while True:
+        moved = spawn.copy()
+        moved[:, :2] += _disc_offsets(rng, len(spawn), scatter_m / 2.0)
+        gaps = np.hypot(*(moved[:, None, :2] - moved[None, :, :2]).transpose(2, 0, 1))
+        if np.min(gaps[np.triu_indices(len(spawn), k=1)]) >= spacing_m:
+            return moved

@@ -47,6 +47,25 @@ def test_missions_fly_safely_with_every_vehicle_in_its_own_frame(tmp_path: Path,
         assert float(np.min(mission.world.distance(xy))) > mission.formation.vehicle_radius_m
 
 
+def test_a_fleet_taking_off_away_from_its_slots_assembles_without_a_close_pair(tmp_path: Path) -> None:
+    path = MISSIONS / "u_trap.toml"
+    mission = load_mission(path)
+    # every vehicle takes off up to 8 m from its slot (clear of the traps, 20 m away), in its own frame
+    sim = SimOptions(speedup=SPEEDUP, origin_scatter_m=SCATTER_M, spawn_scatter_m=16.0)
+    # (preflight refuses a home more than 2 m from its slot, a fleet set down where it is meant to be: the
+    # assembly from afar is what is under test, so it is skipped as `fly --skip-preflight` would)
+    summary = fly(tmp_path, path, sim=sim, preflight=False).summary
+    assert summary["success"], summary["outcome"]
+    assembly = summary["assembly"]
+    assert assembly["duration_s"] > 8.0  # the vehicles really flew in from afar
+    assert assembly["min_planned_separation_m"] >= assembly["required_m"] - 1e-3
+    # judged on what the vehicles reported while assembling, not on the plan
+    assert assembly["flown_min_separation_m"] >= mission.formation.separation_m
+    assert summary["min_separation_m"] >= mission.formation.separation_m
+    assert summary["min_clearance_m"] > 0.0
+    assert any(e.endswith("sidesteps") and "assembly planned" in e for e in summary["events"])
+
+
 @pytest.mark.parametrize(("flavour", "param", "value"), [("px4", "MPC_XY_VEL_MAX", 1.2),
                                                         ("ardupilot", "WPNAV_SPEED", 120.0)])
 def test_a_slow_vehicle_is_flown_within_its_limit_and_the_guard_holds_the_formation(

@@ -72,6 +72,7 @@ class SimOptions:
         of one port per vehicle. params: `[I:]NAME=VALUE` parameters the vehicles start with.
     local_origin / origin_scatter_m: each vehicle's LOCAL_NED from its own EKF origin at its spawn point,
         scattered over that many metres (`vehicle`, as real vehicles), or from one shared origin (`fleet`).
+    spawn_scatter_m: the vehicles take off up to half that many metres from their formation slots.
     """
 
     speedup: float = 1.0
@@ -87,6 +88,7 @@ class SimOptions:
     params: tuple[str, ...] = ()
     local_origin: Literal["vehicle", "fleet"] = "vehicle"
     origin_scatter_m: float = 0.0
+    spawn_scatter_m: float = 0.0
     signing_key: Path | None = None  # the vehicles sign with this key file (MAVLink 2 signing)
 
     def __post_init__(self) -> None:
@@ -96,8 +98,9 @@ class SimOptions:
             raise ValueError(f"loss must lie in [0, 1) (got {self.loss!r})")
         if self.delay_ms < 0.0 or self.jitter_ms < 0.0:
             raise ValueError(f"delay_ms and jitter_ms must be >= 0 (got {self.delay_ms}, {self.jitter_ms})")
-        if not self.origin_scatter_m >= 0.0:
-            raise ValueError(f"origin_scatter_m must be >= 0 (got {self.origin_scatter_m!r})")
+        for name in ("origin_scatter_m", "spawn_scatter_m"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)!r})")
         if not 0 <= self.gcs_port <= 65535:
             raise ValueError(f"gcs_port must be a UDP port 0..65535 (got {self.gcs_port})")
 
@@ -216,7 +219,8 @@ class SimProcess:
         if options.radio:  # the ground listens on `base`, where the radio sends (its first port is enough)
             args += ["--radio-port", str(base)]
         args += ["--local-origin", options.local_origin,
-                 "--origin-scatter-m", f"{options.origin_scatter_m:g}"]
+                 "--origin-scatter-m", f"{options.origin_scatter_m:g}",
+                 "--spawn-scatter-m", f"{options.spawn_scatter_m:g}"]
         log_file = open(log_path, "wb") if log_path is not None else None  # noqa: SIM115 - closed in stop()
         stderr: Any = log_file if log_file is not None else asyncio.subprocess.DEVNULL
         log.info("starting the simulator: %s", " ".join(args))
