@@ -6,6 +6,7 @@ a vehicle whose origin is unknown is not flown."""
 from __future__ import annotations
 
 import asyncio
+import json
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ from mavformation.runtime.simproc import SimOptions
 from tests.bridge_peer import FAST, Peer
 from tests.flight_cases import SPEEDUP, flight_positions, fly, read_tlog
 from tests.support import MISSIONS
+from tests.telemetry_cases import entity_paths
 
 pytestmark = pytest.mark.integration
 
@@ -54,7 +56,8 @@ def test_a_fleet_taking_off_away_from_its_slots_assembles_without_a_close_pair(t
     sim = SimOptions(speedup=SPEEDUP, origin_scatter_m=SCATTER_M, spawn_scatter_m=16.0)
     # (preflight refuses a home more than 2 m from its slot, a fleet set down where it is meant to be: the
     # assembly from afar is what is under test, so it is skipped as `fly --skip-preflight` would)
-    summary = fly(tmp_path, path, sim=sim, preflight=False).summary
+    result = fly(tmp_path, path, sim=sim, preflight=False, rerun=None)  # (None: the default flight.rrd)
+    summary = result.summary
     assert summary["success"], summary["outcome"]
     assembly = summary["assembly"]
     assert assembly["duration_s"] > 8.0  # the vehicles really flew in from afar
@@ -64,6 +67,10 @@ def test_a_fleet_taking_off_away_from_its_slots_assembles_without_a_close_pair(t
     assert summary["min_separation_m"] >= mission.formation.separation_m
     assert summary["min_clearance_m"] > 0.0
     assert any(e.endswith("sidesteps") and "assembly planned" in e for e in summary["events"])
+    # the plan is in the recording and the run directory's scene, one track per vehicle
+    assert "/world/plan/assembly" in entity_paths(result.run_dir / "flight.rrd")
+    scene = json.loads((result.run_dir / "scene.json").read_text(encoding="utf-8"))
+    assert len(scene["assembly_xy_m"]) == mission.formation.count
 
 
 @pytest.mark.parametrize(("flavour", "param", "value"), [("px4", "MPC_XY_VEL_MAX", 1.2),
