@@ -45,6 +45,7 @@ from numpy.typing import NDArray
 
 from mavformation.errors import FlightAbortedError
 from mavformation.formation.control import Commands
+from mavformation.geometry import point_segment_distance
 from mavformation.runtime.limits import LIMIT_MARGIN, VehicleLimits
 from mavformation.world import World
 
@@ -54,12 +55,14 @@ DT_S = 0.1  # sample spacing of the planned trajectories (the ground ticks at 20
 MARGIN_M = 0.5  # above d_sep: a vehicle lags its target by up to ~0.2 m on a rest-to-rest leg
 OBSTACLE_MARGIN_M = 0.3
 WAIT_STEP_S = 0.5
+_WAIT_BATCH = 8  # waits checked in one vectorized step
 MAX_ROUNDS = 4  # tries per vehicle (each failed try may sidestep the vehicles in its way)
 _VIA_SCALES = (1.5, 3.0)  # via points this many `need` to either side of a leg's midpoint
 _APPROACH_SCALE = 2.0  # ... or a final approach from this many `need` off the target, in 8 directions
 _APPROACH_DIRECTIONS = 8
 _SIDESTEP_SCALES = (1.5, 3.0)
 _SIDESTEP_DIRECTIONS = 8
+_SIDESTEP_CLEAR = 1.2  # a sidestep ends at least this many `need` off the blocked vehicle's leg
 
 
 class AssemblyError(FlightAbortedError):
@@ -113,13 +116,14 @@ def min_pair_distance(a: FloatArray, b: FloatArray) -> FloatArray:
     -> (...,). On each interval the relative position r(u) = r_k + u (r_{k+1} - r_k), u in [0, 1]; its
     smallest norm is at u* = clip(-r_k·d / d·d, 0, 1)."""
     r = a - b
-    if r.shape[-2] == 1:
-        return np.asarray(np.hypot(r[..., 0, 0], r[..., 0, 1]))
-    r0, d = r[..., :-1, :], np.diff(r, axis=-2)
-    dd = np.sum(d * d, axis=-1)
-    u = np.clip(-np.sum(r0 * d, axis=-1) / np.where(dd > 0.0, dd, 1.0), 0.0, 1.0)
-    closest = r0 + u[..., None] * d
-    return np.asarray(np.min(np.hypot(closest[..., 0], closest[..., 1]), axis=-1))
+    x, y = r[..., 0], r[..., 1]
+    if x.shape[-1] == 1:
+        return np.asarray(np.hypot(x[..., 0], y[..., 0]))
+    x0, y0 = x[..., :-1], y[..., :-1]
+    dx, dy = x[..., 1:] - x0, y[..., 1:] - y0
+    dd = dx * dx + dy * dy
+    u = np.clip(-(x0 * dx + y0 * dy) / np.where(dd > 0.0, dd, 1.0), 0.0, 1.0)
+    return np.asarray(np.min(np.hypot(x0 + u * dx, y0 + u * dy), axis=-1))
 
 
 def pair_distances(tracks: Sequence[FloatArray]) -> FloatArray:
@@ -182,14 +186,13 @@ class _Planner:
                 paths.append([here, target + off, target])
         return [p for p in paths if self._clear_of_obstacles(k, p)]
 
-    def _feasible(self, k: int, track: FloatArray) -> bool:
+    def _others(self, k: int, length: int) -> tuple[FloatArray, FloatArray]:
+        """The other vehicles' tracks padded to `length` (M, length, 2) and what vehicle k must keep
+        from each (M,)."""
         others = [j for j in range(len(self.tracks)) if j != k]
         if not others:
-            return True
-        length = max(track.shape[0], *(self.tracks[j].shape[0] for j in others))
-        gaps = min_pair_distance(_padded(track, length)[None],
-                                 np.stack([_padded(self.tracks[j], length) for j in others]))
-        return bool(np.all(gaps >= self.need[k, others] - 1e-9))
+            return np.zeros((0, length, 2)), np.zeros(0)
+        return np.stack([_padded(self.tracks[j], length) for j in others]), self.need[k, others]
 
     def leg(self, k: int, target: FloatArray) -> FloatArray | None:
         """Vehicle k's track extended to `target` at the earliest arrival (straight or via a side point,
@@ -198,15 +201,26 @@ class _Planner:
         settled = max(t.shape[0] for t in self.tracks) - 1  # from here on every other vehicle stands
         step = max(1, round(WAIT_STEP_S / DT_S))
         starts = [*range(now, settled, step), max(now, settled)]
+        moves = [self._legs(k, points) for points in self._paths(k, target)]
+        if not moves:
+            return None
+        length = max(starts[-1] + 1 + max(m.shape[0] for m in moves), settled + 1)
+        others, need = self._others(k, length)
         best: tuple[FloatArray, int] | None = None  # (track, samples waited)
-        for points in self._paths(k, target):
-            move = self._legs(k, points)
-            for start in starts:
-                if best is not None and start + 1 + move.shape[0] >= best[0].shape[0]:
+        for move in moves:
+            for first in range(0, len(starts), _WAIT_BATCH):  # a few waits at once, shortest first
+                batch_starts = starts[first:first + _WAIT_BATCH]
+                if best is not None and batch_starts[0] + 1 + move.shape[0] >= best[0].shape[0]:
                     break
-                track = np.concatenate([_padded(self.tracks[k], start + 1), move])
-                if self._feasible(k, track):
-                    best = (track, start - now)
+                tracks = [np.concatenate([_padded(self.tracks[k], s + 1), move]) for s in batch_starts]
+                # every track of the batch and of the others ends by `span` (all stand still after)
+                span = max(tracks[-1].shape[0], settled + 1)
+                batch = np.stack([_padded(t, span) for t in tracks])
+                gaps = min_pair_distance(batch[:, None], others[None, :, :span])
+                ok = np.flatnonzero(np.all(gaps >= need - 1e-9, axis=1))  # (S, M) -> feasible waits
+                if ok.size:
+                    if best is None or tracks[ok[0]].shape[0] < best[0].shape[0]:
+                        best = (tracks[ok[0]], batch_starts[ok[0]] - now)
                     break
         if best is None:
             return None
@@ -216,29 +230,18 @@ class _Planner:
     def blockers(self, k: int, pending: Sequence[int]) -> list[int]:
         """The vehicles not yet planned that stand within their `need` of vehicle k's straight leg."""
         a, b = self.tracks[k][-1], self.slots[k]
-        out = []
-        for j in pending:
-            if j == k:
-                continue
-            p = self.tracks[j][-1]
-            d = b - a
-            u = float(np.clip(np.dot(p - a, d) / max(float(np.dot(d, d)), 1e-12), 0.0, 1.0))
-            if float(np.hypot(*(p - a - u * d))) < self.need[k, j]:
-                out.append(j)
-        return out
+        return [j for j in pending
+                if j != k and float(point_segment_distance(self.tracks[j][-1], a, b)) < self.need[k, j]]
 
     def sidestep(self, j: int, k: int) -> bool:
         """Move vehicle j off vehicle k's straight leg (to the nearest side point that clears it)."""
         a, b = self.tracks[k][-1], self.slots[k]
         here = self.tracks[j][-1]
-        d = b - a
         candidates = []
         for scale in _SIDESTEP_SCALES:
             for phi in np.linspace(0.0, 2.0 * math.pi, _SIDESTEP_DIRECTIONS, endpoint=False):
                 p = here + scale * self.need[k, j] * np.array([math.cos(phi), math.sin(phi)])
-                u = float(np.clip(np.dot(p - a, d) / max(float(np.dot(d, d)), 1e-12), 0.0, 1.0))
-                off = float(np.hypot(*(p - a - u * d)))
-                if off >= 1.2 * self.need[k, j]:
+                if float(point_segment_distance(p, a, b)) >= _SIDESTEP_CLEAR * self.need[k, j]:
                     candidates.append((float(np.hypot(*(p - here))), p))
         for _, p in sorted(candidates, key=lambda c: c[0]):
             track = self.leg(j, p)
@@ -358,7 +361,8 @@ def plan_assembly(starts_xy_m: FloatArray, slots_xy_m: FloatArray, movers: Seque
             raise AssemblyError(
                 f"assembly: no collision-free move for sysid {sysid} from ({starts[k][0]:.1f}, "
                 f"{starts[k][1]:.1f}) to its slot ({slots[k][0]:.1f}, {slots[k][1]:.1f}) keeping "
-                f"{required:.2f} m between vehicles{who}")
+                f"{required:.2f} m between vehicles and {vehicle_radius_m + OBSTACLE_MARGIN_M:.2f} m from "
+                f"obstacles{who}")
     length = max(t.shape[0] for t in planner.tracks)
     tracks = np.stack([_padded(t, length) for t in planner.tracks])
     gaps = pair_distances(list(tracks))
