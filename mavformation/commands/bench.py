@@ -10,7 +10,7 @@ import importlib
 from typing import Any
 
 PROTOCOLS: tuple[str, ...] = ("planners", "telemetry", "formation", "free_space", "bridge", "sim", "flights",
-                              "upload", "sweep")
+                              "upload", "sweep", "assembly")
 
 
 def register(subparsers: Any) -> None:

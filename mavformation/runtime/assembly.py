@@ -137,11 +137,12 @@ def pair_distances(tracks: Sequence[FloatArray]) -> FloatArray:
     return out
 
 
-def _leg_clearance(world: World, a: FloatArray, b: FloatArray) -> float:
-    """Smallest distance of the segment [a, b] to the raw obstacles (inf without obstacles)."""
-    if not world.obstacles:
-        return math.inf
-    return float(min(o.segment_distance(a, b)[0] for o in world.obstacles))
+def _leg_clearance(world: World, a: FloatArray, b: FloatArray) -> FloatArray:
+    """(S,) smallest distance of each segment [a_s, b_s] to the raw obstacles (inf without obstacles)."""
+    out = np.full(a.shape[0], np.inf)
+    for o in world.obstacles:
+        out = np.minimum(out, o.segment_distance(a, b))
+    return out
 
 
 @dataclass(slots=True)
@@ -157,13 +158,17 @@ class _Planner:
     sidesteps: int = 0
     failure: tuple[int, list[int]] = (0, [])  # (sysid, sysids in its way) of the last vehicle not planned
 
-    def _clear_of_obstacles(self, k: int, points: Sequence[FloatArray]) -> bool:
-        """Every leg through `points` keeps vehicle k's centre r_a + margin from the obstacles (or as far
+    def _clear_of_obstacles(self, k: int, paths: list[list[FloatArray]]) -> list[list[FloatArray]]:
+        """The paths whose every leg keeps vehicle k's centre r_a + margin from the obstacles (or as far
         as it took off, if that is closer)."""
         if not self.world.obstacles:
-            return True
+            return paths
         need = min(self.vehicle_radius_m + OBSTACLE_MARGIN_M, float(self.world.distance(self.starts[k])[0]))
-        return all(_leg_clearance(self.world, a, b) >= need for a, b in itertools.pairwise(points))
+        legs = [(n, a, b) for n, path in enumerate(paths) for a, b in itertools.pairwise(path)]
+        ends = np.array([(a, b) for _, a, b in legs])  # (S, 2 ends, 2)
+        clear = _leg_clearance(self.world, ends[:, 0], ends[:, 1])
+        blocked = {n for (n, _, _), c in zip(legs, clear, strict=True) if c < need}
+        return [path for n, path in enumerate(paths) if n not in blocked]
 
     def _legs(self, k: int, points: Sequence[FloatArray]) -> FloatArray:
         """The samples after the first of rest-to-rest legs through `points`."""
@@ -184,7 +189,7 @@ class _Planner:
             for phi in np.linspace(0.0, 2.0 * math.pi, _APPROACH_DIRECTIONS, endpoint=False):
                 off = _APPROACH_SCALE * width * np.array([math.cos(phi), math.sin(phi)])
                 paths.append([here, target + off, target])
-        return [p for p in paths if self._clear_of_obstacles(k, p)]
+        return self._clear_of_obstacles(k, paths)
 
     def _others(self, k: int, length: int) -> tuple[FloatArray, FloatArray]:
         """The other vehicles' tracks padded to `length` (M, length, 2) and what vehicle k must keep
