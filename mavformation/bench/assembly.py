@@ -1,9 +1,10 @@
 """Assembly benchmark: plans from scattered take-off points into the start slots of the shipped missions.
 
 Per mission and scatter: `--trials` seeded layouts, each vehicle up to scatter/2 from its start slot
-(at least 3 m apart and clear of the obstacles, as `mavformation-sim --spawn-scatter-m` sets a fleet
-down), planned into the start slots with the vehicles' default limits. Prints how many were planned, the
-plans' duration, the closest planned pair, the waiting and sidesteps, and the planning time.
+(at least 3 m apart, inside the workspace and clear of the obstacles, as `mavformation-sim
+--spawn-scatter-m` sets a fleet down), planned into the start slots with the vehicles' default limits.
+Prints how many were planned, the plans' duration, the closest planned pair, the waiting and
+sidesteps, and the planning time.
 """
 
 from __future__ import annotations
@@ -31,7 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _layout(mission: Mission, slots: np.ndarray, scatter_m: float, rng: np.random.Generator) -> np.ndarray:
-    """Take-off points up to scatter/2 from the slots, SPACING_M apart and clear of the obstacles."""
+    """Take-off points up to scatter/2 from the slots, SPACING_M apart, inside the workspace and clear of
+    the obstacles (the stair corridor's walls frame the map: a vehicle set down beyond them cannot get
+    in, and the planner says so)."""
     clear = mission.formation.vehicle_radius_m + 0.3
     while True:
         radius = scatter_m / 2.0 * np.sqrt(rng.random(len(slots)))
@@ -39,7 +42,8 @@ def _layout(mission: Mission, slots: np.ndarray, scatter_m: float, rng: np.rando
         starts = slots + np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=1)
         gaps = np.hypot(*(starts[:, None] - starts[None]).transpose(2, 0, 1))
         spaced = np.min(gaps[np.triu_indices(len(slots), k=1)]) >= SPACING_M
-        if spaced and np.min(mission.world.distance(starts)) >= clear:
+        inside = bool(np.all(mission.world.bounds.shrink(clear).contains(starts)))
+        if spaced and inside and np.min(mission.world.distance(starts)) >= clear:
             return starts
 
 

@@ -371,5 +371,11 @@ def plan_assembly(starts_xy_m: FloatArray, slots_xy_m: FloatArray, movers: Seque
     length = max(t.shape[0] for t in planner.tracks)
     tracks = np.stack([_padded(t, length) for t in planner.tracks])
     gaps = pair_distances(list(tracks))
+    # the whole plan once more, pair by pair (each leg was checked against the tracks of its time)
+    short = np.argwhere(np.triu(gaps < need - 1e-6))
+    if short.size:
+        i, j = short[0]
+        raise AssemblyError(f"assembly: the plan brings sysids {sysids[i]} and {sysids[j]} to "
+                            f"{gaps[i, j]:.2f} m (< {need[i, j]:.2f} m)")
     return AssemblyPlan(tracks_m=tracks, dt_s=DT_S, min_separation_m=float(np.min(gaps)), required_m=required,
                         wait_s=planner.wait_s, sidesteps=planner.sidesteps)
