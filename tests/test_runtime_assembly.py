@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mavformation.geometry import Circle
+from mavformation.geometry import Circle, Polygon
 from mavformation.mission import load_mission
 from mavformation.runtime.assembly import (
     DT_S,
@@ -140,6 +140,17 @@ def test_a_pillar_on_the_straight_line_is_flown_around() -> None:
     starts, slots = [[0.0, 0.0], [0.0, 5.0]], [[20.0, 0.0], [20.0, 5.0]]
     result = plan(starts, slots, world)
     check(result, starts, slots)
+    dense = np.stack([result.targets_at(t) for t in np.arange(0.0, result.duration_s, 0.01)])
+    assert float(np.min(world.distance(dense.reshape(-1, 2)))) >= RADIUS + 0.3 - 1e-9
+
+
+def test_a_long_wall_between_take_off_and_slots_is_flown_round() -> None:
+    wall = Polygon(np.array([[10.0, -20.0], [11.0, -20.0], [11.0, 20.0], [10.0, 20.0]]))
+    world = OPEN.with_obstacles([wall])  # no via point 6 m off the straight line clears it
+    starts, slots = [[0.0, 0.0], [0.0, 4.0]], [[20.0, 4.0], [20.0, 0.0]]  # and the two cross behind it
+    result = plan(starts, slots, world)
+    check(result, starts, slots)
+    assert result.min_separation_m >= REQUIRED - 1e-9
     dense = np.stack([result.targets_at(t) for t in np.arange(0.0, result.duration_s, 0.01)])
     assert float(np.min(world.distance(dense.reshape(-1, 2)))) >= RADIUS + 0.3 - 1e-9
 

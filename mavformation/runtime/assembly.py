@@ -12,15 +12,16 @@ d_sep plus the margin, or than where they already are or must end.
 
 Prioritized planning. Vehicles are planned one at a time, longest move first; a vehicle not planned yet
 stands where it is. For the vehicle in turn the planner tries, in order of arrival time, the straight leg
-to its slot, legs through a via point to either side and final approaches from 8 directions, each
-starting now or after waiting in steps of `WAIT_STEP_S` (up to the moment every planned vehicle has
-arrived: waiting longer changes nothing). When
-none works because a vehicle not yet planned stands in the way (a swap: each one's slot is where the
-other stands), that vehicle first sidesteps out of the way (a planned leg like any other) and the
-blocked one is tried again; the one that stepped aside is planned to its slot later. If no plan is found
-within `MAX_ROUNDS` tries per vehicle, the next priority order puts that vehicle first (inner slots
-often need to be flown into before their neighbours arrive); after N orders `AssemblyError` names the
-vehicle and what stood in its way.
+to its slot, legs through a via point to either side, final approaches from 8 directions and, when an
+obstacle stands on the straight leg, the shortest way round it (`planning/optimal.py`, flown as one
+move slowed until its turns stay within the acceleration limit: `along`), each starting now or after
+waiting in steps of `WAIT_STEP_S` (up to the moment every planned vehicle has arrived: waiting longer
+changes nothing). When none works because a vehicle not yet planned stands in the way (a swap: each
+one's slot is where the other stands), that vehicle first sidesteps out of the way (a planned leg like
+any other) and the blocked one is tried again; the one that stepped aside is planned to its slot
+later. If no plan is found within `MAX_ROUNDS` tries per vehicle, the next priority order puts that
+vehicle first (inner slots often need to be flown into before their neighbours arrive), or last if it
+was first; after N orders `AssemblyError` names the vehicle and what stood in its way.
 
 The ground flies the plan (`AssemblyPlan.commands`): position setpoints on the planned tracks with
 their velocity as feed-forward, on the loop's assembly clock (which the run-time separation guard can
@@ -28,8 +29,8 @@ slow or stop: the whole fleet then slows together along the same tracks, so the 
 at any clock rate). The first setpoint is where each vehicle was told to hold (no jump).
 
 Obstacles: every leg keeps the vehicle's disk `OBSTACLE_MARGIN_M` clear of the raw obstacles (or as clear
-as it took off, if less: a vehicle that took off close to a wall may still leave it). Legs are not
-kept inside the workspace bounds: a fleet may take off outside them.
+as it took off, if less: a vehicle that took off close to a wall may still leave it). Straight legs are
+not kept inside the workspace bounds (a fleet may take off outside them); routes round obstacles are.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ import itertools
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,8 +47,9 @@ from numpy.typing import NDArray
 from mavformation.errors import FlightAbortedError
 from mavformation.formation.control import Commands
 from mavformation.geometry import point_segment_distance
+from mavformation.planning.optimal import optimal_path
 from mavformation.runtime.limits import LIMIT_MARGIN, VehicleLimits
-from mavformation.world import World
+from mavformation.world import FreeSpace, World
 
 FloatArray = NDArray[np.float64]
 
@@ -62,6 +64,7 @@ _APPROACH_SCALE = 2.0  # ... or a final approach from this many `need` off the t
 _APPROACH_DIRECTIONS = 8
 _SIDESTEP_SCALES = (1.5, 3.0)
 _SIDESTEP_DIRECTIONS = 8
+_ROUTE_SLACK_M = 0.05  # a routed path is planned this much wider: its samples' chords cut its corners
 _SIDESTEP_CLEAR = 1.2  # a sidestep ends at least this many `need` off the blocked vehicle's leg
 
 
@@ -84,24 +87,47 @@ def movers(limits: Sequence[VehicleLimits], cruise_speed_m_s: float, margin: flo
     return [Mover(min(cruise_speed_m_s, margin * lim.speed_m_s), margin * lim.accel_m_s2) for lim in limits]
 
 
-def rest_to_rest(a: FloatArray, b: FloatArray, mover: Mover, dt_s: float = DT_S) -> FloatArray:
-    """(K, 2) samples every `dt_s` of a straight trapezoidal move from rest at `a` to rest at `b` (a
-    triangle when too short to reach the speed). The secant speed between samples stays <= the speed
-    and consecutive secant velocities differ by <= accel · dt (s(t) is C¹ with |s''| <= accel)."""
-    length = float(np.hypot(*(b - a)))
-    v, acc = mover.speed_m_s, mover.accel_m_s2
-    if length < 1e-9:
-        return np.array([a], dtype=np.float64)
-    t_acc = min(v / acc, math.sqrt(length / acc))
-    v_peak = acc * t_acc
-    total = 2.0 * t_acc + (length - acc * t_acc * t_acc) / v_peak
+def _arc_profile(length: float, speed: float, accel: float, dt_s: float) -> FloatArray:
+    """Arc length every `dt_s` of a trapezoidal move over `length` from rest to rest (a triangle when
+    too short to reach the speed): s(t) is C¹ with |s'| <= speed and |s''| <= accel."""
+    t_acc = min(speed / accel, math.sqrt(length / accel))
+    v_peak = accel * t_acc
+    total = 2.0 * t_acc + (length - accel * t_acc * t_acc) / v_peak
     t = np.minimum(np.arange(math.ceil(total / dt_s) + 1) * dt_s, total)
-    rising = 0.5 * acc * np.minimum(t, t_acc) ** 2
+    rising = 0.5 * accel * np.minimum(t, t_acc) ** 2
     cruise = v_peak * np.clip(t - t_acc, 0.0, total - 2.0 * t_acc)
     braking = np.clip(t - (total - t_acc), 0.0, t_acc)
-    s = rising + cruise + v_peak * braking - 0.5 * acc * braking ** 2
+    s = rising + cruise + v_peak * braking - 0.5 * accel * braking ** 2
     s[-1] = length
+    return np.asarray(s)
+
+
+def rest_to_rest(a: FloatArray, b: FloatArray, mover: Mover, dt_s: float = DT_S) -> FloatArray:
+    """(K, 2) samples every `dt_s` of a straight trapezoidal move from rest at `a` to rest at `b`. The
+    secant speed between samples stays <= the speed and consecutive secant velocities differ by
+    <= accel · dt (the mean value theorem on s(t))."""
+    length = float(np.hypot(*(b - a)))
+    if length < 1e-9:
+        return np.array([a], dtype=np.float64)
+    s = _arc_profile(length, mover.speed_m_s, mover.accel_m_s2, dt_s)
     return np.asarray(a + (s / length)[:, None] * (b - a), dtype=np.float64)
+
+
+def along(points: FloatArray, mover: Mover, dt_s: float = DT_S) -> FloatArray | None:
+    """(K, 2) samples of one rest-to-rest move along the polyline `points` by arc length, without
+    stopping at its corners: the speed is lowered until every change of the secant velocity (the turns
+    included) stays within accel · dt; None if even a tenth of the speed does not."""
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+    speed = mover.speed_m_s
+    while speed >= 0.1 * mover.speed_m_s:
+        s = _arc_profile(float(cum[-1]), speed, mover.accel_m_s2, dt_s)
+        track = np.stack([np.interp(s, cum, points[:, 0]), np.interp(s, cum, points[:, 1])], axis=1)
+        velocity = np.diff(track, axis=0) / dt_s
+        change = float(np.max(np.hypot(*np.diff(velocity, axis=0).T), initial=0.0))
+        if change <= mover.accel_m_s2 * dt_s * (1.0 + 1e-9):  # (the straight parts reach it exactly)
+            return np.asarray(track)
+        speed *= 0.8
+    return None
 
 
 def _padded(track: FloatArray, length: int) -> FloatArray:
@@ -146,6 +172,21 @@ def _leg_clearance(world: World, a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 @dataclass(slots=True)
+class _Routes:
+    """Shortest obstacle-free polylines, one grown free space per clearance (built when first needed)."""
+
+    world: World
+    spaces: dict[float, FreeSpace] = field(default_factory=dict)
+
+    def route(self, a: FloatArray, b: FloatArray, rho_m: float) -> FloatArray | None:
+        space = self.spaces.get(rho_m)
+        if space is None:
+            space = self.spaces[rho_m] = self.world.free_space(rho_m)
+        found = optimal_path(space, a, b)
+        return found.path_xy_m if math.isfinite(found.length_m) else None
+
+
+@dataclass(slots=True)
 class _Planner:
     starts: FloatArray
     slots: FloatArray
@@ -154,16 +195,20 @@ class _Planner:
     world: World
     vehicle_radius_m: float
     tracks: list[FloatArray]
+    routes: _Routes
     wait_s: float = 0.0  # summed over the vehicles: how long the plan keeps them waiting
     sidesteps: int = 0
     failure: tuple[int, list[int]] = (0, [])  # (sysid, sysids in its way) of the last vehicle not planned
 
+    def _obstacle_need(self, k: int) -> float:
+        """How far vehicle k's centre keeps from the obstacles: r_a + margin, or as far as it took off."""
+        return min(self.vehicle_radius_m + OBSTACLE_MARGIN_M, float(self.world.distance(self.starts[k])[0]))
+
     def _clear_of_obstacles(self, k: int, paths: list[list[FloatArray]]) -> list[list[FloatArray]]:
-        """The paths whose every leg keeps vehicle k's centre r_a + margin from the obstacles (or as far
-        as it took off, if that is closer)."""
+        """The paths whose every leg keeps vehicle k clear of the obstacles (`_obstacle_need`)."""
         if not self.world.obstacles:
             return paths
-        need = min(self.vehicle_radius_m + OBSTACLE_MARGIN_M, float(self.world.distance(self.starts[k])[0]))
+        need = self._obstacle_need(k)
         legs = [(n, a, b) for n, path in enumerate(paths) for a, b in itertools.pairwise(path)]
         ends = np.array([(a, b) for _, a, b in legs])  # (S, 2 ends, 2)
         clear = _leg_clearance(self.world, ends[:, 0], ends[:, 1])
@@ -191,6 +236,21 @@ class _Planner:
                 paths.append([here, target + off, target])
         return self._clear_of_obstacles(k, paths)
 
+    def _routed(self, k: int, target: FloatArray) -> list[FloatArray]:
+        """When an obstacle stands on the straight leg: the shortest way round (`optimal_path` through the
+        obstacles grown by the clearance plus `_ROUTE_SLACK_M`), flown as one move (`along`) and checked
+        sample to sample against the obstacles."""
+        here, need = self.tracks[k][-1], self._obstacle_need(k)
+        if not self.world.obstacles or _leg_clearance(self.world, here[None], target[None])[0] >= need:
+            return []
+        path = self.routes.route(here, target, need + _ROUTE_SLACK_M)
+        move = None if path is None else along(path, self.movers[k])
+        if move is None or move.shape[0] < 2:
+            return []
+        if float(np.min(_leg_clearance(self.world, move[:-1], move[1:]))) < need:
+            return []
+        return [move[1:]]
+
     def _others(self, k: int, length: int) -> tuple[FloatArray, FloatArray]:
         """The other vehicles' tracks padded to `length` (M, length, 2) and what vehicle k must keep
         from each (M,)."""
@@ -206,7 +266,7 @@ class _Planner:
         settled = max(t.shape[0] for t in self.tracks) - 1  # from here on every other vehicle stands
         step = max(1, round(WAIT_STEP_S / DT_S))
         starts = [*range(now, settled, step), max(now, settled)]
-        moves = [self._legs(k, points) for points in self._paths(k, target)]
+        moves = [self._legs(k, points) for points in self._paths(k, target)] + self._routed(k, target)
         if not moves:
             return None
         length = max(starts[-1] + 1 + max(m.shape[0] for m in moves), settled + 1)
@@ -351,15 +411,17 @@ def plan_assembly(starts_xy_m: FloatArray, slots_xy_m: FloatArray, movers: Seque
     need = np.minimum(required, np.minimum(_spread(starts), _spread(slots)))
     order = sorted(range(n), key=lambda i: -float(np.hypot(*(slots[i] - starts[i]))))
     tried: set[tuple[int, ...]] = set()
+    routes = _Routes(world)
     while True:
         planner = _Planner(starts, slots, movers, need, world, vehicle_radius_m,
-                           tracks=[starts[i][None].copy() for i in range(n)])
+                           tracks=[starts[i][None].copy() for i in range(n)], routes=routes)
         failed = _attempt(planner, order, sysids)
         if failed is None:
             break
         tried.add(tuple(order))
-        order = [failed, *(i for i in order if i != failed)]
-        if tuple(order) in tried or len(tried) >= n:
+        rest = [i for i in order if i != failed]
+        untried = [o for o in ([failed, *rest], [*rest, failed]) if tuple(o) not in tried]
+        if not untried or len(tried) >= n:
             sysid, blocking = planner.failure
             k = sysids.index(sysid)
             who = f" (in the way: sysids {blocking})" if blocking else ""
@@ -368,6 +430,7 @@ def plan_assembly(starts_xy_m: FloatArray, slots_xy_m: FloatArray, movers: Seque
                 f"{starts[k][1]:.1f}) to its slot ({slots[k][0]:.1f}, {slots[k][1]:.1f}) keeping "
                 f"{required:.2f} m between vehicles and {vehicle_radius_m + OBSTACLE_MARGIN_M:.2f} m from "
                 f"obstacles{who}")
+        order = untried[0]
     length = max(t.shape[0] for t in planner.tracks)
     tracks = np.stack([_padded(t, length) for t in planner.tracks])
     gaps = pair_distances(list(tracks))
