@@ -163,11 +163,6 @@ def pair_distances(tracks: Sequence[FloatArray]) -> FloatArray:
     return out
 
 
-def _off_way(p: FloatArray, way: FloatArray) -> float:
-    """Distance of the point p from the polyline `way` (K, 2)."""
-    return float(np.min(point_segment_distance(p, way[:-1], way[1:])))
-
-
 def _leg_clearance(world: World, a: FloatArray, b: FloatArray) -> FloatArray:
     """(S,) smallest distance of each segment [a_s, b_s] to the raw obstacles (inf without obstacles)."""
     out = np.full(a.shape[0], np.inf)
@@ -241,25 +236,18 @@ class _Planner:
                 paths.append([here, target + off, target])
         return self._clear_of_obstacles(k, paths)
 
-    def _way(self, k: int, target: FloatArray) -> FloatArray | None:
-        """The polyline vehicle k would take to `target` ignoring the other vehicles: the straight leg, or
-        when an obstacle stands on it the shortest way round (`optimal_path` through the obstacles grown by
-        the clearance plus `_ROUTE_SLACK_M`; None when there is none)."""
+    def _routed(self, k: int, target: FloatArray) -> list[FloatArray]:
+        """When an obstacle stands on the straight leg: the shortest way round (`optimal_path` through the
+        obstacles grown by the clearance plus `_ROUTE_SLACK_M`), flown as one move (`along`) and checked
+        sample to sample against the obstacles."""
         here, need = self.tracks[k][-1], self._obstacle_need(k)
         if not self.world.obstacles or _leg_clearance(self.world, here[None], target[None])[0] >= need:
-            return np.stack([here, target])
-        return self.routes.route(here, target, need + _ROUTE_SLACK_M)
-
-    def _routed(self, k: int, target: FloatArray) -> list[FloatArray]:
-        """When an obstacle stands on the straight leg: the way round it (`_way`), flown as one move
-        (`along`) and checked sample to sample against the obstacles."""
-        path = self._way(k, target)
-        if path is None or path.shape[0] == 2:
             return []
-        move = along(path, self.movers[k])
+        path = self.routes.route(here, target, need + _ROUTE_SLACK_M)
+        move = None if path is None else along(path, self.movers[k])
         if move is None or move.shape[0] < 2:
             return []
-        if float(np.min(_leg_clearance(self.world, move[:-1], move[1:]))) < self._obstacle_need(k):
+        if float(np.min(_leg_clearance(self.world, move[:-1], move[1:]))) < need:
             return []
         return [move[1:]]
 
@@ -305,23 +293,20 @@ class _Planner:
         return best[0]
 
     def blockers(self, k: int, pending: Sequence[int]) -> list[int]:
-        """The vehicles not yet planned that stand within their `need` of vehicle k's way to its slot."""
-        way = self._way(k, self.slots[k])
-        if way is None:
-            return []
-        return [j for j in pending if j != k and _off_way(self.tracks[j][-1], way) < self.need[k, j]]
+        """The vehicles not yet planned that stand within their `need` of vehicle k's straight leg."""
+        a, b = self.tracks[k][-1], self.slots[k]
+        return [j for j in pending
+                if j != k and float(point_segment_distance(self.tracks[j][-1], a, b)) < self.need[k, j]]
 
     def sidestep(self, j: int, k: int) -> bool:
-        """Move vehicle j off vehicle k's way to its slot (to the nearest side point that clears it)."""
-        way = self._way(k, self.slots[k])
-        if way is None:
-            return False
+        """Move vehicle j off vehicle k's straight leg (to the nearest side point that clears it)."""
+        a, b = self.tracks[k][-1], self.slots[k]
         here = self.tracks[j][-1]
         candidates = []
         for scale in _SIDESTEP_SCALES:
             for phi in np.linspace(0.0, 2.0 * math.pi, _SIDESTEP_DIRECTIONS, endpoint=False):
                 p = here + scale * self.need[k, j] * np.array([math.cos(phi), math.sin(phi)])
-                if _off_way(p, way) >= _SIDESTEP_CLEAR * self.need[k, j]:
+                if float(point_segment_distance(p, a, b)) >= _SIDESTEP_CLEAR * self.need[k, j]:
                     candidates.append((float(np.hypot(*(p - here))), p))
         for _, p in sorted(candidates, key=lambda c: c[0]):
             track = self.leg(j, p)
