@@ -6,6 +6,7 @@ a vehicle whose origin is unknown is not flown."""
 from __future__ import annotations
 
 import asyncio
+import json
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ from mavformation.runtime.simproc import SimOptions
 from tests.bridge_peer import FAST, Peer
 from tests.flight_cases import SPEEDUP, flight_positions, fly, read_tlog
 from tests.support import MISSIONS
-from tests.telemetry_cases import read_rows
+from tests.telemetry_cases import entity_paths, read_rows
 
 pytestmark = pytest.mark.integration
 
@@ -47,6 +48,30 @@ def test_missions_fly_safely_with_every_vehicle_in_its_own_frame(tmp_path: Path,
     tlog = read_tlog(Path(summary["files"]["tlog"]))
     for xy in flight_positions(tlog, mission.vehicles.home):
         assert float(np.min(mission.world.distance(xy))) > mission.formation.vehicle_radius_m
+
+
+def test_a_fleet_taking_off_away_from_its_slots_assembles_without_a_close_pair(tmp_path: Path) -> None:
+    path = MISSIONS / "u_trap.toml"
+    mission = load_mission(path)
+    # every vehicle takes off up to 8 m from its slot (clear of the traps, 20 m away), in its own frame
+    sim = SimOptions(speedup=SPEEDUP, origin_scatter_m=SCATTER_M, spawn_scatter_m=16.0)
+    # (preflight refuses a home more than 2 m from its slot, a fleet set down where it is meant to be: the
+    # assembly from afar is what is under test, so it is skipped as `fly --skip-preflight` would)
+    result = fly(tmp_path, path, sim=sim, preflight=False, rerun=None)  # (None: the default flight.rrd)
+    summary = result.summary
+    assert summary["success"], summary["outcome"]
+    assembly = summary["assembly"]
+    assert assembly["duration_s"] > 8.0  # the vehicles really flew in from afar
+    assert assembly["min_planned_separation_m"] >= assembly["required_m"] - 1e-3
+    # judged on what the vehicles reported while assembling, not on the plan
+    assert assembly["flown_min_separation_m"] >= mission.formation.separation_m
+    assert summary["min_separation_m"] >= mission.formation.separation_m
+    assert summary["min_clearance_m"] > 0.0
+    assert any(e.endswith("sidesteps") and "assembly planned" in e for e in summary["events"])
+    # the plan is in the recording and the run directory's scene, one track per vehicle
+    assert "/world/plan/assembly" in entity_paths(result.run_dir / "flight.rrd")
+    scene = json.loads((result.run_dir / "scene.json").read_text(encoding="utf-8"))
+    assert len(scene["assembly_xy_m"]) == mission.formation.count
 
 
 @pytest.mark.parametrize(("flavour", "param", "value"), [("px4", "MPC_XY_VEL_MAX", 1.2),
