@@ -87,6 +87,9 @@ class LiveViewSink:
         scene.log_plan(self.rec, plan, tape, pruned_xy_m=pruned_xy_m, footprint_xy_m=footprint_xy_m,
                        trees=False)
 
+    def on_assembly(self, tracks_xy_m: Mapping[int, ArrayLike]) -> None:
+        scene.log_assembly(self.rec, tracks_xy_m)  # one static entity: cheap for a late viewer
+
     def on_maneuver(self, maneuver: Any) -> None:
         scene.log_maneuver(self.rec, maneuver, profile=False)  # the profile is in flight.rrd
         theta = getattr(maneuver, "theta_rad", None)
