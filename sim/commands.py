@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from .arming import arm, disarm
-from .flavour import as_int
+from .flavour import Behaviour, as_int
 from .modes import set_current, set_mode
 from .vehicle import VehicleState
 from .wire import mavlink
@@ -81,6 +81,8 @@ def run_command(
         return ok if set_mode(v, v.role("mission"), now_s) else refused
     if cmd == M.MAV_CMD_DO_SET_MISSION_CURRENT:
         return ok if set_current(v, as_int(p[0]), now_s) else int(M.MAV_RESULT_DENIED)
+    if cmd == M.MAV_CMD_DO_PAUSE_CONTINUE and v.flavour.pause_continue:
+        return pause_continue(v, p[0])
     if cmd == M.MAV_CMD_DO_CHANGE_SPEED:
         if p[1] > 0:
             v.fleet.max_xy_m_s[v.index] = min(p[1], v.tuning.xy_vel_max_m_s)
@@ -132,6 +134,19 @@ def takeoff(v: VehicleState, alt: float) -> int:
     if mode is not None:
         v.mode = mode
     v.guidance.takeoff(target.altitude_amsl_m)
+    return int(M.MAV_RESULT_ACCEPTED)
+
+
+def pause_continue(v: VehicleState, param1: float) -> int:
+    """DO_PAUSE_CONTINUE (ArduCopter): param1 0 pauses the running mission where it brakes to a stop,
+    1 continues it; FAILED when no mission is being flown (ArduPilot answers so outside AUTO)."""
+    if not (v.armed and v.behaviour is Behaviour.MISSION):
+        return int(M.MAV_RESULT_FAILED)
+    pause = as_int(param1) == 0
+    if not (v.guidance.pause_mission() if pause else v.guidance.continue_mission()):
+        return int(M.MAV_RESULT_FAILED)
+    v.mission_state = int(M.MISSION_STATE_PAUSED if pause else M.MISSION_STATE_ACTIVE)
+    v.send_mission_current()
     return int(M.MAV_RESULT_ACCEPTED)
 
 

@@ -131,6 +131,9 @@ class Flavour:
     role_modes: ClassVar[dict[str, str]]  # role ("hold", "takeoff", ...) -> mode name
     entry_needs_setpoints: bool  # PX4 OFFBOARD entry rule
     takeoff_modes: frozenset[str] | None  # modes in which NAV_TAKEOFF is accepted (None = any)
+    # MAV_CMD_DO_PAUSE_CONTINUE pauses a mission in place (ArduCopter, since 4.2); PX4 does not
+    # implement it (UNSUPPORTED): a PX4 mission is paused by switching to HOLD, continued by MISSION
+    pause_continue: bool
     capabilities_extra: int
 
     def __init__(self) -> None:
@@ -198,6 +201,7 @@ class PX4(Flavour):
     )
     setpoint_frames = frozenset({FRAME_LOCAL_NED, FRAME_BODY_NED})
     mission_item0_is_home = False
+    pause_continue = False
     refused = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
     role_modes: ClassVar[dict[str, str]] = {
         "hold": "AUTO_LOITER",
@@ -352,6 +356,7 @@ class ArduPilot(Flavour):
         {FRAME_LOCAL_NED, FRAME_LOCAL_OFFSET_NED, FRAME_BODY_NED, FRAME_BODY_OFFSET_NED}
     )
     mission_item0_is_home = True
+    pause_continue = True
     refused = mavlink.MAV_RESULT_FAILED
     role_modes: ClassVar[dict[str, str]] = {
         "hold": "LOITER",

@@ -54,6 +54,7 @@ class Guidance:
         self._leg_ready = False
         self._hold_until: float | None = None
         self._mission_speed: float | None = None
+        self.mission_paused = False
 
     # -- state helpers -------------------------------------------------------------------------------
     @property
@@ -76,9 +77,20 @@ class Guidance:
         self.activity = "idle"
         self.fleet.set_guidance(self.i, pos_sp=self.position.copy(), yaw_sp=float(self.fleet.yaw_rad[self.i]))
 
+    def stop_point(self) -> FloatArray:
+        """Where the vehicle comes to rest braking at its horizontal acceleration limit from here: a hold
+        that targets it brakes straight ahead instead of overshooting and flying back (PX4's navigator
+        holds at its `calculate_breaking_stop` point, ArduPilot's loiter at its stopping point)."""
+        here = self.position.copy()
+        velocity = self.fleet.velocity_ned_m_s[self.i, :2]
+        here[:2] += velocity * float(np.hypot(*velocity)) / (2.0 * max(self.tuning.acc_xy_m_s2, 0.1))
+        return here
+
     def hold(self, at_ned_m: np.ndarray | None = None, yaw_rad: float | None = None) -> None:
         self.activity = "hold"
-        target = self.position.copy() if at_ned_m is None else np.array(at_ned_m, dtype=np.float64)
+        self.mission_paused = False
+        here = self.stop_point() if self.in_air() else self.position.copy()
+        target = here if at_ned_m is None else np.array(at_ned_m, dtype=np.float64)
         if not self.in_air() and at_ned_m is None:
             target[2] = 0.0
         yaw = float(self.fleet.yaw_rad[self.i]) if yaw_rad is None else yaw_rad
@@ -141,11 +153,40 @@ class Guidance:
         self.fleet.max_acc_xy_m_s2[self.i] = self.tuning.acc_xy_max_m_s2
 
     def mission(self, items: list[Item], start_index: int) -> None:
+        """Fly `items` from `start_index`, at the speed the last DO_CHANGE_SPEED before it set (PX4 replays
+        the speed changes it skipped when a mission resumes, ArduPilot keeps it): a mission paused in
+        HOLD and continued flies on at its leg's speed, not at the cruise speed."""
         self.activity = "mission"
+        self.mission_paused = False
         self._items = items
         self._k = start_index
         self._mission_speed = None
+        for item in items[:start_index]:
+            self._apply_speed(item)
         self._start_leg()
+
+    def _apply_speed(self, item: Item) -> None:
+        if item.command == mavlink.MAV_CMD_DO_CHANGE_SPEED and item.params[1] > 0:
+            self._mission_speed = min(item.params[1], self.tuning.xy_vel_max_m_s)
+
+    def pause_mission(self) -> bool:
+        """DO_PAUSE_CONTINUE 0: brake to a stop and hold there, still in the mission (False: none runs)."""
+        if self.activity != "mission" or self._k >= len(self._items):
+            return False
+        if not self.mission_paused:
+            self.mission_paused = True
+            yaw = float(self.fleet.yaw_rad[self.i])
+            self.fleet.set_guidance(self.i, pos_sp=self.stop_point(), yaw_sp=yaw)
+        return True
+
+    def continue_mission(self) -> bool:
+        """DO_PAUSE_CONTINUE 1: fly on toward the current item (False: no mission runs)."""
+        if self.activity != "mission" or self._k >= len(self._items):
+            return False
+        if self.mission_paused:
+            self.mission_paused = False
+            self._start_leg()
+        return True
 
     # -- mission legs --------------------------------------------------------------------------------
     @property
@@ -224,7 +265,7 @@ class Guidance:
             self._phase = "do"
 
     def _mission_step(self, now_s: float) -> list[Event]:
-        if self._k >= len(self._items):
+        if self._k >= len(self._items) or self.mission_paused:
             return []
         item = self._items[self._k]
         pos = self.position
@@ -262,8 +303,7 @@ class Guidance:
                 self._hold_until = now_s + max(item.params[0], 0.0)
             done = now_s >= self._hold_until
         else:  # DO_ item: executes at once
-            if item.command == mavlink.MAV_CMD_DO_CHANGE_SPEED and item.params[1] > 0:
-                self._mission_speed = min(item.params[1], self.tuning.xy_vel_max_m_s)
+            self._apply_speed(item)
             done = True
         if not done:
             return []

@@ -17,10 +17,7 @@ pytestmark = pytest.mark.integration
 PLAN_TRACKING_M = 1.0  # each vehicle's largest distance from where its plan puts it at that time
 
 
-# Only the stair corridor: flown open loop in AUTO, u_trap and random_dense close a pair below d_sep
-# (1.30 / 1.40 m, the README's mission-mode table) and their flights are reported as breaches - mission
-# mode is not yet safe there, and no test pretends it is.
-@pytest.mark.parametrize("name", ["stair_corridor"])
+@pytest.mark.parametrize("name", ["u_trap", "stair_corridor", "random_dense"])
 def test_vehicle_missions_fly_the_formation_safely(tmp_path: Path, name: str) -> None:
     path = MISSIONS / f"{name}.toml"
     mission = load_mission(path)

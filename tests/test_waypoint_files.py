@@ -82,7 +82,8 @@ def test_every_vehicle_flies_its_reference_on_time(name: str, exported: dict[str
     assert maneuver is not None
     settings = ExportSettings()
     home = (mission.vehicles.home_lat_deg, mission.vehicles.home_lon_deg, mission.vehicles.home_alt_m)
-    for i, legs in enumerate(schedules(maneuver, settings)):
+    every = schedules(maneuver, settings, mission.formation.separation_m)
+    for i, legs in enumerate(every):
         plan, _ = read_plan(exported[name] / f"uav{mission.vehicles.sysid_of(i)}.plan")
         timed = [(item, t) for item, t in zip(plan.mission, plan.arrival_s, strict=True)
                  if item.command == NAV_WAYPOINT]
@@ -103,6 +104,12 @@ def test_every_vehicle_flies_its_reference_on_time(name: str, exported: dict[str
         refs = np.array([maneuver.reference_at_time(float(t)).position_m[i] for t in times])
         chord = np.stack([np.interp(times, legs.times_s, legs.switch_m[:, k]) for k in (0, 1)], axis=1)
         assert np.max(np.hypot(*(refs - chord).T)) <= 1.05 * settings.tolerance_m
+    # and two vehicles' legs never come closer than d_sep (their tolerances could add up across a pair)
+    grid = np.linspace(0.0, maneuver.duration_s, 2000)
+    flown = np.stack([np.stack([np.interp(grid, legs.times_s, legs.switch_m[:, k]) for k in (0, 1)], axis=1)
+                      for legs in every], axis=1)
+    a, b = np.triu_indices(len(every), k=1)
+    assert np.min(np.hypot(*(flown[:, a] - flown[:, b]).transpose(2, 0, 1))) >= mission.formation.separation_m
 
 
 def _raw(item: Any) -> tuple[int, int, bool, tuple[float, ...], int, int, float]:

@@ -59,6 +59,7 @@ class ArduPilotFlavour:
     # ArduPilot keeps home as mission item 0: an upload's item 0 is a placeholder it overwrites, a
     # download starts with home (fence and rally plans have no such item)
     mission_seq0_is_home: bool = True
+    pauses_missions_in_place: bool = True  # DO_PAUSE_CONTINUE in AUTO (Copter 4.2 on)
 
     @property
     def default_message_rates_hz(self) -> Mapping[int, float]:

@@ -88,6 +88,13 @@ class Flavour(Protocol):
         ...
 
     @property
+    def pauses_missions_in_place(self) -> bool:
+        """Whether MAV_CMD_DO_PAUSE_CONTINUE pauses and continues a mission without leaving the mission
+        mode (ArduCopter); otherwise a mission is paused by switching to HOLD and continued by switching
+        back to MISSION, which flies on toward the current item (PX4, which does not implement it)."""
+        ...
+
+    @property
     def default_message_rates_hz(self) -> Mapping[int, float]:
         """Streams to request at connect (message id -> Hz) because this autopilot does not send them
         unasked on a fresh link; the user's `message_rates_hz` override these."""

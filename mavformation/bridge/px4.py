@@ -117,6 +117,7 @@ class PX4Flavour:
 
     name: str = "px4"
     mission_seq0_is_home: bool = False  # every PX4 mission item is a real item
+    pauses_missions_in_place: bool = False  # DO_PAUSE_CONTINUE is not implemented: HOLD pauses a mission
 
     @property
     def default_message_rates_hz(self) -> Mapping[int, float]:

@@ -29,6 +29,7 @@ from mavformation.bridge.codec import AUTOPILOT_COMPID, Codec, Message
 from mavformation.bridge.flavour import Flavour
 from mavformation.bridge.link_types import LinkOptions
 from mavformation.errors import CommandError
+from mavformation.state import FlightMode
 from mavformation.waypoints.items import FRAME_GLOBAL, NAV_WAYPOINT, PlanType, WaypointItem
 
 if TYPE_CHECKING:
@@ -36,6 +37,7 @@ if TYPE_CHECKING:
     from mavformation.bridge.telemetry import VehicleTelemetry
 
 MAV_CMD_DO_SET_MISSION_CURRENT = 224
+MAV_CMD_DO_PAUSE_CONTINUE = 193
 # adaptive retry timeout (`_retry_s`): the slowest of the last RTT_SAMPLES round trips, times RTT_FACTOR
 RTT_SAMPLES = 8
 RTT_FACTOR = 3.0
@@ -76,6 +78,7 @@ class WaypointOperations:
                                 timeout_s: float) -> Message | None: ...
         async def command_long(self, command: int, params: Sequence[float], *,
                                deadline_s: float | None = None) -> Message: ...
+        async def set_mode(self, mode: FlightMode, *, deadline_s: float | None = None) -> None: ...
 
     # ------------------------------------------------------------------ helpers
     def _home_offset(self, kind: PlanType) -> int:
@@ -226,6 +229,16 @@ class WaypointOperations:
         """Make flown item `index` (0 = first) the current one (MAV_CMD_DO_SET_MISSION_CURRENT)."""
         seq = index + self._home_offset(PlanType.MISSION)
         await self.command_long(MAV_CMD_DO_SET_MISSION_CURRENT, [seq, 0, 0, 0, 0, 0, 0])
+
+    async def pause_mission(self, pause: bool) -> None:
+        """Pause the mission being flown (the vehicle brakes to a stop and holds) or continue it toward its
+        current item, the flavour's way: DO_PAUSE_CONTINUE (ACK) or a switch to HOLD / back to MISSION
+        (confirmed by HEARTBEAT)."""
+        _, flavour = self._require_vehicle()
+        if flavour.pauses_missions_in_place:
+            await self.command_long(MAV_CMD_DO_PAUSE_CONTINUE, [0.0 if pause else 1.0, 0, 0, 0, 0, 0, 0])
+        else:
+            await self.set_mode(FlightMode.HOLD if pause else FlightMode.MISSION)
 
     def mission_progress(self) -> MissionProgress:
         """The latest MISSION_CURRENT and MISSION_ITEM_REACHED, in caller numbering."""

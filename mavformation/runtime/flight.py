@@ -45,7 +45,7 @@ from mavformation.runtime.control_loop import AbortError, ControlLoop, LoopSetti
 from mavformation.runtime.failsafe import FailsafeTiming, configure_failsafes
 from mavformation.runtime.limits import LIMIT_MARGIN
 from mavformation.runtime.lockstep import Lockstep
-from mavformation.runtime.mission_mode import MissionModeResult, MissionMonitor, start_missions
+from mavformation.runtime.mission_mode import MissionModeResult, MissionMonitor, mission_guard, start_missions
 from mavformation.runtime.pacing import FreePacing, LockstepPacing, Pacing, stream_setpoints
 from mavformation.runtime.prepare import Prepared
 from mavformation.runtime.safe import MakeSafe, SafeSettings
@@ -57,6 +57,9 @@ from mavformation.runtime.waypoint_transfer import upload_fleet
 from mavformation.state import FlightMode, LandedState
 from mavformation.telemetry.sink import TelemetrySink
 from mavformation.waypoints.items import VehiclePlan
+
+DEFAULT_BRAKE_M_S2 = 3.0  # PX4's MPC_ACC_HOR default, when the vehicles' limits were not read
+PlanFactory = Callable[[float], tuple[VehiclePlan, ...]]  # every vehicle's plan for a progress factor
 
 __all__ = ["STALE_ABORT_S", "FlightOptions", "FlightOutcome", "GroundCheck", "Progress", "run_flight"]
 
@@ -177,16 +180,17 @@ async def run_flight(prepared: Prepared, endpoints: str | Sequence[str], sysids:
                      wall_clock: Callable[[], float] = time.monotonic, lockstep: Lockstep | None = None,
                      abort: AbortSwitch | None = None, stage: Callable[[str], None] | None = None,
                      ground_check: GroundCheck | None = None,
-                     vehicle_plans: tuple[VehiclePlan, ...] = ()) -> FlightOutcome:
+                     vehicle_plans: PlanFactory | None = None) -> FlightOutcome:
     """Fly `prepared` with the vehicles at `endpoints` (formation index i = position of sysids[i]).
 
     `lockstep`: the built-in simulator's pacing channel (None = vehicles on their own clock). `abort`:
     the switch signals and watchdogs trigger (default: a new one bound to the current task). `stage`:
     told each phase entered and each fleet-wide event, as a line for a person watching.
     `ground_check`: run before take-off (preflight, `GroundCheck`).
-    `vehicle_plans`: what each vehicle flies in `options.mode` "mission" (uploaded before take-off).
+    `vehicle_plans`: what each vehicle flies in `options.mode` "mission", exported for the progress
+    factor of the vehicles' limits (uploaded before take-off).
     """
-    if options.mode == "mission" and not vehicle_plans:
+    if options.mode == "mission" and vehicle_plans is None:
         raise ValueError("run_flight: mission mode needs the vehicles' waypoint plans")
     if abort is None:
         abort = AbortSwitch()
@@ -221,7 +225,8 @@ class _Flight:
         self.timing: FailsafeTiming | None = None
         self.loop: ControlLoop | None = None
         self.ground_check: GroundCheck | None = None
-        self.vehicle_plans: tuple[VehiclePlan, ...] = ()
+        self.vehicle_plans: PlanFactory | None = None
+        self.plans: tuple[VehiclePlan, ...] = ()
         self.mission_mode: MissionModeResult | None = None
         self.setup: VehicleSetup | None = None
 
@@ -345,8 +350,11 @@ class _Flight:
         """Take-off, failsafe timing, OFFBOARD entry and the control loop (the airborne part)."""
         opts, pacing = self.options, self.pacing
         assert pacing is not None and self.prepared.controller is not None
+        factor = self.setup.rate.factor if self.setup is not None else 1.0
         if opts.mode == "mission":
-            reports = await self._bounded(upload_fleet(fleet, self.vehicle_plans), opts.phase_timeout_wall_s,
+            assert self.vehicle_plans is not None
+            self.plans = self.vehicle_plans(factor)
+            reports = await self._bounded(upload_fleet(fleet, self.plans), opts.phase_timeout_wall_s,
                                           "the waypoint-plan upload")
             self._event(None, f"waypoint plans uploaded and verified "
                               f"({max(r.elapsed_s for r in reports):.1f} s)")
@@ -373,7 +381,6 @@ class _Flight:
                             opts.phase_timeout_wall_s, "entering OFFBOARD")
         self._event(None, "OFFBOARD on every vehicle")
         controller = self.prepared.controller
-        factor = self.setup.rate.factor if self.setup is not None else 1.0
         settings = LoopSettings(altitude_m=opts.altitude_m, rate_hz=opts.rate_hz,
                                 cruise_speed_m_s=opts.cruise_speed_m_s, goal_hold_s=opts.goal_hold_s,
                                 timeout_s=opts.loop_timeout_s(controller.maneuver.length_m, factor),
@@ -393,12 +400,14 @@ class _Flight:
         # assembled: hold the first station's shape until every vehicle flies its own plan
         places = controller.maneuver.targets_at(0.0)
         hold = enu_to_ned(places, opts.altitude_m)
+        brake = self.setup.rate.accel_limit_m_s2 if self.setup is not None else DEFAULT_BRAKE_M_S2
+        guard = mission_guard(controller.maneuver, factor, self.recorder.separation_m, fleet.sysids, brake)
         start_s = await self._bounded(stream_setpoints(pacing, lambda: fleet.send_targets(hold, zeros, zeros),
                                                        then=lambda: start_missions(fleet, places)),
                                       opts.phase_timeout_wall_s, "starting the missions")
         assert start_s is not None
-        monitor = MissionMonitor(fleet, controller, pacing, start_s=start_s, plans=self.vehicle_plans,
-                                 **loop_args)
+        monitor = MissionMonitor(fleet, controller, pacing, start_s=start_s, plans=self.plans,
+                                 mission_guard=guard, time_scale=factor, **loop_args)
         try:
             await self._bounded(monitor.run(), 2.0 * settings.timeout_s + 60.0, "the missions")
         finally:

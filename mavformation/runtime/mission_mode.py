@@ -13,11 +13,16 @@ change aborts, as leaving OFFBOARD does), aborts on a vehicle silent beyond the 
 no hold to fall back on: the vehicles fly on), records each tick for the sinks with the nominal targets,
 and measures each vehicle's distance from where its plan says it should be at that time. It ends when
 every vehicle reported its last item reached (or sits on it), after the goal hold.
+
+Each tick the mission guard (mission_guard.py) decides which vehicle to pause and which to continue;
+the commands go out as tasks of their own (a PX4 pause is a confirmed switch to HOLD, so a paused PX4
+vehicle in HOLD is not a failsafe), each decision is an event, and a command that fails aborts.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -27,10 +32,13 @@ import numpy as np
 
 from mavformation.bridge import Fleet
 from mavformation.formation.control import Commands
+from mavformation.formation.trajectory import Maneuver
 from mavformation.runtime.control_loop import AbortError, ControlLoop, _State, positions
+from mavformation.runtime.guard import guard_margin_m
+from mavformation.runtime.mission_guard import MissionGuard, Tracks
 from mavformation.runtime.stale import StalePolicy
 from mavformation.state import FlightMode, VehicleState
-from mavformation.waypoints.export import MANEUVER_START_INDEX
+from mavformation.waypoints.export import MANEUVER_START_INDEX, ExportSettings, schedules
 from mavformation.waypoints.items import VehiclePlan
 
 ON_LAST_ITEM_M = 1.0  # a vehicle this close to its last waypoint, on it, has finished (a lost REACHED)
@@ -38,6 +46,7 @@ ON_LAST_ITEM_M = 1.0  # a vehicle this close to its last waypoint, on it, has fi
 SETTLED_M = 0.1
 SETTLED_M_S = 0.1
 SETTLE_POLL_S = 0.1
+TRACK_SAMPLE_S = 0.1  # the guard's planned tracks, sampled (the projection interpolates between)
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,12 +57,26 @@ class MissionModeResult:
     start_s: float
     duration_s: float | None
     plan_deviation_m: tuple[float, ...]
+    guard: dict[str, object]
 
     def as_dict(self) -> dict[str, Any]:
         return {"start_s": round(self.start_s, 3),
                 "duration_s": None if self.duration_s is None else round(self.duration_s, 3),
                 "max_plan_deviation_m": round(max(self.plan_deviation_m, default=math.nan), 3),
-                "plan_deviation_m": [round(d, 3) for d in self.plan_deviation_m]}
+                "plan_deviation_m": [round(d, 3) for d in self.plan_deviation_m], "guard": self.guard}
+
+
+def mission_guard(maneuver: Maneuver, time_scale: float, separation_m: float, sysids: tuple[int, ...],
+                  brake_m_s2: float) -> MissionGuard:
+    """The guard over the tracks the plans fly (exported with progress factor `time_scale`): every
+    vehicle's time-aligned legs between its switch points, on the flight's clock; the offboard guard's
+    band above d_sep."""
+    legs = schedules(maneuver, ExportSettings(time_scale=time_scale), separation_m)
+    times = np.arange(0.0, max(float(leg.times_s[-1]) for leg in legs) + TRACK_SAMPLE_S, TRACK_SAMPLE_S)
+    positions_m = np.stack([np.stack([np.interp(times, leg.times_s, leg.switch_m[:, c]) for c in (0, 1)], axis=1)
+                            for leg in legs], axis=1)
+    margin = guard_margin_m(separation_m, float(np.min(maneuver.separation_m)))
+    return MissionGuard(Tracks(times, positions_m), separation_m, margin, sysids, brake_m_s2)
 
 
 async def start_missions(fleet: Fleet, places_xy_m: np.ndarray) -> float:
@@ -77,9 +100,15 @@ async def start_missions(fleet: Fleet, places_xy_m: np.ndarray) -> float:
 class MissionMonitor(ControlLoop):
     """The ticks of a mission-mode flight (see the module docstring); `run()` -> True at the goal."""
 
-    def __init__(self, *args: Any, start_s: float, plans: tuple[VehiclePlan, ...], **kwargs: Any) -> None:
+    def __init__(self, *args: Any, start_s: float, plans: tuple[VehiclePlan, ...],
+                 mission_guard: MissionGuard, time_scale: float = 1.0, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.start_s = start_s
+        self.time_scale = time_scale
+        self.mission_guard = mission_guard
+        self._supervised: set[int] = set()  # paused by the guard, not yet seen flying its mission again
+        self._commands: set[asyncio.Future[None]] = set()
+        self._failed: str | None = None
         order = {p.sysid: p for p in plans}
         self._last = [len(order[s].mission) - 1 for s in self.fleet.sysids]
         self._finished = np.zeros(len(self.fleet), dtype=bool)
@@ -88,7 +117,55 @@ class MissionMonitor(ControlLoop):
 
     def result(self) -> MissionModeResult:
         duration = None if self._finish_s is None else self._finish_s - self.start_s
-        return MissionModeResult(self.start_s, duration, tuple(float(d) for d in self._deviation))
+        return MissionModeResult(self.start_s, duration, tuple(float(d) for d in self._deviation),
+                                 self.mission_guard.as_dict())
+
+    async def run(self) -> bool:
+        try:
+            return await super().run()
+        finally:
+            for task in self._commands:
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await task
+
+    def _command(self, index: int, pause: bool) -> None:
+        """Pause or continue vehicle `index` in a task of its own; a failure aborts at the next tick."""
+        link = self.fleet.link(index)
+        if pause:
+            self._supervised.add(index)
+
+        async def send() -> None:
+            try:
+                await link.pause_mission(pause)
+            except Exception as exc:
+                self._failed = f"mission guard: sysid {self.fleet.sysids[index]} " \
+                               f"{'pause' if pause else 'continue'} " \
+                               f"failed ({exc})"
+                return
+            if not pause and index not in self.mission_guard.waiting_for:
+                self._supervised.discard(index)
+
+        task = asyncio.ensure_future(send())
+        self._commands.add(task)
+        task.add_done_callback(self._commands.discard)
+
+    def _supervise(self, now: float, xy: np.ndarray, vel: np.ndarray) -> None:
+        guard = self.mission_guard
+        if self._failed is not None:
+            raise AbortError(self._failed)
+        logged = len(guard.log)
+        decision = guard.decide(xy, vel, now_s=now - self.start_s, dt_s=1.0 / self.settings.rate_hz,
+                                finished=self._finished)
+        for entry in guard.log[logged:]:
+            sysid = int(entry["sysid"])  # type: ignore[call-overload]
+            self.event(sysid, guard.describe(entry), level="WARN" if entry["action"] == "pause" else "INFO")
+        for i in decision.resume:
+            self._command(i, False)
+        for i in decision.pause:
+            self._command(i, True)
+        if (stuck := guard.stuck(now - self.start_s)) is not None:
+            raise AbortError(stuck)
 
     def _initial_state(self) -> _State:
         self.set_phase("mission")
@@ -106,14 +183,16 @@ class MissionMonitor(ControlLoop):
         fresh = ages <= timing.hold_after_s
         for i, s in snapshot.items():
             self._finished[i] |= self.fleet.link(i).mission_progress().reached >= self._last[i]
-            if not s.armed or (s.mode is not FlightMode.MISSION and not self._finished[i]):
+            paused = i in self._supervised and s.mode is FlightMode.HOLD
+            if not s.armed or (s.mode is not FlightMode.MISSION and not self._finished[i] and not paused):
                 what = "disarmed" if not s.armed else f"mode {s.mode.name}"
                 raise AbortError(f"failsafe: sysid {s.sysid} left MISSION ({what})")
         if not np.all(ages <= timing.abort_after_s):
             worst = int(np.argmax(np.nan_to_num(ages, nan=math.inf)))
             raise AbortError(f"sysid {snapshot[worst].sysid} silent for {ages[worst]:.1f} s in mission mode "
                              f"(> {timing.abort_after_s:g} s stale window; {timing.limited_by})")
-        tau = min(now - self.start_s, maneuver.duration_s)
+        self._supervise(now, xy, vel)
+        tau = min((now - self.start_s) * self.time_scale, maneuver.duration_s)
         reference = maneuver.reference_at_time(tau)
         gap = np.hypot(*(xy - reference.position_m).T)
         self._deviation = np.where(fresh, np.maximum(self._deviation, gap), self._deviation)

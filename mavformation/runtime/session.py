@@ -58,7 +58,7 @@ from mavformation.telemetry.overhead import TimedSink
 from mavformation.telemetry.rundir import RunDirectorySink
 from mavformation.telemetry.sink import FanoutSink, TelemetrySink
 from mavformation.telemetry.tlog import TlogWriter
-from mavformation.waypoints.export import vehicle_plans
+from mavformation.waypoints.export import ExportSettings, vehicle_plans
 
 log = logging.getLogger(__name__)
 
@@ -195,8 +195,9 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
             watcher = asyncio.create_task(_watch_simulator(sim, abort)) if sim is not None else None
             cpu0 = time.process_time()
             try:
-                plans = vehicle_plans(mission, prepared.controller.maneuver) if options.mode == "mission" \
-                    else ()
+                maneuver = prepared.controller.maneuver
+                plans = (lambda scale: vehicle_plans(mission, maneuver, ExportSettings(time_scale=scale))) \
+                    if options.mode == "mission" else None
                 outcome = await run_flight(prepared, endpoints, sysids, options=options, recorder=recorder,
                                            sink=sink, flavour=flavour, tap=_taps(tlog, rerun_tap),
                                            progress=progress, lockstep=sim.lockstep if sim else None,

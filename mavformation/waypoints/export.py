@@ -32,13 +32,22 @@ from mavformation.waypoints.items import (
     VehiclePlan,
     WaypointItem,
 )
-from mavformation.waypoints.track import FloatArray, LegSchedule, TimedTrack, leg_schedule, timed_waypoints
+from mavformation.waypoints.track import (
+    FloatArray,
+    LegSchedule,
+    TimedTrack,
+    leg_schedule,
+    separate_chords,
+    timed_waypoints,
+)
 
 ACCEPT_S = 1.15  # > 1 / the position loop's gain (PX4 MPC_XY_P 0.95, ArduPilot PSC_POSXY_P 1)
 ACCEPT_MIN_M = 1.0
 FINAL_ACCEPT_M = 0.3  # the start and the last waypoint are flown onto
 MIN_SPEED_M_S = 0.1  # a DO_CHANGE_SPEED of 0 means "no change" to some autopilots
 SPEED_STEP_M_S = 0.02  # a new DO_CHANGE_SPEED only when the leg speed changes more than this
+CHORD_SLACK_M = 0.02  # the legs keep every pair within this of the plan's closest pair ...
+CHORD_MARGIN_M = 0.1  # ... but need not keep more than this above d_sep
 MANEUVER_START_INDEX = 2  # items 0, 1: take-off and the vehicle's place in the first station's shape
 
 
@@ -52,9 +61,12 @@ class ExportSettings:
     # the time constant of the autopilot's velocity loop, which the leg speeds make up for
     # (PX4: 1 / MPC_XY_VEL_P_ACC = 1 / 1.8 s; ArduPilot: 1 / PSC_VELXY_P = 1 / 2 s)
     velocity_lag_s: float = 0.55
+    # the progress factor k of the vehicles' limits (runtime/limits.py): the maneuver is flown k times
+    # as fast as planned, every time divided by k (as the offboard flight time-scales its reference)
+    time_scale: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("tolerance_m", "max_leg_s", "sample_dt_s", "velocity_lag_s"):
+        for name in ("tolerance_m", "max_leg_s", "sample_dt_s", "velocity_lag_s", "time_scale"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"ExportSettings.{name}: must be > 0 (got {getattr(self, name)!r})")
 
@@ -70,15 +82,20 @@ def reference_samples(maneuver: Maneuver, settings: ExportSettings) -> tuple[Flo
     return times, np.stack([maneuver.reference_at_time(float(t)).position_m for t in times])
 
 
-def schedules(maneuver: Maneuver, settings: ExportSettings) -> list[LegSchedule]:
-    """Every vehicle's legs (`track.leg_schedule`)."""
-    times, positions = reference_samples(maneuver, settings)
-    out = []
-    for i in range(maneuver.count):
-        keep = timed_waypoints(times, positions[:, i], settings.tolerance_m, settings.max_leg_s)
-        out.append(leg_schedule(TimedTrack(positions[keep, i], times[keep]), accept_s=ACCEPT_S,
-                                min_radius_m=ACCEPT_MIN_M, lag_s=settings.velocity_lag_s))
-    return out
+def schedules(maneuver: Maneuver, settings: ExportSettings, separation_m: float) -> list[LegSchedule]:
+    """Every vehicle's legs (`track.leg_schedule`), with waypoints added where two vehicles' legs
+    would come closer than the plan's own closest pair less `CHORD_SLACK_M` (at least `separation_m`
+    plus `CHORD_MARGIN_M`; `track.separate_chords`)."""
+    nominal, positions = reference_samples(maneuver, settings)
+    times = nominal / settings.time_scale
+    keeps = [timed_waypoints(times, positions[:, i], settings.tolerance_m, settings.max_leg_s)
+             for i in range(maneuver.count)]
+    planned = float(np.min(maneuver.separation_m))
+    keeps = separate_chords(times, positions, keeps,
+                            max(min(planned - CHORD_SLACK_M, separation_m + CHORD_MARGIN_M), separation_m))
+    return [leg_schedule(TimedTrack(positions[keep, i], times[keep]), accept_s=ACCEPT_S,
+                         min_radius_m=ACCEPT_MIN_M, lag_s=settings.velocity_lag_s)
+            for i, keep in enumerate(keeps)]
 
 
 def _waypoint(lat: float, lon: float, altitude_m: float, accept_m: float) -> WaypointItem:
@@ -118,7 +135,7 @@ def vehicle_plans(mission: Mission, maneuver: Maneuver, settings: ExportSettings
     altitude = mission.vehicles.altitude_m
     fence = fence_items(mission.world, mission.formation.vehicle_radius_m, home)
     plans = []
-    for i, schedule in enumerate(schedules(maneuver, settings)):
+    for i, schedule in enumerate(schedules(maneuver, settings, mission.formation.separation_m)):
         items, arrival = mission_items(schedule, altitude, home)
         start = items[1]
         rally = WaypointItem(RALLY_POINT, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, 0.0),

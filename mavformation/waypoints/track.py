@@ -50,6 +50,35 @@ def timed_waypoints(times_s: FloatArray, points_m: FloatArray, tol_m: float, max
     return np.asarray(keep, dtype=np.int64)
 
 
+def chord_positions(times_s: FloatArray, points_m: FloatArray, keep: IntArray) -> FloatArray:
+    """(T, 2) where the time-aligned legs through the kept samples put the vehicle at every sample."""
+    t = times_s[keep]
+    return np.stack([np.interp(times_s, t, points_m[keep, c]) for c in (0, 1)], axis=1)
+
+
+def separate_chords(times_s: FloatArray, points_m: FloatArray, keeps: list[IntArray], min_gap_m: float,
+                    rounds: int = 8) -> list[IntArray]:
+    """The kept samples of every vehicle (points_m (T, N, 2)), with samples added where two vehicles'
+    legs come closer than `min_gap_m`: each leg stays within the tolerance of its own vehicle's
+    reference, but two such errors can add up across a pair the plan certified with less slack than
+    that. At the closest sample of every offending pair both vehicles get a waypoint (their legs then
+    pass through the reference there), until none is left or `rounds` passes are done."""
+    keeps = [np.asarray(k, dtype=np.int64) for k in keeps]
+    n = points_m.shape[1]
+    i, j = np.triu_indices(n, k=1)
+    for _ in range(rounds):
+        flown = np.stack([chord_positions(times_s, points_m[:, v], keeps[v]) for v in range(n)], axis=1)
+        gaps = np.hypot(*(flown[:, i] - flown[:, j]).transpose(2, 0, 1))  # (T, pairs)
+        bad = np.flatnonzero(np.min(gaps, axis=0) < min_gap_m)
+        if bad.size == 0:
+            break
+        for pair in bad:
+            k = int(np.argmin(gaps[:, pair]))
+            for v in (i[pair], j[pair]):
+                keeps[v] = np.union1d(keeps[v], [k])
+    return keeps
+
+
 def _chord_ok(t: FloatArray, p: FloatArray, a: int, b: int, tol_m: float) -> bool:
     w = (t[a + 1:b] - t[a]) / (t[b] - t[a])
     chord = p[a] + w[:, None] * (p[b] - p[a])
