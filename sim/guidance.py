@@ -78,12 +78,12 @@ class Guidance:
         self.fleet.set_guidance(self.i, pos_sp=self.position.copy(), yaw_sp=float(self.fleet.yaw_rad[self.i]))
 
     def stop_point(self) -> FloatArray:
-        """Where the vehicle comes to rest braking at its horizontal acceleration limit from here: a hold
-        that targets it brakes straight ahead instead of overshooting and flying back (PX4's navigator
-        holds at its `calculate_breaking_stop` point, ArduPilot's loiter at its stopping point)."""
+        """Where the vehicle comes to rest braking straight ahead from its current velocity v: here plus
+        v / k_p, the point where the position loop's demand equals v, so the cascade decelerates from
+        there without reversing (a hold at the current position would overshoot and fly back; PX4's
+        navigator and ArduPilot's loiter hold at a braking stop point too)."""
         here = self.position.copy()
-        velocity = self.fleet.velocity_ned_m_s[self.i, :2]
-        here[:2] += velocity * float(np.hypot(*velocity)) / (2.0 * max(self.tuning.acc_xy_m_s2, 0.1))
+        here[:2] += self.fleet.velocity_ned_m_s[self.i, :2] / max(self.tuning.kp_xy, 0.1)
         return here
 
     def hold(self, at_ned_m: np.ndarray | None = None, yaw_rad: float | None = None) -> None:

@@ -539,3 +539,51 @@ def test_arming_is_refused_on_a_critically_low_battery_unless_forced() -> None:
     assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == REJECTED
     assert not ap.armed and rig.texts()[-1] == "Arming denied: battery critically low"
     assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196) == ACCEPTED and ap.armed
+
+
+@pytest.mark.parametrize("name", ["px4", "ardupilot"])
+def test_a_paused_mission_brakes_ahead_holds_and_continues_at_its_leg_speed(name: str) -> None:
+    """ArduCopter pauses and continues a mission in AUTO with DO_PAUSE_CONTINUE; PX4 refuses it
+    (UNSUPPORTED, as it does not implement it) and pauses in HOLD, continuing in MISSION. Either way the
+    vehicle brakes to a stop ahead (never flying back), and flies on at the leg's DO_CHANGE_SPEED
+    (1 m/s here), not at the cruise speed."""
+    rig = Rig(name)
+    ap = rig.aps[0]
+    lat0, lon0 = ORIGIN.lat_deg, ORIGIN.lon_deg
+    dlat = 1 / 111_195.0
+    home = [(0, 16, lat0, lon0, 0.0)] if name == "ardupilot" else []
+    far = (3, 16, lat0 + 60 * dlat, lon0, 5.0)
+    upload(rig, [*home, (3, 22, lat0, lon0, 5.0), (2, 178, 0.0, 0.0, 0.0), far])
+    if name == "ardupilot":
+        assert rig.command(M.MAV_CMD_DO_SET_MODE, 1, 4) == ACCEPTED  # GUIDED to arm and take off
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+    auto = (1, 3) if name == "ardupilot" else (129, 4, 4)
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, *auto) == ACCEPTED
+    rig.run(12.0)
+    assert rig.fleet.velocity_ned_m_s[0, 0] == pytest.approx(1.0, abs=0.02)
+    mission_mode = ap.mode.name
+    north = rig.fleet.position_ned_m[0, 0]
+    result = rig.command(M.MAV_CMD_DO_PAUSE_CONTINUE, 0)
+    if name == "ardupilot":
+        assert result == ACCEPTED and ap.mission_state == M.MISSION_STATE_PAUSED
+    else:
+        assert result == M.MAV_RESULT_UNSUPPORTED
+        assert rig.command(M.MAV_CMD_DO_SET_MODE, 129, 4, 3) == ACCEPTED  # AUTO_LOITER
+    track = []
+    for _ in range(250):
+        rig.run(0.02)
+        track.append(rig.fleet.position_ned_m[0, 0])
+    assert abs(rig.fleet.velocity_ned_m_s[0, 0]) < 0.05
+    # braked ahead onto its stopping point, v / k_p on (the cascade settles on it with < 10 % overshoot
+    # instead of flying back the braking distance)
+    assert max(track) - track[-1] < 0.1 and min(track) >= north
+    assert track[-1] - north == pytest.approx(1.0 / ap.tuning.kp_xy, abs=0.05)
+    if name == "ardupilot":
+        assert ap.mode.name == mission_mode
+        assert rig.command(M.MAV_CMD_DO_PAUSE_CONTINUE, 1) == ACCEPTED
+        assert ap.mission_state == M.MISSION_STATE_ACTIVE
+    else:
+        assert rig.command(M.MAV_CMD_DO_SET_MODE, *auto) == ACCEPTED
+    rig.run(4.0)
+    assert ap.mode.name == mission_mode
+    assert rig.fleet.velocity_ned_m_s[0, 0] == pytest.approx(1.0, abs=0.02)

@@ -92,11 +92,14 @@ def test_every_vehicle_flies_its_reference_on_time(name: str, exported: dict[str
         # the switch points (where the autopilot turns to the next leg) are the reference at those times
         on_time = np.array([maneuver.reference_at_time(float(t)).position_m[i] for t in legs.times_s])
         assert np.max(np.hypot(*(legs.switch_m - on_time).T)) < 1e-9
-        # each file waypoint lies its acceptance radius (param2) beyond its switch point
+        # each file waypoint lies its aim distance beyond its switch point, and its acceptance radius
+        # (param2) reaches back the velocity loop's lead before it (the vehicle turns that early)
         xy = to_core(np.array([[item.lat_deg, item.lon_deg] for item, _ in timed]), home)
         radius = np.array([item.params[1] for item, _ in timed])
         gaps = np.hypot(*(xy - legs.switch_m).T)
-        assert gaps[1:-1] == pytest.approx(radius[1:-1], abs=0.01)
+        assert gaps[1:-1] == pytest.approx(legs.radius_m[1:-1], abs=0.01)
+        assert radius[1:-1] == pytest.approx(legs.accept_m[1:-1], abs=1e-4)
+        assert np.all(radius[1:-1] > gaps[1:-1])
         assert gaps[-1] < 0.01 and radius[-1] == pytest.approx(FINAL_ACCEPT_M)
         # between switch points the time-aligned legs stay within the tolerance of the reference (tested
         # on the 0.1 s samples the legs are cut on; between them the curvature may add a little)

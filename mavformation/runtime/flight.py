@@ -58,7 +58,6 @@ from mavformation.state import FlightMode, LandedState
 from mavformation.telemetry.sink import TelemetrySink
 from mavformation.waypoints.items import VehiclePlan
 
-DEFAULT_BRAKE_M_S2 = 3.0  # PX4's MPC_ACC_HOR default, when the vehicles' limits were not read
 PlanFactory = Callable[[float], tuple[VehiclePlan, ...]]  # every vehicle's plan for a progress factor
 
 __all__ = ["STALE_ABORT_S", "FlightOptions", "FlightOutcome", "GroundCheck", "Progress", "run_flight"]
@@ -400,8 +399,7 @@ class _Flight:
         # assembled: hold the first station's shape until every vehicle flies its own plan
         places = controller.maneuver.targets_at(0.0)
         hold = enu_to_ned(places, opts.altitude_m)
-        brake = self.setup.rate.accel_limit_m_s2 if self.setup is not None else DEFAULT_BRAKE_M_S2
-        guard = mission_guard(controller.maneuver, factor, self.recorder.separation_m, fleet.sysids, brake)
+        guard = mission_guard(controller.maneuver, factor, self.recorder.separation_m, fleet.sysids)
         start_s = await self._bounded(stream_setpoints(pacing, lambda: fleet.send_targets(hold, zeros, zeros),
                                                        then=lambda: start_missions(fleet, places)),
                                       opts.phase_timeout_wall_s, "starting the missions")

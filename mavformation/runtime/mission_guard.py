@@ -29,6 +29,10 @@ from mavformation.runtime.guard import FloatArray, horizon_s, predicted_min_dist
 IMPROVE_M = 0.03  # a pause must open the closest predicted pair by this much to be worth it
 CONTINUE_LEAD_S = 0.5  # a paused vehicle this far behind the one it let pass continues regardless
 PAUSE_GIVE_UP_S = 20.0
+# a paused vehicle stops within about v * BRAKE_S: the time constant of a position loop braking on its
+# stop point (1 / MPC_XY_P, 1 / PSC_POSXY_P ~ 1 s); an autopilot braking harder stops shorter, which
+# only makes a pause help more than predicted
+BRAKE_S = 1.05
 _BACK_S = 0.3  # the schedule estimate never moves back further than this per tick, or forward past
 _AHEAD_S = 1.5  # this (a vehicle cannot fly its plan faster than ~1.5x): the projection stays local
 
@@ -84,7 +88,7 @@ class MissionGuard:
     separation_m: float
     margin_m: float
     sysids: tuple[int, ...]
-    brake_m_s2: float  # the vehicles' horizontal acceleration limit: how a paused vehicle stops
+    brake_s: float = BRAKE_S
     tau_s: FloatArray = field(init=False)
     waiting_for: dict[int, int] = field(default_factory=dict)  # paused index -> the one it let pass
     paused_since_s: dict[int, float] = field(default_factory=dict)
@@ -100,18 +104,17 @@ class MissionGuard:
         self._horizon = horizon_s()
 
     def predict(self, xy: FloatArray, vel: FloatArray, paused: frozenset[int]) -> tuple[float, int, int]:
-        """(closest predicted pair distance, i, j) with the vehicles in `paused` braking to a stop at
-        `brake_m_s2` and every other one flying its plan on from its schedule time, keeping its offset
+        """(closest predicted pair distance, i, j) with the vehicles in `paused` braking to a stop (a
+        first-order stop with time constant `brake_s`) and every other one flying its plan on from its
+        schedule time, keeping its offset
         from the track. No velocity error is carried (it is the offboard guard's term for a loop that
         corrects it within a second): a vehicle in AUTO flies straight legs, so its velocity differs
         from the smooth reference's by construction while its position stays on the plan."""
         h = self._horizon
         planned = np.stack([self.tracks.at(self.tau_s + t) for t in h])
+        braking = self.brake_s * (1.0 - np.exp(-h / self.brake_s))
         for i in paused:
-            speed = float(np.hypot(*vel[i]))
-            stop = min(h[-1], speed / self.brake_m_s2)
-            t = np.minimum(h, stop)[:, None]
-            planned[:, i] = xy[i] + vel[i] * t - (vel[i] / max(speed, 1e-9)) * self.brake_m_s2 * t * t / 2.0
+            planned[:, i] = xy[i] + braking[:, None] * vel[i]
         return predicted_min_distance(xy, (planned[1] - planned[0]) / h[1], planned, h)
 
     def decide(self, xy: FloatArray, vel: FloatArray, *, now_s: float, dt_s: float,

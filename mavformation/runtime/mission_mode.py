@@ -40,6 +40,7 @@ from mavformation.runtime.stale import StalePolicy
 from mavformation.state import FlightMode, VehicleState
 from mavformation.waypoints.export import MANEUVER_START_INDEX, ExportSettings, schedules
 from mavformation.waypoints.items import VehiclePlan
+from mavformation.waypoints.track import chord_positions
 
 ON_LAST_ITEM_M = 1.0  # a vehicle this close to its last waypoint, on it, has finished (a lost REACHED)
 # the missions start from the first station's shape: every vehicle within this of its place, this slow
@@ -66,17 +67,16 @@ class MissionModeResult:
                 "plan_deviation_m": [round(d, 3) for d in self.plan_deviation_m], "guard": self.guard}
 
 
-def mission_guard(maneuver: Maneuver, time_scale: float, separation_m: float, sysids: tuple[int, ...],
-                  brake_m_s2: float) -> MissionGuard:
+def mission_guard(maneuver: Maneuver, time_scale: float, separation_m: float, sysids: tuple[int, ...]
+                  ) -> MissionGuard:
     """The guard over the tracks the plans fly (exported with progress factor `time_scale`): every
     vehicle's time-aligned legs between its switch points, on the flight's clock; the offboard guard's
     band above d_sep."""
     legs = schedules(maneuver, ExportSettings(time_scale=time_scale), separation_m)
     times = np.arange(0.0, max(float(leg.times_s[-1]) for leg in legs) + TRACK_SAMPLE_S, TRACK_SAMPLE_S)
-    positions_m = np.stack([np.stack([np.interp(times, leg.times_s, leg.switch_m[:, c]) for c in (0, 1)], axis=1)
-                            for leg in legs], axis=1)
+    positions_m = np.stack([chord_positions(times, leg.switch_m, leg.times_s) for leg in legs], axis=1)
     margin = guard_margin_m(separation_m, float(np.min(maneuver.separation_m)))
-    return MissionGuard(Tracks(times, positions_m), separation_m, margin, sysids, brake_m_s2)
+    return MissionGuard(Tracks(times, positions_m), separation_m, margin, sysids)
 
 
 async def start_missions(fleet: Fleet, places_xy_m: np.ndarray) -> float:

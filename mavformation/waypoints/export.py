@@ -121,7 +121,7 @@ def mission_items(legs: LegSchedule, altitude_m: float, home: Home
                                       0.0, 0.0, 0.0))
             arrival.append(nan)
             current = speed
-        accept = FINAL_ACCEPT_M if k == last else float(legs.radius_m[k])
+        accept = FINAL_ACCEPT_M if k == last else float(legs.accept_m[k])
         items.append(_waypoint(float(ll[k, 0]), float(ll[k, 1]), altitude_m, accept))
         arrival.append(float(legs.times_s[k]))
     return items, arrival

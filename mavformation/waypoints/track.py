@@ -50,10 +50,10 @@ def timed_waypoints(times_s: FloatArray, points_m: FloatArray, tol_m: float, max
     return np.asarray(keep, dtype=np.int64)
 
 
-def chord_positions(times_s: FloatArray, points_m: FloatArray, keep: IntArray) -> FloatArray:
-    """(T, 2) where the time-aligned legs through the kept samples put the vehicle at every sample."""
-    t = times_s[keep]
-    return np.stack([np.interp(times_s, t, points_m[keep, c]) for c in (0, 1)], axis=1)
+def chord_positions(times_s: FloatArray, points_m: FloatArray, at_s: FloatArray) -> FloatArray:
+    """(T, 2) where the time-aligned legs through `points_m` (K, 2) at `at_s` (K,) put the vehicle at
+    each of `times_s` (T,)."""
+    return np.stack([np.interp(times_s, at_s, points_m[:, c]) for c in (0, 1)], axis=1)
 
 
 def separate_chords(times_s: FloatArray, points_m: FloatArray, keeps: list[IntArray], min_gap_m: float,
@@ -67,7 +67,8 @@ def separate_chords(times_s: FloatArray, points_m: FloatArray, keeps: list[IntAr
     n = points_m.shape[1]
     i, j = np.triu_indices(n, k=1)
     for _ in range(rounds):
-        flown = np.stack([chord_positions(times_s, points_m[:, v], keeps[v]) for v in range(n)], axis=1)
+        flown = np.stack([chord_positions(times_s, points_m[keeps[v], v], times_s[keeps[v]])
+                          for v in range(n)], axis=1)
         gaps = np.hypot(*(flown[:, i] - flown[:, j]).transpose(2, 0, 1))  # (T, pairs)
         bad = np.flatnonzero(np.min(gaps, axis=0) < min_gap_m)
         if bad.size == 0:
@@ -90,11 +91,12 @@ class LegSchedule:
     """Waypoints placed for an autopilot that turns to waypoint k+1 on entering the acceptance circle of
     waypoint k: it then flies straight between the points where it enters the circles (the *switch
     points*), so those are the timed samples of the reference, and each waypoint is its switch point
-    moved on along the leg by its acceptance radius (an aim point; the last one is flown onto).
+    moved on along the leg (an aim point; the last one is flown onto).
 
     switch_m (K, 2), times_s (K,): the switch points and when the reference is there; waypoints_m
-    (K, 2), radius_m (K,): the waypoints and their acceptance radii; speeds_m_s (K-1,): the commanded
-    speed of the leg toward waypoint k+1.
+    (K, 2), radius_m (K,): the waypoints and how far beyond their switch points they lie; accept_m
+    (K,): their acceptance radii (NAV_WAYPOINT param2); speeds_m_s (K-1,): the commanded speed of the
+    leg toward waypoint k+1.
     """
 
     switch_m: FloatArray
@@ -102,38 +104,33 @@ class LegSchedule:
     waypoints_m: FloatArray
     radius_m: FloatArray
     speeds_m_s: FloatArray
-
-
-def leg_speeds(lengths_m: FloatArray, durations_s: FloatArray, turn_cos: FloatArray, lag_s: float
-               ) -> FloatArray:
-    """Commanded leg speeds for a velocity loop that follows its command with time constant `lag_s`.
-
-    After a switch from speed v' to v with a turn of angle θ, such a loop's progress along the new leg
-    falls (v - v' cos θ) lag behind v t; so the leg of length L and duration D is commanded
-    v = (L - lag v' cos θ) / (D - lag), and it ends on time (the first leg starts from rest: v' = 0).
-    A leg not longer than the lag keeps its chord speed L / D.
-    """
-    speeds = np.empty_like(lengths_m)
-    previous = 0.0
-    for k, (length, duration) in enumerate(zip(lengths_m, durations_s, strict=True)):
-        chord = length / duration
-        v = (length - lag_s * previous * turn_cos[k]) / (duration - lag_s) if duration > 2.0 * lag_s \
-            else chord
-        speeds[k] = previous = float(np.clip(v, 0.0, 2.0 * chord))
-    return speeds
+    accept_m: FloatArray
 
 
 def leg_schedule(track: TimedTrack, *, accept_s: float, min_radius_m: float, lag_s: float) -> LegSchedule:
-    """The waypoints and speeds that fly `track` (its points as switch points). Acceptance radius:
-    the distance flown in `accept_s` at the leg's speed, at least `min_radius_m` (inside about
-    speed / gain an autopilot's position loop brakes: the radius keeps it at speed up to the switch)."""
+    """The waypoints, acceptance radii and speeds that fly `track` (its points as switch points) with
+    an autopilot whose velocity loop follows its command with time constant `lag_s`.
+
+    Each waypoint is an aim point: its switch point moved on along the incoming leg by the distance
+    flown in `accept_s` at the leg's speed (at least `min_radius_m`; inside about speed / gain a
+    position loop brakes, so the aim keeps the vehicle at speed up to the switch). Its acceptance
+    radius is that distance plus the lead flown in `lag_s` (at most half of either leg): the vehicle
+    turns to the next leg `lag_s` before the switch point, so its lagging velocity turns *at* the
+    point, and the corner is rounded on both sides of it instead of overshot outward (which put two
+    vehicles converging in a squeeze 0.2 m closer than planned). Because every change of speed or
+    heading is commanded `lag_s` early, each leg flies at its chord speed L / D; only the first one,
+    from rest, is commanded L / (D - lag_s) to make up the start.
+    """
     points, times = track.points_m, track.times_s
     steps = np.diff(points, axis=0)
     length = np.hypot(*steps.T)
     direction = steps / np.maximum(length, 1e-12)[:, None]
-    turn_cos = np.concatenate([[1.0], np.sum(direction[1:] * direction[:-1], axis=1)])
-    speeds = leg_speeds(length, np.diff(times), turn_cos, lag_s)
+    duration = np.diff(times)
+    speeds = length / duration
+    speeds[0] = length[0] / max(duration[0] - lag_s, 0.5 * duration[0])
     radius = np.concatenate([[0.0], np.maximum(min_radius_m, accept_s * speeds)])
     radius[-1] = 0.0
     waypoints = points + radius[:, None] * np.concatenate([[np.zeros(2)], direction])
-    return LegSchedule(points, times, waypoints, radius, speeds)
+    accept = radius.copy()
+    accept[1:-1] += np.minimum(lag_s * speeds[:-1], 0.5 * np.minimum(length[:-1], length[1:]))
+    return LegSchedule(points, times, waypoints, radius, speeds, accept)
