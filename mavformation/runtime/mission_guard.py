@@ -1,17 +1,20 @@
-"""The mission-mode separation guard: pause the vehicle that is ahead of its schedule while a pair is
-predicted to come too close, continue it once the other has caught up.
+"""The mission-mode separation guard: while a pair is predicted to come too close, pause the vehicle
+whose stop opens it (usually the one ahead of its schedule), continue it once flying on is clear.
 
 Vehicles flying their own waypoint plans share no feedback: one that falls behind in a turn stays
-behind, and the formation's shape is only what it is at equal *schedule times*. So the guard first
-estimates every vehicle's schedule time τ_i — where along its own planned track p*_i(τ) it is, by
-projecting its position onto the track near the previous estimate — then predicts every pair with the
-offboard guard's prediction (`guard.predicted_min_distance`): each vehicle's position plus its own
-track's motion from τ_i over the horizon (none for a paused one) plus its velocity error. When the
-closest predicted pair is below d_sep + margin and one of the two is more than `PAUSE_LEAD_S` ahead of
-the other on the schedule, that one is paused (`VehicleLink.pause_mission`: it brakes to a stop and
-holds); the lagging one flies on into the shape. It is continued once the one it waits for is within
-`CONTINUE_LEAD_S` of it (about what accelerating back to speed costs), or when that one has finished.
-A pause that lasts `PAUSE_GIVE_UP_S` aborts the flight: the plans leave the pair no room.
+behind, and the formation's shape is only what it is at equal *schedule times*. So every tick the guard
+first estimates each vehicle's schedule time τ_i — where along its own planned track it is, projected
+onto the time-aligned legs its plan flies, near the previous estimate — then predicts every pair with
+the offboard guard's prediction (`guard.predicted_min_distance`, its horizon): each vehicle's position
+plus its own track's motion from τ_i over the horizon, keeping its offset from the track, and for a
+paused vehicle its braking to a stop (`BRAKE_S`). When the closest predicted pair is below d_sep +
+margin (the offboard guard's band), the one of the two whose pause raises that prediction most, by at
+least `IMPROVE_M`, is paused (`VehicleLink.pause_mission`: it brakes to a stop and holds) and the
+other flies on; a pause that would not help (two vehicles side by side in a squeeze, or one about to
+fly into the other's stopping place) is not made. A paused vehicle continues once the prediction with
+it flying again is clear (band plus half the margin), once the one it let pass has finished, or once
+it is `CONTINUE_LEAD_S` behind that one on the schedule. A pause that lasts `PAUSE_GIVE_UP_S` aborts
+the flight: the plans leave the pair no room.
 
 `decide` is pure apart from its own bookkeeping; the monitor (mission_mode.py) sends the commands and
 reports every pause and continue as an event (summary and Rerun recording); `as_dict` sums them up.

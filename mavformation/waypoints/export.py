@@ -1,13 +1,13 @@
 """One waypoint plan per vehicle from a planned formation maneuver.
 
 Vehicle i's mission is its own reference track p_i*(t) (the formation's affine map applied to its body
-offset, `Maneuver.reference_at_time`) cut into straight legs by `track.timed_waypoints`: take off, go to
-its place in the first station's shape, then per leg a DO_CHANGE_SPEED to the leg's chord speed (only
-when it changes) and the NAV_WAYPOINT at the leg's end. Flown at those speeds from a common start, every
-vehicle reaches each waypoint at the time the formation expects it there (`VehiclePlan.arrival_s`).
-Per-leg acceptance radius: the distance flown in `ACCEPT_S` at the leg's speed, within
-[`ACCEPT_MIN_M`, `ACCEPT_MAX_M`] — large enough that the autopilot's position loop does not brake before
-switching legs, small enough not to cut corners.
+offset, `Maneuver.reference_at_time`, its times divided by the vehicles' progress factor) cut into
+straight legs by `track.timed_waypoints`, with waypoints added where two vehicles' legs would come
+closer than the plan's closest pair allows (`track.separate_chords`): take off, go to its place in the
+first station's shape, then per leg a DO_CHANGE_SPEED to the leg's speed (only when it changes) and the
+NAV_WAYPOINT beyond the leg's end, with an acceptance radius that turns the vehicle one velocity-loop
+lag early (`track.leg_schedule`). Flown from a common start, every vehicle reaches each switch point at
+the time the formation expects it there (`VehiclePlan.arrival_s`).
 Geofence: `fence.fence_items` (workspace, obstacles grown by the vehicle radius); rally: the start.
 """
 
@@ -58,7 +58,7 @@ class ExportSettings:
     tolerance_m: float = 0.25  # largest time-aligned distance between a leg and the reference
     max_leg_s: float = 10.0
     sample_dt_s: float = 0.1
-    # the time constant of the autopilot's velocity loop, which the leg speeds make up for
+    # the time constant of the autopilot's velocity loop, which the acceptance radii lead by
     # (PX4: 1 / MPC_XY_VEL_P_ACC = 1 / 1.8 s; ArduPilot: 1 / PSC_VELXY_P = 1 / 2 s)
     velocity_lag_s: float = 0.55
     # the progress factor k of the vehicles' limits (runtime/limits.py): the maneuver is flown k times
