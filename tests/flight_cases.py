@@ -4,10 +4,11 @@ the tlog with pymavlink, listen to the vehicles' GCS links, write small mission 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Coroutine, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -15,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from mavformation.frames import geodetic_to_ned
+from mavformation.runtime.flight import Progress
 from mavformation.runtime.session import FlyRequest, FlyResult, fly_mission
 from mavformation.runtime.simproc import SimOptions
 
@@ -28,15 +30,51 @@ SPEEDUP = 4.0  # the bench flies every mission at 4x with max δpf ~0.3 m: margi
 SAFE_PX4_MODES = frozenset({"LOITER", "POSCTL", "LAND", "RTL"})
 
 
-def fly(tmp_path: Path, mission: Path, *, speedup: float = SPEEDUP, timeout_s: float = 240.0,
-        **request: Any) -> FlyResult:
-    """One flight through the public composition root, with real UDP and the real sim process."""
+# A flight that neither ticked nor started a step for this long is hung. Load only slows the ticks, so
+# this replaces a bound on the whole flight; it exceeds the ground's own per-phase wall bound (180 s),
+# which fires first and writes a summary.
+STALL_S = 300.0
+
+
+class _Liveness:
+    """When the flight last showed life (a control tick or a step line), and what that was."""
+
+    def __init__(self, stage: Callable[[str], None] | None) -> None:
+        self.last_s = time.monotonic()
+        self.what = "starting"
+        self._stage = stage
+
+    def tick(self, progress: Progress) -> None:
+        self.last_s = time.monotonic()
+        self.what = f"{progress.phase} at vehicle t = {progress.vehicle_time_s:.1f} s"
+
+    def line(self, text: str) -> None:
+        self.last_s = time.monotonic()
+        self.what = text
+        if self._stage is not None:
+            self._stage(text)
+
+
+async def _unless_stalled(flight: Coroutine[Any, Any, FlyResult], live: _Liveness) -> FlyResult:
+    task = asyncio.ensure_future(flight)
+    while not (await asyncio.wait({task}, timeout=1.0))[0]:
+        if time.monotonic() - live.last_s > STALL_S:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+            raise TimeoutError(f"the flight showed no progress for {STALL_S:.0f} s (last: {live.what})")
+    return task.result()
+
+
+def fly(tmp_path: Path, mission: Path, *, speedup: float = SPEEDUP, **request: Any) -> FlyResult:
+    """One flight through the public composition root, with real UDP and the real sim process; it runs
+    as long as it makes progress (a hang is a TimeoutError after STALL_S without a tick)."""
     sim = request.pop("sim", SimOptions(speedup=speedup))
     flight = {"wait_landed": False, **request.pop("flight", {})}
-    stage = request.pop("stage", None)  # told each step of the flight (phases, fleet events)
+    live = _Liveness(request.pop("stage", None))  # stage: told each step (phases, fleet events)
     req = FlyRequest(mission_path=mission, sim=sim, out=tmp_path / "run", runs_root=tmp_path,
                      rerun=request.pop("rerun", ("off",)), flight=flight, **request)
-    return asyncio.run(asyncio.wait_for(fly_mission(req, stage=stage), timeout_s))
+    return asyncio.run(_unless_stalled(fly_mission(req, live.tick, stage=live.line), live))
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,20 +106,20 @@ def read_tlog(path: Path) -> TlogContents:
     return TlogContents(counts, {s: np.array(p) for s, p in positions.items()}, last_mode, homes)
 
 
-def listen_modes(port: int, sysids: set[int], duration_s: float = 3.0) -> dict[int, tuple[str, bool]]:
-    """A fresh pymavlink GCS listener on `port`: sysid -> (mode string, armed) of its latest HEARTBEAT."""
+def listen_modes(port: int, sysids: set[int], timeout_s: float = 60.0) -> dict[int, tuple[str, bool]]:
+    """A fresh pymavlink GCS listener on `port`: sysid -> (mode string, armed) of each vehicle's first
+    HEARTBEAT, read until every one of `sysids` has been heard; `timeout_s` only catches a hang (whoever
+    stays silent is missing from the answer)."""
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="common")
     seen: dict[int, tuple[str, bool]] = {}
     try:
-        end = time.monotonic() + duration_s
-        while time.monotonic() < end:
+        end = time.monotonic() + timeout_s
+        while not set(seen) >= sysids and time.monotonic() < end:
             msg = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
             if msg is None or msg.get_srcComponent() != 1:
                 continue
             armed = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             seen[msg.get_srcSystem()] = (mavutil.mode_string_v10(msg), armed)
-            if set(seen) >= sysids and time.monotonic() > end - duration_s / 2:
-                break
     finally:
         conn.close()
     return seen

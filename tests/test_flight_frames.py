@@ -6,6 +6,7 @@ a vehicle whose origin is unknown is not flown."""
 from __future__ import annotations
 
 import asyncio
+import json
 from pathlib import Path
 
 import numpy as np
@@ -13,12 +14,14 @@ import pytest
 
 from mavformation.bridge import Fleet
 from mavformation.bridge.origins import learn_frames
+from mavformation.cli import main
 from mavformation.errors import LinkError
 from mavformation.mission import load_mission
 from mavformation.runtime.simproc import SimOptions
 from tests.bridge_peer import FAST, Peer
 from tests.flight_cases import SPEEDUP, flight_positions, fly, read_tlog
 from tests.support import MISSIONS
+from tests.telemetry_cases import entity_paths, read_rows
 
 pytestmark = pytest.mark.integration
 
@@ -45,6 +48,30 @@ def test_missions_fly_safely_with_every_vehicle_in_its_own_frame(tmp_path: Path,
     tlog = read_tlog(Path(summary["files"]["tlog"]))
     for xy in flight_positions(tlog, mission.vehicles.home):
         assert float(np.min(mission.world.distance(xy))) > mission.formation.vehicle_radius_m
+
+
+def test_a_fleet_taking_off_away_from_its_slots_assembles_without_a_close_pair(tmp_path: Path) -> None:
+    path = MISSIONS / "u_trap.toml"
+    mission = load_mission(path)
+    # every vehicle takes off up to 8 m from its slot (clear of the traps, 20 m away), in its own frame
+    sim = SimOptions(speedup=SPEEDUP, origin_scatter_m=SCATTER_M, spawn_scatter_m=16.0)
+    # (preflight refuses a home more than 2 m from its slot, a fleet set down where it is meant to be: the
+    # assembly from afar is what is under test, so it is skipped as `fly --skip-preflight` would)
+    result = fly(tmp_path, path, sim=sim, preflight=False, rerun=None)  # (None: the default flight.rrd)
+    summary = result.summary
+    assert summary["success"], summary["outcome"]
+    assembly = summary["assembly"]
+    assert assembly["duration_s"] > 8.0  # the vehicles really flew in from afar
+    assert assembly["min_planned_separation_m"] >= assembly["required_m"] - 1e-3
+    # judged on what the vehicles reported while assembling, not on the plan
+    assert assembly["flown_min_separation_m"] >= mission.formation.separation_m
+    assert summary["min_separation_m"] >= mission.formation.separation_m
+    assert summary["min_clearance_m"] > 0.0
+    assert any(e.endswith("sidesteps") and "assembly planned" in e for e in summary["events"])
+    # the plan is in the recording and the run directory's scene, one track per vehicle
+    assert "/world/plan/assembly" in entity_paths(result.run_dir / "flight.rrd")
+    scene = json.loads((result.run_dir / "scene.json").read_text(encoding="utf-8"))
+    assert len(scene["assembly_xy_m"]) == mission.formation.count
 
 
 @pytest.mark.parametrize(("flavour", "param", "value"), [("px4", "MPC_XY_VEL_MAX", 1.2),
@@ -97,3 +124,36 @@ def test_a_vehicle_whose_origin_is_unknown_is_not_flown() -> None:
             peer.transport.close()
 
     asyncio.run(asyncio.wait_for(main(), 20.0))
+
+
+def test_a_replay_draws_every_vehicle_where_it_flew(tmp_path: Path) -> None:
+    """A flight whose vehicles report from EKF origins scattered over 50 m, replayed from its tlog:
+    with the mission, every replayed position is the flight's own recording of it (flight.rrd, the
+    ground's mission-frame positions, compared from arming on: the live sink records the positions
+    it receives before the ground has learnt the frames in each vehicle's own); without, the same fleet
+    in the lowest sysid's frame."""
+    path = MISSIONS / "u_trap.toml"
+    rrd = tmp_path / "flight.rrd"
+    sim = SimOptions(speedup=SPEEDUP, origin_scatter_m=SCATTER_M)
+    summary = fly(tmp_path, path, sim=sim, rerun=("save", str(rrd))).summary
+    assert summary["success"], summary["outcome"]
+    tlog = summary["files"]["tlog"]
+    origins = {f["sysid"]: np.array(f["origin_ned_m"]) for f in summary["vehicle_setup"]["frames"]}
+    lowest = origins[min(origins)]
+    # the frames really differ (by more than the fleet's spacing): a replay in the vehicles' own frames
+    # would not match the recording anywhere
+    assert float(np.max(np.ptp(np.stack(list(origins.values()))[:, :2], axis=0))) > SCATTER_M / 3
+    t_events, texts = read_rows(rrd, "/events", "TextLog:text")
+    armed = min(t for t, row in zip(t_events, texts, strict=True) if any(x.endswith(": armed") for x in row))
+    for args, shift_ne in (([], lowest[:2]), (["--mission", str(path)], np.zeros(2))):
+        out = tmp_path / f"replay{len(args)}.rrd"
+        assert main(["replay", tlog, *args, "--rerun", "save", str(out)]) == 0
+        for sysid in origins:
+            t_all, cells = read_rows(rrd, f"/world/uav/{sysid}/pos", "Points2D:positions")
+            t_live, live = t_all[t_all >= armed], [c for t, c in zip(t_all, cells, strict=True) if t >= armed]
+            t_rep, rep = read_rows(out, f"/world/uav/{sysid}/pos", "Points2D:positions")
+            at = {round(t * 1000): row[0] for t, row in zip(t_rep, rep, strict=True)}
+            assert t_live.size > 100 and set(at) >= {round(t * 1000) for t in t_live}
+            flown = np.array([row[0] for row in live])  # (east, north) in the mission frame
+            np.testing.assert_allclose([at[round(t * 1000)] for t in t_live], flown - shift_ne[::-1],
+                                       atol=5e-3)

@@ -99,7 +99,7 @@ def test_a_20x_flight_with_every_core_busy_still_ends_safe(tmp_path: Path) -> No
     mission = short_mission(tmp_path)
     with busy_cores(True, HANG_S) as busy:
         assert busy == (os.cpu_count() or 1)
-        summary = fly(tmp_path, mission, speedup=20.0, timeout_s=HANG_S).summary
+        summary = fly(tmp_path, mission, speedup=20.0).summary
     assert summary["success"], summary["outcome"]
     assert summary["min_separation_m"] >= 1.5 and summary["min_clearance_m"] > 0.0
     assert summary["max_dpf_m"] <= 1.0
@@ -173,7 +173,7 @@ def test_an_outage_shorter_than_the_window_resumes_and_a_longer_one_aborts_first
     start = 20.0  # sim seconds: mid-maneuver
     sim = SimOptions(speedup=8.0, outages=(Outage(3, start, start + outage_s),))
     # the outage is scheduled on the vehicles' clock: no preflight, which would move the maneuver later
-    summary = fly(tmp_path, mission, sim=sim, timeout_s=HANG_S, preflight=False).summary
+    summary = fly(tmp_path, mission, sim=sim, preflight=False).summary
     window, vehicle_timeout = summary["failsafe"]["abort_after_s"], summary["failsafe"]["vehicle_timeout_s"]
     assert (window, vehicle_timeout) == (STALE_ABORT_S, STALE_ABORT_S + FAILSAFE_MARGIN_S)
     events = summary["events"]
@@ -199,7 +199,7 @@ def test_an_outage_shorter_than_the_window_resumes_and_a_longer_one_aborts_first
 def test_every_mission_succeeds_at_30_percent_loss_and_50_ms_each_way(tmp_path: Path, name: str) -> None:
     mission = load_mission(MISSIONS / f"{name}.toml")
     sim = SimOptions(speedup=8.0, loss=0.3, delay_ms=50.0)
-    summary = fly(tmp_path, MISSIONS / f"{name}.toml", sim=sim, timeout_s=HANG_S).summary
+    summary = fly(tmp_path, MISSIONS / f"{name}.toml", sim=sim).summary
     assert summary["success"], summary["outcome"]
     assert summary["min_separation_m"] >= mission.formation.separation_m
     assert summary["min_clearance_m"] > 0.0 and summary["max_dpf_m"] <= 1.0
@@ -208,22 +208,23 @@ def test_every_mission_succeeds_at_30_percent_loss_and_50_ms_each_way(tmp_path: 
 
 
 def _force_disarm(gcs_port: int, bind: tuple[str, int], sysid: int, done: list[str]) -> None:
-    """A second GCS that, once `sysid` has flown OFFBOARD for 2 s, force-disarms it (a kill switch)."""
+    """A second GCS that, once `sysid` has flown OFFBOARD for 2 s of its own clock (three 1 Hz HEARTBEATs),
+    force-disarms it (a kill switch), again at each HEARTBEAT that still shows it armed."""
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", dialect="common", source_system=250)
     try:
-        since: float | None = None
-        end = time.monotonic() + HANG_S
+        offboard = 0
+        end = time.monotonic() + HANG_S  # a hang guard: everything below runs on the vehicle's HEARTBEATs
         while time.monotonic() < end and "flight over" not in done:
             msg = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
             if msg is None or msg.get_srcSystem() != sysid or msg.get_srcComponent() != 1:
                 continue
             armed = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            if mavutil.mode_string_v10(msg) == PX4_OFFBOARD and armed:
-                since = since or time.monotonic()
-            if since is not None and not armed:
+            if offboard >= 3 and not armed:
                 done.append("disarmed")
                 return
-            if since is not None and time.monotonic() - since > 2.0:
+            if offboard < 3:
+                offboard = offboard + 1 if mavutil.mode_string_v10(msg) == PX4_OFFBOARD and armed else 0
+            if offboard >= 3:
                 conn.last_address = bind
                 conn.mav.command_long_send(sysid, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
                                            0, 21196, 0, 0, 0, 0, 0)

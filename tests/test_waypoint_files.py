@@ -32,14 +32,22 @@ MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 SHIPPED = ("u_trap", "stair_corridor", "random_dense")
 
 
+def _export(root: Path, *options: str) -> dict[str, Path]:
+    for name in SHIPPED:
+        assert main(["export", str(MISSIONS / f"{name}.toml"), *options, "--out", str(root / name)]) == 0
+    return {name: root / name for name in SHIPPED}
+
+
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    root = tmp_path_factory.mktemp("export")
-    for name in SHIPPED:
-        assert main(["export", str(MISSIONS / f"{name}.toml"), "--out", str(root / name)]) == 0
-        assert main(["export", str(MISSIONS / f"{name}.toml"), "--format", "wpl",
-                     "--out", str(root / f"{name}-wpl")]) == 0
-    return {name: root / name for name in SHIPPED} | {f"{n}-wpl": root / f"{n}-wpl" for n in SHIPPED}
+    """Every shipped mission's QGroundControl `.plan` files, by mission name."""
+    return _export(tmp_path_factory.mktemp("plan"))
+
+
+@pytest.fixture(scope="module")
+def exported_wpl(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The same as Mission Planner `.waypoints` files (only the MAVSDK test reads them)."""
+    return _export(tmp_path_factory.mktemp("wpl"), "--format", "wpl")
 
 
 def _same_world(a: Mission, b: Mission) -> None:
@@ -82,7 +90,10 @@ def test_every_vehicle_flies_its_reference_on_time(name: str, exported: dict[str
     assert maneuver is not None
     settings = ExportSettings()
     home = (mission.vehicles.home_lat_deg, mission.vehicles.home_lon_deg, mission.vehicles.home_alt_m)
-    for i, legs in enumerate(schedules(maneuver, settings)):
+    times = np.linspace(0.0, maneuver.duration_s, 400)
+    refs = np.stack([maneuver.reference_at_time(float(t)).position_m for t in times])  # (T, N, 2)
+    every = schedules(maneuver, settings, mission.formation.separation_m)
+    for i, legs in enumerate(every):
         plan, _ = read_plan(exported[name] / f"uav{mission.vehicles.sysid_of(i)}.plan")
         timed = [(item, t) for item, t in zip(plan.mission, plan.arrival_s, strict=True)
                  if item.command == NAV_WAYPOINT]
@@ -91,18 +102,25 @@ def test_every_vehicle_flies_its_reference_on_time(name: str, exported: dict[str
         # the switch points (where the autopilot turns to the next leg) are the reference at those times
         on_time = np.array([maneuver.reference_at_time(float(t)).position_m[i] for t in legs.times_s])
         assert np.max(np.hypot(*(legs.switch_m - on_time).T)) < 1e-9
-        # each file waypoint lies its acceptance radius (param2) beyond its switch point
+        # each file waypoint lies its aim distance beyond its switch point, and its acceptance radius
+        # (param2) reaches back the velocity loop's lead before it (the vehicle turns that early)
         xy = to_core(np.array([[item.lat_deg, item.lon_deg] for item, _ in timed]), home)
         radius = np.array([item.params[1] for item, _ in timed])
         gaps = np.hypot(*(xy - legs.switch_m).T)
-        assert gaps[1:-1] == pytest.approx(radius[1:-1], abs=0.01)
+        assert gaps[1:-1] == pytest.approx(legs.radius_m[1:-1], abs=0.01)
+        assert radius[1:-1] == pytest.approx(legs.accept_m[1:-1], abs=1e-4)
+        assert np.all(radius[1:-1] > gaps[1:-1])
         assert gaps[-1] < 0.01 and radius[-1] == pytest.approx(FINAL_ACCEPT_M)
         # between switch points the time-aligned legs stay within the tolerance of the reference (tested
         # on the 0.1 s samples the legs are cut on; between them the curvature may add a little)
-        times = np.linspace(0.0, maneuver.duration_s, 400)
-        refs = np.array([maneuver.reference_at_time(float(t)).position_m[i] for t in times])
         chord = np.stack([np.interp(times, legs.times_s, legs.switch_m[:, k]) for k in (0, 1)], axis=1)
-        assert np.max(np.hypot(*(refs - chord).T)) <= 1.05 * settings.tolerance_m
+        assert np.max(np.hypot(*(refs[:, i] - chord).T)) <= 1.05 * settings.tolerance_m
+    # and two vehicles' legs never come closer than d_sep (their tolerances could add up across a pair)
+    grid = np.linspace(0.0, maneuver.duration_s, 2000)
+    flown = np.stack([np.stack([np.interp(grid, legs.times_s, legs.switch_m[:, k]) for k in (0, 1)], axis=1)
+                      for legs in every], axis=1)
+    a, b = np.triu_indices(len(every), k=1)
+    assert np.min(np.hypot(*(flown[:, a] - flown[:, b]).transpose(2, 0, 1))) >= mission.formation.separation_m
 
 
 def _raw(item: Any) -> tuple[int, int, bool, tuple[float, ...], int, int, float]:
@@ -127,7 +145,7 @@ def _assert_same(theirs: list[Any], ours: tuple[WaypointItem, ...], what: str) -
 
 @pytest.mark.integration
 def test_mavsdk_imports_every_exported_plan_and_the_items_round_trip_through_the_simulator(
-        exported: dict[str, Path]) -> None:
+        exported: dict[str, Path], exported_wpl: dict[str, Path]) -> None:
     async def main_async(port: int) -> None:
         m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         await m.__aenter__()
@@ -148,13 +166,13 @@ def test_mavsdk_imports_every_exported_plan_and_the_items_round_trip_through_the
                     _assert_same(await raw.download_mission(), ours.mission, f"{path} mission (sim)")
                     _assert_same(await raw.download_geofence(), ours.fence, f"{path} fence (sim)")
                     _assert_same(await raw.download_rallypoints(), ours.rally, f"{path} rally (sim)")
-                for path in sorted(exported[f"{name}-wpl"].glob("uav?.waypoints")):
+                for path in sorted(exported_wpl[name].glob("uav?.waypoints")):
                     home, items = parse_wpl(path.read_text(), str(path), has_home=True)
                     data = await raw.import_mission_planner_mission(str(path))
                     # MAVSDK keeps the file's home line 0 (ArduPilot numbering)
                     _assert_same(data.mission_items[1:], items, f"{path} (import)")
                     assert home is not None and data.mission_items[0].x == round(home[0] * 1e7)
-            timing = json.loads((exported["u_trap-wpl"] / "timing.json").read_text())
+            timing = json.loads((exported_wpl["u_trap"] / "timing.json").read_text())
             assert set(timing["arrival_s"]) == {f"uav{k}" for k in range(1, 8)}
         finally:
             await m.__aexit__(None, None, None)

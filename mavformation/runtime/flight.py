@@ -41,11 +41,12 @@ from mavformation.bridge.signing import SigningKey
 from mavformation.errors import CommandError, LinkError
 from mavformation.frames import enu_to_ned
 from mavformation.runtime.abort import AbortSwitch
+from mavformation.runtime.assembly import AssemblyError, AssemblyPlan, movers, plan_assembly
 from mavformation.runtime.control_loop import AbortError, ControlLoop, LoopSettings, Progress, positions
 from mavformation.runtime.failsafe import FailsafeTiming, configure_failsafes
 from mavformation.runtime.limits import LIMIT_MARGIN
 from mavformation.runtime.lockstep import Lockstep
-from mavformation.runtime.mission_mode import MissionModeResult, MissionMonitor, start_missions
+from mavformation.runtime.mission_mode import MissionModeResult, MissionMonitor, mission_guard, start_missions
 from mavformation.runtime.pacing import FreePacing, LockstepPacing, Pacing, stream_setpoints
 from mavformation.runtime.prepare import Prepared
 from mavformation.runtime.safe import MakeSafe, SafeSettings
@@ -57,6 +58,8 @@ from mavformation.runtime.waypoint_transfer import upload_fleet
 from mavformation.state import FlightMode, LandedState
 from mavformation.telemetry.sink import TelemetrySink
 from mavformation.waypoints.items import VehiclePlan
+
+PlanFactory = Callable[[float], tuple[VehiclePlan, ...]]  # every vehicle's plan for a progress factor
 
 __all__ = ["STALE_ABORT_S", "FlightOptions", "FlightOutcome", "GroundCheck", "Progress", "run_flight"]
 
@@ -163,6 +166,7 @@ class FlightOutcome:
     mission_mode: MissionModeResult | None = None
     vehicle_setup: dict[str, Any] | None = None  # frames, limits and the progress factor used
     guard: dict[str, Any] | None = None  # the separation guard's interventions
+    assembly: dict[str, Any] | None = None  # the planned assembly and the separation flown in it
     security: dict[str, Any] | None = None
 
     def line(self) -> str:
@@ -177,16 +181,17 @@ async def run_flight(prepared: Prepared, endpoints: str | Sequence[str], sysids:
                      wall_clock: Callable[[], float] = time.monotonic, lockstep: Lockstep | None = None,
                      abort: AbortSwitch | None = None, stage: Callable[[str], None] | None = None,
                      ground_check: GroundCheck | None = None,
-                     vehicle_plans: tuple[VehiclePlan, ...] = ()) -> FlightOutcome:
+                     vehicle_plans: PlanFactory | None = None) -> FlightOutcome:
     """Fly `prepared` with the vehicles at `endpoints` (formation index i = position of sysids[i]).
 
     `lockstep`: the built-in simulator's pacing channel (None = vehicles on their own clock). `abort`:
     the switch signals and watchdogs trigger (default: a new one bound to the current task). `stage`:
     told each phase entered and each fleet-wide event, as a line for a person watching.
     `ground_check`: run before take-off (preflight, `GroundCheck`).
-    `vehicle_plans`: what each vehicle flies in `options.mode` "mission" (uploaded before take-off).
+    `vehicle_plans`: what each vehicle flies in `options.mode` "mission", exported for the progress
+    factor of the vehicles' limits (uploaded before take-off).
     """
-    if options.mode == "mission" and not vehicle_plans:
+    if options.mode == "mission" and vehicle_plans is None:
         raise ValueError("run_flight: mission mode needs the vehicles' waypoint plans")
     if abort is None:
         abort = AbortSwitch()
@@ -221,9 +226,11 @@ class _Flight:
         self.timing: FailsafeTiming | None = None
         self.loop: ControlLoop | None = None
         self.ground_check: GroundCheck | None = None
-        self.vehicle_plans: tuple[VehiclePlan, ...] = ()
+        self.vehicle_plans: PlanFactory | None = None
+        self.plans: tuple[VehiclePlan, ...] = ()
         self.mission_mode: MissionModeResult | None = None
         self.setup: VehicleSetup | None = None
+        self.assembly: AssemblyPlan | None = None
 
     def _set_phase(self, phase: str) -> None:
         self.phase = phase
@@ -317,6 +324,8 @@ class _Flight:
             duration = done.vehicle_time_s() - t_first
         rate = done.vehicle_clock_rate() if done is not None else 1.0
         verdict, formation = self._judge()
+        assembly = None if self.assembly is None else {**self.assembly.as_dict(),
+                                                       "flown_min_separation_m": self._assembly_separation()}
         if verdict is not None and not verdict.safe:
             success = False
             breach = "; ".join(f"{b.reason()} (in {self._phase_at(b.time_s)})" for b in verdict.breaches)
@@ -339,14 +348,18 @@ class _Flight:
                              vehicle_setup=None if self.setup is None or done is None
                              else self.setup.as_dict(done.sysids),
                              guard=self.loop.guard.as_dict() if self.loop is not None else None,
+                             assembly=assembly,
                              security=security(done, opts.signing is not None))
 
     async def _fly(self, fleet: Fleet) -> None:
         """Take-off, failsafe timing, OFFBOARD entry and the control loop (the airborne part)."""
         opts, pacing = self.options, self.pacing
         assert pacing is not None and self.prepared.controller is not None
+        factor = self.setup.rate.factor if self.setup is not None else 1.0
         if opts.mode == "mission":
-            reports = await self._bounded(upload_fleet(fleet, self.vehicle_plans), opts.phase_timeout_wall_s,
+            assert self.vehicle_plans is not None
+            self.plans = self.vehicle_plans(factor)
+            reports = await self._bounded(upload_fleet(fleet, self.plans), opts.phase_timeout_wall_s,
                                           "the waypoint-plan upload")
             self._event(None, f"waypoint plans uploaded and verified "
                               f"({max(r.elapsed_s for r in reports):.1f} s)")
@@ -365,15 +378,31 @@ class _Flight:
         hold = enu_to_ned(xy, opts.altitude_m)
         zeros = hold * 0.0
 
-        async def offboard() -> None:
-            await fleet.set_mode(FlightMode.OFFBOARD)
-
-        await self._bounded(stream_setpoints(pacing, lambda: fleet.send_targets(hold, zeros, zeros),
-                                             prime_s=opts.prime_s, then=offboard),
-                            opts.phase_timeout_wall_s, "entering OFFBOARD")
-        self._event(None, "OFFBOARD on every vehicle")
         controller = self.prepared.controller
-        factor = self.setup.rate.factor if self.setup is not None else 1.0
+        assert self.setup is not None
+        limits = self.setup.limits
+
+        async def offboard_then_plan() -> AssemblyPlan:
+            await fleet.set_mode(FlightMode.OFFBOARD)
+            self._event(None, "OFFBOARD on every vehicle")
+            # planned off the event loop: the hold setpoints keep streaming meanwhile
+            return await asyncio.to_thread(
+                plan_assembly, xy, controller.maneuver.targets_at(0.0), movers(limits, opts.cruise_speed_m_s),
+                separation_m=self.recorder.separation_m, world=self.recorder.world,
+                vehicle_radius_m=self.recorder.vehicle_radius_m, sysids=fleet.sysids)
+
+        try:
+            self.assembly = await self._bounded(
+                stream_setpoints(pacing, lambda: fleet.send_targets(hold, zeros, zeros), prime_s=opts.prime_s,
+                                 then=offboard_then_plan), opts.phase_timeout_wall_s, "entering OFFBOARD")
+        except AssemblyError as exc:
+            raise AbortError(f"not flying on: {exc}") from exc
+        assert self.assembly is not None
+        self.sink.on_assembly(dict(zip(fleet.sysids, self.assembly.tracks_m, strict=True)))
+        a = self.assembly
+        self._event(None, f"assembly planned: {a.duration_s:.1f} s, closest planned pair "
+                          f"{a.min_separation_m:.2f} m (>= {a.required_m:.2f} m unless a pair starts or ends "
+                          f"closer), {a.wait_s:.1f} s of waiting, {a.sidesteps} sidesteps")
         settings = LoopSettings(altitude_m=opts.altitude_m, rate_hz=opts.rate_hz,
                                 cruise_speed_m_s=opts.cruise_speed_m_s, goal_hold_s=opts.goal_hold_s,
                                 timeout_s=opts.loop_timeout_s(controller.maneuver.length_m, factor),
@@ -384,7 +413,8 @@ class _Flight:
         loop_args: dict[str, Any] = dict(
             settings=settings, timing=self.timing, recorder=self.recorder, sink=self.sink,
             shared_clock=self.lockstep is not None, plan_failed=self.prepared.failure is not None,
-            event=self._event, set_phase=self._set_phase, progress=self.progress, wall_clock=self.wall_clock)
+            assembly=self.assembly, event=self._event, set_phase=self._set_phase, progress=self.progress,
+            wall_clock=self.wall_clock)
         self.loop = ControlLoop(fleet, controller, pacing, **loop_args)
         # the loop's own timeout is in vehicle seconds; twice that on the ground clock only catches a hang
         await self._bounded(self.loop.run(), 2.0 * settings.timeout_s + 60.0, "the control loop")
@@ -393,12 +423,13 @@ class _Flight:
         # assembled: hold the first station's shape until every vehicle flies its own plan
         places = controller.maneuver.targets_at(0.0)
         hold = enu_to_ned(places, opts.altitude_m)
+        guard = mission_guard(controller.maneuver, factor, self.recorder.separation_m, fleet.sysids)
         start_s = await self._bounded(stream_setpoints(pacing, lambda: fleet.send_targets(hold, zeros, zeros),
                                                        then=lambda: start_missions(fleet, places)),
                                       opts.phase_timeout_wall_s, "starting the missions")
         assert start_s is not None
-        monitor = MissionMonitor(fleet, controller, pacing, start_s=start_s, plans=self.vehicle_plans,
-                                 **loop_args)
+        monitor = MissionMonitor(fleet, controller, pacing, start_s=start_s, plans=self.plans,
+                                 mission_guard=guard, time_scale=factor, **loop_args)
         try:
             await self._bounded(monitor.run(), 2.0 * settings.timeout_s + 60.0, "the missions")
         finally:
@@ -445,6 +476,20 @@ class _Flight:
         verdict = judge(aligned, fleet.sysids, r.world, vehicle_radius_m=r.vehicle_radius_m,
                         separation_m=r.separation_m)
         return verdict, r.aligned_numbers(*aligned.fully_observed())
+
+    def _assembly_separation(self) -> float | None:
+        """The closest pair the vehicles reported while assembling (the verdict's method, on that window)."""
+        fleet = self.fleet
+        begins = [t for t, phase in self.phases if phase == "assemble"]
+        if fleet is None or not begins:
+            return None
+        ends = [t for t, phase in self.phases if t > begins[0]]
+        window = (begins[0], ends[0] if ends else fleet.vehicle_time_s())
+        r = self.recorder
+        aligned = align(fleet.tracks(), window_s=window, shared_clock=self.lockstep is not None)
+        closest = judge(aligned, fleet.sysids, r.world, vehicle_radius_m=r.vehicle_radius_m,
+                        separation_m=r.separation_m).min_separation_m
+        return None if closest is None else round(closest, 4)
 
     def _phase_at(self, t_s: float) -> str:
         current = "connect"

@@ -58,7 +58,7 @@ from mavformation.telemetry.overhead import TimedSink
 from mavformation.telemetry.rundir import RunDirectorySink
 from mavformation.telemetry.sink import FanoutSink, TelemetrySink
 from mavformation.telemetry.tlog import TlogWriter
-from mavformation.waypoints.export import vehicle_plans
+from mavformation.waypoints.export import ExportSettings, vehicle_plans
 
 log = logging.getLogger(__name__)
 
@@ -195,8 +195,9 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
             watcher = asyncio.create_task(_watch_simulator(sim, abort)) if sim is not None else None
             cpu0 = time.process_time()
             try:
-                plans = vehicle_plans(mission, prepared.controller.maneuver) if options.mode == "mission" \
-                    else ()
+                maneuver = prepared.controller.maneuver
+                plans = (lambda scale: vehicle_plans(mission, maneuver, ExportSettings(time_scale=scale))) \
+                    if options.mode == "mission" else None
                 outcome = await run_flight(prepared, endpoints, sysids, options=options, recorder=recorder,
                                            sink=sink, flavour=flavour, tap=_taps(tlog, rerun_tap),
                                            progress=progress, lockstep=sim.lockstep if sim else None,
@@ -311,29 +312,21 @@ def _run_name(mission: Mission) -> str:
 
 def _open_sinks(run_dir: Path, rerun: tuple[str, ...] | None, name: str
                 ) -> tuple[TimedSink, Path | None, FrameTap | None, Any]:
-    """The run-directory sink plus the Rerun sink (saving flight.rrd unless `--rerun off`), timed as the
-    control loop sees them; the Rerun sink's frame tap (every received position and the link loss;
-    None without a recording), timed with the sinks; the stream left open for a `serve` target (else
-    None)."""
-    sinks: list[TelemetrySink] = [RunDirectorySink(run_dir)]
+    """The run-directory sink plus the Rerun sinks (`telemetry/recorders.py`: saving flight.rrd unless
+    `--rerun off`), timed as the control loop sees them; the complete recording's frame tap (every
+    received position and the link loss; None without a recording), timed with the sinks; the live
+    stream left open for a `serve` target (else None)."""
     # imported here: rerun is only loaded when a recording is wanted
-    from mavformation.telemetry.rerun_sink import RerunSink  # noqa: PLC0415
-    from mavformation.telemetry.targets import RerunTarget, open_rerun, parse_target  # noqa: PLC0415
+    from mavformation.telemetry.recorders import open_recorders  # noqa: PLC0415
+    from mavformation.telemetry.targets import RerunTarget, parse_target  # noqa: PLC0415
 
     rrd = run_dir / RRD_FILE
     target = parse_target(list(rerun) if rerun else None, RerunTarget("save", str(rrd)))
-    rec = open_rerun(target, recording_id=f"{name}-{run_dir.name}",
-                     also_save=None if target.mode in ("save", "off") else rrd)
-    saved: Path | None = None
-    recorder: RerunSink | None = None
-    keep_open = rec is not None and target.mode == "serve"
-    if rec is not None:
-        saved = Path(str(target.arg)) if target.mode == "save" else rrd
-        recorder = RerunSink(rec, compact_path=saved, keep_open=keep_open)
-        sinks.append(recorder)
+    recorders = open_recorders(target, rrd, recording_id=f"{name}-{run_dir.name}")
+    sinks: list[TelemetrySink] = [RunDirectorySink(run_dir), *recorders.sinks]
     timed = TimedSink(FanoutSink(sinks))
-    tap = timed.timed_tap(recorder.tap) if recorder is not None else None
-    return timed, saved, tap, rec if keep_open else None
+    tap = timed.timed_tap(recorders.recorder.tap) if recorders.recorder is not None else None
+    return timed, recorders.saved, tap, recorders.serving
 
 
 def _taps(tlog: TlogWriter, rerun_tap: FrameTap | None) -> FrameTap:
@@ -406,6 +399,7 @@ def _summary(mission: Mission, request: FlyRequest, prepared: Prepared, recorder
         "mission_mode": outcome.mission_mode.as_dict() if outcome and outcome.mission_mode else None,
         "vehicle_setup": outcome.vehicle_setup if outcome else None,
         "guard": outcome.guard if outcome else None,
+        "assembly": outcome.assembly if outcome else None,
         "loop": loop,
         "loop_jitter_ms": loop["jitter_vehicle_ms"]["p99"],
         "planner": prepared.stats.as_dict(),

@@ -8,7 +8,7 @@ core builds them. Everything is in the core frame (x east, y north).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -101,16 +101,16 @@ def log_world(rec: rr.RecordingStream, world: Any, start_xy_m: ArrayLike, goal_x
 
 def log_plan(rec: rr.RecordingStream, plan: Any, tape: PathTape | None, *,
              pruned_xy_m: ArrayLike | None = None,
-             footprint_xy_m: Sequence[ArrayLike] | None = None) -> None:
-    """Both RRT trees (if traced), raw / pruned / smoothed paths and the footprint envelope.
+             footprint_xy_m: Sequence[ArrayLike] | None = None, trees: bool = True) -> None:
+    """Both RRT trees (if traced and `trees`), raw / pruned / smoothed paths and the footprint envelope.
 
     Logged temporal-less but not static, so a re-plan replaces them (a Clear first removes a tree
     the new plan does not have).
     """
     rec.log(layout.PLAN, rr.Clear(recursive=True), static=True)
-    trees = tuple(getattr(plan, "trees", ()) or ())
+    traced = tuple(getattr(plan, "trees", ()) or ()) if trees else ()
     for name, cls, tree in zip(("tree_start", "tree_goal"),
-                               (layout.TREE_START_CLASS, layout.TREE_GOAL_CLASS), trees, strict=False):
+                               (layout.TREE_START_CLASS, layout.TREE_GOAL_CLASS), traced, strict=False):
         edges = np.asarray(tree.edges_xy_m(), dtype=np.float32)  # (E, 2, 2): one 2-point strip per edge
         if edges.size:
             rec.log(f"{layout.PLAN}/{name}", rr.LineStrips2D(edges, radii=0.05, class_ids=cls,
@@ -132,6 +132,13 @@ def log_plan(rec: rr.RecordingStream, plan: Any, tape: PathTape | None, *,
                                 class_ids=layout.FOOTPRINT_CLASS, show_labels=False), static=True)
 
 
+def log_assembly(rec: rr.RecordingStream, tracks_xy_m: Mapping[int, ArrayLike]) -> None:
+    """The planned assembly: one line per vehicle (its sysid's colour) from where it held to its slot."""
+    strips = [_xy(track) for track in tracks_xy_m.values()]
+    rec.log(f"{layout.PLAN}/assembly", rr.LineStrips2D(strips, radii=0.06, class_ids=list(tracks_xy_m),
+                                                       show_labels=False), static=True)
+
+
 def footprint_outlines(maneuver: Any, spacing_m: float = FOOTPRINT_SPACING_M) -> list[FloatArray]:
     """The certified footprint F(σ) = hull{p_i*(σ)} ⊕ disk(r_safe) (docs/algorithms.md §5.4) every
     `spacing_m` of arc length, from `maneuver.station_targets_m` (K, N, 2) and `.safety_radius_m`."""
@@ -142,13 +149,15 @@ def footprint_outlines(maneuver: Any, spacing_m: float = FOOTPRINT_SPACING_M) ->
     return [inflated_outline(targets[k], float(maneuver.safety_radius_m)) for k in picks]
 
 
-def log_maneuver(rec: rr.RecordingStream, maneuver: Any) -> None:
-    """The offline shape profile s⊥(σ), s∥(σ), θ(σ) on the `station` timeline (σ in cm), and the
-    certified footprint envelope on the map (when the maneuver carries station targets)."""
+def log_maneuver(rec: rr.RecordingStream, maneuver: Any, *, profile: bool = True) -> None:
+    """The offline shape profile s⊥(σ), s∥(σ), θ(σ) on the `station` timeline (σ in cm; if `profile`),
+    and the certified footprint envelope on the map (when the maneuver carries station targets)."""
     if getattr(maneuver, "station_targets_m", None) is not None:
         rec.log(f"{layout.PLAN}/footprint", rr.LineStrips2D(footprint_outlines(maneuver), radii=0.03,
                                                             class_ids=layout.FOOTPRINT_CLASS,
                                                             show_labels=False), static=True)
+    if not profile:
+        return
     sigma = np.asarray(maneuver.sigma_m, dtype=np.float64)
     stations = rr.TimeColumn(layout.STATION, sequence=np.round(sigma / layout.STATION_M).astype(np.int64))
     names = [n for n in ("s_perp", "s_par") if getattr(maneuver, n, None) is not None]
@@ -171,8 +180,7 @@ def log_series_styles(rec: rr.RecordingStream) -> None:
 
 
 def log_vehicle_styles(rec: rr.RecordingStream, sysids: Sequence[int], leaders: Sequence[int]) -> None:
-    """Annotation context, static point styles and link-series names for the known vehicles."""
-    rec.log("/", layout.annotation_context(sysids, leaders), static=True)
+    """Static point styles of each vehicle's entities, and the fleet's (`log_fleet_styles`)."""
     for s in sysids:
         lead = s in leaders
         # no labels on the map: at full-map zoom a formation's labels pile up on each other (and at
@@ -183,6 +191,13 @@ def log_vehicle_styles(rec: rr.RecordingStream, sysids: Sequence[int], leaders: 
             radii=0.2, class_ids=s, show_labels=False, draw_order=25.0), static=True)
         rec.log(layout.vehicle_path(s, "vel"), rr.Arrows2D.from_fields(
             radii=0.06, class_ids=s, show_labels=False), static=True)
+    log_fleet_styles(rec, sysids, leaders)
+
+
+def log_fleet_styles(rec: rr.RecordingStream, sysids: Sequence[int], leaders: Sequence[int]) -> None:
+    """The styles shared by the whole fleet: the annotation context (colours and names by sysid),
+    trails, the per-vehicle link series, the fleet's worst link values, formation edges and targets."""
+    rec.log("/", layout.annotation_context(sysids, leaders), static=True)
     rec.log(layout.TRAILS, rr.Points2D.from_fields(radii=0.08, show_labels=False, draw_order=20.0),
             static=True)
     colors = [layout.vehicle_color(s) for s in sysids]
