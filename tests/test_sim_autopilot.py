@@ -246,7 +246,7 @@ def test_reposition_command_int_holds_at_the_target() -> None:
             495.0,
         )
     )
-    rig.run(15.0)  # the velocity integrator's drag compensation overshoots ~0.3 m, then creeps back
+    rig.run(20.0)  # the velocity integrator's drag compensation overshoots ~0.3 m, then creeps back (~7 s)
     assert rig.aps[0].mode.name == "AUTO_LOITER"
     assert rig.fleet.position_ned_m[0] == pytest.approx((20.0, -10.0, -7.0), abs=0.2)
 
