@@ -86,6 +86,31 @@ def test_prediction_follows_the_plan_and_only_tracking_errors_count() -> None:
     assert d == pytest.approx(2.5)  # the velocity error carried for VELOCITY_ERROR_S = 1 s
 
 
+def _rotating(xy: np.ndarray, rate_rad_s: float, times: np.ndarray) -> np.ndarray:
+    """Targets turning rigidly about the origin: every pair keeps its distance."""
+    c, s = np.cos(rate_rad_s * times)[:, None], np.sin(rate_rad_s * times)[:, None]
+    x, y = xy[None, :, 0], xy[None, :, 1]
+    return np.stack([c * x - s * y, s * x + c * y], axis=-1)
+
+
+def test_a_fleet_held_at_rest_on_a_turning_plan_is_predicted_on_the_plan_and_resumes() -> None:
+    times = horizon_s()
+    pair = np.array([[-3.0, 0.8], [-3.0, -0.8]])  # the rear pair at the lateral floor, 1.6 m apart
+    turning = _rotating(pair, 0.5, times)
+    still = np.zeros_like(pair)
+    d, _, _ = predicted_min_distance(pair, still, turning, times, 0.0)  # held: the targets stand still
+    assert d == pytest.approx(1.6)
+    d, _, _ = predicted_min_distance(pair, still, turning, times)  # flying: at rest is a velocity error
+    assert d < 1.5
+    guard = SeparationGuard(1.5, guard_margin_m(1.5, 1.6), (6, 7), lambda *_a, **_k: None)
+    guard.hold()
+    t = 0.0
+    for _ in range(40):  # the horizon is taken at the prediction rate, the fleet rests on its targets
+        guard.rate(pair, still, _rotating(pair, 0.5 * guard.predict_rate, times), times, now_s=t, dt_s=0.05)
+        t += 0.05
+    assert guard.current > 0.0 and guard.stuck(t) is None
+
+
 def test_guard_slows_holds_and_resumes_with_one_event_per_change() -> None:
     events: list[str] = []
     guard = SeparationGuard(1.5, guard_margin_m(1.5, 2.5), (1, 2), lambda _s, text, **_k: events.append(text))

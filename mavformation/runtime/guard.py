@@ -56,11 +56,17 @@ def horizon_s(count: int = _SAMPLES, horizon: float = HORIZON_S) -> FloatArray:
     return np.linspace(0.0, horizon, count)
 
 
-def predicted_min_distance(xy: FloatArray, vel: FloatArray, planned: FloatArray, times_s: FloatArray
-                           ) -> tuple[float, int, int]:
+def predicted_min_distance(xy: FloatArray, vel: FloatArray, planned: FloatArray, times_s: FloatArray,
+                           flown_share: float = 1.0) -> tuple[float, int, int]:
     """(smallest predicted pair distance, i, j) over the horizon. `planned` (K, N, 2): the targets at the
-    K horizon times (planned[0] now); prediction p_i + (p*_i(h) - p*_i(0)) + (v_i - v*_i) h."""
-    ref_vel = (planned[1] - planned[0]) / times_s[1]
+    K horizon times (planned[0] now); prediction p_i + (p*_i(h) - p*_i(0)) + (v_i - v*_i) h.
+
+    v*_i is the velocity the targets move at *now*: `flown_share` of the horizon's planned velocity (the
+    current progress rate over the rate the horizon was taken at). Measured against the horizon's rate
+    instead, a fleet held at rest on its targets has a velocity error of minus the planned velocity, which
+    carried on bends the prediction off the plan wherever the plan rotates: a held formation at a turn was
+    predicted 0.1 m closer than its own targets and never resumed (random_dense map 3)."""
+    ref_vel = (planned[1] - planned[0]) / times_s[1] * flown_share
     carried = np.minimum(times_s, VELOCITY_ERROR_S)[:, None, None]
     future = xy[None] + (planned - planned[0][None]) + (vel - ref_vel)[None] * carried
     i, j = np.triu_indices(xy.shape[0], k=1)
@@ -102,7 +108,7 @@ class SeparationGuard:
         planned targets at `times_s` (taken at `predict_rate`), all in the mission frame."""
         if xy.shape[0] < 2:
             return 1.0
-        d, a, b = predicted_min_distance(xy, vel, planned, times_s)
+        d, a, b = predicted_min_distance(xy, vel, planned, times_s, self.current / self.predict_rate)
         self.min_predicted_m = min(self.min_predicted_m, d)
         threshold = self.separation_m + self.margin_m
         if d < threshold:
