@@ -30,9 +30,13 @@ from mavformation.random_maps import RandomMapSpec, feasible, generate_random_ma
 from mavformation.world import Bounds, World
 from tests.support import MISSIONS
 
-# ρ_infl of the §4.4 design in corridor mode: s⊥ floor 0.40 (d_sep 1.5 m + 0.10 m pair margin over the
-# 4 m lateral pairs) x h_lat 2 m + r_safe 0.80 m
+# ρ_infl of the §4.4 design in corridor mode: s⊥ floor (d_sep 1.5 m + the mission's pair margin over the
+# 4 m lateral pairs) x h_lat 2 m + r_safe 0.80 m. The U-trap and the stair corridor keep the default 0.10 m
+# margin (s⊥ floor 0.40); random_dense certifies 0.25 m (s⊥ floor 0.4375), the tracking error its pivots
+# at the floor were measured to need
 RHO_M = 1.60
+RANDOM_DENSE_RHO_M = 1.675
+SHIPPED_RHO_M = {"u_trap": RHO_M, "stair_corridor": RHO_M, "random_dense": RANDOM_DENSE_RHO_M}
 SHIPPED = sorted(MISSIONS.glob("*.toml"))
 PAPER = [p for p in SHIPPED if p.stem != "swarm_50"]  # the three §6 scenarios with the §4.3 design
 
@@ -51,7 +55,7 @@ def test_every_shipped_mission_loads_with_the_paper_formation(path: Path) -> Non
     np.testing.assert_array_equal(f.positions_m, nominal)
     assert f.leaders == (0, 1, 2) and len(f.edges) == 12
     assert (3, 4) in f.edges and (1, 6) in f.edges  # 4-5 and 2-7, converted to 0-based
-    assert m.planner_inflation_m == pytest.approx(RHO_M)
+    assert m.planner_inflation_m == pytest.approx(SHIPPED_RHO_M[path.stem])
     assert f.safety_radius_m == pytest.approx(0.80)
     assert m.vehicles.altitude_m == 10.0 and m.vehicles.home == (47.397742, 8.545594, 488.0)
     assert m.motion.cruise_speed_m_s == 1.5 and m.control.rate_hz == 20.0
@@ -120,7 +124,7 @@ def random_maps() -> list[Any]:
     spec = RandomMapSpec()
     b = Bounds(-10.0, 110.0, -10.0, 110.0)
     return [generate_random_map(spec, k, bounds=b, start_xy_m=np.zeros(2), goal_xy_m=np.full(2, 100.0),
-                                rho_m=RHO_M) for k in range(20)]
+                                rho_m=RANDOM_DENSE_RHO_M) for k in range(20)]
 
 
 def test_random_maps_follow_section_6_4(random_maps: list[Any]) -> None:
@@ -143,7 +147,7 @@ def test_random_maps_follow_section_6_4(random_maps: list[Any]) -> None:
             if isinstance(o, Circle):
                 assert 3.0 <= o.radius_m <= 8.0
         world = World(world_bounds, obs)
-        assert feasible(world, start, goal, rho_m=RHO_M, grid_m=0.5)
+        assert feasible(world, start, goal, rho_m=RANDOM_DENSE_RHO_M, grid_m=0.5)
     assert {"circle", "polygon4"} <= kinds and any(k in kinds for k in ("polygon5", "polygon6", "polygon7"))
 
 
@@ -162,7 +166,7 @@ def test_random_maps_are_deterministic_and_selected_by_map_index(random_maps: li
     spec, b = RandomMapSpec(), Bounds(-10.0, 110.0, -10.0, 110.0)
     for k, first in enumerate(random_maps):  # every map, generated a second time
         again = generate_random_map(spec, k, bounds=b, start_xy_m=np.zeros(2), goal_xy_m=np.full(2, 100.0),
-                                    rho_m=RHO_M)
+                                    rho_m=RANDOM_DENSE_RHO_M)
         same_obstacles(first.obstacles, again.obstacles)
     m = load_mission(MISSIONS / "random_dense.toml")
     assert m.map_index == 0
@@ -176,7 +180,7 @@ def test_random_maps_are_deterministic_and_selected_by_map_index(random_maps: li
 
 
 def test_random_map_feasibility_by_independent_bfs(random_maps: list[Any]) -> None:
-    rho, h = RHO_M, 0.5
+    rho, h = RANDOM_DENSE_RHO_M, 0.5
     for rm in random_maps[:1]:
         world = World(Bounds(-10.0, 110.0, -10.0, 110.0), rm.obstacles)
         n = 241
