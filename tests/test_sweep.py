@@ -20,6 +20,7 @@ from mavformation.errors import MissionError
 from mavformation.sweep.cases import expand
 from mavformation.sweep.results import read_rows
 from mavformation.sweep.spec import load_spec
+from mavformation.sweep.summary import write_summary
 from tests.support import MISSIONS
 
 U_TRAP = MISSIONS / "u_trap.toml"
@@ -53,6 +54,24 @@ def test_a_bad_spec_is_one_line_naming_file_key_and_value(tmp_path: Path, capsys
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("mavformation sweep: error: ")
     assert not (tmp_path / "out").exists()  # refused before anything was written
+
+
+def test_a_guard_abort_is_a_failure_with_its_reason_not_a_breach_nor_a_lost_case(tmp_path: Path) -> None:
+    """summary.md of three flight rows: one reached the goal, one the separation guard aborted while the
+    pair kept d_sep (the row `fly` writes for it: success false, its reason, no breach), one breached."""
+    def flight(case: str, success: bool, reason: str, breach: bool) -> dict[str, object]:
+        return {"case_id": case, "kind": "flight", "mission": "random_dense.toml", "map": 3, "seed": 2,
+                "loss": 0.05, "success": success, "reason": reason, "error": None,
+                "separation_breach": breach, "max_dpf_m": 0.2}
+    aborted = ("aborted: separation guard: held 20 s without recovering (sysids 6-7, closest predicted "
+               "1.50 m, d_sep 1.5 m)")
+    rows = [flight("a" * 16, True, "goal reached", False), flight("b" * 16, False, aborted, False),
+            flight("c" * 16, False, "separation breach: sysids 6 and 7 1.41 m apart", True)]
+    text = write_summary(tmp_path, rows, ["loss"], title="t").read_text(encoding="utf-8")
+    assert "| random_dense.toml | 0.05 | 3 | 1/3 (33 %) | 0 | 1 |" in text  # 3 cases, 0 errors, 1 breach
+    failed = text.split("## Failed flights")[1]
+    assert f"- `{'b' * 16}` (map 3, seed 2, loss 0.05): {aborted}" in failed
+    assert f"`{'c' * 16}`" in failed and f"`{'a' * 16}`" not in failed
 
 
 def test_missions_are_relative_to_the_spec_and_case_ids_survive_a_grown_grid(tmp_path: Path) -> None:

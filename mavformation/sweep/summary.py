@@ -4,7 +4,9 @@ over its maps and seeds).
 Columns: cases, success rate, errored cases (the case raised or its worker died), separation breaches
 (flights whose reported positions came closer than `formation.separation_m`: must be 0), the
 distribution over cases of each flight's peak δpf after settling (`max_dpf_m`: median / p95 / max), and
-the median planner time (`plan_ms`).
+the median planner time (`plan_ms`). Below the table: the errored cases and the flights that ran and
+failed, each with its reason (a separation-guard abort is a failure there, not a breach: the vehicles kept
+d_sep and hold).
 """
 
 from __future__ import annotations
@@ -61,6 +63,12 @@ def table(rows: list[dict[str, Any]], grid_keys: list[str]) -> list[str]:
     return lines
 
 
+def _where(row: dict[str, Any], grid_keys: list[str]) -> str:
+    """map, seed and grid settings of a case, as `map 3, seed 2, loss 0.3`."""
+    keys = [k for k in ("map", "seed") if row.get(k) is not None] + grid_keys
+    return ", ".join(f"{k} {row.get(k)}" for k in keys)
+
+
 def write_summary(folder: Path, rows: list[dict[str, Any]], grid_keys: list[str], *, title: str) -> Path:
     errors = [r for r in rows if r.get("error") is not None]
     lines = [f"# {title}", "", f"{len(rows)} cases; grid keys: {', '.join(grid_keys) or '(none)'}.",
@@ -68,6 +76,12 @@ def write_summary(folder: Path, rows: list[dict[str, Any]], grid_keys: list[str]
              " setting's maps and seeds.", "", *table(rows, grid_keys), ""]
     if errors:
         lines += ["## Errored cases", "", *(f"- `{r['case_id']}`: {r.get('reason')}" for r in errors), ""]
+    # flights that ran and failed (a guard abort, a timeout, a breach): which case, and the flight's reason
+    failed = [r for r in rows
+              if r.get("kind") == "flight" and r.get("error") is None and not r.get("success")]
+    if failed:
+        lines += ["## Failed flights", "", *(f"- `{r['case_id']}` ({_where(r, grid_keys)}): {r.get('reason')}"
+                                            for r in failed), ""]
     path = folder / SUMMARY_FILE
     path.write_text("\n".join(lines), encoding="utf-8")
     return path
