@@ -27,6 +27,7 @@ from mavformation.state import LandedState
 
 log = logging.getLogger(__name__)
 
+CLOCK_STALL_WALL_S = 5.0  # a vehicle clock that did not move for this long on the ground clock is dead
 DISARM_WAIT_S = 12.0  # vehicle seconds after touch-down for the autopilot's own auto-disarm
 
 
@@ -135,12 +136,28 @@ class MakeSafe:
         return f"{landed} ({names(fleet, armed)} still armed)" if armed else landed
 
     async def _wait_until(self, done: Callable[[], bool], vehicle_s: float) -> None:
-        """Poll `done` for `vehicle_s` of vehicle time, never longer than the landing's ground bound."""
-        wall = min(vehicle_s / max(self.fleet.vehicle_clock_rate(), 1e-3), self.settings.land_timeout_wall_s)
+        """Poll `done` for `vehicle_s` of vehicle time, never longer than the landing's ground bound.
+        The vehicles' clock itself is read, not converted at today's rate: on a loaded box a lockstep
+        sim slows down during the wait, and a rate-based window then ended before the auto-disarm."""
         loop = asyncio.get_running_loop()
-        end = loop.time() + wall
-        while not done() and loop.time() < end:
+        wall_end = loop.time() + self.settings.land_timeout_wall_s
+        start = last = self._vehicle_now()
+        last_move = loop.time()
+        while not done() and loop.time() < wall_end:
+            now = self._vehicle_now()
+            if start is not None and now is not None and now - start >= vehicle_s:
+                return
+            if now != last:
+                last, last_move = now, loop.time()
+            elif loop.time() - last_move > CLOCK_STALL_WALL_S:
+                return  # the vehicles' clock stopped (a dead simulator): nothing more will happen
             await asyncio.sleep(0.05)
+
+    def _vehicle_now(self) -> float | None:
+        try:
+            return self.fleet.vehicle_time_s()
+        except ValueError:  # no vehicle has stamped a message: only the ground bound applies
+            return None
 
     def _clause(self, groups: list[tuple[str, list[int]]], unreachable: list[int], *,
                 landed: str = "") -> str:
