@@ -163,12 +163,16 @@ class GcsListener:
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            msg = self._conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
-            if msg is None or msg.get_srcComponent() != 1:
-                continue
-            armed = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            mode = mavutil.mode_string_v10(msg)
-            self.heartbeats.append((time.monotonic(), msg.get_srcSystem(), mode, armed))
+            self._take(self._conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2))
+        # then what the socket already holds: on a loaded box the last HEARTBEATs may not be read yet
+        while (msg := self._conn.recv_match(type="HEARTBEAT", blocking=False)) is not None:
+            self._take(msg)
+
+    def _take(self, msg: Any) -> None:
+        if msg is None or msg.get_srcComponent() != 1:
+            return
+        armed = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        self.heartbeats.append((time.monotonic(), msg.get_srcSystem(), mavutil.mode_string_v10(msg), armed))
 
     def last(self) -> dict[int, tuple[str, bool]]:
         """sysid -> (mode, armed) of its latest HEARTBEAT."""
