@@ -349,14 +349,21 @@ class AssemblyPlan:
         return np.asarray(self.tracks_m[:, k] + u * (self.tracks_m[:, k + 1] - self.tracks_m[:, k]))
 
     def commands(self, elapsed_s: float, rate: float = 1.0) -> Commands:
-        """Position setpoints on the tracks and the interval's velocity (times the clock `rate`) as feed-
-        forward; zero velocity once assembled. No acceleration feed-forward (the legs ramp it)."""
+        """Position setpoints on the tracks, the interval's velocity (times the clock `rate`) and the
+        legs' acceleration (times rate²) as feed-forward; zero once assembled. Without the acceleration
+        a PX4 velocity loop builds each leg's acceleration on its integrator, which then overshoots the
+        leg's end (0.67 m after a 1.5 m/s leg on the calibrated dynamics, 0.21 m with it)."""
         pos = self.targets_at(elapsed_s)
-        vel = np.zeros_like(pos)
+        vel, acc = np.zeros_like(pos), np.zeros_like(pos)
         if not self.done(elapsed_s):
-            k, _ = self._interval(elapsed_s)
-            vel = rate * (self.tracks_m[:, k + 1] - self.tracks_m[:, k]) / self.dt_s
-        return Commands(position_m=pos, velocity_m_s=vel, acceleration_m_s2=np.zeros_like(pos))
+            k, u = self._interval(elapsed_s)
+            # per interval, with the rest before and after: (N, K+1, 2)
+            velocity = np.pad(np.diff(self.tracks_m, axis=1) / self.dt_s, ((0, 0), (1, 1), (0, 0)))
+            vel = rate * velocity[:, k + 1]
+            # the velocity changes at the samples: that change over one interval, at the nearer sample
+            n = k + round(u)
+            acc = rate**2 * (velocity[:, n + 1] - velocity[:, n]) / self.dt_s
+        return Commands(position_m=pos, velocity_m_s=vel, acceleration_m_s2=acc)
 
     def done(self, elapsed_s: float) -> bool:
         return elapsed_s >= self.duration_s
