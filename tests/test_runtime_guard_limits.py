@@ -20,6 +20,7 @@ from mavformation.formation.tracking import (
 )
 from mavformation.runtime.guard import (
     HOLD_GIVE_UP_S,
+    VELOCITY_ERROR_S,
     SeparationGuard,
     guard_margin_m,
     horizon_s,
@@ -83,7 +84,22 @@ def test_prediction_follows_the_plan_and_only_tracking_errors_count() -> None:
     assert d == pytest.approx(3.0 - 0.5 * times[-1])  # on the plan: exactly the plan's distance
     parallel = _planned(xy, np.zeros_like(xy), times)
     d, _, _ = predicted_min_distance(xy, closing, parallel, times)  # the plan holds, the vehicles close
-    assert d == pytest.approx(2.5)  # the velocity error carried for VELOCITY_ERROR_S = 1 s
+    assert d == pytest.approx(3.0 - 0.5 * VELOCITY_ERROR_S)  # the velocity error carried that long
+
+
+def test_a_pair_whose_tracking_errors_differ_is_predicted_closer_by_twice_that_difference() -> None:
+    times = horizon_s()
+    targets = np.array([[0.0, 0.0], [3.0, 0.0]])
+    planned = _planned(targets, np.zeros_like(targets), times)
+    lagging = targets + np.array([[0.0, 0.2], [0.0, -0.2]])  # 0.4 m apart in error, not closing now
+    still = np.zeros_like(targets)
+    d, _, _ = predicted_min_distance(lagging, still, planned, times)
+    assert d == pytest.approx(math.hypot(3.0, 0.4))  # the current errors carried on: no closer
+    d, _, _ = predicted_min_distance(lagging, still, planned, times, overshoot=2.0)
+    assert d == pytest.approx(3.0 - 2.0 * 0.4)  # they may swap sides (an integrator's overshoot)
+    same = targets + 0.3  # a common error: a shifted formation, no closer at all
+    d, _, _ = predicted_min_distance(same, still, planned, times, overshoot=2.0)
+    assert d == pytest.approx(3.0)
 
 
 def _rotating(xy: np.ndarray, rate_rad_s: float, times: np.ndarray) -> np.ndarray:

@@ -33,7 +33,12 @@ HORIZON_S = 3.5  # prediction horizon: longer than the slowing below needs to st
 SLOW_PER_S = 0.6
 BRAKE_PER_S = 1.0
 RESUME_PER_S = 0.2
-VELOCITY_ERROR_S = 1.0  # a velocity error is carried this long (the position loop corrects it within ~1 s)
+# a velocity error is carried this long: PX4's velocity integrator (MPC_XY_VEL_I_ACC) gives its cascade a
+# slow mode of ~4 s (docs/algorithms.md, "Separation guard"); a first-order 0.2 s lag would correct in ~1 s
+VELOCITY_ERROR_S = 2.0
+# a pair's relative tracking error counts this many times against its planned distance: what the vehicles
+# lag by, their integrators overshoot by when the plan stops or turns (the error may flip sign)
+OVERSHOOT = 2.0
 MAX_MARGIN_M = 0.3
 PREDICT_MIN_RATE = 0.3  # the horizon's planned motion at no less than this rate, so resuming is foreseen
 _SAMPLES = 15  # horizon samples
@@ -57,7 +62,7 @@ def horizon_s(count: int = _SAMPLES, horizon: float = HORIZON_S) -> FloatArray:
 
 
 def predicted_min_distance(xy: FloatArray, vel: FloatArray, planned: FloatArray, times_s: FloatArray,
-                           flown_share: float = 1.0) -> tuple[float, int, int]:
+                           flown_share: float = 1.0, *, overshoot: float = 0.0) -> tuple[float, int, int]:
     """(smallest predicted pair distance, i, j) over the horizon. `planned` (K, N, 2): the targets at the
     K horizon times (planned[0] now); prediction p_i + (p*_i(h) - p*_i(0)) + (v_i - v*_i) h.
 
@@ -71,6 +76,11 @@ def predicted_min_distance(xy: FloatArray, vel: FloatArray, planned: FloatArray,
     future = xy[None] + (planned - planned[0][None]) + (vel - ref_vel)[None] * carried
     i, j = np.triu_indices(xy.shape[0], k=1)
     gaps = np.hypot(*(future[:, j] - future[:, i]).transpose(2, 0, 1))  # (K, pairs)
+    if overshoot > 0.0:  # nor closer than the plan less `overshoot` times the pair's relative error now
+        error = xy - planned[0]
+        relative = np.hypot(*(error[j] - error[i]).T)
+        gaps = np.minimum(gaps, np.hypot(*(planned[:, j] - planned[:, i]).transpose(2, 0, 1))
+                          - overshoot * relative[None])
     k = int(np.argmin(np.min(gaps, axis=0)))
     return float(np.min(gaps[:, k])), int(i[k]), int(j[k])
 
@@ -108,7 +118,8 @@ class SeparationGuard:
         planned targets at `times_s` (taken at `predict_rate`), all in the mission frame."""
         if xy.shape[0] < 2:
             return 1.0
-        d, a, b = predicted_min_distance(xy, vel, planned, times_s, self.current / self.predict_rate)
+        d, a, b = predicted_min_distance(xy, vel, planned, times_s, self.current / self.predict_rate,
+                                         overshoot=OVERSHOOT)
         self.min_predicted_m = min(self.min_predicted_m, d)
         threshold = self.separation_m + self.margin_m
         if d < threshold:
