@@ -104,7 +104,7 @@ class Autopilot(VehicleState):
 
     def retune(self) -> None:
         """Re-read the tuning after a parameter changed (PARAM_SET, or ``--param`` at start)."""
-        self.tuning = self.flavour.tuning(self.params)
+        self.tuning = self.flavour.tuning(self.params, self.dynamics)
         self.guidance.tuning = self.tuning
 
     def step(self, now_s: float) -> None:

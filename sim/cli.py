@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from .flavour import flavour_named
+from .flavour import DYNAMICS, flavour_named
 from .geo import GeoOrigin, local_origins, scatter_spawns
 from .link import Impairment
 from .ports import MAX_VEHICLES
@@ -141,6 +141,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--speedup", type=float, default=1.0, help="sim time = K x wall time")
     p.add_argument("--flavour", choices=("px4", "ardupilot"), default="px4")
+    p.add_argument(
+        "--dynamics",
+        choices=DYNAMICS,
+        default="ideal",
+        help="the vehicle model: ideal (P loops, the demanded acceleration at once, no drag; the default, "
+        "which the formation loop is tuned on) or calibrated (PX4's cascade fitted to PX4 SITL/SIH: "
+        "velocity-loop I/D terms, the attitude lag, drag, the tilt limit in OFFBOARD; docs/calibration.md). "
+        "px4 only: ArduCopter SITL has not been recorded, so --flavour ardupilot refuses calibrated",
+    )
     ports = (
         ("--base-port", 14540, "vehicle i sends its offboard/API stream to BASE+i (clients listen there)"),
         ("--bind-port", 14580, "vehicle i binds BIND+i (0 = OS-chosen)"),
@@ -306,6 +315,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
             spawn_ned_m=spawn,
             spawn_yaw_rad=yaw,
             flavour=args.flavour,
+            dynamics=args.dynamics,
             speedup=args.speedup,
             offboard_bind_base=args.bind_port,
             offboard_remote_base=args.base_port,
@@ -432,6 +442,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         stream=sys.stderr,
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
     )
+    flavour = flavour_named(args.flavour)
+    try:
+        flavour.tuning(flavour.new_params(1), args.dynamics)
+    except ValueError as exc:
+        print(f"mavformation-sim: --dynamics {args.dynamics}: {exc}", file=sys.stderr)
+        return 2
     config = config_from_args(args)
     asyncio.run(_serve(config, args.parent_pid, args.lockstep))
     return 0

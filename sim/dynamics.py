@@ -162,8 +162,8 @@ class PointMassFleet:
         a = demand.copy()
         _clip_xy(a, self.max_tilt_acc_xy_m_s2)
         self._integrate(err, demand, a, dt_s)
-        alpha = np.where(self.lag_s > 0.0, 1.0 - np.exp(-dt_s / np.maximum(self.lag_s, 1e-9)), 1.0)
-        self.thrust_acc += alpha * (a - self.thrust_acc)
+        alpha = 1.0 - np.exp(-dt_s / np.maximum(self.lag_s, 1e-9))
+        self.thrust_acc = np.where(self.lag_s > 0.0, self.thrust_acc + alpha * (a - self.thrust_acc), a)
         # disarmed: no thrust, gravity only
         a = np.where(self.armed[:, None], self.thrust_acc - self.drag_1_s[:, None] * v, _FREE_FALL)
         v += a * dt_s

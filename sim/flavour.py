@@ -11,14 +11,18 @@ Values follow docs/mavlink.md §2.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 from .params import FLOAT_TYPE, ParamEncoding, ParamSpec, ParamStore
 from .wire import mavlink
 
 GRAVITY_M_S2 = 9.80665
+# the vehicle model: "ideal" = P loops, the demanded acceleration at once, no drag (the default, which the
+# formation loop is tuned on); "calibrated" = PX4's cascade fitted to SITL (docs/calibration.md)
+Dynamics = Literal["ideal", "calibrated"]
+DYNAMICS: tuple[Dynamics, ...] = ("ideal", "calibrated")
 INT32 = mavlink.MAV_PARAM_TYPE_INT32
 INT16 = mavlink.MAV_PARAM_TYPE_INT16
 INT8 = mavlink.MAV_PARAM_TYPE_INT8
@@ -116,6 +120,11 @@ class Tuning:
     fence_action: str | None  # a breach's action (a mode role, "warning" or "terminate"); None: off
 
 
+def _idealised(tuning: Tuning) -> Tuning:
+    """The ideal dynamics: P velocity loop only, the demanded acceleration at once, no drag."""
+    return replace(tuning, ki_xy=0.0, ki_z=0.0, kd_xy=0.0, kd_z=0.0, lag_xy_s=0.0, lag_z_s=0.0, drag_1_s=0.0)
+
+
 # fence breach actions (fence.py): PX4 GF_ACTION and ArduPilot FENCE_ACTION values -> what to do
 _PX4_FENCE_ACTIONS = {1: "warning", 2: "hold", 3: "rtl", 4: "terminate", 5: "land"}
 _ARDUPILOT_FENCE_ACTIONS = {0: "warning", 1: "rtl", 2: "land", 3: "rtl", 4: "hold", 5: "rtl"}
@@ -166,7 +175,8 @@ class Flavour:
     def param_specs(self, sysid: int) -> list[ParamSpec]:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def tuning(self, params: ParamStore) -> Tuning:  # pragma: no cover - abstract
+    def tuning(self, params: ParamStore, dynamics: Dynamics = "ideal") -> Tuning:  # pragma: no cover
+        """The limits and gains of `params`; ValueError if this flavour has no such `dynamics`."""
         raise NotImplementedError
 
     def takeoff_target(self, param7: float, *, current_alt_m: float, home_alt_m: float,
@@ -302,15 +312,17 @@ class PX4(Flavour):
             )
         ]
 
-    def tuning(self, params: ParamStore) -> Tuning:
+    def tuning(self, params: ParamStore, dynamics: Dynamics = "ideal") -> Tuning:
         p = params.__getitem__
-        return Tuning(
+        calibrated = dynamics == "calibrated"
+        tuning = Tuning(
             xy_cruise_m_s=p("MPC_XY_CRUISE"),
             xy_vel_max_m_s=p("MPC_XY_VEL_MAX"),
             offboard_xy_m_s=p("MPC_XY_VEL_MAX"),
-            # OFFBOARD setpoints reach the position controller directly (no trajectory generator), so
-            # the tilt limit bounds the horizontal acceleration there, not MPC_ACC_HOR
-            offboard_acc_xy_m_s2=GRAVITY_M_S2 * math.tan(math.radians(p("MPC_TILTMAX_AIR"))),
+            # calibrated: OFFBOARD setpoints reach the position controller directly (no trajectory
+            # generator), so the tilt limit bounds the horizontal acceleration there, not MPC_ACC_HOR
+            offboard_acc_xy_m_s2=(GRAVITY_M_S2 * math.tan(math.radians(p("MPC_TILTMAX_AIR"))) if calibrated
+                                  else p("MPC_ACC_HOR")),
             z_up_m_s=p("MPC_Z_VEL_MAX_UP"),
             z_down_m_s=p("MPC_Z_VEL_MAX_DN"),
             acc_xy_m_s2=p("MPC_ACC_HOR"),
@@ -345,6 +357,7 @@ class PX4(Flavour):
             battery_min_fraction=p("SIM_BAT_MIN_PCT") / 100.0,
             fence_action=_PX4_FENCE_ACTIONS.get(int(p("GF_ACTION"))),
         )
+        return tuning if calibrated else _idealised(tuning)
 
     def takeoff_target(self, param7: float, *, current_alt_m: float, home_alt_m: float,
                        tuning: Tuning) -> TakeoffTarget:
@@ -447,7 +460,9 @@ class ArduPilot(Flavour):
             )
         ]
 
-    def tuning(self, params: ParamStore) -> Tuning:
+    def tuning(self, params: ParamStore, dynamics: Dynamics = "ideal") -> Tuning:
+        if dynamics != "ideal":  # no ArduCopter SITL traces recorded yet (docs/calibration.md)
+            raise ValueError(f"the ardupilot flavour has only the ideal dynamics, not {dynamics!r}")
         p = params.__getitem__
         speed = p("WPNAV_SPEED") / 100.0
         return Tuning(

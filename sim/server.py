@@ -44,7 +44,7 @@ import numpy as np
 from . import failsafes
 from .autopilot import Autopilot
 from .dynamics import PHYSICS_DT_S, PointMassFleet
-from .flavour import flavour_named
+from .flavour import DYNAMICS, Dynamics, flavour_named
 from .geo import GeoOrigin
 from .link import Address, ImpairedPath, Impairment, Link, RadioLink, RadioPort, TcpLink, UdpLink, path_pair
 from .signing import VehicleSigning
@@ -68,6 +68,7 @@ class SimConfig:
     spawn_ned_m: np.ndarray  # (count, 3), z = 0 on the ground
     spawn_yaw_rad: np.ndarray  # (count,)
     flavour: str = "px4"
+    dynamics: Dynamics = "ideal"  # the vehicle model (flavour.DYNAMICS); calibrated: PX4 only
     speedup: float = 1.0
     offboard_bind_base: int = 14580  # vehicle i binds base + i (0 = ephemeral)
     offboard_remote_base: int = 14540  # ... and sends to remote base + i until it hears a partner
@@ -92,6 +93,8 @@ class SimConfig:
             raise ValueError(f"count must be >= 1, got {self.count}")
         if not self.speedup > 0.0:
             raise ValueError(f"speedup must be > 0, got {self.speedup}")
+        if self.dynamics not in DYNAMICS:
+            raise ValueError(f"dynamics must be one of {', '.join(DYNAMICS)}, got {self.dynamics!r}")
         spawn = np.array(self.spawn_ned_m, dtype=np.float64)
         if spawn.shape != (self.count, 3):
             raise ValueError(f"spawn_ned_m must have shape ({self.count}, 3), got {spawn.shape}")
@@ -151,6 +154,7 @@ class SimServer:
                 config.origin,
                 telemetry=self.telemetry,
                 sysid=config.sysid_base + i,
+                dynamics=config.dynamics,
             )
             for i in range(config.count)
         ]

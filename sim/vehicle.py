@@ -15,7 +15,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from .dynamics import PointMassFleet
-from .flavour import Behaviour, Flavour, ModeDef
+from .flavour import Behaviour, Dynamics, Flavour, ModeDef
 from .geo import GeoOrigin
 from .guidance import Guidance
 from .mission import MISSION, Item, MissionServer
@@ -48,6 +48,7 @@ class VehicleState:
         *,
         telemetry: TelemetryPort,
         sysid: int | None = None,
+        dynamics: Dynamics = "ideal",
     ) -> None:
         self.index = index
         self.sysid = 1 + index if sysid is None else sysid
@@ -56,7 +57,8 @@ class VehicleState:
         self.origin = origin
         self.telemetry = telemetry
         self.params = flavour.new_params(self.sysid)
-        self.tuning = flavour.tuning(self.params)
+        self.dynamics = dynamics
+        self.tuning = flavour.tuning(self.params, dynamics)
         self.home_ned_m = fleet.position_ned_m[index].copy()
         # where this vehicle's EKF origin (its LOCAL_NED zero) lies in the fleet frame; the server sets it
         self.local_origin_ned_m = np.zeros(3)

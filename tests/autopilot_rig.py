@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from mavformation_sim.autopilot import Autopilot
 from mavformation_sim.dynamics import PointMassFleet
-from mavformation_sim.flavour import flavour_named
+from mavformation_sim.flavour import Dynamics, flavour_named
 from mavformation_sim.geo import GeoOrigin
 from mavformation_sim.params import FLOAT_TYPE
 from mavformation_sim.telemetry import Telemetry
@@ -26,12 +26,13 @@ DT = 0.02
 class Rig:
     """N autopilots on a manual clock; ``send`` returns what the vehicle answered."""
 
-    def __init__(self, flavour: str = "px4", count: int = 1) -> None:
+    def __init__(self, flavour: str = "px4", count: int = 1, dynamics: Dynamics = "ideal") -> None:
         spawn = np.stack([np.zeros(count), np.arange(count) * 3.0, np.zeros(count)], axis=1)
         self.fleet = PointMassFleet(spawn, np.zeros(count))
         self.tel = Telemetry(self.fleet, ORIGIN, 0.0)
         fl = flavour_named(flavour)
-        self.aps = [Autopilot(i, fl, self.fleet, ORIGIN, telemetry=self.tel) for i in range(count)]
+        self.aps = [Autopilot(i, fl, self.fleet, ORIGIN, telemetry=self.tel, dynamics=dynamics)
+                    for i in range(count)]
         self.tel.autopilots = self.aps
         for ap in self.aps:
             self.tel.add_link(ap.index, ap.sysid, 0.0)

@@ -133,7 +133,7 @@ def test_offboard_velocity_in_local_and_body_frames(mask: int, frame: int, expec
         rig.setpoint(POS, pos=(0.0, 0.0, -5.0), yaw=math.pi / 2)
         rig.run(0.1)
     vel = (1.0, 2.0, -0.5) if frame == 1 else (1.0, 0.0, 0.0)
-    for _ in range(200):  # the velocity integrator takes back SIH's drag on a ~7 s time scale
+    for _ in range(30):
         rig.send(
             M.MAVLink_set_position_target_local_ned_message(
                 0, 1, 1, frame, mask, 0, 0, 0, *vel, 0, 0, 0, math.pi / 2, 0.0
@@ -166,8 +166,21 @@ def test_acceleration_setpoints_and_rejections_are_counted() -> None:
     for _ in range(10):
         rig.setpoint(ACC, acc=(1.0, 0.0, 0.0))
         rig.run(0.1)
-    # v' = a (1 - e^(-t/τ)) - c v: the attitude lag τ and SIH's drag c of the calibrated PX4 flavour
+    assert rig.fleet.velocity_ned_m_s[0, 0] == pytest.approx(1.0, abs=0.1)
+
+
+def test_calibrated_acceleration_setpoints_build_up_through_the_attitude_lag_against_drag() -> None:
+    rig = Rig(dynamics="calibrated")
+    ap = rig.aps[0]
+    rig.airborne()
+    rig.setpoint(ACC, acc=(1.0, 0.0, 0.0))
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, 129, 6, 0) == ACCEPTED
+    for _ in range(10):
+        rig.setpoint(ACC, acc=(1.0, 0.0, 0.0))
+        rig.run(0.1)
+    # v' = a (1 - e^(-t/τ)) - c v: the attitude lag τ (1/MC_ROLL_P) and SIH's drag c (SIH_KDV / SIH_MASS)
     tau, c, t = ap.tuning.lag_xy_s, ap.tuning.drag_1_s, 1.0
+    assert tau > 0.0 and c > 0.0
     k = tau / (1.0 - c * tau)
     expected = 1.0 / c + k * math.exp(-t / tau) - (1.0 / c + k) * math.exp(-c * t)
     assert rig.fleet.velocity_ned_m_s[0, 0] == pytest.approx(expected, abs=0.05)
@@ -246,7 +259,7 @@ def test_reposition_command_int_holds_at_the_target() -> None:
             495.0,
         )
     )
-    rig.run(20.0)  # the velocity integrator's drag compensation overshoots ~0.3 m, then creeps back (~7 s)
+    rig.run(12.0)
     assert rig.aps[0].mode.name == "AUTO_LOITER"
     assert rig.fleet.position_ned_m[0] == pytest.approx((20.0, -10.0, -7.0), abs=0.2)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import asyncio
+import math
 import signal
 import socket
 import subprocess
@@ -13,7 +15,10 @@ import numpy as np
 import pytest
 from mavformation_sim.cli import build_parser, config_from_args, spawn_from_mission
 
-from tests.sim_harness import StartSim, loopback_sim
+from mavformation.bridge import Fleet
+from mavformation.state import Setpoint
+from tests.bridge_peer import run
+from tests.sim_harness import StartSim, loopback_sim, running_sim
 from tests.support import MISSIONS, free_udp_block
 
 
@@ -112,3 +117,57 @@ def test_home_flag_and_ardupilot_tcp_ports_at_5760_plus_10i(sim: StartSim) -> No
     assert ready["origin"] == {"lat_deg": 40.5, "lon_deg": -3.25, "alt_m": 650.0}
     assert [v["tcp"] for v in ready["vehicles"]] == [f"127.0.0.1:{tcp_base}", f"127.0.0.1:{tcp_base + 10}"]
     assert [v["sysid"] for v in ready["vehicles"]] == [1, 2] and ready["flavour"] == "ardupilot"
+
+
+VELOCITY_STEP_M_S = 2.0
+STEP_WINDOW_S = 12.0  # vehicle seconds the velocity step is given at most
+
+
+async def _velocity_step_rise_s(dynamics: str) -> float:
+    """Vehicle seconds a sim started with `--dynamics` takes to reach 90 % of a 2 m/s OFFBOARD velocity
+    step north (inf: not within STEP_WINDOW_S), measured from its own LOCAL_POSITION_NED over the bridge."""
+    base = free_udp_block(1)
+    args = ["--dynamics", dynamics, "--speedup", "2", "--base-port", str(base), "--bind-port", "0",
+            "--gcs-port", "0", "--tcp-port", "-1", "--param", "COM_OF_LOSS_T=5"]  # a starved test process
+    with running_sim(*args):
+        fleet = await Fleet.open(f"udpin://127.0.0.1:{base}", [1], message_rates_hz={32: 50.0})
+        async with fleet:
+            await fleet.wait_healthy(10.0)
+            await fleet.takeoff(4.0, timeout_s=30.0)
+            here = fleet.snapshot()[0].position_ned_m
+            await fleet.enter_offboard(lambda: [Setpoint(1, here)])
+            step = [Setpoint(1, None, np.array([VELOCITY_STEP_M_S, 0.0, 0.0]))]
+            start = fleet.vehicle_time_s()
+            rise = math.inf
+            while math.isinf(rise) and (now := fleet.vehicle_time_s()) - start < STEP_WINDOW_S:
+                fleet.send_setpoints(step)
+                if fleet.snapshot()[0].velocity_ned_m_s[0] >= 0.9 * VELOCITY_STEP_M_S:
+                    rise = now - start
+                await asyncio.sleep(0.05 / max(fleet.vehicle_clock_rate(), 1.0))
+            await fleet.hold()
+            return rise
+
+
+@pytest.mark.integration
+def test_calibrated_dynamics_change_the_velocity_response() -> None:
+    """`--dynamics calibrated` (PX4 SIH's drag, taken back by the velocity integrator on a ~7 s scale;
+    docs/calibration.md) rises far slower to a velocity step (~7.7 s) than the ideal P loop (~1.3 s)."""
+    rises: dict[str, float] = {}
+
+    async def main() -> None:
+        for dynamics in ("ideal", "calibrated"):
+            rises[dynamics] = await _velocity_step_rise_s(dynamics)
+
+    run(main(), timeout_s=180.0)
+    print(f"velocity step rise: {rises}")
+    assert rises["ideal"] < 2.5 and 5.0 < rises["calibrated"] < STEP_WINDOW_S
+
+
+@pytest.mark.integration
+def test_calibrated_dynamics_refuse_the_ardupilot_flavour() -> None:
+    argv = ["--flavour", "ardupilot", "--dynamics", "calibrated"]
+    done = subprocess.run([sys.executable, "-m", "mavformation_sim", *argv], capture_output=True, text=True,
+                          timeout=60, check=False)
+    assert done.returncode == 2
+    assert done.stderr.strip() == ("mavformation-sim: --dynamics calibrated: the ardupilot flavour has only "
+                                   "the ideal dynamics, not 'calibrated'")

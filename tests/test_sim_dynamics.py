@@ -49,18 +49,16 @@ def test_position_setpoints_converge_within_the_limits(targets: list[tuple[float
 @settings(max_examples=15, deadline=None)
 @given(st.tuples(st.floats(-4, 4), st.floats(-4, 4), st.floats(-1, 1)))
 def test_velocity_setpoints_are_tracked_per_vehicle(vel: tuple[float, float, float]) -> None:
-    fleet = _fleet(2, z=-60.0)
+    fleet = _fleet(2, z=-20.0)
     fleet.set_guidance(0, None, np.array(vel))
-    fleet.set_guidance(1, np.array([0.0, 0.0, -60.0]))
-    # the velocity loop's integrator takes back the drag (PX4 SIH) on a ~7 s time scale; 30 s at up to
-    # 1.5 m/s down stays clear of the ground from 60 m
-    for _ in range(int(30.0 / DT)):
+    fleet.set_guidance(1, np.array([0.0, 0.0, -20.0]))
+    for _ in range(int(6.0 / DT)):  # short enough not to reach the ground from 20 m at 1 m/s
         fleet.step(DT)
     horizontal = float(np.hypot(vel[0], vel[1]))
     scale = min(1.0, TUNING.xy_cruise_m_s / horizontal) if horizontal > 0 else 1.0
     expected = (vel[0] * scale, vel[1] * scale, min(max(vel[2], -TUNING.z_up_m_s), TUNING.z_down_m_s))
     assert np.allclose(fleet.velocity_ned_m_s[0], expected, atol=0.02)  # saturated at the speed limits
-    assert np.allclose(fleet.position_ned_m[1], (0.0, 0.0, -60.0), atol=1e-6)  # the other one holds
+    assert np.allclose(fleet.position_ned_m[1], (0.0, 0.0, -20.0), atol=1e-6)  # the other one holds
 
 
 def test_disarmed_vehicle_falls_and_rests_on_the_ground() -> None:

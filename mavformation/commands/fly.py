@@ -51,6 +51,9 @@ def register(subparsers: Any) -> None:
                         help="autopilot flavour (auto: from HEARTBEAT; with the built-in sim: its flavour)")
     parser.add_argument("--sim-flavour", choices=("px4", "ardupilot"), default=None,
                         help="flavour of the built-in simulator (default: --flavour, or px4)")
+    parser.add_argument("--sim-dynamics", choices=("ideal", "calibrated"), default="ideal",
+                        help="built-in sim's vehicle model: ideal (default) or calibrated (PX4 SITL-fitted, "
+                             "px4 only; the formation loop is not yet safe on it: docs/calibration.md)")
     parser.add_argument("--speedup", type=float, default=1.0, help="built-in sim speed-up K (default 1)")
     parser.add_argument("--loss", type=float, default=0.0, help="built-in sim: datagram loss each way (0..1)")
     parser.add_argument("--delay-ms", type=float, default=0.0, help="built-in sim: one-way delay (sim ms)")
@@ -104,7 +107,8 @@ def parse_outage(text: str) -> Outage:
 def request_from_args(args: argparse.Namespace) -> FlyRequest:
     wanted = args.sim_flavour or args.flavour
     sim_flavour: Literal["px4", "ardupilot"] = "ardupilot" if wanted == "ardupilot" else "px4"
-    sim = SimOptions(speedup=args.speedup, flavour=sim_flavour, loss=args.loss, delay_ms=args.delay_ms,
+    sim = SimOptions(speedup=args.speedup, flavour=sim_flavour, dynamics=args.sim_dynamics,
+                     loss=args.loss, delay_ms=args.delay_ms,
                      outages=tuple(args.outage), gcs_port=args.gcs_port, lockstep=not args.free_run,
                      radio=args.sim_radio, params=tuple(args.sim_param),
                      signing_key=args.signing_key)

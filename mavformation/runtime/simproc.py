@@ -73,10 +73,13 @@ class SimOptions:
     local_origin / origin_scatter_m: each vehicle's LOCAL_NED from its own EKF origin at its spawn point,
         scattered over that many metres (`vehicle`, as real vehicles), or from one shared origin (`fleet`).
     spawn_scatter_m: the vehicles take off up to half that many metres from their formation slots.
+    dynamics: the sim's vehicle model, `ideal` (the default) or `calibrated` (PX4's cascade fitted to PX4
+        SITL, docs/calibration.md; the px4 flavour only).
     """
 
     speedup: float = 1.0
     flavour: Literal["px4", "ardupilot"] = "px4"
+    dynamics: Literal["ideal", "calibrated"] = "ideal"
     loss: float = 0.0
     delay_ms: float = 0.0
     jitter_ms: float = 0.0
@@ -101,6 +104,8 @@ class SimOptions:
         for name in ("origin_scatter_m", "spawn_scatter_m"):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)!r})")
+        if self.dynamics == "calibrated" and self.flavour != "px4":
+            raise ValueError(f"dynamics 'calibrated' is for the px4 flavour only (got {self.flavour!r})")
         if not 0 <= self.gcs_port <= 65535:
             raise ValueError(f"gcs_port must be a UDP port 0..65535 (got {self.gcs_port})")
 
@@ -201,6 +206,7 @@ class SimProcess:
         base = ports.base
         args = [sys.executable, "-m", "mavformation_sim", "--spawn-from", str(mission_path),
                 "--speedup", f"{options.speedup:g}", "--flavour", options.flavour,
+                "--dynamics", options.dynamics,
                 "--base-port", str(base), "--bind-port", "0", "--gcs-port", str(options.gcs_port),
                 "--gcs-bind-port", "0", "--tcp-port", "-1", "--seed", str(options.seed),
                 "--parent-pid", str(os.getpid())]

@@ -2,9 +2,9 @@
 
 The same code the simulator runs: each recorded SET_POSITION_TARGET_LOCAL_NED goes through
 `offboard.decode_setpoint` and `offboard.fly_setpoint` into a one-vehicle `PointMassFleet`, whose limits
-and gains come from the flavour's `tuning` of the parameters the trace was recorded with. The sim starts
-from the first recorded state (position and velocity) and steps in `PHYSICS_DT_S` steps, each setpoint
-taking effect at its recorded vehicle time.
+and gains come from the flavour's calibrated `tuning` (``--dynamics calibrated``) of the parameters the
+trace was recorded with. The sim starts from the first recorded state (position and velocity) and
+steps in `PHYSICS_DT_S` steps, each setpoint taking effect at its recorded vehicle time.
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ def replay(trace: Trace, overrides: dict[str, float] | None = None) -> Replay:
     params = flavour.new_params(1)
     for name, value in {**trace.params, **(overrides or {})}.items():
         params.set(name, value)
-    tuning = flavour.tuning(params)
+    tuning = flavour.tuning(params, "calibrated")
     states, setpoints = trace.states, trace.setpoints
     fleet = PointMassFleet(states[:1, 1:4], np.zeros(1))
     fleet.velocity_ned_m_s[0] = states[0, 4:7]
