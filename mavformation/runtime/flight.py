@@ -438,8 +438,14 @@ class _Flight:
     async def _watch_silence(self, fleet: Fleet) -> None:
         """Abort when no vehicle has been heard from for `silence_abort_wall_s` ground seconds."""
         limit = self.options.silence_abort_wall_s
+        step = min(0.1, limit / 4.0)
         while True:
-            await asyncio.sleep(min(0.1, limit / 4.0))
+            before = self.wall_clock()
+            await asyncio.sleep(step)
+            if self.wall_clock() - before > step + limit / 2.0:
+                # this process itself was starved (a loaded box): what arrived meanwhile is still
+                # unread, so the silence is ours, not the vehicles' — look again on the next turn
+                continue
             quiet = self.wall_clock() - fleet.last_heard_s()
             if quiet > limit:
                 t = fleet.vehicle_time_s()
