@@ -50,6 +50,19 @@ def test_missions_fly_safely_with_every_vehicle_in_its_own_frame(tmp_path: Path,
         assert float(np.min(mission.world.distance(xy))) > mission.formation.vehicle_radius_m
 
 
+def test_the_u_trap_keeps_its_separation_on_the_px4_dynamics_calibrated_against_px4_sitl(
+        tmp_path: Path) -> None:
+    # the vehicles lag by up to ~0.6 m and their velocity integrators overshoot when the guard holds:
+    # the guard's prediction has to cover it (docs/calibration.md, last section)
+    path = MISSIONS / "u_trap.toml"
+    mission = load_mission(path)
+    sim = SimOptions(speedup=SPEEDUP, origin_scatter_m=SCATTER_M, dynamics="calibrated")
+    summary = fly(tmp_path, path, sim=sim).summary
+    assert summary["success"], summary["outcome"]
+    assert summary["min_separation_m"] >= mission.formation.separation_m
+    assert summary["max_dpf_m"] is not None and summary["max_dpf_m"] <= 1.0
+
+
 def test_a_fleet_taking_off_away_from_its_slots_assembles_without_a_close_pair(tmp_path: Path) -> None:
     path = MISSIONS / "u_trap.toml"
     mission = load_mission(path)
