@@ -43,8 +43,9 @@ def _external(speedup: float) -> dict[str, object]:
 def test_cut_link_aborts_and_every_vehicle_ends_holding_or_landing(tmp_path: Path) -> None:
     mission = MISSIONS / "stair_corridor.toml"
     gcs_port = free_udp_block(1)
-    # vehicle index 3 (sysid 4, a follower) goes silent in both directions mid-maneuver for 20 sim s
-    options = SimOptions(speedup=SPEEDUP, outages=(Outage(3, 30.0, 50.0),), gcs_port=gcs_port)
+    # vehicle index 3 (sysid 4, a follower) goes silent in both directions mid-maneuver for 20 sim s: the
+    # maneuver runs from ~27-35 s (after the planned assembly, which the guard may slow) to ~65 s
+    options = SimOptions(speedup=SPEEDUP, outages=(Outage(3, 42.0, 62.0),), gcs_port=gcs_port)
 
     async def scenario() -> tuple[dict[str, object], dict[int, tuple[str, bool]]]:
         sim = await SimProcess.start(mission, 7, options, log_path=tmp_path / "sim.log")
@@ -55,7 +56,7 @@ def test_cut_link_aborts_and_every_vehicle_ends_holding_or_landing(tmp_path: Pat
                                  preflight=False)
             result = await fly_mission(request)
             # every vehicle as the simulator itself reports it; sysid 4 is heard again once its outage
-            # is over (sim time 50 s)
+            # is over (sim time 62 s)
             modes = await asyncio.to_thread(listen_modes, gcs_port, SYSIDS, 120.0)
         finally:
             await sim.stop()
