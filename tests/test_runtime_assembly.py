@@ -87,6 +87,18 @@ def test_crossing_vehicles_are_kept_apart() -> None:
     assert result.min_separation_m >= REQUIRED - 1e-9
 
 
+def test_a_search_out_of_time_gives_the_straight_moves_marked_as_such() -> None:
+    """Past its budget the planner stops searching: straight moves at once, flagged for the summary (the
+    guard keeps the pairs apart in flight); the crossing pair then meets halfway, and the plan says so."""
+    starts, slots = [[0.0, 0.0], [10.0, 0.0]], [[10.0, 10.0], [0.0, 10.0]]
+    result = plan_assembly(np.array(starts), np.array(slots), [MOVER] * 2, separation_m=D_SEP, world=OPEN,
+                           vehicle_radius_m=RADIUS, sysids=[1, 2], budget_s=0.0)
+    assert result.searched_out and result.as_dict()["searched_out"] is True
+    assert result.min_separation_m < 0.01 and result.wait_s == 0.0 and result.sidesteps == 0
+    np.testing.assert_allclose(result.tracks_m[:, -1], slots)
+    assert not plan(starts, slots).searched_out
+
+
 def test_swapped_vehicles_sidestep_and_pass() -> None:
     starts, slots = [[0.0, 0.0], [10.0, 0.0]], [[10.0, 0.0], [0.0, 0.0]]
     result = plan(starts, slots)

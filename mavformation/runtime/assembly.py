@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import time
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -55,6 +56,7 @@ FloatArray = NDArray[np.float64]
 
 DT_S = 0.1  # sample spacing of the planned trajectories (the ground ticks at 20 Hz)
 MARGIN_M = 0.5  # above d_sep: a vehicle lags its target by up to ~0.2 m on a rest-to-rest leg
+SEARCH_BUDGET_S = 30.0  # ground seconds for the priority search; OFFBOARD entry is bounded at 180 s
 OBSTACLE_MARGIN_M = 0.3
 WAIT_STEP_S = 0.5
 _WAIT_BATCH = 8  # waits checked in one vectorized step
@@ -327,6 +329,7 @@ class AssemblyPlan:
     required_m: float  # d_sep + margin (pairs that start or end closer keep at least that distance)
     wait_s: float
     sidesteps: int
+    searched_out: bool = False  # the search ran out of time: straight moves, kept apart by the guard only
 
     @property
     def duration_s(self) -> float:
@@ -372,7 +375,7 @@ class AssemblyPlan:
         closest = None if math.isinf(self.min_separation_m) else round(self.min_separation_m, 3)
         return {"duration_s": round(self.duration_s, 2), "min_planned_separation_m": closest,
                 "required_m": round(self.required_m, 3), "wait_s": round(self.wait_s, 1),
-                "sidesteps": self.sidesteps}
+                "sidesteps": self.sidesteps, "searched_out": self.searched_out}
 
 
 def _spread(p: FloatArray) -> FloatArray:
@@ -382,11 +385,17 @@ def _spread(p: FloatArray) -> FloatArray:
     return np.asarray(d)
 
 
-def _attempt(planner: _Planner, order: Sequence[int], sysids: Sequence[int]) -> int | None:
+class _OutOfTimeError(Exception):
+    """The priority search used up its budget."""
+
+
+def _attempt(planner: _Planner, order: Sequence[int], sysids: Sequence[int], deadline: float) -> int | None:
     """Plan the vehicles in `order`; None when every one reached its slot, else the index that failed."""
     pending = deque(order)
     tries = dict.fromkeys(order, 0)
     while pending:
+        if time.monotonic() > deadline:
+            raise _OutOfTimeError
         k = pending.popleft()
         track = planner.leg(k, planner.slots[k])
         if track is not None:
@@ -403,9 +412,11 @@ def _attempt(planner: _Planner, order: Sequence[int], sysids: Sequence[int]) -> 
 
 def plan_assembly(starts_xy_m: FloatArray, slots_xy_m: FloatArray, movers: Sequence[Mover], *,
                   separation_m: float, world: World, vehicle_radius_m: float, sysids: Sequence[int],
-                  margin_m: float = MARGIN_M) -> AssemblyPlan:
+                  margin_m: float = MARGIN_M, budget_s: float = SEARCH_BUDGET_S) -> AssemblyPlan:
     """Plan the assembly (module docstring); AssemblyError when no plan is found. A vehicle that cannot
-    be planned in one priority order is moved to the front of the next (up to N orders)."""
+    be planned in one priority order is moved to the front of the next (up to N orders). A search
+    longer than `budget_s` (ground seconds; large fleets) gives the straight moves all at once, marked
+    `searched_out`: the run-time separation guard is then what keeps the pairs apart, as before plans."""
     starts = np.asarray(starts_xy_m, dtype=np.float64)
     slots = np.asarray(slots_xy_m, dtype=np.float64)
     n = starts.shape[0]
@@ -416,13 +427,25 @@ def plan_assembly(starts_xy_m: FloatArray, slots_xy_m: FloatArray, movers: Seque
         raise AssemblyError(f"assembly: the slots of sysids {sysids[i]} and {sysids[j]} are "
                             f"{_spread(slots)[i, j]:.2f} m apart, below d_sep {separation_m:g} m")
     need = np.minimum(required, np.minimum(_spread(starts), _spread(slots)))
+    direct = _all_at_once(starts, slots, movers, need, world=world, vehicle_radius_m=vehicle_radius_m)
+    if direct is not None:  # the common case (a fleet near its slots): no priorities to search
+        return _checked(direct, need, required, sysids, wait_s=0.0, sidesteps=0)
     order = sorted(range(n), key=lambda i: -float(np.hypot(*(slots[i] - starts[i]))))
     tried: set[tuple[int, ...]] = set()
     routes = _Routes(world)
+    deadline = time.monotonic() + budget_s
     while True:
         planner = _Planner(starts, slots, movers, need, world, vehicle_radius_m,
                            tracks=[starts[i][None].copy() for i in range(n)], routes=routes)
-        failed = _attempt(planner, order, sysids)
+        try:
+            failed = _attempt(planner, order, sysids, deadline)
+        except _OutOfTimeError:
+            straight = [rest_to_rest(a, b, mover) for a, b, mover in zip(starts, slots, movers, strict=True)]
+            length = max(t.shape[0] for t in straight)
+            tracks = np.stack([_padded(t, length) for t in straight])
+            closest = float(np.min(pair_distances(straight)))
+            return AssemblyPlan(tracks_m=tracks, dt_s=DT_S, min_separation_m=closest, required_m=required,
+                                wait_s=0.0, sidesteps=0, searched_out=True)
         if failed is None:
             break
         tried.add(tuple(order))
@@ -438,8 +461,28 @@ def plan_assembly(starts_xy_m: FloatArray, slots_xy_m: FloatArray, movers: Seque
                 f"{required:.2f} m between vehicles and {vehicle_radius_m + OBSTACLE_MARGIN_M:.2f} m from "
                 f"obstacles{who}")
         order = untried[0]
-    length = max(t.shape[0] for t in planner.tracks)
-    tracks = np.stack([_padded(t, length) for t in planner.tracks])
+    return _checked(planner.tracks, need, required, sysids, wait_s=planner.wait_s,
+                    sidesteps=planner.sidesteps)
+
+
+def _all_at_once(starts: FloatArray, slots: FloatArray, movers: Sequence[Mover], need: FloatArray, *,
+                 world: World, vehicle_radius_m: float) -> list[FloatArray] | None:
+    """Every vehicle straight to its slot at once, if that keeps every pair and the obstacles clear
+    (O(N²) pair checks instead of the priority search: 50 vehicles took off at their slots took the
+    search past the 180 s OFFBOARD-entry bound)."""
+    tracks = [rest_to_rest(a, b, mover) for a, b, mover in zip(starts, slots, movers, strict=True)]
+    if world.obstacles:
+        keep = np.minimum(vehicle_radius_m + OBSTACLE_MARGIN_M, world.distance(starts))
+        if np.any(_leg_clearance(world, starts, slots) < keep):
+            return None
+    gaps = pair_distances(tracks)
+    return None if np.any(np.triu(gaps < need - 1e-6)) else tracks
+
+
+def _checked(tracks_list: Sequence[FloatArray], need: FloatArray, required: float, sysids: Sequence[int], *,
+             wait_s: float, sidesteps: int) -> AssemblyPlan:
+    length = max(t.shape[0] for t in tracks_list)
+    tracks = np.stack([_padded(t, length) for t in tracks_list])
     gaps = pair_distances(list(tracks))
     # the whole plan once more, pair by pair (each leg was checked against the tracks of its time)
     short = np.argwhere(np.triu(gaps < need - 1e-6))
@@ -448,4 +491,4 @@ def plan_assembly(starts_xy_m: FloatArray, slots_xy_m: FloatArray, movers: Seque
         raise AssemblyError(f"assembly: the plan brings sysids {sysids[i]} and {sysids[j]} to "
                             f"{gaps[i, j]:.2f} m (< {need[i, j]:.2f} m)")
     return AssemblyPlan(tracks_m=tracks, dt_s=DT_S, min_separation_m=float(np.min(gaps)), required_m=required,
-                        wait_s=planner.wait_s, sidesteps=planner.sidesteps)
+                        wait_s=wait_s, sidesteps=sidesteps)

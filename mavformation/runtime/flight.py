@@ -400,6 +400,9 @@ class _Flight:
         assert self.assembly is not None
         self.sink.on_assembly(dict(zip(fleet.sysids, self.assembly.tracks_m, strict=True)))
         a = self.assembly
+        if a.searched_out:
+            self._event(None, "assembly: no collision-free plan within the search budget; straight moves, "
+                              "the separation guard keeps the pairs apart")
         self._event(None, f"assembly planned: {a.duration_s:.1f} s, closest planned pair "
                           f"{a.min_separation_m:.2f} m (>= {a.required_m:.2f} m unless a pair starts or ends "
                           f"closer), {a.wait_s:.1f} s of waiting, {a.sidesteps} sidesteps")
