@@ -93,7 +93,8 @@ class Gcs:
         now = first
         end = time.monotonic() + timeout_s
         while now - first < skip_ms + sim_ms or not {m.get_type() for m in got} >= set(kinds):
-            assert time.monotonic() < end, f"{sim_ms} sim ms of {clock} and {kinds} not seen in {timeout_s} s"
+            if time.monotonic() > end:  # a hang, not a slow box: the window itself is in sim time
+                raise TimeoutError(f"hang: {sim_ms} sim ms of {clock} and {kinds} not seen in {timeout_s} s")
             for msg in self.poll(0.05):
                 now = msg.time_boot_ms if msg.get_type() == clock else now
                 if now - first >= skip_ms:
