@@ -440,11 +440,10 @@ def plan_assembly(starts_xy_m: FloatArray, slots_xy_m: FloatArray, movers: Seque
         try:
             failed = _attempt(planner, order, sysids, deadline)
         except _OutOfTimeError:
-            straight = [rest_to_rest(a, b, mover) for a, b, mover in zip(starts, slots, movers, strict=True)]
+            straight = _straight(starts, slots, movers)
             length = max(t.shape[0] for t in straight)
-            tracks = np.stack([_padded(t, length) for t in straight])
-            closest = float(np.min(pair_distances(straight)))
-            return AssemblyPlan(tracks_m=tracks, dt_s=DT_S, min_separation_m=closest, required_m=required,
+            return AssemblyPlan(tracks_m=np.stack([_padded(t, length) for t in straight]), dt_s=DT_S,
+                                min_separation_m=float(np.min(pair_distances(straight))), required_m=required,
                                 wait_s=0.0, sidesteps=0, searched_out=True)
         if failed is None:
             break
@@ -465,12 +464,17 @@ def plan_assembly(starts_xy_m: FloatArray, slots_xy_m: FloatArray, movers: Seque
                     sidesteps=planner.sidesteps)
 
 
+def _straight(starts: FloatArray, slots: FloatArray, movers: Sequence[Mover]) -> list[FloatArray]:
+    """Every vehicle's straight rest-to-rest move to its slot, all starting now."""
+    return [rest_to_rest(a, b, mover) for a, b, mover in zip(starts, slots, movers, strict=True)]
+
+
 def _all_at_once(starts: FloatArray, slots: FloatArray, movers: Sequence[Mover], need: FloatArray, *,
                  world: World, vehicle_radius_m: float) -> list[FloatArray] | None:
     """Every vehicle straight to its slot at once, if that keeps every pair and the obstacles clear
     (O(N²) pair checks instead of the priority search: 50 vehicles took off at their slots took the
     search past the 180 s OFFBOARD-entry bound)."""
-    tracks = [rest_to_rest(a, b, mover) for a, b, mover in zip(starts, slots, movers, strict=True)]
+    tracks = _straight(starts, slots, movers)
     if world.obstacles:
         keep = np.minimum(vehicle_radius_m + OBSTACLE_MARGIN_M, world.distance(starts))
         if np.any(_leg_clearance(world, starts, slots) < keep):
