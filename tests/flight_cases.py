@@ -25,7 +25,9 @@ from pymavlink import mavutil
 
 from tests.support import MISSIONS
 
-SPEEDUP = 4.0  # the bench flies every mission at 4x with max δpf ~0.3 m: margin for a loaded CI box
+# Flights the ground starts itself run in lockstep: the vehicles wait for a late ground, so the speed-up
+# changes only the wall time (a flight is CPU-bound near 8x on one core; 16x leaves it always so).
+SPEEDUP = 16.0
 # The modes a vehicle may be left in after a flight that did not land: holding or landing.
 SAFE_PX4_MODES = frozenset({"LOITER", "POSCTL", "LAND", "RTL"})
 

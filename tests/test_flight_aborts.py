@@ -24,12 +24,12 @@ from mavformation.runtime.failsafe import FAILSAFE_MARGIN_S
 from mavformation.runtime.flight import STALE_ABORT_S, Progress
 from mavformation.runtime.session import FlyRequest, fly_mission
 from mavformation.runtime.simproc import Outage, SimOptions, SimProcess
-from tests.flight_cases import SAFE_PX4_MODES, fly, listen_modes, read_tlog, short_mission
+from tests.flight_cases import SAFE_PX4_MODES, SPEEDUP, fly, listen_modes, read_tlog, short_mission
 from tests.sim_harness import running_sim
 from tests.support import MISSIONS, free_udp_block
 
 pytestmark = pytest.mark.integration
-SPEEDUP = 4.0
+EXTERNAL_SPEEDUP = 4.0  # a sim the test starts itself runs free: the ground must keep up with it
 SYSIDS = set(range(1, 8))
 PX4_OFFBOARD_MAIN, PX4_AUTO_MAIN, PX4_AUTO_LOITER_SUB, PX4_AUTO_LAND_SUB = 6, 4, 3, 6
 
@@ -45,14 +45,14 @@ def test_cut_link_aborts_and_every_vehicle_ends_holding_or_landing(tmp_path: Pat
     gcs_port = free_udp_block(1)
     # vehicle index 3 (sysid 4, a follower) goes silent in both directions mid-maneuver for 20 sim s: the
     # maneuver runs from ~27-35 s (after the planned assembly, which the guard may slow) to ~65 s
-    options = SimOptions(speedup=SPEEDUP, outages=(Outage(3, 42.0, 62.0),), gcs_port=gcs_port)
+    options = SimOptions(speedup=EXTERNAL_SPEEDUP, outages=(Outage(3, 42.0, 62.0),), gcs_port=gcs_port)
 
     async def scenario() -> tuple[dict[str, object], dict[int, tuple[str, bool]]]:
         sim = await SimProcess.start(mission, 7, options, log_path=tmp_path / "sim.log")
         try:
             # the outage is scheduled on the vehicles' clock: no preflight, which would move the maneuver
             request = FlyRequest(mission_path=mission, connect=",".join(sim.endpoints), flavour="px4",
-                                 out=tmp_path / "run", rerun=("off",), flight=_external(SPEEDUP),
+                                 out=tmp_path / "run", rerun=("off",), flight=_external(EXTERNAL_SPEEDUP),
                                  preflight=False)
             result = await fly_mission(request)
             # every vehicle as the simulator itself reports it; sysid 4 is heard again once its outage
@@ -208,7 +208,7 @@ def test_a_refused_command_aborts_and_holds_the_fleet(tmp_path: Path) -> None:
     gcs_port = free_udp_block(1)
 
     async def scenario() -> dict[str, object]:
-        sim = await SimProcess.start(mission, 7, SimOptions(speedup=SPEEDUP, gcs_port=gcs_port),
+        sim = await SimProcess.start(mission, 7, SimOptions(speedup=EXTERNAL_SPEEDUP, gcs_port=gcs_port),
                                      log_path=tmp_path / "sim.log")
         try:
             host, port = sim.ready["vehicles"][2]["gcs"]["bind"].rsplit(":", 1)
@@ -217,7 +217,7 @@ def test_a_refused_command_aborts_and_holds_the_fleet(tmp_path: Path) -> None:
                                     mode=(PX4_AUTO_MAIN, PX4_AUTO_LAND_SUB), done=done)
             assert done == ["switched"]
             request = FlyRequest(mission_path=mission, connect=",".join(sim.endpoints), flavour="px4",
-                                 out=tmp_path / "run", rerun=("off",), flight=_external(SPEEDUP))
+                                 out=tmp_path / "run", rerun=("off",), flight=_external(EXTERNAL_SPEEDUP))
             return (await fly_mission(request)).summary
         finally:
             await sim.stop()

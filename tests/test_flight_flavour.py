@@ -8,14 +8,14 @@ from pathlib import Path
 import pytest
 
 from mavformation.runtime.simproc import SimOptions
-from tests.flight_cases import fly, read_tlog, short_mission
+from tests.flight_cases import SPEEDUP, fly, read_tlog, short_mission
 
 pytestmark = pytest.mark.integration
 
 
 def test_short_mission_flies_against_the_ardupilot_flavour(tmp_path: Path) -> None:
     mission = short_mission(tmp_path)
-    result = fly(tmp_path, mission, sim=SimOptions(speedup=4.0, flavour="ardupilot"), flavour="ardupilot",
+    result = fly(tmp_path, mission, sim=SimOptions(speedup=SPEEDUP, flavour="ardupilot"), flavour="ardupilot",
                  flight={"wait_landed": True})
     summary = result.summary
     assert summary["success"], summary["outcome"]

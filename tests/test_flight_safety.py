@@ -29,7 +29,7 @@ from mavformation.runtime.failsafe import FAILSAFE_MARGIN_S
 from mavformation.runtime.flight import STALE_ABORT_S
 from mavformation.runtime.session import FlyRequest, fly_mission
 from mavformation.runtime.simproc import Outage, SimOptions, SimProcess
-from tests.flight_cases import GcsListener, fly, read_tlog, short_mission
+from tests.flight_cases import SPEEDUP, GcsListener, fly, read_tlog, short_mission
 from tests.support import MISSIONS, free_udp_block
 
 pytestmark = pytest.mark.integration
@@ -171,7 +171,7 @@ def test_an_outage_shorter_than_the_window_resumes_and_a_longer_one_aborts_first
     silence, half a second before the vehicle's COM_OF_LOSS_T fires, and leaves it to that failsafe."""
     mission = short_mission(tmp_path)
     start = 20.0  # sim seconds: mid-maneuver
-    sim = SimOptions(speedup=8.0, outages=(Outage(3, start, start + outage_s),))
+    sim = SimOptions(speedup=SPEEDUP, outages=(Outage(3, start, start + outage_s),))
     # the outage is scheduled on the vehicles' clock: no preflight, which would move the maneuver later
     summary = fly(tmp_path, mission, sim=sim, preflight=False).summary
     window, vehicle_timeout = summary["failsafe"]["abort_after_s"], summary["failsafe"]["vehicle_timeout_s"]
@@ -198,7 +198,7 @@ def test_an_outage_shorter_than_the_window_resumes_and_a_longer_one_aborts_first
 @pytest.mark.parametrize("name", ["u_trap", "stair_corridor", "random_dense"])
 def test_every_mission_succeeds_at_30_percent_loss_and_50_ms_each_way(tmp_path: Path, name: str) -> None:
     mission = load_mission(MISSIONS / f"{name}.toml")
-    sim = SimOptions(speedup=8.0, loss=0.3, delay_ms=50.0)
+    sim = SimOptions(speedup=SPEEDUP, loss=0.3, delay_ms=50.0)
     summary = fly(tmp_path, MISSIONS / f"{name}.toml", sim=sim).summary
     assert summary["success"], summary["outcome"]
     assert summary["min_separation_m"] >= mission.formation.separation_m

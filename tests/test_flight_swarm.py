@@ -20,7 +20,7 @@ def test_swarm_50_flies_through_the_clutter_keeping_separation(tmp_path: Path) -
     path = MISSIONS / "swarm_50.toml"
     mission = load_mission(path)
     # in lockstep a speed-up is only an upper bound: 50 vehicles run as fast as this box can keep up
-    result = fly(tmp_path, path, speedup=4.0)
+    result = fly(tmp_path, path)
     summary = result.summary
     assert summary["success"], summary["outcome"]
     assert summary["min_separation_m"] >= mission.formation.separation_m

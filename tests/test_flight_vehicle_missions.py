@@ -12,11 +12,10 @@ import pytest
 
 from mavformation.mission import load_mission
 from mavformation.runtime.simproc import SimOptions
-from tests.flight_cases import fly
+from tests.flight_cases import SPEEDUP, fly
 from tests.support import MISSIONS
 
 pytestmark = pytest.mark.integration
-SPEEDUP = 16.0  # lockstep: the vehicles wait for a late ground, so speed costs nothing but wall time
 PLAN_TRACKING_M = 1.0  # each vehicle's largest distance from where its plan puts it at that time ...
 PAUSED_M_S = 2.0  # ... plus this much per second the guard held it (it is then behind its plan)
 
