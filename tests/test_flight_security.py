@@ -6,6 +6,7 @@ and the ground never sends a datagram to the spoofer."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -64,32 +65,31 @@ def test_an_unsigned_ground_is_refused_at_connect_by_a_signed_fleet(tmp_path: Pa
 def test_a_spoofer_on_the_grounds_port_cannot_steer_the_fleet(tmp_path: Path, key_path: Path,
                                                               signed: bool) -> None:
     mission = load_mission(U_TRAP)
-    count = mission.formation.count
-    base = free_udp_block(count)
-    # an external sim runs free (no lockstep), so at 4x a busy 2-core box starves the ground's loop
-    # (half its ticks overran in a trial, and δpf grew to a breach before the spoofer started): 2x
-    sim_args = ["--spawn-from", str(U_TRAP), "--speedup", "2"]
-    flight: dict[str, object] = {"offboard_loss_timeout_s": 5.5, "stale_abort_s": 5.0}
-    if signed:
-        sim_args += ["--signing-key", str(key_path)]
-        flight["signing"] = SigningKey.from_file(key_path)
-    with running_sim(*loopback_argv(count, base), *sim_args):
-        # its own process (a thread would share the ground's interpreter), started on the maneuver
-        spoofer = subprocess.Popen([sys.executable, "-m", "tests.spoofer", HOST, str(base), "500"],
-                                   stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
-        assert spoofer.stdin is not None
+    # the ground's own sim in lockstep, so a busy box slows the flight instead of breaking it; at 4x
+    # the spoofer's 10 s of frames fall inside the maneuver (~70 sim s)
+    sim = SimOptions(speedup=4.0, signing_key=key_path if signed else None)
+    flight: dict[str, object] = {"signing": SigningKey.from_file(key_path)} if signed else {}
+    spoofers: list[subprocess.Popen[str]] = []
 
-        def on_stage(line: str) -> None:
-            if line.startswith("maneuver (vehicle time "):
-                assert spoofer.stdin is not None
-                spoofer.stdin.write(f"go {1000 * float(line.split()[-2]):.0f}\n")
-                spoofer.stdin.flush()
+    def on_stage(line: str) -> None:
+        if line.startswith("connecting to ") and not spoofers:
+            # its own process (a thread would share the ground's interpreter) on vehicle 1's port
+            port = re.search(r"udpin://[0-9.]+:([0-9]+)", line)
+            assert port is not None, line
+            spoofers.append(subprocess.Popen([sys.executable, "-m", "tests.spoofer", HOST, port[1], "500"],
+                                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                             cwd=ROOT))
+        elif line.startswith("maneuver (vehicle time ") and spoofers:
+            stdin = spoofers[0].stdin
+            assert stdin is not None
+            stdin.write(f"go {1000 * float(line.split()[-2]):.0f}\n")
+            stdin.flush()
 
-        try:
-            result = fly(tmp_path, U_TRAP, connect=f"udpin://{HOST}:{{{base}+i}}", flavour="px4",
-                         flight=flight, stage=on_stage)
-        finally:
-            out, _ = spoofer.communicate(timeout=60)  # closing its stdin ends it
+    try:
+        result = fly(tmp_path, U_TRAP, sim=sim, flight=flight, stage=on_stage)
+    finally:
+        out = spoofers[0].communicate(timeout=60)[0] if spoofers else ""  # closing its stdin ends it
+    assert spoofers, "the flight never said where it connects"
     attack = json.loads(out)
     frames = {bytes.fromhex(f) for f in attack["frames"]}
     summary = result.summary

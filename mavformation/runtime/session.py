@@ -190,8 +190,8 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
             else:
                 endpoints, flavour = request.connect, request.flavour
             tlog = TlogWriter(run_dir / TLOG_FILE)
-            say(f"connecting to {len(sysids)} vehicles (sysids {sysids[0]}..{sysids[-1]}); "
-                f"run directory {run_dir}")
+            say(f"connecting to {len(sysids)} vehicles (sysids {sysids[0]}..{sysids[-1]}) on "
+                f"{_where(endpoints)}; run directory {run_dir}")
             watcher = asyncio.create_task(_watch_simulator(sim, abort)) if sim is not None else None
             cpu0 = time.process_time()
             try:
@@ -304,6 +304,13 @@ async def _close_all(sim: SimProcess | None, tlog: TlogWriter | None, sink: Time
             log.exception("%s failed", what)
             problems.append(f"{what}: {type(exc).__name__}: {exc}")
     return problems
+
+
+def _where(endpoints: str | list[str]) -> str:
+    """The ground's endpoints in a line: a --connect template as given, the sim's ports as a range."""
+    if isinstance(endpoints, str):
+        return endpoints
+    return endpoints[0] if len(endpoints) == 1 else f"{endpoints[0]} .. {endpoints[-1]}"
 
 
 def _run_name(mission: Mission) -> str:
