@@ -52,7 +52,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 # -- the "not integration" guard (tests/io_guard.py) ---------------------------------------------
 io_guard.install()
 _io_fixtures: set[str] = set()  # fixtures whose setup opened a socket or started a process
-_idle_marked: list[str] = []  # marked tests that did neither
+_IO_BEFORE = pytest.StashKey[int]()  # the guard's IO count when the test started
+_IDLE = "io_guard: marked integration, touched no socket and no process"  # a user property
+_idle_marked: list[str] = []  # marked tests that did neither (collected where the run is reported)
 
 
 @pytest.hookimpl(wrapper=True)
@@ -68,20 +70,34 @@ def pytest_fixture_setup(fixturedef: pytest.FixtureDef[Any]) -> Generator[None, 
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_protocol(item: pytest.Item) -> Generator[None, object, object]:
     marked = item.get_closest_marker("integration") is not None
-    before = io_guard.GUARD.events
+    item.stash[_IO_BEFORE] = io_guard.GUARD.events
     io_guard.GUARD.test = None if marked else item.nodeid
     try:
         return (yield)
     finally:
         io_guard.GUARD.test = None
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Generator[
+        None, pytest.TestReport, pytest.TestReport]:
+    report = yield
+    # the verdict rides on the teardown report, so it reaches the controller under pytest-xdist too
+    if call.when == "teardown" and item.get_closest_marker("integration") is not None:
         fixtures = getattr(item, "fixturenames", ())
-        used = io_guard.GUARD.events > before or not _io_fixtures.isdisjoint(fixtures)
-        if marked and not used:
-            _idle_marked.append(item.nodeid)
+        used = io_guard.GUARD.events > item.stash[_IO_BEFORE] or not _io_fixtures.isdisjoint(fixtures)
+        if not used:
+            report.user_properties.append((_IDLE, True))
+    return report
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    if report.when == "teardown" and any(name == _IDLE for name, _ in report.user_properties):
+        _idle_marked.append(report.nodeid)
 
 
 def pytest_terminal_summary(terminalreporter: Any) -> None:
     if _idle_marked:
         terminalreporter.section("integration marker on tests that started no process and opened no socket")
-        for nodeid in _idle_marked:
+        for nodeid in sorted(_idle_marked):
             terminalreporter.line(nodeid)

@@ -36,7 +36,7 @@ from mavformation.telemetry.tlog import TlogWriter
 from tests.bridge_peer import FAST, Peer, run
 from tests.support import MISSIONS
 
-pytestmark = pytest.mark.integration  # scripted peers on loopback sockets, signals to this process
+on_loopback = pytest.mark.integration  # the tests with scripted peers on loopback sockets
 ARMED = 1 | 128
 PX4_INT = 6  # MAV_PARAM_TYPE_INT32, bytewise on PX4
 
@@ -210,6 +210,7 @@ async def _close(fleet: Fleet, peers: list[Peer], beats: list[asyncio.Task[None]
         p.transport.close()
 
 
+@on_loopback
 @pytest.mark.parametrize(("px4", "expect"), [
     ({"COM_OF_LOSS_T": (1.0, 9), "NAV_DLL_ACT": (_int_wire(0), PX4_INT)}, (0.25, 0.5, "COM_OF_LOSS_T 1 s")),
     ({"COM_OF_LOSS_T": (9.0, 9), "NAV_DLL_ACT": (_int_wire(2), PX4_INT), "COM_DL_LOSS_T": (3.0, 9)},
@@ -234,6 +235,7 @@ def test_the_stale_window_closes_before_the_vehicles_own_failsafe(
     run(main_())
 
 
+@on_loopback
 def test_fly_sets_com_of_loss_t_above_the_window_and_ardupilot_gcs_failsafe_limits_it() -> None:
     async def main_() -> None:
         px4 = await Peer.start(sysid=1)
@@ -251,6 +253,7 @@ def test_fly_sets_com_of_loss_t_above_the_window_and_ardupilot_gcs_failsafe_limi
     run(main_())
 
 
+@on_loopback
 def test_a_failsafe_that_cannot_be_set_or_leaves_no_window_stops_the_flight() -> None:
     async def main_() -> None:
         stubborn = await Peer.start(sysid=1)  # keeps its COM_OF_LOSS_T whatever PARAM_SET says
@@ -275,6 +278,7 @@ def test_a_failsafe_that_cannot_be_set_or_leaves_no_window_stops_the_flight() ->
     run(main_())
 
 
+@on_loopback
 def test_every_command_survives_30_percent_loss_and_50_ms_each_way() -> None:
     async def main_() -> None:
         peer = await Peer.start(sysid=1, loss=0.3, delay_s=0.05, seed=3)
@@ -298,6 +302,7 @@ def test_every_command_survives_30_percent_loss_and_50_ms_each_way() -> None:
     run(main_(), timeout_s=60.0)
 
 
+@on_loopback
 def test_a_lost_ack_or_a_refused_retry_after_the_change_is_still_success() -> None:
     async def main_() -> None:
         peer = await Peer.start(sysid=1)
@@ -353,6 +358,7 @@ def _refuse(command: int) -> Any:
     return handler
 
 
+@on_loopback
 def test_hold_refused_is_told_to_land_and_the_hold_setpoints_keep_streaming() -> None:
     async def main_() -> None:
         peers, fleet, beats = await _airborne(3)
@@ -368,6 +374,7 @@ def test_hold_refused_is_told_to_land_and_the_hold_setpoints_keep_streaming() ->
     run(main_())
 
 
+@on_loopback
 def test_land_refused_is_held_instead() -> None:
     async def main_() -> None:
         peers, fleet, beats = await _airborne(3)
@@ -378,6 +385,7 @@ def test_land_refused_is_held_instead() -> None:
     run(main_())
 
 
+@on_loopback
 def test_a_vehicle_that_cannot_be_heard_is_given_up_as_unreachable() -> None:
     async def main_() -> None:
         peers, fleet, beats = await _airborne(3)
