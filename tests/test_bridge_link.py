@@ -417,3 +417,26 @@ def test_tcp_link_reconnects_after_the_peer_drops_the_connection() -> None:
         server.close()
 
     run(main())
+
+
+@pytest.mark.integration
+def test_timesync_round_trip_is_measured_on_the_vehicles_clock_when_there_is_one() -> None:
+    async def main() -> None:
+        peer, link, beat = await _pair()
+        vehicle_s = [10.0]
+
+        async def answer(p: Peer, msg: Any) -> None:
+            vehicle_s[0] += 0.25  # the vehicles' clock moves a quarter second while the answer is out
+            await asyncio.sleep(0.01)
+            p.send(p.codec.mav.timesync_encode(123, msg.ts1))
+
+        peer.handlers["TIMESYNC"] = answer
+        wall = await link.timesync_rtt(tries=2, timeout_s=2.0)
+        assert wall is not None and 0.005 < wall < 1.0  # no clock source: ground seconds
+        link.use_clock(lambda: vehicle_s[0])
+        assert await link.timesync_rtt(tries=2, timeout_s=2.0) == pytest.approx(0.25)
+        peer.handlers.pop("TIMESYNC")
+        assert await link.timesync_rtt(tries=2, timeout_s=0.2) is None  # nobody answers
+        await _teardown(peer, link, beat)
+
+    run(main())

@@ -78,12 +78,14 @@ class VehicleOperations:
         telemetry: VehicleTelemetry
         vehicle_clock: VehicleClock
         _command_locks: dict[int, asyncio.Lock]
+        _time_source: Callable[[], float | None] | None
 
         @property
         def armed(self) -> bool: ...
         @property
         def mode(self) -> FlightMode: ...
         def _require_vehicle(self) -> tuple[int, Flavour]: ...
+        def _vehicle_age_s(self, stamp_s: float | None) -> float | None: ...
         def _send(self, frame: bytes) -> bool: ...
         def _register(self, predicate: Callable[[Message], bool]) -> Waiter: ...
         def _unregister(self, waiter: Waiter) -> None: ...
@@ -289,15 +291,20 @@ class VehicleOperations:
         return None
 
     async def timesync_rtt(self, *, tries: int, timeout_s: float) -> float | None:
-        """Ground seconds of one TIMESYNC round trip (the first answered of up to `tries` requests, each
-        waited for `timeout_s / tries`), None if none came back."""
+        """Seconds of one TIMESYNC round trip (the first answered of up to `tries` requests, each waited
+        for `timeout_s / tries`), None if none came back. Measured on the vehicles' clock source when
+        there is one (`use_clock`: a lockstep sim, which stops while a starved ground is late, so the
+        round trip is the vehicle seconds a setpoint would age), else on the ground's clock (a real
+        vehicle's clock runs at the same rate)."""
         self._require_vehicle()
         for _ in range(tries):
             stamp_ns = time.monotonic_ns()
+            sent_vehicle_s = self._time_source() if self._time_source is not None else None
             self._send(self.codec.encode(mavlink.MAVLink_timesync_message(0, stamp_ns)))
             reply = await self._next_message(functools.partial(_timesync_reply, stamp_ns), timeout_s / tries)
             if reply is not None:
-                return (time.monotonic_ns() - stamp_ns) / 1e9
+                age = self._vehicle_age_s(sent_vehicle_s)
+                return age if age is not None else (time.monotonic_ns() - stamp_ns) / 1e9
         return None
 
     # ------------------------------------------------------------------ params

@@ -31,7 +31,7 @@ from mavformation.state import FlightMode
 MIN_SATELLITES = 6
 MIN_FIX_TYPE = 3  # 3D
 MIN_BATTERY_PCT = 50
-MAX_RTT_S = 1.0  # ground seconds: a setpoint older than this is not a control input any more
+MAX_RTT_S = 1.0  # vehicle seconds: a setpoint older than this is not a control input any more
 MAX_LOSS = 0.5  # flights are tested at up to 30 % loss each way; a measured 50 % is beyond any of them
 # PX4 COM_OBL_RC_ACT: the vehicle keeps itself in the air and in place (0-5); 6 terminate, 7 disarm
 # drop it, and 2 (manual) needs a pilot a swarm does not have
