@@ -97,6 +97,14 @@ def test_maneuver_targets_are_affine_images_of_the_nominal_shape(name: str, frac
                                atol=1e-8)
 
 
+@pytest.mark.parametrize("name", sorted(_PROPERTY_MANEUVERS))
+def test_a_horizon_of_targets_equals_the_targets_one_time_at_a_time(name: str) -> None:
+    maneuver = _PROPERTY_MANEUVERS[name]
+    times = np.linspace(-2.0, maneuver.duration_s + 2.0, 97)  # both ends clipped, as at run time
+    one_by_one = np.stack([maneuver.targets_at(maneuver.progress(float(t)).sigma_m) for t in times])
+    np.testing.assert_allclose(maneuver.targets_at_times(times), one_by_one, rtol=0.0, atol=1e-12)
+
+
 def test_too_narrow_passage_asks_for_a_replan_with_obstacles_at_the_bad_stations() -> None:
     result = build_maneuver(gap_world(2.6), straight_tape((5.0, 0.0), 50.0), SHAPE, CONFIG, MOTION)
     assert isinstance(result, ReplanRequest)

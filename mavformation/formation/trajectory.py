@@ -144,6 +144,21 @@ class Maneuver:
         A, center = self.affine_at(sigma_m)
         return np.asarray(center + self.offsets_m @ A.T, dtype=np.float64)
 
+    def targets_at_times(self, times_s: FloatArray) -> FloatArray:
+        """(K, N, 2) vehicle targets at progress times τ_k: `targets_at(progress(τ).sigma_m)` for a whole
+        horizon in one pass (the run-time guard predicts over ~15 of them every control tick)."""
+        tau = np.clip(times_s, 0.0, self.duration_s)
+        s = np.clip(np.interp(tau, self.time_s, self.sigma_m), 0.0, self.length_m)
+        theta = np.interp(s, self.sigma_m, self.theta_rad)
+        c, si = np.cos(theta), np.sin(theta)
+        par, perp = np.interp(s, self.sigma_m, self.s_par), np.interp(s, self.sigma_m, self.s_perp)
+        rotated = np.stack([np.stack([c * par, -si * perp], axis=-1),
+                            np.stack([si * par, c * perp], axis=-1)], axis=-2)  # (K, 2, 2) = R(θ) diag
+        center = np.stack([np.interp(s, self.sigma_m, self.center_m[:, 0]),
+                           np.interp(s, self.sigma_m, self.center_m[:, 1])], axis=-1)
+        return np.asarray(center[:, None, :] + np.einsum("nj,kij->kni", self.offsets_m, rotated),
+                          dtype=np.float64)
+
     def reference(self, sigma_m: float, sigma_dot_m_s: float, sigma_ddot_m_s2: float) -> Reference:
         """ṗ* = p*' σ̇ and p̈* = p*'' σ̇² + p*' σ̈ (§5.5)."""
         d1 = self._interp(self._d1, sigma_m)

@@ -310,7 +310,7 @@ class ControlLoop:
         maneuver = self.controller.maneuver
         assert state.controller is not None
         tau = state.controller.progress.time_s
-        return np.stack([maneuver.targets_at(maneuver.progress(tau + h).sigma_m) for h in advance])
+        return maneuver.targets_at_times(tau + advance)
 
     def _uplink_s(self, ages: FloatArray) -> float:
         """The link's one-way delay, estimated as the youngest report's age over the last second (a
