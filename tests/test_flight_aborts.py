@@ -66,7 +66,9 @@ def test_cut_link_aborts_and_every_vehicle_ends_holding_or_landing(tmp_path: Pat
     assert not summary["success"]
     reason = str(summary["reason"])
     assert reason.startswith("aborted: sysid 4 silent for"), reason
-    assert summary["phase"] == "maneuver"
+    # in flight: the outage is on the vehicles' clock, and on a starved box the guard can slow the
+    # assembly (vehicles lagging their targets are held) past its start
+    assert summary["phase"] in {"assemble", "maneuver"}, summary["phase"]
     outcome = str(summary["outcome"])
     assert "\n" not in outcome and "sysid 4" in outcome
     assert any("link stale: the formation holds" in e for e in summary["events"])  # type: ignore[attr-defined]

@@ -123,6 +123,26 @@ def test_lockstep_paces_by_grants_automatically_or_from_ticks() -> None:
     run(main_())
 
 
+def test_a_starved_ground_waking_late_does_not_call_the_sim_stalled() -> None:
+    async def main_() -> None:
+        wall = [0.0]
+
+        def starved() -> float:
+            wall[0] += 5.0  # every look at the clock finds seconds gone: this process was starved
+            return wall[0]
+
+        lockstep = Lockstep(lambda _t: None, 0.05, wall_clock=starved)
+        lockstep.on_stop(0.0)
+        waiter = asyncio.ensure_future(lockstep.wait_reached(0.05, 3.0))
+        await asyncio.sleep(0.3)  # three turns of the wait, each woken "seconds late"
+        assert not waiter.done()
+        lockstep.on_stop(0.05)  # the report that was waiting in the pipe
+        assert await waiter
+        assert not await lockstep.wait_reached(0.1, 0.2)  # a simulator that reports nothing still ends it
+
+    run(main_())
+
+
 def test_a_grant_that_cannot_be_written_closes_the_lockstep() -> None:
     def broken(_t: float) -> None:
         raise BrokenPipeError("the simulator's stdin is closed")

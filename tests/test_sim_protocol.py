@@ -328,7 +328,8 @@ def test_scheduled_outage_silences_one_vehicle_on_sim_time() -> None:
                     )
                     for link in links
                 ]
-                if min(last) > 3500:
+                clocks = [sum(m.get_type() == "SYSTEM_TIME" for _, m in link.arrivals) for link in links]
+                if min(last) > 3500 and min(clocks) >= 2:  # link 0 loses the SYSTEM_TIMEs of 1-2.5 s
                     break
             else:
                 raise AssertionError(f"the vehicles' clocks reached only {last} ms in 60 s")

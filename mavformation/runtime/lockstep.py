@@ -29,6 +29,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 log = logging.getLogger(__name__)
+_WAIT_TURN_S = 0.1  # a stall wait looks again this often (ground seconds)
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,9 +110,12 @@ class Lockstep:
             self.close()
 
     async def wait_reached(self, t_s: float, timeout_wall_s: float) -> bool:
-        """Until the sim reported a stop at >= `t_s`; False after `timeout_wall_s` ground seconds.
+        """Until the sim reported a stop at >= `t_s`; False after `timeout_wall_s` ground seconds in
+        which this process was awake to read the report.
 
-        LockstepClosedError if the simulator went away.
+        The wait runs in short turns, and a turn counts for at most its nominal length: a starved
+        ground wakes late with the sim's report still unread in the pipe, and its own lateness is not
+        the simulator's stall. LockstepClosedError if the simulator went away.
         """
         if self.closed:
             raise LockstepClosedError("the simulator's pacing channel closed")
@@ -121,11 +125,17 @@ class Lockstep:
         entry = (t_s, future)
         self._waiters.append(entry)
         start = self._wall_clock()
+        turn_s = min(_WAIT_TURN_S, timeout_wall_s)
         try:
-            done, _ = await asyncio.wait({future}, timeout=timeout_wall_s)
-            if done:
-                future.result()
-            return bool(done)
+            waited = 0.0
+            while waited < timeout_wall_s:
+                before = self._wall_clock()
+                done, _ = await asyncio.wait({future}, timeout=turn_s)
+                if done:
+                    future.result()
+                    return True
+                waited += min(self._wall_clock() - before, turn_s)
+            return False
         finally:
             self._wait_s += self._wall_clock() - start
             if entry in self._waiters:
