@@ -39,7 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m mavformation_sim.calibration",
                                 description=(__doc__ or "").splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
-    rec = sub.add_parser("record", help="fly the standard programme on a real PX4 vehicle (OFFBOARD)")
+    rec = sub.add_parser("record", help="fly the standard programme on a real vehicle "
+                                        "(PX4: OFFBOARD, ArduCopter: GUIDED)")
     rec.add_argument("--connect", required=True, help="pymavlink address, e.g. udpin:127.0.0.1:14540")
     rec.add_argument("--out", type=Path, required=True, help="the trace to write (.csv.gz)")
     rec.add_argument("--param", action="append", default=[], help="NAME=VALUE set on the vehicle first")

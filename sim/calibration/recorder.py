@@ -1,10 +1,12 @@
-"""Fly the standard programme on one real PX4 vehicle (OFFBOARD) over pymavlink and record a trace.
+"""Fly the standard programme on one real vehicle over pymavlink and record a trace.
 
-The vehicle takes off in OFFBOARD to a hover point above where it stands, settles, flies the programme
-with setpoints at `programme.RATE_HZ`, then lands (AUTO_LAND). Every time is the vehicle's: a setpoint is
-stamped with the vehicle time of the latest LOCAL_POSITION_NED plus the host time elapsed since it came,
-and the programme itself advances on that clock, so a loaded host delays packets but does not stretch
-the programme.
+The autopilot is told by its HEARTBEAT: a PX4 vehicle takes off in OFFBOARD (setpoints streamed before
+the mode is asked for), an ArduCopter one in GUIDED (arm, then NAV_TAKEOFF, since GUIDED setpoints do
+not lift a landed copter). Either settles at a hover point above where it stands, flies the programme
+with setpoints at `programme.RATE_HZ` in that same mode, then lands (its flavour's land mode).
+Every time is the vehicle's: a setpoint is stamped with the vehicle time of the latest LOCAL_POSITION_NED
+plus the host time elapsed since it came, and the programme itself advances on that clock, so a loaded
+host delays packets but does not stretch the programme.
 """
 
 from __future__ import annotations
@@ -16,12 +18,13 @@ import numpy as np
 from pymavlink import mavutil
 
 from ..dynamics import FloatArray
+from ..flavour import Flavour, ModeDef, flavour_named
 from ..wire import mavlink
 from .programme import DURATION_S, POSITION_MASK, RATE_HZ, Command, command_at
 from .trace import Trace
 
-PX4_OFFBOARD = (6, 0)  # (main, sub) custom mode
-PX4_LAND = (4, 6)
+FLAVOURS = {mavlink.MAV_AUTOPILOT_PX4: "px4", mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot"}
+CLIMBED = 0.9  # an ArduCopter take-off has climbed when 90 % of the altitude is reached
 STATE_INTERVAL_US = 20_000  # LOCAL_POSITION_NED at 50 Hz
 SETTLE_M, SETTLE_M_S, SETTLE_S = 0.3, 0.2, 1.0
 PRE_ROLL_S = 0.5  # states kept from before the programme starts (the replay's initial condition)
@@ -34,8 +37,9 @@ class RecordError(RuntimeError):
 class Recorder:
     """One pymavlink connection to one vehicle, with its clock and the samples seen."""
 
-    def __init__(self, connect: str) -> None:
-        self.conn: Any = mavutil.mavlink_connection(connect, source_system=255, source_component=190)
+    def __init__(self, conn: Any, flavour: Flavour) -> None:
+        self.conn = conn
+        self.flavour = flavour
         self._boot_s = float("nan")
         self._boot_host_s = 0.0
         self.position: FloatArray = np.full(3, np.nan)
@@ -82,11 +86,20 @@ class Recorder:
         p = [*params, *[0.0] * (7 - len(params))]
         self.conn.mav.command_long_send(self.conn.target_system, 1, command, 0, *p)
 
-    def set_mode(self, main: int, sub: int) -> None:
+    def set_mode(self, role: str) -> None:
+        """DO_SET_MODE to the flavour's mode for `role` (PX4: main and sub mode; ArduPilot: the number)."""
+        word = self._mode(role).custom_mode
+        main, sub = ((word >> 16) & 0xFF, (word >> 24) & 0xFF) if self.flavour.name == "px4" else (word, 0)
         self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
 
-    def in_mode(self, main: int, sub: int) -> bool:
-        return (self.custom_mode >> 16) & 0xFF == main and (self.custom_mode >> 24) & 0xFF == sub
+    def in_mode(self, role: str) -> bool:
+        return self.custom_mode == self._mode(role).custom_mode
+
+    def _mode(self, role: str) -> ModeDef:
+        mode = self.flavour.role(role)
+        if mode is None:  # pragma: no cover - both flavours have every role used here
+            raise RecordError(f"the {self.flavour.name} flavour has no {role} mode")
+        return mode
 
     def send(self, cmd: Command) -> None:
         p, v = cmd.position_ned_m, cmd.velocity_ned_m_s
@@ -116,18 +129,27 @@ class Recorder:
             time.sleep(1.0 / RATE_HZ)
 
     def take_off(self, altitude_m: float, timeout_s: float) -> FloatArray:
-        """OFFBOARD take-off to altitude_m above here; the settled hover point."""
+        """Take off to altitude_m above here in the external-setpoint mode; the settled hover point."""
         self.wait("LOCAL_POSITION_NED", timeout_s, lambda: np.isfinite(self.position).all())
         target: FloatArray = self.position + np.array([0.0, 0.0, -altitude_m])
         hover = Command(POSITION_MASK, target, np.zeros(3))
-        self.stream_until(hover, 1.0)
-        end = time.monotonic() + timeout_s
-        while not (self.armed and self.in_mode(*PX4_OFFBOARD)):
-            if time.monotonic() > end:
-                raise RecordError(f"not armed in OFFBOARD after {timeout_s:g} s (arming checks?)")
-            self.set_mode(*PX4_OFFBOARD)
-            self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        if self.flavour.entry_needs_setpoints:  # PX4: OFFBOARD needs a setpoint stream before entry
             self.stream_until(hover, 1.0)
+        end = time.monotonic() + timeout_s
+        while not (self.armed and self.in_mode("external")):
+            if time.monotonic() > end:
+                name = self._mode("external").name
+                raise RecordError(f"not armed in {name} after {timeout_s:g} s (arming checks?)")
+            self.set_mode("external")
+            self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+            if self.flavour.entry_needs_setpoints:
+                self.stream_until(hover, 1.0)
+            else:
+                self.wait_s(1.0)
+        if not self.flavour.entry_needs_setpoints:  # ArduCopter: NAV_TAKEOFF (metres above home)
+            self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude_m)
+            self.wait("the take-off climb", timeout_s,
+                      lambda: self.position[2] - target[2] < (1.0 - CLIMBED) * altitude_m)
         settled_since: list[float] = []
 
         def settled() -> bool:
@@ -166,18 +188,26 @@ class Recorder:
         out: FloatArray = np.array(sent, dtype=np.float64)
         return out
 
+    def wait_s(self, seconds: float) -> None:
+        """Keep polling (and sending heartbeats) for `seconds`."""
+        end = time.monotonic() + seconds
+        self.wait(f"{seconds:g} s", seconds + 1.0, lambda: time.monotonic() >= end)
+
     def land(self, timeout_s: float) -> None:
-        self.set_mode(*PX4_LAND)
+        self.set_mode("land")
         self.wait("the landing (disarm)", timeout_s, lambda: not self.armed)
 
 
 def record(connect: str, params: dict[str, float], meta: dict[str, str], *, altitude_m: float = 5.0,
            timeout_s: float = 60.0) -> Trace:
     """Set `params`, take off, fly the programme, land; the trace (meta gets flavour and programme)."""
-    rec = Recorder(connect)
-    rec.conn.wait_heartbeat(timeout=timeout_s)
-    if not rec.conn.target_system:
+    conn: Any = mavutil.mavlink_connection(connect, source_system=255, source_component=190)
+    beat = conn.wait_heartbeat(timeout=timeout_s)
+    if beat is None or not conn.target_system:
         raise RecordError(f"no HEARTBEAT on {connect} within {timeout_s:g} s")
+    if beat.autopilot not in FLAVOURS:
+        raise RecordError(f"HEARTBEAT on {connect}: autopilot {beat.autopilot} is neither PX4 nor ArduPilot")
+    rec = Recorder(conn, flavour_named(FLAVOURS[beat.autopilot]))
     for name, value in params.items():
         rec.set_param(name, value)
     rec.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
@@ -185,5 +215,6 @@ def record(connect: str, params: dict[str, float], meta: dict[str, str], *, alti
     setpoints = rec.fly_programme(rec.take_off(altitude_m, timeout_s))
     states = np.array(rec.states)
     rec.land(timeout_s)
-    info = {"flavour": "px4", "programme": f"steps, ramp, circle; {RATE_HZ:g} Hz setpoints", **meta}
+    info = {"flavour": rec.flavour.name, "programme": f"steps, ramp, circle; {RATE_HZ:g} Hz setpoints",
+            **meta}
     return Trace(info, setpoints, states, dict(params))
