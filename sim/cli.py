@@ -146,9 +146,9 @@ def build_parser() -> argparse.ArgumentParser:
         choices=DYNAMICS,
         default="ideal",
         help="the vehicle model: ideal (P loops, the demanded acceleration at once, no drag; the default, "
-        "which the formation loop is tuned on) or calibrated (PX4's cascade fitted to PX4 SITL/SIH: "
-        "velocity-loop I/D terms, the attitude lag, drag, the tilt limit in OFFBOARD; docs/calibration.md). "
-        "px4 only: ArduCopter SITL has not been recorded, so --flavour ardupilot refuses calibrated",
+        "which the formation loop is tuned on) or calibrated (checked against the autopilot's SITL: PX4's "
+        "cascade with velocity-loop I/D terms, the attitude lag, drag, the tilt limit in OFFBOARD; "
+        "ArduCopter's jerk-limited command shaping in GUIDED before its PID cascade; docs/calibration.md)",
     )
     ports = (
         ("--base-port", 14540, "vehicle i sends its offboard/API stream to BASE+i (clients listen there)"),
@@ -442,12 +442,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         stream=sys.stderr,
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
     )
-    flavour = flavour_named(args.flavour)
-    try:
-        flavour.tuning(flavour.new_params(1), args.dynamics)
-    except ValueError as exc:
-        print(f"mavformation-sim: --dynamics {args.dynamics}: {exc}", file=sys.stderr)
-        return 2
     config = config_from_args(args)
     asyncio.run(_serve(config, args.parent_pid, args.lockstep))
     return 0

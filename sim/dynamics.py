@@ -10,6 +10,10 @@ acceleration feed-forward), saturated to the horizontal / up / down acceleration
 produces that acceleration through a first-order lag per axis (tilting takes time) and loses a linear
 drag on its velocity, which the integrator takes back. An axis with no setpoint brakes to zero velocity.
 The gains, lags and drag come from the flavour's tuning (docs/calibration.md: fitted to PX4 SITL).
+A vehicle whose tuning has a shaping jerk (ArduCopter's position controller) does not chase an external
+setpoint directly: a jerk-limited trajectory (`shaping.py`, within its speed, acceleration and jerk
+limits) moves from where it is toward the setpoint, and the cascade tracks that trajectory with its
+velocity and acceleration as feed-forward.
 Disarmed vehicles fall; the ground is the plane z = 0 (home altitude); vehicles on it do not slide.
 Roll and pitch follow from the acceleration (a multicopter tilts to accelerate), computed on demand.
 """
@@ -20,6 +24,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .flavour import GRAVITY_M_S2, Tuning
+from .shaping import Trajectory
 
 YAW_GAIN_1_S = 2.8
 YAW_RATE_MAX_RAD_S = np.radians(60.0)
@@ -83,6 +88,7 @@ class PointMassFleet:
         self.thrust_acc: FloatArray = np.zeros((n, 3))  # the acceleration the attitude produces now
         self.drain_per_s: FloatArray = np.full(n, 0.5 / 60.0)
         self.min_fraction: FloatArray = np.full(n, 0.5)
+        self.trajectory = Trajectory(n)
 
     def set_guidance(
         self,
@@ -93,11 +99,19 @@ class PointMassFleet:
         *,
         yaw_sp: float = float("nan"),
         yaw_rate_sp: float = float("nan"),
+        shaped: bool = False,
     ) -> None:
-        """Replace vehicle i's setpoints; None leaves a level uncommanded on every axis."""
+        """Replace vehicle i's setpoints; None leaves a level uncommanded on every axis. `shaped`: reach
+        a full position setpoint along the jerk-limited trajectory of the vehicle's shaping limits."""
         self.pos_sp[i] = np.nan if pos_sp is None else pos_sp
         self.vel_sp[i] = np.nan if vel_sp is None else vel_sp
         self.acc_sp[i] = np.nan if acc_sp is None else acc_sp
+        if shaped and np.isfinite(self.pos_sp[i]).all():
+            self.trajectory.aim(i, self.pos_sp[i], self.vel_sp[i], self.acc_sp[i],
+                                here=self.position_ned_m[i], velocity=self.velocity_ned_m_s[i],
+                                acceleration=self.thrust_acc[i])
+        else:
+            self.trajectory.release(i)
         self.yaw_sp[i] = yaw_sp
         self.yaw_rate_sp[i] = yaw_rate_sp
         self._has_yaw[i] = np.isfinite(yaw_sp)
@@ -128,6 +142,7 @@ class PointMassFleet:
         self.drag_1_s[i] = tuning.drag_1_s
         self.drain_per_s[i] = (1.0 - tuning.battery_min_fraction) / max(tuning.battery_drain_s, 1e-3)
         self.min_fraction[i] = tuning.battery_min_fraction
+        self.trajectory.set_limits(i, tuning)
 
     def _prepare(self) -> None:
         """Cache what only changes with the guidance: masks and NaN-free setpoints."""
@@ -147,6 +162,8 @@ class PointMassFleet:
         """Advance every vehicle by dt_s (semi-implicit Euler)."""
         if self._dirty:
             self._prepare()
+        if self.trajectory.active.any():
+            self._follow_trajectory(dt_s)
         p, v = self.position_ned_m, self.velocity_ned_m_s
         v_cmd = self.kp * self._p_gain * (self._p0 - p) + self._v_term
         scale = np.minimum(1.0, self.max_xy_m_s / np.maximum(np.hypot(v_cmd[:, 0], v_cmd[:, 1]), 1e-9))
@@ -184,6 +201,15 @@ class PointMassFleet:
         self._step_yaw(dt_s, resting)
         drain = self.armed * self.drain_per_s * dt_s
         self.battery_fraction = np.maximum(self.min_fraction, self.battery_fraction - drain)
+
+    def _follow_trajectory(self, dt_s: float) -> None:
+        """Shaped vehicles: advance their trajectories and track them (position, velocity feed-forward,
+        acceleration feed-forward) instead of the raw setpoint."""
+        on = self.trajectory.active
+        self.trajectory.step(dt_s, self.max_xy_m_s, self.max_up_m_s, self.max_down_m_s)
+        self._p0[on] = self.trajectory.position[on]
+        self._v_term[on] = self.trajectory.velocity[on]
+        self._acc_ff[on] = self.trajectory.acceleration[on]
 
     def _integrate(self, err: FloatArray, demand: FloatArray, produced: FloatArray, dt_s: float) -> None:
         """PX4's velocity integrator: horizontally, the error less 2/k_v times the acceleration the limits

@@ -20,7 +20,8 @@ from .wire import mavlink
 
 GRAVITY_M_S2 = 9.80665
 # the vehicle model: "ideal" = P loops, the demanded acceleration at once, no drag (the default, which the
-# formation loop is tuned on); "calibrated" = PX4's cascade fitted to SITL (docs/calibration.md)
+# formation loop is tuned on); "calibrated" = the autopilot's own controller, checked against its SITL
+# (docs/calibration.md): PX4's cascade, ArduCopter's command shaping and cascade
 Dynamics = Literal["ideal", "calibrated"]
 DYNAMICS: tuple[Dynamics, ...] = ("ideal", "calibrated")
 INT32 = mavlink.MAV_PARAM_TYPE_INT32
@@ -115,6 +116,12 @@ class Tuning:
     lag_xy_s: float  # how long the vehicle takes to produce a demanded acceleration (tilt / thrust lag)
     lag_z_s: float
     drag_1_s: float  # linear drag per unit mass of the simulated airframe (PX4 SIH: SIH_KDV / SIH_MASS)
+    # ArduCopter's command shaping of external setpoints (shaping.py; 0 = none, the setpoint is chased
+    # directly): acceleration and jerk limits of the trajectory, horizontal and vertical
+    shape_acc_xy_m_s2: float
+    shape_jerk_xy_m_s3: float
+    shape_acc_z_m_s2: float
+    shape_jerk_z_m_s3: float
     battery_drain_s: float
     battery_min_fraction: float
     fence_action: str | None  # a breach's action (a mode role, "warning" or "terminate"); None: off
@@ -122,7 +129,8 @@ class Tuning:
 
 def _idealised(tuning: Tuning) -> Tuning:
     """The ideal dynamics: P velocity loop only, the demanded acceleration at once, no drag."""
-    return replace(tuning, ki_xy=0.0, ki_z=0.0, kd_xy=0.0, kd_z=0.0, lag_xy_s=0.0, lag_z_s=0.0, drag_1_s=0.0)
+    return replace(tuning, ki_xy=0.0, ki_z=0.0, kd_xy=0.0, kd_z=0.0, lag_xy_s=0.0, lag_z_s=0.0, drag_1_s=0.0,
+                   shape_acc_xy_m_s2=0.0, shape_jerk_xy_m_s3=0.0, shape_acc_z_m_s2=0.0, shape_jerk_z_m_s3=0.0)
 
 
 # fence breach actions (fence.py): PX4 GF_ACTION and ArduPilot FENCE_ACTION values -> what to do
@@ -176,7 +184,7 @@ class Flavour:
         raise NotImplementedError
 
     def tuning(self, params: ParamStore, dynamics: Dynamics = "ideal") -> Tuning:  # pragma: no cover
-        """The limits and gains of `params`; ValueError if this flavour has no such `dynamics`."""
+        """The limits and gains of `params` for the vehicle model `dynamics`."""
         raise NotImplementedError
 
     def takeoff_target(self, param7: float, *, current_alt_m: float, home_alt_m: float,
@@ -353,6 +361,10 @@ class PX4(Flavour):
             lag_xy_s=1.0 / p("MC_ROLL_P") if p("MC_ROLL_P") > 0.0 else 0.0,
             lag_z_s=p("SIH_T_TAU"),  # the rotors' thrust time constant
             drag_1_s=p("SIH_KDV") / p("SIH_MASS"),
+            shape_acc_xy_m_s2=0.0,  # PX4 OFFBOARD: no trajectory generator between setpoint and controller
+            shape_jerk_xy_m_s3=0.0,
+            shape_acc_z_m_s2=0.0,
+            shape_jerk_z_m_s3=0.0,
             battery_drain_s=p("SIM_BAT_DRAIN"),
             battery_min_fraction=p("SIM_BAT_MIN_PCT") / 100.0,
             fence_action=_PX4_FENCE_ACTIONS.get(int(p("GF_ACTION"))),
@@ -443,8 +455,13 @@ class ArduPilot(Flavour):
                 ("ANGLE_MAX", INT16, 3000),
                 ("PSC_POSXY_P", f, 1.0),
                 ("PSC_VELXY_P", f, 2.0),
+                ("PSC_VELXY_I", f, 1.0),
+                ("PSC_VELXY_D", f, 0.25),
                 ("PSC_POSZ_P", f, 1.0),
                 ("PSC_VELZ_P", f, 5.0),
+                ("PSC_JERK_Z", f, 5.0),
+                ("WPNAV_ACCEL_Z", f, 100.0),
+                ("ATC_INPUT_TC", f, 0.15),
                 ("BATT_CAPACITY", INT32, 3300),
                 ("BATT_MONITOR", INT8, 4),
                 ("ARMING_CHECK", INT32, 1),
@@ -461,15 +478,17 @@ class ArduPilot(Flavour):
         ]
 
     def tuning(self, params: ParamStore, dynamics: Dynamics = "ideal") -> Tuning:
-        if dynamics != "ideal":  # no ArduCopter SITL traces recorded yet (docs/calibration.md)
-            raise ValueError(f"the ardupilot flavour has only the ideal dynamics, not {dynamics!r}")
         p = params.__getitem__
         speed = p("WPNAV_SPEED") / 100.0
-        return Tuning(
+        calibrated = dynamics == "calibrated"
+        tuning = Tuning(
             xy_cruise_m_s=speed,
             xy_vel_max_m_s=max(speed, p("LOIT_SPEED") / 100.0),
             offboard_xy_m_s=speed,
-            offboard_acc_xy_m_s2=p("WPNAV_ACCEL") / 100.0,
+            # calibrated: WPNAV_ACCEL bounds the shaped trajectory; the controller's output only by the
+            # lean angle ANGLE_MAX (AC_PosControl::update_NE_controller)
+            offboard_acc_xy_m_s2=(GRAVITY_M_S2 * math.tan(math.radians(p("ANGLE_MAX") / 100.0)) if calibrated
+                                  else p("WPNAV_ACCEL") / 100.0),
             z_up_m_s=p("WPNAV_SPEED_UP") / 100.0,
             z_down_m_s=p("WPNAV_SPEED_DN") / 100.0,
             acc_xy_m_s2=p("WPNAV_ACCEL") / 100.0,
@@ -492,17 +511,22 @@ class ArduPilot(Flavour):
             kp_z=p("PSC_POSZ_P"),
             kv_xy=p("PSC_VELXY_P"),
             kv_z=p("PSC_VELZ_P"),
-            ki_xy=0.0,
-            ki_z=0.0,
-            kd_xy=0.0,
+            ki_xy=p("PSC_VELXY_I"),
+            ki_z=0.0,  # the vertical loop's integrator (on acceleration) holds the hover thrust only
+            kd_xy=p("PSC_VELXY_D"),
             kd_z=0.0,
-            lag_xy_s=0.0,
+            lag_xy_s=p("ATC_INPUT_TC"),  # the attitude input shaping's time constant
             lag_z_s=0.0,
             drag_1_s=0.0,
+            shape_acc_xy_m_s2=p("WPNAV_ACCEL") / 100.0,
+            shape_jerk_xy_m_s3=p("PSC_JERK_XY"),
+            shape_acc_z_m_s2=p("WPNAV_ACCEL_Z") / 100.0,
+            shape_jerk_z_m_s3=p("PSC_JERK_Z"),
             battery_drain_s=p("SIM_BATT_DRAIN"),
             battery_min_fraction=p("SIM_BATT_MIN_PCT") / 100.0,
             fence_action=_ARDUPILOT_FENCE_ACTIONS.get(int(p("FENCE_ACTION"))) if p("FENCE_ENABLE") else None,
         )
+        return tuning if calibrated else _idealised(tuning)
 
     def takeoff_target(self, param7: float, *, current_alt_m: float, home_alt_m: float,
                        tuning: Tuning) -> TakeoffTarget:

@@ -104,4 +104,5 @@ def fly_setpoint(fleet: PointMassFleet, index: int, tuning: Tuning, sp: Setpoint
         sp.acceleration_ned_m_s2,
         yaw_sp=sp.yaw_rad,
         yaw_rate_sp=sp.yaw_rate_rad_s,
+        shaped=tuning.shape_jerk_xy_m_s3 > 0.0,
     )

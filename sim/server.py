@@ -68,7 +68,7 @@ class SimConfig:
     spawn_ned_m: np.ndarray  # (count, 3), z = 0 on the ground
     spawn_yaw_rad: np.ndarray  # (count,)
     flavour: str = "px4"
-    dynamics: Dynamics = "ideal"  # the vehicle model (flavour.DYNAMICS); calibrated: PX4 only
+    dynamics: Dynamics = "ideal"  # the vehicle model (flavour.DYNAMICS)
     speedup: float = 1.0
     offboard_bind_base: int = 14580  # vehicle i binds base + i (0 = ephemeral)
     offboard_remote_base: int = 14540  # ... and sends to remote base + i until it hears a partner

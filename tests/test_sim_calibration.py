@@ -21,7 +21,8 @@ DATA = Path(__file__).parent / "data" / "sitl"
 TRACES = sorted(DATA.glob("*.csv.gz"))
 RMS_LIMIT_M = 0.5
 # (default trace, trace recorded with one limit lowered): the lowered one must rise slower in both
-SLOWER = [("px4_sih_default.csv.gz", "px4_sih_tilt_20.csv.gz")]
+SLOWER = [("px4_sih_default.csv.gz", "px4_sih_tilt_20.csv.gz"),
+          ("ap_copter_default.csv.gz", "ap_copter_wpnav_accel_100.csv.gz")]
 
 
 @pytest.mark.parametrize("path", TRACES, ids=[p.name for p in TRACES])

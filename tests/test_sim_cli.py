@@ -164,10 +164,8 @@ def test_calibrated_dynamics_change_the_velocity_response() -> None:
 
 
 @pytest.mark.integration
-def test_calibrated_dynamics_refuse_the_ardupilot_flavour() -> None:
-    argv = ["--flavour", "ardupilot", "--dynamics", "calibrated"]
-    done = subprocess.run([sys.executable, "-m", "mavformation_sim", *argv], capture_output=True, text=True,
-                          timeout=60, check=False)
-    assert done.returncode == 2
-    assert done.stderr.strip() == ("mavformation-sim: --dynamics calibrated: the ardupilot flavour has only "
-                                   "the ideal dynamics, not 'calibrated'")
+def test_calibrated_dynamics_serve_the_ardupilot_flavour(sim: StartSim) -> None:
+    """ArduCopter's model (command shaping + cascade, recorded against ArduCopter SITL) is served too;
+    its tracking is checked against the recorded traces in tests/test_sim_calibration.py."""
+    ready = sim(1, "--flavour", "ardupilot", "--dynamics", "calibrated", "--tcp-port", "-1").ready
+    assert ready["flavour"] == "ardupilot" and len(ready["vehicles"]) == 1
