@@ -40,6 +40,7 @@ from .signing import read_key_file
 
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 SPAWN_SPACING_M = 3.0
+_PORT_MAX = 65535
 _PARENT_POLL_S = 0.5  # wall seconds between --parent-pid checks
 LAND_TIMEOUT_S = 180.0  # sim seconds to land and disarm once the ground went away (10 m at 1 m/s: ~15 s)
 DISARMED_LINGER_S = 2.0  # sim seconds of HEARTBEATs (1 Hz) after the last disarm, before exiting
@@ -97,6 +98,21 @@ def _param(text: str) -> tuple[int | None, str, float]:
         raise argparse.ArgumentTypeError(f"--param expects [I:]NAME=VALUE, got {text!r}") from None
 
 
+def _port(lowest: int) -> Callable[[str], int]:
+    """A parser of one UDP/TCP port number in `lowest`..65535 (below 1: the flag's special values)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+        if not lowest <= value <= _PORT_MAX:
+            raise argparse.ArgumentTypeError(f"must lie in {lowest}..{_PORT_MAX}, got {value}")
+        return value
+
+    return parse
+
+
 def _metres(flag: str) -> Callable[[str], float]:
     """A parser of one distance >= 0 for `flag` (its errors name the flag)."""
 
@@ -151,23 +167,24 @@ def build_parser() -> argparse.ArgumentParser:
         "ArduCopter's jerk-limited command shaping in GUIDED before its PID cascade; docs/calibration.md)",
     )
     ports = (
-        ("--base-port", 14540, "vehicle i sends its offboard/API stream to BASE+i (clients listen there)"),
-        ("--bind-port", 14580, "vehicle i binds BIND+i (0 = OS-chosen)"),
-        ("--gcs-port", 14550, "GCS link destination port (0 = no GCS link)"),
-        ("--gcs-bind-port", 18570, "GCS link binds BIND+i (0 = OS-chosen)"),
-        ("--tcp-port", 5760, "ArduPilot: TCP listen port 5760+10i (0 = OS-chosen, -1 = none)"),
+        ("--base-port", 14540, 1, "vehicle i sends its offboard/API stream to BASE+i (clients listen there)"),
+        ("--bind-port", 14580, 0, "vehicle i binds BIND+i (0 = OS-chosen)"),
+        ("--gcs-port", 14550, 0, "GCS link destination port (0 = no GCS link)"),
+        ("--gcs-bind-port", 18570, 0, "GCS link binds BIND+i (0 = OS-chosen)"),
+        ("--tcp-port", 5760, -1, "ArduPilot: TCP listen port 5760+10i (0 = OS-chosen, -1 = none)"),
     )
-    for flag, default, text in ports:
-        p.add_argument(flag, type=int, default=default, help=text)
+    for flag, default, lowest, text in ports:
+        p.add_argument(flag, type=_port(lowest), default=default, help=text)
     p.add_argument(
         "--radio-port",
-        type=int,
+        type=_port(0),
         default=0,
         help="serve the whole fleet on ONE UDP port, as a telemetry radio or mavlink-router does: every "
         "vehicle's offboard link is replaced by a share of one socket that sends to this port and routes "
         "incoming frames by target_system (0 = per-vehicle offboard links)",
     )
-    p.add_argument("--radio-bind-port", type=int, default=0, help="the radio socket's port (0 = OS-chosen)")
+    p.add_argument("--radio-bind-port", type=_port(0), default=0,
+                   help="the radio socket's port (0 = OS-chosen)")
     p.add_argument(
         "--param",
         type=_param,
@@ -278,6 +295,11 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
             f"1..{MAX_VEHICLES}; for more, start several simulators on separate --base-port ranges (see "
             f"missions/README.md, 'More than 254 vehicles')"
         )
+    for flag in ("base_port", "bind_port", "gcs_bind_port"):  # one port per vehicle from there on
+        first = getattr(args, flag)
+        if first and first + count - 1 > _PORT_MAX:
+            raise SystemExit(f"--{flag.replace('_', '-')} {first}: vehicle {count - 1} would use port "
+                             f"{first + count - 1} (> {_PORT_MAX})")
     if args.gcs_port and args.base_port <= args.gcs_port < args.base_port + count:
         raise SystemExit(
             f"offboard ports {args.base_port}..{args.base_port + count - 1} overlap the GCS port "

@@ -40,11 +40,26 @@ def test_spawn_from_mission_puts_the_formation_at_the_start() -> None:
         (["--count", "2", "--outage", "5:1:2"], "does not exist"),
         (["--count", "2", "--loss", "1.5"], "loss probability"),
         (["--count", "300"], r"system ids are 1\.\.254; for more, start several simulators"),
+        (["--count", "7", "--base-port", "65533"], r"--base-port 65533: vehicle 6 would use port 65539"),
     ],
 )
 def test_bad_arguments_name_the_problem(argv: list[str], message: str) -> None:
     with pytest.raises(SystemExit, match=message):
         config_from_args(build_parser().parse_args(argv))
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--gcs-port", "-1"], "argument --gcs-port: must lie in 0..65535, got -1"),
+    (["--tcp-port", "-2"], "argument --tcp-port: must lie in -1..65535, got -2"),
+    (["--base-port", "0"], "argument --base-port: must lie in 1..65535, got 0"),
+    (["--radio-port", "70000"], "argument --radio-port: must lie in 0..65535, got 70000"),
+    (["--bind-port", "x"], "argument --bind-port: expected a port number, got 'x'"),
+])
+def test_a_port_out_of_range_is_a_usage_error_naming_the_flag(
+        argv: list[str], message: str, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        build_parser().parse_args(argv)
+    assert info.value.code == 2 and message in capsys.readouterr().err
 
 
 @pytest.mark.integration
