@@ -113,9 +113,9 @@ class Lockstep:
         """Until the sim reported a stop at >= `t_s`; False after `timeout_wall_s` ground seconds in
         which this process was awake to read the report.
 
-        The wait runs in short turns, and a turn counts for at most its nominal length: a starved
-        ground wakes late with the sim's report still unread in the pipe, and its own lateness is not
-        the simulator's stall. LockstepClosedError if the simulator went away.
+        The wait runs in short turns, each counted for its nominal length however late this process
+        woke from it: a starved ground wakes late with the sim's report still unread in the pipe, and
+        its own lateness is not the simulator's stall. LockstepClosedError if the simulator went away.
         """
         if self.closed:
             raise LockstepClosedError("the simulator's pacing channel closed")
@@ -125,16 +125,13 @@ class Lockstep:
         entry = (t_s, future)
         self._waiters.append(entry)
         start = self._wall_clock()
-        turn_s = min(_WAIT_TURN_S, timeout_wall_s)
+        turns = max(1, math.ceil(timeout_wall_s / _WAIT_TURN_S))
         try:
-            waited = 0.0
-            while waited < timeout_wall_s:
-                before = self._wall_clock()
-                done, _ = await asyncio.wait({future}, timeout=turn_s)
+            for _ in range(turns):
+                done, _ = await asyncio.wait({future}, timeout=max(timeout_wall_s, 0.0) / turns)
                 if done:
                     future.result()
                     return True
-                waited += min(self._wall_clock() - before, turn_s)
             return False
         finally:
             self._wait_s += self._wall_clock() - start
