@@ -122,15 +122,17 @@ class Maneuver:
         """(K, N, 2) vehicle targets at every station."""
         return self._targets
 
-    def affine_at(self, sigma_m: float) -> tuple[FloatArray, FloatArray]:
-        """(A, c) at σ: p_i* = c + A b_i with A = R(θ) diag(s∥, s⊥) (interpolated stations)."""
-        s = float(np.clip(sigma_m, 0.0, self.length_m))
-        theta = float(np.interp(s, self.sigma_m, self.theta_rad))
-        scale = np.diag([np.interp(s, self.sigma_m, self.s_par), np.interp(s, self.sigma_m, self.s_perp)])
+    def _affine_along(self, sigma_m: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(A (K, 2, 2), c (K, 2)) at each σ_k: p_i* = c + A b_i with A = R(θ) diag(s∥, s⊥)
+        (interpolated stations)."""
+        s = np.clip(sigma_m, 0.0, self.length_m)
+        theta = np.interp(s, self.sigma_m, self.theta_rad)
         c, si = np.cos(theta), np.sin(theta)
-        A = np.array([[c, -si], [si, c]]) @ scale
-        center = np.array([np.interp(s, self.sigma_m, self.center_m[:, 0]),
-                           np.interp(s, self.sigma_m, self.center_m[:, 1])])
+        par, perp = np.interp(s, self.sigma_m, self.s_par), np.interp(s, self.sigma_m, self.s_perp)
+        A = np.stack([np.stack([c * par, -si * perp], axis=-1), np.stack([si * par, c * perp], axis=-1)],
+                     axis=-2)
+        center = np.stack([np.interp(s, self.sigma_m, self.center_m[:, 0]),
+                           np.interp(s, self.sigma_m, self.center_m[:, 1])], axis=-1)
         return A, center
 
     def _interp(self, table: FloatArray, sigma_m: float) -> FloatArray:
@@ -139,25 +141,20 @@ class Maneuver:
         w = (s - self.sigma_m[k]) / (self.sigma_m[k + 1] - self.sigma_m[k])
         return np.asarray((1.0 - w) * table[k] + w * table[k + 1], dtype=np.float64)
 
+    def targets_along(self, sigma_m: FloatArray) -> FloatArray:
+        """(K, N, 2) vehicle targets at each σ_k (the affine map there applied to the offsets)."""
+        A, center = self._affine_along(sigma_m)
+        return np.asarray(center[:, None, :] + np.einsum("nj,kij->kni", self.offsets_m, A), dtype=np.float64)
+
     def targets_at(self, sigma_m: float) -> FloatArray:
-        """(N, 2) vehicle targets at σ (the affine map at σ applied to the offsets)."""
-        A, center = self.affine_at(sigma_m)
-        return np.asarray(center + self.offsets_m @ A.T, dtype=np.float64)
+        """(N, 2) vehicle targets at σ."""
+        return np.asarray(self.targets_along(np.array([sigma_m]))[0], dtype=np.float64)
 
     def targets_at_times(self, times_s: FloatArray) -> FloatArray:
         """(K, N, 2) vehicle targets at progress times τ_k: `targets_at(progress(τ).sigma_m)` for a whole
         horizon in one pass (the run-time guard predicts over ~15 of them every control tick)."""
         tau = np.clip(times_s, 0.0, self.duration_s)
-        s = np.clip(np.interp(tau, self.time_s, self.sigma_m), 0.0, self.length_m)
-        theta = np.interp(s, self.sigma_m, self.theta_rad)
-        c, si = np.cos(theta), np.sin(theta)
-        par, perp = np.interp(s, self.sigma_m, self.s_par), np.interp(s, self.sigma_m, self.s_perp)
-        rotated = np.stack([np.stack([c * par, -si * perp], axis=-1),
-                            np.stack([si * par, c * perp], axis=-1)], axis=-2)  # (K, 2, 2) = R(θ) diag
-        center = np.stack([np.interp(s, self.sigma_m, self.center_m[:, 0]),
-                           np.interp(s, self.sigma_m, self.center_m[:, 1])], axis=-1)
-        return np.asarray(center[:, None, :] + np.einsum("nj,kij->kni", self.offsets_m, rotated),
-                          dtype=np.float64)
+        return self.targets_along(np.interp(tau, self.time_s, self.sigma_m))
 
     def reference(self, sigma_m: float, sigma_dot_m_s: float, sigma_ddot_m_s2: float) -> Reference:
         """ṗ* = p*' σ̇ and p̈* = p*'' σ̇² + p*' σ̈ (§5.5)."""

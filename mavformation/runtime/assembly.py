@@ -440,11 +440,9 @@ def plan_assembly(starts_xy_m: FloatArray, slots_xy_m: FloatArray, movers: Seque
         try:
             failed = _attempt(planner, order, sysids, deadline)
         except _OutOfTimeError:
-            straight = _straight(starts, slots, movers)
-            length = max(t.shape[0] for t in straight)
-            return AssemblyPlan(tracks_m=np.stack([_padded(t, length) for t in straight]), dt_s=DT_S,
-                                min_separation_m=float(np.min(pair_distances(straight))), required_m=required,
-                                wait_s=0.0, sidesteps=0, searched_out=True)
+            tracks = _stacked(_straight(starts, slots, movers))
+            return AssemblyPlan(tracks_m=tracks, dt_s=DT_S, min_separation_m=float(np.min(pair_distances(
+                list(tracks)))), required_m=required, wait_s=0.0, sidesteps=0, searched_out=True)
         if failed is None:
             break
         tried.add(tuple(order))
@@ -462,6 +460,12 @@ def plan_assembly(starts_xy_m: FloatArray, slots_xy_m: FloatArray, movers: Seque
         order = untried[0]
     return _checked(planner.tracks, need, required, sysids, wait_s=planner.wait_s,
                     sidesteps=planner.sidesteps)
+
+
+def _stacked(tracks: Sequence[FloatArray]) -> FloatArray:
+    """(N, K, 2): every track held at its end until the longest one ends."""
+    length = max(t.shape[0] for t in tracks)
+    return np.stack([_padded(t, length) for t in tracks])
 
 
 def _straight(starts: FloatArray, slots: FloatArray, movers: Sequence[Mover]) -> list[FloatArray]:
@@ -485,8 +489,7 @@ def _all_at_once(starts: FloatArray, slots: FloatArray, movers: Sequence[Mover],
 
 def _checked(tracks_list: Sequence[FloatArray], need: FloatArray, required: float, sysids: Sequence[int], *,
              wait_s: float, sidesteps: int) -> AssemblyPlan:
-    length = max(t.shape[0] for t in tracks_list)
-    tracks = np.stack([_padded(t, length) for t in tracks_list])
+    tracks = _stacked(tracks_list)
     gaps = pair_distances(list(tracks))
     # the whole plan once more, pair by pair (each leg was checked against the tracks of its time)
     short = np.argwhere(np.triu(gaps < need - 1e-6))
