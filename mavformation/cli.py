@@ -23,7 +23,7 @@ from mavformation import __version__
 from mavformation.errors import MavformationError
 
 COMMAND_MODULES: tuple[str, ...] = ("plan", "fly", "preflight", "replay", "report", "bench", "export",
-                                     "import_plan", "upload", "download", "sweep", "keys")
+                                     "import_plan", "upload", "download", "sweep", "keys", "homes")
 
 DESCRIPTION = """\
 Plan a UAV formation's path through clutter (BI-APF-RRT + certified B-spline), deform it along the path

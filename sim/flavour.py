@@ -162,6 +162,9 @@ class Flavour:
     # implement it (UNSUPPORTED): a PX4 mission is paused by switching to HOLD, continued by MISSION
     pause_continue: bool
     capabilities_extra: int
+    # SYS_STATUS: PX4 reports the pre-arm result in the health field only (never present/enabled);
+    # ArduPilot sets the bit in all three fields
+    prearm_in_present: bool
 
     def __init__(self) -> None:
         self._by_name = {m.name: m for m in self.modes}
@@ -248,6 +251,7 @@ class PX4(Flavour):
     entry_needs_setpoints = True
     takeoff_modes = None
     capabilities_extra = mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    prearm_in_present = False
 
     def from_set_mode(self, main: float, sub: float) -> ModeDef | None:
         main_i, sub_i = as_int(main) & 0xFF, as_int(sub) & 0xFF
@@ -425,6 +429,7 @@ class ArduPilot(Flavour):
     entry_needs_setpoints = False
     takeoff_modes = frozenset({"GUIDED"})
     capabilities_extra = mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+    prearm_in_present = True
 
     def from_set_mode(self, main: float, sub: float) -> ModeDef | None:
         return self.from_custom(as_int(main))

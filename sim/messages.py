@@ -92,9 +92,10 @@ def stream_message(source: VehicleSource, vehicle: int, name: str, now_s: float)
         volts, frac = _battery(f, vehicle)
         # GEOFENCE healthy though absent: MAVProxy reads a missing health bit as "fence breach"
         health = SENSORS | M.MAV_SYS_STATUS_GEOFENCE | (PREARM if frac > 0.07 else 0)
+        reported = SENSORS | (PREARM if ap.flavour.prearm_in_present else 0)
         return M.MAVLink_sys_status_message(
-            SENSORS | PREARM,
-            SENSORS | PREARM,
+            reported,
+            reported,
             health,
             200,
             round(volts * 1000),

@@ -161,3 +161,34 @@ def test_link_loss_meter_counts_gaps_per_vehicle_over_its_window() -> None:
     meter.tap(T0_US + 4_000_000, "in", b"\x00garbage")  # not a frame: ignored
     with pytest.raises(ValueError, match="window_s"):
         LinkLossMeter(window_s=0.0)
+
+
+def test_a_late_frame_gives_back_the_loss_its_gap_counted() -> None:
+    """PX4 sends request answers from another thread than its streams: frames 28..31 can arrive after 32."""
+    from mavformation.telemetry.linkloss import REORDER_WINDOW, SequenceGaps
+
+    gaps = SequenceGaps()
+    got = [gaps.gap(3, 1, seq) for seq in (27, 32, 28, 29, 30, 31, 33, 33)]
+    assert got == [None, 4, -1, -1, -1, -1, 0, 0]  # 4 counted lost, 4 given back; a repeat loses nothing
+    assert [gaps.gap(3, 1, seq) for seq in (255, 0)] == [221, 0]  # forward across the wrap
+    # farther behind than the reorder window: the sender restarted its count, and counting goes on from it
+    restart = 256 - REORDER_WINDOW - 1
+    assert [gaps.gap(3, 1, seq) for seq in (restart, restart + 1)] == [restart - 1, 0]
+    assert gaps.gap(3, 2, 9) is None  # per (sysid, compid)
+
+
+def test_preflight_loss_of_a_reordered_stream_is_zero() -> None:
+    from mavformation.preflight.probe import LossCounter
+
+    v = mavlink2.MAVLink(None, srcSystem=3, srcComponent=1)
+    frames = []
+    for k in range(200):
+        frames.append(bytes(v.heartbeat_encode(2, 12, 0, 0, 4).pack(v)))
+        v.seq = (v.seq + 1) % 256
+    frames[28:33] = [frames[32], *frames[28:32]]  # one answer overtaken by four stream frames
+    counter = LossCounter()
+    for frame in frames:
+        counter.tap(T0_US, "in", frame)
+    assert counter.fraction(3) == (0.0, 200)
+    counter.tap(T0_US, "in", frames[-1])  # a repeat of the newest
+    assert counter.fraction(3) == (0.0, 201)

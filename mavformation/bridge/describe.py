@@ -48,11 +48,19 @@ def _all_set(status: Message, bits: int) -> bool:
                for k in ("present", "enabled", "health"))
 
 
+def _healthy(status: Message, bits: int) -> bool:
+    return int(status.onboard_control_sensors_health) & bits == bits
+
+
 def estimator_healthy(status: Message) -> bool:
-    """SYS_STATUS: attitude/position estimate (AHRS) and GPS present, enabled and healthy."""
-    return _all_set(status, M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_GPS)
+    """SYS_STATUS: GPS present, enabled and healthy; the attitude estimate (AHRS) healthy.
+
+    AHRS is judged by its health bit alone: PX4 sets it from its health report, whose "present" flag for
+    the attitude estimate is not raised on every airframe (SIH reports it healthy, not present).
+    """
+    return _all_set(status, M.MAV_SYS_STATUS_SENSOR_GPS) and _healthy(status, M.MAV_SYS_STATUS_AHRS)
 
 
 def prearm_passed(status: Message) -> bool:
-    """SYS_STATUS: the autopilot's own pre-arm checks pass."""
-    return _all_set(status, M.MAV_SYS_STATUS_PREARM_CHECK)
+    """SYS_STATUS: the autopilot's own pre-arm checks pass (the health bit: PX4 sets no other)."""
+    return _healthy(status, M.MAV_SYS_STATUS_PREARM_CHECK)

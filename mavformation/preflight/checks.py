@@ -120,7 +120,8 @@ def estimator(facts: VehicleFacts) -> Check:
     if status is None:
         return _missing("estimator", "SYS_STATUS")
     if not estimator_healthy(status):
-        return _fail("estimator", "unhealthy", "SYS_STATUS: AHRS or GPS not present, enabled and healthy")
+        return _fail("estimator", "unhealthy",
+                     "SYS_STATUS: GPS not present, enabled and healthy, or AHRS unhealthy")
     if not prearm_passed(status):
         return _fail("estimator", "pre-arm fail", "SYS_STATUS: the autopilot's pre-arm checks do not pass")
     return Check("estimator", True, "healthy", "AHRS and GPS healthy, pre-arm checks pass (SYS_STATUS)")

@@ -54,7 +54,7 @@ class LossCounter:
 
     def fraction(self, sysid: int) -> tuple[float | None, int]:
         """(lost fraction, frames received); None before any frame."""
-        got, lost = self.received.get(sysid, 0), self.lost.get(sysid, 0)
+        got, lost = self.received.get(sysid, 0), max(self.lost.get(sysid, 0), 0)
         return (lost / (lost + got) if got else None), got
 
 

@@ -2,7 +2,11 @@
 
 Every MAVLink sender increments an 8-bit sequence number per frame, so a gap between consecutive
 frames of one (sysid, compid) counts the frames lost on the way (mavlogdump and
-MAVProxy's "link" statistics use the same estimate). The loss of a vehicle is the fraction of its
+MAVProxy's "link" statistics use the same estimate). A frame a little behind the newest is a late one,
+not a wrap-around: PX4 answers requests from its receive thread while the streams go out of another, so
+a SYS_STATUS numbered 28 can arrive after frame 32 on a loopback socket. Counted naively that is 251
+lost frames, and one such frame turned a clean preflight into "link loss 50 %". A late frame instead
+gives back one of the frames its gap counted lost. The loss of a vehicle is the fraction of its
 frames lost in the last `window_s` seconds of receive time, the same window replay uses.
 """
 
@@ -14,6 +18,9 @@ from dataclasses import dataclass, field
 from mavformation.telemetry.rawframes import header
 
 LOSS_WINDOW_S = 2.0
+# a frame at most this many behind the newest is late (reordered or repeated); farther back, the
+# sender restarted its count
+REORDER_WINDOW = 32
 
 
 @dataclass(slots=True)
@@ -23,10 +30,19 @@ class SequenceGaps:
     _last: dict[tuple[int, int], int] = field(default_factory=dict)
 
     def gap(self, sysid: int, compid: int, seq: int) -> int | None:
-        """Frames lost between the previous frame of (sysid, compid) and this one; None for its first."""
-        before = self._last.get((sysid, compid))
-        self._last[(sysid, compid)] = seq
-        return None if before is None else (seq - before - 1) % 256
+        """Frames lost between the newest frame of (sysid, compid) and this one; None for its first.
+
+        -1 for a late frame (it arrived after a gap counted it lost), 0 for a repeat of the newest.
+        """
+        key = (sysid, compid)
+        before = self._last.get(key)
+        step = None if before is None else (seq - before) % 256
+        if step is not None and step >= 256 - REORDER_WINDOW:
+            return -1  # the newest stays the newest
+        self._last[key] = seq
+        if step is None:
+            return None
+        return max(step - 1, 0)
 
 
 class LinkLossMeter:
@@ -65,7 +81,7 @@ class LinkLossMeter:
             return None
         _, lost0, got0 = history[0]
         _, lost1, got1 = history[-1]
-        lost, got = lost1 - lost0, got1 - got0
+        lost, got = max(lost1 - lost0, 0), got1 - got0  # late frames can outnumber a window's gaps
         return lost / (lost + got) if lost + got > 0 else 0.0
 
     def signals(self) -> dict[str, float]:

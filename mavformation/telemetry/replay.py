@@ -469,6 +469,6 @@ def _loss(contents: TlogContents, sysid: int, grid: FloatArray) -> FloatArray:
     got = np.arange(t.size + 1, dtype=np.float64)
     hi = np.searchsorted(t, grid, side="right")
     lo = np.searchsorted(t, grid - LOSS_WINDOW_S, side="right")
-    d_lost, d_got = lost[hi] - lost[lo], got[hi] - got[lo]
+    d_lost, d_got = np.maximum(lost[hi] - lost[lo], 0.0), got[hi] - got[lo]
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.asarray(np.where(d_lost + d_got > 0, d_lost / (d_lost + d_got), np.nan))
