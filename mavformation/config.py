@@ -22,10 +22,10 @@ ConnectMode = Literal["greedy", "single", "threshold"]
 SmoothingMode = Literal["approx", "interp", "none"]
 ShapeMode = Literal["corridor", "paper"]
 LaplacianKind = Literal["stress", "directed_barycentric"]
-FollowerLaw = Literal["consensus", "feedforward", "target"]
+FollowerLaw = Literal["consensus", "feedforward", "target", "planned"]
 
 PLANNER_NAMES: tuple[PlannerName, ...] = ("bi-apf-rrt", "bi-rrt", "apf")
-FOLLOWER_LAWS: tuple[FollowerLaw, ...] = ("consensus", "feedforward", "target")
+FOLLOWER_LAWS: tuple[FollowerLaw, ...] = ("consensus", "feedforward", "target", "planned")
 SHAPE_MODES: tuple[ShapeMode, ...] = ("corridor", "paper")
 
 

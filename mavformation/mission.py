@@ -13,7 +13,7 @@ import dataclasses
 import math
 import tomllib
 import types
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
@@ -355,9 +355,16 @@ def parse_mission(data: Mapping[str, Any], source: str, map_index: int | None = 
                    vehicles, index, graph)
 
 
-def load_mission(path: str | Path, *, map_index: int | None = None,
-                 progress: ProgressFn | None = None) -> Mission:
-    """Read and validate a mission file; `map_index` selects a map of a random-map mission (default 0)."""
+# where the vehicles start: the simulator spawns from the file itself, and preflight's home check and a
+# SITL fleet's homes (`mavformation homes`) come from it, so a command line must not move them
+_UNSETTABLE = ("start", "formation.positions", "vehicles.home_lat_deg", "vehicles.home_lon_deg",
+               "vehicles.home_alt_m")
+
+
+def load_mission(path: str | Path, *, map_index: int | None = None, progress: ProgressFn | None = None,
+                 settings: Sequence[str] = ()) -> Mission:
+    """Read and validate a mission file; `map_index` selects a map of a random-map mission (default 0);
+    `settings`: `KEY=VALUE` replacements (`--set formation.separation_m=1.0`), VALUE in TOML syntax."""
     source = str(path)
     try:
         with Path(path).open("rb") as f:
@@ -366,4 +373,28 @@ def load_mission(path: str | Path, *, map_index: int | None = None,
         raise MissionError(source, "", f"cannot read the file ({exc.strerror})") from exc
     except tomllib.TOMLDecodeError as exc:
         raise MissionError(source, "", f"not valid TOML: {exc}") from exc
+    for setting in settings:
+        _apply_setting(data, setting, source)
     return parse_mission(data, source, map_index, progress)
+
+
+def _apply_setting(data: dict[str, Any], setting: str, source: str) -> None:
+    key, sep, text = setting.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise MissionError(source, "--set", f"expected KEY=VALUE, got {setting!r}")
+    if key in _UNSETTABLE:
+        raise MissionError(source, key, "--set cannot move where the vehicles start (the simulator and the "
+                           "home checks read the file): edit the mission file")
+    try:
+        value = tomllib.loads(f"value = {text}")["value"]
+    except tomllib.TOMLDecodeError:
+        raise MissionError(source, key, f"--set value {text!r} is not a TOML value "
+                           "(numbers as 1.5, strings in quotes, lists as [1, 2])") from None
+    *tables, leaf = key.split(".")
+    table = data
+    for depth, name in enumerate(tables):
+        table = table.setdefault(name, {})
+        if not isinstance(table, dict):
+            raise MissionError(source, ".".join(tables[:depth + 1]), "--set: not a table")
+    table[leaf] = value

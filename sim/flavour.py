@@ -37,7 +37,7 @@ PARAM_RANGES: dict[str, tuple[float, float]] = {
     "MPC_ACC_UP_MAX": (1.0, 15.0), "MPC_ACC_DOWN_MAX": (1.0, 15.0), "MPC_TKO_SPEED": (1.0, 5.0),
     "MPC_TILTMAX_AIR": (20.0, 89.0), "MC_ROLL_P": (0.0, 12.0), "SIH_MASS": (0.1, 100.0),
     "SIH_KDV": (0.0, 10.0), "SIH_T_TAU": (0.0, 1.0), "RTL_RETURN_ALT": (0.0, 150.0),
-    "RTL_DESCEND_ALT": (2.0, 100.0),
+    "RTL_DESCEND_ALT": (2.0, 100.0), "SIM_POS_ACC": (0.0, 50.0),
     "FS_GCS_TIMEOUT": (2.0, 120.0), "GUID_TIMEOUT": (0.1, 5.0), "WPNAV_SPEED": (10.0, 2000.0),
     "WPNAV_SPEED_UP": (10.0, 1000.0), "WPNAV_SPEED_DN": (10.0, 500.0), "WPNAV_ACCEL": (50.0, 500.0),
     "RTL_ALT": (200.0, 300000.0), "ANGLE_MAX": (1000.0, 8000.0),
@@ -124,6 +124,9 @@ class Tuning:
     shape_jerk_z_m_s3: float
     battery_drain_s: float
     battery_min_fraction: float
+    # the horizontal position accuracy the vehicle states (GPS_RAW_INT h_acc, PX4's ESTIMATOR_STATUS); the
+    # simulated position is exact, this is what preflight's separation budget is judged on
+    position_accuracy_m: float
     fence_action: str | None  # a breach's action (a mode role, "warning" or "terminate"); None: off
 
 
@@ -165,6 +168,7 @@ class Flavour:
     # SYS_STATUS: PX4 reports the pre-arm result in the health field only (never present/enabled);
     # ArduPilot sets the bit in all three fields
     prearm_in_present: bool
+    estimator_status: bool  # answers REQUEST_MESSAGE for ESTIMATOR_STATUS (PX4; ArduPilot does not send it)
 
     def __init__(self) -> None:
         self._by_name = {m.name: m for m in self.modes}
@@ -252,6 +256,7 @@ class PX4(Flavour):
     takeoff_modes = None
     capabilities_extra = mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
     prearm_in_present = False
+    estimator_status = True
 
     def from_set_mode(self, main: float, sub: float) -> ModeDef | None:
         main_i, sub_i = as_int(main) & 0xFF, as_int(sub) & 0xFF
@@ -318,6 +323,7 @@ class PX4(Flavour):
                 ("BAT_CRIT_THR", f, 0.07),
                 ("SIM_BAT_DRAIN", f, 60.0),
                 ("SIM_BAT_MIN_PCT", f, 50.0),
+                ("SIM_POS_ACC", f, 0.02),
                 ("GF_ACTION", i, 2),
                 ("SDLOG_MODE", i, 0),
                 ("SYS_HAS_MAG", i, 1),
@@ -371,6 +377,7 @@ class PX4(Flavour):
             shape_jerk_z_m_s3=0.0,
             battery_drain_s=p("SIM_BAT_DRAIN"),
             battery_min_fraction=p("SIM_BAT_MIN_PCT") / 100.0,
+            position_accuracy_m=p("SIM_POS_ACC"),
             fence_action=_PX4_FENCE_ACTIONS.get(int(p("GF_ACTION"))),
         )
         return tuning if calibrated else _idealised(tuning)
@@ -430,6 +437,7 @@ class ArduPilot(Flavour):
     takeoff_modes = frozenset({"GUIDED"})
     capabilities_extra = mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
     prearm_in_present = True
+    estimator_status = False
 
     def from_set_mode(self, main: float, sub: float) -> ModeDef | None:
         return self.from_custom(as_int(main))
@@ -472,6 +480,7 @@ class ArduPilot(Flavour):
                 ("ARMING_CHECK", INT32, 1),
                 ("SIM_BATT_DRAIN", f, 60.0),
                 ("SIM_BATT_MIN_PCT", f, 50.0),
+                ("SIM_POS_ACC", f, 0.02),
                 ("TKOFF_ALT_DFLT", f, 2.5),
                 # the geofence: read by preflight; an uploaded fence is enforced with FENCE_ACTION
                 # (fence.py), FENCE_RADIUS / FENCE_ALT_MAX (ArduPilot's own circle and ceiling) are not
@@ -529,6 +538,7 @@ class ArduPilot(Flavour):
             shape_jerk_z_m_s3=p("PSC_JERK_Z"),
             battery_drain_s=p("SIM_BATT_DRAIN"),
             battery_min_fraction=p("SIM_BATT_MIN_PCT") / 100.0,
+            position_accuracy_m=p("SIM_POS_ACC"),
             fence_action=_ARDUPILOT_FENCE_ACTIONS.get(int(p("FENCE_ACTION"))) if p("FENCE_ENABLE") else None,
         )
         return tuning if calibrated else _idealised(tuning)

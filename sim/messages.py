@@ -151,7 +151,7 @@ def stream_message(source: VehicleSource, vehicle: int, name: str, now_s: float)
             cog,
             12,
             0,
-            500,
+            round(ap.tuning.position_accuracy_m * 1000),
             800,
             150,
             0,

@@ -42,7 +42,7 @@ STREAMS: tuple[str, ...] = (
 # message ids of the streams and of the one-shot answers to REQUEST_MESSAGE
 ID = {
     name: getattr(M, f"MAVLINK_MSG_ID_{name}")
-    for name in (*STREAMS, "AUTOPILOT_VERSION", "GPS_GLOBAL_ORIGIN")
+    for name in (*STREAMS, "AUTOPILOT_VERSION", "GPS_GLOBAL_ORIGIN", "ESTIMATOR_STATUS")
 }
 STREAM_OF_ID = {ID[name]: name for name in STREAMS}
 DEFAULT_RATES_HZ: dict[str, float] = {
@@ -257,6 +257,10 @@ class Telemetry:
                 round(float(lat) * 1e7), round(float(lon) * 1e7), round((self.origin.alt_m - down) * 1000),
                 int(self._now * 1e6)
             )
+        if msgid == ID["ESTIMATOR_STATUS"] and self.autopilots[vehicle].flavour.estimator_status:
+            acc = self.autopilots[vehicle].tuning.position_accuracy_m
+            return M.MAVLink_estimator_status_message(int(self._now * 1e6), 0x3FF, 0.1, 0.05, 0.05, 0.1, 0.0,
+                                                      math.nan, acc, acc)
         name = STREAM_OF_ID.get(msgid)
         return None if name is None else self.build_stream(vehicle, name, self._now)
 

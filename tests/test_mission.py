@@ -418,3 +418,29 @@ def test_formation_design_errors_are_mission_errors() -> None:
 
 def test_negative_planner_seed() -> None:
     assert ">= 0" in bad(edit("planner.seed", -1), "planner.seed").problem
+
+
+def test_set_replaces_a_mission_value_before_it_is_read(tmp_path: Path) -> None:
+    path = MISSIONS / "u_trap.toml"
+    base = load_mission(path)
+    wider = load_mission(path, settings=["formation.separation_m=1.0", "formation.separation_margin_m = 0.6",
+                                         'planner.algorithm="bi-rrt"'])
+    assert (wider.formation.separation_m, wider.formation.separation_margin_m) == (1.0, 0.6)
+    assert wider.planner.algorithm == "bi-rrt" and base.formation.separation_m == 1.5
+    # the squeeze floors keep pairs separation_m + separation_margin_m apart: 1.6 m in both
+    assert wider.formation.pair_distance_m == pytest.approx(base.formation.pair_distance_m)
+
+
+@pytest.mark.parametrize(("setting", "key", "message"), [
+    ("formation.separation_m", "--set", "expected KEY=VALUE"),
+    ("formation.separation_m=x", "formation.separation_m", "is not a TOML value"),
+    ("formation.separation_m=-1", "formation.separation_m", "must be"),
+    ("formation.separation_mm=1", "formation.separation_mm", "unknown key"),
+    ("world.obstacles.x=1", "world.obstacles", "not a table"),
+    ("start=[1, 2]", "start", "cannot move where the vehicles start"),
+    ("formation.positions=[[0, 0]]", "formation.positions", "cannot move where the vehicles start"),
+])
+def test_a_bad_set_names_the_key(setting: str, key: str, message: str) -> None:
+    with pytest.raises(MissionError, match=message) as info:
+        load_mission(MISSIONS / "u_trap.toml", settings=[setting])
+    assert f": {key}: " in str(info.value)

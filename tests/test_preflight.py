@@ -33,7 +33,7 @@ from mavformation.preflight import (
     VehicleReport,
     expectations,
 )
-from mavformation.preflight.checks import failsafe, failsafe_action, geofence
+from mavformation.preflight.checks import accuracy, failsafe, failsafe_action, geofence
 from mavformation.preflight.probe import VehicleFacts
 from tests.flight_cases import read_tlog, short_mission
 from tests.sim_harness import running_sim
@@ -111,6 +111,44 @@ def test_the_parameter_checks_follow_flys_rules(flavour: str, params: dict[str, 
     assert (got.ok, got.value) == (ok, value), got
 
 
+def _accuracy_facts(flavour: str, estimator_m: float | None, h_acc_mm: int) -> VehicleFacts:
+    messages: dict[str, Any] = {"GPS_RAW_INT": mavlink.MAVLink_gps_raw_int_message(
+        0, 3, 0, 0, 0, 90, 130, 0, 0, 12, 0, h_acc_mm, 800, 150, 0, 0)}
+    if estimator_m is not None:
+        messages["ESTIMATOR_STATUS"] = mavlink.MAVLink_estimator_status_message(
+            0, 0x3FF, 0.1, 0.05, 0.05, 0.1, 0.0, float("nan"), estimator_m, estimator_m)
+    return VehicleFacts(sysid=1, flavour=flavour, messages=messages, params={}, param_errors={}, rtt_s=None)
+
+
+@pytest.mark.parametrize(("facts", "margin_m", "ok", "value", "source"), [
+    (_accuracy_facts("px4", 0.29, 900), 0.10, False, "0.29 m", "ESTIMATOR_STATUS"),  # PX4 SIH's figures
+    (_accuracy_facts("px4", 0.29, 900), 0.60, True, "0.29 m", "ESTIMATOR_STATUS"),
+    (_accuracy_facts("px4", None, 900), 0.60, False, "0.90 m", "GPS_RAW_INT h_acc"),  # no estimator answer
+    (_accuracy_facts("ardupilot", None, 40), 0.10, True, "0.04 m", "GPS_RAW_INT h_acc"),
+    (_accuracy_facts("ardupilot", None, 0), 0.10, False, "unknown", "neither"),
+])
+def test_the_accuracy_check_fits_two_vehicles_errors_into_the_plans_margin(
+        facts: VehicleFacts, margin_m: float, ok: bool, value: str, source: str) -> None:
+    mission = load_mission(U_TRAP, settings=[f"formation.separation_m={1.6 - margin_m}",
+                                             f"formation.separation_margin_m={margin_m}"])
+    got = accuracy(facts, expectations(mission, SYSIDS, ["auto"] * 7, PreflightSettings()))
+    assert (got.ok, got.value) == (ok, value) and got.detail.startswith(source), got
+
+
+@pytest.mark.integration
+def test_vehicles_that_know_their_position_too_poorly_for_the_formation_are_no_go(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The built-in sim states SIM_POS_ACC (PX4 flavour: in ESTIMATOR_STATUS, as PX4 does); 0.29 m is what
+    PX4 SIH states, and the U-trap's 0.10 m of margin above d_sep cannot hold two such vehicles apart."""
+    poor = ("--sim-param", "3:SIM_POS_ACC=0.29")
+    code, report, out = _preflight(tmp_path, capsys, U_TRAP, *poor)
+    assert code == 1 and _failed(report) == {**{s: [] for s in SYSIDS}, 4: ["accuracy"]}, out
+    assert "sysid 4 accuracy: ESTIMATOR_STATUS: a pair of vehicles each 0.29 m off" in out
+    wider = ("--set", "formation.separation_m=1.0", "--set", "formation.separation_margin_m=0.6")
+    code, report, out = _preflight(tmp_path, capsys, U_TRAP, *poor, *wider)
+    assert code == 0 and report["go"] is True, out
+
+
 def test_serial_endpoints_parse_with_a_default_baud_and_name_bad_ones() -> None:
     assert Endpoint.parse("serial:///dev/ttyUSB0?baud=921600") == Endpoint("serial", "/dev/ttyUSB0", 921600)
     assert Endpoint.parse("serial:///dev/ttyACM0").url == "serial:///dev/ttyACM0?baud=57600"
@@ -160,7 +198,8 @@ def test_preflight_against_the_simulator_is_go_with_every_check_of_every_vehicle
     code, report, out = _preflight(tmp_path, capsys, U_TRAP)
     assert code == 0 and report["go"] is True, out
     assert [v["sysid"] for v in report["vehicles"]] == SYSIDS
-    names = ["heartbeat", "firmware", "sysid", "disarmed", "gps", "estimator", "battery", "home", "failsafe",
+    names = ["heartbeat", "firmware", "sysid", "disarmed", "gps", "accuracy", "estimator", "battery", "home",
+             "failsafe",
              "failsafe action", "geofence", "speed limit", "round trip", "link loss", "signing"]
     for vehicle in report["vehicles"]:
         assert set(vehicle) == {"sysid", "go", "checks"} and vehicle["go"] is True

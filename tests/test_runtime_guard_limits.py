@@ -102,6 +102,27 @@ def test_a_pair_whose_tracking_errors_differ_is_predicted_closer_by_twice_that_d
     assert d == pytest.approx(3.0)
 
 
+def test_a_shortfall_within_the_vehicles_stated_accuracy_does_not_count() -> None:
+    """GPS-grade vehicles (PX4 SIH states 0.29 m) at rest on their targets wander by about that much:
+    holding the formation cannot shrink it, so only what lies beyond a_i + a_j counts."""
+    times = horizon_s()
+    targets = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 5.0]])
+    planned = _planned(targets, np.zeros_like(targets), times)
+    still = np.zeros_like(targets)
+    accuracy = np.array([0.29, 0.29, 0.29])
+    wander = targets + np.array([[0.25, 0.0], [-0.25, 0.0], [0.0, 0.0]])  # the pair 0.5 m closer than planned
+    d, _, _ = predicted_min_distance(wander, still, planned, times, overshoot=2.0)
+    assert d == pytest.approx(2.0 - 2.0 * 0.5)  # counted as tracking error: 1.0 m, a hold that never ends
+    d, _, _ = predicted_min_distance(wander, still, planned, times, overshoot=2.0, accuracy_m=accuracy)
+    assert d == pytest.approx(2.0)  # within 0.58 m: what the two positions are known to
+    far = targets + np.array([[0.6, 0.0], [-0.6, 0.0], [0.0, 0.0]])  # 1.2 m closer: beyond the accuracy
+    d, _, _ = predicted_min_distance(far, still, planned, times, overshoot=2.0, accuracy_m=accuracy)
+    assert d == pytest.approx(2.0 - 2.0 * (1.2 - 0.58))  # the shortfall beyond it, overshoot and all
+    apart = targets + np.array([[-0.3, 0.0], [0.3, 0.0], [0.0, 0.0]])  # farther apart than planned
+    d, a, b = predicted_min_distance(apart, still, planned, times, overshoot=2.0, accuracy_m=accuracy)
+    assert (a, b) == (0, 1) and d == pytest.approx(2.0 - 2.0 * (0.6 - 0.58))  # an overshoot may swing back
+
+
 def _rotating(xy: np.ndarray, rate_rad_s: float, times: np.ndarray) -> np.ndarray:
     """Targets turning rigidly about the origin: every pair keeps its distance."""
     c, s = np.cos(rate_rad_s * times)[:, None], np.sin(rate_rad_s * times)[:, None]

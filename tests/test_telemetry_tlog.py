@@ -182,7 +182,7 @@ def test_preflight_loss_of_a_reordered_stream_is_zero() -> None:
 
     v = mavlink2.MAVLink(None, srcSystem=3, srcComponent=1)
     frames = []
-    for k in range(200):
+    for _ in range(200):
         frames.append(bytes(v.heartbeat_encode(2, 12, 0, 0, 4).pack(v)))
         v.seq = (v.seq + 1) % 256
     frames[28:33] = [frames[32], *frames[28:32]]  # one answer overtaken by four stream frames

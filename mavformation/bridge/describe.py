@@ -3,6 +3,8 @@ SYS_STATUS says, as plain values, so only the bridge speaks pymavlink's enums.""
 
 from __future__ import annotations
 
+import math
+
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavformation.bridge.codec import Message
@@ -64,3 +66,13 @@ def estimator_healthy(status: Message) -> bool:
 def prearm_passed(status: Message) -> bool:
     """SYS_STATUS: the autopilot's own pre-arm checks pass (the health bit: PX4 sets no other)."""
     return _healthy(status, M.MAV_SYS_STATUS_PREARM_CHECK)
+
+
+def position_accuracy(estimator: Message | None, gps: Message | None) -> tuple[float, str] | None:
+    """(horizontal position accuracy m, its source) a vehicle states: PX4's estimator figure
+    (ESTIMATOR_STATUS.pos_horiz_accuracy), else its GPS's (GPS_RAW_INT.h_acc); None if neither says."""
+    if estimator is not None and math.isfinite(acc := float(estimator.pos_horiz_accuracy)) and acc > 0.0:
+        return acc, "ESTIMATOR_STATUS"
+    if gps is not None and int(getattr(gps, "h_acc", 0)) > 0:
+        return int(gps.h_acc) / 1000.0, "GPS_RAW_INT h_acc"
+    return None

@@ -122,7 +122,8 @@ def request_from_args(args: argparse.Namespace) -> FlyRequest:
         flight["signing"] = SigningKey.from_file(args.signing_key)  # KeyFileError: one line, exit 2
     if args.offboard_loss_timeout is not None:
         flight["offboard_loss_timeout_s"] = args.offboard_loss_timeout
-    return FlyRequest(mission_path=args.mission, map_index=args.map_index, overrides=overrides,
+    return FlyRequest(mission_path=args.mission, map_index=args.map_index, settings=tuple(args.settings),
+                      overrides=overrides,
                       connect=connect_of(fleet, args.connect),
                       flavour=fleet.flavour if fleet is not None else args.flavour, sim=sim, out=args.out,
                       rerun=tuple(args.rerun) if args.rerun else None, flight=flight, fleet=fleet,

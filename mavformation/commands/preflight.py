@@ -51,7 +51,7 @@ def register(subparsers: Any) -> None:
 
 
 async def _check(args: argparse.Namespace) -> PreflightReport:
-    mission = load_mission(args.mission, map_index=args.map_index)
+    mission = load_mission(args.mission, map_index=args.map_index, settings=args.settings)
     count = mission.formation.count
     fleet = fleet_from_args(args)
     sysids = [mission.vehicles.sysid_of(i) for i in range(count)]

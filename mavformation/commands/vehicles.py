@@ -1,5 +1,5 @@
-"""The vehicle options `fly` and `preflight` share beyond `--connect`: a fleet file, the built-in
-simulator's radio port and start parameters, and the home tolerance of the preflight checks."""
+"""The options `fly` and `preflight` share beyond `--connect`: a fleet file, the built-in simulator's
+radio port and start parameters, the home tolerance of the preflight checks, and mission settings."""
 
 from __future__ import annotations
 
@@ -20,6 +20,9 @@ def add_vehicle_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sim-param", action="append", default=[], metavar="[I:]NAME=VALUE",
                         help="built-in sim: vehicle I (every vehicle without I) starts with this parameter "
                              "(repeatable), e.g. to rehearse a misconfigured vehicle")
+    parser.add_argument("--set", action="append", default=[], dest="settings", metavar="KEY=VALUE",
+                        help="replace a mission setting (repeatable, VALUE in TOML syntax), e.g. "
+                             "--set formation.separation_m=1.0 --set formation.separation_margin_m=0.6")
     parser.add_argument("--home-tolerance", type=float, default=HOME_TOLERANCE_M, metavar="M",
                         help=f"preflight: largest distance of a vehicle's home from its start slot "
                              f"(default {HOME_TOLERANCE_M:g} m)")

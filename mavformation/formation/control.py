@@ -12,6 +12,10 @@ a = a_sp + k_p (p_sp - p) + k_v (v_sp - v) (`tracking_acceleration`).
   the leader law u_l = a_l* - k_pl (p_l - p_l*) - k_vl (v_l - v_l*) (§6.1).
 * `target`: followers get (G p̂_l, G v̂_l, G â_l) from the leaders' telemetry, predicted over the
   telemetry age. No stress feedback is closed over the link.
+* `planned`: followers get G applied to the leaders' *planned* motion, the maneuver's own reference,
+  like the leaders: nothing read from telemetry at all. A leader's tracking error (a lag, an overshoot,
+  GPS wander) is then not copied into its followers' setpoints; on 7 PX4 SIH vehicles the `target` law
+  carried a leader's 0.5 m stop overshoot into a follower that closed a pair to 0.65 m.
 * `consensus` (eq. 10 with D) and `feedforward` (Zhao's law, neighbours' previous-tick accelerations):
   acceleration laws on the neighbours' telemetry; each follower integrates its own reference model
   (p_ref, v_ref) at `integration_dt_s` and streams (p_ref, v_ref, u) (§6.1).
@@ -109,7 +113,7 @@ def _law_matrices(graph: FormationGraph, law: FollowerLaw) -> _LawMatrices:
         off = (l_ff - np.diag(gamma)) / gamma[:, None]
         lead = l_fl / gamma[:, None]
         return _LawMatrices(own=np.ones(n_f), off=off, lead=lead, acc_f=-off, acc_l=-lead)
-    # `target`: the autopilot tracks a predicted G p_l; only its own loop acts on the follower state.
+    # `target` / `planned`: the autopilot tracks G p_l (telemetry / plan); only its own loop acts on it.
     return _LawMatrices(own=np.ones(n_f), off=np.zeros((n_f, n_f)), lead=np.zeros((n_f, n_l)),
                         acc_f=np.zeros((n_f, n_f)), acc_l=np.zeros((n_f, n_l)))
 
@@ -279,7 +283,9 @@ class FormationController:
                                                            ref.acceleration_m_s2))
         ref_p, ref_v = state.reference_position_m, state.reference_velocity_m_s
         law = self.control.follower_law
-        if law == "target":
+        if law == "planned":
+            pass  # the maneuver's reference is already G applied to the leaders' planned motion
+        elif law == "target":
             pos[followers] = self.graph.follower_targets(p[leaders])
             vel[followers] = self.graph.follower_targets(v[leaders])
             acc[followers] = self.graph.follower_targets(a[leaders])

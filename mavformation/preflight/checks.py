@@ -16,6 +16,7 @@ from mavformation.bridge.describe import (
     estimator_healthy,
     firmware_version,
     missing_flight_capabilities,
+    position_accuracy,
     prearm_passed,
     vehicle_type,
 )
@@ -52,6 +53,7 @@ class Expectations:
     home_tolerance_m: float
     stale_abort_s: float
     offboard_loss_timeout_s: float | None  # PX4 COM_OF_LOSS_T that fly will set (None: the vehicle's)
+    separation_budget_m: float  # how far above d_sep the plan keeps every pair (separation_margin_m)
 
     def index_of(self, sysid: int) -> int:
         return self.sysids.index(sysid)
@@ -113,6 +115,27 @@ def gps(facts: VehicleFacts) -> Check:
     if fix < MIN_FIX_TYPE or sats < MIN_SATELLITES:
         return _fail("gps", value, f"needs a 3D fix (>= {MIN_FIX_TYPE}) and >= {MIN_SATELLITES} satellites")
     return Check("gps", True, value, f"3D fix, eph {raw.eph / 100:.1f} m")
+
+
+def accuracy(facts: VehicleFacts, expect: Expectations) -> Check:
+    """Two vehicles each off by their accuracy toward each other close a pair by twice that: it must fit in
+    what the plan keeps above d_sep, or the formation is tighter than the vehicles can hold it (7 PX4 SIH
+    vehicles, 0.29 m each, breached a 1.5 m d_sep in the U-trap's assembly, certified 0.10 m above it)."""
+    got = position_accuracy(facts.messages.get("ESTIMATOR_STATUS"), facts.messages.get("GPS_RAW_INT"))
+    if got is None:
+        return _fail("accuracy", "unknown", "neither ESTIMATOR_STATUS nor GPS_RAW_INT states a position "
+                     "accuracy (h_acc 0)")
+    acc, source = got
+    budget = expect.separation_budget_m
+    value = f"{acc:.2f} m"
+    if 2.0 * acc > budget:
+        return _fail("accuracy", value,
+                     f"{source}: a pair of vehicles each {acc:.2f} m off toward the other closes by "
+                     f"{2.0 * acc:.2f} m, but the plan keeps pairs only {budget:.2f} m above d_sep "
+                     f"(formation.separation_margin_m): raise it (the squeeze floors grow with it) "
+                     f"or fly vehicles that know their position better (RTK, motion capture)")
+    return Check("accuracy", True, value, f"{source}; 2 x {acc:.2f} m within the plan's "
+                 f"{budget:.2f} m above d_sep")
 
 
 def estimator(facts: VehicleFacts) -> Check:
@@ -286,7 +309,8 @@ def vehicle_checks(facts: VehicleFacts, expect: Expectations, *, loss: tuple[flo
                    armed: bool, mode: FlightMode, signed: tuple[bool, int] = (False, 0)) -> list[Check]:
     i = expect.index_of(facts.sysid)
     return [heartbeat(facts, expect.flavours[i]), firmware(facts), sysid(facts, expect),
-            disarmed(armed, mode), gps(facts), estimator(facts), battery(facts), home(facts, expect),
+            disarmed(armed, mode), gps(facts), accuracy(facts, expect), estimator(facts), battery(facts),
+            home(facts, expect),
             failsafe(facts, expect),
             failsafe_action(facts), geofence(facts), speed_limit(facts, expect), round_trip(facts),
             link_loss(*loss), signing(*signed)]

@@ -52,7 +52,8 @@ def expectations(mission: Mission, sysids: Sequence[int], flavours: Sequence[str
                         anchor=mission.vehicles.home, flavours=tuple(flavours),
                         cruise_speed_m_s=mission.motion.cruise_speed_m_s,
                         home_tolerance_m=settings.home_tolerance_m, stale_abort_s=settings.stale_abort_s,
-                        offboard_loss_timeout_s=settings.offboard_loss_timeout_s)
+                        offboard_loss_timeout_s=settings.offboard_loss_timeout_s,
+                        separation_budget_m=mission.formation.separation_margin_m)
 
 
 async def check_fleet(fleet: Fleet, expect: Expectations, loss: LossCounter | None = None) -> PreflightReport:

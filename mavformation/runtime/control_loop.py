@@ -132,7 +132,10 @@ class ControlLoop:
                  sink: TelemetrySink, shared_clock: bool, plan_failed: bool, assembly: AssemblyPlan,
                  event: Callable[..., None], set_phase: Callable[[str], None],
                  progress: Callable[[Progress], None] | None = None,
-                 wall_clock: Callable[[], float] = time.monotonic) -> None:
+                 wall_clock: Callable[[], float] = time.monotonic,
+                 position_accuracy_m: FloatArray | None = None) -> None:
+        """`position_accuracy_m` (N,): what each vehicle states its position is good to (the guard's
+        allowance, `guard.predicted_min_distance`); None: exact positions."""
         self.fleet = fleet
         self.controller = controller
         self.pacing = pacing
@@ -161,7 +164,7 @@ class ControlLoop:
         self._rate = 1.0
         planned = float(np.min(controller.maneuver.separation_m))
         self.guard = SeparationGuard(recorder.separation_m, guard_margin_m(recorder.separation_m, planned),
-                                     fleet.sysids, event)
+                                     fleet.sysids, event, accuracy_m=position_accuracy_m)
         self._horizon = horizon_s()
 
     # ------------------------------------------------------------------ the loop

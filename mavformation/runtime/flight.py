@@ -417,7 +417,8 @@ class _Flight:
             settings=settings, timing=self.timing, recorder=self.recorder, sink=self.sink,
             shared_clock=self.lockstep is not None, plan_failed=self.prepared.failure is not None,
             assembly=self.assembly, event=self._event, set_phase=self._set_phase, progress=self.progress,
-            wall_clock=self.wall_clock)
+            wall_clock=self.wall_clock,
+            position_accuracy_m=None if self.setup is None else self.setup.accuracy_array())
         self.loop = ControlLoop(fleet, controller, pacing, **loop_args)
         # the loop's own timeout is in vehicle seconds; twice that on the ground clock only catches a hang
         await self._bounded(self.loop.run(), 2.0 * settings.timeout_s + 60.0, "the control loop")

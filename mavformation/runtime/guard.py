@@ -62,7 +62,8 @@ def horizon_s(count: int = _SAMPLES, horizon: float = HORIZON_S) -> FloatArray:
 
 
 def predicted_min_distance(xy: FloatArray, vel: FloatArray, planned: FloatArray, times_s: FloatArray,
-                           flown_share: float = 1.0, *, overshoot: float = 0.0) -> tuple[float, int, int]:
+                           flown_share: float = 1.0, *, overshoot: float = 0.0,
+                           accuracy_m: FloatArray | None = None) -> tuple[float, int, int]:
     """(smallest predicted pair distance, i, j) over the horizon. `planned` (K, N, 2): the targets at the
     K horizon times (planned[0] now); prediction p_i + (p*_i(h) - p*_i(0)) + (v_i - v*_i) h.
 
@@ -70,17 +71,25 @@ def predicted_min_distance(xy: FloatArray, vel: FloatArray, planned: FloatArray,
     current progress rate over the rate the horizon was taken at). Measured against the horizon's rate
     instead, a fleet held at rest on its targets has a velocity error of minus the planned velocity, which
     carried on bends the prediction off the plan wherever the plan rotates: a held formation at a turn was
-    predicted 0.1 m closer than its own targets and never resumed (random_dense map 3)."""
+    predicted 0.1 m closer than its own targets and never resumed (random_dense map 3).
+
+    `accuracy_m` (N,): the horizontal accuracy each vehicle states. A pair predicted closer than planned
+    by no more than a_i + a_j is within what the two positions are known to: noise that progress control
+    cannot remove, and that preflight's accuracy check fits into the plan's margin above d_sep. Only the
+    shortfall beyond it counts; 7 PX4 SIH vehicles (0.29 m each) were otherwise held until the guard
+    gave up, the pairs' errors never shrinking while the formation stood still."""
     ref_vel = (planned[1] - planned[0]) / times_s[1] * flown_share
     carried = np.minimum(times_s, VELOCITY_ERROR_S)[:, None, None]
     future = xy[None] + (planned - planned[0][None]) + (vel - ref_vel)[None] * carried
     i, j = np.triu_indices(xy.shape[0], k=1)
     gaps = np.hypot(*(future[:, j] - future[:, i]).transpose(2, 0, 1))  # (K, pairs)
+    planned_gaps = np.hypot(*(planned[:, j] - planned[:, i]).transpose(2, 0, 1))
+    allowance = np.zeros(i.size) if accuracy_m is None else accuracy_m[i] + accuracy_m[j]
+    gaps = np.where(gaps < planned_gaps, np.minimum(planned_gaps, gaps + allowance[None]), gaps)
     if overshoot > 0.0:  # nor closer than the plan less `overshoot` times the pair's relative error now
         error = xy - planned[0]
-        relative = np.hypot(*(error[j] - error[i]).T)
-        gaps = np.minimum(gaps, np.hypot(*(planned[:, j] - planned[:, i]).transpose(2, 0, 1))
-                          - overshoot * relative[None])
+        relative = np.maximum(np.hypot(*(error[j] - error[i]).T) - allowance, 0.0)
+        gaps = np.minimum(gaps, planned_gaps - overshoot * relative[None])
     k = int(np.argmin(np.min(gaps, axis=0)))
     return float(np.min(gaps[:, k])), int(i[k]), int(j[k])
 
@@ -93,6 +102,7 @@ class SeparationGuard:
     margin_m: float
     sysids: tuple[int, ...]
     event: Callable[..., None]
+    accuracy_m: FloatArray | None = None  # (N,) each vehicle's stated position accuracy
     current: float = 1.0
     state: str = "free"
     interventions: int = 0
@@ -119,7 +129,7 @@ class SeparationGuard:
         if xy.shape[0] < 2:
             return 1.0
         d, a, b = predicted_min_distance(xy, vel, planned, times_s, self.current / self.predict_rate,
-                                         overshoot=OVERSHOOT)
+                                         overshoot=OVERSHOOT, accuracy_m=self.accuracy_m)
         self.min_predicted_m = min(self.min_predicted_m, d)
         threshold = self.separation_m + self.margin_m
         if d < threshold:

@@ -105,6 +105,7 @@ class FlyRequest:
 
     mission_path: Path
     map_index: int | None = None
+    settings: tuple[str, ...] = ()  # `--set KEY=VALUE` replacements applied to the file before it is read
     overrides: Overrides = dataclasses.field(default_factory=Overrides)
     connect: str | None = None
     flavour: str = "auto"
@@ -147,7 +148,8 @@ async def fly_mission(request: FlyRequest, progress: Callable[[Progress], None] 
     abort.bind()
     try:
         with StatusLine() as status:
-            loaded = load_mission(request.mission_path, map_index=request.map_index, progress=status)
+            loaded = load_mission(request.mission_path, map_index=request.map_index, progress=status,
+                                  settings=request.settings)
         mission = request.overrides.apply(loaded)
         options = _flight_options(mission, request)
     except ValueError as exc:  # a command-line override that the settings refuse
@@ -377,6 +379,7 @@ def _summary(mission: Mission, request: FlyRequest, prepared: Prepared, recorder
     lockstep = sim.lockstep if sim is not None else None
     summary: dict[str, Any] = {
         "mission": _run_name(mission),
+        "mission_settings": list(request.settings),  # `--set` replacements of the mission file's values
         "success": bool(outcome and outcome.success),
         "reason": reason,
         "sim_duration_s": None if duration is None else round(duration, 3),

@@ -1,4 +1,4 @@
-"""What the flight learns about its vehicles before it arms them: their frames and their limits.
+"""What the flight learns about its vehicles before it arms them: frames, limits, position accuracy.
 
 Each vehicle's LOCAL_NED frame is placed in the mission frame through the mission's geodetic anchor
 (`bridge/origins.py`) and handed to the fleet, so everything above the bridge sees one frame; each
@@ -6,10 +6,12 @@ vehicle's kinematic limits are read and turned into the progress factor of the m
 and into the lag of its position controller, against which the follower loop is checked again
 (`formation/tracking.py`). A vehicle whose origin stays unknown is not flown (LinkError before any
 arming); a follower loop that would not decay on these vehicles is not flown either (AbortError).
+The horizontal accuracy each vehicle states is the separation guard's allowance (`guard.py`).
 """
 
 from __future__ import annotations
 
+import asyncio
 from dataclasses import dataclass
 from typing import Any
 
@@ -17,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mavformation.bridge import Fleet
+from mavformation.bridge.describe import position_accuracy
 from mavformation.bridge.origins import Anchor, VehicleFrame, learn_frames
 from mavformation.errors import StabilityError
 from mavformation.formation.control import FormationController
@@ -25,6 +28,7 @@ from mavformation.runtime.control_loop import AbortError
 from mavformation.runtime.limits import RateLimit, VehicleLimits, progress_factor, read_limits
 
 FloatArray = NDArray[np.float64]
+ACCURACY_TIMEOUT_S = 3.0  # ground seconds per message: the streams already carry GPS_RAW_INT
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,6 +38,7 @@ class VehicleSetup:
     rate: RateLimit
     lag_tau_s: float  # the slowest position controller's first-order lag
     tracking_radius: float  # the follower loop's spectral radius through that lag
+    accuracy_m: tuple[float, ...]  # each vehicle's stated horizontal accuracy (0: it states none)
 
     def describe(self) -> str:
         spread = np.ptp(np.stack([f.origin_ned_m[:2] for f in self.frames]), axis=0)
@@ -42,7 +47,11 @@ class VehicleSetup:
                 f"{float(np.hypot(*spread)):.1f} m; progress x{r.factor:.2f} (peak demand "
                 f"{r.required_speed_m_s:.2f} m/s, {r.required_accel_m_s2:.2f} m/s² within {r.margin:.0%} of "
                 f"{r.speed_limit_m_s:.2f} m/s, {r.accel_limit_m_s2:.2f} m/s²); tracking lag τ = "
-                f"{self.lag_tau_s:.2f} s, follower loop ρ = {self.tracking_radius:.3f}")
+                f"{self.lag_tau_s:.2f} s, follower loop ρ = {self.tracking_radius:.3f}; position accuracy "
+                f"up to {max(self.accuracy_m, default=0.0):.2f} m")
+
+    def accuracy_array(self) -> FloatArray:
+        return np.asarray(self.accuracy_m, dtype=np.float64)
 
     def origins_by_sysid(self, sysids: tuple[int, ...]) -> dict[int, FloatArray]:
         return {s: f.origin_ned_m for s, f in zip(sysids, self.frames, strict=True)}
@@ -53,6 +62,7 @@ class VehicleSetup:
                                                                          f.origin_ned_m]}
                        for s, f in zip(sysids, self.frames, strict=True)],
             "limits": [{"sysid": s, **lim.as_dict()} for s, lim in zip(sysids, self.limits, strict=True)],
+            "position_accuracy_m": [round(a, 3) for a in self.accuracy_m],
             "progress_limit": self.rate.as_dict(),
             "tracking": {"lag_tau_s": round(self.lag_tau_s, 3),
                          "spectral_radius": round(self.tracking_radius, 4), "margin": TRACKING_MARGIN},
@@ -71,5 +81,22 @@ async def set_up_vehicles(fleet: Fleet, controller: FormationController, anchor:
         rho = check_tracking(controller.graph, controller.control, tau)
     except StabilityError as exc:
         raise AbortError(f"not flying: {exc}") from exc
+    accuracy = await read_accuracy(fleet)
     return VehicleSetup(tuple(frames), tuple(limits), progress_factor(controller.maneuver, limits, margin),
-                        tau, rho)
+                        tau, rho, accuracy)
+
+
+async def read_accuracy(fleet: Fleet) -> tuple[float, ...]:
+    """Every vehicle's stated horizontal position accuracy in formation order (0 where it states none:
+    preflight makes that a no-go, `--skip-preflight` flies it as exact)."""
+
+    async def one(index: int) -> float:
+        link = fleet.link(index)
+        estimator = None
+        if link.flavour is not None and link.flavour.name == "px4":
+            estimator = await link.fetch_message("ESTIMATOR_STATUS", timeout_s=ACCURACY_TIMEOUT_S)
+        gps = await link.fetch_message("GPS_RAW_INT", timeout_s=ACCURACY_TIMEOUT_S)
+        got = position_accuracy(estimator, gps)
+        return 0.0 if got is None else got[0]
+
+    return tuple(await asyncio.gather(*(one(i) for i in range(len(fleet)))))
