@@ -123,6 +123,26 @@ def test_a_shortfall_within_the_vehicles_stated_accuracy_does_not_count() -> Non
     assert (a, b) == (0, 1) and d == pytest.approx(2.0 - 2.0 * (0.6 - 0.58))  # an overshoot may swing back
 
 
+@pytest.mark.parametrize(("offset_m", "resumes"), [(0.25, True), (0.6, False)])
+def test_a_hold_ends_when_what_is_left_is_within_the_vehicles_accuracy(offset_m: float, resumes: bool) -> None:
+    """Held at rest, a pair 0.5 m short of its plan (GPS wander of two 0.29 m vehicles) is let go, at a
+    rate that gives the allowance back as it rises; 1.2 m short (beyond 0.58 m) stays held."""
+    times = horizon_s()
+    targets = np.array([[0.0, 0.0], [2.0, 0.0]])
+    planned = _planned(targets, np.zeros_like(targets), times)
+    xy = targets + np.array([[offset_m, 0.0], [-offset_m, 0.0]])
+    still = np.zeros_like(targets)
+    guard = SeparationGuard(1.0, guard_margin_m(1.0, 1.6), (1, 2), lambda *_a, **_k: None,
+                            accuracy_m=np.array([0.29, 0.29]))
+    guard.hold()
+    t = 0.0
+    for _ in range(round(1.2 * HOLD_GIVE_UP_S / 0.05)):
+        guard.rate(xy, still, planned, times, now_s=t, dt_s=0.05)
+        t += 0.05
+    assert (guard.current > 0.2) is resumes and (guard.current < 1.0)  # never free while 0.5 m short
+    assert (guard.stuck(t) is None) is resumes
+
+
 def _rotating(xy: np.ndarray, rate_rad_s: float, times: np.ndarray) -> np.ndarray:
     """Targets turning rigidly about the origin: every pair keeps its distance."""
     c, s = np.cos(rate_rad_s * times)[:, None], np.sin(rate_rad_s * times)[:, None]

@@ -73,10 +73,10 @@ def predicted_min_distance(xy: FloatArray, vel: FloatArray, planned: FloatArray,
     carried on bends the prediction off the plan wherever the plan rotates: a held formation at a turn was
     predicted 0.1 m closer than its own targets and never resumed (random_dense map 3).
 
-    `accuracy_m` (N,): the horizontal accuracy each vehicle states. A pair predicted closer than planned
-    by no more than a_i + a_j is within what the two positions are known to: noise that progress control
-    cannot remove, and that preflight's accuracy check fits into the plan's margin above d_sep. Only the
-    shortfall beyond it counts; 7 PX4 SIH vehicles (0.29 m each) were otherwise held until the guard
+    `accuracy_m` (N,): an allowance per vehicle (the guard passes the stated horizontal accuracy times
+    1 - rate). A pair predicted closer than planned by no more than a_i + a_j is within what the two
+    positions are known to: noise that progress control cannot remove, and that preflight's accuracy
+    check fits into the plan's margin above d_sep. Only the shortfall beyond it counts; 7 PX4 SIH vehicles (0.29 m each) were otherwise held until the guard
     gave up, the pairs' errors never shrinking while the formation stood still."""
     ref_vel = (planned[1] - planned[0]) / times_s[1] * flown_share
     carried = np.minimum(times_s, VELOCITY_ERROR_S)[:, None, None]
@@ -128,8 +128,11 @@ class SeparationGuard:
         planned targets at `times_s` (taken at `predict_rate`), all in the mission frame."""
         if xy.shape[0] < 2:
             return 1.0
+        # the vehicles' accuracy counts in full when held (what is left is noise that holding cannot
+        # remove), not at all at full rate (a shortfall while moving may be a pair closing in)
+        accuracy = None if self.accuracy_m is None else self.accuracy_m * (1.0 - self.current)
         d, a, b = predicted_min_distance(xy, vel, planned, times_s, self.current / self.predict_rate,
-                                         overshoot=OVERSHOOT, accuracy_m=self.accuracy_m)
+                                         overshoot=OVERSHOOT, accuracy_m=accuracy)
         self.min_predicted_m = min(self.min_predicted_m, d)
         threshold = self.separation_m + self.margin_m
         if d < threshold:
