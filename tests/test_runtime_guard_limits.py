@@ -124,7 +124,8 @@ def test_a_shortfall_within_the_vehicles_stated_accuracy_does_not_count() -> Non
 
 
 @pytest.mark.parametrize(("offset_m", "resumes"), [(0.25, True), (0.6, False)])
-def test_a_hold_ends_when_what_is_left_is_within_the_vehicles_accuracy(offset_m: float, resumes: bool) -> None:
+def test_a_hold_ends_when_what_is_left_is_within_the_vehicles_accuracy(offset_m: float,
+                                                                        resumes: bool) -> None:
     """Held at rest, a pair 0.5 m short of its plan (GPS wander of two 0.29 m vehicles) is let go, at a
     rate that gives the allowance back as it rises; 1.2 m short (beyond 0.58 m) stays held."""
     times = horizon_s()

@@ -76,8 +76,9 @@ def predicted_min_distance(xy: FloatArray, vel: FloatArray, planned: FloatArray,
     `accuracy_m` (N,): an allowance per vehicle (the guard passes the stated horizontal accuracy times
     1 - rate). A pair predicted closer than planned by no more than a_i + a_j is within what the two
     positions are known to: noise that progress control cannot remove, and that preflight's accuracy
-    check fits into the plan's margin above d_sep. Only the shortfall beyond it counts; 7 PX4 SIH vehicles (0.29 m each) were otherwise held until the guard
-    gave up, the pairs' errors never shrinking while the formation stood still."""
+    check fits into the plan's margin above d_sep. Only the shortfall beyond it counts; 7 PX4 SIH
+    vehicles (0.29 m each) were otherwise held until the guard gave up, the pairs' errors never shrinking
+    while the formation stood still."""
     ref_vel = (planned[1] - planned[0]) / times_s[1] * flown_share
     carried = np.minimum(times_s, VELOCITY_ERROR_S)[:, None, None]
     future = xy[None] + (planned - planned[0][None]) + (vel - ref_vel)[None] * carried
