@@ -94,12 +94,23 @@ def test_clocks_of_vehicles_booted_apart_are_lined_up_by_arrival_time() -> None:
     a = _track(t, 10.0 + 2.0 * t, np.full_like(t, 20.0))
     b = _track(t, 10.0 + 2.0 * t, np.full_like(t, 22.0), boot_s=37.25)  # powered up 37.25 s earlier
     offsets = clock_offsets([(a[:, 0], a[:, 1]), (b[:, 0], b[:, 1])])
-    assert offsets[1] == pytest.approx(37.25, abs=1e-6)
+    np.testing.assert_allclose(offsets[1], 37.25, atol=1e-6)
     verdict = judge(align([a, b]), [1, 2], WORLD, vehicle_radius_m=0.3, separation_m=1.5)
     assert verdict.min_separation_m == pytest.approx(2.0, abs=1e-6)
     # the built-in simulator's one clock is taken as it is
     shared = judge(align([a, b], shared_clock=True), [1, 2], WORLD, vehicle_radius_m=0.3, separation_m=1.5)
     assert shared.min_separation_m is None or shared.min_separation_m > 2.0
+
+
+def test_clocks_that_drift_apart_are_lined_up_along_the_flight() -> None:
+    """ArduCopter SITL under load: each instance's clock runs slower than real time, its own way."""
+    g = np.arange(0.0, 140.0, 0.04)  # arrival (ground) times
+    a = np.stack([g, g + 0.01, np.full_like(g, 20.0), 10.0 + 2.0 * g, np.full_like(g, -10.0)], axis=1)
+    slow = 37.25 + 0.98 * g  # booted earlier, its clock 2 % slow: 2.8 s behind after 140 s
+    b = np.stack([slow, g + 0.01, np.full_like(g, 20.0), 12.0 + 2.0 * g, np.full_like(g, -10.0)], axis=1)
+    verdict = judge(align([a, b]), [1, 2], WORLD, vehicle_radius_m=0.3, separation_m=1.5)
+    # 2 m apart in line at 2 m/s; one constant offset would be 1.4 s off at the ends: 2.0 -+ 2.8 m
+    assert verdict.min_separation_m == pytest.approx(2.0, abs=0.01) and verdict.safe
 
 
 def test_a_late_tick_slows_the_reference_instead_of_letting_the_targets_jump() -> None:

@@ -27,6 +27,7 @@ from mavformation.telemetry.replay import (
     load_tlog,
     replay,
     replay_blueprint,
+    safety_figures,
 )
 from mavformation.telemetry.stream import finish_file
 from mavformation.telemetry.targets import (
@@ -121,6 +122,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"replayed {contents.records} records of {len(contents.sysids)} vehicles from {tlog}: "
               + ", ".join(f"{k} {v}" for k, v in counts.items())
               + (f" -> {target.arg}" if target.mode == "save" else f" -> {target.mode}"))
+        figures = safety_figures(contents, context or FormationContext(), args.rate)
+        if figures is not None:
+            print(figures)
         if target.mode == "serve":
             serve_until_interrupted()
     finally:

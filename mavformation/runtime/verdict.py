@@ -12,7 +12,8 @@ speaks again — its last report is not repeated, extrapolated or used.
   vehicle has no such pair it is unobserved and no pair with it is judged. Those spans are reported.
 - Clocks: the built-in simulator stamps every vehicle with its one clock (`shared_clock`). Real vehicles
   booted apart: each one's offset to the first vehicle's clock is estimated from arrival times (the
-  median over the flight of its stamp minus the first vehicle's stamp interpolated at the same arrival).
+  median, over every 5 s of the flight, of its stamp minus the first vehicle's stamp interpolated at the
+  same arrival; between those, interpolated, since SITL clocks drift apart under load).
 
 `align` puts the tracks on that grid (the flight's δpf is measured on it too: formation error of
 positions taken at the same instant, not of reports of different ages); `judge` returns a `Verdict`;
@@ -33,6 +34,7 @@ from mavformation.world import World
 FloatArray = NDArray[np.float64]
 
 MAX_GAP_S = 0.5
+OFFSET_WINDOW_S = 5.0  # ground seconds per clock-offset estimate
 _MAX_DISTANCES = 4_000_000  # pair distances per block of grid times
 
 
@@ -97,18 +99,46 @@ def _clean(track: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     return t, rows[:, 1], np.stack([rows[:, 3], rows[:, 2]], axis=1)  # x = east, y = north
 
 
-def clock_offsets(tracks: Sequence[tuple[FloatArray, FloatArray]]) -> FloatArray:
-    """Per vehicle, its clock minus vehicle 0's, from (vehicle s, ground s) pairs (0 without overlap)."""
-    offsets = np.zeros(len(tracks))
+def clock_offsets(tracks: Sequence[tuple[FloatArray, FloatArray]]) -> list[FloatArray]:
+    """Per vehicle and sample, its clock minus vehicle 0's, from (vehicle s, ground s) pairs (0 without
+    overlap): the median of the stamp differences at equal arrival in every `OFFSET_WINDOW_S` of ground
+    time, interpolated between windows. Not one constant: SITL vehicles under load run their clocks
+    slower than real time, each its own way (7 ArduCopter SITL instances lost 2.2-2.8 s in 140 s, so one
+    median offset misaligned pairs by up to 0.3 s — 0.2 m at cruise speed)."""
+    offsets = [np.zeros(t.size) for t, _ in tracks]
     ref_t, ref_g = tracks[0] if tracks else (np.zeros(0), np.zeros(0))
     if ref_g.size < 2:
         return offsets
     order = np.argsort(ref_g)
+    lo, hi = ref_g[order[0]], ref_g[order[-1]]
     for i, (t, g) in enumerate(tracks[1:], start=1):
-        inside = (g >= ref_g[order[0]]) & (g <= ref_g[order[-1]])
-        if np.any(inside):
-            offsets[i] = float(np.median(t[inside] - np.interp(g[inside], ref_g[order], ref_t[order])))
+        inside = (g >= lo) & (g <= hi)
+        if not np.any(inside):
+            continue
+        diff = t[inside] - np.interp(g[inside], ref_g[order], ref_t[order])
+        window = np.floor((g[inside] - lo) / OFFSET_WINDOW_S)
+        keys = np.unique(window)
+        centres = np.array([np.mean(g[inside][window == k]) for k in keys])
+        medians = np.array([np.median(diff[window == k]) for k in keys])
+        offsets[i] = _extrapolated(g, centres, medians)
     return offsets
+
+
+def _extrapolated(x: FloatArray, xp: FloatArray, fp: FloatArray) -> FloatArray:
+    """np.interp, continued linearly past both ends (a drifting clock keeps drifting there)."""
+    y = np.interp(x, xp, fp)
+    if xp.size < 2:
+        return y
+    before, after = x < xp[0], x > xp[-1]
+    y[before] = fp[0] + (x[before] - xp[0]) * (fp[1] - fp[0]) / (xp[1] - xp[0])
+    y[after] = fp[-1] + (x[after] - xp[-1]) * (fp[-1] - fp[-2]) / (xp[-1] - xp[-2])
+    return y
+
+
+def _by_time(t: FloatArray, xy: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """A track on the first vehicle's clock, in time order (a changing offset could swap two stamps)."""
+    order = np.argsort(t, kind="stable")
+    return t[order], xy[order]
 
 
 def _on_grid(t: FloatArray, xy: FloatArray, grid: FloatArray, max_gap_s: float) -> FloatArray:
@@ -159,8 +189,9 @@ def align(tracks: Sequence[FloatArray], *, window_s: tuple[float, float] | None 
     """`tracks` (per formation index, `Fleet.tracks` rows) on one grid, limited to `window_s` (vehicle
     seconds on vehicle 0's clock; None = everything recorded)."""
     cleaned = [_clean(track) for track in tracks]
-    offsets = np.zeros(len(cleaned)) if shared_clock else clock_offsets([(t, g) for t, g, _ in cleaned])
-    aligned = [(t - off, xy) for (t, _, xy), off in zip(cleaned, offsets, strict=True)]
+    offsets = [np.zeros(t.size) for t, _, _ in cleaned] if shared_clock \
+        else clock_offsets([(t, g) for t, g, _ in cleaned])
+    aligned = [_by_time(t - off, xy) for (t, _, xy), off in zip(cleaned, offsets, strict=True)]
     all_t = np.concatenate([t for t, _ in aligned]) if aligned else np.zeros(0)
     if window_s is None:
         window_s = (float(all_t.min()), float(all_t.max())) if all_t.size else (0.0, 0.0)

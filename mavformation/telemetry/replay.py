@@ -419,6 +419,26 @@ def recompute_signals(samples: Samples, ctx: FormationContext) -> dict[str, Floa
     return values
 
 
+def safety_figures(contents: TlogContents, ctx: FormationContext, rate_hz: float) -> str | None:
+    """One line of what the tlog's positions say: the closest pair, with a mission the least clearance and
+    δpf, on the samples the replay draws (the control ticks the tlog logged, else a `rate_hz` grid)."""
+    samples = sample_tracks(contents, list(ctx.sysids) or sorted(contents.positions), rate_hz)
+    if samples is None or len(samples.sysids) < 2:
+        return None
+    values = recompute_signals(samples, ctx)
+    sep = values["min_separation_m"]
+    k = int(np.nanargmin(sep))
+    parts = [f"closest pair {sep[k]:.2f} m at t = {samples.time_s[k]:.1f} s"]
+    if "clearance_closest_m" in values:
+        clear = values["clearance_closest_m"]
+        k = int(np.nanargmin(clear))
+        parts.append(f"least clearance {clear[k]:.2f} m at t = {samples.time_s[k]:.1f} s")
+    if "dpf_actual" in values:
+        dpf = values["dpf_actual"]
+        parts.append(f"δpf max {np.nanmax(dpf):.2f} m, mean {np.nanmean(dpf):.2f} m")
+    return f"from the tlog ({samples.tlog_s.size} samples): " + "; ".join(parts)
+
+
 def _replay_signals(contents: TlogContents, rec: rr.RecordingStream, ctx: FormationContext, *,
                     vehicles: Sequence[int], rate_hz: float) -> int:
     samples = sample_tracks(contents, vehicles, rate_hz)
