@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -139,7 +140,8 @@ def test_a_vehicle_whose_origin_is_unknown_is_not_flown() -> None:
     asyncio.run(asyncio.wait_for(main(), 20.0))
 
 
-def test_a_replay_draws_every_vehicle_where_it_flew(tmp_path: Path) -> None:
+def test_a_replay_draws_every_vehicle_where_it_flew(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
     """A flight whose vehicles report from EKF origins scattered over 50 m, replayed from its tlog:
     with the mission, every replayed position is the flight's own recording of it (flight.rrd, the
     ground's mission-frame positions, compared from arming on: the live sink records the positions
@@ -161,6 +163,12 @@ def test_a_replay_draws_every_vehicle_where_it_flew(tmp_path: Path) -> None:
     for args, shift_ne in (([], lowest[:2]), (["--mission", str(path)], np.zeros(2))):
         out = tmp_path / f"replay{len(args)}.rrd"
         assert main(["replay", tlog, *args, "--rerun", "save", str(out)]) == 0
+        # the safety figures from the tlog alone agree with the flight's verdict (the replay samples at
+        # the control ticks, the verdict at every report: a little farther apart, never closer)
+        closest = re.search(r"closest pair (\d+\.\d+) m", capsys.readouterr().out)
+        assert closest is not None
+        printed = float(closest.group(1))  # to 0.01 m
+        assert summary["min_separation_m"] - 0.005 <= printed < summary["min_separation_m"] + 0.05
         for sysid in origins:
             t_all, cells = read_rows(rrd, f"/world/uav/{sysid}/pos", "Points2D:positions")
             t_live, live = t_all[t_all >= armed], [c for t, c in zip(t_all, cells, strict=True) if t >= armed]

@@ -433,9 +433,11 @@ def safety_figures(contents: TlogContents, ctx: FormationContext, rate_hz: float
         clear = values["clearance_closest_m"]
         k = int(np.nanargmin(clear))
         parts.append(f"least clearance {clear[k]:.2f} m at t = {samples.time_s[k]:.1f} s")
-    if "dpf_actual" in values:
-        dpf = values["dpf_actual"]
-        parts.append(f"δpf max {np.nanmax(dpf):.2f} m, mean {np.nanmean(dpf):.2f} m")
+    streamed = np.isfinite(samples.setpoints_xy_m).all(axis=(1, 2))  # the formation flown, not take-off
+    if "dpf_actual" in values and streamed.any():
+        dpf = values["dpf_actual"][streamed]
+        parts.append(f"δpf max {np.nanmax(dpf):.2f} m, mean {np.nanmean(dpf):.2f} m while setpoints "
+                     "streamed (the assembly included)")
     return f"from the tlog ({samples.tlog_s.size} samples): " + "; ".join(parts)
 
 
