@@ -62,6 +62,10 @@ class ArduPilotFlavour:
     pauses_missions_in_place: bool = True  # DO_PAUSE_CONTINUE in AUTO (Copter 4.2 on)
 
     @property
+    def unratable_messages(self) -> frozenset[int]:
+        return frozenset()
+
+    @property
     def default_message_rates_hz(self) -> Mapping[int, float]:
         # a direct SERIAL0 link (no MAVProxy requesting data streams) has its SRx stream rates at 0
         return _CONNECT_RATES_HZ

@@ -100,6 +100,12 @@ class Flavour(Protocol):
         unasked on a fresh link; the user's `message_rates_hz` override these."""
         ...
 
+    @property
+    def unratable_messages(self) -> frozenset[int]:
+        """Message ids whose rate this autopilot does not let SET_MESSAGE_INTERVAL set (it sends them at
+        its own pace): not asked, so a refusal per vehicle and flight is not logged as a problem."""
+        ...
+
     def decode_mode(self, base_mode: int, custom_mode: int) -> FlightMode:
         """The flavour-neutral mode of a HEARTBEAT."""
         ...

@@ -149,8 +149,11 @@ class Fleet:
 
         async def one(link: VehicleLink) -> None:
             defaults = link.flavour.default_message_rates_hz if link.flavour is not None else {}
+            skip = link.flavour.unratable_messages if link.flavour is not None else frozenset()
             refused = []
             for message_id, rate_hz in {**defaults, **rates_hz}.items():
+                if message_id in skip:
+                    continue
                 try:
                     await link.set_message_interval(message_id, rate_hz)
                 except CommandError as exc:

@@ -24,6 +24,8 @@ from mavformation.bridge.flavour import (
 )
 from mavformation.state import FlightMode
 
+_PX4_UNRATABLE = frozenset({42})  # MISSION_CURRENT
+
 MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO = 1, 2, 3, 4
 MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = 5, 6, 7
 SUB_READY, SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 1, 2, 3, 4, 5, 6
@@ -122,6 +124,12 @@ class PX4Flavour:
     @property
     def default_message_rates_hz(self) -> Mapping[int, float]:
         return _NO_RATES  # PX4 streams positions, EXTENDED_SYS_STATE and HOME on every MAVLink link
+
+    @property
+    def unratable_messages(self) -> frozenset[int]:
+        # MISSION_CURRENT comes from PX4's mission manager, not a stream: 7 of 7 SIH vehicles answered
+        # SET_MESSAGE_INTERVAL with FAILED
+        return _PX4_UNRATABLE
 
     def decode_mode(self, base_mode: int, custom_mode: int) -> FlightMode:
         if not base_mode & 1:  # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED missing: custom_mode is meaningless
