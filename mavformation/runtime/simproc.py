@@ -73,8 +73,8 @@ class SimOptions:
     local_origin / origin_scatter_m: each vehicle's LOCAL_NED from its own EKF origin at its spawn point,
         scattered over that many metres (`vehicle`, as real vehicles), or from one shared origin (`fleet`).
     spawn_scatter_m: the vehicles take off up to half that many metres from their formation slots.
-    dynamics: the sim's vehicle model, `ideal` (the default) or `calibrated` (PX4's cascade fitted to PX4
-        SITL, docs/calibration.md; the px4 flavour only).
+    dynamics: the sim's vehicle model, `ideal` (the default) or `calibrated` (the flavour's cascade checked
+        against PX4 SITL or ArduCopter SITL, docs/calibration.md).
     """
 
     speedup: float = 1.0
@@ -104,8 +104,6 @@ class SimOptions:
         for name in ("origin_scatter_m", "spawn_scatter_m"):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)!r})")
-        if self.dynamics == "calibrated" and self.flavour != "px4":
-            raise ValueError(f"dynamics 'calibrated' is for the px4 flavour only (got {self.flavour!r})")
         if not 0 <= self.gcs_port <= 65535:
             raise ValueError(f"gcs_port must be a UDP port 0..65535 (got {self.gcs_port})")
 
