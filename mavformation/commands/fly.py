@@ -52,8 +52,8 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--sim-flavour", choices=("px4", "ardupilot"), default=None,
                         help="flavour of the built-in simulator (default: --flavour, or px4)")
     parser.add_argument("--sim-dynamics", choices=("ideal", "calibrated"), default="ideal",
-                        help="built-in sim's vehicle model: ideal (default) or calibrated (checked against PX4 "
-                             "SITL or ArduCopter SITL, by flavour: docs/calibration.md)")
+                        help="built-in sim's vehicle model: ideal (default) or calibrated (checked against "
+                             "PX4 SITL or ArduCopter SITL, by flavour: docs/calibration.md)")
     parser.add_argument("--speedup", type=float, default=1.0, help="built-in sim speed-up K (default 1)")
     parser.add_argument("--loss", type=float, default=0.0, help="built-in sim: datagram loss each way (0..1)")
     parser.add_argument("--delay-ms", type=float, default=0.0, help="built-in sim: one-way delay (sim ms)")
