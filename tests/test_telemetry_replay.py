@@ -135,8 +135,7 @@ def test_replay_serve_listens_on_loopback_until_interrupted(third_party) -> None
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         reader = LineReader(proc.stdout)
-        lines = [reader.line(timeout_s=120.0) for _ in range(3)]  # the server URL, the counts, the prompt
-        assert "press Ctrl-C to stop" in lines[-1], lines
+        reader.until("press Ctrl-C to stop", timeout_s=120.0)  # after the URL, the counts and the figures
         assert tcp_listeners(port) == {"127.0.0.1"}
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=20) == 0
