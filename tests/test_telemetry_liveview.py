@@ -7,6 +7,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
+import pytest
 from rerun.chunk import RrdReader
 
 from mavformation.state import FlightMode, LandedState, VehicleState
@@ -45,7 +46,7 @@ def test_the_live_view_sends_a_few_chunks_a_second_and_the_newest_fleet(tmp_path
     sends = 10 + 1  # one a second, the first tick included, and one on close
     for entity in (layout.FLEET, layout.TRAILS, f"{layout.FORMATION}/edges"):
         assert temporal[f"/{entity}"] == sends, temporal
-    for entity in ("metrics/dpf", "metrics/separation", layout.LINK_WORST):
+    for entity in ("metrics/dpf", "metrics/clearance", layout.LINK_WORST):  # separation: in clearance
         assert temporal[f"/{entity}"] == 2 + 1, temporal  # every 5 s (t = 0 and 5) and on close
     assert sum(temporal.values()) <= 4 * sends + 6 * 3  # vs ~20 chunks a second from the full sink
     # the fleet: one row per send, every vehicle in formation order at the newest tick's position
@@ -56,10 +57,48 @@ def test_the_live_view_sends_a_few_chunks_a_second_and_the_newest_fleet(tmp_path
     # the trails hold every tick (their visible range draws the last 10 s)
     t_trails, _ = read_rows(path, f"/{layout.TRAILS}", "Points2D:positions")
     assert t_trails.size == ticks
-    # the scene without its bulky parts: the obstacles, not the inflated outlines or RRT trees
+    # the scene's lines in one entity (bounds, circle and polygon obstacles), not the inflated outlines
     static = {c.entity_path for c in RrdReader(str(path)).stream().to_chunks() if c.is_static}
-    assert "/world/obstacles/polygons" in static and "/world/bounds" in static
-    assert not {"/world/obstacles_inflated/polygons", "/world/plan/tree_start"} & static
+    assert f"/{layout.SCENE}" in static
+    assert not {"/world/bounds", "/world/obstacles/polygons", "/world/obstacles_inflated/polygons"} & static
+    assert len(scene_strips(path)) == 3
+
+
+def scene_strips(path: Path) -> list[list[list[float]]]:
+    """The strips of the newest static `layout.SCENE` chunk of a recording."""
+    chunks = [c for c in RrdReader(str(path)).stream().to_chunks()
+              if c.is_static and c.entity_path == f"/{layout.SCENE}"]
+    batch = chunks[-1].to_record_batch()
+    return batch.column(batch.schema.names.index("LineStrips2D:strips")).to_pylist()[-1]
+
+
+def test_a_late_viewer_gets_few_entities_before_the_fleet(tmp_path: Path) -> None:
+    """The proxy replays a late viewer the blueprint, then every static message, then the newest
+    temporal ones, and a web viewer spends about a frame on each new entity (`liveview.py`): the
+    static scene of a whole scripted flight (world, plan, footprint, assembly) is a handful of
+    entities, its lines one of them, each line part in it once."""
+    path = tmp_path / "scene.rrd"
+    rec = open_rerun(RerunTarget("save", str(path)), recording_id="live-scene")
+    assert rec is not None
+    sink = LiveViewSink(rec)
+    sink.on_assembly({s: [[0.0, 10.0 * s], [5.0, 10.0 * s]] for s in SYSIDS})  # before the first send
+    scripted_flight(sink)  # its plan replaces the assembly, as `scene.log_plan`'s Clear does
+    chunks = list(RrdReader(str(path)).stream().to_chunks())
+    static = {c.entity_path for c in chunks if c.is_static}
+    assert static == {"/__properties", "/", "/world", "/world/start_goal", f"/{layout.SCENE}",
+                      f"/{layout.TRAILS}", f"/{layout.FLEET}", f"/{layout.FORMATION}/edges",
+                      f"/{layout.LINK_WORST}", *(f"/{p}" for p in layout.LIVE_SERIES)}, static
+    assert len(static) <= 13  # the full recording's scene alone is ~25 entities (`flight.rrd`)
+    # bounds, the circle and the polygon; raw, pruned, tape, footprint; no trees, no assembly
+    strips = scene_strips(path)
+    assert len(strips) == 3 + 4
+    assert [[8.0, 50.0], [40.0, 70.0], [94.0, 50.0]] in strips  # the raw path, as planned
+    assert sum(1 for c in chunks if c.is_static and c.entity_path == f"/{layout.SCENE}") == 1
+    # every temporal entity is one the static scene announced, but the events
+    temporal = {c.entity_path for c in chunks if not c.is_static}
+    assert temporal - static == {"/events"}, temporal - static
+    _, dpf = read_rows(path, "/metrics/dpf", "Scalars:scalars")
+    assert dpf[-1] == pytest.approx([0.01 * 59, 0.02 * 59])  # δpf actual and commanded, one entity
 
 
 def test_the_live_view_takes_a_whole_scripted_flight(tmp_path: Path) -> None:

@@ -12,6 +12,7 @@ the y-flip that makes Rerun's y-down 2-D view north-up.
     /world/uav/{sysid}/{pos,vel,setpoint}
     /world/trails                      every vehicle's positions (class id = sysid), shown 10 s back
     /world/fleet                       live web view only (`liveview.py`): all vehicles, one entity
+    /world/scene                       live web view only: bounds, obstacles and plan lines, one entity
     /world/formation/{edges,targets}
     /metrics/{dpf,dpf_cmd,scale,rotation_deg,clearance,separation}   Scalars (+ static SeriesLines)
     /metrics/link/{age,loss}           one series per vehicle, in formation order
@@ -43,6 +44,7 @@ PLAN = "world/plan"
 FORMATION = "world/formation"
 TRAILS = "world/trails"  # one entity for all vehicles: one blueprint override whatever the fleet size
 FLEET = "world/fleet"  # the live web view's vehicles: one point per vehicle in formation order
+SCENE = "world/scene"  # the live web view's static lines, all in one entity (`liveview.py`)
 EVENTS = "events"
 LINK_AGE = "metrics/link/age"  # Scalars, one value per vehicle in formation order (NaN = unknown)
 LINK_LOSS = "metrics/link/loss"
@@ -69,6 +71,14 @@ SERIES_COLORS: dict[str, tuple[tuple[int, int, int], ...]] = {
     "metrics/clearance": ((80, 220, 200), (240, 130, 60)),
     "metrics/separation": ((255, 110, 180),),
 }
+# The live web view's series: one entity per panel (a web viewer spends a frame on each new entity,
+# `liveview.py`), each the concatenation of these `SERIES` entities' vectors
+LIVE_SERIES: dict[str, tuple[str, ...]] = {
+    "metrics/dpf": ("metrics/dpf", "metrics/dpf_cmd"),
+    "metrics/scale": ("metrics/scale",),
+    "metrics/rotation_deg": ("metrics/rotation_deg",),
+    "metrics/clearance": ("metrics/clearance", "metrics/separation"),
+}
 
 # Tableau-like palette; sysid k gets PALETTE[(k - 1) % len]
 PALETTE: tuple[tuple[int, int, int], ...] = (
@@ -92,18 +102,29 @@ def vehicle_path(sysid: int, part: str) -> str:
     return f"world/uav/{sysid}/{part}"
 
 
+# Classes of the scene's lines: class id -> (label, colour) of the annotation context
+CLASSES: dict[int, tuple[str, tuple[int, ...]]] = {
+    OBSTACLE_CLASS: ("obstacle", (200, 70, 70)),
+    INFLATED_CLASS: ("inflated", (200, 70, 70, 70)),
+    PLAN_CLASS: ("plan", (80, 200, 255)),
+    TREE_START_CLASS: ("tree (start)", (90, 150, 90, 110)),
+    TREE_GOAL_CLASS: ("tree (goal)", (150, 110, 170, 110)),
+    FOOTPRINT_CLASS: ("footprint", (250, 220, 90, 60)),
+    BOUNDS_CLASS: ("bounds", (160, 160, 160)),
+}
+
+
+def class_color(class_id: int) -> tuple[int, int, int, int]:
+    """The RGBA colour the annotation context gives `class_id` (a scene class, else a sysid)."""
+    color = CLASSES[class_id][1] if class_id in CLASSES else vehicle_color(class_id)
+    r, g, b = color[:3]
+    return r, g, b, color[3] if len(color) > 3 else 255
+
+
 def annotation_context(sysids: Sequence[int], leaders: Sequence[int]) -> rr.AnnotationContext:
     infos = [rr.AnnotationInfo(id=s, label=f"uav{s}" + (" L" if s in leaders else ""),
                                color=vehicle_color(s)) for s in sysids]
-    infos += [
-        rr.AnnotationInfo(id=OBSTACLE_CLASS, label="obstacle", color=(200, 70, 70)),
-        rr.AnnotationInfo(id=INFLATED_CLASS, label="inflated", color=(200, 70, 70, 70)),
-        rr.AnnotationInfo(id=PLAN_CLASS, label="plan", color=(80, 200, 255)),
-        rr.AnnotationInfo(id=TREE_START_CLASS, label="tree (start)", color=(90, 150, 90, 110)),
-        rr.AnnotationInfo(id=TREE_GOAL_CLASS, label="tree (goal)", color=(150, 110, 170, 110)),
-        rr.AnnotationInfo(id=FOOTPRINT_CLASS, label="footprint", color=(250, 220, 90, 60)),
-        rr.AnnotationInfo(id=BOUNDS_CLASS, label="bounds", color=(160, 160, 160)),
-    ]
+    infos += [rr.AnnotationInfo(id=k, label=label, color=color) for k, (label, color) in CLASSES.items()]
     return rr.AnnotationContext(infos)
 
 
@@ -111,13 +132,15 @@ def annotation_context(sysids: Sequence[int], leaders: Sequence[int]) -> rr.Anno
 # viewer aborts on a missing glyph (observed with rerun 0.41 headless).
 def make_blueprint(sysids: Sequence[int] = (), *, trail_s: float = 10.0,
                    bounds: tuple[float, float, float, float] | None = None, theta_deg: float = 0.0,
-                   live: bool = False) -> rrb.Blueprint:
+                   live: bool = False, compact: bool = False) -> rrb.Blueprint:
     """North-up map beside stacked time series (the paper's Fig. 7/9/13/14/16).
 
     Trails come from the position history through a visible time range on `/world/trails`, not from
     re-logged strips. `bounds` frames the map; `theta_deg` (the largest planned |θ|)
     sets the rotation axis, which otherwise collapses to one "0" tick for a formation that never
-    turns; `live` makes the time cursor follow the newest data.
+    turns; `live` makes the time cursor follow the newest data. `compact`: the live web view's layout
+    (`liveview.py`), the map beside the time series and the events, without the tab of what that view
+    does not send (the offline profile, the per-vehicle link ages): fewer blueprint entities to ingest.
 
     Kept small on purpose: the viewer streams a file's blueprint before its recording, and a screen
     drawn in between stays on "Data source finished without loading a recording" (`stream.py`), so
@@ -148,15 +171,20 @@ def make_blueprint(sysids: Sequence[int] = (), *, trail_s: float = 10.0,
                            contents=["+ /metrics/clearance/**", "+ /metrics/separation/**"]),
         rrb.TimeSeriesView(name="link: oldest position [s] / worst loss", origin=f"/{LINK_WORST}"),
     )
-    # per vehicle, the link ages double as the colour legend of the (label-free) map points
-    profile = rrb.Vertical(
-        rrb.TimeSeriesView(name="planned scale and rotation [deg] vs station", origin="/profile"),
-        rrb.TimeSeriesView(name="link age [s] per vehicle", origin=f"/{LINK_AGE}",
-                           plot_legend=rrb.PlotLegend(visible=len(sysids) <= LEGEND_MAX_VEHICLES)),
-        rrb.TextLogView(name="events", origin=f"/{EVENTS}"),
-    )
+    events = rrb.TextLogView(name="events", origin=f"/{EVENTS}")
+    if compact:
+        side: rrb.Container = rrb.Vertical(*series.contents, events)
+    else:
+        # per vehicle, the link ages double as the colour legend of the (label-free) map points
+        profile = rrb.Vertical(
+            rrb.TimeSeriesView(name="planned scale and rotation [deg] vs station", origin="/profile"),
+            rrb.TimeSeriesView(name="link age [s] per vehicle", origin=f"/{LINK_AGE}",
+                               plot_legend=rrb.PlotLegend(visible=len(sysids) <= LEGEND_MAX_VEHICLES)),
+            events,
+        )
+        side = rrb.Tabs(series, profile, active_tab=0)
     return rrb.Blueprint(
-        rrb.Horizontal(map_view, rrb.Tabs(series, profile, active_tab=0), column_shares=[3, 2]),
+        rrb.Horizontal(map_view, side, column_shares=[3, 2]),
         rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(state="collapsed", timeline=TIME, play_state="following" if live else None),
         auto_views=False)

@@ -61,19 +61,23 @@ class LiveViewSink:
         self._series: dict[str, ColumnBuffer] = {}
         self._map_sent = self._series_sent = -np.inf
         self._closed = False
-        scene.log_series_styles(rec)
+        self._lines: dict[str, scene.Strips] = {}  # the parts of `layout.SCENE`, by their own paths
+        self._lines_changed = False
+        scene.log_series_styles(rec, layout.LIVE_SERIES)
 
     def on_world(self, world: Any, start_xy_m: ArrayLike, goal_xy_m: ArrayLike, *,
                  inflation_m: float = 0.0) -> None:
         # no inflated outlines: the static scene stays small, well inside the proxy's memory limit
-        scene.log_world(self.rec, world, start_xy_m, goal_xy_m, inflation_m=0.0)
+        self.rec.log(layout.WORLD, rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
+        scene.log_start_goal(self.rec, start_xy_m, goal_xy_m)
+        self._set_lines(scene.world_strips(world, circles=True))
         self._bounds = scene.bounds_tuple(world)
 
     def on_formation(self, sysids: Sequence[int], leader_sysids: Sequence[int],
                      edges: Sequence[tuple[int, int]]) -> None:
         self._sysids = [int(s) for s in sysids]
         self._edges = [(int(a), int(b)) for a, b in edges]
-        scene.log_fleet_styles(self.rec, self._sysids, leader_sysids)
+        scene.log_fleet_styles(self.rec, self._sysids, leader_sysids, per_vehicle=False)
         # one instance per vehicle in formation order: the per-instance styles are static
         self.rec.log(layout.FLEET, rr.Points2D.from_fields(
             class_ids=self._sysids, radii=[LEADER_RADIUS_M if s in leader_sysids else FOLLOWER_RADIUS_M
@@ -83,18 +87,25 @@ class LiveViewSink:
 
     def on_plan(self, plan: Any, tape: PathTape | None, *, pruned_xy_m: ArrayLike | None = None,
                 footprint_xy_m: Sequence[ArrayLike] | None = None) -> None:
-        # no RRT trees: thousands of edges a viewer would wait for before anything else
-        scene.log_plan(self.rec, plan, tape, pruned_xy_m=pruned_xy_m, footprint_xy_m=footprint_xy_m,
-                       trees=False)
+        # no RRT trees: thousands of edges a viewer would wait for before anything else; a new plan
+        # replaces the old one's lines, its footprint and assembly too (as `scene.log_plan`'s Clear)
+        self._lines = {path: part for path, part in self._lines.items() if not path.startswith(layout.PLAN)}
+        self._set_lines(scene.plan_strips(plan, tape, pruned_xy_m=pruned_xy_m, footprint_xy_m=footprint_xy_m))
 
     def on_assembly(self, tracks_xy_m: Mapping[int, ArrayLike]) -> None:
-        scene.log_assembly(self.rec, tracks_xy_m)  # one static entity: cheap for a late viewer
+        self._set_lines([scene.assembly_strips(tracks_xy_m)])
 
     def on_maneuver(self, maneuver: Any) -> None:
-        scene.log_maneuver(self.rec, maneuver, profile=False)  # the profile is in flight.rrd
+        footprint = scene.maneuver_footprint(maneuver)  # the profile is in flight.rrd
+        self._set_lines([footprint] if footprint is not None else [])
         theta = getattr(maneuver, "theta_rad", None)
         if theta is not None and np.size(theta):
             self._theta_deg_max = max(self._theta_deg_max, float(np.max(np.abs(np.degrees(theta)))))
+
+    def _set_lines(self, parts: Sequence[scene.Strips]) -> None:
+        """Replace these parts of the one static line entity; it is sent with the next data."""
+        self._lines.update((part.path, part) for part in parts)
+        self._lines_changed = True
 
     def on_tick(self, vehicle_time_s: float, snapshot: Mapping[int, VehicleState],
                 setpoints: Mapping[int, Setpoint], signals: Mapping[str, float], *,
@@ -112,8 +123,11 @@ class LiveViewSink:
         losses = [v for k, v in signals.items() if k.startswith("link_loss/")]
         self._add(self._series, layout.LINK_WORST, "scalars", t, 2,
                   scalars=[max(ages, default=np.nan), max(losses, default=np.nan)])
-        for path, row in series_rows(signals, self._sysids):
-            self._add(self._series, path, "scalars", t, len(row), scalars=row)
+        rows = dict(series_rows(signals, self._sysids))
+        for path, parts in layout.LIVE_SERIES.items():  # only what the panels show, one entity each
+            if any(part in rows for part in parts):
+                row = [v for part in parts for v in rows.get(part, [np.nan] * len(layout.SERIES[part]))]
+                self._add(self._series, path, "scalars", t, len(row), scalars=row)
         self._send_due()
 
     def on_signals(self, vehicle_time_s: float, signals: Mapping[str, float]) -> None:
@@ -139,7 +153,7 @@ class LiveViewSink:
         if self.rec.attached:
             return
         self.rec.attach(layout.make_blueprint(self._sysids, trail_s=self.trail_s, bounds=self._bounds,
-                                              theta_deg=self._theta_deg_max, live=True))
+                                              theta_deg=self._theta_deg_max, live=True, compact=True))
 
     def _send_due(self) -> None:
         now = self._clock()
@@ -165,6 +179,9 @@ class LiveViewSink:
 
     def _send(self, buffers: Mapping[str, ColumnBuffer]) -> None:
         self._attach()  # the blueprint goes out once, with the first data
+        if self._lines_changed:
+            self._lines_changed = False
+            self.rec.log(layout.SCENE, scene.merged(self._lines.values()), static=True)
         for path, buf in buffers.items():
             buf.send(self.rec, path)
 
