@@ -46,7 +46,7 @@ def test_the_live_view_sends_a_few_chunks_a_second_and_the_newest_fleet(tmp_path
     sends = 10 + 1  # one a second, the first tick included, and one on close
     for entity in (layout.FLEET, layout.TRAILS, f"{layout.FORMATION}/edges"):
         assert temporal[f"/{entity}"] == sends, temporal
-    for entity in ("metrics/dpf", "metrics/clearance", layout.LINK_WORST):  # separation: in clearance
+    for entity in ("metrics/dpf", "metrics/separation", layout.LINK_WORST):
         assert temporal[f"/{entity}"] == 2 + 1, temporal  # every 5 s (t = 0 and 5) and on close
     assert sum(temporal.values()) <= 4 * sends + 6 * 3  # vs ~20 chunks a second from the full sink
     # the fleet: one row per send, every vehicle in formation order at the newest tick's position
@@ -88,7 +88,7 @@ def test_a_late_viewer_gets_few_entities_before_the_fleet(tmp_path: Path) -> Non
     assert static == {"/__properties", "/", "/world", "/world/start_goal", f"/{layout.SCENE}",
                       f"/{layout.TRAILS}", f"/{layout.FLEET}", f"/{layout.FORMATION}/edges",
                       f"/{layout.LINK_WORST}", *(f"/{p}" for p in layout.LIVE_SERIES)}, static
-    assert len(static) <= 13  # the full recording's scene alone is ~25 entities (`flight.rrd`)
+    assert len(static) <= 14  # the full recording's scene alone is ~25 entities (`flight.rrd`)
     # bounds, the circle and the polygon; raw, pruned, tape, footprint; no trees, no assembly
     strips = scene_strips(path)
     assert len(strips) == 3 + 4

@@ -77,7 +77,8 @@ LIVE_SERIES: dict[str, tuple[str, ...]] = {
     "metrics/dpf": ("metrics/dpf", "metrics/dpf_cmd"),
     "metrics/scale": ("metrics/scale",),
     "metrics/rotation_deg": ("metrics/rotation_deg",),
-    "metrics/clearance": ("metrics/clearance", "metrics/separation"),
+    "metrics/clearance": ("metrics/clearance",),  # every 10th tick: NaNs in a vector would break
+    "metrics/separation": ("metrics/separation",),  # the line of the other
 }
 
 # Tableau-like palette; sysid k gets PALETTE[(k - 1) % len]
@@ -132,15 +133,13 @@ def annotation_context(sysids: Sequence[int], leaders: Sequence[int]) -> rr.Anno
 # viewer aborts on a missing glyph (observed with rerun 0.41 headless).
 def make_blueprint(sysids: Sequence[int] = (), *, trail_s: float = 10.0,
                    bounds: tuple[float, float, float, float] | None = None, theta_deg: float = 0.0,
-                   live: bool = False, compact: bool = False) -> rrb.Blueprint:
+                   live: bool = False) -> rrb.Blueprint:
     """North-up map beside stacked time series (the paper's Fig. 7/9/13/14/16).
 
     Trails come from the position history through a visible time range on `/world/trails`, not from
     re-logged strips. `bounds` frames the map; `theta_deg` (the largest planned |θ|)
     sets the rotation axis, which otherwise collapses to one "0" tick for a formation that never
-    turns; `live` makes the time cursor follow the newest data. `compact`: the live web view's layout
-    (`liveview.py`), the map beside the time series and the events, without the tab of what that view
-    does not send (the offline profile, the per-vehicle link ages): fewer blueprint entities to ingest.
+    turns; `live` makes the time cursor follow the newest data.
 
     Kept small on purpose: the viewer streams a file's blueprint before its recording, and a screen
     drawn in between stays on "Data source finished without loading a recording" (`stream.py`), so
@@ -171,20 +170,15 @@ def make_blueprint(sysids: Sequence[int] = (), *, trail_s: float = 10.0,
                            contents=["+ /metrics/clearance/**", "+ /metrics/separation/**"]),
         rrb.TimeSeriesView(name="link: oldest position [s] / worst loss", origin=f"/{LINK_WORST}"),
     )
-    events = rrb.TextLogView(name="events", origin=f"/{EVENTS}")
-    if compact:
-        side: rrb.Container = rrb.Vertical(*series.contents, events)
-    else:
-        # per vehicle, the link ages double as the colour legend of the (label-free) map points
-        profile = rrb.Vertical(
-            rrb.TimeSeriesView(name="planned scale and rotation [deg] vs station", origin="/profile"),
-            rrb.TimeSeriesView(name="link age [s] per vehicle", origin=f"/{LINK_AGE}",
-                               plot_legend=rrb.PlotLegend(visible=len(sysids) <= LEGEND_MAX_VEHICLES)),
-            events,
-        )
-        side = rrb.Tabs(series, profile, active_tab=0)
+    # per vehicle, the link ages double as the colour legend of the (label-free) map points
+    profile = rrb.Vertical(
+        rrb.TimeSeriesView(name="planned scale and rotation [deg] vs station", origin="/profile"),
+        rrb.TimeSeriesView(name="link age [s] per vehicle", origin=f"/{LINK_AGE}",
+                           plot_legend=rrb.PlotLegend(visible=len(sysids) <= LEGEND_MAX_VEHICLES)),
+        rrb.TextLogView(name="events", origin=f"/{EVENTS}"),
+    )
     return rrb.Blueprint(
-        rrb.Horizontal(map_view, side, column_shares=[3, 2]),
+        rrb.Horizontal(map_view, rrb.Tabs(series, profile, active_tab=0), column_shares=[3, 2]),
         rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(state="collapsed", timeline=TIME, play_state="following" if live else None),
         auto_views=False)

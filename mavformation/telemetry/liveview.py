@@ -13,6 +13,15 @@ the newest few seconds of them (`targets.LIVE_SERVER_MEMORY_LIMIT`), while stati
 survives its garbage collection (the proxy drops temporal messages first, static ones only if they
 alone exceed the limit: so the live scene leaves out the bulky parts, RRT trees and inflated outlines)
 and is replayed first.
+
+What a late viewer pays for before it sees the fleet is new entities, not messages: the proxy
+replays the blueprint, then every static message, then the newest temporal ones, and a web viewer
+spends about a frame on each entity it has not seen (served to headless chromium at a load of 3:
+60 static messages on 60 entities put its first data 11 s after the app started, the same 60 on
+one entity 0.7 s). So the scene's lines (bounds, obstacles, the plan's paths, footprint and
+assembly) are one static entity, `layout.SCENE`, re-logged whole when a part changes, and the time
+series on one entity per panel where they can share one (`layout.LIVE_SERIES`): 14 static
+entities (the SDK's recording properties included) where this view had 26.
 The complete flight is in `flight.rrd`, written by the `RerunSink` beside this one.
 """
 
@@ -153,7 +162,7 @@ class LiveViewSink:
         if self.rec.attached:
             return
         self.rec.attach(layout.make_blueprint(self._sysids, trail_s=self.trail_s, bounds=self._bounds,
-                                              theta_deg=self._theta_deg_max, live=True, compact=True))
+                                              theta_deg=self._theta_deg_max, live=True))
 
     def _send_due(self) -> None:
         now = self._clock()
