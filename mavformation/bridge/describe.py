@@ -3,6 +3,8 @@ SYS_STATUS says, as plain values, so only the bridge speaks pymavlink's enums.""
 
 from __future__ import annotations
 
+import math
+
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavformation.bridge.codec import Message
@@ -48,11 +50,29 @@ def _all_set(status: Message, bits: int) -> bool:
                for k in ("present", "enabled", "health"))
 
 
+def _healthy(status: Message, bits: int) -> bool:
+    return int(status.onboard_control_sensors_health) & bits == bits
+
+
 def estimator_healthy(status: Message) -> bool:
-    """SYS_STATUS: attitude/position estimate (AHRS) and GPS present, enabled and healthy."""
-    return _all_set(status, M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_GPS)
+    """SYS_STATUS: GPS present, enabled and healthy; the attitude estimate (AHRS) healthy.
+
+    AHRS is judged by its health bit alone: PX4 sets it from its health report, whose "present" flag for
+    the attitude estimate is not raised on every airframe (SIH reports it healthy, not present).
+    """
+    return _all_set(status, M.MAV_SYS_STATUS_SENSOR_GPS) and _healthy(status, M.MAV_SYS_STATUS_AHRS)
 
 
 def prearm_passed(status: Message) -> bool:
-    """SYS_STATUS: the autopilot's own pre-arm checks pass."""
-    return _all_set(status, M.MAV_SYS_STATUS_PREARM_CHECK)
+    """SYS_STATUS: the autopilot's own pre-arm checks pass (the health bit: PX4 sets no other)."""
+    return _healthy(status, M.MAV_SYS_STATUS_PREARM_CHECK)
+
+
+def position_accuracy(estimator: Message | None, gps: Message | None) -> tuple[float, str] | None:
+    """(horizontal position accuracy m, its source) a vehicle states: PX4's estimator figure
+    (ESTIMATOR_STATUS.pos_horiz_accuracy), else its GPS's (GPS_RAW_INT.h_acc); None if neither says."""
+    if estimator is not None and math.isfinite(acc := float(estimator.pos_horiz_accuracy)) and acc > 0.0:
+        return acc, "ESTIMATOR_STATUS"
+    if gps is not None and int(getattr(gps, "h_acc", 0)) > 0:
+        return int(gps.h_acc) / 1000.0, "GPS_RAW_INT h_acc"
+    return None

@@ -419,6 +419,28 @@ def recompute_signals(samples: Samples, ctx: FormationContext) -> dict[str, Floa
     return values
 
 
+def safety_figures(contents: TlogContents, ctx: FormationContext, rate_hz: float) -> str | None:
+    """One line of what the tlog's positions say: the closest pair, with a mission the least clearance and
+    δpf, on the samples the replay draws (the control ticks the tlog logged, else a `rate_hz` grid)."""
+    samples = sample_tracks(contents, list(ctx.sysids) or sorted(contents.positions), rate_hz)
+    if samples is None or len(samples.sysids) < 2:
+        return None
+    values = recompute_signals(samples, ctx)
+    sep = values["min_separation_m"]
+    k = int(np.nanargmin(sep))
+    parts = [f"closest pair {sep[k]:.2f} m at t = {samples.time_s[k]:.1f} s"]
+    if "clearance_closest_m" in values:
+        clear = values["clearance_closest_m"]
+        k = int(np.nanargmin(clear))
+        parts.append(f"least clearance {clear[k]:.2f} m at t = {samples.time_s[k]:.1f} s")
+    streamed = np.isfinite(samples.setpoints_xy_m).all(axis=(1, 2))  # the formation flown, not take-off
+    if "dpf_actual" in values and streamed.any():
+        dpf = values["dpf_actual"][streamed]
+        parts.append(f"δpf max {np.nanmax(dpf):.2f} m, mean {np.nanmean(dpf):.2f} m while setpoints "
+                     "streamed (the assembly included)")
+    return f"from the tlog ({samples.tlog_s.size} samples): " + "; ".join(parts)
+
+
 def _replay_signals(contents: TlogContents, rec: rr.RecordingStream, ctx: FormationContext, *,
                     vehicles: Sequence[int], rate_hz: float) -> int:
     samples = sample_tracks(contents, vehicles, rate_hz)
@@ -469,6 +491,6 @@ def _loss(contents: TlogContents, sysid: int, grid: FloatArray) -> FloatArray:
     got = np.arange(t.size + 1, dtype=np.float64)
     hi = np.searchsorted(t, grid, side="right")
     lo = np.searchsorted(t, grid - LOSS_WINDOW_S, side="right")
-    d_lost, d_got = lost[hi] - lost[lo], got[hi] - got[lo]
+    d_lost, d_got = np.maximum(lost[hi] - lost[lo], 0.0), got[hi] - got[lo]
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.asarray(np.where(d_lost + d_got > 0, d_lost / (d_lost + d_got), np.nan))
