@@ -7,8 +7,10 @@ run: the 1-minute load average at opening, seconds from opening the page to the 
 to the map and to the vehicles on a screenshot (one every `--step` s, and on a busy machine a shot
 itself takes seconds), to the first vehicle data the viewer held and how far behind the flight that
 was (the flight's vehicle time at that wall instant, from its tlog, minus the viewer's newest time:
-the depth of the backlog the proxy replayed), and until the viewer was current (within
-`CURRENT_S` of the flight). Then the medians. Numbers are printed, never asserted.
+the depth of the backlog the proxy replayed), until the viewer was current (within `CURRENT_S` of
+the flight), and the page's longest main-thread task (on a software rasterizer the web viewer builds
+its shaders in one, seconds long, before it takes the first recording message). Then the medians.
+Numbers are printed, never asserted.
 """
 
 from __future__ import annotations
@@ -103,15 +105,16 @@ def _sysids(mission: str) -> list[int]:
 
 def run(args: argparse.Namespace) -> int:
     print("| run | load (1 min) | app [s] | map [s] | vehicles [s] | first vehicle data [s] | "
-          f"it was behind the flight by [s] | current (within {CURRENT_S:g} s) [s] |")
-    print("|---|---|---|---|---|---|---|---|")
+          f"it was behind the flight by [s] | current (within {CURRENT_S:g} s) [s] | longest page task [s] |")
+    print("|---|---|---|---|---|---|---|---|---|")
     rows: list[tuple[float | None, ...]] = []
     for k in range(args.runs):
         with tempfile.TemporaryDirectory(prefix="mavformation-bench-viewer-") as tmp:
             load, watched, lags = _one_run(args.mission, Path(tmp), args)
         first = lags[0] if lags else (None, None)
         current = next((t for t, lag in lags if lag <= CURRENT_S), None)
-        row = (load, watched.app, watched.map, watched.vehicles, first[0], first[1], current)
+        row = (load, watched.app, watched.map, watched.vehicles, first[0], first[1], current,
+               watched.longest_task_s)
         rows.append(row)
         print(f"| {k + 1} | " + " | ".join(_fmt(v) for v in row) + " |", flush=True)
     medians = []

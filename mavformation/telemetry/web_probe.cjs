@@ -4,7 +4,9 @@
 // is wasm + WebGL2 on SwiftShader, which virtual time (`chromium --screenshot`) does not wait for.
 // CommonJS, so NODE_PATH finds playwright-core.
 // usage: node web_probe.cjs URL OUT_PREFIX TOTAL_S STEP_S
-// stdout: JSON lines {event: "open", wall_ms} | {event: "state", t_ms, app, end_s} | {event: "shot", t_ms, path}
+// stdout: JSON lines {event: "open", wall_ms} | {event: "state", t_ms, app, end_s, long_ms} |
+// {event: "shot", t_ms, path}; long_ms: the page's main-thread tasks over 50 ms since the previous
+// look (PerformanceObserver "longtask"), the viewer's frames and its shader builds among them.
 const { chromium } = require("playwright-core");
 
 // The state is an encoded rerun.viewer_control GetStateResponse: read with a schema-less protobuf
@@ -52,6 +54,12 @@ function timelineEndS(state, name) {
   });
   try {
     const page = await browser.newPage({ viewport: { width: 1600, height: 900 } });
+    await page.addInitScript(() => {
+      window.__longTasks = [];
+      new PerformanceObserver((list) => {
+        for (const e of list.getEntries()) window.__longTasks.push(Math.round(e.duration));
+      }).observe({ entryTypes: ["longtask"] });
+    });
     page.on("pageerror", (err) => console.error(`pageerror: ${err.message}`));
     const t0 = Date.now();
     console.log(JSON.stringify({ event: "open", wall_ms: t0 }));
@@ -60,10 +68,12 @@ function timelineEndS(state, name) {
     // two loops at once, so a slow screenshot (seconds on a busy machine) leaves the looks dense
     const looks = (async () => {
       while (Date.now() < until) {
-        const [now, state] = await page.evaluate(
-          () => [Date.now(), window._handle ? Array.from(window._handle.viewer_state()) : null]);
+        const [now, state, long] = await page.evaluate(
+          () => [Date.now(), window._handle ? Array.from(window._handle.viewer_state()) : null,
+            window.__longTasks.splice(0)]);
         const end = state ? timelineEndS(Uint8Array.from(state), "time") : null;
-        console.log(JSON.stringify({ event: "state", t_ms: now - t0, app: state !== null, end_s: end }));
+        console.log(JSON.stringify({ event: "state", t_ms: now - t0, app: state !== null, end_s: end,
+          long_ms: long }));
         await page.waitForTimeout(250);
       }
     })();

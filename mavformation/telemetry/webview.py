@@ -34,7 +34,8 @@ VEHICLES_SHOWN_PX = 12  # pixels of vehicle colour on the map (a vehicle disk is
 class Watched:
     """Seconds from opening the page (None: not within the watch): `app` the viewer started, `map` /
     `vehicles` a screenshot showed them; `held` (seconds, the newest vehicle time the viewer held) at
-    every look once it held any; `opened_wall_s` the wall clock at opening; `shots` every screenshot."""
+    every look once it held any; `opened_wall_s` the wall clock at opening; `shots` every screenshot;
+    `longest_task_s` the page's longest main-thread task (the web viewer builds its shaders in one)."""
 
     opened_wall_s: float
     app: float | None
@@ -42,6 +43,7 @@ class Watched:
     map: float | None
     vehicles: float | None
     shots: tuple[Path, ...]
+    longest_task_s: float = 0.0
 
 
 def free_port_pair() -> int:
@@ -99,6 +101,7 @@ def watch(url: str, out_prefix: Path, sysids: Sequence[int], *, total_s: float =
     shown = [(t, p) for t, p in shots if map_fraction(p) > MAP_SHOWN]
     with_vehicles = [t for t, p in shown if vehicle_pixels(p, sysids) >= VEHICLES_SHOWN_PX]
     held = tuple((e["t_ms"] / 1000.0, float(e["end_s"])) for e in states if e["end_s"] is not None)
+    longest = max((ms for e in states for ms in e.get("long_ms", ())), default=0)
     return Watched(opened_wall_s=opened, app=app, held=held, map=shown[0][0] if shown else None,
                    vehicles=with_vehicles[0] if with_vehicles else None,
-                   shots=tuple(p for _, p in shots))
+                   shots=tuple(p for _, p in shots), longest_task_s=longest / 1000.0)
