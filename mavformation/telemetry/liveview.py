@@ -16,10 +16,11 @@ and is replayed first.
 
 What a late viewer pays for before it sees the fleet is new entities, not messages: the proxy
 replays the blueprint, then every static message, then the newest temporal ones, and a web viewer
-spends about a frame on each entity it has not seen (served to headless chromium at a load of 3:
-60 static messages on 60 entities put its first data 11 s after the app started, the same 60 on
-one entity 0.7 s). So the scene's lines (bounds, obstacles, the plan's paths, footprint and
-assembly) are one static entity, `layout.SCENE`, re-logged whole when a part changes, and the time
+spends ~0.18 s on each entity it has not seen (served to headless chromium at a load of 3-4: 60
+static messages on 60 entities put its first data 11 s after the app started, the same 60 on one
+entity 0.5-0.8 s; `mavformation bench viewer` shows that in a flight the web viewer's own start,
+its shader build, weighs more). So the scene's lines (bounds, obstacles, the plan's paths,
+footprint and assembly) are one static entity, `layout.SCENE`, re-logged whole when a part changes, and the time
 series on one entity per panel where they can share one (`layout.LIVE_SERIES`): 14 static
 entities (the SDK's recording properties included) where this view had 26.
 The complete flight is in `flight.rrd`, written by the `RerunSink` beside this one.
