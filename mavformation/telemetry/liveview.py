@@ -20,9 +20,10 @@ spends ~0.18 s on each entity it has not seen (served to headless chromium at a 
 static messages on 60 entities put its first data 11 s after the app started, the same 60 on one
 entity 0.5-0.8 s; `mavformation bench viewer` shows that in a flight the web viewer's own start,
 its shader build, weighs more). So the scene's lines (bounds, obstacles, the plan's paths,
-footprint and assembly) are one static entity, `layout.SCENE`, re-logged whole when a part changes, and the time
-series on one entity per panel where they can share one (`layout.LIVE_SERIES`): 14 static
-entities (the SDK's recording properties included) where this view had 26.
+footprint and assembly) are one static entity, `layout.SCENE`, re-logged whole when a part
+changes, and the time series go on one entity per panel where they can share one
+(`layout.LIVE_SERIES`): 14 static entities (the SDK's recording properties included) where this
+view had 26.
 The complete flight is in `flight.rrd`, written by the `RerunSink` beside this one.
 """
 
