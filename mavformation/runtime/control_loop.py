@@ -55,6 +55,7 @@ from mavformation.formation.metrics import formation_error_m, shape_signals
 from mavformation.formation.trajectory import ProgressStep
 from mavformation.frames import enu_to_ned, ned_to_enu, planar_to_ned
 from mavformation.runtime.assembly import AssemblyPlan
+from mavformation.runtime.estimator_watch import EstimatorWatch
 from mavformation.runtime.failsafe import FailsafeTiming
 from mavformation.runtime.guard import SeparationGuard, guard_margin_m, horizon_s
 from mavformation.runtime.pacing import Pacing
@@ -166,6 +167,7 @@ class ControlLoop:
         self.guard = SeparationGuard(recorder.separation_m, guard_margin_m(recorder.separation_m, planned),
                                      fleet.sysids, event, accuracy_m=position_accuracy_m)
         self._horizon = horizon_s()
+        self.estimators = EstimatorWatch(len(fleet))
 
     # ------------------------------------------------------------------ the loop
     async def run(self) -> bool:
@@ -227,6 +229,10 @@ class ControlLoop:
         step = self._reference_step(state, now)
         stamps = np.array([snapshot[i].time_s for i in sorted(snapshot)])
         ages = now - (stamps - self._offsets_s)  # NaN (no position yet) is stale: it is not a position
+        if (fault := self.estimators.observe(stamps, xy, vel)) is not None:
+            i, mismatch, span = fault
+            raise AbortError(f"estimator fault: sysid {snapshot[i].sysid}'s reported velocities disagree "
+                             f"with its own positions by {mismatch:.1f} m over {span:.1f} s")
         verdict = state.stale.update(ages.tolist(), now)
         doubted = []  # one HEARTBEAT says it left OFFBOARD (a forged one?): hold until the next decides
         for i, s in snapshot.items():
