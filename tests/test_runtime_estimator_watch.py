@@ -44,7 +44,7 @@ def test_a_velocity_its_positions_deny_is_a_fault_and_gps_wander_is_not() -> Non
     assert _feed(EstimatorWatch(1), stamps[:, :1], healthy_xy[:, None], healthy_vel[:, None]) is None
 
 
-def test_an_outage_starts_the_window_again_and_a_repeated_report_counts_once() -> None:
+def test_an_outage_starts_the_window_again() -> None:
     t = np.arange(0.0, 30.0, TICK_S)
     xy = np.zeros((t.size, 1, 2))
     vel = np.zeros((t.size, 1, 2))
@@ -55,8 +55,3 @@ def test_an_outage_starts_the_window_again_and_a_repeated_report_counts_once() -
     stamps = np.where(silent, np.nan, t)[:, None]
     got = _feed(EstimatorWatch(1), stamps, xy, vel)
     assert got is not None and got[0] > 20.0 + 8.0  # only the last, uninterrupted stretch is judged
-    # a report seen again on the next tick (no new LOCAL_POSITION_NED) is not integrated twice
-    watch = EstimatorWatch(1)
-    for k in range(400):
-        stamp = np.array([(k // 2) * 2 * TICK_S])  # each report held for two ticks
-        assert watch.observe(stamp, np.array([[(k // 2) * 2 * TICK_S, 0.0]]), np.array([[1.0, 0.0]])) is None

@@ -4,6 +4,7 @@ SYS_STATUS says, as plain values, so only the bridge speaks pymavlink's enums.""
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -68,9 +69,16 @@ def prearm_passed(status: Message) -> bool:
     return _healthy(status, M.MAV_SYS_STATUS_PREARM_CHECK)
 
 
-def position_accuracy(estimator: Message | None, gps: Message | None) -> tuple[float, str] | None:
+def accuracy_messages(flavour: str) -> tuple[str, ...]:
+    """The messages `position_accuracy` reads: PX4 states its estimator's accuracy, ArduPilot has no such
+    message (only its GPS's h_acc)."""
+    return ("ESTIMATOR_STATUS", "GPS_RAW_INT") if flavour == "px4" else ("GPS_RAW_INT",)
+
+
+def position_accuracy(messages: Mapping[str, Message]) -> tuple[float, str] | None:
     """(horizontal position accuracy m, its source) a vehicle states: PX4's estimator figure
     (ESTIMATOR_STATUS.pos_horiz_accuracy), else its GPS's (GPS_RAW_INT.h_acc); None if neither says."""
+    estimator, gps = messages.get("ESTIMATOR_STATUS"), messages.get("GPS_RAW_INT")
     if estimator is not None and math.isfinite(acc := float(estimator.pos_horiz_accuracy)) and acc > 0.0:
         return acc, "ESTIMATOR_STATUS"
     if gps is not None and int(getattr(gps, "h_acc", 0)) > 0:

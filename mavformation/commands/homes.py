@@ -18,7 +18,7 @@ import numpy as np
 
 from mavformation.commands.vehicles import fleet_from_args
 from mavformation.frames import enu_to_ned, ned_to_geodetic
-from mavformation.mission import Mission, load_mission
+from mavformation.mission import load_mission
 from mavformation.preflight import start_slots_xy
 
 FORMATS = ("table", "px4", "ardupilot", "json")
@@ -38,17 +38,13 @@ def register(subparsers: Any) -> None:
     parser.set_defaults(handler=run, connect=None)
 
 
-def slot_homes(mission: Mission) -> np.ndarray:
-    """(N, 3) latitude deg, longitude deg, altitude m AMSL of every start slot, on the ground."""
-    return ned_to_geodetic(enu_to_ned(start_slots_xy(mission), 0.0), mission.vehicles.home)
-
-
 def run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission, map_index=args.map_index)
     fleet = fleet_from_args(args)
     count = mission.formation.count
     sysids = fleet.sysids if fleet is not None else [mission.vehicles.sysid_of(i) for i in range(count)]
-    homes, slots = slot_homes(mission), start_slots_xy(mission)
+    slots = start_slots_xy(mission)
+    homes = ned_to_geodetic(enu_to_ned(slots, 0.0), mission.vehicles.home)  # on the ground at each slot
     for line in _lines(args.format, sysids, homes, slots):
         print(line)
     return 0

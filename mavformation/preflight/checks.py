@@ -121,7 +121,7 @@ def accuracy(facts: VehicleFacts, expect: Expectations) -> Check:
     """Two vehicles each off by their accuracy toward each other close a pair by twice that: it must fit in
     what the plan keeps above d_sep, or the formation is tighter than the vehicles can hold it (7 PX4 SIH
     vehicles, 0.29 m each, breached a 1.5 m d_sep in the U-trap's assembly, certified 0.10 m above it)."""
-    got = position_accuracy(facts.messages.get("ESTIMATOR_STATUS"), facts.messages.get("GPS_RAW_INT"))
+    got = position_accuracy(facts.messages)
     if got is None:
         return _fail("accuracy", "unknown", "neither ESTIMATOR_STATUS nor GPS_RAW_INT states a position "
                      "accuracy (h_acc 0)")

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 from mavformation.bridge import VehicleLink
 from mavformation.bridge.codec import Message
+from mavformation.bridge.describe import accuracy_messages
 from mavformation.errors import CommandError, LinkError
 from mavformation.runtime.failsafe import LOST_LINK_PARAMS
 from mavformation.telemetry.linkloss import SequenceGaps
@@ -29,8 +30,6 @@ _EXTRA_PARAMS: dict[str, tuple[str, ...]] = {
     "ardupilot": ("GUID_TIMEOUT", "FENCE_ENABLE", "WPNAV_SPEED"),
 }
 _MESSAGES = ("HEARTBEAT", "AUTOPILOT_VERSION", "GPS_RAW_INT", "SYS_STATUS", "HOME_POSITION")
-# PX4 states its estimator's position accuracy; ArduPilot has no such message (only its GPS's h_acc)
-_EXTRA_MESSAGES: dict[str, tuple[str, ...]] = {"px4": ("ESTIMATOR_STATUS",)}
 
 
 def params_for(flavour: str) -> tuple[str, ...]:
@@ -87,7 +86,8 @@ async def probe(link: VehicleLink) -> VehicleFacts:
     """Read every fact of `link`'s (discovered) vehicle, requests in parallel."""
     assert link.sysid is not None and link.flavour is not None  # fleet links are discovered
     flavour = link.flavour.name
-    messages = asyncio.gather(*(_message(link, n) for n in _MESSAGES + _EXTRA_MESSAGES.get(flavour, ())))
+    names = dict.fromkeys(_MESSAGES + accuracy_messages(flavour))  # in order, each once
+    messages = asyncio.gather(*(_message(link, n) for n in names))
     params = asyncio.gather(*(_param(link, n) for n in params_for(flavour)))
     rtt = link.timesync_rtt(tries=TIMESYNC_TRIES, timeout_s=ANSWER_TIMEOUT_S)
     got_messages, got_params, rtt_s = await asyncio.gather(messages, params, rtt)

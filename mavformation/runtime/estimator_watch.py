@@ -8,8 +8,8 @@ separation guard's prediction (which carries velocities on) was wrong for it, an
 0.29 m. A formation cannot be flown around such a vehicle, so the flight aborts (every vehicle holds or
 lands) once the disagreement over `WINDOW_S` passes `MAX_MISMATCH_M`.
 
-The bound comes from those flights' tlogs, over 10 s windows: ArduCopter SITL at most 0.35 m; healthy PX4
-SIH vehicles (28 vehicle-flights) a median of 1.5 m and at most 6.5 m, its velocity estimate being that
+The bound comes from those flights' tlogs, over 10 s windows: ArduCopter SITL at most 0.38 m; healthy PX4
+SIH vehicles (27 vehicle-flights) a median of 1.5 m and at most 6.5 m, its velocity estimate being that
 loose on this machine; the faulty one 11.7 m. At 8 m the watch would have stopped that flight 6 s before
 the breach and no other.
 """
@@ -30,11 +30,12 @@ MAX_MISMATCH_M = 8.0  # 0.8 m/s off on average over the window
 
 
 class EstimatorWatch:
-    """Per vehicle, (time, position, integrated velocity) of its reports over the last `WINDOW_S`."""
+    """Per vehicle, (time, position, velocity, integrated velocity) of its reports over the last
+    `WINDOW_S`."""
 
     def __init__(self, count: int) -> None:
-        self._reports: list[deque[tuple[float, FloatArray, FloatArray]]] = [deque() for _ in range(count)]
-        self._last_velocity: list[FloatArray | None] = [None] * count
+        self._reports: list[deque[tuple[float, FloatArray, FloatArray, FloatArray]]] = \
+            [deque() for _ in range(count)]
 
     def observe(self, stamps_s: FloatArray, xy: FloatArray, vel: FloatArray
                 ) -> tuple[int, float, float] | None:
@@ -48,20 +49,18 @@ class EstimatorWatch:
             if reports and t - reports[-1][0] > MAX_GAP_S:
                 reports.clear()
             if reports:
-                previous = self._last_velocity[i]
-                assert previous is not None
-                integrated = reports[-1][2] + 0.5 * (v + previous) * (t - reports[-1][0])
+                t0, _, v0, integrated0 = reports[-1]
+                integrated = integrated0 + 0.5 * (v + v0) * (t - t0)
             else:
                 integrated = np.zeros(2)
-            self._last_velocity[i] = v
-            reports.append((t, np.array(xy[i], dtype=np.float64), integrated))
+            reports.append((t, np.array(xy[i], dtype=np.float64), v, integrated))
             while t - reports[0][0] > WINDOW_S:
                 reports.popleft()
             span = t - reports[0][0]
             if span < MIN_SPAN_S:
                 continue
             first, last = reports[0], reports[-1]
-            mismatch = float(np.hypot(*((last[1] - first[1]) - (last[2] - first[2]))))
+            mismatch = float(np.hypot(*((last[1] - first[1]) - (last[3] - first[3]))))
             if mismatch > MAX_MISMATCH_M:
                 return i, mismatch, span
         return None

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mavformation.bridge import Fleet
-from mavformation.bridge.describe import position_accuracy
+from mavformation.bridge.describe import accuracy_messages, position_accuracy
 from mavformation.bridge.origins import Anchor, VehicleFrame, learn_frames
 from mavformation.errors import StabilityError
 from mavformation.formation.control import FormationController
@@ -92,11 +92,9 @@ async def read_accuracy(fleet: Fleet) -> tuple[float, ...]:
 
     async def one(index: int) -> float:
         link = fleet.link(index)
-        estimator = None
-        if link.flavour is not None and link.flavour.name == "px4":
-            estimator = await link.fetch_message("ESTIMATOR_STATUS", timeout_s=ACCURACY_TIMEOUT_S)
-        gps = await link.fetch_message("GPS_RAW_INT", timeout_s=ACCURACY_TIMEOUT_S)
-        got = position_accuracy(estimator, gps)
+        names = accuracy_messages(link.flavour.name if link.flavour is not None else "px4")
+        got_messages = [await link.fetch_message(n, timeout_s=ACCURACY_TIMEOUT_S) for n in names]
+        got = position_accuracy({n: m for n, m in zip(names, got_messages, strict=True) if m is not None})
         return 0.0 if got is None else got[0]
 
     return tuple(await asyncio.gather(*(one(i) for i in range(len(fleet)))))

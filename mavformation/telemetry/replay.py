@@ -296,7 +296,7 @@ def replay_blueprint(contents: TlogContents, context: FormationContext | None = 
     bounds = scene.bounds_tuple(ctx.world) if ctx.world is not None else fitted_bounds(contents)
     theta = getattr(ctx.maneuver, "theta_rad", None)
     theta_deg = float(np.max(np.abs(np.degrees(theta)))) if theta is not None and np.size(theta) else 0.0
-    return layout.make_blueprint(list(ctx.sysids) or sorted(contents.positions), bounds=bounds,
+    return layout.make_blueprint(_vehicles(contents, ctx), bounds=bounds,
                                  theta_deg=theta_deg)
 
 
@@ -311,7 +311,7 @@ def replay(contents: TlogContents, rec: rr.RecordingStream, context: FormationCo
     else:
         rec.send_blueprint(bp, make_active=False, make_default=True)
     rec.set_log_time_enabled(False)
-    vehicles = list(ctx.sysids) or sorted(contents.positions)
+    vehicles = _vehicles(contents, ctx)
     scene.log_series_styles(rec)
     scene.log_vehicle_styles(rec, vehicles, ctx.leader_sysids)
     if ctx.world is not None:
@@ -419,10 +419,15 @@ def recompute_signals(samples: Samples, ctx: FormationContext) -> dict[str, Floa
     return values
 
 
+def _vehicles(contents: TlogContents, ctx: FormationContext) -> list[int]:
+    """The vehicles a replay draws: the mission's, else every one with positions in the tlog."""
+    return list(ctx.sysids) or sorted(contents.positions)
+
+
 def safety_figures(contents: TlogContents, ctx: FormationContext, rate_hz: float) -> str | None:
     """One line of what the tlog's positions say: the closest pair, with a mission the least clearance and
     δpf, on the samples the replay draws (the control ticks the tlog logged, else a `rate_hz` grid)."""
-    samples = sample_tracks(contents, list(ctx.sysids) or sorted(contents.positions), rate_hz)
+    samples = sample_tracks(contents, _vehicles(contents, ctx), rate_hz)
     if samples is None or len(samples.sysids) < 2:
         return None
     values = recompute_signals(samples, ctx)
