@@ -237,7 +237,9 @@ def test_a_vehicle_disarmed_in_flight_is_a_failsafe_abort(tmp_path: Path) -> Non
     gcs_port = free_udp_block(1)
 
     async def scenario() -> dict[str, Any]:
-        sim = await SimProcess.start(mission, 7, SimOptions(speedup=4.0, gcs_port=gcs_port),
+        # a free-running sim (the pilot needs its own GCS link): at 4x the ground once fell behind it under
+        # the suite's load and a pair breached before the disarm, so 2x
+        sim = await SimProcess.start(mission, 7, SimOptions(speedup=2.0, gcs_port=gcs_port),
                                      log_path=tmp_path / "sim.log")
         done: list[str] = []
         host, port = sim.ready["vehicles"][2]["gcs"]["bind"].rsplit(":", 1)
